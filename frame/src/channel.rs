@@ -1,0 +1,328 @@
+//! iceoryx2 plumbing shared by every stage: one hop = a publish-subscribe
+//! service for the frames plus an event service that wakes the receiver.
+//!
+//! The settings are fixed here so both ends of a hop always open the same
+//! service: a subscriber buffer of [`RECEIVER_BUFFER`] with safe overflow,
+//! so a slow stage never blocks the one before it: the oldest frame waiting
+//! is replaced, and the receiver counts it as dropped from the gap in
+//! [`FrameHeader::hop_index`].
+
+use std::fmt::Debug;
+use std::mem::MaybeUninit;
+use std::time::Duration;
+
+use bytemuck::Pod;
+use iceoryx2::config::Config;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
+
+use crate::frames::{DepthFrame, FieldCloud, FrameHeader};
+
+type Ipc = ipc::Service;
+
+/// Frames waiting per receiver before the oldest is replaced.
+pub const RECEIVER_BUFFER: usize = 2;
+/// Receivers a hop accepts: the next stage plus taps (recorder, bench, viewer).
+pub const MAX_RECEIVERS: usize = 4;
+/// Publishers a hop accepts: one, plus one more so a restarted stage can open
+/// the service while the dead one is being cleaned up.
+pub const MAX_SENDERS: usize = 2;
+
+/// A value that crosses a hop.
+pub trait Frame: Pod + ZeroCopySend + Debug {
+    fn header(&self) -> &FrameHeader;
+    fn header_mut(&mut self) -> &mut FrameHeader;
+}
+
+impl Frame for DepthFrame {
+    fn header(&self) -> &FrameHeader {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut FrameHeader {
+        &mut self.header
+    }
+}
+
+impl Frame for FieldCloud {
+    fn header(&self) -> &FrameHeader {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut FrameHeader {
+        &mut self.header
+    }
+}
+
+/// A shared-memory failure, with what was being done.
+#[derive(Debug, thiserror::Error)]
+#[error("shared memory: {context}: {detail}")]
+pub struct ChannelError {
+    pub context: String,
+    pub detail: String,
+}
+
+fn err(context: impl Into<String>) -> impl FnOnce(&dyn std::fmt::Debug) -> ChannelError {
+    let context = context.into();
+    move |e| ChannelError {
+        context,
+        detail: format!("{e:?}"),
+    }
+}
+
+/// The iceoryx2 configuration of one pcs instance. Instances with different
+/// names share nothing in `/dev/shm`, which is what keeps parallel tests
+/// and several `pcs up` apart.
+pub fn instance_config(instance: &str) -> Result<Config, ChannelError> {
+    if instance.is_empty()
+        || instance.len() > 32
+        || !instance
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+    {
+        return Err(ChannelError {
+            context: format!("instance name {instance:?}"),
+            detail: "use 1–32 characters of A–Z, a–z, 0–9, '_' or '-'".into(),
+        });
+    }
+    let mut config = Config::default();
+    let prefix = format!("pcs_{instance}_");
+    config.global.prefix = FileName::new(prefix.as_bytes())
+        .map_err(|e| err(format!("instance prefix {prefix}"))(&e))?;
+    Ok(config)
+}
+
+/// One process's connection to shared memory.
+pub struct Shm {
+    node: Node<Ipc>,
+}
+
+impl Shm {
+    /// Creates this process's node. Dead nodes of the instance (stages killed
+    /// with SIGKILL) are cleaned up on the way, so a restarted stage reopens
+    /// its hops.
+    pub fn open(instance: &str, node_name: &str) -> Result<Shm, ChannelError> {
+        let config = instance_config(instance)?;
+        let name = NodeName::new(node_name).map_err(|e| err(format!("node name {node_name}"))(&e))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&config)
+            .create::<Ipc>()
+            .map_err(|e| err("creating node")(&e))?;
+        Ok(Shm { node })
+    }
+
+    pub fn node(&self) -> &Node<Ipc> {
+        &self.node
+    }
+
+    fn pubsub<T: Frame>(
+        &self,
+        service: &str,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>, ChannelError>
+    {
+        let name = ServiceName::new(service).map_err(|e| err(format!("service name {service}"))(&e))?;
+        self.node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .enable_safe_overflow(true)
+            .subscriber_max_buffer_size(RECEIVER_BUFFER)
+            .subscriber_max_borrowed_samples(1)
+            .history_size(0)
+            .max_subscribers(MAX_RECEIVERS)
+            .max_publishers(MAX_SENDERS)
+            .open_or_create()
+            .map_err(|e| err(format!("opening {service}"))(&e))
+    }
+
+    fn event(
+        &self,
+        service: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, ChannelError> {
+        let name = ServiceName::new(service).map_err(|e| err(format!("service name {service}"))(&e))?;
+        self.node
+            .service_builder(&name)
+            .event()
+            .max_listeners(MAX_RECEIVERS)
+            .max_notifiers(MAX_SENDERS)
+            .open_or_create()
+            .map_err(|e| err(format!("opening event {service}"))(&e))
+    }
+
+    pub fn sender<T: Frame>(&self, service: &str) -> Result<FrameSender<T>, ChannelError> {
+        let publisher = self
+            .pubsub::<T>(service)?
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| err(format!("publisher on {service}"))(&e))?;
+        let notifier = self
+            .event(service)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| err(format!("notifier on {service}"))(&e))?;
+        Ok(FrameSender {
+            publisher,
+            notifier,
+            sent: 0,
+            service: service.to_owned(),
+        })
+    }
+
+    pub fn receiver<T: Frame>(&self, service: &str) -> Result<FrameReceiver<T>, ChannelError> {
+        let subscriber = self
+            .pubsub::<T>(service)?
+            .subscriber_builder()
+            .buffer_size(RECEIVER_BUFFER)
+            .create()
+            .map_err(|e| err(format!("subscriber on {service}"))(&e))?;
+        let listener = self
+            .event(service)?
+            .listener_builder()
+            .create()
+            .map_err(|e| err(format!("listener on {service}"))(&e))?;
+        Ok(FrameReceiver {
+            subscriber,
+            listener,
+            last_hop_index: None,
+            received: 0,
+            dropped: 0,
+            service: service.to_owned(),
+        })
+    }
+
+    /// Sleeps up to `timeout`; `false` once SIGINT or SIGTERM arrived.
+    pub fn sleep(&self, timeout: Duration) -> bool {
+        self.node.wait(timeout).is_ok()
+    }
+
+    /// Whether SIGINT or SIGTERM arrived (the node's handler caught it).
+    pub fn terminated(&self) -> bool {
+        !self.sleep(Duration::ZERO)
+    }
+}
+
+/// The sending end of a hop.
+pub struct FrameSender<T: Frame> {
+    publisher: Publisher<Ipc, T, ()>,
+    notifier: Notifier<Ipc>,
+    sent: u64,
+    service: String,
+}
+
+/// A frame being written in place in shared memory; dropped unsent, it goes
+/// back to the pool.
+pub struct Loan<'a, T: Frame> {
+    sample: SampleMutUninit<Ipc, MaybeUninit<T>, ()>,
+    sender: &'a mut FrameSender<T>,
+}
+
+impl<T: Frame> FrameSender<T> {
+    /// Borrows the next sample to write.
+    pub fn loan(&mut self) -> Result<Loan<'_, T>, ChannelError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| err(format!("loaning a sample on {}", self.service))(&e))?;
+        Ok(Loan {
+            sample,
+            sender: self,
+        })
+    }
+
+    /// Frames sent so far.
+    pub fn sent(&self) -> u64 {
+        self.sent
+    }
+}
+
+impl<T: Frame> Loan<'_, T> {
+    /// The frame to write. Its contents are whatever an earlier frame left
+    /// (or zeros): the writer sets every field it means to send.
+    pub fn frame_mut(&mut self) -> &mut T {
+        // SAFETY: the payload is a properly aligned `T` inside the
+        // publisher's shared-memory segment, which the kernel zero-fills on
+        // creation and which only ever holds `T`s written by this code. `T`
+        // is `Pod`, so every byte pattern is a valid `T`: referencing it as
+        // initialised is sound, and is what lets a stage write only the part
+        // of a multi-megabyte frame it uses instead of initialising all of it.
+        unsafe { &mut *self.sample.payload_mut().as_mut_ptr() }
+    }
+
+    /// Publishes the frame and wakes the receivers.
+    pub fn send(mut self) -> Result<(), ChannelError> {
+        let hop_index = self.sender.sent;
+        self.frame_mut().header_mut().hop_index = hop_index;
+        // SAFETY: see `frame_mut`: a `Pod` payload in zero-filled shared
+        // memory is always a valid `T`.
+        let sample = unsafe { self.sample.assume_init() };
+        sample
+            .send()
+            .map_err(|e| err(format!("sending on {}", self.sender.service))(&e))?;
+        self.sender.sent += 1;
+        self.sender
+            .notifier
+            .notify()
+            .map_err(|e| err(format!("waking receivers of {}", self.sender.service))(&e))?;
+        Ok(())
+    }
+}
+
+/// The receiving end of a hop.
+pub struct FrameReceiver<T: Frame> {
+    subscriber: Subscriber<Ipc, T, ()>,
+    listener: Listener<Ipc>,
+    last_hop_index: Option<u64>,
+    received: u64,
+    dropped: u64,
+    service: String,
+}
+
+impl<T: Frame> FrameReceiver<T> {
+    /// The next waiting frame, oldest first. Frames the sender published but
+    /// that were replaced before this receiver took them are counted in
+    /// [`Self::dropped`].
+    pub fn receive(&mut self) -> Result<Option<Sample<Ipc, T, ()>>, ChannelError> {
+        let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(|e| err(format!("receiving on {}", self.service))(&e))?
+        else {
+            return Ok(None);
+        };
+        let hop_index = sample.payload().header().hop_index;
+        if let Some(last) = self.last_hop_index {
+            // A restarted sender counts from 0 again: that is no drop.
+            if hop_index > last {
+                self.dropped += hop_index - last - 1;
+            }
+        }
+        self.last_hop_index = Some(hop_index);
+        self.received += 1;
+        Ok(Some(sample))
+    }
+
+    pub fn received(&self) -> u64 {
+        self.received
+    }
+
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+
+    /// Blocks until the sender signals new frames or `timeout` passes; all
+    /// pending wake-ups are drained so the next wait sleeps again. Returns
+    /// whether there was a wake-up.
+    pub fn wait(&self, timeout: Duration) -> Result<bool, ChannelError> {
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(n) => Ok(n > 0),
+            // A signal (SIGTERM, SIGINT) interrupted the wait: the caller
+            // checks for termination next.
+            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(err(format!("waiting on {}", self.service))(&e)),
+        }
+    }
+}

@@ -1,0 +1,240 @@
+//! The values that live in shared memory.
+//!
+//! Every type here is `#[repr(C)]`, [`bytemuck::Pod`] (every bit pattern is a
+//! valid value, which is what lets a stage write a loaned sample in place
+//! without first initialising megabytes of it) and `ZeroCopySend`.
+
+use bytemuck::{Pod, Zeroable};
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Widest frame a stage accepts (VGA, so PrimeSense/Kinect v1 captures run too).
+pub const MAX_WIDTH: usize = 640;
+/// Tallest frame a stage accepts.
+pub const MAX_HEIGHT: usize = 480;
+/// Pixel (and so point) capacity of every frame in shared memory.
+pub const MAX_PIXELS: usize = MAX_WIDTH * MAX_HEIGHT;
+
+/// An 8-bit-per-channel colour.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
+pub struct Rgb8 {
+    pub r: u8,
+    pub g: u8,
+    pub b: u8,
+}
+
+impl Rgb8 {
+    pub const fn new(r: u8, g: u8, b: u8) -> Self {
+        Self { r, g, b }
+    }
+}
+
+/// The stages of a camera's pipeline, in order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Stage {
+    Acquire,
+    Transform,
+    Filter,
+    Publish,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 4] = [
+        Stage::Acquire,
+        Stage::Transform,
+        Stage::Filter,
+        Stage::Publish,
+    ];
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            Stage::Acquire => "acquire",
+            Stage::Transform => "transform",
+            Stage::Filter => "filter",
+            Stage::Publish => "publish",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Stage> {
+        Stage::ALL.into_iter().find(|s| s.name() == name)
+    }
+}
+
+impl std::fmt::Display for Stage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// When one stage took a frame in and when it handed it on (realtime clock,
+/// ns since the Unix epoch; 0 = not yet).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
+pub struct StageStamp {
+    pub received_ns: u64,
+    pub done_ns: u64,
+}
+
+/// The timestamp record every frame carries so each hop can be measured.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
+pub struct StageTimes {
+    pub acquired: StageStamp,
+    pub transformed: StageStamp,
+    pub filtered: StageStamp,
+    pub published: StageStamp,
+}
+
+impl StageTimes {
+    pub fn stamp(&self, stage: Stage) -> &StageStamp {
+        match stage {
+            Stage::Acquire => &self.acquired,
+            Stage::Transform => &self.transformed,
+            Stage::Filter => &self.filtered,
+            Stage::Publish => &self.published,
+        }
+    }
+
+    pub fn stamp_mut(&mut self, stage: Stage) -> &mut StageStamp {
+        match stage {
+            Stage::Acquire => &mut self.acquired,
+            Stage::Transform => &mut self.transformed,
+            Stage::Filter => &mut self.filtered,
+            Stage::Publish => &mut self.published,
+        }
+    }
+}
+
+/// What every frame says about itself, whatever stage it is at.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
+pub struct FrameHeader {
+    pub camera_id: u16,
+    /// Image size in pixels of the depth frame this came from.
+    pub width: u16,
+    pub height: u16,
+    pub _reserved: u16,
+    /// Per camera, +1 per captured frame; kept through every stage.
+    pub seq: u64,
+    /// Realtime clock at capture, ns since the Unix epoch.
+    pub capture_time_ns: u64,
+    /// How many samples the publisher of this hop had sent before this one:
+    /// a gap at the receiver is the number of frames dropped on this hop.
+    pub hop_index: u64,
+    pub times: StageTimes,
+}
+
+impl FrameHeader {
+    pub fn pixels(&self) -> usize {
+        usize::from(self.width) * usize::from(self.height)
+    }
+}
+
+/// A depth image with the registered colour of every pixel, row-major,
+/// `width × height` of the arrays in use.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, ZeroCopySend)]
+#[type_name("pcs::DepthFrame/1")]
+pub struct DepthFrame {
+    pub header: FrameHeader,
+    /// Depth along the optical axis in millimetres; 0 = no reading.
+    pub depth_mm: [u16; MAX_PIXELS],
+    pub colour: [Rgb8; MAX_PIXELS],
+}
+
+impl std::fmt::Debug for DepthFrame {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DepthFrame")
+            .field("header", &self.header)
+            .finish_non_exhaustive()
+    }
+}
+
+impl DepthFrame {
+    /// The depth and colour of the pixels in use.
+    pub fn pixels(&self) -> (&[u16], &[Rgb8]) {
+        let n = self.header.pixels().min(MAX_PIXELS);
+        (&self.depth_mm[..n], &self.colour[..n])
+    }
+
+    pub fn pixels_mut(&mut self) -> (&mut [u16], &mut [Rgb8]) {
+        let n = self.header.pixels().min(MAX_PIXELS);
+        (&mut self.depth_mm[..n], &mut self.colour[..n])
+    }
+
+    /// A zeroed frame on the heap, for tests and in-process use; stages write
+    /// loaned shared-memory samples instead.
+    pub fn boxed_zeroed() -> Box<DepthFrame> {
+        bytemuck::zeroed_box()
+    }
+}
+
+/// Coloured points in field coordinates (millimetres, origin at the field
+/// centre, z up, x along the goal-to-goal line), structure of arrays so the
+/// per-point loops vectorise. The first `len` entries of each array are used.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, ZeroCopySend)]
+#[type_name("pcs::FieldCloud/1")]
+pub struct FieldCloud {
+    pub header: FrameHeader,
+    pub len: u32,
+    pub _reserved: u32,
+    pub x_mm: [f32; MAX_PIXELS],
+    pub y_mm: [f32; MAX_PIXELS],
+    pub z_mm: [f32; MAX_PIXELS],
+    pub colour: [Rgb8; MAX_PIXELS],
+}
+
+impl std::fmt::Debug for FieldCloud {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FieldCloud")
+            .field("header", &self.header)
+            .field("len", &self.len)
+            .finish_non_exhaustive()
+    }
+}
+
+impl FieldCloud {
+    pub fn len(&self) -> usize {
+        (self.len as usize).min(MAX_PIXELS)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The point at `i` as (x, y, z) in mm and its colour.
+    pub fn point(&self, i: usize) -> ([f32; 3], Rgb8) {
+        (
+            [self.x_mm[i], self.y_mm[i], self.z_mm[i]],
+            self.colour[i],
+        )
+    }
+
+    pub fn boxed_zeroed() -> Box<FieldCloud> {
+        bytemuck::zeroed_box()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn capacity_holds_vga_and_kinect_v2() {
+        assert!(MAX_PIXELS >= 640 * 480);
+        assert!(MAX_PIXELS >= 512 * 424);
+    }
+
+    #[test]
+    fn frames_are_plain_data_with_the_expected_size() {
+        // Stable layout: both ends of a hop must agree byte for byte.
+        assert_eq!(std::mem::size_of::<FrameHeader>(), 8 + 24 + 64);
+        assert_eq!(
+            std::mem::size_of::<DepthFrame>(),
+            std::mem::size_of::<FrameHeader>() + MAX_PIXELS * 5
+        );
+        let f = DepthFrame::boxed_zeroed();
+        assert_eq!(f.pixels().0.len(), 0);
+    }
+}

@@ -1,0 +1,176 @@
+//! What a stage reports about itself, once a second, as one JSON line on
+//! standard output; `pcs up` reads these to show each camera's health.
+
+use hdrhistogram::Histogram;
+use serde::{Deserialize, Serialize};
+
+use crate::frames::{Stage, StageTimes};
+
+/// Percentiles of a duration, in microseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p90: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+/// One status line of one stage of one camera.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageStatus {
+    pub camera: u16,
+    pub stage: String,
+    /// Frames handled since the stage started.
+    pub frames: u64,
+    /// Frames lost on the hop into this stage (the previous stage sent them,
+    /// this one never took them); for `acquire`, frames the source skipped.
+    pub dropped: u64,
+    /// Frames per second over the last report interval.
+    pub fps: f64,
+    /// Points (or pixels with a reading, for `acquire`) in the last frame.
+    pub points: u64,
+    /// Processing time per frame over the last interval.
+    pub process_us: Percentiles,
+    /// Previous stage's hand-off → this stage's start, over the last interval.
+    pub hop_us: Percentiles,
+    /// A problem the stage survives but the operator should see.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warning: Option<String>,
+}
+
+impl StageStatus {
+    pub fn to_line(&self) -> String {
+        serde_json::to_string(self).expect("status always serialises")
+    }
+
+    pub fn parse(line: &str) -> Option<StageStatus> {
+        serde_json::from_str(line).ok()
+    }
+}
+
+/// Accumulates one stage's figures between two status lines.
+pub struct StageMeter {
+    camera: u16,
+    stage: Stage,
+    frames: u64,
+    frames_at_last_report: u64,
+    last_report: std::time::Instant,
+    points: u64,
+    process_us: Histogram<u64>,
+    hop_us: Histogram<u64>,
+}
+
+fn histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 60_000_000, 3).expect("static bounds are valid")
+}
+
+fn percentiles(h: &Histogram<u64>) -> Percentiles {
+    if h.is_empty() {
+        return Percentiles::default();
+    }
+    Percentiles {
+        p50: h.value_at_quantile(0.5) as f64,
+        p90: h.value_at_quantile(0.9) as f64,
+        p99: h.value_at_quantile(0.99) as f64,
+        max: h.max() as f64,
+    }
+}
+
+impl StageMeter {
+    pub fn new(camera: u16, stage: Stage) -> StageMeter {
+        StageMeter {
+            camera,
+            stage,
+            frames: 0,
+            frames_at_last_report: 0,
+            last_report: std::time::Instant::now(),
+            points: 0,
+            process_us: histogram(),
+            hop_us: histogram(),
+        }
+    }
+
+    /// Records one frame from the timestamps this stage wrote into it.
+    pub fn record(&mut self, times: &StageTimes, points: u64) {
+        self.frames += 1;
+        self.points = points;
+        let own = times.stamp(self.stage);
+        let _ = self
+            .process_us
+            .record((own.done_ns.saturating_sub(own.received_ns) / 1000).max(1));
+        if let Some(previous) = Stage::ALL
+            .iter()
+            .position(|s| *s == self.stage)
+            .and_then(|i| i.checked_sub(1))
+            .map(|i| Stage::ALL[i])
+        {
+            let before = times.stamp(previous).done_ns;
+            if before != 0 {
+                let _ = self
+                    .hop_us
+                    .record((own.received_ns.saturating_sub(before) / 1000).max(1));
+            }
+        }
+    }
+
+    /// The status since the last report; starts a new interval.
+    pub fn report(&mut self, dropped: u64, warning: Option<String>) -> StageStatus {
+        let elapsed = self.last_report.elapsed().as_secs_f64();
+        let fps = if elapsed > 0.0 {
+            (self.frames - self.frames_at_last_report) as f64 / elapsed
+        } else {
+            0.0
+        };
+        let status = StageStatus {
+            camera: self.camera,
+            stage: self.stage.name().to_owned(),
+            frames: self.frames,
+            dropped,
+            fps,
+            points: self.points,
+            process_us: percentiles(&self.process_us),
+            hop_us: percentiles(&self.hop_us),
+            warning,
+        };
+        self.process_us.reset();
+        self.hop_us.reset();
+        self.frames_at_last_report = self.frames;
+        self.last_report = std::time::Instant::now();
+        status
+    }
+
+    pub fn due(&self, every: std::time::Duration) -> bool {
+        self.last_report.elapsed() >= every
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frames::StageStamp;
+
+    #[test]
+    fn meter_measures_process_and_hop() {
+        let mut meter = StageMeter::new(2, Stage::Filter);
+        let times = StageTimes {
+            transformed: StageStamp {
+                received_ns: 1_000_000,
+                done_ns: 2_000_000,
+            },
+            filtered: StageStamp {
+                received_ns: 2_150_000,
+                done_ns: 2_450_000,
+            },
+            ..Default::default()
+        };
+        meter.record(&times, 42);
+        let s = meter.report(3, None);
+        assert_eq!(s.frames, 1);
+        assert_eq!(s.points, 42);
+        assert_eq!(s.dropped, 3);
+        assert!((s.process_us.p50 - 300.0).abs() <= 1.0, "{:?}", s.process_us);
+        assert!((s.hop_us.p50 - 150.0).abs() <= 1.0, "{:?}", s.hop_us);
+        let line = s.to_line();
+        assert_eq!(StageStatus::parse(&line), Some(s));
+    }
+}

@@ -1,0 +1,63 @@
+//! `pcs`, the point cloud server: one binary for the stage processes of a
+//! camera's pipeline, the supervisor that runs them (`pcs up`) and a client.
+//!
+//! The stage subcommands are what `pcs up` starts as child processes; a
+//! field PC can also run any of them alone.
+
+mod client_cmd;
+mod up;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "pcs", version, about = "Point cloud server for RoboCup SSL Humanoid")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run every stage of every camera (default: four simulated Kinects) and a client.
+    Up(up::UpArgs),
+    /// Receive, reassemble and merge the cameras' clouds; print their health.
+    Client(client_cmd::ClientArgs),
+    /// Stage: frames from a source into shared memory.
+    Acquire(pcs_acquire::AcquireArgs),
+    /// Stage: depth → coloured points in field coordinates.
+    Transform(pcs_transform::TransformArgs),
+    /// Stage: keep the points inside the crop box and above the floor.
+    Filter(pcs_filter::FilterArgs),
+    /// Stage: pack the points and multicast them.
+    Publish(pcs_publish::PublishArgs),
+    /// Write the true calibration of a simulated camera (1–4) as TOML.
+    SimCalibration {
+        /// Camera id.
+        #[arg(long)]
+        camera: u16,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Up(args) => up::run(args),
+        Command::Client(args) => client_cmd::run(args),
+        Command::Acquire(args) => pcs_acquire::run(&args),
+        Command::Transform(args) => pcs_transform::run(&args),
+        Command::Filter(args) => pcs_filter::run(&args),
+        Command::Publish(args) => pcs_publish::run(&args),
+        Command::SimCalibration { camera } => {
+            pcs_acquire::simulated_calibration(camera).map(|c| print!("{}", c.to_toml()))
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("pcs: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,178 @@
+//! The `publish` stage: a camera's filtered cloud onto the network.
+//!
+//! Each point is packed into 8 bytes (x, y, z as i16 mm; RGB555), the frame
+//! is split into datagrams that never need IP fragmentation on a 1500-byte
+//! MTU, and the datagrams go by UDP multicast to the camera's own group and
+//! port (format: `pcs-wire`, `docs/PROTOCOL.md`). The outgoing interface is
+//! always set explicitly: `127.0.0.1` unless an option names another, so
+//! nothing leaves the host by accident.
+//!
+//! What it is not: no reliability or retransmission; a lost datagram loses
+//! its frame, and the next frame follows a thirtieth of a second later.
+
+use std::net::{Ipv4Addr, SocketAddrV4};
+
+use anyhow::Context;
+use pcs_frame::channel::Shm;
+use pcs_frame::stage::{Handled, serve};
+use pcs_frame::time::now_ns;
+use pcs_frame::{FieldCloud, MAX_PIXELS, Stage, service};
+use pcs_wire::{FrameEncoder, FrameHeader, WirePoint};
+use socket2::{Domain, Protocol, SockAddr, Socket, Type};
+
+/// Packs the cloud's points for the wire into `out` (cleared first).
+pub fn pack_points(cloud: &FieldCloud, out: &mut Vec<WirePoint>) {
+    let n = cloud.len();
+    out.clear();
+    out.extend((0..n).map(|i| {
+        let c = cloud.colour[i];
+        WirePoint::from_mm_f32(cloud.x_mm[i], cloud.y_mm[i], cloud.z_mm[i], [c.r, c.g, c.b])
+    }));
+}
+
+/// A UDP socket that sends to one multicast group through one interface.
+pub struct MulticastSender {
+    socket: Socket,
+    destination: SocketAddrV4,
+}
+
+impl MulticastSender {
+    pub fn new(
+        group: Ipv4Addr,
+        port: u16,
+        interface: Ipv4Addr,
+        ttl: u32,
+    ) -> anyhow::Result<MulticastSender> {
+        if !group.is_multicast() {
+            anyhow::bail!("--group {group}: not a multicast address (224.0.0.0/4)");
+        }
+        if port == 0 {
+            anyhow::bail!("--port 0: a destination port is needed");
+        }
+        if ttl > 255 {
+            anyhow::bail!("--ttl {ttl}: must be 0–255");
+        }
+        let socket = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP))
+            .context("creating the UDP socket")?;
+        // Binding to the interface's address both checks that it is an
+        // address of this host and makes it the source of every datagram.
+        socket
+            .bind(&SockAddr::from(SocketAddrV4::new(interface, 0)))
+            .with_context(|| {
+                format!("--interface {interface}: not an address of this host (cannot bind to it)")
+            })?;
+        socket
+            .set_multicast_if_v4(&interface)
+            .with_context(|| format!("--interface {interface}: cannot send multicast through it"))?;
+        socket
+            .set_multicast_ttl_v4(ttl)
+            .with_context(|| format!("--ttl {ttl}"))?;
+        socket
+            .set_multicast_loop_v4(true)
+            .context("enabling multicast loopback")?;
+        // A frame leaves as a burst of up to ~1700 datagrams; best effort.
+        let _ = socket.set_send_buffer_size(4 << 20);
+        Ok(MulticastSender {
+            socket,
+            destination: SocketAddrV4::new(group, port),
+        })
+    }
+
+    pub fn send(&self, datagram: &[u8]) -> std::io::Result<()> {
+        self.socket
+            .send_to(datagram, &SockAddr::from(self.destination))
+            .map(|_| ())
+    }
+
+    pub fn destination(&self) -> SocketAddrV4 {
+        self.destination
+    }
+}
+
+/// Options of the publish stage.
+#[derive(Debug, clap::Args)]
+pub struct PublishArgs {
+    /// Camera id (1–254).
+    #[arg(long)]
+    pub camera: u16,
+    /// Multicast group (default 239.255.76.<camera>).
+    #[arg(long)]
+    pub group: Option<Ipv4Addr>,
+    /// UDP port (default 47600 + camera).
+    #[arg(long)]
+    pub port: Option<u16>,
+    /// Address of the interface to send through; 127.0.0.1 keeps everything on this host.
+    #[arg(long, default_value_t = pcs_wire::DEFAULT_INTERFACE)]
+    pub interface: Ipv4Addr,
+    /// Multicast TTL (1 = stay on the local network).
+    #[arg(long, default_value_t = pcs_wire::DEFAULT_TTL)]
+    pub ttl: u32,
+    /// Shared-memory instance (keeps separate pcs runs apart).
+    #[arg(long, default_value = "default")]
+    pub instance: String,
+}
+
+impl PublishArgs {
+    pub fn destination(&self) -> anyhow::Result<(Ipv4Addr, u16)> {
+        let group = match self.group {
+            Some(g) => g,
+            None => pcs_wire::default_group(self.camera).with_context(|| {
+                format!("--camera {}: no default group; give --group", self.camera)
+            })?,
+        };
+        let port = match self.port {
+            Some(p) => p,
+            None => pcs_wire::default_port(self.camera).with_context(|| {
+                format!("--camera {}: no default port; give --port", self.camera)
+            })?,
+        };
+        Ok((group, port))
+    }
+}
+
+/// Runs the stage until SIGINT/SIGTERM.
+pub fn run(args: &PublishArgs) -> anyhow::Result<()> {
+    let (group, port) = args.destination()?;
+    let sender = MulticastSender::new(group, port, args.interface, args.ttl)?;
+    let shm = Shm::open(&args.instance, &format!("publish-{}", args.camera))?;
+    let input_name = service::input_of(Stage::Publish, args.camera).expect("publish has an input");
+    let mut input = shm.receiver::<FieldCloud>(&input_name)?;
+    let mut encoder = FrameEncoder::new();
+    let mut points = Vec::with_capacity(MAX_PIXELS);
+    let mut send_errors = 0u64;
+
+    serve(
+        &shm,
+        args.camera,
+        Stage::Publish,
+        &mut input,
+        |cloud: &FieldCloud, received_ns| -> anyhow::Result<Handled> {
+            let mut times = cloud.header.times;
+            times.published.received_ns = received_ns;
+            pack_points(cloud, &mut points);
+            let header = FrameHeader {
+                camera_id: cloud.header.camera_id,
+                // The wire sequence is 32 bits and wraps (PROTOCOL.md).
+                frame_seq: cloud.header.seq as u32,
+                capture_time_ns: cloud.header.capture_time_ns,
+                sent_time_ns: now_ns(),
+                points_in_frame: points.len() as u32,
+            };
+            // A send error (no route, buffer full) loses this frame only.
+            let mut warning = None;
+            if let Err(e) = encoder.encode(&header, &points, |d| sender.send(d)) {
+                send_errors += 1;
+                warning = Some(format!(
+                    "sending to {}: {e} ({send_errors} frames lost so far)",
+                    sender.destination()
+                ));
+            }
+            times.published.done_ns = now_ns();
+            Ok(Handled {
+                times,
+                points: points.len() as u64,
+                warning,
+            })
+        },
+    )
+}

@@ -1,0 +1,50 @@
+//! The pcs wire protocol: how one camera's point cloud frame travels as UDP
+//! multicast datagrams, shared by the publisher and every client.
+//!
+//! This crate is for: the 8-byte [`WirePoint`] and its RGB555 colour, the
+//! 44-byte datagram header, strict validation of received datagrams
+//! ([`decode`]), splitting a frame into datagrams without allocating
+//! ([`FrameEncoder`], [`encode_frame`]), reassembling one camera's datagrams
+//! into frames with bounded memory ([`Reassembler`]), and the default
+//! multicast groups and ports ([`default_group`], [`default_port`]).
+//!
+//! It is not for: sockets, threads, merging several cameras (see the
+//! `pcs-client` crate), or anything about how points are produced. It depends
+//! on nothing but `thiserror` and std, so a team can take it alone.
+//!
+//! The normative description is `docs/PROTOCOL.md`; this crate implements it.
+//! All decoding is panic-free on arbitrary input and uses no `unsafe`.
+
+#![forbid(unsafe_code)]
+#![cfg_attr(
+    not(test),
+    deny(
+        clippy::unwrap_used,
+        clippy::expect_used,
+        clippy::panic,
+        clippy::indexing_slicing
+    )
+)]
+
+mod datagram;
+mod endpoint;
+mod point;
+mod reassembly;
+#[cfg(test)]
+mod reassembly_tests;
+
+pub use datagram::{
+    Datagram, DatagramHeader, DecodeError, DecodeErrorKind, EncodeError, FrameEncoder, FrameHeader,
+    HEADER_LEN, MAGIC, MAX_DATAGRAM_LEN, MAX_POINTS_PER_DATAGRAM, MAX_POINTS_PER_FRAME,
+    PROTOCOL_VERSION, Points, datagram_count_for, decode, encode_frame,
+};
+pub use endpoint::{
+    DEFAULT_CAMERA_IDS, DEFAULT_GROUP_PREFIX, DEFAULT_INTERFACE, DEFAULT_PORT_BASE, DEFAULT_TTL,
+    default_group, default_port,
+};
+pub use point::{POINT_LEN, WirePoint, pack_rgb555, unpack_rgb555};
+pub use reassembly::{
+    CompletedFrame, DEFAULT_INCOMPLETE_TIMEOUT, DEFAULT_MAX_FRAMES_IN_PROGRESS,
+    DEFAULT_MAX_POINTS_IN_FRAME, DEFAULT_RESTART_SEQ_GAP, DecodeErrorCounts, Reassembler,
+    ReassemblerConfig, ReassemblyStats, seq_is_newer,
+};

@@ -1,0 +1,481 @@
+//! Reassembling the datagrams of one camera into frames.
+//!
+//! The rules here are the receiver rules of docs/PROTOCOL.md; keep the two in
+//! step.
+
+use std::time::{Duration, Instant};
+
+use crate::datagram::{DatagramHeader, DecodeErrorKind, FrameHeader, decode};
+use crate::point::WirePoint;
+
+/// 640 × 480: the largest depth image the project's cameras produce.
+pub const DEFAULT_MAX_POINTS_IN_FRAME: u32 = 640 * 480;
+pub const DEFAULT_INCOMPLETE_TIMEOUT: Duration = Duration::from_millis(100);
+pub const DEFAULT_MAX_FRAMES_IN_PROGRESS: usize = 4;
+/// A sequence jump larger than this (either way) means the publisher restarted.
+pub const DEFAULT_RESTART_SEQ_GAP: u32 = 1000;
+/// How many abandoned sequence numbers are remembered so their late
+/// datagrams do not start the frame again.
+const ABANDONED_MEMORY: usize = 8;
+
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ReassemblerConfig {
+    /// Datagrams from any other camera are rejected (counted as foreign).
+    pub camera_id: u16,
+    /// An in-progress frame older than this (since its first datagram) is abandoned.
+    pub incomplete_timeout: Duration,
+    /// Frames announcing more points are rejected, so a hostile header cannot
+    /// make the receiver allocate without bound.
+    pub max_points_in_frame: u32,
+    /// Number of frames assembled at once (at least 1).
+    pub max_frames_in_progress: usize,
+    /// See [`DEFAULT_RESTART_SEQ_GAP`].
+    pub restart_seq_gap: u32,
+}
+
+impl ReassemblerConfig {
+    pub fn new(camera_id: u16) -> Self {
+        Self {
+            camera_id,
+            incomplete_timeout: DEFAULT_INCOMPLETE_TIMEOUT,
+            max_points_in_frame: DEFAULT_MAX_POINTS_IN_FRAME,
+            max_frames_in_progress: DEFAULT_MAX_FRAMES_IN_PROGRESS,
+            restart_seq_gap: DEFAULT_RESTART_SEQ_GAP,
+        }
+    }
+}
+
+/// Decode failures, one counter per [`DecodeErrorKind`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DecodeErrorCounts {
+    pub too_short: u64,
+    pub bad_magic: u64,
+    pub unsupported_version: u64,
+    pub zero_datagram_count: u64,
+    pub bad_index: u64,
+    pub too_many_points: u64,
+    pub length_mismatch: u64,
+    pub bad_first_point: u64,
+    pub points_beyond_frame: u64,
+    pub bad_datagram_count: u64,
+    pub bad_point_count: u64,
+}
+
+impl DecodeErrorCounts {
+    fn slot(&mut self, kind: DecodeErrorKind) -> &mut u64 {
+        match kind {
+            DecodeErrorKind::TooShort => &mut self.too_short,
+            DecodeErrorKind::BadMagic => &mut self.bad_magic,
+            DecodeErrorKind::UnsupportedVersion => &mut self.unsupported_version,
+            DecodeErrorKind::ZeroDatagramCount => &mut self.zero_datagram_count,
+            DecodeErrorKind::BadIndex => &mut self.bad_index,
+            DecodeErrorKind::TooManyPoints => &mut self.too_many_points,
+            DecodeErrorKind::LengthMismatch => &mut self.length_mismatch,
+            DecodeErrorKind::BadFirstPoint => &mut self.bad_first_point,
+            DecodeErrorKind::PointsBeyondFrame => &mut self.points_beyond_frame,
+            DecodeErrorKind::BadDatagramCount => &mut self.bad_datagram_count,
+            DecodeErrorKind::BadPointCount => &mut self.bad_point_count,
+        }
+    }
+
+    pub fn record(&mut self, kind: DecodeErrorKind) {
+        *self.slot(kind) += 1;
+    }
+
+    pub fn get(&self, kind: DecodeErrorKind) -> u64 {
+        *self.clone().slot(kind)
+    }
+
+    pub fn total(&self) -> u64 {
+        DecodeErrorKind::ALL.iter().map(|&k| self.get(k)).sum()
+    }
+}
+
+/// Counters of one [`Reassembler`]. Every pushed buffer ends in exactly one
+/// of: `decode_errors`, `foreign_camera`, `too_large`, `stale`,
+/// `inconsistent`, `duplicates` or `accepted`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ReassemblyStats {
+    /// Buffers pushed, valid or not.
+    pub datagrams: u64,
+    /// Bytes of all buffers pushed (UDP payload).
+    pub bytes: u64,
+    /// Datagrams whose points were stored into a frame.
+    pub accepted: u64,
+    pub frames_completed: u64,
+    /// Frames abandoned before all their datagrams arrived (timeout, a newer
+    /// frame completed, slot needed, or stream restart).
+    pub incomplete_frames: u64,
+    /// Datagrams missing from the incomplete frames.
+    pub lost_datagrams: u64,
+    pub duplicates: u64,
+    /// Datagrams of frames already emitted or abandoned, or older than every
+    /// frame in progress when no slot is free.
+    pub stale: u64,
+    /// Per-frame fields disagree with the frame's first-seen datagram.
+    pub inconsistent: u64,
+    pub foreign_camera: u64,
+    /// `points_in_frame` above the configured maximum.
+    pub too_large: u64,
+    /// Sequence numbers skipped between consecutive emitted frames.
+    pub missed_frames: u64,
+    pub stream_restarts: u64,
+    pub decode_errors: DecodeErrorCounts,
+}
+
+/// A frame whose datagrams all arrived.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct CompletedFrame {
+    pub header: FrameHeader,
+    /// Exactly `header.points_in_frame` points, in frame order.
+    pub points: Vec<WirePoint>,
+    /// When the frame's first datagram was pushed.
+    pub first_datagram_at: Instant,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct InProgress {
+    frame: FrameHeader,
+    datagram_count: u16,
+    received: u16,
+    started: Instant,
+}
+
+/// One frame buffer. The vectors outlive the frame so their capacity is reused.
+#[derive(Debug, Default)]
+struct Slot {
+    state: Option<InProgress>,
+    /// One bit per datagram index.
+    received: Vec<u64>,
+    points: Vec<WirePoint>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Emitted {
+    seq: u32,
+    capture_time_ns: u64,
+}
+
+/// Why a datagram was not stored; each maps to one counter.
+enum Reject {
+    Stale,
+    Inconsistent,
+    Duplicate,
+}
+
+/// `a` is newer than `b` in serial-number arithmetic (RFC 1982 style).
+pub fn seq_is_newer(a: u32, b: u32) -> bool {
+    (a.wrapping_sub(b) as i32) > 0
+}
+
+/// Reassembles the frames of ONE camera. Memory is bounded by
+/// `max_frames_in_progress × max_points_in_frame` points whatever arrives.
+///
+/// Callers route datagrams by camera id (in practice: one socket per camera)
+/// and call [`push`](Self::push) for each, and [`expire`](Self::expire) when
+/// idle so timeouts are noticed.
+#[derive(Debug)]
+pub struct Reassembler {
+    config: ReassemblerConfig,
+    slots: Vec<Slot>,
+    last_emitted: Option<Emitted>,
+    abandoned: [Option<u32>; ABANDONED_MEMORY],
+    abandoned_next: usize,
+    /// Point buffers handed back by the caller, reused for new frames.
+    spare: Vec<Vec<WirePoint>>,
+    stats: ReassemblyStats,
+}
+
+impl Reassembler {
+    /// A reassembler with the default limits.
+    pub fn new(camera_id: u16) -> Self {
+        Self::with_config(ReassemblerConfig::new(camera_id))
+    }
+
+    pub fn with_config(mut config: ReassemblerConfig) -> Self {
+        config.max_frames_in_progress = config.max_frames_in_progress.max(1);
+        let slots = (0..config.max_frames_in_progress)
+            .map(|_| Slot::default())
+            .collect();
+        Self {
+            config,
+            slots,
+            last_emitted: None,
+            abandoned: [None; ABANDONED_MEMORY],
+            abandoned_next: 0,
+            spare: Vec::new(),
+            stats: ReassemblyStats::default(),
+        }
+    }
+
+    pub fn config(&self) -> &ReassemblerConfig {
+        &self.config
+    }
+
+    pub fn stats(&self) -> &ReassemblyStats {
+        &self.stats
+    }
+
+    /// Sequence number of the last frame returned by [`push`](Self::push).
+    pub fn last_emitted_seq(&self) -> Option<u32> {
+        self.last_emitted.map(|e| e.seq)
+    }
+
+    pub fn frames_in_progress(&self) -> usize {
+        self.slots.iter().filter(|s| s.state.is_some()).count()
+    }
+
+    /// Hands a finished frame's point buffer back so a later frame can reuse
+    /// its allocation. Optional; only a few buffers are kept.
+    pub fn recycle(&mut self, mut points: Vec<WirePoint>) {
+        if self.spare.len() < self.slots.len() && points.capacity() > 0 {
+            points.clear();
+            self.spare.push(points);
+        }
+    }
+
+    /// Forgets the stream: abandons frames in progress (counted as
+    /// incomplete) and accepts any sequence number next.
+    pub fn reset(&mut self) {
+        for i in 0..self.slots.len() {
+            self.abandon(i);
+        }
+        self.last_emitted = None;
+        self.abandoned = [None; ABANDONED_MEMORY];
+    }
+
+    /// Abandons frames in progress for `incomplete_timeout` or longer.
+    pub fn expire(&mut self, now: Instant) {
+        let timeout = self.config.incomplete_timeout;
+        for i in 0..self.slots.len() {
+            let expired = self
+                .slots
+                .get(i)
+                .and_then(|s| s.state)
+                .is_some_and(|p| now.saturating_duration_since(p.started) >= timeout);
+            if expired {
+                self.abandon(i);
+            }
+        }
+    }
+
+    /// Feeds one received UDP payload. Returns the frame this datagram
+    /// completed, if any. Never panics, whatever `buf` holds.
+    pub fn push(&mut self, buf: &[u8], now: Instant) -> Option<CompletedFrame> {
+        self.stats.datagrams += 1;
+        self.stats.bytes += buf.len() as u64;
+        self.expire(now);
+
+        let datagram = match decode(buf) {
+            Ok(d) => d,
+            Err(e) => {
+                self.stats.decode_errors.record(e.kind());
+                return None;
+            }
+        };
+        let header = *datagram.header();
+        let frame = header.frame;
+        if frame.camera_id != self.config.camera_id {
+            self.stats.foreign_camera += 1;
+            return None;
+        }
+        if frame.points_in_frame > self.config.max_points_in_frame {
+            self.stats.too_large += 1;
+            return None;
+        }
+        if self.is_restart(&frame) {
+            self.stats.stream_restarts += 1;
+            self.reset();
+        }
+
+        let slot = match self.accept(&header, now) {
+            Ok(i) => i,
+            Err(reject) => {
+                self.count(reject);
+                return None;
+            }
+        };
+        match self.store(slot, &header, datagram.points()) {
+            Ok(true) => self.complete(slot),
+            Ok(false) => None,
+            Err(reject) => {
+                self.count(reject);
+                None
+            }
+        }
+    }
+
+    fn count(&mut self, reject: Reject) {
+        match reject {
+            Reject::Stale => self.stats.stale += 1,
+            Reject::Inconsistent => self.stats.inconsistent += 1,
+            Reject::Duplicate => self.stats.duplicates += 1,
+        }
+    }
+
+    /// Restart rule (docs/PROTOCOL.md, "Publisher restart").
+    fn is_restart(&self, frame: &FrameHeader) -> bool {
+        let Some(last) = self.last_emitted else {
+            return false;
+        };
+        let distance = frame.frame_seq.wrapping_sub(last.seq) as i32;
+        if distance.unsigned_abs() > self.config.restart_seq_gap {
+            return true;
+        }
+        distance <= 0 && frame.capture_time_ns > last.capture_time_ns
+    }
+
+    /// Finds or starts the slot for this datagram's frame.
+    fn accept(&mut self, h: &DatagramHeader, now: Instant) -> Result<usize, Reject> {
+        let seq = h.frame.frame_seq;
+        if let Some(last) = self.last_emitted
+            && !seq_is_newer(seq, last.seq)
+        {
+            return Err(Reject::Stale);
+        }
+        if self.abandoned.contains(&Some(seq)) {
+            return Err(Reject::Stale);
+        }
+        let existing = self
+            .slots
+            .iter()
+            .position(|s| s.state.is_some_and(|p| p.frame.frame_seq == seq));
+        if let Some(i) = existing {
+            return Ok(i);
+        }
+        let i = match self.slots.iter().position(|s| s.state.is_none()) {
+            Some(free) => free,
+            None => {
+                // Evict the frame furthest behind this one; if this frame is
+                // older than all of them it is the one not worth keeping.
+                let (victim, behind) = self
+                    .slots
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, s)| {
+                        s.state
+                            .map(|p| (i, seq.wrapping_sub(p.frame.frame_seq) as i32))
+                    })
+                    .max_by_key(|&(_, behind)| behind)
+                    .ok_or(Reject::Stale)?;
+                if behind <= 0 {
+                    return Err(Reject::Stale);
+                }
+                self.abandon(victim);
+                victim
+            }
+        };
+        let spare = self.spare.pop();
+        let slot = self.slots.get_mut(i).ok_or(Reject::Stale)?;
+        if slot.points.capacity() == 0
+            && let Some(buf) = spare
+        {
+            slot.points = buf;
+        }
+        // Bounded by max_points_in_frame, checked before we get here.
+        let points = h.frame.points_in_frame as usize;
+        slot.points.clear();
+        slot.points.resize(points, WirePoint::default());
+        slot.received.clear();
+        slot.received
+            .resize(usize::from(h.datagram_count).div_ceil(64), 0);
+        slot.state = Some(InProgress {
+            frame: h.frame,
+            datagram_count: h.datagram_count,
+            received: 0,
+            started: now,
+        });
+        Ok(i)
+    }
+
+    /// Stores the datagram's points; `Ok(true)` if the frame is now complete.
+    fn store(
+        &mut self,
+        i: usize,
+        h: &DatagramHeader,
+        points: impl ExactSizeIterator<Item = WirePoint>,
+    ) -> Result<bool, Reject> {
+        let slot = self.slots.get_mut(i).ok_or(Reject::Inconsistent)?;
+        let state = slot.state.as_mut().ok_or(Reject::Inconsistent)?;
+        let (f, g) = (&state.frame, &h.frame);
+        if f.capture_time_ns != g.capture_time_ns
+            || f.sent_time_ns != g.sent_time_ns
+            || f.points_in_frame != g.points_in_frame
+            || state.datagram_count != h.datagram_count
+        {
+            return Err(Reject::Inconsistent);
+        }
+        let index = usize::from(h.datagram_index);
+        let bit = 1u64 << (index % 64);
+        let word = slot
+            .received
+            .get_mut(index / 64)
+            .ok_or(Reject::Inconsistent)?;
+        if *word & bit != 0 {
+            return Err(Reject::Duplicate);
+        }
+        // decode() guarantees first + n <= points_in_frame == slot length;
+        // get_mut keeps that a checked fact rather than an assumption.
+        let first = h.first_point as usize;
+        let end = first
+            .checked_add(points.len())
+            .ok_or(Reject::Inconsistent)?;
+        let dst = slot
+            .points
+            .get_mut(first..end)
+            .ok_or(Reject::Inconsistent)?;
+        for (d, p) in dst.iter_mut().zip(points) {
+            *d = p;
+        }
+        *word |= bit;
+        state.received = state.received.saturating_add(1);
+        self.stats.accepted += 1;
+        Ok(state.received >= state.datagram_count)
+    }
+
+    fn complete(&mut self, i: usize) -> Option<CompletedFrame> {
+        let replacement = self.spare.pop().unwrap_or_default();
+        let slot = self.slots.get_mut(i)?;
+        let state = slot.state.take()?;
+        let points = std::mem::replace(&mut slot.points, replacement);
+        let seq = state.frame.frame_seq;
+        if let Some(prev) = self.last_emitted {
+            // 0 < distance <= restart_seq_gap here (older frames are stale,
+            // larger jumps are restarts).
+            let distance = seq.wrapping_sub(prev.seq);
+            self.stats.missed_frames += u64::from(distance.saturating_sub(1));
+        }
+        self.last_emitted = Some(Emitted {
+            seq,
+            capture_time_ns: state.frame.capture_time_ns,
+        });
+        self.stats.frames_completed += 1;
+        for j in 0..self.slots.len() {
+            let older = self
+                .slots
+                .get(j)
+                .and_then(|s| s.state)
+                .is_some_and(|p| seq_is_newer(seq, p.frame.frame_seq));
+            if older {
+                self.abandon(j);
+            }
+        }
+        Some(CompletedFrame {
+            header: state.frame,
+            points,
+            first_datagram_at: state.started,
+        })
+    }
+
+    fn abandon(&mut self, i: usize) {
+        let Some(state) = self.slots.get_mut(i).and_then(|s| s.state.take()) else {
+            return;
+        };
+        self.stats.incomplete_frames += 1;
+        self.stats.lost_datagrams += u64::from(state.datagram_count.saturating_sub(state.received));
+        if let Some(entry) = self.abandoned.get_mut(self.abandoned_next) {
+            *entry = Some(state.frame.frame_seq);
+        }
+        self.abandoned_next = (self.abandoned_next + 1) % ABANDONED_MEMORY;
+    }
+}

@@ -1,0 +1,454 @@
+//! Reassembly rules, one scenario per test.
+
+use std::convert::Infallible;
+use std::time::{Duration, Instant};
+
+use crate::*;
+
+const CAM: u16 = 2;
+const BASE_NS: u64 = 1_700_000_000_000_000_000;
+/// 33 ms between frames, as from a 30 fps camera.
+const FRAME_NS: u64 = 33_333_333;
+
+struct Frame {
+    header: FrameHeader,
+    points: Vec<WirePoint>,
+    datagrams: Vec<Vec<u8>>,
+}
+
+/// Frame `seq` of camera CAM with `n` points tagged by seq and index.
+fn frame(seq: u32, n: usize) -> Frame {
+    frame_at(seq, n, BASE_NS + u64::from(seq) * FRAME_NS)
+}
+
+fn frame_at(seq: u32, n: usize, capture_time_ns: u64) -> Frame {
+    let header = FrameHeader {
+        camera_id: CAM,
+        frame_seq: seq,
+        capture_time_ns,
+        sent_time_ns: capture_time_ns + 4_000_000,
+        points_in_frame: n as u32,
+    };
+    let points: Vec<WirePoint> = (0..n)
+        .map(|i| WirePoint::new(seq as i16, i as i16, (i % 97) as i16, (i as u16) & 0x7fff))
+        .collect();
+    let mut datagrams = Vec::new();
+    encode_frame(&header, &points, |d| {
+        datagrams.push(d.to_vec());
+        Ok::<(), Infallible>(())
+    })
+    .unwrap();
+    Frame {
+        header,
+        points,
+        datagrams,
+    }
+}
+
+fn ms(t0: Instant, ms: u64) -> Instant {
+    t0 + Duration::from_millis(ms)
+}
+
+/// Pushes all datagrams at `now`; returns the frames completed.
+fn push_all<'a>(
+    r: &mut Reassembler,
+    datagrams: impl IntoIterator<Item = &'a Vec<u8>>,
+    now: Instant,
+) -> Vec<CompletedFrame> {
+    datagrams
+        .into_iter()
+        .filter_map(|d| r.push(d, now))
+        .collect()
+}
+
+fn assert_is(done: &CompletedFrame, f: &Frame) {
+    assert_eq!(done.header, f.header);
+    assert_eq!(done.points, f.points);
+}
+
+/// Deterministic shuffle (xorshift), so failures reproduce.
+fn shuffle<T>(v: &mut [T], mut seed: u64) {
+    for i in (1..v.len()).rev() {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        v.swap(i, (seed % (i as u64 + 1)) as usize);
+    }
+}
+
+#[test]
+fn frames_of_every_size_complete_in_order() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    for (seq, n) in [(1, 0), (2, 1), (3, 178), (4, 179), (5, 10_000)] {
+        let f = frame(seq, n);
+        let (last, rest) = f.datagrams.split_last().unwrap();
+        assert!(
+            push_all(&mut r, rest, t0).is_empty(),
+            "not before the last datagram"
+        );
+        let done = r.push(last, t0).expect("complete on last datagram");
+        assert_is(&done, &f);
+        assert_eq!(done.first_datagram_at, t0);
+    }
+    let s = r.stats();
+    assert_eq!(s.frames_completed, 5);
+    assert_eq!(s.missed_frames, 0);
+    assert_eq!(s.incomplete_frames, 0);
+    assert_eq!(s.accepted, s.datagrams);
+    assert_eq!(r.frames_in_progress(), 0);
+    assert_eq!(r.last_emitted_seq(), Some(5));
+}
+
+#[test]
+fn shuffled_datagrams() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let f = frame(10, 10_000);
+    let mut order: Vec<&Vec<u8>> = f.datagrams.iter().collect();
+    shuffle(&mut order, 0x1234_5678);
+    let done = push_all(&mut r, order, t0);
+    assert_eq!(done.len(), 1);
+    assert_is(&done[0], &f);
+}
+
+#[test]
+fn duplicates_are_ignored_and_counted() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let f = frame(1, 600); // 4 datagrams
+    let doubled: Vec<&Vec<u8>> = f.datagrams[..3]
+        .iter()
+        .flat_map(|d| [d, d])
+        .chain(&f.datagrams[3..])
+        .collect();
+    let done = push_all(&mut r, doubled, t0);
+    assert_eq!(done.len(), 1);
+    assert_is(&done[0], &f);
+    assert_eq!(r.stats().duplicates, 3);
+    // After completion a repeat is stale, not a new frame.
+    assert!(r.push(&f.datagrams[0], t0).is_none());
+    assert_eq!(r.stats().stale, 1);
+    assert_eq!(r.frames_in_progress(), 0);
+}
+
+#[test]
+fn missing_datagram_times_out_and_next_frame_is_fine() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let f0 = frame(0, 10);
+    assert_eq!(push_all(&mut r, &f0.datagrams, t0).len(), 1);
+
+    let f1 = frame(1, 1000); // 6 datagrams, index 2 lost
+    let mut partial = f1.datagrams.clone();
+    let lost = partial.remove(2);
+    assert!(push_all(&mut r, &partial, ms(t0, 1)).is_empty());
+    assert_eq!(r.frames_in_progress(), 1);
+    r.expire(ms(t0, 100));
+    assert_eq!(
+        r.frames_in_progress(),
+        1,
+        "not yet: timeout counts from the first datagram"
+    );
+    r.expire(ms(t0, 101));
+    assert_eq!(r.frames_in_progress(), 0);
+    assert_eq!(r.stats().incomplete_frames, 1);
+    assert_eq!(r.stats().lost_datagrams, 1);
+
+    // The late datagram must not restart the abandoned frame.
+    assert!(r.push(&lost, ms(t0, 102)).is_none());
+    assert_eq!(r.frames_in_progress(), 0);
+    assert_eq!(r.stats().stale, 1);
+
+    let f2 = frame(2, 1000);
+    let done = push_all(&mut r, &f2.datagrams, ms(t0, 110));
+    assert_eq!(done.len(), 1);
+    assert_is(&done[0], &f2);
+    assert_eq!(r.stats().missed_frames, 1);
+    assert_eq!(r.stats().incomplete_frames, 1);
+}
+
+#[test]
+fn push_also_expires() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let f1 = frame(1, 400);
+    r.push(&f1.datagrams[0], t0);
+    let f2 = frame(2, 1);
+    let done = r.push(&f2.datagrams[0], ms(t0, 150));
+    assert!(done.is_some());
+    assert_eq!(r.stats().incomplete_frames, 1);
+    assert_eq!(r.stats().lost_datagrams, 2);
+}
+
+#[test]
+fn newer_complete_frame_abandons_older_in_progress() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let f1 = frame(1, 1000);
+    let f2 = frame(2, 1000);
+    push_all(&mut r, &f1.datagrams[..5], t0);
+    let done = push_all(&mut r, &f2.datagrams, t0);
+    assert_eq!(done.len(), 1);
+    assert_is(&done[0], &f2);
+    assert_eq!(r.stats().incomplete_frames, 1);
+    assert_eq!(r.stats().lost_datagrams, 1);
+    // Frame 1's last datagram is now stale.
+    assert!(r.push(&f1.datagrams[5], t0).is_none());
+    assert_eq!(r.stats().stale, 1);
+    assert_eq!(r.stats().missed_frames, 0, "nothing emitted before frame 2");
+}
+
+#[test]
+fn interleaved_frames_all_complete() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let frames: Vec<Frame> = (1..=3).map(|s| frame(s, 500)).collect();
+    let mut order = Vec::new();
+    for i in 0..3 {
+        for f in &frames {
+            order.push(&f.datagrams[i]);
+        }
+    }
+    let done = push_all(&mut r, order, t0);
+    assert_eq!(done.len(), 3);
+    for (d, f) in done.iter().zip(&frames) {
+        assert_is(d, f);
+    }
+    assert_eq!(r.stats().incomplete_frames, 0);
+}
+
+#[test]
+fn inconsistent_datagram_does_not_corrupt_frame() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let f = frame(7, 400);
+    // Same seq, different capture time: e.g. from a restarted publisher.
+    let other = frame_at(7, 400, BASE_NS + 1);
+    assert!(r.push(&f.datagrams[0], t0).is_none());
+    for d in &other.datagrams {
+        assert!(r.push(d, t0).is_none());
+    }
+    assert_eq!(r.stats().inconsistent, 3);
+    let other_count = frame_at(7, 100, f.header.capture_time_ns);
+    assert!(r.push(&other_count.datagrams[0], t0).is_none());
+    assert_eq!(r.stats().inconsistent, 4);
+    let done = push_all(&mut r, &f.datagrams[1..], t0);
+    assert_eq!(done.len(), 1);
+    assert_is(&done[0], &f);
+}
+
+#[test]
+fn stale_old_frame_is_dropped() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let f5 = frame(5, 300);
+    let f4 = frame(4, 300);
+    assert_eq!(push_all(&mut r, &f5.datagrams, t0).len(), 1);
+    assert!(push_all(&mut r, &f4.datagrams, t0).is_empty());
+    assert_eq!(r.stats().stale, 2);
+    assert_eq!(r.stats().stream_restarts, 0);
+    assert_eq!(r.frames_in_progress(), 0);
+}
+
+#[test]
+fn foreign_camera_and_too_large_are_rejected() {
+    let t0 = Instant::now();
+    let mut config = ReassemblerConfig::new(CAM);
+    config.max_points_in_frame = 1000;
+    let mut r = Reassembler::with_config(config);
+    let mut foreign = frame(1, 10);
+    foreign.header.camera_id = CAM + 1;
+    let mut dg = Vec::new();
+    encode_frame(&foreign.header, &foreign.points, |d| {
+        dg = d.to_vec();
+        Ok::<(), Infallible>(())
+    })
+    .unwrap();
+    assert!(r.push(&dg, t0).is_none());
+    assert_eq!(r.stats().foreign_camera, 1);
+
+    let big = frame(1, 1001);
+    assert!(push_all(&mut r, &big.datagrams, t0).is_empty());
+    assert_eq!(r.stats().too_large, big.datagrams.len() as u64);
+    assert_eq!(r.frames_in_progress(), 0);
+    let ok = frame(2, 1000);
+    assert_eq!(push_all(&mut r, &ok.datagrams, t0).len(), 1);
+}
+
+#[test]
+fn decode_errors_are_counted_by_kind() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    r.push(b"", t0);
+    r.push(b"XXXXXXXX", t0);
+    let mut v2 = frame(1, 1).datagrams.remove(0);
+    v2[4] = 2;
+    r.push(&v2, t0);
+    let mut short = frame(1, 1).datagrams.remove(0);
+    short.pop();
+    r.push(&short, t0);
+    let e = r.stats().decode_errors;
+    assert_eq!(e.too_short, 1);
+    assert_eq!(e.bad_magic, 1);
+    assert_eq!(e.unsupported_version, 1);
+    assert_eq!(e.length_mismatch, 1);
+    assert_eq!(e.get(DecodeErrorKind::BadMagic), 1);
+    assert_eq!(e.total(), 4);
+    assert_eq!(r.stats().datagrams, 4);
+    assert_eq!(r.stats().accepted, 0);
+}
+
+#[test]
+fn full_slots_evict_the_oldest_frame() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let frames: Vec<Frame> = (10..=14).map(|s| frame(s, 400)).collect();
+    // Start 10..=13: fills the 4 slots.
+    for f in &frames[..4] {
+        assert!(r.push(&f.datagrams[0], t0).is_none());
+    }
+    assert_eq!(r.frames_in_progress(), DEFAULT_MAX_FRAMES_IN_PROGRESS);
+    // Frame 14 evicts frame 10 (the oldest), which had 1 of 3 datagrams.
+    assert!(r.push(&frames[4].datagrams[0], t0).is_none());
+    assert_eq!(r.frames_in_progress(), 4);
+    assert_eq!(r.stats().incomplete_frames, 1);
+    assert_eq!(r.stats().lost_datagrams, 2);
+    // A frame older than every one in progress does not evict a newer one.
+    let f9 = frame(9, 400);
+    assert!(r.push(&f9.datagrams[0], t0).is_none());
+    assert_eq!(r.stats().stale, 1);
+    assert_eq!(r.stats().incomplete_frames, 1);
+    // Frames 11..=14 can still complete.
+    let done = push_all(
+        &mut r,
+        frames[1..].iter().flat_map(|f| &f.datagrams[1..]),
+        t0,
+    );
+    assert_eq!(done.len(), 4);
+    for (d, f) in done.iter().zip(&frames[1..]) {
+        assert_is(d, f);
+    }
+}
+
+#[test]
+fn sequence_wraps_around() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let seqs = [u32::MAX - 2, u32::MAX - 1, u32::MAX, 0, 1, 2];
+    for (k, &seq) in seqs.iter().enumerate() {
+        let f = frame_at(seq, 200, BASE_NS + k as u64 * FRAME_NS);
+        let done = push_all(&mut r, &f.datagrams, t0);
+        assert_eq!(done.len(), 1, "seq {seq}");
+        assert_is(&done[0], &f);
+    }
+    assert_eq!(r.stats().missed_frames, 0);
+    assert_eq!(r.stats().stream_restarts, 0);
+    // u32::MAX is older than 2 across the wrap.
+    let old = frame_at(u32::MAX, 200, BASE_NS + 2 * FRAME_NS);
+    assert!(push_all(&mut r, &old.datagrams, t0).is_empty());
+    assert_eq!(r.stats().stale, 2);
+    // A gap across the wrap is counted as missed frames.
+    let f = frame_at(5, 1, BASE_NS + 9 * FRAME_NS);
+    assert!(r.push(&f.datagrams[0], t0).is_some());
+    assert_eq!(r.stats().missed_frames, 2);
+    assert!(seq_is_newer(0, u32::MAX));
+    assert!(!seq_is_newer(u32::MAX, 0));
+    assert!(!seq_is_newer(7, 7));
+}
+
+#[test]
+fn publisher_restart_from_zero_is_detected() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let before = frame(5000, 300);
+    assert_eq!(push_all(&mut r, &before.datagrams, t0).len(), 1);
+    // Restarted publisher: seq back to 0, capture time later.
+    let after = frame_at(0, 300, before.header.capture_time_ns + 2_000_000_000);
+    let done = push_all(&mut r, &after.datagrams, t0);
+    assert_eq!(done.len(), 1);
+    assert_is(&done[0], &after);
+    assert_eq!(r.stats().stream_restarts, 1);
+    assert_eq!(r.stats().missed_frames, 0);
+    assert_eq!(r.stats().stale, 0);
+    let next = frame_at(1, 1, after.header.capture_time_ns + FRAME_NS);
+    assert!(r.push(&next.datagrams[0], t0).is_some());
+    assert_eq!(r.stats().stream_restarts, 1);
+}
+
+#[test]
+fn quick_restart_with_small_backward_step_is_detected_by_capture_time() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let before = frame(10, 5);
+    assert!(r.push(&before.datagrams[0], t0).is_some());
+    let after = frame_at(3, 5, before.header.capture_time_ns + 1);
+    assert!(r.push(&after.datagrams[0], t0).is_some());
+    assert_eq!(r.stats().stream_restarts, 1);
+    // Same seq and capture time as the frame emitted: just stale.
+    assert!(r.push(&after.datagrams[0], t0).is_none());
+    assert_eq!(r.stats().stale, 1);
+    assert_eq!(r.stats().stream_restarts, 1);
+}
+
+#[test]
+fn big_jump_is_a_restart_even_with_old_capture_time() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let before = frame(100_000, 5);
+    assert!(r.push(&before.datagrams[0], t0).is_some());
+    // Backwards by more than the restart gap, capture clock stepped back.
+    let back = frame_at(0, 5, BASE_NS);
+    assert!(r.push(&back.datagrams[0], t0).is_some());
+    // Forwards by more than the gap: also a restart, not 2000 missed frames.
+    let fwd = frame_at(2001, 5, BASE_NS + FRAME_NS);
+    assert!(r.push(&fwd.datagrams[0], t0).is_some());
+    assert_eq!(r.stats().stream_restarts, 2);
+    assert_eq!(r.stats().missed_frames, 0);
+    // Exactly at the gap is still the same stream.
+    let at_gap = frame_at(2001 + DEFAULT_RESTART_SEQ_GAP, 5, BASE_NS + 2 * FRAME_NS);
+    assert!(r.push(&at_gap.datagrams[0], t0).is_some());
+    assert_eq!(r.stats().stream_restarts, 2);
+    assert_eq!(
+        r.stats().missed_frames,
+        u64::from(DEFAULT_RESTART_SEQ_GAP - 1)
+    );
+}
+
+#[test]
+fn restart_abandons_frames_in_progress() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    assert!(r.push(&frame(50, 1).datagrams[0], t0).is_some());
+    r.push(&frame(51, 400).datagrams[0], t0);
+    let after = frame_at(0, 1, BASE_NS + 100 * FRAME_NS);
+    assert!(r.push(&after.datagrams[0], t0).is_some());
+    assert_eq!(r.stats().stream_restarts, 1);
+    assert_eq!(r.stats().incomplete_frames, 1);
+    assert_eq!(r.stats().lost_datagrams, 2);
+}
+
+#[test]
+fn buffers_are_reused() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let f1 = frame(1, 1000);
+    let done = push_all(&mut r, &f1.datagrams, t0).remove(0);
+    let ptr = done.points.as_ptr();
+    r.recycle(done.points);
+    let f2 = frame(2, 900);
+    let done = push_all(&mut r, &f2.datagrams, t0).remove(0);
+    assert_eq!(done.points.as_ptr(), ptr, "recycled buffer reused");
+    assert_is(&done, &f2);
+}
+
+#[test]
+fn at_least_one_slot() {
+    let t0 = Instant::now();
+    let mut config = ReassemblerConfig::new(CAM);
+    config.max_frames_in_progress = 0;
+    let mut r = Reassembler::with_config(config);
+    assert_eq!(r.config().max_frames_in_progress, 1);
+    let f = frame(1, 400);
+    assert_eq!(push_all(&mut r, &f.datagrams, t0).len(), 1);
+}
