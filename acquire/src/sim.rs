@@ -1109,8 +1109,8 @@ mod tests {
             println!("camera {id}: {per_frame:.3} ms per frame");
         }
         let start = std::time::Instant::now();
-        let camera = SimulatedKinect::paper_camera(1);
-        println!("new(): {:.1} ms", start.elapsed().as_secs_f64() * 1e3);
-        drop(camera);
+        let camera = SimulatedKinect::paper_camera(1).unwrap();
+        let elapsed_ms = start.elapsed().as_secs_f64() * 1e3;
+        println!("new(): {elapsed_ms:.1} ms for {} pixels", camera.rays.len());
     }
 }

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use crossbeam::channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
+use crossbeam::channel::{Receiver, RecvTimeoutError, SendTimeoutError, Sender, TrySendError};
 use pcs_wire::Reassembler;
 
 use crate::stats::SharedStats;
@@ -17,6 +17,9 @@ use crate::{CameraFrame, MergedCloud};
 const RECV_BUFFER_LEN: usize = 65_536;
 /// How often a busy receiver copies its counters into the shared stats.
 const STATS_PUBLISH_INTERVAL: Duration = Duration::from_millis(5);
+/// How long a receiver waits for room in the merger's queue before dropping
+/// a complete frame.
+const MERGER_SEND_TIMEOUT: Duration = Duration::from_millis(20);
 
 /// Realtime clock in ns since the Unix epoch (0 if the clock is before 1970).
 pub(crate) fn realtime_ns() -> u64 {
@@ -81,11 +84,13 @@ impl CameraReceiver {
                     completed_ns,
                     points: done.points,
                 };
-                let dropped = match self.frames.try_send(frame) {
+                // Waiting briefly rides out a burst; a merger that stays
+                // stuck costs frames, not an unbounded queue.
+                let dropped = match self.frames.send_timeout(frame, MERGER_SEND_TIMEOUT) {
                     Ok(()) => false,
-                    Err(TrySendError::Full(_)) => true,
+                    Err(SendTimeoutError::Timeout(_)) => true,
                     // Merger gone: we are shutting down.
-                    Err(TrySendError::Disconnected(_)) => return,
+                    Err(SendTimeoutError::Disconnected(_)) => return,
                 };
                 frame_result = Some((points, latency_us, dropped));
             }
@@ -167,17 +172,16 @@ impl Merger {
                 .is_some_and(|t| now.saturating_duration_since(t) < self.max_age)
         };
         let mut any_live = false;
+        let mut waiting = false;
         for c in cams.iter_mut() {
             if is_live(c) {
                 any_live = true;
-                if c.pending.is_none() {
-                    return None;
-                }
+                waiting |= c.pending.is_none();
             } else {
                 c.pending = None;
             }
         }
-        if !any_live {
+        if !any_live || waiting {
             return None;
         }
         let frames: Vec<CameraFrame> = cams.iter_mut().filter_map(|c| c.pending.take()).collect();

@@ -24,6 +24,8 @@ fn endpoint(camera_id: u16, last_octet: u8, port: u16) -> CameraEndpoint {
 fn config(cameras: Vec<CameraEndpoint>) -> ClientConfig {
     ClientConfig {
         interface: LOOPBACK,
+        // Room for every cloud a test makes, so none is dropped as "oldest".
+        merged_queue_len: 256,
         ..ClientConfig::new(cameras)
     }
 }
@@ -86,7 +88,7 @@ fn test_points(camera_id: u16, seq: u32, n: usize) -> Vec<WirePoint> {
     (0..n)
         .map(|i| {
             WirePoint::new(
-                camera_id as i16 * 1000,
+                (camera_id as i16).wrapping_mul(1000),
                 seq as i16,
                 i as i16,
                 (i as u16 ^ camera_id) & 0x7fff,
@@ -111,10 +113,10 @@ fn wait_for(client: &Client, what: &str, cond: impl Fn(&pcs_client::ClientStats)
     }
 }
 
-fn drain(client: &Client, for_at_most: Duration) -> Vec<MergedCloud> {
-    let deadline = Instant::now() + for_at_most;
+/// Takes merged clouds until none arrives for `idle`.
+fn drain(client: &Client, idle: Duration) -> Vec<MergedCloud> {
     let mut out = Vec::new();
-    while let Some(c) = client.recv_timeout(deadline.saturating_duration_since(Instant::now())) {
+    while let Some(c) = client.recv_timeout(idle) {
         out.push(c);
     }
     out
@@ -124,7 +126,10 @@ fn drain(client: &Client, for_at_most: Duration) -> Vec<MergedCloud> {
 fn two_cameras_are_reassembled_exactly_and_merged() {
     let a = endpoint(1, 1, 51001);
     let b = endpoint(2, 2, 51002);
-    let client = Client::start(config(vec![b, a])).unwrap();
+    let mut cfg = config(vec![b, a]);
+    // Long enough that a loaded test machine does not turn a camera offline.
+    cfg.max_age = Duration::from_secs(2);
+    let client = Client::start(cfg).unwrap();
     assert_eq!(client.cameras(), &[a, b], "sorted by camera id");
     let tx = Sender::new();
     let mut sent = Vec::new();
@@ -133,7 +138,7 @@ fn two_cameras_are_reassembled_exactly_and_merged() {
         sent.push(tx.send_frame(&b, seq, 2500 + seq as usize, &[]));
         std::thread::sleep(Duration::from_millis(20));
     }
-    let clouds = drain(&client, Duration::from_millis(300));
+    let clouds = drain(&client, Duration::from_millis(50));
     assert!(!clouds.is_empty());
     let both: Vec<&MergedCloud> = clouds.iter().filter(|c| c.frames.len() == 2).collect();
     assert!(both.len() >= 3, "merges with both cameras: {}", both.len());
@@ -150,14 +155,17 @@ fn two_cameras_are_reassembled_exactly_and_merged() {
             assert!(f.completed_ns >= f.capture_time_ns);
         }
     }
+    // Camera 2's frame k arrives just after camera 1's, so depending on
+    // timing the last merge holds (5, 5) or (5, 4); both are the latest
+    // frames at the time of the merge.
     let last = both.last().unwrap();
-    assert_eq!(
-        last.frame(1).unwrap().frame_seq,
-        5,
-        "latest frames are merged"
+    let seq_a = last.frame(1).unwrap().frame_seq;
+    let seq_b = last.frame(2).unwrap().frame_seq;
+    assert!(
+        seq_a.max(seq_b) == 5 && seq_a.min(seq_b) >= 4,
+        "{seq_a} {seq_b}"
     );
-    assert_eq!(last.frame(2).unwrap().frame_seq, 5);
-    assert_eq!(last.point_count(), 1000 + 2505);
+    assert_eq!(last.point_count(), 1000 + 2500 + seq_b as usize);
     assert_eq!(last.points().count(), last.point_count());
     assert_eq!(last.frames[0].camera_id, 1, "ordered by camera id");
 
@@ -199,7 +207,7 @@ fn silent_camera_is_left_out_after_max_age() {
         tx.send_frame(&a, seq, 300, &[]);
         std::thread::sleep(Duration::from_millis(20));
     }
-    let clouds = drain(&client, Duration::from_millis(100));
+    let clouds = drain(&client, Duration::from_millis(50));
     let only_a: Vec<&MergedCloud> = clouds
         .iter()
         .filter(|c| c.frames.len() == 1 && c.frames[0].camera_id == 3)
@@ -318,6 +326,25 @@ fn two_clients_on_one_host_both_receive() {
             .expect("a cloud");
         assert_eq!(cloud.frames[0].points, points);
     }
+}
+
+#[test]
+fn slow_user_gets_the_newest_clouds() {
+    let c = endpoint(11, 11, 51011);
+    let mut cfg = config(vec![c]);
+    cfg.merged_queue_len = 2;
+    let client = Client::start(cfg).unwrap();
+    let tx = Sender::new();
+    for seq in 1..=5 {
+        tx.send_frame(&c, seq, 20, &[]);
+    }
+    wait_for(&client, "5 merges", |s| s.merged_frames == 5);
+    let seqs: Vec<u32> = drain(&client, Duration::from_millis(20))
+        .iter()
+        .map(|m| m.frames[0].frame_seq)
+        .collect();
+    assert_eq!(seqs, vec![4, 5]);
+    assert_eq!(client.stats().merged_dropped, 3);
 }
 
 #[test]

@@ -87,9 +87,8 @@ impl CameraPose {
         let forward = (target_mm - position_mm).normalize();
         let right = forward.cross(&Vector3::z()).normalize();
         let down = forward.cross(&right);
-        let rotation = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[
-            right, down, forward,
-        ]));
+        let rotation =
+            Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[right, down, forward]));
         CameraPose {
             field_from_camera: Isometry3::from_parts(
                 Translation3::from(position_mm.coords),
@@ -227,8 +226,14 @@ impl CalibrationFile {
         })
     }
 
+    /// The file's text, with a comment saying what the numbers mean.
     pub fn to_toml(&self) -> String {
-        toml::to_string(self).expect("a calibration always serialises")
+        format!(
+            "# pcs camera calibration (docs/CALIBRATION.md).\n\
+             # p_field_mm = rotation · p_camera_mm + translation_mm; rotation is row-major,\n\
+             # translation_mm is the camera's position on the field.\n\n{}",
+            toml::to_string(self).expect("a calibration always serialises")
+        )
     }
 }
 
@@ -272,18 +277,27 @@ mod tests {
         let e = CalibrationFile::parse(&missing).unwrap_err();
         assert!(e.contains("fx"), "{e}");
 
-        let metres = text.replace("translation_mm = [", "translation_mm = [0.0028, 0.002, 0.001] #[");
+        let metres = text.replace(
+            "translation_mm = [",
+            "translation_mm = [0.0028, 0.002, 0.001] #[",
+        );
         let e = CalibrationFile::parse(&metres).unwrap_err();
         assert!(e.contains("translation_mm") && e.contains("metres"), "{e}");
 
         let renamed = text.replace("translation_mm", "translation_m");
         let e = CalibrationFile::parse(&renamed).unwrap_err();
-        assert!(e.contains("translation_m") && e.contains("millimetres"), "{e}");
+        assert!(
+            e.contains("translation_m") && e.contains("millimetres"),
+            "{e}"
+        );
 
         let mut file = CalibrationFile::parse(&text).unwrap();
         file.field_from_camera.rotation[0][0] *= 1.1;
         let e = file.pose().unwrap_err();
-        assert!(e.contains("field_from_camera.rotation") && e.contains("orthonormal"), "{e}");
+        assert!(
+            e.contains("field_from_camera.rotation") && e.contains("orthonormal"),
+            "{e}"
+        );
 
         let mut file = CalibrationFile::parse(&text).unwrap();
         file.field_from_camera.rotation[2] = file.field_from_camera.rotation[2].map(|v| -v);

@@ -106,7 +106,8 @@ impl Shm {
     /// its hops.
     pub fn open(instance: &str, node_name: &str) -> Result<Shm, ChannelError> {
         let config = instance_config(instance)?;
-        let name = NodeName::new(node_name).map_err(|e| err(format!("node name {node_name}"))(&e))?;
+        let name =
+            NodeName::new(node_name).map_err(|e| err(format!("node name {node_name}"))(&e))?;
         let node = NodeBuilder::new()
             .name(&name)
             .config(&config)
@@ -122,9 +123,12 @@ impl Shm {
     fn pubsub<T: Frame>(
         &self,
         service: &str,
-    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>, ChannelError>
-    {
-        let name = ServiceName::new(service).map_err(|e| err(format!("service name {service}"))(&e))?;
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>,
+        ChannelError,
+    > {
+        let name =
+            ServiceName::new(service).map_err(|e| err(format!("service name {service}"))(&e))?;
         self.node
             .service_builder(&name)
             .publish_subscribe::<T>()
@@ -142,7 +146,8 @@ impl Shm {
         &self,
         service: &str,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, ChannelError> {
-        let name = ServiceName::new(service).map_err(|e| err(format!("service name {service}"))(&e))?;
+        let name =
+            ServiceName::new(service).map_err(|e| err(format!("service name {service}"))(&e))?;
         self.node
             .service_builder(&name)
             .event()

@@ -145,8 +145,10 @@ mod tests {
 
     #[test]
     fn bad_boxes_are_rejected_by_name() {
-        let mut b = CropBox::default();
-        b.x_min_mm = 40000.0;
+        let b = CropBox {
+            x_min_mm: 40000.0,
+            ..CropBox::default()
+        };
         assert!(b.validate().unwrap_err().contains("x_min_mm"));
         let b = CropBox::centred(5000.0, 3600.0, 5.0, Some(2.0));
         assert!(b.validate().unwrap_err().contains("max_height_mm"));

@@ -13,6 +13,8 @@ pub const MAX_WIDTH: usize = 640;
 pub const MAX_HEIGHT: usize = 480;
 /// Pixel (and so point) capacity of every frame in shared memory.
 pub const MAX_PIXELS: usize = MAX_WIDTH * MAX_HEIGHT;
+// The contract: VGA sensors and the Kinect v2 (512×424) both fit.
+const _: () = assert!(MAX_PIXELS >= 640 * 480 && MAX_PIXELS >= 512 * 424);
 
 /// An 8-bit-per-channel colour.
 #[repr(C)]
@@ -205,10 +207,7 @@ impl FieldCloud {
 
     /// The point at `i` as (x, y, z) in mm and its colour.
     pub fn point(&self, i: usize) -> ([f32; 3], Rgb8) {
-        (
-            [self.x_mm[i], self.y_mm[i], self.z_mm[i]],
-            self.colour[i],
-        )
+        ([self.x_mm[i], self.y_mm[i], self.z_mm[i]], self.colour[i])
     }
 
     pub fn boxed_zeroed() -> Box<FieldCloud> {
@@ -219,12 +218,6 @@ impl FieldCloud {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn capacity_holds_vga_and_kinect_v2() {
-        assert!(MAX_PIXELS >= 640 * 480);
-        assert!(MAX_PIXELS >= 512 * 424);
-    }
 
     #[test]
     fn frames_are_plain_data_with_the_expected_size() {

@@ -168,7 +168,11 @@ mod tests {
         assert_eq!(s.frames, 1);
         assert_eq!(s.points, 42);
         assert_eq!(s.dropped, 3);
-        assert!((s.process_us.p50 - 300.0).abs() <= 1.0, "{:?}", s.process_us);
+        assert!(
+            (s.process_us.p50 - 300.0).abs() <= 1.0,
+            "{:?}",
+            s.process_us
+        );
         assert!((s.hop_us.p50 - 150.0).abs() <= 1.0, "{:?}", s.hop_us);
         let line = s.to_line();
         assert_eq!(StageStatus::parse(&line), Some(s));

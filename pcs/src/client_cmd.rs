@@ -33,7 +33,7 @@ pub struct ClientArgs {
     pub json: bool,
 }
 
-fn parse_endpoint(s: &str) -> Result<CameraEndpoint, String> {
+pub fn parse_endpoint(s: &str) -> Result<CameraEndpoint, String> {
     let (id, addr) = s
         .split_once('=')
         .ok_or_else(|| format!("{s:?}: expected ID=GROUP:PORT, e.g. 1=239.255.76.1:47601"))?;
@@ -42,7 +42,7 @@ fn parse_endpoint(s: &str) -> Result<CameraEndpoint, String> {
         .map_err(|_| format!("{s:?}: camera id {id:?} is not a number"))?;
     let addr: SocketAddrV4 = addr
         .parse()
-        .map_err(|_| format!("{s:?}: {addr:?} is not GROUP:PORT"))?;
+        .map_err(|_| format!("{s:?}: {addr:?} is not GROUP:PORT (expected ID=GROUP:PORT)"))?;
     Ok(CameraEndpoint {
         camera_id,
         group: *addr.ip(),
@@ -50,11 +50,15 @@ fn parse_endpoint(s: &str) -> Result<CameraEndpoint, String> {
     })
 }
 
-fn endpoints(cameras: &[u16], overrides: &[CameraEndpoint]) -> anyhow::Result<Vec<CameraEndpoint>> {
+pub fn endpoints(
+    cameras: &[u16],
+    overrides: &[CameraEndpoint],
+) -> anyhow::Result<Vec<CameraEndpoint>> {
     let mut out: BTreeMap<u16, CameraEndpoint> = BTreeMap::new();
     for &id in cameras {
-        let ep = default_endpoint(id)
-            .with_context(|| format!("--cameras: camera id {id} has no default endpoint (1–254); use --endpoint"))?;
+        let ep = default_endpoint(id).with_context(|| {
+            format!("--cameras: camera id {id} has no default endpoint (1–254); use --endpoint")
+        })?;
         out.insert(id, ep);
     }
     for ep in overrides {
@@ -72,8 +76,8 @@ pub struct Running {
 }
 
 impl Running {
-    pub fn start(cameras: &[u16], interface: Ipv4Addr) -> anyhow::Result<Running> {
-        let mut config = ClientConfig::new(endpoints(cameras, &[])?);
+    pub fn start(endpoints: &[CameraEndpoint], interface: Ipv4Addr) -> anyhow::Result<Running> {
+        let mut config = ClientConfig::new(endpoints.to_vec());
         config.interface = interface;
         Self::start_with(config)
     }
@@ -114,7 +118,12 @@ impl Running {
                     *id,
                     format!(
                         "{:>4.1} fps {:>5.0} pts lost {} incompl {} lat {:.1}/{:.1} ms{state}",
-                        c.fps, c.points_mean, c.lost_packets, c.incomplete_frames, c.latency_ms.p50, c.latency_ms.p99
+                        c.fps,
+                        c.points_mean,
+                        c.lost_packets,
+                        c.incomplete_frames,
+                        c.latency_ms.p50,
+                        c.latency_ms.p99
                     ),
                 )
             })
@@ -170,7 +179,9 @@ pub fn run(args: ClientArgs) -> anyhow::Result<()> {
     let mut last_print = Instant::now();
     let mut printed = 0usize;
     while !stop.load(Ordering::Relaxed)
-        && args.seconds.is_none_or(|s| started.elapsed().as_secs_f64() < s)
+        && args
+            .seconds
+            .is_none_or(|s| started.elapsed().as_secs_f64() < s)
     {
         std::thread::sleep(Duration::from_millis(20));
         if !args.json && last_print.elapsed() >= Duration::from_secs(1) {

@@ -12,7 +12,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "pcs", version, about = "Point cloud server for RoboCup SSL Humanoid")]
+#[command(
+    name = "pcs",
+    version,
+    about = "Point cloud server for RoboCup SSL Humanoid"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

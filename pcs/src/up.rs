@@ -40,6 +40,10 @@ pub struct UpArgs {
     /// Multicast TTL.
     #[arg(long, default_value_t = pcs_wire::DEFAULT_TTL)]
     pub ttl: u32,
+    /// A camera at a non-default group and port, as ID=GROUP:PORT
+    /// (repeatable). Default: 239.255.76.<id>, port 47600 + id.
+    #[arg(long = "endpoint", value_parser = client_cmd::parse_endpoint)]
+    pub endpoints: Vec<pcs_client::CameraEndpoint>,
     /// Length of the kept box along x, centred (mm).
     #[arg(long, default_value_t = 5000.0)]
     pub crop_length_mm: f32,
@@ -95,6 +99,14 @@ fn validate(args: &UpArgs) -> anyhow::Result<()> {
             pcs_acquire::simulated_camera(c).context("--cameras")?;
         }
     }
+    for ep in &args.endpoints {
+        if !args.cameras.contains(&ep.camera_id) {
+            bail!(
+                "--endpoint for camera {} which is not in --cameras",
+                ep.camera_id
+            );
+        }
+    }
     if args.ttl > 255 {
         bail!("--ttl {}: must be 0–255", args.ttl);
     }
@@ -123,7 +135,10 @@ fn validate(args: &UpArgs) -> anyhow::Result<()> {
 }
 
 /// The calibration file each camera's transform reads.
-fn calibrations(args: &UpArgs, run_dir: &std::path::Path) -> anyhow::Result<BTreeMap<u16, PathBuf>> {
+fn calibrations(
+    args: &UpArgs,
+    run_dir: &std::path::Path,
+) -> anyhow::Result<BTreeMap<u16, PathBuf>> {
     let mut out = BTreeMap::new();
     for &camera in &args.cameras {
         let path = match &args.calibration_dir {
@@ -145,7 +160,13 @@ fn calibrations(args: &UpArgs, run_dir: &std::path::Path) -> anyhow::Result<BTre
     Ok(out)
 }
 
-fn stage_command(args: &UpArgs, camera: u16, stage: Stage, calibration: &std::path::Path) -> anyhow::Result<Command> {
+fn stage_command(
+    args: &UpArgs,
+    endpoint: &pcs_client::CameraEndpoint,
+    stage: Stage,
+    calibration: &std::path::Path,
+) -> anyhow::Result<Command> {
+    let camera = endpoint.camera_id;
     let exe = std::env::current_exe().context("finding the pcs binary")?;
     let mut cmd = Command::new(exe);
     cmd.arg(stage.name())
@@ -173,20 +194,34 @@ fn stage_command(args: &UpArgs, camera: u16, stage: Stage, calibration: &std::pa
             cmd.arg("--interface")
                 .arg(args.interface.to_string())
                 .arg("--ttl")
-                .arg(args.ttl.to_string());
+                .arg(args.ttl.to_string())
+                .arg("--group")
+                .arg(endpoint.group.to_string())
+                .arg("--port")
+                .arg(endpoint.port.to_string());
         }
     }
-    cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::inherit());
+    cmd.stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
     Ok(cmd)
 }
 
 /// Reads a child's status lines into the shared table.
-fn collect_status(camera: u16, stage: Stage, stdout: std::process::ChildStdout, statuses: Statuses) {
+fn collect_status(
+    camera: u16,
+    stage: Stage,
+    stdout: std::process::ChildStdout,
+    statuses: Statuses,
+) {
     std::thread::spawn(move || {
         for line in BufReader::new(stdout).lines() {
             let Ok(line) = line else { break };
             if let Some(status) = StageStatus::parse(&line) {
-                statuses.lock().expect("status lock").insert((camera, stage), status);
+                statuses
+                    .lock()
+                    .expect("status lock")
+                    .insert((camera, stage), status);
             }
         }
     });
@@ -209,9 +244,14 @@ fn stop_all(children: &mut [StageProcess]) {
         loop {
             match p.child.try_wait() {
                 Ok(Some(_)) => break,
-                Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
+                Ok(None) if Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(20))
+                }
                 _ => {
-                    eprintln!("pcs up: camera {} {} did not stop; killing it", p.camera, p.stage);
+                    eprintln!(
+                        "pcs up: camera {} {} did not stop; killing it",
+                        p.camera, p.stage
+                    );
                     let _ = p.child.kill();
                     let _ = p.child.wait();
                     break;
@@ -221,7 +261,11 @@ fn stop_all(children: &mut [StageProcess]) {
     }
 }
 
-fn status_lines(args: &UpArgs, statuses: &Statuses, client: Option<&client_cmd::Running>) -> Vec<String> {
+fn status_lines(
+    args: &UpArgs,
+    statuses: &Statuses,
+    client: Option<&client_cmd::Running>,
+) -> Vec<String> {
     let table = statuses.lock().expect("status lock");
     let client_lines = client.map(|c| c.camera_lines()).unwrap_or_default();
     let mut lines = Vec::new();
@@ -236,7 +280,11 @@ fn status_lines(args: &UpArgs, statuses: &Statuses, client: Option<&client_cmd::
                         s.fps,
                         s.points,
                         s.process_us.p50 / 1000.0,
-                        if s.dropped > 0 { format!(" ({} dropped)", s.dropped) } else { String::new() }
+                        if s.dropped > 0 {
+                            format!(" ({} dropped)", s.dropped)
+                        } else {
+                            String::new()
+                        }
                     ));
                     if let Some(w) = &s.warning {
                         line.push_str(&format!(" [{stage}: {w}]"));
@@ -265,7 +313,8 @@ pub fn run(args: UpArgs) -> anyhow::Result<()> {
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop))
         .context("installing the SIGTERM handler")?;
 
-    let run_dir = std::env::temp_dir().join(format!("pcs-{}-{}", args.instance, std::process::id()));
+    let run_dir =
+        std::env::temp_dir().join(format!("pcs-{}-{}", args.instance, std::process::id()));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let result = supervise(&args, &run_dir, &stop);
     let _ = std::fs::remove_dir_all(&run_dir);
@@ -274,10 +323,11 @@ pub fn run(args: UpArgs) -> anyhow::Result<()> {
 
 fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> anyhow::Result<()> {
     let calibrations = calibrations(args, run_dir)?;
+    let endpoints = client_cmd::endpoints(&args.cameras, &args.endpoints)?;
     let client = if args.no_client {
         None
     } else {
-        Some(client_cmd::Running::start(&args.cameras, args.interface)?)
+        Some(client_cmd::Running::start(&endpoints, args.interface)?)
     };
 
     let statuses: Statuses = Arc::default();
@@ -286,9 +336,10 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
     let mut order: Vec<Stage> = args.stages.clone();
     order.sort();
     order.reverse();
-    for &camera in &args.cameras {
+    for endpoint in &endpoints {
+        let camera = endpoint.camera_id;
         for &stage in &order {
-            let mut cmd = stage_command(args, camera, stage, &calibrations[&camera])?;
+            let mut cmd = stage_command(args, endpoint, stage, &calibrations[&camera])?;
             let mut child = match cmd.spawn() {
                 Ok(c) => c,
                 Err(e) => {
@@ -299,7 +350,11 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
             if let Some(out) = child.stdout.take() {
                 collect_status(camera, stage, out, Arc::clone(&statuses));
             }
-            children.push(StageProcess { camera, stage, child });
+            children.push(StageProcess {
+                camera,
+                stage,
+                child,
+            });
         }
     }
 
@@ -309,12 +364,18 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
     let mut failure = None;
     let mut printed_lines = 0usize;
     while !stop.load(Ordering::Relaxed) {
-        if args.seconds.is_some_and(|s| started.elapsed().as_secs_f64() >= s) {
+        if args
+            .seconds
+            .is_some_and(|s| started.elapsed().as_secs_f64() >= s)
+        {
             break;
         }
         for p in children.iter_mut() {
             if let Ok(Some(status)) = p.child.try_wait() {
-                failure = Some(format!("camera {} {} stage exited ({status})", p.camera, p.stage));
+                failure = Some(format!(
+                    "camera {} {} stage exited ({status})",
+                    p.camera, p.stage
+                ));
                 break;
             }
         }

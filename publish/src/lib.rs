@@ -61,9 +61,9 @@ impl MulticastSender {
             .with_context(|| {
                 format!("--interface {interface}: not an address of this host (cannot bind to it)")
             })?;
-        socket
-            .set_multicast_if_v4(&interface)
-            .with_context(|| format!("--interface {interface}: cannot send multicast through it"))?;
+        socket.set_multicast_if_v4(&interface).with_context(|| {
+            format!("--interface {interface}: cannot send multicast through it")
+        })?;
         socket
             .set_multicast_ttl_v4(ttl)
             .with_context(|| format!("--ttl {ttl}"))?;

@@ -1,1 +1,223 @@
-//! placeholder
+//! Support for pcs's end-to-end tests: finding the `pcs` binary, running it
+//! as a child, isolating runs from each other, and the in-process reference
+//! that received clouds are compared with.
+//!
+//! What it is not: tests of one crate live in that crate; this crate is for
+//! what crosses processes and sockets.
+
+use std::net::Ipv4Addr;
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use pcs_client::CameraEndpoint;
+use pcs_frame::{CropBox, DepthFrame, DepthRange, FieldCloud};
+use pcs_wire::WirePoint;
+
+/// The `pcs` binary of this build (cargo builds it for the `pcs` package's
+/// own integration tests, which `cargo test --workspace` always includes).
+pub fn pcs_bin() -> PathBuf {
+    if let Some(p) = std::env::var_os("PCS_BIN") {
+        return PathBuf::from(p);
+    }
+    // target/<profile>/deps/<test-exe> → target/<profile>/pcs
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe
+        .parent()
+        .and_then(|deps| deps.parent())
+        .expect("target directory");
+    let bin = dir.join("pcs");
+    if !bin.exists() {
+        let status = Command::new(env!("CARGO"))
+            .args(["build", "-p", "pcs"])
+            .status()
+            .expect("running cargo build -p pcs");
+        assert!(status.success(), "cargo build -p pcs failed");
+    }
+    bin
+}
+
+/// A shared-memory instance name no other test or run uses.
+pub fn unique_instance(tag: &str) -> String {
+    format!("t{}_{tag}", std::process::id())
+}
+
+/// Test endpoints away from the defaults, so a developer's `pcs up` and
+/// parallel tests do not cross: group 239.255.<block>.<id>, port
+/// 40000 + block·16 + id.
+pub fn test_endpoints(block: u8, cameras: &[u16]) -> Vec<CameraEndpoint> {
+    cameras
+        .iter()
+        .map(|&id| CameraEndpoint {
+            camera_id: id,
+            group: Ipv4Addr::new(239, 255, block, id as u8),
+            port: 40000 + u16::from(block) * 16 + id,
+        })
+        .collect()
+}
+
+pub fn endpoint_args(endpoints: &[CameraEndpoint]) -> Vec<String> {
+    let mut args = vec![
+        "--cameras".to_string(),
+        endpoints
+            .iter()
+            .map(|e| e.camera_id.to_string())
+            .collect::<Vec<_>>()
+            .join(","),
+    ];
+    for e in endpoints {
+        args.push("--endpoint".into());
+        args.push(format!("{}={}:{}", e.camera_id, e.group, e.port));
+    }
+    args
+}
+
+/// A `pcs` child process, stopped with SIGTERM (then SIGKILL) when dropped.
+pub struct PcsProcess {
+    pub child: Child,
+}
+
+impl PcsProcess {
+    pub fn spawn(args: &[String]) -> PcsProcess {
+        let child = Command::new(pcs_bin())
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("starting pcs");
+        PcsProcess { child }
+    }
+
+    pub fn signal(&self, sig: Signal) {
+        let _ = kill(Pid::from_raw(self.child.id() as i32), sig);
+    }
+
+    /// SIGTERM, then waits up to `timeout` for the exit status.
+    pub fn terminate(&mut self, timeout: Duration) -> Option<ExitStatus> {
+        self.signal(Signal::SIGTERM);
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return Some(status);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
+    }
+}
+
+impl Drop for PcsProcess {
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            self.signal(Signal::SIGTERM);
+            std::thread::sleep(Duration::from_millis(500));
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Resources of the instance that outlive its processes: files in
+/// /dev/shm and iceoryx2's node and service records under /tmp/iceoryx2,
+/// all named by the instance prefix. The instance's global management
+/// segment (a node counter iceoryx2 keeps for the life of the domain) is not
+/// stale and is left out.
+pub fn stale_resources(instance: &str) -> Vec<String> {
+    let prefix = format!("pcs_{instance}_");
+    let mut out = Vec::new();
+    for dir in ["/dev/shm", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with(&prefix) && !name.ends_with(".global_mgmt") {
+                out.push(format!("{dir}/{name}"));
+            }
+        }
+    }
+    out
+}
+
+/// Removes the instance's global management segment once a test is done
+/// with the instance (no process of it may still run).
+pub fn remove_instance_domain(instance: &str) {
+    let prefix = format!("pcs_{instance}_");
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with(&prefix) && name.ends_with(".global_mgmt") {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+}
+
+/// What the pipeline sends for simulated camera `camera`'s frame `seq`,
+/// computed in-process by the same transform, filter and packing code the
+/// stages run, from the camera's calibration file as the stage reads it.
+pub fn reference_points(camera: u16, seq: u64, crop: &CropBox) -> Vec<WirePoint> {
+    let mut sim = pcs_acquire::simulated_camera(camera).expect("simulated camera");
+    let calibration = pcs_frame::CalibrationFile::parse(
+        &pcs_acquire::simulated_calibration(camera)
+            .expect("calibration")
+            .to_toml(),
+    )
+    .expect("valid calibration");
+    let pose = calibration.pose().expect("valid pose");
+    let intrinsics = calibration.intrinsics;
+
+    let mut frame: Box<DepthFrame> = DepthFrame::boxed_zeroed();
+    frame.header.width = intrinsics.width as u16;
+    frame.header.height = intrinsics.height as u16;
+    let (depth, colour) = frame.pixels_mut();
+    sim.render(seq, depth, colour);
+
+    let deprojector = pcs_transform::Deprojector::new(&intrinsics, &pose, DepthRange::default());
+    let mut field = FieldCloud::boxed_zeroed();
+    let (depth, colour) = frame.pixels();
+    deprojector.deproject(depth, colour, &mut field);
+    let mut kept = FieldCloud::boxed_zeroed();
+    pcs_filter::crop(&field, crop, &mut kept);
+    let mut points = Vec::new();
+    pcs_publish::pack_points(&kept, &mut points);
+    points
+}
+
+/// An independent check of the same frame: every pixel deprojected in f64
+/// with nalgebra, kept by `CropBox::contains`. Counts may differ from the
+/// stages' f32 arithmetic only for points within rounding of a boundary.
+pub fn independent_points(camera: u16, seq: u64, crop: &CropBox) -> Vec<([f64; 3], [u8; 3])> {
+    let mut sim = pcs_acquire::simulated_camera(camera).expect("simulated camera");
+    let intr = sim.intrinsics();
+    let pose = sim.pose();
+    let mut depth = vec![0u16; intr.pixels()];
+    let mut colour = vec![pcs_frame::Rgb8::default(); intr.pixels()];
+    sim.render(seq, &mut depth, &mut colour);
+    let range = DepthRange::default();
+    let mut out = Vec::new();
+    for v in 0..intr.height as usize {
+        for u in 0..intr.width as usize {
+            let i = v * intr.width as usize + u;
+            let d = depth[i];
+            if d < range.min_mm || d > range.max_mm {
+                continue;
+            }
+            let z = f64::from(d);
+            let p_cam = nalgebra::Point3::new(
+                (u as f64 - intr.cx) * z / intr.fx,
+                (v as f64 - intr.cy) * z / intr.fy,
+                z,
+            );
+            let p = pose.field_from_camera * p_cam;
+            if crop.contains(p.x as f32, p.y as f32, p.z as f32) {
+                let c = colour[i];
+                out.push(([p.x, p.y, p.z], [c.r, c.g, c.b]));
+            }
+        }
+    }
+    out
+}

@@ -130,8 +130,10 @@ pub fn run(args: &TransformArgs) -> anyhow::Result<()> {
     let deprojector = Deprojector::new(&calibration.intrinsics, &pose, range);
 
     let shm = Shm::open(&args.instance, &format!("transform-{}", args.camera))?;
-    let input_name = service::input_of(Stage::Transform, args.camera).expect("transform has an input");
-    let output_name = service::output_of(Stage::Transform, args.camera).expect("transform has an output");
+    let input_name =
+        service::input_of(Stage::Transform, args.camera).expect("transform has an input");
+    let output_name =
+        service::output_of(Stage::Transform, args.camera).expect("transform has an output");
     let mut input = shm.receiver::<DepthFrame>(&input_name)?;
     let mut output = shm.sender::<FieldCloud>(&output_name)?;
 
@@ -148,7 +150,11 @@ pub fn run(args: &TransformArgs) -> anyhow::Result<()> {
             cloud.header = frame.header;
             let (w, h) = deprojector.size();
             let mut warning = None;
-            let points = if (u32::from(frame.header.width), u32::from(frame.header.height)) == (w, h) {
+            let points = if (
+                u32::from(frame.header.width),
+                u32::from(frame.header.height),
+            ) == (w, h)
+            {
                 let (depth, colour) = frame.pixels();
                 deprojector.deproject(depth, colour, cloud)
             } else {
@@ -202,7 +208,10 @@ mod tests {
         let expected = pose.field_from_camera * camera;
         let (p, c) = out.point(0);
         for k in 0..3 {
-            assert!((f64::from(p[k]) - expected[k]).abs() < 0.01, "{p:?} vs {expected}");
+            assert!(
+                (f64::from(p[k]) - expected[k]).abs() < 0.01,
+                "{p:?} vs {expected}"
+            );
         }
         assert_eq!(c, Rgb8::new(1, 2, 3));
     }

@@ -1,0 +1,231 @@
+//! The whole chain as a user runs it: `pcs up` starts the real stage
+//! processes of four simulated cameras; an in-process client on loopback
+//! receives them; what arrives is compared with what the same code computes
+//! in-process on the same frames.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use pcs_client::{CameraFrame, Client, ClientConfig};
+use pcs_frame::CropBox;
+use pcs_tests::{
+    PcsProcess, endpoint_args, independent_points, reference_points, remove_instance_domain,
+    stale_resources, test_endpoints, unique_instance,
+};
+
+const CAMERAS: [u16; 4] = [1, 2, 3, 4];
+
+fn up_args(instance: &str, endpoints: &[pcs_client::CameraEndpoint]) -> Vec<String> {
+    let mut args = vec![
+        "up".to_string(),
+        "--no-client".into(),
+        "--instance".into(),
+        instance.into(),
+    ];
+    args.extend(endpoint_args(endpoints));
+    args
+}
+
+/// Collects complete frames per camera until each has `per_camera` or the
+/// time runs out.
+fn collect_frames(
+    client: &Client,
+    per_camera: usize,
+    timeout: Duration,
+) -> BTreeMap<u16, Vec<CameraFrame>> {
+    let mut frames: BTreeMap<u16, Vec<CameraFrame>> = BTreeMap::new();
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline
+        && !(frames.len() == CAMERAS.len() && frames.values().all(|f| f.len() >= per_camera))
+    {
+        if let Some(merged) = client.recv_timeout(Duration::from_millis(100)) {
+            for f in merged.frames {
+                let list = frames.entry(f.camera_id).or_default();
+                if list.len() < per_camera && list.last().is_none_or(|l| l.frame_seq != f.frame_seq)
+                {
+                    list.push(f);
+                }
+            }
+        }
+    }
+    frames
+}
+
+#[test]
+fn four_simulated_cameras_arrive_exactly_as_computed_in_process() {
+    let instance = unique_instance("e2e");
+    let endpoints = test_endpoints(201, &CAMERAS);
+    let mut config = ClientConfig::new(endpoints.clone());
+    config.max_age = Duration::from_millis(2000);
+    let client = Client::start(config).expect("client starts on loopback");
+    let mut up = PcsProcess::spawn(&up_args(&instance, &endpoints));
+
+    let frames = collect_frames(&client, 4, Duration::from_secs(60));
+    let crop = CropBox::default();
+    for &camera in &CAMERAS {
+        let got = frames
+            .get(&camera)
+            .unwrap_or_else(|| panic!("no frame of camera {camera} arrived"));
+        assert!(got.len() >= 4, "camera {camera}: only {} frames", got.len());
+        for frame in got {
+            assert_eq!(frame.camera_id, camera);
+            let expected = reference_points(camera, u64::from(frame.frame_seq), &crop);
+            assert_eq!(
+                frame.points.len(),
+                expected.len(),
+                "camera {camera} frame {}: point count differs from the in-process pipeline",
+                frame.frame_seq
+            );
+            for (i, (p, e)) in frame.points.iter().zip(&expected).enumerate() {
+                let d = (p.x_mm - e.x_mm)
+                    .abs()
+                    .max((p.y_mm - e.y_mm).abs())
+                    .max((p.z_mm - e.z_mm).abs());
+                assert!(d <= 1, "camera {camera} point {i}: {p:?} vs {e:?}");
+                assert_eq!(p.rgb555, e.rgb555, "camera {camera} point {i}: colour");
+            }
+
+            // Independently of the stages' code: f64 deprojection and the
+            // crop-box rule give the same cloud up to boundary rounding.
+            let independent = independent_points(camera, u64::from(frame.frame_seq), &crop);
+            let diff = independent.len().abs_diff(frame.points.len());
+            assert!(
+                diff * 1000 <= independent.len().max(1000),
+                "camera {camera}: {} points received, {} by the crop/floor rule",
+                frame.points.len(),
+                independent.len()
+            );
+            assert!(
+                frame.points.len() > 500,
+                "camera {camera}: only {} points: robots and ball should be seen",
+                frame.points.len()
+            );
+            for p in &frame.points {
+                assert!(
+                    p.z_mm >= 5 && crop.contains(p.x_mm as f32, p.y_mm as f32, p.z_mm as f32 + 0.5),
+                    "camera {camera}: point {p:?} outside the crop box or on the floor"
+                );
+            }
+        }
+    }
+
+    let stats = client.stats();
+    for &camera in &CAMERAS {
+        let c = &stats.cameras[&camera];
+        assert_eq!(
+            c.foreign_camera, 0,
+            "camera {camera} received another camera's datagrams"
+        );
+        assert_eq!(c.decode_errors, 0, "camera {camera}: undecodable datagrams");
+    }
+
+    // SIGTERM stops everything cleanly and leaves nothing behind ...
+    let status = up
+        .terminate(Duration::from_secs(10))
+        .expect("pcs up stops on SIGTERM");
+    assert!(status.success(), "pcs up exited with {status}");
+    std::thread::sleep(Duration::from_millis(200));
+    let left = stale_resources(&instance);
+    assert!(
+        left.is_empty(),
+        "stale iceoryx2 resources after pcs up stopped: {left:?}"
+    );
+
+    // ... so a second run on the same instance works at once.
+    let mut again = PcsProcess::spawn(&up_args(&instance, &endpoints));
+    let before: u64 = client.stats().cameras.values().map(|c| c.frames).sum();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut after = before;
+    while Instant::now() < deadline && after < before + 20 {
+        std::thread::sleep(Duration::from_millis(200));
+        after = client.stats().cameras.values().map(|c| c.frames).sum();
+    }
+    assert!(
+        after >= before + 20,
+        "second pcs up delivered {} frames",
+        after - before
+    );
+    let status = again
+        .terminate(Duration::from_secs(10))
+        .expect("second pcs up stops");
+    assert!(status.success(), "second pcs up exited with {status}");
+    client.stop();
+    let left = stale_resources(&instance);
+    assert!(
+        left.is_empty(),
+        "stale iceoryx2 resources after the second run: {left:?}"
+    );
+    remove_instance_domain(&instance);
+}
+
+#[test]
+fn a_killed_stage_fails_pcs_up_naming_it() {
+    let instance = unique_instance("kill");
+    let endpoints = test_endpoints(202, &[1]);
+    let mut up = PcsProcess::spawn(&up_args(&instance, &endpoints));
+    // Find the transform child of this pcs up and kill it.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let transform = loop {
+        let children = pcs_tests_children(up.child.id());
+        if let Some(pid) = children
+            .iter()
+            .find(|(_, cmd)| cmd.contains("transform") && cmd.contains(&instance))
+            .map(|(pid, _)| *pid)
+        {
+            break pid;
+        }
+        assert!(Instant::now() < deadline, "transform child never started");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    std::thread::sleep(Duration::from_millis(500));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(transform),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .expect("kill transform");
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let status = loop {
+        if let Ok(Some(s)) = up.child.try_wait() {
+            break s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "pcs up did not notice the dead stage"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(!status.success(), "pcs up must fail when a stage dies");
+    std::thread::sleep(Duration::from_millis(200));
+    let left = stale_resources(&instance);
+    assert!(
+        left.is_empty(),
+        "the killed stage left resources behind: {left:?}"
+    );
+    remove_instance_domain(&instance);
+}
+
+/// (pid, command line) of the children of `parent`.
+fn pcs_tests_children(parent: u32) -> Vec<(i32, String)> {
+    let mut out = Vec::new();
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return out;
+    };
+    for entry in dir.flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+        // Field 4 (after the parenthesised name) is the parent pid.
+        let ppid = stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().nth(1))
+            .and_then(|p| p.parse::<u32>().ok());
+        if ppid == Some(parent) {
+            let cmd = std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|b| String::from_utf8_lossy(&b).replace('\0', " "))
+                .unwrap_or_default();
+            out.push((pid, cmd));
+        }
+    }
+    out
+}
