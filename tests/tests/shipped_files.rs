@@ -18,7 +18,7 @@ fn shipped_simulated_calibrations_are_the_true_poses() {
             path.display()
         );
         assert!(
-            a.rotation().angle_to(&b.rotation()) < 1e-9,
+            (a.rotation().matrix() - b.rotation().matrix()).abs().max() < 1e-12,
             "{}: rotation",
             path.display()
         );
