@@ -97,5 +97,10 @@ pub(crate) fn open_camera_socket(
 /// Whether `addr` belongs to this host: binding a UDP socket to it succeeds
 /// only then. Sends nothing.
 fn is_local_address(addr: Ipv4Addr) -> bool {
-    UdpSocket::bind(SocketAddrV4::new(addr, 0)).is_ok()
+    Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP)).is_ok_and(|probe| {
+        // Like every socket here it names its multicast interface, although
+        // it never sends.
+        probe.set_multicast_if_v4(&Ipv4Addr::LOCALHOST).is_ok()
+            && probe.bind(&SocketAddrV4::new(addr, 0).into()).is_ok()
+    })
 }

@@ -84,6 +84,15 @@ impl Sender {
     }
 }
 
+/// A UDP socket bound to `addr:port` without SO_REUSEADDR. It never sends;
+/// its multicast interface is loopback all the same.
+fn plain_socket(addr: Ipv4Addr, port: u16) -> std::io::Result<Socket> {
+    let s = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP))?;
+    s.set_multicast_if_v4(&LOOPBACK)?;
+    s.bind(&SocketAddrV4::new(addr, port).into())?;
+    Ok(s)
+}
+
 fn test_points(camera_id: u16, seq: u32, n: usize) -> Vec<WirePoint> {
     (0..n)
         .map(|i| {
@@ -350,7 +359,8 @@ fn slow_user_gets_the_newest_clouds() {
 #[test]
 fn port_in_use_is_a_clear_error() {
     let port = 51050;
-    let _squatter = UdpSocket::bind(SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, port)).unwrap();
+    // A plain socket without SO_REUSEADDR, as another program would have.
+    let _squatter = plain_socket(Ipv4Addr::UNSPECIFIED, port).unwrap();
     let err = Client::start(config(vec![endpoint(2, 50, port)])).unwrap_err();
     assert!(
         matches!(
@@ -379,7 +389,7 @@ fn interface_not_on_this_host_is_a_clear_error() {
     let foreign = ["192.0.2.1", "198.51.100.1", "203.0.113.1"]
         .iter()
         .map(|a| a.parse::<Ipv4Addr>().unwrap())
-        .find(|&a| UdpSocket::bind(SocketAddrV4::new(a, 0)).is_err())
+        .find(|&a| plain_socket(a, 0).is_err())
         .expect("a documentation address that is not on this host");
     let mut cfg = config(vec![endpoint(1, 51, 51051)]);
     cfg.interface = foreign;

@@ -77,6 +77,59 @@ struct StageProcess {
     camera: u16,
     stage: Stage,
     child: Child,
+    cpu: CpuMeter,
+}
+
+/// CPU use of one process between two looks, from /proc/<pid>/stat.
+struct CpuMeter {
+    last: Option<(u64, Instant)>,
+    percent: f64,
+}
+
+impl CpuMeter {
+    fn new() -> CpuMeter {
+        CpuMeter {
+            last: None,
+            percent: 0.0,
+        }
+    }
+
+    /// Updates and returns the CPU % (of one core) since the last call.
+    fn update(&mut self, pid: u32) -> f64 {
+        let Some(ticks) = cpu_ticks(pid) else {
+            return self.percent;
+        };
+        let now = Instant::now();
+        if let Some((last_ticks, last_at)) = self.last {
+            let secs = now.duration_since(last_at).as_secs_f64();
+            if secs > 0.0 {
+                self.percent =
+                    (ticks.saturating_sub(last_ticks)) as f64 / clock_ticks_per_s() / secs * 100.0;
+            }
+        }
+        self.last = Some((ticks, now));
+        self.percent
+    }
+}
+
+/// utime + stime of a process, in clock ticks.
+fn cpu_ticks(pid: u32) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the parenthesised command name; utime and stime are the
+    // 14th and 15th fields of the whole line.
+    let rest = stat.rsplit_once(')')?.1;
+    let mut fields = rest.split_whitespace().skip(11);
+    let utime: u64 = fields.next()?.parse().ok()?;
+    let stime: u64 = fields.next()?.parse().ok()?;
+    Some(utime + stime)
+}
+
+fn clock_ticks_per_s() -> f64 {
+    nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK)
+        .ok()
+        .flatten()
+        .map(|t| t as f64)
+        .unwrap_or(100.0)
 }
 
 type Statuses = Arc<Mutex<BTreeMap<(u16, Stage), StageStatus>>>;
@@ -264,6 +317,7 @@ fn stop_all(children: &mut [StageProcess]) {
 fn status_lines(
     args: &UpArgs,
     statuses: &Statuses,
+    cpu: &BTreeMap<(u16, Stage), f64>,
     client: Option<&client_cmd::Running>,
 ) -> Vec<String> {
     let table = statuses.lock().expect("status lock");
@@ -275,11 +329,12 @@ fn status_lines(
             match table.get(&(camera, stage)) {
                 Some(s) => {
                     line.push_str(&format!(
-                        " {} {:>4.1} fps {:>6} pts {:>5.2} ms{}",
+                        " {} {:>4.1} fps {:>6} pts {:>5.2} ms {:>4.1}% cpu{}",
                         stage,
                         s.fps,
                         s.points,
                         s.process_us.p50 / 1000.0,
+                        cpu.get(&(camera, stage)).copied().unwrap_or(0.0),
                         if s.dropped > 0 {
                             format!(" ({} dropped)", s.dropped)
                         } else {
@@ -354,6 +409,7 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
                 camera,
                 stage,
                 child,
+                cpu: CpuMeter::new(),
             });
         }
     }
@@ -384,7 +440,11 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
         }
         if last_print.elapsed() >= Duration::from_secs(1) {
             last_print = Instant::now();
-            let lines = status_lines(args, &statuses, client.as_ref());
+            let cpu: BTreeMap<(u16, Stage), f64> = children
+                .iter_mut()
+                .map(|p| ((p.camera, p.stage), p.cpu.update(p.child.id())))
+                .collect();
+            let lines = status_lines(args, &statuses, &cpu, client.as_ref());
             let mut out = std::io::stdout().lock();
             if interactive && printed_lines > 0 {
                 // Redraw in place.

@@ -221,3 +221,64 @@ pub fn independent_points(camera: u16, seq: u64, crop: &CropBox) -> Vec<([f64; 3
     }
     out
 }
+
+/// One stage process started directly, its status lines collected.
+pub struct StageChild {
+    pub process: PcsProcess,
+    pub statuses: std::sync::Arc<std::sync::Mutex<Vec<pcs_frame::status::StageStatus>>>,
+}
+
+impl StageChild {
+    pub fn spawn(args: &[String]) -> StageChild {
+        use std::io::BufRead;
+        let mut child = Command::new(pcs_bin())
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("starting a pcs stage");
+        let stdout = child.stdout.take().expect("piped stdout");
+        let statuses = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let sink = std::sync::Arc::clone(&statuses);
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                if let Some(s) = pcs_frame::status::StageStatus::parse(&line) {
+                    sink.lock().expect("status lock").push(s);
+                }
+            }
+        });
+        StageChild {
+            process: PcsProcess { child },
+            statuses,
+        }
+    }
+
+    pub fn last(&self) -> Option<pcs_frame::status::StageStatus> {
+        self.statuses.lock().expect("status lock").last().cloned()
+    }
+
+    /// Waits until a status line satisfies `pred`, returning it.
+    pub fn wait_for(
+        &self,
+        timeout: Duration,
+        pred: impl Fn(&pcs_frame::status::StageStatus) -> bool,
+    ) -> Option<pcs_frame::status::StageStatus> {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Some(s) = self
+                .statuses
+                .lock()
+                .expect("status lock")
+                .iter()
+                .rev()
+                .find(|s| pred(s))
+            {
+                return Some(s.clone());
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        None
+    }
+}
