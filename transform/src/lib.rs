@@ -83,9 +83,10 @@ impl Deprojector {
             let raw = depth_mm[i];
             let z = f32::from(raw);
             // Branch-free compaction: always write, advance only when valid.
-            out.x_mm[k] = z.mul_add(self.dx[i], tx);
-            out.y_mm[k] = z.mul_add(self.dy[i], ty);
-            out.z_mm[k] = z.mul_add(self.dz[i], tz);
+            // (Plain multiply-add: `mul_add` is a libm call on baseline x86-64.)
+            out.x_mm[k] = z * self.dx[i] + tx;
+            out.y_mm[k] = z * self.dy[i] + ty;
+            out.z_mm[k] = z * self.dz[i] + tz;
             out.colour[k] = colour[i];
             k += usize::from(raw >= min && raw <= max);
         }
