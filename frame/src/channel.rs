@@ -105,6 +105,9 @@ impl Shm {
     /// with SIGKILL) are cleaned up on the way, so a restarted stage reopens
     /// its hops.
     pub fn open(instance: &str, node_name: &str) -> Result<Shm, ChannelError> {
+        // iceoryx2 warns about routine events (no config file, dead-node
+        // cleanup); stages report their own errors. IOX2_LOG_LEVEL overrides.
+        set_log_level_from_env_or(LogLevel::Error);
         let config = instance_config(instance)?;
         let name =
             NodeName::new(node_name).map_err(|e| err(format!("node name {node_name}"))(&e))?;

@@ -428,14 +428,18 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
         }
         for p in children.iter_mut() {
             if let Ok(Some(status)) = p.child.try_wait() {
-                failure = Some(format!(
-                    "camera {} {} stage exited ({status})",
-                    p.camera, p.stage
-                ));
+                // Ctrl-C reaches the children too: a stage that stopped
+                // because we are stopping is no failure.
+                if !stop.load(Ordering::Relaxed) {
+                    failure = Some(format!(
+                        "camera {} {} stage exited ({status})",
+                        p.camera, p.stage
+                    ));
+                }
                 break;
             }
         }
-        if failure.is_some() {
+        if failure.is_some() || stop.load(Ordering::Relaxed) {
             break;
         }
         if last_print.elapsed() >= Duration::from_secs(1) {

@@ -176,3 +176,98 @@ pub fn run(args: &PublishArgs) -> anyhow::Result<()> {
         },
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pcs_frame::Rgb8;
+    use std::net::UdpSocket;
+
+    #[test]
+    fn packing_rounds_to_millimetres_and_keeps_colour_bits() {
+        let mut cloud = FieldCloud::boxed_zeroed();
+        cloud.x_mm[0] = 12.49;
+        cloud.y_mm[0] = -12.5;
+        cloud.z_mm[0] = 1999.6;
+        cloud.colour[0] = Rgb8::new(255, 120, 7);
+        cloud.len = 1;
+        let mut out = Vec::new();
+        pack_points(&cloud, &mut out);
+        assert_eq!(out.len(), 1);
+        let p = out[0];
+        assert_eq!((p.x_mm, p.y_mm, p.z_mm), (12, -13, 2000));
+        assert_eq!(p.rgb555, (31 << 10) | (15 << 5));
+    }
+
+    #[test]
+    fn a_frame_arrives_on_its_group_in_unfragmented_datagrams() {
+        let group = Ipv4Addr::new(239, 255, 204, 1);
+        let receiver =
+            socket2::Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP)).unwrap();
+        receiver.set_reuse_address(true).unwrap();
+        receiver
+            .bind(&SockAddr::from(SocketAddrV4::new(group, 0)))
+            .unwrap();
+        receiver
+            .join_multicast_v4(&group, &Ipv4Addr::LOCALHOST)
+            .unwrap();
+        let receiver: UdpSocket = receiver.into();
+        receiver
+            .set_read_timeout(Some(std::time::Duration::from_secs(2)))
+            .unwrap();
+        let port = receiver.local_addr().unwrap().port();
+
+        let sender = MulticastSender::new(group, port, Ipv4Addr::LOCALHOST, 1).unwrap();
+        let points: Vec<WirePoint> = (0..1000)
+            .map(|i| WirePoint::new(i as i16, -(i as i16), 100, i as u16 & 0x7fff))
+            .collect();
+        let header = FrameHeader {
+            camera_id: 1,
+            frame_seq: 7,
+            capture_time_ns: 1,
+            sent_time_ns: 2,
+            points_in_frame: points.len() as u32,
+        };
+        let count = FrameEncoder::new()
+            .encode(&header, &points, |d| sender.send(d))
+            .unwrap();
+        assert_eq!(count, 1000usize.div_ceil(pcs_wire::MAX_POINTS_PER_DATAGRAM));
+
+        let mut received = Vec::new();
+        let mut buf = [0u8; 2048];
+        for _ in 0..count {
+            let (n, from) = receiver.recv_from(&mut buf).unwrap();
+            assert!(n <= pcs_wire::MAX_DATAGRAM_LEN, "datagram of {n} bytes");
+            assert_eq!(
+                from.ip(),
+                std::net::IpAddr::V4(Ipv4Addr::LOCALHOST),
+                "sent from loopback"
+            );
+            let d = pcs_wire::decode(&buf[..n]).unwrap();
+            received.extend(d.points());
+        }
+        assert_eq!(received, points);
+    }
+
+    #[test]
+    fn bad_destinations_are_named() {
+        let e = MulticastSender::new(Ipv4Addr::new(192, 168, 1, 1), 5000, Ipv4Addr::LOCALHOST, 1)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("--group 192.168.1.1") && e.contains("multicast"),
+            "{e}"
+        );
+        let e = MulticastSender::new(
+            Ipv4Addr::new(239, 255, 204, 2),
+            5000,
+            Ipv4Addr::LOCALHOST,
+            300,
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(e.contains("--ttl 300"), "{e}");
+    }
+}

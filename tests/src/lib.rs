@@ -81,11 +81,15 @@ pub struct PcsProcess {
 
 impl PcsProcess {
     pub fn spawn(args: &[String]) -> PcsProcess {
+        Self::spawn_with_stderr(args, Stdio::inherit())
+    }
+
+    pub fn spawn_with_stderr(args: &[String], stderr: Stdio) -> PcsProcess {
         let child = Command::new(pcs_bin())
             .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
+            .stderr(stderr)
             .spawn()
             .expect("starting pcs");
         PcsProcess { child }

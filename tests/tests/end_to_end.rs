@@ -4,6 +4,8 @@
 //! in-process on the same frames.
 
 use std::collections::BTreeMap;
+use std::io::Read;
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use pcs_client::{CameraFrame, Client, ClientConfig};
@@ -162,7 +164,7 @@ fn four_simulated_cameras_arrive_exactly_as_computed_in_process() {
 fn a_killed_stage_fails_pcs_up_naming_it() {
     let instance = unique_instance("kill");
     let endpoints = test_endpoints(202, &[1]);
-    let mut up = PcsProcess::spawn(&up_args(&instance, &endpoints));
+    let mut up = PcsProcess::spawn_with_stderr(&up_args(&instance, &endpoints), Stdio::piped());
     // Find the transform child of this pcs up and kill it.
     let deadline = Instant::now() + Duration::from_secs(30);
     let transform = loop {
@@ -195,6 +197,17 @@ fn a_killed_stage_fails_pcs_up_naming_it() {
         std::thread::sleep(Duration::from_millis(50));
     };
     assert!(!status.success(), "pcs up must fail when a stage dies");
+    let mut stderr = String::new();
+    up.child
+        .stderr
+        .take()
+        .expect("piped stderr")
+        .read_to_string(&mut stderr)
+        .expect("reading stderr");
+    assert!(
+        stderr.contains("camera 1 transform stage exited"),
+        "pcs up must name the dead stage: {stderr}"
+    );
     std::thread::sleep(Duration::from_millis(200));
     let left = stale_resources(&instance);
     assert!(
