@@ -4,7 +4,9 @@
 //! colour); this stage stamps camera id, sequence number and capture time,
 //! paces paced sources (simulator, replay) to their frame rate, and sends.
 //! Built-in source: [`sim::SimulatedKinect`], a Kinect v2 at one of the
-//! paper's four positions.
+//! paper's four positions, looking at a match or at the calibration boards
+//! (`--scene`, `--clutter`), with or without sensor noise (`--noise`,
+//! `--seed`). `docs/SIMULATOR.md` describes it.
 //!
 //! What it is not: no geometry beyond what a source needs to produce depth;
 //! deprojection is the transform stage's job.
@@ -18,8 +20,8 @@ use pcs_frame::stage::{STATUS_INTERVAL, print_status};
 use pcs_frame::status::StageMeter;
 use pcs_frame::time::now_ns;
 use pcs_frame::{
-    CalibrationFile, CameraPose, DepthFrame, Intrinsics, MAX_HEIGHT, MAX_WIDTH, Rgb8, Stage,
-    service,
+    CalibrationFile, CameraPose, DepthFrame, Intrinsics, MAX_HEIGHT, MAX_WIDTH, PublishedRecord,
+    Rgb8, Stage, service,
 };
 
 /// Why a source produced no frame.
@@ -38,6 +40,10 @@ pub trait Source {
     fn intrinsics(&self) -> Intrinsics;
     /// The pose the source knows to be true (simulators), if any.
     fn true_pose(&self) -> Option<CameraPose> {
+        None
+    }
+    /// Everything true about frame `index` (simulators), if known.
+    fn ground_truth(&self, _index: u64) -> Option<sim::GroundTruth> {
         None
     }
     /// Time between frames for sources that must be paced (simulated,
@@ -62,6 +68,10 @@ impl Source for sim::SimulatedKinect {
         Some(self.pose())
     }
 
+    fn ground_truth(&self, index: u64) -> Option<sim::GroundTruth> {
+        Some(sim::SimulatedKinect::ground_truth(self, index))
+    }
+
     fn frame_interval(&self) -> Option<Duration> {
         Some(Duration::from_secs_f64(1.0 / sim::SimulatedKinect::FPS))
     }
@@ -84,6 +94,23 @@ pub enum SourceKind {
     Sim,
 }
 
+/// What the simulated camera looks at.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SceneArg {
+    /// Six walking humanoids and a ball on the field.
+    Match,
+    /// The floor and the two calibration boards at the field origin.
+    Calibration,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum NoiseArg {
+    /// Kinect v2 depth noise, dropouts and mixed pixels.
+    On,
+    /// Exact geometry (true depth rounded to 1 mm).
+    Off,
+}
+
 /// Options of the acquire stage.
 #[derive(Debug, clap::Args)]
 pub struct AcquireArgs {
@@ -93,6 +120,28 @@ pub struct AcquireArgs {
     /// Where frames come from.
     #[arg(long, value_enum, default_value_t = SourceKind::Sim)]
     pub source: SourceKind,
+    /// Scene of the simulated camera.
+    #[arg(long, value_enum, default_value_t = SceneArg::Match)]
+    pub scene: SceneArg,
+    /// With `--scene calibration`: boxes, two robots and a wall around the boards.
+    #[arg(long)]
+    pub clutter: bool,
+    /// Seed of the simulated sensor noise.
+    #[arg(long, default_value_t = sim::SimConfig::DEFAULT_SEED)]
+    pub seed: u64,
+    /// Simulated sensor noise.
+    #[arg(long, value_enum, default_value_t = NoiseArg::On)]
+    pub noise: NoiseArg,
+    /// Which of the simulator's four paper positions this camera renders
+    /// (default: the camera id), so more than four cameras can run.
+    #[arg(long)]
+    pub sim_camera: Option<u16>,
+    /// Frames per second of a paced source (default: its own, 30 for the
+    /// simulator); 0 = as fast as the slowest stage takes them (at most
+    /// `FLOW_CONTROL_IN_FLIGHT` frames not yet published). Scene time stays
+    /// frame index / 30 s.
+    #[arg(long)]
+    pub fps: Option<f64>,
     /// Stop after this many frames (default: run until SIGINT/SIGTERM).
     #[arg(long)]
     pub frames: Option<u64>,
@@ -101,30 +150,93 @@ pub struct AcquireArgs {
     pub instance: String,
 }
 
-/// The simulated camera for an id, or an error saying which ids exist.
+impl AcquireArgs {
+    /// The simulator configuration the options ask for.
+    pub fn sim_config(&self) -> anyhow::Result<sim::SimConfig> {
+        let scene = match (self.scene, self.clutter) {
+            (SceneArg::Match, true) => {
+                anyhow::bail!("--clutter: only with --scene calibration (the match has no clutter)")
+            }
+            (SceneArg::Match, false) => sim::SceneKind::Match,
+            (SceneArg::Calibration, clutter) => sim::SceneKind::Calibration { clutter },
+        };
+        Ok(sim::SimConfig::new(scene, self.seed).with_noise(self.noise == NoiseArg::On))
+    }
+
+    /// Time between frames: `--fps` if given (0 = flow-controlled), else the
+    /// source's own.
+    pub fn frame_interval(&self, source: &dyn Source) -> anyhow::Result<Option<Duration>> {
+        match self.fps {
+            None => Ok(source.frame_interval()),
+            Some(fps) if !(fps.is_finite() && fps >= 0.0) => {
+                anyhow::bail!("--fps {fps}: frames per second, ≥ 0 (0 = as fast as the stages go)")
+            }
+            Some(0.0) => Ok(None),
+            Some(fps) => Ok(Some(Duration::from_secs_f64(1.0 / fps))),
+        }
+    }
+}
+
+/// The simulated camera for an id with the default configuration (what
+/// `pcs acquire --camera ID` renders), or an error saying which ids exist.
 pub fn simulated_camera(camera: u16) -> anyhow::Result<sim::SimulatedKinect> {
-    sim::SimulatedKinect::paper_camera(camera).ok_or_else(|| {
+    simulated_camera_with(camera, &sim::SimConfig::DEFAULT)
+}
+
+/// The simulated camera for an id and configuration.
+pub fn simulated_camera_with(
+    camera: u16,
+    config: &sim::SimConfig,
+) -> anyhow::Result<sim::SimulatedKinect> {
+    sim::SimulatedKinect::paper_camera_with(camera, config).ok_or_else(|| {
         anyhow::anyhow!(
             "--camera {camera}: the simulator has cameras 1–4 (the paper's four positions)"
         )
     })
 }
 
-/// The true calibration of a simulated camera, as a calibration file.
+/// The true calibration of a simulated camera, as a calibration file (the
+/// same for every scene, seed and noise setting).
 pub fn simulated_calibration(camera: u16) -> anyhow::Result<CalibrationFile> {
-    let sim = simulated_camera(camera)?;
-    Ok(CalibrationFile::new(sim.intrinsics(), &sim.pose()))
+    let pose = sim::SimulatedKinect::paper_pose(camera).ok_or_else(|| {
+        anyhow::anyhow!(
+            "--camera {camera}: the simulator has cameras 1–4 (the paper's four positions)"
+        )
+    })?;
+    Ok(CalibrationFile::new(Intrinsics::KINECT_V2, &pose))
 }
 
+/// A source with the default simulator configuration.
 pub fn open_source(kind: SourceKind, camera: u16) -> anyhow::Result<Box<dyn Source>> {
+    open_source_with(kind, camera, &sim::SimConfig::DEFAULT)
+}
+
+pub fn open_source_with(
+    kind: SourceKind,
+    camera: u16,
+    config: &sim::SimConfig,
+) -> anyhow::Result<Box<dyn Source>> {
     match kind {
-        SourceKind::Sim => Ok(Box::new(simulated_camera(camera)?)),
+        SourceKind::Sim => Ok(Box::new(simulated_camera_with(camera, config)?)),
     }
 }
 
 /// Runs the stage until SIGINT/SIGTERM (or `--frames`).
+/// With `--fps 0`: frames sent but not yet reported by `publish`.
+pub const FLOW_CONTROL_IN_FLIGHT: u64 = 2;
+
+/// With `--fps 0`, how long to wait for `publish` before sending anyway
+/// (it may not run at all, e.g. `pcs up --stages acquire`).
+const FLOW_CONTROL_PATIENCE: Duration = Duration::from_millis(500);
+
 pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
-    let mut source = open_source(args.source, args.camera)?;
+    let config = args.sim_config()?;
+    let position = args.sim_camera.unwrap_or(args.camera);
+    let mut source =
+        open_source_with(args.source, position, &config).map_err(|e| match args.sim_camera {
+            Some(p) => anyhow::anyhow!("--sim-camera {p}: the simulator has positions 1–4"),
+            None => e,
+        })?;
     let intrinsics = source.intrinsics();
     intrinsics
         .validate()
@@ -138,7 +250,14 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         service::output_of(Stage::Acquire, args.camera).expect("acquire has an output");
     let mut output = shm.sender::<DepthFrame>(&output_name)?;
     let mut meter = StageMeter::new(args.camera, Stage::Acquire);
-    let interval = source.frame_interval();
+    let interval = args.frame_interval(source.as_ref())?;
+    // `--fps 0`: pace by what publish reports, so the ceiling is measured
+    // without flooding the hops (which would only measure drops).
+    let mut published = match args.fps {
+        Some(0.0) => Some(shm.receiver::<PublishedRecord>(&service::published_of(args.camera))?),
+        _ => None,
+    };
+    let mut last_published: Option<u64> = None;
     let start = Instant::now();
     let mut skipped = 0u64;
     let mut index = 0u64;
@@ -162,6 +281,25 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
             due += interval;
         } else if shm.terminated() {
             break;
+        }
+        if let Some(published) = published.as_mut() {
+            let waited = Instant::now();
+            loop {
+                while let Some(r) = published.receive()? {
+                    last_published = Some(
+                        last_published
+                            .map_or(r.payload().header.seq, |l| l.max(r.payload().header.seq)),
+                    );
+                }
+                let confirmed = last_published.map_or(0, |l| l + 1);
+                if index < confirmed + FLOW_CONTROL_IN_FLIGHT
+                    || waited.elapsed() > FLOW_CONTROL_PATIENCE
+                    || shm.terminated()
+                {
+                    break;
+                }
+                published.wait(Duration::from_millis(20))?;
+            }
         }
 
         let mut loan = output.loan()?;
@@ -197,4 +335,93 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: AcquireArgs,
+    }
+
+    fn parse(args: &[&str]) -> AcquireArgs {
+        let argv = std::iter::once("acquire").chain(args.iter().copied());
+        Cli::try_parse_from(argv).expect("valid options").args
+    }
+
+    #[test]
+    fn default_options_render_what_simulated_camera_renders() {
+        // The end-to-end tests re-render frames in-process with
+        // `simulated_camera`: the stage's defaults must be the same.
+        let args = parse(&["--camera", "1"]);
+        assert_eq!(args.sim_config().unwrap(), sim::SimConfig::DEFAULT);
+        assert_eq!(
+            simulated_camera(1).unwrap().config(),
+            &sim::SimConfig::DEFAULT
+        );
+    }
+
+    #[test]
+    fn scene_options_select_the_simulator_configuration() {
+        let args = parse(&[
+            "--camera",
+            "2",
+            "--scene",
+            "calibration",
+            "--clutter",
+            "--seed",
+            "77",
+            "--noise",
+            "off",
+        ]);
+        let config = args.sim_config().unwrap();
+        assert_eq!(config.scene, sim::SceneKind::Calibration { clutter: true });
+        assert_eq!(config.seed, 77);
+        assert!(!config.sensor.is_noisy());
+        let source = open_source_with(args.source, args.camera, &config).unwrap();
+        let truth = source
+            .ground_truth(0)
+            .expect("the simulator knows the truth");
+        assert_eq!(truth.boards.len(), 2);
+        assert_eq!(source.true_pose(), sim::SimulatedKinect::paper_pose(2));
+
+        // Pacing: the source's own, another rate, or none.
+        let sim = simulated_camera(1).unwrap();
+        let interval = |args: &[&str]| parse(args).frame_interval(&sim);
+        let own = Some(Duration::from_secs_f64(1.0 / 30.0));
+        assert_eq!(interval(&["--camera", "1"]).unwrap(), own);
+        let at_60 = Some(Duration::from_secs_f64(1.0 / 60.0));
+        assert_eq!(interval(&["--camera", "1", "--fps", "60"]).unwrap(), at_60);
+        assert_eq!(interval(&["--camera", "1", "--fps", "0"]).unwrap(), None);
+        assert!(interval(&["--camera", "1", "--fps=-1"]).is_err());
+        assert!(interval(&["--camera", "1", "--fps", "NaN"]).is_err());
+        assert_eq!(
+            parse(&["--camera", "7", "--sim-camera", "3"]).sim_camera,
+            Some(3)
+        );
+
+        let error = parse(&["--camera", "1", "--clutter"])
+            .sim_config()
+            .unwrap_err();
+        assert!(error.to_string().contains("--scene calibration"), "{error}");
+        assert!(Cli::try_parse_from(["acquire", "--camera", "1", "--noise", "maybe"]).is_err());
+    }
+
+    #[test]
+    fn the_true_calibration_does_not_depend_on_the_scene() {
+        for camera in 1..=4 {
+            let file = simulated_calibration(camera).unwrap();
+            let sim = simulated_camera_with(
+                camera,
+                &sim::SimConfig::new(sim::SceneKind::Calibration { clutter: true }, 5),
+            )
+            .unwrap();
+            assert_eq!(file, CalibrationFile::new(sim.intrinsics(), &sim.pose()));
+        }
+        assert!(simulated_calibration(5).is_err());
+    }
 }

@@ -9,28 +9,71 @@
 use pcs_frame::channel::Shm;
 use pcs_frame::stage::{Handled, serve};
 use pcs_frame::time::now_ns;
-use pcs_frame::{CropBox, FieldCloud, Stage, service};
+use pcs_frame::{CropBox, FieldCloud, Rgb8, Stage, service};
 
 /// Copies the points of `input` inside `crop` to `output`, in order;
-/// returns how many.
+/// returns how many. NaN points (pixels without a reading) are never kept.
 pub fn crop(input: &FieldCloud, crop: &CropBox, output: &mut FieldCloud) -> usize {
     let n = input.len();
     let (x0, x1, y0, y1) = (crop.x_min_mm, crop.x_max_mm, crop.y_min_mm, crop.y_max_mm);
     let (floor, top) = (crop.floor_mm, crop.z_max_mm());
-    let mut k = 0;
-    for i in 0..n {
-        let (x, y, z) = (input.x_mm[i], input.y_mm[i], input.z_mm[i]);
-        // Branch-free compaction, same rule as CropBox::contains.
-        output.x_mm[k] = x;
-        output.y_mm[k] = y;
-        output.z_mm[k] = z;
-        output.colour[k] = input.colour[i];
-        let keep = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1) & (z > floor) & (z <= top);
-        k += usize::from(keep);
-    }
+    let (xs, ys, zs) = (&input.x_mm[..n], &input.y_mm[..n], &input.z_mm[..n]);
+    let (xo, yo, zo) = (
+        &mut output.x_mm[..],
+        &mut output.y_mm[..],
+        &mut output.z_mm[..],
+    );
+    let k = crop_kernel(
+        [xs, ys, zs],
+        &input.colour[..n],
+        [x0, x1, y0, y1, floor, top],
+        [xo, yo, zo],
+        &mut output.colour[..],
+    );
     output.len = k as u32;
     k
 }
+
+/// Most points are floor or off the field: build a keep-mask per block with
+/// straight-line compares over zipped slices (no bounds checks, so it
+/// vectorises), then copy only the kept points. Compiled for AVX2 and
+/// SSE4.1 too, picked at run time.
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn crop_kernel(
+    [xs, ys, zs]: [&[f32]; 3],
+    colour: &[Rgb8],
+    [x0, x1, y0, y1, floor, top]: [f32; 6],
+    [xo, yo, zo]: [&mut [f32]; 3],
+    colour_out: &mut [Rgb8],
+) -> usize {
+    let mut k = 0;
+    let blocks = xs
+        .chunks(MASK_BLOCK)
+        .zip(ys.chunks(MASK_BLOCK))
+        .zip(zs.chunks(MASK_BLOCK));
+    for (b, ((bx, by), bz)) in blocks.enumerate() {
+        let mut mask = 0u64;
+        for (j, ((&x, &y), &z)) in bx.iter().zip(by).zip(bz).enumerate() {
+            // Same rule as CropBox::contains; comparisons with NaN are false.
+            let keep = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1) & (z > floor) & (z <= top);
+            mask |= u64::from(keep) << j;
+        }
+        let start = b * MASK_BLOCK;
+        while mask != 0 {
+            let i = start + mask.trailing_zeros() as usize;
+            xo[k] = xs[i];
+            yo[k] = ys[i];
+            zo[k] = zs[i];
+            colour_out[k] = colour[i];
+            k += 1;
+            mask &= mask - 1;
+        }
+    }
+    k
+}
+
+/// Points per keep-mask (bits of a u64).
+const MASK_BLOCK: usize = 64;
 
 /// Options of the filter stage.
 #[derive(Debug, clap::Args)]
@@ -105,7 +148,6 @@ pub fn run(args: &FilterArgs) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pcs_frame::Rgb8;
 
     #[test]
     fn crop_keeps_exactly_what_the_box_contains() {
@@ -118,6 +160,7 @@ mod tests {
             (2500.5, 0.0, 10.0),
             (0.0, 1800.5, 10.0),
             (-100.0, 200.0, 2000.0),
+            (f32::NAN, f32::NAN, f32::NAN),
         ];
         for (i, (x, y, z)) in samples.iter().enumerate() {
             input.x_mm[i] = *x;
@@ -139,5 +182,36 @@ mod tests {
         assert_eq!(kept, expected.len());
         let got: Vec<u8> = (0..kept).map(|i| out.colour[i].r).collect();
         assert_eq!(got, expected);
+    }
+
+    #[test]
+    fn crop_agrees_with_the_rule_across_mask_blocks() {
+        let mut input = FieldCloud::boxed_zeroed();
+        let n = 10_007; // not a multiple of the block
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state % 8000) as f32 - 4000.0
+        };
+        for i in 0..n {
+            input.x_mm[i] = next();
+            input.y_mm[i] = next() * 0.6;
+            input.z_mm[i] = if i % 3 == 0 { f32::NAN } else { next() * 0.1 };
+            input.colour[i] = Rgb8::new((i % 251) as u8, (i / 251) as u8, 0);
+        }
+        input.len = n as u32;
+        let b = CropBox::default();
+        let mut out = FieldCloud::boxed_zeroed();
+        let kept = crop(&input, &b, &mut out);
+        let expected: Vec<usize> = (0..n)
+            .filter(|&i| b.contains(input.x_mm[i], input.y_mm[i], input.z_mm[i]))
+            .collect();
+        assert!(kept > 100 && kept < n / 2, "kept {kept}");
+        assert_eq!(kept, expected.len());
+        for (k, &i) in expected.iter().enumerate() {
+            assert_eq!(out.point(k), input.point(i), "kept point {k} is input {i}");
+        }
     }
 }

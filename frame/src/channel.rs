@@ -21,7 +21,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 
-use crate::frames::{DepthFrame, FieldCloud, FrameHeader};
+use crate::frames::{DepthFrame, FieldCloud, FrameHeader, PublishedRecord};
 
 type Ipc = ipc::Service;
 
@@ -35,11 +35,24 @@ pub const MAX_SENDERS: usize = 2;
 
 /// A value that crosses a hop.
 pub trait Frame: Pod + ZeroCopySend + Debug {
+    /// Values waiting per receiver before the oldest is replaced.
+    const RECEIVER_BUFFER: usize = RECEIVER_BUFFER;
     fn header(&self) -> &FrameHeader;
     fn header_mut(&mut self) -> &mut FrameHeader;
 }
 
 impl Frame for DepthFrame {
+    fn header(&self) -> &FrameHeader {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut FrameHeader {
+        &mut self.header
+    }
+}
+
+impl Frame for PublishedRecord {
+    // Small records: a tap may fall a few frames behind without losing any.
+    const RECEIVER_BUFFER: usize = 64;
     fn header(&self) -> &FrameHeader {
         &self.header
     }
@@ -136,7 +149,7 @@ impl Shm {
             .service_builder(&name)
             .publish_subscribe::<T>()
             .enable_safe_overflow(true)
-            .subscriber_max_buffer_size(RECEIVER_BUFFER)
+            .subscriber_max_buffer_size(T::RECEIVER_BUFFER)
             .subscriber_max_borrowed_samples(1)
             .history_size(0)
             .max_subscribers(MAX_RECEIVERS)
@@ -184,7 +197,7 @@ impl Shm {
         let subscriber = self
             .pubsub::<T>(service)?
             .subscriber_builder()
-            .buffer_size(RECEIVER_BUFFER)
+            .buffer_size(T::RECEIVER_BUFFER)
             .create()
             .map_err(|e| err(format!("subscriber on {service}"))(&e))?;
         let listener = self

@@ -215,6 +215,18 @@ impl FieldCloud {
     }
 }
 
+/// What `publish` reports after sending a frame: its header with every
+/// stage's timestamps filled in. Small, so taps (the benchmark, `--fps 0`
+/// flow control in acquire) can follow every frame.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
+#[type_name("pcs::PublishedRecord/1")]
+pub struct PublishedRecord {
+    pub header: FrameHeader,
+    pub points: u32,
+    pub datagrams: u32,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

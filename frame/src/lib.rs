@@ -25,6 +25,6 @@ pub mod time;
 pub use calibration::{CalibrationError, CalibrationFile, CameraPose, Intrinsics};
 pub use config::{CropBox, DepthRange};
 pub use frames::{
-    DepthFrame, FieldCloud, FrameHeader, MAX_HEIGHT, MAX_PIXELS, MAX_WIDTH, Rgb8, Stage,
-    StageStamp, StageTimes,
+    DepthFrame, FieldCloud, FrameHeader, MAX_HEIGHT, MAX_PIXELS, MAX_WIDTH, PublishedRecord, Rgb8,
+    Stage, StageStamp, StageTimes,
 };

@@ -29,6 +29,11 @@ pub fn input_of(stage: Stage, camera_id: u16) -> Option<String> {
     output_of(previous, camera_id)
 }
 
+/// Where `publish` reports each frame it sent (a [`crate::PublishedRecord`]).
+pub fn published_of(camera_id: u16) -> String {
+    format!("pcs/camera/{camera_id}/published")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

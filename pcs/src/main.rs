@@ -4,6 +4,8 @@
 //! The stage subcommands are what `pcs up` starts as child processes; a
 //! field PC can also run any of them alone.
 
+mod bench;
+mod children;
 mod client_cmd;
 mod up;
 
@@ -26,6 +28,8 @@ struct Cli {
 enum Command {
     /// Run every stage of every camera (default: four simulated Kinects) and a client.
     Up(up::UpArgs),
+    /// Run the real stage processes of N cameras and time every stage.
+    Bench(bench::BenchArgs),
     /// Receive, reassemble and merge the cameras' clouds; print their health.
     Client(client_cmd::ClientArgs),
     /// Stage: frames from a source into shared memory.
@@ -48,6 +52,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Up(args) => up::run(args),
+        Command::Bench(args) => bench::run(args),
         Command::Client(args) => client_cmd::run(args),
         Command::Acquire(args) => pcs_acquire::run(&args),
         Command::Transform(args) => pcs_transform::run(&args),

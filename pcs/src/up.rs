@@ -4,20 +4,17 @@
 //! dies.
 
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader, IsTerminal, Write};
+use std::io::{IsTerminal, Write};
 use std::net::Ipv4Addr;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use nix::sys::signal::{Signal, kill};
-use nix::unistd::Pid;
 use pcs_frame::Stage;
-use pcs_frame::status::StageStatus;
 
+use crate::children::{StagePlan, StageProcess, Statuses, stop_all};
 use crate::client_cmd;
 
 #[derive(Debug, clap::Args)]
@@ -73,66 +70,17 @@ fn parse_stage(s: &str) -> Result<Stage, String> {
     })
 }
 
-struct StageProcess {
-    camera: u16,
-    stage: Stage,
-    child: Child,
-    cpu: CpuMeter,
+fn crop_box(args: &UpArgs) -> anyhow::Result<pcs_frame::CropBox> {
+    let b = pcs_frame::CropBox::centred(
+        args.crop_length_mm,
+        args.crop_width_mm,
+        args.floor_mm,
+        args.max_height_mm,
+    );
+    b.validate()
+        .map_err(|m| anyhow::anyhow!("crop options: {m}"))?;
+    Ok(b)
 }
-
-/// CPU use of one process between two looks, from /proc/<pid>/stat.
-struct CpuMeter {
-    last: Option<(u64, Instant)>,
-    percent: f64,
-}
-
-impl CpuMeter {
-    fn new() -> CpuMeter {
-        CpuMeter {
-            last: None,
-            percent: 0.0,
-        }
-    }
-
-    /// Updates and returns the CPU % (of one core) since the last call.
-    fn update(&mut self, pid: u32) -> f64 {
-        let Some(ticks) = cpu_ticks(pid) else {
-            return self.percent;
-        };
-        let now = Instant::now();
-        if let Some((last_ticks, last_at)) = self.last {
-            let secs = now.duration_since(last_at).as_secs_f64();
-            if secs > 0.0 {
-                self.percent =
-                    (ticks.saturating_sub(last_ticks)) as f64 / clock_ticks_per_s() / secs * 100.0;
-            }
-        }
-        self.last = Some((ticks, now));
-        self.percent
-    }
-}
-
-/// utime + stime of a process, in clock ticks.
-fn cpu_ticks(pid: u32) -> Option<u64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // Fields after the parenthesised command name; utime and stime are the
-    // 14th and 15th fields of the whole line.
-    let rest = stat.rsplit_once(')')?.1;
-    let mut fields = rest.split_whitespace().skip(11);
-    let utime: u64 = fields.next()?.parse().ok()?;
-    let stime: u64 = fields.next()?.parse().ok()?;
-    Some(utime + stime)
-}
-
-fn clock_ticks_per_s() -> f64 {
-    nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK)
-        .ok()
-        .flatten()
-        .map(|t| t as f64)
-        .unwrap_or(100.0)
-}
-
-type Statuses = Arc<Mutex<BTreeMap<(u16, Stage), StageStatus>>>;
 
 /// Checks everything that can be checked before a process starts, so a bad
 /// option fails here with one clear message instead of in a child.
@@ -163,14 +111,7 @@ fn validate(args: &UpArgs) -> anyhow::Result<()> {
     if args.ttl > 255 {
         bail!("--ttl {}: must be 0–255", args.ttl);
     }
-    pcs_frame::CropBox::centred(
-        args.crop_length_mm,
-        args.crop_width_mm,
-        args.floor_mm,
-        args.max_height_mm,
-    )
-    .validate()
-    .map_err(|m| anyhow::anyhow!("crop options: {m}"))?;
+    crop_box(args)?;
     pcs_frame::channel::instance_config(&args.instance).context("--instance")?;
     if let Some(s) = args.seconds
         && !(s.is_finite() && s > 0.0)
@@ -211,107 +152,6 @@ fn calibrations(
         out.insert(camera, path);
     }
     Ok(out)
-}
-
-fn stage_command(
-    args: &UpArgs,
-    endpoint: &pcs_client::CameraEndpoint,
-    stage: Stage,
-    calibration: &std::path::Path,
-) -> anyhow::Result<Command> {
-    let camera = endpoint.camera_id;
-    let exe = std::env::current_exe().context("finding the pcs binary")?;
-    let mut cmd = Command::new(exe);
-    cmd.arg(stage.name())
-        .arg("--camera")
-        .arg(camera.to_string())
-        .arg("--instance")
-        .arg(&args.instance);
-    match stage {
-        Stage::Acquire => {}
-        Stage::Transform => {
-            cmd.arg("--calibration").arg(calibration);
-        }
-        Stage::Filter => {
-            cmd.arg("--crop-length-mm")
-                .arg(args.crop_length_mm.to_string())
-                .arg("--crop-width-mm")
-                .arg(args.crop_width_mm.to_string())
-                .arg("--floor-mm")
-                .arg(args.floor_mm.to_string());
-            if let Some(h) = args.max_height_mm {
-                cmd.arg("--max-height-mm").arg(h.to_string());
-            }
-        }
-        Stage::Publish => {
-            cmd.arg("--interface")
-                .arg(args.interface.to_string())
-                .arg("--ttl")
-                .arg(args.ttl.to_string())
-                .arg("--group")
-                .arg(endpoint.group.to_string())
-                .arg("--port")
-                .arg(endpoint.port.to_string());
-        }
-    }
-    cmd.stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit());
-    Ok(cmd)
-}
-
-/// Reads a child's status lines into the shared table.
-fn collect_status(
-    camera: u16,
-    stage: Stage,
-    stdout: std::process::ChildStdout,
-    statuses: Statuses,
-) {
-    std::thread::spawn(move || {
-        for line in BufReader::new(stdout).lines() {
-            let Ok(line) = line else { break };
-            if let Some(status) = StageStatus::parse(&line) {
-                statuses
-                    .lock()
-                    .expect("status lock")
-                    .insert((camera, stage), status);
-            }
-        }
-    });
-}
-
-fn signal(child: &Child, sig: Signal) {
-    if let Ok(pid) = i32::try_from(child.id()) {
-        let _ = kill(Pid::from_raw(pid), sig);
-    }
-}
-
-/// Asks every child to stop, waits for them, kills what does not stop.
-fn stop_all(children: &mut [StageProcess]) {
-    // Stop in pipeline order so no stage waits on a vanished producer.
-    for p in children.iter() {
-        signal(&p.child, Signal::SIGTERM);
-    }
-    let deadline = Instant::now() + Duration::from_secs(3);
-    for p in children.iter_mut() {
-        loop {
-            match p.child.try_wait() {
-                Ok(Some(_)) => break,
-                Ok(None) if Instant::now() < deadline => {
-                    std::thread::sleep(Duration::from_millis(20))
-                }
-                _ => {
-                    eprintln!(
-                        "pcs up: camera {} {} did not stop; killing it",
-                        p.camera, p.stage
-                    );
-                    let _ = p.child.kill();
-                    let _ = p.child.wait();
-                    break;
-                }
-            }
-        }
-    }
 }
 
 fn status_lines(
@@ -387,30 +227,32 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
 
     let statuses: Statuses = Arc::default();
     let mut children: Vec<StageProcess> = Vec::new();
+    let crop = crop_box(args)?;
     // Downstream first, so each stage's receiver is there before frames flow.
     let mut order: Vec<Stage> = args.stages.clone();
     order.sort();
     order.reverse();
     for endpoint in &endpoints {
         let camera = endpoint.camera_id;
+        let plan = StagePlan {
+            instance: args.instance.clone(),
+            camera,
+            calibration: calibrations[&camera].clone(),
+            crop,
+            interface: args.interface,
+            ttl: args.ttl,
+            group: endpoint.group,
+            port: endpoint.port,
+            acquire_args: Vec::new(),
+        };
         for &stage in &order {
-            let mut cmd = stage_command(args, endpoint, stage, &calibrations[&camera])?;
-            let mut child = match cmd.spawn() {
-                Ok(c) => c,
+            match StageProcess::spawn(&plan, stage, &statuses) {
+                Ok(p) => children.push(p),
                 Err(e) => {
                     stop_all(&mut children);
-                    bail!("starting camera {camera} {stage}: {e}");
+                    return Err(e);
                 }
-            };
-            if let Some(out) = child.stdout.take() {
-                collect_status(camera, stage, out, Arc::clone(&statuses));
             }
-            children.push(StageProcess {
-                camera,
-                stage,
-                child,
-                cpu: CpuMeter::new(),
-            });
         }
     }
 

@@ -16,7 +16,7 @@ use anyhow::Context;
 use pcs_frame::channel::Shm;
 use pcs_frame::stage::{Handled, serve};
 use pcs_frame::time::now_ns;
-use pcs_frame::{FieldCloud, MAX_PIXELS, Stage, service};
+use pcs_frame::{FieldCloud, MAX_PIXELS, PublishedRecord, Stage, service};
 use pcs_wire::{FrameEncoder, FrameHeader, WirePoint};
 use socket2::{Domain, Protocol, SockAddr, Socket, Type};
 
@@ -137,6 +137,7 @@ pub fn run(args: &PublishArgs) -> anyhow::Result<()> {
     let shm = Shm::open(&args.instance, &format!("publish-{}", args.camera))?;
     let input_name = service::input_of(Stage::Publish, args.camera).expect("publish has an input");
     let mut input = shm.receiver::<FieldCloud>(&input_name)?;
+    let mut report = shm.sender::<PublishedRecord>(&service::published_of(args.camera))?;
     let mut encoder = FrameEncoder::new();
     let mut points = Vec::with_capacity(MAX_PIXELS);
     let mut send_errors = 0u64;
@@ -160,7 +161,11 @@ pub fn run(args: &PublishArgs) -> anyhow::Result<()> {
             };
             // A send error (no route, buffer full) loses this frame only.
             let mut warning = None;
-            if let Err(e) = encoder.encode(&header, &points, |d| sender.send(d)) {
+            let mut datagrams = 0;
+            if let Err(e) = encoder
+                .encode(&header, &points, |d| sender.send(d))
+                .map(|n| datagrams = n)
+            {
                 send_errors += 1;
                 warning = Some(format!(
                     "sending to {}: {e} ({send_errors} frames lost so far)",
@@ -168,6 +173,13 @@ pub fn run(args: &PublishArgs) -> anyhow::Result<()> {
                 ));
             }
             times.published.done_ns = now_ns();
+            let mut loan = report.loan()?;
+            let record = loan.frame_mut();
+            record.header = cloud.header;
+            record.header.times = times;
+            record.points = points.len() as u32;
+            record.datagrams = datagrams as u32;
+            loan.send()?;
             Ok(Handled {
                 times,
                 points: points.len() as u64,

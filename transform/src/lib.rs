@@ -8,8 +8,10 @@
 //! `d = R · ((u − cx)/fx, (v − cy)/fy, 1)`, so a frame costs one
 //! multiply-add per coordinate per pixel.
 //!
-//! What it is not: it drops only pixels without a usable reading; cropping
-//! to the field is the filter's job.
+//! Its output is organized (one point per pixel, in pixel order); pixels
+//! without a reading or outside the depth range become NaN points, which
+//! the filter always drops. What it is not: cropping to the field and
+//! compacting the cloud are the filter's job.
 
 use std::path::PathBuf;
 
@@ -22,46 +24,45 @@ use pcs_frame::{
     service,
 };
 
-/// Per-pixel field-frame directions of one calibrated camera.
+/// The per-pixel rays of one calibrated camera, in field coordinates.
+///
+/// A pinhole ray is separable: `R·((u − cx)/fx, (v − cy)/fy, 1)` is a
+/// per-column term `R·(xₙ(u), 0, 0)` plus a per-row term `R·(0, yₙ(v), 1)`.
+/// Keeping the two small tables (a few kB, in L1) instead of one 2.6 MB
+/// table of every pixel's ray is what makes the stage memory-light.
 pub struct Deprojector {
     width: u32,
     height: u32,
-    dx: Vec<f32>,
-    dy: Vec<f32>,
-    dz: Vec<f32>,
+    column_mm: [Vec<f32>; 3],
+    row_mm: Vec<[f32; 3]>,
     origin_mm: [f32; 3],
     range: DepthRange,
 }
 
 impl Deprojector {
     pub fn new(intrinsics: &Intrinsics, pose: &CameraPose, range: DepthRange) -> Deprojector {
-        let n = intrinsics.pixels();
-        let (mut dx, mut dy, mut dz) = (
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-        );
         let rotation = pose.rotation();
-        for v in 0..intrinsics.height {
-            for u in 0..intrinsics.width {
-                let ray = Vector3::new(
-                    (f64::from(u) - intrinsics.cx) / intrinsics.fx,
-                    (f64::from(v) - intrinsics.cy) / intrinsics.fy,
-                    1.0,
-                );
-                let d = rotation * ray;
-                dx.push(d.x as f32);
-                dy.push(d.y as f32);
-                dz.push(d.z as f32);
+        let mut column_mm: [Vec<f32>; 3] = Default::default();
+        for u in 0..intrinsics.width {
+            let d =
+                rotation * Vector3::new((f64::from(u) - intrinsics.cx) / intrinsics.fx, 0.0, 0.0);
+            for (k, c) in column_mm.iter_mut().enumerate() {
+                c.push(d[k] as f32);
             }
         }
+        let row_mm = (0..intrinsics.height)
+            .map(|v| {
+                let d = rotation
+                    * Vector3::new(0.0, (f64::from(v) - intrinsics.cy) / intrinsics.fy, 1.0);
+                [d.x as f32, d.y as f32, d.z as f32]
+            })
+            .collect();
         let t = pose.field_from_camera.translation.vector;
         Deprojector {
             width: intrinsics.width,
             height: intrinsics.height,
-            dx,
-            dy,
-            dz,
+            column_mm,
+            row_mm,
             origin_mm: [t.x as f32, t.y as f32, t.z as f32],
             range,
         }
@@ -71,28 +72,77 @@ impl Deprojector {
         (self.width, self.height)
     }
 
-    /// Writes the valid pixels of `depth_mm` as field points into `out`,
-    /// in pixel order; returns how many. `depth_mm` and `colour` hold
-    /// exactly `width × height` pixels.
+    /// Writes every pixel of `depth_mm` as a field point into `out`, in
+    /// pixel order (an organized cloud, as PCL's): pixels without a usable
+    /// reading become NaN points, which no crop box contains, so they never
+    /// leave the filter. Returns how many points are valid.
+    ///
+    /// One pass over contiguous rows with no data-dependent branch or
+    /// index, so the compiler vectorises it; compaction is left to the
+    /// filter, which keeps only a few thousand points. `depth_mm` and
+    /// `colour` hold `width × height` pixels.
     pub fn deproject(&self, depth_mm: &[u16], colour: &[Rgb8], out: &mut FieldCloud) -> usize {
-        let n = self.dx.len().min(depth_mm.len()).min(colour.len());
+        let w = self.width as usize;
+        let n = (w * self.height as usize)
+            .min(depth_mm.len())
+            .min(colour.len());
         let [tx, ty, tz] = self.origin_mm;
         let (min, max) = (self.range.min_mm, self.range.max_mm);
-        let mut k = 0;
-        for i in 0..n {
-            let raw = depth_mm[i];
-            let z = f32::from(raw);
-            // Branch-free compaction: always write, advance only when valid.
-            // (Plain multiply-add: `mul_add` is a libm call on baseline x86-64.)
-            out.x_mm[k] = z * self.dx[i] + tx;
-            out.y_mm[k] = z * self.dy[i] + ty;
-            out.z_mm[k] = z * self.dz[i] + tz;
-            out.colour[k] = colour[i];
-            k += usize::from(raw >= min && raw <= max);
+        let rows = depth_mm[..n]
+            .chunks(w)
+            .zip(out.x_mm[..n].chunks_mut(w))
+            .zip(out.y_mm[..n].chunks_mut(w))
+            .zip(out.z_mm[..n].chunks_mut(w))
+            .zip(&self.row_mm);
+        let mut valid = 0usize;
+        for ((((depth, xs), ys), zs), row) in rows {
+            valid += deproject_row(
+                depth,
+                &self.column_mm,
+                row,
+                [tx, ty, tz],
+                (min, max),
+                [xs, ys, zs],
+            );
         }
-        out.len = k as u32;
-        k
+        out.colour[..n].copy_from_slice(&colour[..n]);
+        out.len = n as u32;
+        valid
     }
+}
+
+/// One image row: `p = z · (column(u) + row) + origin`, NaN where the
+/// reading is missing or out of range; returns the valid count.
+///
+/// Compiled for AVX2 and SSE4.1 as well as the baseline, the best picked at
+/// run time (the same binary runs on an old field PC), with results
+/// identical in every version (no fused multiply-add).
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn deproject_row(
+    depth: &[u16],
+    column_mm: &[Vec<f32>; 3],
+    row_mm: &[f32; 3],
+    origin_mm: [f32; 3],
+    (min, max): (u16, u16),
+    [xs, ys, zs]: [&mut [f32]; 3],
+) -> usize {
+    let [cx, cy, cz] = column_mm;
+    let [rx, ry, rz] = *row_mm;
+    let [tx, ty, tz] = origin_mm;
+    let mut valid = 0usize;
+    // Zipped slices of one length: no bounds checks, so it vectorises.
+    let columns = cx.iter().zip(cy).zip(cz);
+    let outs = xs.iter_mut().zip(ys.iter_mut()).zip(zs.iter_mut());
+    for ((&raw, ((&cx, &cy), &cz)), ((x, y), z_out)) in depth.iter().zip(columns).zip(outs) {
+        let ok = raw >= min && raw <= max;
+        valid += usize::from(ok);
+        let z = if ok { f32::from(raw) } else { f32::NAN };
+        // Plain multiply-add: `mul_add` is a libm call on baseline x86-64.
+        *x = z * (cx + rx) + tx;
+        *y = z * (cy + ry) + ty;
+        *z_out = z * (cz + rz) + tz;
+    }
+    valid
 }
 
 /// Options of the transform stage.
@@ -200,6 +250,13 @@ mod tests {
         depth[1] = 8001; // beyond range
         let mut out = FieldCloud::boxed_zeroed();
         assert_eq!(d.deproject(&depth, &colour, &mut out), 1);
+        assert_eq!(out.len(), intr.pixels(), "organized: one point per pixel");
+        for i in [0usize, 1, 2] {
+            assert!(
+                out.point(i).0.iter().all(|c| c.is_nan()),
+                "pixel {i} has no reading"
+            );
+        }
         let zf = f64::from(z);
         let camera = Point3::new(
             (f64::from(u) - intr.cx) * zf / intr.fx,
@@ -207,7 +264,7 @@ mod tests {
             zf,
         );
         let expected = pose.field_from_camera * camera;
-        let (p, c) = out.point(0);
+        let (p, c) = out.point((v * intr.width + u) as usize);
         for k in 0..3 {
             assert!(
                 (f64::from(p[k]) - expected[k]).abs() < 0.01,

@@ -1,5 +1,13 @@
 //! The 8-byte point record and its RGB555 colour.
 
+/// Nearest millimetre, halves away from zero. `f32::round` would do, but
+/// on baseline x86-64 it is a libm call per coordinate; adding ±0.5 and
+/// truncating is a couple of instructions. (`as` saturates and maps NaN to 0.)
+#[inline]
+fn round_mm(v: f32) -> i16 {
+    (v + 0.5f32.copysign(v)) as i16
+}
+
 /// Size of one point on the wire, in bytes.
 pub const POINT_LEN: usize = 8;
 
@@ -32,17 +40,16 @@ impl WirePoint {
 
     /// Builds a point from field coordinates in millimetres.
     ///
-    /// Each coordinate is rounded to the nearest millimetre (`f32::round`)
-    /// and saturated to the `i16` range (NaN becomes 0). Saturation is only a
-    /// guard: the sender's crop box keeps real points far inside ±32.767 m.
+    /// Each coordinate is rounded to the nearest millimetre, halves away from
+    /// zero, and saturated to the `i16` range (NaN becomes 0). Saturation is
+    /// only a guard: the sender's crop box keeps real points far inside
+    /// ±32.767 m.
     pub fn from_mm_f32(x_mm: f32, y_mm: f32, z_mm: f32, rgb: [u8; 3]) -> Self {
         let [r, g, b] = rgb;
         Self {
-            // `as` from float to int saturates and maps NaN to 0, which is
-            // exactly the documented behaviour.
-            x_mm: x_mm.round() as i16,
-            y_mm: y_mm.round() as i16,
-            z_mm: z_mm.round() as i16,
+            x_mm: round_mm(x_mm),
+            y_mm: round_mm(y_mm),
+            z_mm: round_mm(z_mm),
             rgb555: pack_rgb555(r, g, b),
         }
     }

@@ -1,0 +1,229 @@
+//! Stage processes as children of this binary: how they are started, how
+//! their status lines are read, how their CPU and memory are measured, and
+//! how they are stopped. Shared by `pcs up` and `pcs bench`.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::net::Ipv4Addr;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use pcs_frame::status::StageStatus;
+use pcs_frame::{CropBox, Stage};
+
+/// Everything a stage's command line needs.
+pub struct StagePlan {
+    pub instance: String,
+    pub camera: u16,
+    pub calibration: PathBuf,
+    pub crop: CropBox,
+    pub interface: Ipv4Addr,
+    pub ttl: u32,
+    pub group: Ipv4Addr,
+    pub port: u16,
+    /// Extra arguments for acquire (source selection, pacing).
+    pub acquire_args: Vec<String>,
+}
+
+impl StagePlan {
+    pub fn command(&self, stage: Stage) -> anyhow::Result<Command> {
+        let exe = std::env::current_exe().context("finding the pcs binary")?;
+        let mut cmd = Command::new(exe);
+        cmd.arg(stage.name())
+            .arg("--camera")
+            .arg(self.camera.to_string())
+            .arg("--instance")
+            .arg(&self.instance);
+        match stage {
+            Stage::Acquire => {
+                cmd.args(&self.acquire_args);
+            }
+            Stage::Transform => {
+                cmd.arg("--calibration").arg(&self.calibration);
+            }
+            Stage::Filter => {
+                let c = &self.crop;
+                // The stage takes a centred box; callers validated that.
+                cmd.arg("--crop-length-mm")
+                    .arg((c.x_max_mm - c.x_min_mm).to_string())
+                    .arg("--crop-width-mm")
+                    .arg((c.y_max_mm - c.y_min_mm).to_string())
+                    .arg("--floor-mm")
+                    .arg(c.floor_mm.to_string());
+                if let Some(h) = c.max_height_mm {
+                    cmd.arg("--max-height-mm").arg(h.to_string());
+                }
+            }
+            Stage::Publish => {
+                cmd.arg("--interface")
+                    .arg(self.interface.to_string())
+                    .arg("--ttl")
+                    .arg(self.ttl.to_string())
+                    .arg("--group")
+                    .arg(self.group.to_string())
+                    .arg("--port")
+                    .arg(self.port.to_string());
+            }
+        }
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit());
+        Ok(cmd)
+    }
+}
+
+/// The latest status line of every (camera, stage).
+pub type Statuses = Arc<Mutex<BTreeMap<(u16, Stage), StageStatus>>>;
+
+pub struct StageProcess {
+    pub camera: u16,
+    pub stage: Stage,
+    pub child: Child,
+    pub cpu: CpuMeter,
+}
+
+impl StageProcess {
+    /// Starts `stage` of `plan`, its status lines going into `statuses`.
+    pub fn spawn(
+        plan: &StagePlan,
+        stage: Stage,
+        statuses: &Statuses,
+    ) -> anyhow::Result<StageProcess> {
+        let mut child = plan
+            .command(stage)?
+            .spawn()
+            .with_context(|| format!("starting camera {} {stage}", plan.camera))?;
+        if let Some(out) = child.stdout.take() {
+            let (camera, statuses) = (plan.camera, Arc::clone(statuses));
+            std::thread::spawn(move || {
+                for line in BufReader::new(out).lines() {
+                    let Ok(line) = line else { break };
+                    if let Some(status) = StageStatus::parse(&line) {
+                        statuses
+                            .lock()
+                            .expect("status lock")
+                            .insert((camera, stage), status);
+                    }
+                }
+            });
+        }
+        Ok(StageProcess {
+            camera: plan.camera,
+            stage,
+            child,
+            cpu: CpuMeter::new(),
+        })
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+}
+
+/// CPU use of one process over the last few seconds, from /proc/<pid>/stat
+/// (clock ticks are 10 ms: one-second windows would jump in 1 % steps).
+pub struct CpuMeter {
+    samples: std::collections::VecDeque<(u64, Instant)>,
+}
+
+/// How far back the live CPU figure looks.
+const CPU_WINDOW: Duration = Duration::from_secs(5);
+
+impl CpuMeter {
+    pub fn new() -> CpuMeter {
+        CpuMeter {
+            samples: std::collections::VecDeque::new(),
+        }
+    }
+
+    /// Takes a sample and returns the CPU % (of one core) over the window.
+    pub fn update(&mut self, pid: u32) -> f64 {
+        let now = Instant::now();
+        if let Some(ticks) = cpu_ticks(pid) {
+            self.samples.push_back((ticks, now));
+        }
+        while self.samples.len() > 2
+            && self
+                .samples
+                .get(1)
+                .is_some_and(|(_, at)| now.duration_since(*at) >= CPU_WINDOW)
+        {
+            self.samples.pop_front();
+        }
+        match (self.samples.front(), self.samples.back()) {
+            (Some((t0, a0)), Some((t1, a1))) if a1 > a0 => {
+                t1.saturating_sub(*t0) as f64
+                    / clock_ticks_per_s()
+                    / a1.duration_since(*a0).as_secs_f64()
+                    * 100.0
+            }
+            _ => 0.0,
+        }
+    }
+}
+
+/// utime + stime of a process, in clock ticks.
+pub fn cpu_ticks(pid: u32) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the parenthesised command name; utime and stime are the
+    // 14th and 15th fields of the whole line.
+    let rest = stat.rsplit_once(')')?.1;
+    let mut fields = rest.split_whitespace().skip(11);
+    let utime: u64 = fields.next()?.parse().ok()?;
+    let stime: u64 = fields.next()?.parse().ok()?;
+    Some(utime + stime)
+}
+
+pub fn clock_ticks_per_s() -> f64 {
+    nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK)
+        .ok()
+        .flatten()
+        .map(|t| t as f64)
+        .unwrap_or(100.0)
+}
+
+/// Peak resident memory of a process (VmHWM), in MiB.
+pub fn peak_rss_mb(pid: u32) -> Option<f64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+fn signal(child: &Child, sig: Signal) {
+    if let Ok(pid) = i32::try_from(child.id()) {
+        let _ = kill(Pid::from_raw(pid), sig);
+    }
+}
+
+/// Asks every child to stop, waits for them, kills what does not stop.
+pub fn stop_all(children: &mut [StageProcess]) {
+    for p in children.iter() {
+        signal(&p.child, Signal::SIGTERM);
+    }
+    let deadline = Instant::now() + Duration::from_secs(3);
+    for p in children.iter_mut() {
+        loop {
+            match p.child.try_wait() {
+                Ok(Some(_)) => break,
+                Ok(None) if Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(20))
+                }
+                _ => {
+                    eprintln!(
+                        "pcs: camera {} {} did not stop; killing it",
+                        p.camera, p.stage
+                    );
+                    let _ = p.child.kill();
+                    let _ = p.child.wait();
+                    break;
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,185 @@
+//! Micro-benchmarks of the per-frame kernels on a realistic frame: the
+//! simulated Kinect v2 of camera 1 (512×424) looking at the match scene.
+//! Each figure reads best against `frame_copy`, the memory-bandwidth floor
+//! (copying one frame's depth and colour buffers).
+//!
+//! ```sh
+//! cargo bench -p pcs-tests --bench kernels
+//! ```
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use pcs_frame::{CropBox, DepthFrame, DepthRange, FieldCloud, Rgb8};
+use pcs_wire::{FrameEncoder, FrameHeader, MAX_DATAGRAM_LEN, Reassembler, WirePoint};
+
+struct Fixture {
+    depth: Box<DepthFrame>,
+    deprojector: pcs_transform::Deprojector,
+    field: Box<FieldCloud>,
+    filtered: Box<FieldCloud>,
+    wire_points: Vec<WirePoint>,
+    datagrams: Vec<Vec<u8>>,
+}
+
+fn fixture(camera: u16) -> Fixture {
+    let mut sim = pcs_acquire::simulated_camera(camera).expect("simulated camera");
+    let intrinsics = sim.intrinsics();
+    let mut depth = DepthFrame::boxed_zeroed();
+    depth.header.width = intrinsics.width as u16;
+    depth.header.height = intrinsics.height as u16;
+    let (d, c) = depth.pixels_mut();
+    sim.render(0, d, c);
+    let deprojector =
+        pcs_transform::Deprojector::new(&intrinsics, &sim.pose(), DepthRange::default());
+    let mut field = FieldCloud::boxed_zeroed();
+    let (d, c) = depth.pixels();
+    deprojector.deproject(d, c, &mut field);
+    let mut filtered = FieldCloud::boxed_zeroed();
+    pcs_filter::crop(&field, &CropBox::default(), &mut filtered);
+    let mut wire_points = Vec::new();
+    pcs_publish::pack_points(&filtered, &mut wire_points);
+    let mut datagrams = Vec::new();
+    FrameEncoder::new()
+        .encode(&header(camera, &wire_points), &wire_points, |d| {
+            datagrams.push(d.to_vec());
+            Ok::<(), ()>(())
+        })
+        .expect("encodes");
+    Fixture {
+        depth,
+        deprojector,
+        field,
+        filtered,
+        wire_points,
+        datagrams,
+    }
+}
+
+fn header(camera: u16, points: &[WirePoint]) -> FrameHeader {
+    FrameHeader {
+        camera_id: camera,
+        frame_seq: 0,
+        capture_time_ns: 1,
+        sent_time_ns: 2,
+        points_in_frame: points.len() as u32,
+    }
+}
+
+fn kernels(c: &mut Criterion) {
+    let mut f = fixture(1);
+    let pixels = f.depth.header.pixels();
+    let mut group = c.benchmark_group("frame");
+    group.throughput(Throughput::Elements(pixels as u64));
+
+    let mut copy_depth = vec![0u16; pixels];
+    let mut copy_colour = vec![Rgb8::default(); pixels];
+    group.bench_function("frame_copy", |b| {
+        b.iter(|| {
+            let (d, c) = f.depth.pixels();
+            copy_depth.copy_from_slice(black_box(d));
+            copy_colour.copy_from_slice(black_box(c));
+        })
+    });
+    group.bench_function("transform_deproject", |b| {
+        b.iter(|| {
+            let (d, c) = f.depth.pixels();
+            f.deprojector
+                .deproject(black_box(d), black_box(c), &mut f.field)
+        })
+    });
+    group.bench_function("filter_crop", |b| {
+        b.iter(|| pcs_filter::crop(black_box(&f.field), &CropBox::default(), &mut f.filtered))
+    });
+    group.finish();
+
+    let points = f.wire_points.len() as u64;
+    let mut group = c.benchmark_group("cloud");
+    group.throughput(Throughput::Elements(points));
+    let mut packed = Vec::with_capacity(pcs_frame::MAX_PIXELS);
+    group.bench_function("publish_pack", |b| {
+        b.iter(|| pcs_publish::pack_points(black_box(&f.filtered), &mut packed))
+    });
+    let mut encoder = FrameEncoder::new();
+    let mut sink = [0u8; MAX_DATAGRAM_LEN];
+    group.bench_function("publish_encode", |b| {
+        let h = header(1, &f.wire_points);
+        b.iter(|| {
+            encoder
+                .encode(&h, black_box(&f.wire_points), |d| {
+                    sink[..d.len()].copy_from_slice(d);
+                    Ok::<(), ()>(())
+                })
+                .expect("encodes")
+        })
+    });
+    group.bench_function("client_decode", |b| {
+        b.iter(|| {
+            let mut n = 0usize;
+            for d in &f.datagrams {
+                let d = pcs_wire::decode(black_box(d)).expect("valid");
+                n += d.points().map(|p| usize::from(p.rgb555 & 1)).sum::<usize>();
+            }
+            n
+        })
+    });
+    group.bench_function("client_reassemble", |b| {
+        let mut reassembler = Reassembler::new(1);
+        let mut seq = 0u32;
+        let mut datagrams = f.datagrams.clone();
+        b.iter(|| {
+            // A new frame each time: rewrite the sequence number in place.
+            seq = seq.wrapping_add(1);
+            for d in &mut datagrams {
+                d[24..28].copy_from_slice(&seq.to_le_bytes());
+            }
+            let now = Instant::now();
+            let mut done = None;
+            for d in &datagrams {
+                if let Some(frame) = reassembler.push(d, now) {
+                    done = Some(frame);
+                }
+            }
+            let frame = done.expect("frame completes");
+            let len = frame.points.len();
+            reassembler.recycle(frame.points);
+            len
+        })
+    });
+    group.finish();
+
+    // Four cameras' frames reassembled and merged into one cloud, as a
+    // client does per merged frame.
+    let cameras: Vec<Fixture> = (1..=4).map(fixture).collect();
+    let total: usize = cameras.iter().map(|c| c.wire_points.len()).sum();
+    let mut group = c.benchmark_group("merge");
+    group.throughput(Throughput::Elements(total as u64));
+    group.bench_function("reassemble_and_merge_4_cameras", |b| {
+        let mut reassemblers: Vec<Reassembler> = (1..=4).map(Reassembler::new).collect();
+        let mut seq = 0u32;
+        let mut streams: Vec<Vec<Vec<u8>>> = cameras.iter().map(|c| c.datagrams.clone()).collect();
+        let mut merged: Vec<WirePoint> = Vec::with_capacity(total);
+        b.iter(|| {
+            seq = seq.wrapping_add(1);
+            merged.clear();
+            let now = Instant::now();
+            for (r, stream) in reassemblers.iter_mut().zip(&mut streams) {
+                for d in stream.iter_mut() {
+                    d[24..28].copy_from_slice(&seq.to_le_bytes());
+                }
+                for d in stream.iter() {
+                    if let Some(frame) = r.push(d, now) {
+                        merged.extend_from_slice(&frame.points);
+                        r.recycle(frame.points);
+                    }
+                }
+            }
+            assert_eq!(merged.len(), total);
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, kernels);
+criterion_main!(benches);
