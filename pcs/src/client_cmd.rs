@@ -106,30 +106,6 @@ impl Running {
         })
     }
 
-    /// One short status per camera, keyed by id.
-    pub fn camera_lines(&self) -> BTreeMap<u16, String> {
-        self.client
-            .stats()
-            .cameras
-            .iter()
-            .map(|(id, c)| {
-                let state = if c.online { "" } else { " OFFLINE" };
-                (
-                    *id,
-                    format!(
-                        "{:>4.1} fps {:>5.0} pts lost {} incompl {} lat {:.1}/{:.1} ms{state}",
-                        c.fps,
-                        c.points_mean,
-                        c.lost_packets,
-                        c.incomplete_frames,
-                        c.latency_ms.p50,
-                        c.latency_ms.p99
-                    ),
-                )
-            })
-            .collect()
-    }
-
     pub fn summary_line(&self) -> String {
         let stats = self.client.stats();
         format!(
@@ -143,15 +119,15 @@ impl Running {
         self.client.stats()
     }
 
-    /// Stops the client; returns its final statistics as JSON.
-    pub fn stop(mut self) -> String {
+    /// Stops the client; returns its final statistics.
+    pub fn stop(mut self) -> pcs_client::ClientStats {
         self.stop.store(true, Ordering::Relaxed);
         if let Some(d) = self.drain.take() {
             let _ = d.join();
         }
         let stats = self.client.stats();
         self.client.stop();
-        serde_json::to_string(&stats).expect("statistics always serialise")
+        stats
     }
 }
 
@@ -200,9 +176,12 @@ pub fn run(args: ClientArgs) -> anyhow::Result<()> {
             printed = lines.len();
         }
     }
-    let json = running.stop();
+    let stats = running.stop();
     if args.json {
-        println!("{json}");
+        println!(
+            "{}",
+            serde_json::to_string(&stats).expect("statistics always serialise")
+        );
     }
     Ok(())
 }

@@ -154,6 +154,8 @@ fn calibrations(
     Ok(out)
 }
 
+/// A table: one row per camera, per stage its rate, time per frame and CPU,
+/// then what the built-in client receives.
 fn status_lines(
     args: &UpArgs,
     statuses: &Statuses,
@@ -161,42 +163,61 @@ fn status_lines(
     client: Option<&client_cmd::Running>,
 ) -> Vec<String> {
     let table = statuses.lock().expect("status lock");
-    let client_lines = client.map(|c| c.camera_lines()).unwrap_or_default();
-    let mut lines = Vec::new();
+    let client_stats = client.map(|c| c.stats());
+    let mut header = format!("{:<6}", "camera");
+    for stage in &args.stages {
+        header.push_str(&format!(" | {:<21}", format!("{stage} fps ms cpu%")));
+    }
+    header.push_str(" | points | client fps  lost incompl latency p50/p99");
+    let mut lines = vec![header];
+    let mut warnings = Vec::new();
     for &camera in &args.cameras {
-        let mut line = format!("camera {camera}:");
+        let mut line = format!("{camera:<6}");
+        let mut points = None;
         for &stage in &args.stages {
             match table.get(&(camera, stage)) {
                 Some(s) => {
                     line.push_str(&format!(
-                        " {} {:>4.1} fps {:>6} pts {:>5.2} ms {:>4.1}% cpu{}",
-                        stage,
+                        " | {:>5.1} {:>6.2} {:>6.1}{}",
                         s.fps,
-                        s.points,
                         s.process_us.p50 / 1000.0,
                         cpu.get(&(camera, stage)).copied().unwrap_or(0.0),
-                        if s.dropped > 0 {
-                            format!(" ({} dropped)", s.dropped)
-                        } else {
-                            String::new()
-                        }
+                        if s.dropped > 0 { "*" } else { " " }
                     ));
+                    if s.dropped > 0 {
+                        warnings.push(format!(
+                            "camera {camera} {stage}: {} frames dropped on the hop into it",
+                            s.dropped
+                        ));
+                    }
                     if let Some(w) = &s.warning {
-                        line.push_str(&format!(" [{stage}: {w}]"));
+                        warnings.push(format!("camera {camera} {stage}: {w}"));
+                    }
+                    if stage == Stage::Publish {
+                        points = Some(s.points);
                     }
                 }
-                None => line.push_str(&format!(" {stage} starting")),
+                None => line.push_str(&format!(" | {:<21}", "starting")),
             }
-            line.push_str(" |");
         }
-        if let Some(c) = client_lines.get(&camera) {
-            line.push_str(&format!(" client {c}"));
+        line.push_str(&match points {
+            Some(p) => format!(" | {p:>6}"),
+            None => " |      -".to_string(),
+        });
+        match client_stats.as_ref().and_then(|c| c.cameras.get(&camera)) {
+            Some(c) if c.online => line.push_str(&format!(
+                " | {:>10.1} {:>5} {:>7} {:>6.1}/{:.1} ms",
+                c.fps, c.lost_packets, c.incomplete_frames, c.latency_ms.p50, c.latency_ms.p99
+            )),
+            Some(_) => line.push_str(" |    OFFLINE"),
+            None => {}
         }
         lines.push(line);
     }
     if let Some(c) = client {
         lines.push(c.summary_line());
     }
+    lines.extend(warnings);
     lines
 }
 
@@ -306,8 +327,11 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
     }
     stop_all(&mut children);
     if let Some(c) = client {
-        let summary = c.stop();
-        println!("{summary}");
+        let stats = c.stop();
+        println!("client, whole run:");
+        for line in stats.status_lines() {
+            println!("  {line}");
+        }
     }
     match failure {
         Some(f) => bail!("{f}"),
