@@ -108,6 +108,30 @@ pub fn instance_config(instance: &str) -> Result<Config, ChannelError> {
     Ok(config)
 }
 
+/// The names and process ids of the live nodes of an instance (one per
+/// running stage, named `<stage>-<camera>`), so a supervisor can refuse to
+/// start a second copy of a stage that is already running.
+pub fn live_nodes(instance: &str) -> Result<Vec<(String, u32)>, ChannelError> {
+    use iceoryx2::node::NodeView;
+    let config = instance_config(instance)?;
+    let mut out = Vec::new();
+    Node::<Ipc>::list(&config, |state| {
+        if let NodeState::Alive(view) = state
+            && let Some(details) = view.details()
+        {
+            let pid = view
+                .id()
+                .pid::<Ipc>()
+                .map(|p| p.value() as u32)
+                .unwrap_or(0);
+            out.push((details.name().as_str().to_owned(), pid));
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| err(format!("listing the nodes of instance {instance}"))(&e))?;
+    Ok(out)
+}
+
 /// One process's connection to shared memory.
 pub struct Shm {
     node: Node<Ipc>,

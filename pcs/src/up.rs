@@ -113,6 +113,20 @@ fn validate(args: &UpArgs) -> anyhow::Result<()> {
     }
     crop_box(args)?;
     pcs_frame::channel::instance_config(&args.instance).context("--instance")?;
+    // A second copy of a running stage would send on the same hops.
+    let running = pcs_frame::channel::live_nodes(&args.instance)?;
+    for &camera in &args.cameras {
+        for stage in &args.stages {
+            let name = format!("{stage}-{camera}");
+            if let Some((_, pid)) = running.iter().find(|(n, _)| *n == name) {
+                bail!(
+                    "camera {camera} {stage} is already running in instance {:?} (pid {pid}); \
+                     stop it, or use another --instance",
+                    args.instance
+                );
+            }
+        }
+    }
     if let Some(s) = args.seconds
         && !(s.is_finite() && s > 0.0)
     {

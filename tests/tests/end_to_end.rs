@@ -180,6 +180,22 @@ fn a_killed_stage_fails_pcs_up_naming_it() {
         std::thread::sleep(Duration::from_millis(100));
     };
     std::thread::sleep(Duration::from_millis(500));
+
+    // A second pcs up on the same instance would send on the same hops.
+    let second = std::process::Command::new(pcs_tests::pcs_bin())
+        .args(up_args(&instance, &endpoints))
+        .output()
+        .expect("running a second pcs up");
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert!(
+        !second.status.success(),
+        "a second pcs up on a running instance must fail"
+    );
+    assert!(
+        stderr.contains("camera 1") && stderr.contains("already running"),
+        "{stderr}"
+    );
+
     nix::sys::signal::kill(
         nix::unistd::Pid::from_raw(transform),
         nix::sys::signal::Signal::SIGKILL,
