@@ -75,12 +75,10 @@ fn crop_kernel(
 /// Points per keep-mask (bits of a u64).
 const MASK_BLOCK: usize = 64;
 
-/// Options of the filter stage.
-#[derive(Debug, clap::Args)]
-pub struct FilterArgs {
-    /// Camera id (1–254).
-    #[arg(long)]
-    pub camera: u16,
+/// The crop box as command-line options (the filter stage's, and `pcs up`'s
+/// for all its cameras).
+#[derive(Debug, Clone, clap::Args)]
+pub struct CropArgs {
     /// Length of the kept box along x (goal to goal), centred (mm).
     #[arg(long, default_value_t = 5000.0)]
     pub crop_length_mm: f32,
@@ -93,12 +91,10 @@ pub struct FilterArgs {
     /// Points above this height are dropped (mm); no limit when absent.
     #[arg(long)]
     pub max_height_mm: Option<f32>,
-    /// Shared-memory instance (keeps separate pcs runs apart).
-    #[arg(long, default_value = "default")]
-    pub instance: String,
 }
 
-impl FilterArgs {
+impl CropArgs {
+    /// The validated box; the error names the options.
     pub fn crop_box(&self) -> anyhow::Result<CropBox> {
         let b = CropBox::centred(
             self.crop_length_mm,
@@ -113,9 +109,22 @@ impl FilterArgs {
     }
 }
 
+/// Options of the filter stage.
+#[derive(Debug, clap::Args)]
+pub struct FilterArgs {
+    /// Camera id (1–254).
+    #[arg(long)]
+    pub camera: u16,
+    #[command(flatten)]
+    pub crop: CropArgs,
+    /// Shared-memory instance (keeps separate pcs runs apart).
+    #[arg(long, default_value = "default")]
+    pub instance: String,
+}
+
 /// Runs the stage until SIGINT/SIGTERM.
 pub fn run(args: &FilterArgs) -> anyhow::Result<()> {
-    let crop_box = args.crop_box()?;
+    let crop_box = args.crop.crop_box()?;
     let shm = Shm::open(&args.instance, &format!("filter-{}", args.camera))?;
     let input_name = service::input_of(Stage::Filter, args.camera).expect("filter has an input");
     let output_name = service::output_of(Stage::Filter, args.camera).expect("filter has an output");

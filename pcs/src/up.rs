@@ -41,18 +41,8 @@ pub struct UpArgs {
     /// (repeatable). Default: 239.255.76.<id>, port 47600 + id.
     #[arg(long = "endpoint", value_parser = client_cmd::parse_endpoint)]
     pub endpoints: Vec<pcs_client::CameraEndpoint>,
-    /// Length of the kept box along x, centred (mm).
-    #[arg(long, default_value_t = 5000.0)]
-    pub crop_length_mm: f32,
-    /// Width of the kept box along y, centred (mm).
-    #[arg(long, default_value_t = 3600.0)]
-    pub crop_width_mm: f32,
-    /// Points at or below this height are floor (mm).
-    #[arg(long, default_value_t = 5.0)]
-    pub floor_mm: f32,
-    /// Points above this height are dropped (mm).
-    #[arg(long)]
-    pub max_height_mm: Option<f32>,
+    #[command(flatten)]
+    pub crop: pcs_filter::CropArgs,
     /// Do not run the built-in client (a field PC that only serves).
     #[arg(long)]
     pub no_client: bool,
@@ -68,18 +58,6 @@ fn parse_stage(s: &str) -> Result<Stage, String> {
     Stage::from_name(s).ok_or_else(|| {
         format!("unknown stage {s:?}: expected acquire, transform, filter or publish")
     })
-}
-
-fn crop_box(args: &UpArgs) -> anyhow::Result<pcs_frame::CropBox> {
-    let b = pcs_frame::CropBox::centred(
-        args.crop_length_mm,
-        args.crop_width_mm,
-        args.floor_mm,
-        args.max_height_mm,
-    );
-    b.validate()
-        .map_err(|m| anyhow::anyhow!("crop options: {m}"))?;
-    Ok(b)
 }
 
 /// Checks everything that can be checked before a process starts, so a bad
@@ -111,7 +89,7 @@ fn validate(args: &UpArgs) -> anyhow::Result<()> {
     if args.ttl > 255 {
         bail!("--ttl {}: must be 0–255", args.ttl);
     }
-    crop_box(args)?;
+    args.crop.crop_box()?;
     pcs_frame::channel::instance_config(&args.instance).context("--instance")?;
     // A second copy of a running stage would send on the same hops.
     let running = pcs_frame::channel::live_nodes(&args.instance)?;
@@ -262,7 +240,7 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
 
     let statuses: Statuses = Arc::default();
     let mut children: Vec<StageProcess> = Vec::new();
-    let crop = crop_box(args)?;
+    let crop = args.crop.crop_box()?;
     // Downstream first, so each stage's receiver is there before frames flow.
     let mut order: Vec<Stage> = args.stages.clone();
     order.sort();
