@@ -3,16 +3,24 @@
 //! A source fills a loaned [`DepthFrame`] in place (depth in mm, registered
 //! colour); this stage stamps camera id, sequence number and capture time,
 //! paces paced sources (simulator, replay) to their frame rate, and sends.
-//! Built-in source: [`sim::SimulatedKinect`], a Kinect v2 at one of the
+//! Built-in sources: [`sim::SimulatedKinect`], a Kinect v2 at one of the
 //! paper's four positions, looking at a match or at the calibration boards
 //! (`--scene`, `--clutter`), with or without sensor noise (`--noise`,
-//! `--seed`). `docs/SIMULATOR.md` describes it.
+//! `--seed`), described in `docs/SIMULATOR.md`; [`replay::ReplaySource`], a
+//! `pcs record` recording played with its recorded sequence numbers
+//! (`--source replay --recording FILE`); [`images::ImageFolderSource`], a
+//! folder of depth images (`--source images --depth-dir DIR`).
+//! `docs/RECORDING.md` describes the last two.
 //!
 //! What it is not: no geometry beyond what a source needs to produce depth;
 //! deprojection is the transform stage's job.
 
+pub mod images;
+pub mod replay;
 pub mod sim;
 
+use std::collections::VecDeque;
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use pcs_frame::channel::Shm;
@@ -49,6 +57,12 @@ pub trait Source {
     /// Time between frames for sources that must be paced (simulated,
     /// replayed); `None` for devices that deliver at their own rate.
     fn frame_interval(&self) -> Option<Duration>;
+    /// The sequence number of the frame just read, for sources that carry
+    /// their own (a replayed recording keeps the recorded ones); `None`:
+    /// the stage numbers frames by index.
+    fn recorded_seq(&self) -> Option<u64> {
+        None
+    }
     /// Writes frame `index` into `depth_mm` and `colour`, both exactly
     /// `width × height` long. May block until a device delivers.
     fn read_frame(
@@ -92,6 +106,10 @@ impl Source for sim::SimulatedKinect {
 pub enum SourceKind {
     /// The built-in simulated Kinect v2 at the paper's position for the camera id (1–4).
     Sim,
+    /// A `pcs record` recording (`--recording FILE`), with its recorded sequence numbers.
+    Replay,
+    /// A folder of 16-bit depth PNG/TIFF images (`--depth-dir DIR`), in name order.
+    Images,
 }
 
 /// What the simulated camera looks at.
@@ -138,13 +156,48 @@ pub struct AcquireArgs {
     pub sim_camera: Option<u16>,
     /// Frames per second of a paced source (default: its own, 30 for the
     /// simulator); 0 = as fast as the slowest stage takes them (at most
-    /// `FLOW_CONTROL_IN_FLIGHT` frames not yet published). Scene time stays
+    /// 2 frames not yet published). Scene time stays
     /// frame index / 30 s.
     #[arg(long)]
     pub fps: Option<f64>,
     /// Stop after this many frames (default: run until SIGINT/SIGTERM).
     #[arg(long)]
     pub frames: Option<u64>,
+    /// `--source replay`: the recording to play (made by `pcs record`).
+    #[arg(long, value_name = "FILE")]
+    pub recording: Option<PathBuf>,
+    /// `--source replay|images`: start again at the end instead of ending
+    /// the stage.
+    #[arg(long = "loop")]
+    pub looping: bool,
+    /// `--source images`: folder of 16-bit depth PNG/TIFF files, played in
+    /// name order at 30 fps (or `--fps`).
+    #[arg(long, value_name = "DIR")]
+    pub depth_dir: Option<PathBuf>,
+    /// `--source images`: folder of the registered colour images (PNG, JPEG,
+    /// TIFF), matched by file name or else by order; grey without.
+    #[arg(long, value_name = "DIR", alias = "color-dir")]
+    pub colour_dir: Option<PathBuf>,
+    /// `--source images`: depth units per metre of the files (1000 = mm,
+    /// 5000 = TUM); converted to mm.
+    #[arg(long, default_value_t = pcs_formats::image::MILLIMETRES_PER_M)]
+    pub depth_scale: f64,
+    /// `--source images|replay`: the camera's calibration TOML, for its
+    /// intrinsics (replay: instead of the recording's own).
+    #[arg(long, value_name = "FILE")]
+    pub calibration: Option<PathBuf>,
+    /// `--source images` without `--calibration`: focal length x in pixels.
+    #[arg(long)]
+    pub fx: Option<f64>,
+    /// Focal length y in pixels (with `--fx`).
+    #[arg(long)]
+    pub fy: Option<f64>,
+    /// Principal point x in pixels (with `--fx`).
+    #[arg(long)]
+    pub cx: Option<f64>,
+    /// Principal point y in pixels (with `--fx`).
+    #[arg(long)]
+    pub cy: Option<f64>,
     /// Shared-memory instance (keeps separate pcs runs apart).
     #[arg(long, default_value = "default")]
     pub instance: String,
@@ -161,6 +214,119 @@ impl AcquireArgs {
             (SceneArg::Calibration, clutter) => sim::SceneKind::Calibration { clutter },
         };
         Ok(sim::SimConfig::new(scene, self.seed).with_noise(self.noise == NoiseArg::On))
+    }
+
+    /// Checks that only the chosen source's options are given.
+    pub fn check_source_options(&self) -> anyhow::Result<()> {
+        let source = match self.source {
+            SourceKind::Sim => "sim",
+            SourceKind::Replay => "replay",
+            SourceKind::Images => "images",
+        };
+        let given = |on: bool, option: &str, sources: &[&str]| {
+            if on && !sources.contains(&source) {
+                anyhow::bail!(
+                    "{option}: only with --source {} (this is --source {source})",
+                    sources.join("|")
+                );
+            }
+            Ok(())
+        };
+        given(self.sim_camera.is_some(), "--sim-camera", &["sim"])?;
+        given(self.clutter, "--clutter", &["sim"])?;
+        given(self.recording.is_some(), "--recording", &["replay"])?;
+        given(self.looping, "--loop", &["replay", "images"])?;
+        given(self.depth_dir.is_some(), "--depth-dir", &["images"])?;
+        given(self.colour_dir.is_some(), "--colour-dir", &["images"])?;
+        given(
+            self.depth_scale != pcs_formats::image::MILLIMETRES_PER_M,
+            "--depth-scale",
+            &["images"],
+        )?;
+        given(
+            self.calibration.is_some(),
+            "--calibration",
+            &["images", "replay"],
+        )?;
+        let flags = [self.fx, self.fy, self.cx, self.cy];
+        given(
+            flags.iter().any(Option::is_some),
+            "--fx/--fy/--cx/--cy",
+            &["images"],
+        )?;
+        Ok(())
+    }
+
+    /// The source the options ask for (`position`: the simulator's camera).
+    pub fn open_source(&self, position: u16) -> anyhow::Result<Box<dyn Source>> {
+        self.check_source_options()?;
+        let calibration = self
+            .calibration
+            .as_deref()
+            .map(CalibrationFile::load)
+            .transpose()?;
+        match self.source {
+            SourceKind::Sim => open_source_with(SourceKind::Sim, position, &self.sim_config()?),
+            SourceKind::Replay => {
+                let path = self.recording.as_deref().ok_or_else(|| {
+                    anyhow::anyhow!("--source replay: needs --recording FILE (made by pcs record)")
+                })?;
+                Ok(Box::new(replay::ReplaySource::open(
+                    path,
+                    self.looping,
+                    calibration.as_ref(),
+                )?))
+            }
+            SourceKind::Images => {
+                if !(self.depth_scale.is_finite() && self.depth_scale > 0.0) {
+                    anyhow::bail!(
+                        "--depth-scale {}: depth units per metre, > 0 (1000 = mm, 5000 = TUM)",
+                        self.depth_scale
+                    );
+                }
+                let dir = self
+                    .depth_dir
+                    .as_deref()
+                    .ok_or_else(|| anyhow::anyhow!("--source images: needs --depth-dir DIR"))?;
+                let intrinsics = match (&calibration, [self.fx, self.fy, self.cx, self.cy]) {
+                    (Some(c), [None, None, None, None]) => c.intrinsics,
+                    (Some(_), _) => {
+                        anyhow::bail!(
+                            "--calibration and --fx/--fy/--cx/--cy: give one or the other"
+                        )
+                    }
+                    (None, [Some(fx), Some(fy), Some(cx), Some(cy)]) => Intrinsics {
+                        width: 0,
+                        height: 0,
+                        fx,
+                        fy,
+                        cx,
+                        cy,
+                    },
+                    (None, flags) => {
+                        let missing: Vec<_> = ["--fx", "--fy", "--cx", "--cy"]
+                            .iter()
+                            .zip(flags)
+                            .filter(|(_, v)| v.is_none())
+                            .map(|(n, _)| *n)
+                            .collect();
+                        anyhow::bail!(
+                            "--source images: needs --calibration FILE or all of --fx --fy --cx --cy \
+                             (missing {})",
+                            missing.join(" ")
+                        )
+                    }
+                };
+                Ok(Box::new(images::ImageFolderSource::open(
+                    dir,
+                    self.colour_dir.as_deref(),
+                    self.depth_scale,
+                    intrinsics,
+                    calibration.is_some(),
+                    self.looping,
+                )?))
+            }
+        }
     }
 
     /// Time between frames: `--fps` if given (0 = flow-controlled), else the
@@ -218,6 +384,9 @@ pub fn open_source_with(
 ) -> anyhow::Result<Box<dyn Source>> {
     match kind {
         SourceKind::Sim => Ok(Box::new(simulated_camera_with(camera, config)?)),
+        SourceKind::Replay | SourceKind::Images => {
+            anyhow::bail!("--source {kind:?}: opened from its options (AcquireArgs::open_source)")
+        }
     }
 }
 
@@ -230,12 +399,14 @@ pub const FLOW_CONTROL_IN_FLIGHT: u64 = 2;
 const FLOW_CONTROL_PATIENCE: Duration = Duration::from_millis(500);
 
 pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
-    let config = args.sim_config()?;
     let position = args.sim_camera.unwrap_or(args.camera);
-    let mut source =
-        open_source_with(args.source, position, &config).map_err(|e| match args.sim_camera {
-            Some(p) => anyhow::anyhow!("--sim-camera {p}: the simulator has positions 1–4"),
-            None => e,
+    let mut source = args
+        .open_source(position)
+        .map_err(|e| match args.sim_camera {
+            Some(p) if args.source == SourceKind::Sim => {
+                anyhow::anyhow!("--sim-camera {p}: the simulator has positions 1–4")
+            }
+            _ => e,
         })?;
     let intrinsics = source.intrinsics();
     intrinsics
@@ -257,7 +428,10 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         Some(0.0) => Some(shm.receiver::<PublishedRecord>(&service::published_of(args.camera))?),
         _ => None,
     };
+    // Index of the newest frame publish reported, found by its seq (a
+    // replay's seqs are the recorded ones, not the index).
     let mut last_published: Option<u64> = None;
+    let mut in_flight: VecDeque<(u64, u64)> = VecDeque::new();
     let start = Instant::now();
     let mut skipped = 0u64;
     let mut index = 0u64;
@@ -286,10 +460,10 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
             let waited = Instant::now();
             loop {
                 while let Some(r) = published.receive()? {
-                    last_published = Some(
-                        last_published
-                            .map_or(r.payload().header.seq, |l| l.max(r.payload().header.seq)),
-                    );
+                    let seq = r.payload().header.seq;
+                    if let Some(&(_, i)) = in_flight.iter().rev().find(|(s, _)| *s == seq) {
+                        last_published = Some(last_published.map_or(i, |l| l.max(i)));
+                    }
                 }
                 let confirmed = last_published.map_or(0, |l| l + 1);
                 if index < confirmed + FLOW_CONTROL_IN_FLIGHT
@@ -318,6 +492,10 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
             Err(SourceError::End) => break,
             Err(SourceError::Failed(m)) => anyhow::bail!("camera {} source: {m}", args.camera),
         }
+        if let Some(seq) = source.recorded_seq() {
+            frame.header.seq = seq;
+        }
+        let seq = frame.header.seq;
         let valid = frame.depth_mm[..intrinsics.pixels()]
             .iter()
             .filter(|&&d| d != 0)
@@ -325,6 +503,12 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         frame.header.times.acquired.done_ns = now_ns();
         let times = frame.header.times;
         loan.send()?;
+        if published.is_some() {
+            in_flight.push_back((seq, index));
+            if in_flight.len() > 64 {
+                in_flight.pop_front();
+            }
+        }
         meter.record(&times, valid as u64);
         index += 1;
         if meter.due(STATUS_INTERVAL) {
@@ -409,6 +593,150 @@ mod tests {
             .unwrap_err();
         assert!(error.to_string().contains("--scene calibration"), "{error}");
         assert!(Cli::try_parse_from(["acquire", "--camera", "1", "--noise", "maybe"]).is_err());
+    }
+
+    #[test]
+    fn source_options_belong_to_their_source() {
+        let e = |a: &[&str]| {
+            parse(a)
+                .open_source(1)
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default()
+        };
+        assert!(
+            e(&["--camera", "1", "--loop"]).contains("--loop: only with --source replay|images")
+        );
+        assert!(e(&["--camera", "1", "--recording", "x"]).contains("--source replay"));
+        assert!(e(&["--camera", "1", "--source", "replay"]).contains("needs --recording"));
+        assert!(e(&["--camera", "1", "--source", "images"]).contains("needs --depth-dir"));
+        let missing = e(&[
+            "--camera",
+            "1",
+            "--source",
+            "images",
+            "--depth-dir",
+            "/nonexistent",
+            "--fx",
+            "1",
+        ]);
+        assert!(missing.contains("missing --fy --cx --cy"), "{missing}");
+        let nodir = e(&[
+            "--camera",
+            "1",
+            "--source",
+            "images",
+            "--depth-dir",
+            "/nonexistent",
+            "--fx",
+            "1",
+            "--fy",
+            "1",
+            "--cx",
+            "1",
+            "--cy",
+            "1",
+        ]);
+        assert!(nodir.contains("--depth-dir /nonexistent"), "{nodir}");
+        let norec = e(&[
+            "--camera",
+            "1",
+            "--source",
+            "replay",
+            "--recording",
+            "/nonexistent.rec",
+        ]);
+        assert!(norec.contains("/nonexistent.rec"), "{norec}");
+    }
+
+    fn temp(tag: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("pcs_acq_{}_{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    fn write_recording(path: &std::path::Path, frames: u64, intrinsics: bool) {
+        use pcs_formats::recording::{RecordingHeader, RecordingWriter};
+        let k = Intrinsics::KINECT_V2;
+        let mut header = RecordingHeader {
+            camera_id: 2,
+            width: 8,
+            height: 4,
+            ..Default::default()
+        };
+        if intrinsics {
+            (header.fx, header.fy, header.cx, header.cy) = (k.fx, k.fy, 4.0, 2.0);
+        }
+        let mut w = RecordingWriter::create(path, header, true).unwrap();
+        for i in 0..frames {
+            let depth: Vec<u16> = (0..32).map(|p| (i * 10 + p) as u16).collect();
+            w.append(
+                100 + i,
+                1_000_000_000 + i * 50_000_000,
+                &depth,
+                &[[i as u8, 1, 2]; 32],
+            )
+            .unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn replay_keeps_recorded_seqs_paces_by_capture_time_and_ends_or_loops() {
+        let dir = temp("replay");
+        let path = dir.join("r.pcsrec");
+        write_recording(&path, 3, true);
+        let mut once = replay::ReplaySource::open(&path, false, None).unwrap();
+        assert_eq!(once.frame_interval(), Some(Duration::from_millis(50)));
+        assert_eq!((once.intrinsics().width, once.intrinsics().height), (8, 4));
+        let (mut d, mut c) = (vec![0u16; 32], vec![Rgb8::default(); 32]);
+        for i in 0..3u64 {
+            once.read_frame(0, &mut d, &mut c).unwrap();
+            assert_eq!(once.recorded_seq(), Some(100 + i));
+            assert_eq!(d[1], (i * 10 + 1) as u16);
+            assert_eq!(c[0], Rgb8::new(i as u8, 1, 2));
+        }
+        assert!(matches!(
+            once.read_frame(0, &mut d, &mut c),
+            Err(SourceError::End)
+        ));
+        let mut looped = replay::ReplaySource::open(&path, true, None).unwrap();
+        let seqs: Vec<_> = (0..7)
+            .map(|_| {
+                looped.read_frame(0, &mut d, &mut c).unwrap();
+                looped.recorded_seq().unwrap()
+            })
+            .collect();
+        assert_eq!(seqs, [100, 101, 102, 100, 101, 102, 100]);
+
+        // Without intrinsics the recording needs --calibration.
+        write_recording(&path, 1, false);
+        let e = replay::ReplaySource::open(&path, false, None)
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("--calibration"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_truncated_recording_plays_its_whole_frames_then_fails_naming_the_frame() {
+        let dir = temp("trunc");
+        let path = dir.join("r.pcsrec");
+        write_recording(&path, 3, true);
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() - 7]).unwrap();
+        let mut source = replay::ReplaySource::open(&path, true, None).unwrap();
+        let (mut d, mut c) = (vec![0u16; 32], vec![Rgb8::default(); 32]);
+        source.read_frame(0, &mut d, &mut c).unwrap();
+        source.read_frame(1, &mut d, &mut c).unwrap();
+        match source.read_frame(2, &mut d, &mut c) {
+            Err(SourceError::Failed(m)) => {
+                assert!(m.contains("frame 2") && m.contains("truncated"), "{m}")
+            }
+            other => panic!("{other:?}"),
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -59,6 +59,7 @@ pub mod image;
 pub mod lzf;
 pub mod pcd;
 pub mod ply;
+pub mod recording;
 
 pub use cloud::{CloudShapeError, Point, PointCloud};
 pub use deproject::{DeprojectError, Intrinsics, depth_to_cloud};

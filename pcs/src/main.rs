@@ -7,6 +7,8 @@
 mod bench;
 mod children;
 mod client_cmd;
+mod export;
+mod record;
 mod up;
 
 use std::process::ExitCode;
@@ -40,6 +42,10 @@ enum Command {
     Filter(pcs_filter::FilterArgs),
     /// Stage: pack the points and multicast them.
     Publish(pcs_publish::PublishArgs),
+    /// Record one camera's depth frames (a tap on its depth hop) to a file.
+    Record(record::RecordArgs),
+    /// Write a depth image or a recorded frame as a PCD/PLY cloud (metres).
+    Export(export::ExportArgs),
     /// Write the true calibration of a simulated camera (1–4) as TOML.
     SimCalibration {
         /// Camera id.
@@ -58,6 +64,8 @@ fn main() -> ExitCode {
         Command::Transform(args) => pcs_transform::run(&args),
         Command::Filter(args) => pcs_filter::run(&args),
         Command::Publish(args) => pcs_publish::run(&args),
+        Command::Record(args) => record::run(args),
+        Command::Export(args) => export::run(args),
         Command::SimCalibration { camera } => {
             pcs_acquire::simulated_calibration(camera).map(|c| print!("{}", c.to_toml()))
         }

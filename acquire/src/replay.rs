@@ -1,0 +1,188 @@
+//! The replay source: plays a pcs recording (`pcs record`,
+//! `docs/RECORDING.md`) back into the pipeline with the recorded sequence
+//! numbers, so replay → publish sends the datagrams the live run sent.
+//!
+//! Paced at the recording's frame rate (its header's, or when that is 0 the
+//! interval between its first two capture times), or as fast as the stages
+//! take frames with `--fps 0`; once, or looped with `--loop`. Not for:
+//! seeking, or slowing down / speeding up beyond `--fps`.
+
+use std::fs::File;
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use pcs_formats::recording::{RecordedFrame, RecordingHeader, RecordingReader};
+use pcs_frame::{CalibrationFile, Intrinsics, Rgb8};
+
+use crate::{Source, SourceError};
+
+/// Pace of a recording whose header and capture times say nothing usable.
+const FALLBACK_INTERVAL: Duration = Duration::from_nanos(33_333_333);
+
+/// A recording played as a camera.
+pub struct ReplaySource {
+    path: PathBuf,
+    reader: RecordingReader<BufReader<File>>,
+    header: RecordingHeader,
+    intrinsics: Intrinsics,
+    interval: Duration,
+    looping: bool,
+    frame: RecordedFrame,
+    seq: Option<u64>,
+    played: u64,
+}
+
+impl ReplaySource {
+    /// Opens `path`. Intrinsics: `calibration` if given, else the
+    /// recording's header, else the calibration stored in it.
+    pub fn open(
+        path: &Path,
+        looping: bool,
+        calibration: Option<&CalibrationFile>,
+    ) -> anyhow::Result<ReplaySource> {
+        let mut peek = RecordingReader::open(path)?;
+        let header = peek.header().clone();
+        let intrinsics = recording_intrinsics(path, &header, calibration)?;
+        // The first two frames give the pace when the header has none. A
+        // read error here is left for playback to report in order, after
+        // the frames before it have played.
+        let first = peek.next_frame();
+        if matches!(first, Ok(None)) {
+            anyhow::bail!("--recording {}: holds no frames", path.display());
+        }
+        let interval = if header.frame_rate > 0.0 {
+            Duration::from_secs_f64(1.0 / header.frame_rate)
+        } else {
+            match (first, peek.next_frame()) {
+                (Ok(Some(a)), Ok(Some(b))) => {
+                    let d =
+                        Duration::from_nanos(b.capture_time_ns.saturating_sub(a.capture_time_ns));
+                    if (Duration::from_millis(1)..=Duration::from_secs(1)).contains(&d) {
+                        d
+                    } else {
+                        FALLBACK_INTERVAL
+                    }
+                }
+                _ => FALLBACK_INTERVAL,
+            }
+        };
+        Ok(ReplaySource {
+            path: path.to_owned(),
+            reader: RecordingReader::open(path)?,
+            header,
+            intrinsics,
+            interval,
+            looping,
+            frame: RecordedFrame::default(),
+            seq: None,
+            played: 0,
+        })
+    }
+
+    pub fn header(&self) -> &RecordingHeader {
+        &self.header
+    }
+
+    fn next(&mut self) -> Result<bool, SourceError> {
+        let fail = |e: pcs_formats::recording::RecordingError| SourceError::Failed(e.to_string());
+        if self.reader.read_into(&mut self.frame).map_err(fail)? {
+            return Ok(true);
+        }
+        if !self.looping || self.played == 0 {
+            return Ok(false);
+        }
+        self.reader = RecordingReader::open(&self.path).map_err(fail)?;
+        self.reader.read_into(&mut self.frame).map_err(fail)
+    }
+}
+
+/// The intrinsics a recording is played with; errors name the option.
+pub fn recording_intrinsics(
+    path: &Path,
+    header: &RecordingHeader,
+    calibration: Option<&CalibrationFile>,
+) -> anyhow::Result<Intrinsics> {
+    let intrinsics = if let Some(c) = calibration {
+        c.intrinsics
+    } else if header.has_intrinsics() {
+        Intrinsics {
+            width: u32::from(header.width),
+            height: u32::from(header.height),
+            fx: header.fx,
+            fy: header.fy,
+            cx: header.cx,
+            cy: header.cy,
+        }
+    } else if !header.calibration_toml.is_empty() {
+        CalibrationFile::parse(&header.calibration_toml)
+            .map_err(|m| {
+                anyhow::anyhow!("--recording {}: stored calibration: {m}", path.display())
+            })?
+            .intrinsics
+    } else {
+        anyhow::bail!(
+            "--recording {}: has no intrinsics (recorded without --calibration); \
+             pass --calibration FILE",
+            path.display()
+        )
+    };
+    if (intrinsics.width, intrinsics.height) != (u32::from(header.width), u32::from(header.height))
+    {
+        anyhow::bail!(
+            "--recording {}: frames are {}×{} but the intrinsics are {}×{}",
+            path.display(),
+            header.width,
+            header.height,
+            intrinsics.width,
+            intrinsics.height
+        );
+    }
+    intrinsics
+        .validate()
+        .map_err(|m| anyhow::anyhow!("--recording {}: {m}", path.display()))?;
+    Ok(intrinsics)
+}
+
+impl Source for ReplaySource {
+    fn intrinsics(&self) -> Intrinsics {
+        self.intrinsics
+    }
+
+    fn frame_interval(&self) -> Option<Duration> {
+        Some(self.interval)
+    }
+
+    fn recorded_seq(&self) -> Option<u64> {
+        self.seq
+    }
+
+    fn read_frame(
+        &mut self,
+        _index: u64,
+        depth_mm: &mut [u16],
+        colour: &mut [Rgb8],
+    ) -> Result<(), SourceError> {
+        // Sequential whatever the index: skipped indices (the stage fell
+        // behind) are not skipped in the recording.
+        if !self.next()? {
+            return Err(SourceError::End);
+        }
+        if depth_mm.len() != self.frame.depth_mm.len() || colour.len() != self.frame.colour.len() {
+            return Err(SourceError::Failed(format!(
+                "{}: frame {} has {} pixels, the stage expects {}",
+                self.path.display(),
+                self.frame.frame_number,
+                self.frame.depth_mm.len(),
+                depth_mm.len()
+            )));
+        }
+        depth_mm.copy_from_slice(&self.frame.depth_mm);
+        for (out, c) in colour.iter_mut().zip(&self.frame.colour) {
+            *out = Rgb8::new(c[0], c[1], c[2]);
+        }
+        self.seq = Some(self.frame.seq);
+        self.played += 1;
+        Ok(())
+    }
+}

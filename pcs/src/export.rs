@@ -1,0 +1,249 @@
+//! `pcs export`: one depth image (or one frame of a pcs recording) as a
+//! PCD or PLY point cloud, for PCL, Open3D, CloudCompare.
+//!
+//! Deprojected exactly as PCL's grabber does (`pcs_formats::depth_to_cloud`):
+//! camera frame, metres (x right, y down, z forward). With `--pose` the
+//! points are moved to field coordinates, still in metres (origin at the
+//! field centre, z up). Not for: the live stream (use a client) or
+//! filtering (no crop box here).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use pcs_formats::image::{self, MILLIMETRES_PER_M};
+use pcs_formats::recording::RecordingReader;
+use pcs_formats::{
+    Intrinsics, PcdEncoding, PcdWriteOptions, PlyEncoding, PlyWriteOptions, pcd, ply,
+};
+use pcs_frame::CalibrationFile;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EncodingArg {
+    Ascii,
+    Binary,
+    /// PCD only (LZF).
+    #[value(name = "binary_compressed")]
+    BinaryCompressed,
+}
+
+#[derive(Debug, clap::Args)]
+#[command(
+    after_help = "Output unit: metres. Camera frame (x right, y down, z forward) by default; \
+                  field coordinates (origin at the field centre, z up) with --pose."
+)]
+pub struct ExportArgs {
+    /// 16-bit depth image (PNG or TIFF).
+    #[arg(
+        long,
+        value_name = "FILE",
+        required_unless_present = "recording",
+        conflicts_with = "recording"
+    )]
+    pub depth: Option<PathBuf>,
+    /// Registered colour image (PNG, JPEG, TIFF), same size as the depth.
+    #[arg(long, value_name = "FILE", alias = "colour", requires = "depth")]
+    pub color: Option<PathBuf>,
+    /// A pcs recording to take the frame from (depth and colour).
+    #[arg(long, value_name = "FILE", requires = "frame")]
+    pub recording: Option<PathBuf>,
+    /// With --recording: the frame index in the file (from 0).
+    #[arg(long, requires = "recording")]
+    pub frame: Option<u64>,
+    /// Calibration TOML to take the intrinsics from.
+    #[arg(long, value_name = "CAL.toml", conflicts_with_all = ["fx", "fy", "cx", "cy"])]
+    pub intrinsics: Option<PathBuf>,
+    /// Focal length x in pixels.
+    #[arg(long, requires_all = ["fy", "cx", "cy"])]
+    pub fx: Option<f64>,
+    #[arg(long, requires = "fx")]
+    pub fy: Option<f64>,
+    #[arg(long, requires = "fx")]
+    pub cx: Option<f64>,
+    #[arg(long, requires = "fx")]
+    pub cy: Option<f64>,
+    /// Depth units per metre of --depth (1000 = mm, 5000 = TUM). Recordings are mm.
+    #[arg(long, default_value_t = MILLIMETRES_PER_M)]
+    pub depth_scale: f64,
+    /// Calibration TOML whose field_from_camera moves the points to field
+    /// coordinates (output still in metres).
+    #[arg(long, value_name = "CAL.toml")]
+    pub pose: Option<PathBuf>,
+    /// The cloud to write: .pcd or .ply.
+    #[arg(long, value_name = "OUT.pcd|OUT.ply")]
+    pub out: PathBuf,
+    /// Keep the image layout (width × height, NaN where there is no depth).
+    #[arg(long)]
+    pub organized: bool,
+    /// How the file stores the points.
+    #[arg(long, value_enum, default_value_t = EncodingArg::Binary)]
+    pub encoding: EncodingArg,
+}
+
+struct Input {
+    width: u32,
+    height: u32,
+    depth: Vec<u16>,
+    units_per_m: f64,
+    colour: Option<Vec<[u8; 3]>>,
+    /// Intrinsics the input itself carries (a recording's header).
+    own_intrinsics: Option<Intrinsics>,
+}
+
+fn read_input(args: &ExportArgs) -> anyhow::Result<Input> {
+    if let Some(path) = &args.recording {
+        if args.depth_scale != MILLIMETRES_PER_M {
+            anyhow::bail!("--depth-scale: recordings are in millimetres; only with --depth");
+        }
+        let wanted = args.frame.unwrap_or(0);
+        let mut reader = RecordingReader::open(path)?;
+        let header = reader.header().clone();
+        loop {
+            let Some(frame) = reader.next_frame()? else {
+                anyhow::bail!(
+                    "--frame {wanted}: {} has only {} frames",
+                    path.display(),
+                    reader.next_frame_number()
+                );
+            };
+            if frame.frame_number == wanted {
+                let own = pcs_acquire::replay::recording_intrinsics(path, &header, None)
+                    .ok()
+                    .map(|k| Intrinsics {
+                        fx: k.fx,
+                        fy: k.fy,
+                        cx: k.cx,
+                        cy: k.cy,
+                    });
+                return Ok(Input {
+                    width: u32::from(header.width),
+                    height: u32::from(header.height),
+                    depth: frame.depth_mm,
+                    units_per_m: MILLIMETRES_PER_M,
+                    colour: Some(frame.colour),
+                    own_intrinsics: own,
+                });
+            }
+        }
+    }
+    let path = args
+        .depth
+        .as_deref()
+        .context("--depth or --recording is required")?;
+    let depth = image::read_depth_raw(path)?;
+    let colour = match &args.color {
+        Some(c) => {
+            let colour = image::read_colour(c)?;
+            if (colour.width, colour.height) != (depth.width, depth.height) {
+                anyhow::bail!(
+                    "--color {} is {}×{} but --depth {} is {}×{}; they must be registered (same size)",
+                    c.display(),
+                    colour.width,
+                    colour.height,
+                    path.display(),
+                    depth.width,
+                    depth.height
+                );
+            }
+            Some(colour.pixels)
+        }
+        None => None,
+    };
+    Ok(Input {
+        width: depth.width,
+        height: depth.height,
+        depth: depth.depth,
+        units_per_m: args.depth_scale,
+        colour,
+        own_intrinsics: None,
+    })
+}
+
+fn load_calibration(path: &Path) -> anyhow::Result<CalibrationFile> {
+    Ok(CalibrationFile::load(path)?)
+}
+
+pub fn run(args: ExportArgs) -> anyhow::Result<()> {
+    let ext = args
+        .out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    let is_pcd = match ext.as_deref() {
+        Some("pcd") => true,
+        Some("ply") => false,
+        _ => anyhow::bail!("--out {}: name it .pcd or .ply", args.out.display()),
+    };
+    if !is_pcd && args.encoding == EncodingArg::BinaryCompressed {
+        anyhow::bail!("--encoding binary_compressed: PCD only; PLY is ascii or binary");
+    }
+    let input = read_input(&args)?;
+    let intrinsics = if let Some(path) = &args.intrinsics {
+        let k = load_calibration(path)?.intrinsics;
+        if (k.width, k.height) != (input.width, input.height) {
+            anyhow::bail!(
+                "--intrinsics {}: {}×{} but the depth image is {}×{}",
+                path.display(),
+                k.width,
+                k.height,
+                input.width,
+                input.height
+            );
+        }
+        Intrinsics {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+        }
+    } else if let (Some(fx), Some(fy), Some(cx), Some(cy)) = (args.fx, args.fy, args.cx, args.cy) {
+        Intrinsics { fx, fy, cx, cy }
+    } else if let Some(k) = input.own_intrinsics {
+        k
+    } else {
+        anyhow::bail!("intrinsics: pass --intrinsics CAL.toml or --fx --fy --cx --cy")
+    };
+    let mut cloud = pcs_formats::depth_to_cloud(
+        &input.depth,
+        input.width,
+        input.height,
+        intrinsics,
+        input.units_per_m,
+        input.colour.as_deref(),
+        args.organized,
+    )
+    .context("deprojecting")?;
+    if let Some(path) = &args.pose {
+        let pose = load_calibration(path)?
+            .pose()
+            .map_err(|m| anyhow::anyhow!("--pose {}: {m}", path.display()))?;
+        let iso = pose.field_from_camera;
+        for p in cloud.points.iter_mut().filter(|p| p.is_valid()) {
+            // The pose is in mm; the cloud stays in metres.
+            let mm = nalgebra::Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z)) * 1000.0;
+            let field = iso * mm / 1000.0;
+            (p.x, p.y, p.z) = (field.x as f32, field.y as f32, field.z as f32);
+        }
+    }
+    let colour = cloud.has_colour();
+    if is_pcd {
+        let encoding = match args.encoding {
+            EncodingArg::Ascii => PcdEncoding::Ascii,
+            EncodingArg::Binary => PcdEncoding::Binary,
+            EncodingArg::BinaryCompressed => PcdEncoding::BinaryCompressed,
+        };
+        pcd::write(&args.out, &cloud, &PcdWriteOptions::new(encoding, colour))?;
+    } else {
+        let encoding = match args.encoding {
+            EncodingArg::Ascii => PlyEncoding::Ascii,
+            _ => PlyEncoding::BinaryLittleEndian,
+        };
+        ply::write(&args.out, &cloud, &PlyWriteOptions::new(encoding, colour))?;
+    }
+    eprintln!(
+        "pcs export: {} points ({} valid) written to {}",
+        cloud.points.len(),
+        cloud.valid_points().count(),
+        args.out.display()
+    );
+    Ok(())
+}

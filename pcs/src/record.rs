@@ -1,0 +1,228 @@
+//! `pcs record`: a tap on one camera's depth hop writing every frame it
+//! receives to a pcs recording (`docs/RECORDING.md`), whatever the source.
+//!
+//! It is a receiver like the next stage (the hop takes up to four), so it
+//! never slows acquire: when it cannot keep up, frames are dropped from the
+//! recording and counted. Not for: recording the later hops (field clouds)
+//! or the network stream.
+
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use pcs_formats::recording::{RecordingHeader, RecordingWriter};
+use pcs_frame::channel::Shm;
+use pcs_frame::time::now_ns;
+use pcs_frame::{CalibrationFile, DepthFrame, Stage, service};
+
+#[derive(Debug, clap::Args)]
+pub struct RecordArgs {
+    /// Camera id whose depth frames to record.
+    #[arg(long)]
+    pub camera: u16,
+    /// The recording to write; refused if it exists, unless --force.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Replace an existing --out file.
+    #[arg(long)]
+    pub force: bool,
+    /// Stop after this many frames.
+    #[arg(long, conflicts_with = "seconds")]
+    pub frames: Option<u64>,
+    /// Stop this many seconds after the first frame.
+    #[arg(long)]
+    pub seconds: Option<f64>,
+    /// The camera's calibration TOML, stored in the recording with its
+    /// intrinsics; without it fx fy cx cy are recorded as 0 and replay needs
+    /// `--calibration`.
+    #[arg(long, value_name = "FILE")]
+    pub calibration: Option<PathBuf>,
+    /// LZF-compress each frame's payload where that makes it smaller
+    /// (lossless; costs CPU, see docs/RECORDING.md).
+    #[arg(long)]
+    pub compress: bool,
+    /// Free-form description stored in the recording.
+    #[arg(long)]
+    pub description: Option<String>,
+    /// Shared-memory instance of the pipeline to tap.
+    #[arg(long, default_value = "default")]
+    pub instance: String,
+}
+
+pub fn run(args: RecordArgs) -> anyhow::Result<()> {
+    if args.out.exists() && !args.force {
+        anyhow::bail!(
+            "--out {}: exists; pass --force to replace it",
+            args.out.display()
+        );
+    }
+    if args.frames == Some(0) {
+        anyhow::bail!("--frames 0: record at least 1 frame");
+    }
+    if let Some(s) = args.seconds
+        && !(s.is_finite() && s > 0.0)
+    {
+        anyhow::bail!("--seconds {s}: must be a positive number of seconds");
+    }
+    let calibration = match &args.calibration {
+        Some(path) => {
+            let file = CalibrationFile::load(path)?;
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("--calibration {}", path.display()))?;
+            Some((file, text))
+        }
+        None => None,
+    };
+
+    let shm = Shm::open(&args.instance, &format!("record-{}", args.camera))?;
+    let hop = service::output_of(Stage::Acquire, args.camera).context("acquire has an output")?;
+    let mut input = shm.receiver::<DepthFrame>(&hop)?;
+    let interactive = std::io::stderr().is_terminal();
+    let mut writer: Option<RecordingWriter<_>> = None;
+    let mut first_at: Option<Instant> = None;
+    let mut last_print = Instant::now();
+    let mut window = (Instant::now(), 0u64);
+    let mut fps = 0.0;
+    let dropped_before = input.dropped();
+
+    let result = (|| -> anyhow::Result<()> {
+        loop {
+            if shm.terminated()
+                || args
+                    .frames
+                    .is_some_and(|n| writer.as_ref().is_some_and(|w| w.frames() >= n))
+                || args
+                    .seconds
+                    .is_some_and(|s| first_at.is_some_and(|t| t.elapsed().as_secs_f64() >= s))
+            {
+                return Ok(());
+            }
+            let Some(sample) = input.receive()? else {
+                input.wait(Duration::from_millis(100))?;
+                continue;
+            };
+            let frame = sample.payload();
+            let h = frame.header;
+            let (depth, colour) = frame.pixels();
+            if writer.is_none() {
+                writer = Some(open_writer(&args, &h, calibration.as_ref())?);
+                first_at = Some(Instant::now());
+                window = (Instant::now(), 0);
+            }
+            let Some(w) = writer.as_mut() else {
+                continue;
+            };
+            let header = w.header();
+            if (h.width, h.height) != (header.width, header.height) {
+                anyhow::bail!(
+                    "frame seq {} is {}×{} but the recording is {}×{}; stopped (earlier frames kept)",
+                    h.seq,
+                    h.width,
+                    h.height,
+                    header.width,
+                    header.height
+                );
+            }
+            let colour: &[[u8; 3]] = bytemuck_rgb(colour);
+            w.append(h.seq, h.capture_time_ns, depth, colour)?;
+            drop(sample);
+
+            if window.0.elapsed() >= Duration::from_secs(1) {
+                fps = (w.frames() - window.1) as f64 / window.0.elapsed().as_secs_f64();
+                window = (Instant::now(), w.frames());
+            }
+            let every = if interactive { 0.25 } else { 5.0 };
+            if last_print.elapsed().as_secs_f64() >= every {
+                last_print = Instant::now();
+                progress(w, fps, input.dropped() - dropped_before, interactive);
+            }
+        }
+    })();
+
+    let dropped = input.dropped() - dropped_before;
+    match writer {
+        Some(w) => {
+            if interactive {
+                progress(&w, fps, dropped, interactive);
+                eprintln!();
+            }
+            // The average rate over the whole recording.
+            let seconds = first_at.map_or(0.0, |t| t.elapsed().as_secs_f64());
+            let fps = if seconds > 0.0 {
+                w.frames() as f64 / seconds
+            } else {
+                fps
+            };
+            let (frames, bytes) = (w.frames(), w.bytes());
+            w.finish()?;
+            eprintln!(
+                "pcs record: {frames} frames, {:.1} MB, {fps:.1} fps written to {} \
+                 ({dropped} dropped by the hop)",
+                bytes as f64 / 1e6,
+                args.out.display()
+            );
+        }
+        None => eprintln!(
+            "pcs record: no frame arrived from camera {} (instance {}); nothing written",
+            args.camera, args.instance
+        ),
+    }
+    result
+}
+
+fn progress<W: Write>(w: &RecordingWriter<W>, fps: f64, dropped: u64, interactive: bool) {
+    let line = format!(
+        "pcs record: {} frames, {:.1} MB, {fps:.1} fps, {dropped} dropped",
+        w.frames(),
+        w.bytes() as f64 / 1e6
+    );
+    if interactive {
+        eprint!("\r{line}\x1b[K");
+    } else {
+        eprintln!("{line}");
+    }
+}
+
+fn bytemuck_rgb(colour: &[pcs_frame::Rgb8]) -> &[[u8; 3]] {
+    bytemuck::cast_slice(colour)
+}
+
+fn open_writer(
+    args: &RecordArgs,
+    h: &pcs_frame::FrameHeader,
+    calibration: Option<&(CalibrationFile, String)>,
+) -> anyhow::Result<RecordingWriter<std::io::BufWriter<std::fs::File>>> {
+    let mut header = RecordingHeader {
+        camera_id: h.camera_id,
+        width: h.width,
+        height: h.height,
+        frame_rate: 0.0,
+        compressed: args.compress,
+        description: args.description.clone().unwrap_or_else(|| {
+            format!(
+                "pcs record: camera {} of instance {}, started at {} ns",
+                args.camera,
+                args.instance,
+                now_ns()
+            )
+        }),
+        ..Default::default()
+    };
+    if let Some((file, text)) = calibration {
+        let k = file.intrinsics;
+        if (k.width, k.height) != (u32::from(h.width), u32::from(h.height)) {
+            anyhow::bail!(
+                "--calibration: intrinsics are {}×{} but camera {}'s frames are {}×{}",
+                k.width,
+                k.height,
+                args.camera,
+                h.width,
+                h.height
+            );
+        }
+        (header.fx, header.fy, header.cx, header.cy) = (k.fx, k.fy, k.cx, k.cy);
+        header.calibration_toml = text.clone();
+    }
+    Ok(RecordingWriter::create(&args.out, header, args.force)?)
+}
