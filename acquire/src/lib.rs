@@ -29,7 +29,7 @@ use pcs_frame::status::StageMeter;
 use pcs_frame::time::now_ns;
 use pcs_frame::{
     CalibrationFile, CameraPose, DepthFrame, Intrinsics, MAX_HEIGHT, MAX_WIDTH, PublishedRecord,
-    Rgb8, Stage, service,
+    Rgb8, Stage, TruthRecord, service,
 };
 
 /// Why a source produced no frame.
@@ -437,6 +437,7 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
     let mut index = 0u64;
     let mut due = Duration::ZERO;
 
+    let mut truth_out = shm.sender::<TruthRecord>(&service::truth_of(args.camera))?;
     while args.frames.is_none_or(|n| index < n) {
         if let Some(interval) = interval {
             let elapsed = start.elapsed();
@@ -502,7 +503,12 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
             .count();
         frame.header.times.acquired.done_ns = now_ns();
         let times = frame.header.times;
+        let header = frame.header;
         loan.send()?;
+        // After the frame, so a recorder has the frame when its truth comes.
+        if let Some(truth) = source.ground_truth(index) {
+            send_truth(&mut truth_out, &header, &truth)?;
+        }
         if published.is_some() {
             in_flight.push_back((seq, index));
             if in_flight.len() > 64 {
@@ -518,6 +524,31 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
             break;
         }
     }
+    Ok(())
+}
+
+/// Sends a frame's ground truth as JSON on the camera's truth hop. Truth too
+/// large for a record is an error: it would silently go missing otherwise.
+fn send_truth(
+    sender: &mut pcs_frame::channel::FrameSender<TruthRecord>,
+    header: &pcs_frame::FrameHeader,
+    truth: &sim::GroundTruth,
+) -> anyhow::Result<()> {
+    let json = serde_json::to_vec(truth).expect("ground truth always serialises");
+    if json.len() > pcs_frame::TRUTH_CAPACITY {
+        anyhow::bail!(
+            "ground truth of frame {} is {} bytes, more than a truth record holds ({})",
+            header.seq,
+            json.len(),
+            pcs_frame::TRUTH_CAPACITY
+        );
+    }
+    let mut loan = sender.loan()?;
+    let record = loan.frame_mut();
+    record.header = *header;
+    record.len = json.len() as u32;
+    record.json[..json.len()].copy_from_slice(&json);
+    loan.send()?;
     Ok(())
 }
 

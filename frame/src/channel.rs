@@ -21,7 +21,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 
-use crate::frames::{DepthFrame, FieldCloud, FrameHeader, PublishedRecord};
+use crate::frames::{DepthFrame, FieldCloud, FrameHeader, PublishedRecord, TruthRecord};
 
 type Ipc = ipc::Service;
 
@@ -53,6 +53,17 @@ impl Frame for DepthFrame {
 impl Frame for PublishedRecord {
     // Small records: a tap may fall a few frames behind without losing any.
     const RECEIVER_BUFFER: usize = 64;
+    fn header(&self) -> &FrameHeader {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut FrameHeader {
+        &mut self.header
+    }
+}
+
+impl Frame for TruthRecord {
+    // A recorder may fall a few frames behind without losing the truth.
+    const RECEIVER_BUFFER: usize = 16;
     fn header(&self) -> &FrameHeader {
         &self.header
     }

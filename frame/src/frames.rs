@@ -227,6 +227,40 @@ pub struct PublishedRecord {
     pub datagrams: u32,
 }
 
+/// Bytes of ground truth one [`TruthRecord`] carries.
+pub const TRUTH_CAPACITY: usize = 16 * 1024;
+
+/// What a source knows to be true about one frame (a simulator's objects
+/// and calibration), as UTF-8 JSON, sent by `acquire` beside the frame so
+/// recorders and tests can keep it with the frame it belongs to.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, ZeroCopySend)]
+#[type_name("pcs::TruthRecord/1")]
+pub struct TruthRecord {
+    /// The header of the frame this is the truth of (same `seq`).
+    pub header: FrameHeader,
+    pub len: u32,
+    pub _reserved: u32,
+    pub json: [u8; TRUTH_CAPACITY],
+}
+
+impl std::fmt::Debug for TruthRecord {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TruthRecord")
+            .field("header", &self.header)
+            .field("len", &self.len)
+            .finish_non_exhaustive()
+    }
+}
+
+impl TruthRecord {
+    /// The JSON text, if the record holds valid UTF-8.
+    pub fn json(&self) -> Option<&str> {
+        let n = (self.len as usize).min(TRUTH_CAPACITY);
+        std::str::from_utf8(&self.json[..n]).ok()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -26,5 +26,5 @@ pub use calibration::{CalibrationError, CalibrationFile, CameraPose, Intrinsics}
 pub use config::{CropBox, DepthRange};
 pub use frames::{
     DepthFrame, FieldCloud, FrameHeader, MAX_HEIGHT, MAX_PIXELS, MAX_WIDTH, PublishedRecord, Rgb8,
-    Stage, StageStamp, StageTimes,
+    Stage, StageStamp, StageTimes, TRUTH_CAPACITY, TruthRecord,
 };

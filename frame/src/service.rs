@@ -34,6 +34,12 @@ pub fn published_of(camera_id: u16) -> String {
     format!("pcs/camera/{camera_id}/published")
 }
 
+/// Where `acquire` sends the ground truth of each frame, for sources that
+/// know it (a [`crate::TruthRecord`]).
+pub fn truth_of(camera_id: u16) -> String {
+    format!("pcs/camera/{camera_id}/truth")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

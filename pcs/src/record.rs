@@ -14,7 +14,7 @@ use anyhow::Context;
 use pcs_formats::recording::{RecordingHeader, RecordingWriter};
 use pcs_frame::channel::Shm;
 use pcs_frame::time::now_ns;
-use pcs_frame::{CalibrationFile, DepthFrame, Stage, service};
+use pcs_frame::{CalibrationFile, DepthFrame, Stage, TruthRecord, service};
 
 #[derive(Debug, clap::Args)]
 pub struct RecordArgs {
@@ -57,6 +57,12 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
             args.out.display()
         );
     }
+    if truth_path(&args.out).exists() && !args.force {
+        anyhow::bail!(
+            "{}: exists (the ground truth of an earlier recording); pass --force to replace it",
+            truth_path(&args.out).display()
+        );
+    }
     if args.frames == Some(0) {
         anyhow::bail!("--frames 0: record at least 1 frame");
     }
@@ -78,6 +84,9 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
     let shm = Shm::open(&args.instance, &format!("record-{}", args.camera))?;
     let hop = service::output_of(Stage::Acquire, args.camera).context("acquire has an output")?;
     let mut input = shm.receiver::<DepthFrame>(&hop)?;
+    let mut truth_in = shm.receiver::<TruthRecord>(&service::truth_of(args.camera))?;
+    let truth_path = truth_path(&args.out);
+    let mut truth: Option<TruthWriter> = None;
     let interactive = std::io::stderr().is_terminal();
     let mut writer: Option<RecordingWriter<_>> = None;
     let mut first_at: Option<Instant> = None;
@@ -97,6 +106,17 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
                     .is_some_and(|s| first_at.is_some_and(|t| t.elapsed().as_secs_f64() >= s))
             {
                 return Ok(());
+            }
+            // Truth of the frames recorded so far (it follows its frame).
+            while let Some(record) = truth_in.receive()? {
+                let r = record.payload();
+                if writer.is_some() {
+                    let w = match truth.as_mut() {
+                        Some(w) => w,
+                        None => truth.insert(TruthWriter::create(&truth_path, args.force)?),
+                    };
+                    w.append(r)?;
+                }
             }
             let Some(sample) = input.receive()? else {
                 input.wait(Duration::from_millis(100))?;
@@ -140,6 +160,24 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         }
     })();
 
+    // The last frame's truth may still be on its way.
+    if writer.is_some() {
+        std::thread::sleep(Duration::from_millis(50));
+        while let Ok(Some(record)) = truth_in.receive() {
+            let w = match truth.as_mut() {
+                Some(w) => w,
+                None => truth.insert(TruthWriter::create(&truth_path, args.force)?),
+            };
+            w.append(record.payload())?;
+        }
+    }
+    if let Some(t) = truth.take() {
+        let lines = t.finish()?;
+        eprintln!(
+            "pcs record: ground truth of {lines} frames written to {}",
+            truth_path.display()
+        );
+    }
     let dropped = input.dropped() - dropped_before;
     match writer {
         Some(w) => {
@@ -169,6 +207,63 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         ),
     }
     result
+}
+
+/// Where the ground truth of a recording goes: beside it, `<out>.truth.jsonl`.
+pub fn truth_path(out: &std::path::Path) -> PathBuf {
+    let mut name = out.as_os_str().to_owned();
+    name.push(".truth.jsonl");
+    PathBuf::from(name)
+}
+
+/// Ground truth beside a recording: one JSON object per line,
+/// `{"seq": N, "capture_time_ns": T, "truth": {…}}`, in arrival order.
+struct TruthWriter {
+    file: std::io::BufWriter<std::fs::File>,
+    path: PathBuf,
+    lines: u64,
+}
+
+impl TruthWriter {
+    fn create(path: &std::path::Path, force: bool) -> anyhow::Result<TruthWriter> {
+        let mut options = std::fs::OpenOptions::new();
+        options.write(true);
+        if force {
+            options.create(true).truncate(true);
+        } else {
+            options.create_new(true);
+        }
+        let file = options
+            .open(path)
+            .with_context(|| format!("creating {} (pass --force to replace it)", path.display()))?;
+        Ok(TruthWriter {
+            file: std::io::BufWriter::new(file),
+            path: path.to_owned(),
+            lines: 0,
+        })
+    }
+
+    fn append(&mut self, r: &TruthRecord) -> anyhow::Result<()> {
+        let json = r
+            .json()
+            .with_context(|| format!("ground truth of frame {} is not UTF-8", r.header.seq))?;
+        writeln!(
+            self.file,
+            "{{\"seq\":{},\"capture_time_ns\":{},\"truth\":{json}}}",
+            r.header.seq, r.header.capture_time_ns
+        )
+        .and_then(|()| self.file.flush())
+        .with_context(|| format!("writing {}", self.path.display()))?;
+        self.lines += 1;
+        Ok(())
+    }
+
+    fn finish(mut self) -> anyhow::Result<u64> {
+        self.file
+            .flush()
+            .with_context(|| format!("writing {}", self.path.display()))?;
+        Ok(self.lines)
+    }
 }
 
 fn progress<W: Write>(w: &RecordingWriter<W>, fps: f64, dropped: u64, interactive: bool) {

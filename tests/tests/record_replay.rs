@@ -112,6 +112,25 @@ fn a_recorded_simulation_replays_to_the_same_points() {
     }
     let seqs: Vec<u64> = frames.iter().map(|f| f.seq).collect();
 
+    // Beside it, the simulator's ground truth of every recorded frame.
+    let mut truth_file = file.as_os_str().to_owned();
+    truth_file.push(".truth.jsonl");
+    let truth_text =
+        std::fs::read_to_string(&truth_file).expect("ground truth beside the recording");
+    let mut truth_seqs = Vec::new();
+    for line in truth_text.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).expect("one JSON object per line");
+        let seq = v["seq"].as_u64().expect("seq");
+        let truth: pcs_acquire::sim::GroundTruth =
+            serde_json::from_value(v["truth"].clone()).expect("a GroundTruth");
+        assert_eq!(truth, sim.ground_truth(seq), "ground truth of seq {seq}");
+        truth_seqs.push(seq);
+    }
+    assert!(
+        seqs.iter().all(|s| truth_seqs.contains(s)),
+        "truth of every recorded frame: recorded {seqs:?}, truth {truth_seqs:?}"
+    );
+
     // Recording again to the same file is refused and keeps it intact.
     let before = std::fs::read(&file).unwrap();
     let out = Command::new(pcs_bin())
