@@ -87,6 +87,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
     let mut truth_in = shm.receiver::<TruthRecord>(&service::truth_of(args.camera))?;
     let truth_path = truth_path(&args.out);
     let mut truth: Option<TruthWriter> = None;
+    let mut truth_match = TruthMatch::default();
     let interactive = std::io::stderr().is_terminal();
     let mut writer: Option<RecordingWriter<_>> = None;
     let mut first_at: Option<Instant> = None;
@@ -107,16 +108,9 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
             {
                 return Ok(());
             }
-            // Truth of the frames recorded so far (it follows its frame).
+            // Truth travels on its own hop: match it to recorded frames by seq.
             while let Some(record) = truth_in.receive()? {
-                let r = record.payload();
-                if writer.is_some() {
-                    let w = match truth.as_mut() {
-                        Some(w) => w,
-                        None => truth.insert(TruthWriter::create(&truth_path, args.force)?),
-                    };
-                    w.append(r)?;
-                }
+                truth_match.truth(record.payload(), &truth_path, args.force, &mut truth)?;
             }
             let Some(sample) = input.receive()? else {
                 input.wait(Duration::from_millis(100))?;
@@ -147,6 +141,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
             let colour: &[[u8; 3]] = bytemuck_rgb(colour);
             w.append(h.seq, h.capture_time_ns, depth, colour)?;
             drop(sample);
+            truth_match.recorded(h.seq, &truth_path, args.force, &mut truth)?;
 
             if window.0.elapsed() >= Duration::from_secs(1) {
                 fps = (w.frames() - window.1) as f64 / window.0.elapsed().as_secs_f64();
@@ -164,11 +159,7 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
     if writer.is_some() {
         std::thread::sleep(Duration::from_millis(50));
         while let Ok(Some(record)) = truth_in.receive() {
-            let w = match truth.as_mut() {
-                Some(w) => w,
-                None => truth.insert(TruthWriter::create(&truth_path, args.force)?),
-            };
-            w.append(record.payload())?;
+            truth_match.truth(record.payload(), &truth_path, args.force, &mut truth)?;
         }
     }
     if let Some(t) = truth.take() {
@@ -216,6 +207,73 @@ pub fn truth_path(out: &std::path::Path) -> PathBuf {
     PathBuf::from(name)
 }
 
+/// Pairs truth records with recorded frames by seq: either may arrive
+/// first, and truth of frames not recorded (before the first, after the
+/// last) is left out. Both sides are bounded.
+#[derive(Default)]
+struct TruthMatch {
+    frames_waiting: std::collections::VecDeque<u64>,
+    truth_waiting: std::collections::VecDeque<(u64, String, u64)>,
+}
+
+/// How many unmatched frames or truth records are kept.
+const TRUTH_MATCH_WINDOW: usize = 64;
+
+impl TruthMatch {
+    fn recorded(
+        &mut self,
+        seq: u64,
+        path: &std::path::Path,
+        force: bool,
+        out: &mut Option<TruthWriter>,
+    ) -> anyhow::Result<()> {
+        if let Some(i) = self.truth_waiting.iter().position(|(s, _, _)| *s == seq) {
+            let (seq, json, capture) = self.truth_waiting.remove(i).expect("position is valid");
+            return writer(out, path, force)?.append(seq, capture, &json);
+        }
+        self.frames_waiting.push_back(seq);
+        if self.frames_waiting.len() > TRUTH_MATCH_WINDOW {
+            self.frames_waiting.pop_front();
+        }
+        Ok(())
+    }
+
+    fn truth(
+        &mut self,
+        r: &TruthRecord,
+        path: &std::path::Path,
+        force: bool,
+        out: &mut Option<TruthWriter>,
+    ) -> anyhow::Result<()> {
+        let seq = r.header.seq;
+        let json = r
+            .json()
+            .with_context(|| format!("ground truth of frame {seq} is not UTF-8"))?;
+        if let Some(i) = self.frames_waiting.iter().position(|s| *s == seq) {
+            self.frames_waiting.remove(i);
+            return writer(out, path, force)?.append(seq, r.header.capture_time_ns, json);
+        }
+        self.truth_waiting
+            .push_back((seq, json.to_owned(), r.header.capture_time_ns));
+        if self.truth_waiting.len() > TRUTH_MATCH_WINDOW {
+            self.truth_waiting.pop_front();
+        }
+        Ok(())
+    }
+}
+
+/// The truth file, created when the first truth is matched.
+fn writer<'a>(
+    out: &'a mut Option<TruthWriter>,
+    path: &std::path::Path,
+    force: bool,
+) -> anyhow::Result<&'a mut TruthWriter> {
+    if out.is_none() {
+        *out = Some(TruthWriter::create(path, force)?);
+    }
+    Ok(out.as_mut().expect("just created"))
+}
+
 /// Ground truth beside a recording: one JSON object per line,
 /// `{"seq": N, "capture_time_ns": T, "truth": {…}}`, in arrival order.
 struct TruthWriter {
@@ -243,14 +301,10 @@ impl TruthWriter {
         })
     }
 
-    fn append(&mut self, r: &TruthRecord) -> anyhow::Result<()> {
-        let json = r
-            .json()
-            .with_context(|| format!("ground truth of frame {} is not UTF-8", r.header.seq))?;
+    fn append(&mut self, seq: u64, capture_time_ns: u64, json: &str) -> anyhow::Result<()> {
         writeln!(
             self.file,
-            "{{\"seq\":{},\"capture_time_ns\":{},\"truth\":{json}}}",
-            r.header.seq, r.header.capture_time_ns
+            "{{\"seq\":{seq},\"capture_time_ns\":{capture_time_ns},\"truth\":{json}}}"
         )
         .and_then(|()| self.file.flush())
         .with_context(|| format!("writing {}", self.path.display()))?;

@@ -126,9 +126,10 @@ fn a_recorded_simulation_replays_to_the_same_points() {
         assert_eq!(truth, sim.ground_truth(seq), "ground truth of seq {seq}");
         truth_seqs.push(seq);
     }
-    assert!(
-        seqs.iter().all(|s| truth_seqs.contains(s)),
-        "truth of every recorded frame: recorded {seqs:?}, truth {truth_seqs:?}"
+    truth_seqs.sort_unstable();
+    assert_eq!(
+        truth_seqs, seqs,
+        "ground truth of exactly the recorded frames"
     );
 
     // Recording again to the same file is refused and keeps it intact.
