@@ -39,6 +39,21 @@ pub fn pcs_bin() -> PathBuf {
     bin
 }
 
+/// The real captures of other projects (`../shared/data` beside the
+/// project), or `None` after saying loudly that the test skips.
+pub fn shared_data_dir() -> Option<PathBuf> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data");
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!(
+            "SKIPPED: ../shared/data not found (looked in {}); real-data test did not run",
+            dir.display()
+        );
+        None
+    }
+}
+
 /// A shared-memory instance name no other test or run uses.
 pub fn unique_instance(tag: &str) -> String {
     format!("t{}_{tag}", std::process::id())

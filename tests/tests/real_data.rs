@@ -4,25 +4,11 @@
 //! plain clone still passes its own tests.
 
 use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use pcs_formats::image::{self, MILLIMETRES_PER_M, TUM_UNITS_PER_M};
 use pcs_formats::pcd::{self, PcdEncoding};
 use pcs_formats::{Intrinsics, PointCloud, depth_to_cloud};
-
-/// The shared data folder, or `None` after printing why the test skips.
-fn data_dir() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "SKIPPED: ../shared/data not found (looked in {}); real-data tests did not run",
-            dir.display()
-        );
-        None
-    }
-}
 
 /// The intrinsics PCL's grabber test frame was made with
 /// (`pcl_gs_frame0_intrinsics.xml`).
@@ -43,7 +29,9 @@ const PRIMESENSE: Intrinsics = Intrinsics {
 
 #[test]
 fn every_pcd_reads_with_the_point_count_its_header_declares() {
-    let Some(dir) = data_dir() else { return };
+    let Some(dir) = pcs_tests::shared_data_dir() else {
+        return;
+    };
     let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -105,7 +93,9 @@ fn f32s(text: &str) -> [f32; 3] {
 
 #[test]
 fn pcd_fields_other_than_xyz_rgb_are_skipped_correctly() {
-    let Some(dir) = data_dir() else { return };
+    let Some(dir) = pcs_tests::shared_data_dir() else {
+        return;
+    };
     // First data lines of the ascii files (x y z normal_x normal_y normal_z
     // curvature): reading x y z right means the other four were skipped.
     let bunny = pcd::read(dir.join("pcl_bun0.pcd")).unwrap();
@@ -147,7 +137,9 @@ fn pcd_fields_other_than_xyz_rgb_are_skipped_correctly() {
 
 #[test]
 fn pcl_grabber_frame_deprojects_to_pcls_own_cloud_bit_for_bit() {
-    let Some(dir) = data_dir() else { return };
+    let Some(dir) = pcs_tests::shared_data_dir() else {
+        return;
+    };
     let (depth, colour) = image::read_rgbd(
         dir.join("pcl_gs_frame0_depth.tiff"),
         dir.join("pcl_gs_frame0_rgb.tiff"),
@@ -225,7 +217,9 @@ fn median_valid_m(depth_mm: &[u16]) -> f64 {
 
 #[test]
 fn tum_and_redwood_depth_read_with_plausible_values_and_matching_colour() {
-    let Some(dir) = data_dir() else { return };
+    let Some(dir) = pcs_tests::shared_data_dir() else {
+        return;
+    };
     for (depth_file, colour_file, units_per_m) in [
         ("tum_depth.png", "tum_color.png", TUM_UNITS_PER_M),
         (
@@ -283,7 +277,9 @@ fn tum_and_redwood_depth_read_with_plausible_values_and_matching_colour() {
 
 #[test]
 fn written_clouds_read_back_from_real_data() {
-    let Some(dir) = data_dir() else { return };
+    let Some(dir) = pcs_tests::shared_data_dir() else {
+        return;
+    };
     // The real organized frame through every encoding and back.
     let pcl = pcd::read(dir.join("pcl_gs_frame0.pcd")).unwrap();
     for encoding in [

@@ -268,22 +268,11 @@ fn a_recorded_simulation_replays_to_the_same_points() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-fn data_dir() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!(
-            "SKIPPED: ../shared/data not found (looked in {}); real-data test did not run",
-            dir.display()
-        );
-        None
-    }
-}
-
 #[test]
 fn a_folder_of_tum_depth_images_plays_in_millimetres() {
-    let Some(data) = data_dir() else { return };
+    let Some(data) = pcs_tests::shared_data_dir() else {
+        return;
+    };
     let dir = temp_dir("img");
     let (depth_dir, colour_dir) = (dir.join("depth"), dir.join("rgb"));
     std::fs::create_dir_all(&depth_dir).unwrap();
@@ -330,7 +319,9 @@ fn a_folder_of_tum_depth_images_plays_in_millimetres() {
 
 #[test]
 fn export_of_pcls_grabber_frame_matches_pcls_cloud() {
-    let Some(data) = data_dir() else { return };
+    let Some(data) = pcs_tests::shared_data_dir() else {
+        return;
+    };
     let dir = temp_dir("export");
     let out = dir.join("frame0.pcd");
     let status = Command::new(pcs_bin())
