@@ -432,6 +432,36 @@ impl RecordingReader<BufReader<File>> {
 }
 
 /// Reads until `buf` is full or the input ends; how many bytes were read.
+/// Reads exactly `buf.len()` bytes of the file header, which start at
+/// `offset`, or says which read failed or where the file ended.
+fn read_header_part(
+    input: &mut impl Read,
+    buf: &mut [u8],
+    offset: u64,
+) -> Result<(), (RecordingProblem, ())> {
+    let got = read_full(input, buf).map_err(|source| {
+        (
+            RecordingProblem::Io {
+                action: "read the header",
+                offset,
+                source,
+            },
+            (),
+        )
+    })?;
+    if got < buf.len() {
+        return Err((
+            RecordingProblem::HeaderTruncated {
+                offset,
+                needed: buf.len(),
+                found: got,
+            },
+            (),
+        ));
+    }
+    Ok(())
+}
+
 fn read_full(input: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
     let mut filled = 0;
     while filled < buf.len() {
@@ -583,23 +613,7 @@ impl<R: Read> RecordingReader<R> {
         for key in ["calibration", "description"] {
             let offset = all.len() as u64;
             let mut len = [0u8; 4];
-            let got = read_full(input, &mut len).map_err(|source| {
-                (
-                    RecordingProblem::Io {
-                        action: "read the header",
-                        offset,
-                        source,
-                    },
-                    (),
-                )
-            })?;
-            if got < 4 {
-                return fail(RecordingProblem::HeaderTruncated {
-                    offset,
-                    needed: 4,
-                    found: got,
-                });
-            }
+            read_header_part(input, &mut len, offset)?;
             all.extend_from_slice(&len);
             let len = u32::from_le_bytes(len);
             if len > MAX_TEXT_LEN {
@@ -617,23 +631,7 @@ impl<R: Read> RecordingReader<R> {
             let start = all.len();
             all.resize(start + len as usize, 0);
             let text = all.get_mut(start..).unwrap_or_default();
-            let got = read_full(input, text).map_err(|source| {
-                (
-                    RecordingProblem::Io {
-                        action: "read the header",
-                        offset: start as u64,
-                        source,
-                    },
-                    (),
-                )
-            })?;
-            if got < len as usize {
-                return fail(RecordingProblem::HeaderTruncated {
-                    offset: start as u64,
-                    needed: len as usize,
-                    found: got,
-                });
-            }
+            read_header_part(input, text, start as u64)?;
             let text =
                 String::from_utf8(all.get(start..).unwrap_or_default().to_vec()).map_err(|e| {
                     (
@@ -654,23 +652,7 @@ impl<R: Read> RecordingReader<R> {
         }
         let offset = all.len() as u64;
         let mut crc = [0u8; 4];
-        let got = read_full(input, &mut crc).map_err(|source| {
-            (
-                RecordingProblem::Io {
-                    action: "read the header",
-                    offset,
-                    source,
-                },
-                (),
-            )
-        })?;
-        if got < 4 {
-            return fail(RecordingProblem::HeaderTruncated {
-                offset,
-                needed: 4,
-                found: got,
-            });
-        }
+        read_header_part(input, &mut crc, offset)?;
         let stored = u32::from_le_bytes(crc);
         let computed = crc32fast::hash(&all);
         if stored != computed {
