@@ -93,20 +93,25 @@ fn a_bad_interface_address_is_named() {
     assert_mentions(&e, &["192.0.2.1"]);
 }
 
+/// `pcs transform` with this calibration file must fail; returns stderr.
+fn transform_fails(calibration: &std::path::Path) -> String {
+    fails(&[
+        "transform",
+        "--camera",
+        "1",
+        "--calibration",
+        calibration.to_str().unwrap(),
+        "--instance",
+        "cli_cal",
+    ])
+}
+
 #[test]
 fn unreadable_or_invalid_calibrations_name_file_and_key() {
     let dir = std::env::temp_dir().join(format!("pcs-cli-cal-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let missing = dir.join("missing.toml");
-    let e = fails(&[
-        "transform",
-        "--camera",
-        "1",
-        "--calibration",
-        missing.to_str().unwrap(),
-        "--instance",
-        "cli_cal",
-    ]);
+    let e = transform_fails(&missing);
     assert_mentions(&e, &["missing.toml", "cannot read"]);
 
     let good = pcs(&["sim-calibration", "--camera", "1"]);
@@ -123,15 +128,7 @@ fn unreadable_or_invalid_calibrations_name_file_and_key() {
     for (i, (text, key)) in cases.iter().enumerate() {
         let path = dir.join(format!("bad{i}.toml"));
         std::fs::write(&path, text).unwrap();
-        let e = fails(&[
-            "transform",
-            "--camera",
-            "1",
-            "--calibration",
-            path.to_str().unwrap(),
-            "--instance",
-            "cli_cal",
-        ]);
+        let e = transform_fails(&path);
         assert_mentions(&e, &[&format!("bad{i}.toml"), key]);
     }
     // The same check runs before `pcs up` starts anything.
