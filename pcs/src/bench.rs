@@ -184,11 +184,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     if let Some(c) = args.cores {
         pin_to_cores(c)?;
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))
-        .context("installing the SIGINT handler")?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop))
-        .context("installing the SIGTERM handler")?;
+    let stop = crate::stop_on_signals()?;
 
     let frame_copy_us = frame_copy_ns() as f64 / 1000.0;
     let run_dir = std::env::temp_dir().join(format!("pcs-bench-{}", std::process::id()));

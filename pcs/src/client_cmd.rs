@@ -143,11 +143,7 @@ pub fn run(args: ClientArgs) -> anyhow::Result<()> {
     let mut config = ClientConfig::new(endpoints(&args.cameras, &args.endpoints)?);
     config.interface = args.interface;
     config.max_age = Duration::from_millis(args.max_age_ms);
-    let stop = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))
-        .context("installing the SIGINT handler")?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop))
-        .context("installing the SIGTERM handler")?;
+    let stop = crate::stop_on_signals()?;
     let running = Running::start_with(config)?;
 
     let interactive = !args.json && std::io::stdout().is_terminal();

@@ -94,3 +94,18 @@ fn error_chain(e: &anyhow::Error) -> String {
     }
     text
 }
+
+/// A flag that SIGINT (Ctrl-C) or SIGTERM sets: long-running commands poll
+/// it to stop cleanly.
+fn stop_on_signals() -> anyhow::Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    use anyhow::Context;
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for (signal, name) in [
+        (signal_hook::consts::SIGINT, "SIGINT"),
+        (signal_hook::consts::SIGTERM, "SIGTERM"),
+    ] {
+        signal_hook::flag::register(signal, std::sync::Arc::clone(&stop))
+            .with_context(|| format!("installing the {name} handler"))?;
+    }
+    Ok(stop)
+}

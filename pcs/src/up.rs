@@ -215,11 +215,7 @@ fn status_lines(
 
 pub fn run(args: UpArgs) -> anyhow::Result<()> {
     validate(&args)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))
-        .context("installing the SIGINT handler")?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop))
-        .context("installing the SIGTERM handler")?;
+    let stop = crate::stop_on_signals()?;
 
     let run_dir =
         std::env::temp_dir().join(format!("pcs-{}-{}", args.instance, std::process::id()));
