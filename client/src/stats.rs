@@ -67,6 +67,16 @@ pub struct CameraStats {
     pub last_frame_age_ms: Option<f64>,
     /// A complete frame arrived less than `max_age` ago.
     pub online: bool,
+    /// Frames being reassembled now (at most the receiver's slot count).
+    #[serde(default)]
+    pub frames_in_progress: u64,
+    /// Points of capacity the camera's reassembly buffers hold now...
+    #[serde(default)]
+    pub buffered_points: u64,
+    /// ...and the bound it never exceeds, whatever arrives
+    /// (`pcs_wire::Reassembler::max_buffered_points`).
+    #[serde(default)]
+    pub max_buffered_points: u64,
 }
 
 impl ClientStats {
@@ -108,6 +118,9 @@ pub(crate) struct CameraCounters {
     pub latency_us: Option<Histogram<u64>>,
     pub dropped_frames: u64,
     pub socket_errors: u64,
+    pub frames_in_progress: u64,
+    pub buffered_points: u64,
+    pub max_buffered_points: u64,
 }
 
 impl Default for CameraCounters {
@@ -121,6 +134,9 @@ impl Default for CameraCounters {
             latency_us: Histogram::new_with_bounds(1, 60_000_000, 3).ok(),
             dropped_frames: 0,
             socket_errors: 0,
+            frames_in_progress: 0,
+            buffered_points: 0,
+            max_buffered_points: 0,
         }
     }
 }
@@ -194,6 +210,9 @@ impl CameraCounters {
             socket_errors: self.socket_errors,
             last_frame_age_ms: age.map(|a| a.as_secs_f64() * 1e3),
             online: age.is_some_and(|a| a < max_age),
+            frames_in_progress: self.frames_in_progress,
+            buffered_points: self.buffered_points,
+            max_buffered_points: self.max_buffered_points,
         }
     }
 }

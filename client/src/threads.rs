@@ -100,8 +100,14 @@ impl CameraReceiver {
             {
                 last_publish = now;
                 let r = *self.reassembler.stats();
+                let in_progress = self.reassembler.frames_in_progress() as u64;
+                let buffered = self.reassembler.buffered_points() as u64;
+                let bound = self.reassembler.max_buffered_points() as u64;
                 self.stats.with_camera(self.camera_id, |c| {
                     c.reassembly = r;
+                    c.frames_in_progress = in_progress;
+                    c.buffered_points = buffered;
+                    c.max_buffered_points = bound;
                     c.socket_errors = socket_errors;
                     if let Some((points, latency_us, dropped)) = frame_result {
                         c.record_frame(points, latency_us, now);

@@ -17,6 +17,11 @@ pub const DEFAULT_RESTART_SEQ_GAP: u32 = 1000;
 /// How many abandoned sequence numbers are remembered so their late
 /// datagrams do not start the frame again.
 const ABANDONED_MEMORY: usize = 8;
+/// A stream that has emitted nothing for this long accepts a sequence jump
+/// whose capture time is not later than the last emitted frame's as a
+/// restart (a publisher whose clock stepped back). While frames keep
+/// arriving such datagrams are replays of old frames and stay stale.
+pub const RESTART_AFTER_SILENCE: Duration = Duration::from_secs(1);
 
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ReassemblerConfig {
@@ -154,6 +159,7 @@ struct Slot {
 struct Emitted {
     seq: u32,
     capture_time_ns: u64,
+    at: Instant,
 }
 
 /// Why a datagram was not stored; each maps to one counter.
@@ -225,10 +231,28 @@ impl Reassembler {
         self.slots.iter().filter(|s| s.state.is_some()).count()
     }
 
+    /// Points of capacity held in frame buffers (in progress and spare),
+    /// whatever they hold now. Never more than [`Self::max_buffered_points`].
+    pub fn buffered_points(&self) -> usize {
+        let slots: usize = self.slots.iter().map(|s| s.points.capacity()).sum();
+        let spare: usize = self.spare.iter().map(Vec::capacity).sum();
+        slots + spare
+    }
+
+    /// The bound on [`Self::buffered_points`]: each slot's buffer plus as
+    /// many spares, each at most `max_points_in_frame` points.
+    pub fn max_buffered_points(&self) -> usize {
+        let per_frame = usize::try_from(self.config.max_points_in_frame).unwrap_or(usize::MAX);
+        self.slots.len().saturating_mul(2).saturating_mul(per_frame)
+    }
+
     /// Hands a finished frame's point buffer back so a later frame can reuse
     /// its allocation. Optional; only a few buffers are kept.
     pub fn recycle(&mut self, mut points: Vec<WirePoint>) {
-        if self.spare.len() < self.slots.len() && points.capacity() > 0 {
+        // A buffer larger than any frame we accept would break the memory
+        // bound; it is dropped instead.
+        let fits = points.capacity() <= self.config.max_points_in_frame as usize;
+        if self.spare.len() < self.slots.len() && points.capacity() > 0 && fits {
             points.clear();
             self.spare.push(points);
         }
@@ -283,7 +307,7 @@ impl Reassembler {
             self.stats.too_large += 1;
             return None;
         }
-        if self.is_restart(&frame) {
+        if self.is_restart(&frame, now) {
             self.stats.stream_restarts += 1;
             self.reset();
         }
@@ -296,7 +320,7 @@ impl Reassembler {
             }
         };
         match self.store(slot, &header, datagram.points()) {
-            Ok(true) => self.complete(slot),
+            Ok(true) => self.complete(slot, now),
             Ok(false) => None,
             Err(reject) => {
                 self.count(reject);
@@ -314,15 +338,19 @@ impl Reassembler {
     }
 
     /// Restart rule (docs/PROTOCOL.md, "Publisher restart").
-    fn is_restart(&self, frame: &FrameHeader) -> bool {
+    fn is_restart(&self, frame: &FrameHeader, now: Instant) -> bool {
         let Some(last) = self.last_emitted else {
             return false;
         };
         let distance = frame.frame_seq.wrapping_sub(last.seq) as i32;
-        if distance.unsigned_abs() > self.config.restart_seq_gap {
-            return true;
+        let jump = distance.unsigned_abs() > self.config.restart_seq_gap;
+        if !(jump || distance <= 0) {
+            return false;
         }
-        distance <= 0 && frame.capture_time_ns > last.capture_time_ns
+        // A replayed old frame was captured before the last emitted one, so
+        // it never restarts a live stream; only a silent one.
+        frame.capture_time_ns > last.capture_time_ns
+            || now.saturating_duration_since(last.at) >= RESTART_AFTER_SILENCE
     }
 
     /// Finds or starts the slot for this datagram's frame.
@@ -375,6 +403,9 @@ impl Reassembler {
         // Bounded by max_points_in_frame, checked before we get here.
         let points = h.frame.points_in_frame as usize;
         slot.points.clear();
+        // Exact, so a buffer never grows past max_points_in_frame (resize
+        // alone may double the capacity).
+        slot.points.reserve_exact(points);
         slot.points.resize(points, WirePoint::default());
         slot.received.clear();
         slot.received
@@ -433,7 +464,7 @@ impl Reassembler {
         Ok(state.received >= state.datagram_count)
     }
 
-    fn complete(&mut self, i: usize) -> Option<CompletedFrame> {
+    fn complete(&mut self, i: usize, now: Instant) -> Option<CompletedFrame> {
         let replacement = self.spare.pop().unwrap_or_default();
         let slot = self.slots.get_mut(i)?;
         let state = slot.state.take()?;
@@ -448,6 +479,7 @@ impl Reassembler {
         self.last_emitted = Some(Emitted {
             seq,
             capture_time_ns: state.frame.capture_time_ns,
+            at: now,
         });
         self.stats.frames_completed += 1;
         for j in 0..self.slots.len() {

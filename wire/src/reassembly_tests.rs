@@ -392,27 +392,91 @@ fn quick_restart_with_small_backward_step_is_detected_by_capture_time() {
 }
 
 #[test]
-fn big_jump_is_a_restart_even_with_old_capture_time() {
+fn big_jump_with_old_capture_time_is_a_restart_only_after_silence() {
     let t0 = Instant::now();
     let mut r = Reassembler::new(CAM);
     let before = frame(100_000, 5);
     assert!(r.push(&before.datagrams[0], t0).is_some());
-    // Backwards by more than the restart gap, capture clock stepped back.
+    // Backwards by more than the restart gap, capture clock stepped back:
+    // while the stream is live this is what a replay looks like, so stale.
     let back = frame_at(0, 5, BASE_NS);
-    assert!(r.push(&back.datagrams[0], t0).is_some());
+    assert!(r.push(&back.datagrams[0], ms(t0, 999)).is_none());
+    assert_eq!(r.stats().stale, 1);
+    assert_eq!(r.stats().stream_restarts, 0);
+    // After a silence the same jump is a publisher whose clock stepped back.
+    let silent = t0 + RESTART_AFTER_SILENCE;
+    assert!(r.push(&back.datagrams[0], silent).is_some());
+    assert_eq!(r.stats().stream_restarts, 1);
     // Forwards by more than the gap: also a restart, not 2000 missed frames.
     let fwd = frame_at(2001, 5, BASE_NS + FRAME_NS);
-    assert!(r.push(&fwd.datagrams[0], t0).is_some());
+    assert!(r.push(&fwd.datagrams[0], silent).is_some());
     assert_eq!(r.stats().stream_restarts, 2);
     assert_eq!(r.stats().missed_frames, 0);
     // Exactly at the gap is still the same stream.
     let at_gap = frame_at(2001 + DEFAULT_RESTART_SEQ_GAP, 5, BASE_NS + 2 * FRAME_NS);
-    assert!(r.push(&at_gap.datagrams[0], t0).is_some());
+    assert!(r.push(&at_gap.datagrams[0], silent).is_some());
     assert_eq!(r.stats().stream_restarts, 2);
     assert_eq!(
         r.stats().missed_frames,
         u64::from(DEFAULT_RESTART_SEQ_GAP - 1)
     );
+}
+
+#[test]
+fn replayed_old_frames_stay_stale_while_the_stream_is_live() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let old: Vec<Frame> = (10..13).map(|s| frame(s, 400)).collect();
+    for f in &old {
+        assert_eq!(push_all(&mut r, &f.datagrams, t0).len(), 1);
+    }
+    // The live stream is far ahead (its jump was a restart).
+    let live = frame(5_000, 400);
+    assert_eq!(push_all(&mut r, &live.datagrams, ms(t0, 10)).len(), 1);
+    assert_eq!(r.stats().stream_restarts, 1);
+    // Both near (within the restart gap) and far replays are stale.
+    let mut replayed = 0;
+    for (k, f) in old.iter().chain([&frame(4_990, 400)]).enumerate() {
+        replayed += f.datagrams.len() as u64;
+        assert!(push_all(&mut r, &f.datagrams, ms(t0, 20 + k as u64)).is_empty());
+    }
+    assert_eq!(r.stats().stale, replayed);
+    assert_eq!(r.stats().stream_restarts, 1);
+    let next = frame(5_001, 400);
+    assert_eq!(push_all(&mut r, &next.datagrams, ms(t0, 40)).len(), 1);
+}
+
+#[test]
+fn buffers_stay_within_the_bound() {
+    let t0 = Instant::now();
+    let mut config = ReassemblerConfig::new(CAM);
+    config.max_points_in_frame = 1000;
+    let mut r = Reassembler::with_config(config);
+    assert_eq!(
+        r.max_buffered_points(),
+        2 * DEFAULT_MAX_FRAMES_IN_PROGRESS * 1000
+    );
+    // Growing frames: resize alone would double capacities past the limit.
+    for (k, n) in [1usize, 300, 599, 1000, 1000, 700, 1000]
+        .into_iter()
+        .enumerate()
+    {
+        let f = frame(k as u32 + 1, n);
+        let mut done = push_all(&mut r, &f.datagrams, t0);
+        assert_eq!(done.len(), 1);
+        r.recycle(done.remove(0).points);
+        assert!(r.buffered_points() <= r.max_buffered_points());
+        // Start frames that never complete, filling every slot.
+        for j in 0..DEFAULT_MAX_FRAMES_IN_PROGRESS as u32 {
+            let g = frame(k as u32 * 10 + 100 + j, 1000);
+            r.push(&g.datagrams[0], t0);
+        }
+        assert!(r.buffered_points() <= r.max_buffered_points());
+        r.reset();
+    }
+    // A buffer bigger than any accepted frame is not kept.
+    r.recycle(Vec::with_capacity(5000));
+    assert!(r.buffered_points() <= r.max_buffered_points());
 }
 
 #[test]

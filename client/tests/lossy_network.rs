@@ -1,0 +1,356 @@
+//! A bad network between publisher and client: an in-test relay on loopback
+//! drops 20 % of datagrams, delays them (so they arrive reordered, within
+//! and across frames) and duplicates some. The client must only ever emit
+//! complete frames made of exactly what was sent, count the incomplete ones,
+//! give up on them after a bounded wait, keep its buffers within their bound,
+//! and deliver every frame once the loss stops.
+//!
+//! Everything stays on 127.0.0.1: the publisher sends unicast to the relay,
+//! the relay sends multicast with IP_MULTICAST_IF = 127.0.0.1.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::convert::Infallible;
+use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use pcs_client::wire::{
+    DEFAULT_MAX_FRAMES_IN_PROGRESS, FrameHeader, WirePoint, decode, encode_frame, seq_is_newer,
+};
+use pcs_client::{CameraEndpoint, CameraStats, Client, ClientConfig, MergedCloud};
+use socket2::{Domain, Protocol, Socket, Type};
+
+const LOOPBACK: Ipv4Addr = Ipv4Addr::LOCALHOST;
+const CAM: u16 = 7;
+/// Frames hold 0..MAX_POINTS points, so up to 9 datagrams.
+const MAX_POINTS: u32 = 1500;
+
+/// xorshift64*: the relay's decisions are reproducible from the seed.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+
+    fn chance(&mut self, percent: u64) -> bool {
+        self.next() % 100 < percent
+    }
+
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+}
+
+/// Points in frame `seq` (a hash of it, so sizes vary and repeat rarely).
+fn points_in(seq: u32) -> u32 {
+    (seq.wrapping_mul(2_654_435_761) >> 7) % MAX_POINTS
+}
+
+/// The points of frame `seq`: each says which frame and index it is, so a
+/// frame with a point of another frame, or garbage, is detected.
+fn frame_points(seq: u32) -> Vec<WirePoint> {
+    (0..points_in(seq))
+        .map(|i| {
+            let h = seq
+                .wrapping_mul(31)
+                .wrapping_add(i)
+                .wrapping_mul(2_246_822_519);
+            WirePoint::new(seq as i16, i as i16, (seq >> 16) as i16, (h >> 17) as u16)
+        })
+        .collect()
+}
+
+fn header(seq: u32) -> FrameHeader {
+    let capture_time_ns = 1_700_000_000_000_000_000 + u64::from(seq.wrapping_add(1000)) * 1_000_000;
+    FrameHeader {
+        camera_id: CAM,
+        frame_seq: seq,
+        capture_time_ns,
+        sent_time_ns: capture_time_ns + 500_000,
+        points_in_frame: points_in(seq),
+    }
+}
+
+/// What the relay let through: the datagram indices forwarded per frame.
+#[derive(Default)]
+struct Forwarded {
+    indices: BTreeMap<u32, (u16, BTreeSet<u16>)>,
+}
+
+impl Forwarded {
+    fn complete(&self, seq: u32) -> bool {
+        self.indices
+            .get(&seq)
+            .is_some_and(|(count, got)| got.len() == usize::from(*count))
+    }
+}
+
+struct Relay {
+    addr: SocketAddrV4,
+    lossy: Arc<AtomicBool>,
+    pending: Arc<AtomicUsize>,
+    forwarded: Arc<Mutex<Forwarded>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Relay {
+    fn start(to: CameraEndpoint, seed: u64) -> Relay {
+        let input = UdpSocket::bind(SocketAddrV4::new(LOOPBACK, 0)).unwrap();
+        input
+            .set_read_timeout(Some(Duration::from_millis(1)))
+            .unwrap();
+        let addr = match input.local_addr().unwrap() {
+            std::net::SocketAddr::V4(a) => a,
+            other => panic!("not IPv4: {other}"),
+        };
+        let out = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP)).unwrap();
+        out.set_multicast_if_v4(&LOOPBACK).unwrap();
+        out.set_multicast_loop_v4(true).unwrap();
+        out.set_multicast_ttl_v4(1).unwrap();
+        out.bind(&SocketAddrV4::new(LOOPBACK, 0).into()).unwrap();
+        let out: UdpSocket = out.into();
+        let dest = SocketAddrV4::new(to.group, to.port);
+
+        let lossy = Arc::new(AtomicBool::new(true));
+        let pending = Arc::new(AtomicUsize::new(0));
+        let forwarded = Arc::new(Mutex::new(Forwarded::default()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (l, p, f, s) = (
+            Arc::clone(&lossy),
+            Arc::clone(&pending),
+            Arc::clone(&forwarded),
+            Arc::clone(&stop),
+        );
+        let thread = std::thread::spawn(move || {
+            let mut rng = Rng(seed);
+            let mut queue: Vec<(Instant, Vec<u8>)> = Vec::new();
+            let mut buf = [0u8; 2048];
+            while !s.load(Ordering::Relaxed) {
+                if let Ok(n) = input.recv(&mut buf) {
+                    let d = buf[..n].to_vec();
+                    let now = Instant::now();
+                    let lossy = l.load(Ordering::Relaxed);
+                    // Lossy: 20 % lost, up to 30 ms late (reordered across
+                    // frames). Lossless: nothing lost, reordered within a
+                    // few ms. Both duplicate 10 %.
+                    let max_delay_us = if lossy { 30_000 } else { 3_000 };
+                    if !(lossy && rng.chance(20)) {
+                        let copies = if rng.chance(10) { 2 } else { 1 };
+                        for _ in 0..copies {
+                            let at = now + Duration::from_micros(rng.below(max_delay_us));
+                            queue.push((at, d.clone()));
+                        }
+                    }
+                }
+                let now = Instant::now();
+                let (due, later): (Vec<_>, Vec<_>) = queue.drain(..).partition(|(t, _)| *t <= now);
+                queue = later;
+                for (_, d) in due {
+                    out.send_to(&d, dest).unwrap();
+                    let h = *decode(&d).unwrap().header();
+                    let mut f = f.lock().unwrap();
+                    let entry = f
+                        .indices
+                        .entry(h.frame.frame_seq)
+                        .or_insert((h.datagram_count, BTreeSet::new()));
+                    entry.1.insert(h.datagram_index);
+                }
+                p.store(queue.len(), Ordering::Relaxed);
+            }
+        });
+        Relay {
+            addr,
+            lossy,
+            pending,
+            forwarded,
+            stop,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for Relay {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn send_frame(socket: &UdpSocket, to: SocketAddrV4, seq: u32) {
+    encode_frame(&header(seq), &frame_points(seq), |d| {
+        socket.send_to(d, to).unwrap();
+        Ok::<(), Infallible>(())
+    })
+    .unwrap();
+}
+
+fn camera(client: &Client) -> CameraStats {
+    client.stats().cameras[&CAM].clone()
+}
+
+fn wait_for(client: &Client, what: &str, cond: impl Fn(&CameraStats) -> bool) {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let s = camera(client);
+        if cond(&s) {
+            return;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "timed out waiting for {what}: {s:#?}"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// The one frame of a merged cloud, checked to be exactly frame `seq`.
+fn assert_exact(cloud: &MergedCloud) -> u32 {
+    assert_eq!(cloud.frames.len(), 1);
+    let f = &cloud.frames[0];
+    assert_eq!(f.camera_id, CAM);
+    let h = header(f.frame_seq);
+    assert_eq!(
+        f.capture_time_ns, h.capture_time_ns,
+        "frame {}",
+        f.frame_seq
+    );
+    assert_eq!(f.sent_time_ns, h.sent_time_ns, "frame {}", f.frame_seq);
+    assert!(
+        f.points == frame_points(f.frame_seq),
+        "frame {} holds points it was not sent with",
+        f.frame_seq
+    );
+    f.frame_seq
+}
+
+#[test]
+fn lossy_relay_never_yields_a_corrupted_frame_and_recovers() {
+    let ep = CameraEndpoint {
+        camera_id: CAM,
+        group: Ipv4Addr::new(239, 255, 198, 1),
+        port: 52001,
+    };
+    let relay = Relay::start(ep, 0x9e37_79b9_7f4a_7c15);
+    let client = Client::start(ClientConfig {
+        interface: LOOPBACK,
+        merged_queue_len: 100_000,
+        // A loaded machine must not turn the camera offline between frames.
+        max_age: Duration::from_secs(60),
+        // Generous, so a receiver descheduled mid-frame on a loaded machine
+        // does not give up on a frame whose datagrams are all on their way.
+        incomplete_timeout: Duration::from_secs(1),
+        max_points_in_frame: MAX_POINTS,
+        ..ClientConfig::new(vec![ep])
+    })
+    .unwrap();
+    let publisher = UdpSocket::bind(SocketAddrV4::new(LOOPBACK, 0)).unwrap();
+
+    // Memory is watched all through the lossy phase.
+    let watching = Arc::new(AtomicBool::new(true));
+    let client = Arc::new(client);
+    let watcher = {
+        let (client, watching) = (Arc::clone(&client), Arc::clone(&watching));
+        std::thread::spawn(move || {
+            let mut samples = 0u64;
+            while watching.load(Ordering::Relaxed) {
+                let s = camera(&client);
+                if s.max_buffered_points > 0 {
+                    assert_eq!(
+                        s.max_buffered_points,
+                        2 * DEFAULT_MAX_FRAMES_IN_PROGRESS as u64 * u64::from(MAX_POINTS)
+                    );
+                }
+                assert!(s.buffered_points <= s.max_buffered_points, "{s:#?}");
+                assert!(s.frames_in_progress <= DEFAULT_MAX_FRAMES_IN_PROGRESS as u64);
+                samples += 1;
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            samples
+        })
+    };
+
+    // Phase 1: lossy. Sequence numbers wrap through 2^32 on the way.
+    let first = u32::MAX - 150;
+    let lossy_frames = 400u32;
+    for k in 0..lossy_frames {
+        send_frame(&publisher, relay.addr, first.wrapping_add(k));
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    // Every delayed datagram out, every partial frame given up on.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while relay.pending.load(Ordering::Relaxed) > 0 {
+        assert!(Instant::now() < deadline, "relay never drained");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    wait_for(&client, "incomplete frames abandoned", |s| {
+        s.frames_in_progress == 0 && s.max_buffered_points > 0
+    });
+    watching.store(false, Ordering::Relaxed);
+    assert!(watcher.join().unwrap() > 0);
+
+    let mut lossy_clouds = Vec::new();
+    while let Some(c) = client.recv_timeout(Duration::from_millis(300)) {
+        lossy_clouds.push(c);
+    }
+    let lossy_stats = camera(&client);
+    let forwarded = relay.forwarded.lock().unwrap();
+    let mut previous: Option<u32> = None;
+    for cloud in &lossy_clouds {
+        let seq = assert_exact(cloud);
+        assert!(
+            forwarded.complete(seq),
+            "frame {seq} emitted although the relay lost some of its datagrams"
+        );
+        if let Some(p) = previous {
+            assert!(seq_is_newer(seq, p), "frame {seq} after {p}");
+        }
+        previous = Some(seq);
+    }
+    let partial = (0..lossy_frames)
+        .map(|k| first.wrapping_add(k))
+        .filter(|&s| forwarded.indices.contains_key(&s) && !forwarded.complete(s))
+        .count() as u64;
+    drop(forwarded);
+    assert!(!lossy_clouds.is_empty(), "{lossy_stats:#?}");
+    assert!(
+        partial > 0,
+        "the relay lost nothing: the test proves nothing"
+    );
+    assert!(lossy_stats.incomplete_frames > 0, "{lossy_stats:#?}");
+    assert!(lossy_stats.lost_packets >= lossy_stats.incomplete_frames);
+    assert!(lossy_stats.duplicates > 0, "{lossy_stats:#?}");
+    assert!(lossy_stats.buffered_points <= lossy_stats.max_buffered_points);
+    assert_eq!(lossy_stats.frames, lossy_clouds.len() as u64);
+    assert_eq!(lossy_stats.decode_errors, 0);
+    assert_eq!(lossy_stats.inconsistent, 0);
+
+    // Phase 2: the loss stops (reordering within a frame and duplicates go
+    // on). One frame at a time, so the socket buffer can never overflow:
+    // every frame must arrive, complete and exact.
+    relay.lossy.store(false, Ordering::Relaxed);
+    let then = first.wrapping_add(lossy_frames);
+    for k in 0..100u32 {
+        let seq = then.wrapping_add(k);
+        send_frame(&publisher, relay.addr, seq);
+        let cloud = client
+            .recv_timeout(Duration::from_secs(10))
+            .unwrap_or_else(|| panic!("frame {seq} never arrived: {:#?}", camera(&client)));
+        assert_eq!(assert_exact(&cloud), seq);
+    }
+    let s = camera(&client);
+    assert_eq!(s.frames, lossy_stats.frames + 100);
+    assert_eq!(
+        s.incomplete_frames, lossy_stats.incomplete_frames,
+        "no frame lost once the loss stopped"
+    );
+    assert_eq!(s.lost_packets, lossy_stats.lost_packets);
+}
