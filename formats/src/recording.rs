@@ -756,9 +756,15 @@ impl<R: Read> RecordingReader<R> {
                 found: got,
             });
         }
-        self.buffer.resize(len, 0);
-        let rest = self.buffer.get_mut(FRAME_HEADER_LEN..).unwrap_or_default();
-        let got = FRAME_HEADER_LEN + read_full(&mut self.input, rest).map_err(io)?;
+        // Grown by what the input holds, not by what the header claims: a
+        // short file claiming a 4096 × 4096 frame costs its own size only.
+        self.buffer.truncate(FRAME_HEADER_LEN);
+        let rest = (len - FRAME_HEADER_LEN) as u64;
+        let got = FRAME_HEADER_LEN
+            + (&mut self.input)
+                .take(rest)
+                .read_to_end(&mut self.buffer)
+                .map_err(io)?;
         if got < len {
             return Err(RecordingProblem::Truncated {
                 frame: index,
