@@ -10,8 +10,9 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use pcs_client::{CameraEndpoint, Client, ClientConfig, default_endpoint};
 
+/// Which cameras to receive and how: shared by `client`, `view` and `snapshot`.
 #[derive(Debug, clap::Args)]
-pub struct ClientArgs {
+pub struct ReceiveArgs {
     /// Cameras to receive, at their default groups and ports (comma-separated ids).
     #[arg(long, value_delimiter = ',', default_values_t = [1u16, 2, 3, 4])]
     pub cameras: Vec<u16>,
@@ -25,12 +26,32 @@ pub struct ClientArgs {
     /// A camera silent for longer is left out of merging (ms).
     #[arg(long, default_value_t = 200)]
     pub max_age_ms: u64,
+}
+
+impl ReceiveArgs {
+    pub fn client_config(&self) -> anyhow::Result<ClientConfig> {
+        if self.max_age_ms == 0 {
+            bail!("--max-age-ms 0: must be at least 1");
+        }
+        let mut config = ClientConfig::new(endpoints(&self.cameras, &self.endpoints)?);
+        config.interface = self.interface;
+        config.max_age = Duration::from_millis(self.max_age_ms);
+        Ok(config)
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ClientArgs {
+    #[command(flatten)]
+    pub receive: ReceiveArgs,
     /// Stop after this many seconds (default: until Ctrl-C).
     #[arg(long)]
     pub seconds: Option<f64>,
     /// At the end, print the statistics as one JSON object instead of a live status.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub save: crate::save::SaveArgs,
 }
 
 pub fn parse_endpoint(s: &str) -> Result<CameraEndpoint, String> {
@@ -67,33 +88,64 @@ pub fn endpoints(
     Ok(out.into_values().collect())
 }
 
-/// A client running in the background, its merged clouds consumed.
+/// Where a running client's merged clouds go besides being counted.
+#[derive(Default)]
+pub struct Sinks {
+    pub viewer: Option<pcs_viewer::Viewer>,
+    pub saver: Option<crate::save::Saver>,
+}
+
+/// A client running in the background, its merged clouds consumed: counted,
+/// and given to the viewer and the saver if there are any.
 pub struct Running {
-    client: Client,
+    client: Arc<Client>,
     merges: Arc<std::sync::atomic::AtomicU64>,
     stop: Arc<AtomicBool>,
     drain: Option<std::thread::JoinHandle<()>>,
+    viewer: Option<Arc<pcs_viewer::Viewer>>,
+    save_progress: Option<Arc<crate::save::Progress>>,
 }
 
 impl Running {
-    pub fn start(endpoints: &[CameraEndpoint], interface: Ipv4Addr) -> anyhow::Result<Running> {
+    pub fn start(
+        endpoints: &[CameraEndpoint],
+        interface: Ipv4Addr,
+        sinks: Sinks,
+    ) -> anyhow::Result<Running> {
         let mut config = ClientConfig::new(endpoints.to_vec());
         config.interface = interface;
-        Self::start_with(config)
+        Self::start_with(config, sinks)
     }
 
-    fn start_with(config: ClientConfig) -> anyhow::Result<Running> {
-        let client = Client::start(config)?;
+    pub fn start_with(config: ClientConfig, sinks: Sinks) -> anyhow::Result<Running> {
+        let client = Arc::new(Client::start(config)?);
         let merges = Arc::new(std::sync::atomic::AtomicU64::new(0));
         let stop = Arc::new(AtomicBool::new(false));
-        let rx = client.merged().clone();
+        let viewer = sinks.viewer.map(Arc::new);
+        let save_progress = sinks.saver.as_ref().map(|s| s.progress());
         let drain = {
+            let client = Arc::clone(&client);
             let merges = Arc::clone(&merges);
             let stop = Arc::clone(&stop);
+            let viewer = viewer.clone();
+            let mut saver = sinks.saver;
             std::thread::spawn(move || {
+                let mut last_status: Option<Instant> = None;
                 while !stop.load(Ordering::Relaxed) {
-                    if rx.recv_timeout(Duration::from_millis(50)).is_ok() {
+                    if let Some(cloud) = client.recv_timeout(Duration::from_millis(50)) {
                         merges.fetch_add(1, Ordering::Relaxed);
+                        if let Some(v) = &viewer {
+                            v.publish_cloud(&cloud);
+                        }
+                        if let Some(s) = saver.as_mut() {
+                            s.on_cloud(&cloud);
+                        }
+                    }
+                    if let Some(v) = &viewer
+                        && last_status.is_none_or(|t| t.elapsed() >= pcs_viewer::STATUS_INTERVAL)
+                    {
+                        last_status = Some(Instant::now());
+                        v.publish_stats(&client.stats());
                     }
                 }
             })
@@ -103,30 +155,45 @@ impl Running {
             merges,
             stop,
             drain: Some(drain),
+            viewer,
+            save_progress,
         })
     }
 
     pub fn summary_line(&self) -> String {
         let stats = self.client.stats();
-        format!(
+        let mut line = format!(
             "client: {} merged clouds ({} consumed)",
             stats.merged_frames,
             self.merges.load(Ordering::Relaxed)
-        )
+        );
+        if let Some(v) = &self.viewer {
+            line.push_str(&format!("; viewer {} ({} browsers)", v.url(), v.browsers()));
+        }
+        line
     }
 
     pub fn stats(&self) -> pcs_client::ClientStats {
         self.client.stats()
     }
 
-    /// Stops the client; returns its final statistics.
+    pub fn save_progress(&self) -> Option<&crate::save::Progress> {
+        self.save_progress.as_deref()
+    }
+
+    /// Stops the client (and the viewer); returns its final statistics.
     pub fn stop(mut self) -> pcs_client::ClientStats {
         self.stop.store(true, Ordering::Relaxed);
         if let Some(d) = self.drain.take() {
             let _ = d.join();
         }
+        if let Some(v) = self.viewer.take().and_then(Arc::into_inner) {
+            v.stop();
+        }
         let stats = self.client.stats();
-        self.client.stop();
+        if let Some(c) = Arc::into_inner(self.client) {
+            c.stop();
+        }
         stats
     }
 }
@@ -137,27 +204,41 @@ pub fn run(args: ClientArgs) -> anyhow::Result<()> {
     {
         bail!("--seconds {s}: must be a positive number");
     }
-    if args.max_age_ms == 0 {
-        bail!("--max-age-ms 0: must be at least 1");
-    }
-    let mut config = ClientConfig::new(endpoints(&args.cameras, &args.endpoints)?);
-    config.interface = args.interface;
-    config.max_age = Duration::from_millis(args.max_age_ms);
+    let config = args.receive.client_config()?;
+    let saver = args.save.saver()?;
     let stop = crate::stop_on_signals()?;
-    let running = Running::start_with(config)?;
+    let running = Running::start_with(
+        config,
+        Sinks {
+            viewer: None,
+            saver,
+        },
+    )?;
 
     let interactive = !args.json && std::io::stdout().is_terminal();
     let started = Instant::now();
     let mut last_print = Instant::now();
     let mut printed = 0usize;
+    let mut save_failure = None;
     while !stop.load(Ordering::Relaxed)
         && args
             .seconds
             .is_none_or(|s| started.elapsed().as_secs_f64() < s)
     {
         std::thread::sleep(Duration::from_millis(20));
-        if !args.json && last_print.elapsed() >= Duration::from_secs(1) {
+        if let Some(e) = running.save_progress().and_then(|p| p.error()) {
+            save_failure = Some(e);
+            break;
+        }
+        if last_print.elapsed() >= Duration::from_secs(1) {
             last_print = Instant::now();
+            if let Some(p) = running.save_progress() {
+                // stderr, so stdout stays the status (or the JSON).
+                eprintln!("{}", p.line());
+            }
+            if args.json {
+                continue;
+            }
             let stats = running.stats();
             let mut lines = stats.status_lines();
             lines.push(format!("merged clouds: {}", stats.merged_frames));
@@ -172,7 +253,14 @@ pub fn run(args: ClientArgs) -> anyhow::Result<()> {
             printed = lines.len();
         }
     }
+    let progress = running.save_progress.clone();
     let stats = running.stop();
+    if let Some(p) = progress {
+        eprintln!("{}", p.line());
+        if let Some(e) = save_failure.or_else(|| p.error()) {
+            bail!("{e}");
+        }
+    }
     if args.json {
         println!(
             "{}",

@@ -9,7 +9,10 @@ mod children;
 mod client_cmd;
 mod export;
 mod record;
+mod save;
+mod snapshot;
 mod up;
+mod view;
 
 use std::process::ExitCode;
 
@@ -34,6 +37,10 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Receive, reassemble and merge the cameras' clouds; print their health.
     Client(client_cmd::ClientArgs),
+    /// Receive the cameras and serve the live web viewer (3-D cloud, status per camera).
+    View(view::ViewArgs),
+    /// Write a top-down PNG of the current merged cloud over the field lines.
+    Snapshot(snapshot::SnapshotArgs),
     /// Stage: frames from a source into shared memory.
     Acquire(pcs_acquire::AcquireArgs),
     /// Stage: depth → coloured points in field coordinates.
@@ -60,6 +67,8 @@ fn main() -> ExitCode {
         Command::Up(args) => up::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Client(args) => client_cmd::run(args),
+        Command::View(args) => view::run(args),
+        Command::Snapshot(args) => snapshot::run(args),
         Command::Acquire(args) => pcs_acquire::run(&args),
         Command::Transform(args) => pcs_transform::run(&args),
         Command::Filter(args) => pcs_filter::run(&args),

@@ -43,9 +43,19 @@ pub struct UpArgs {
     pub endpoints: Vec<pcs_client::CameraEndpoint>,
     #[command(flatten)]
     pub crop: pcs_filter::CropArgs,
-    /// Do not run the built-in client (a field PC that only serves).
+    /// Do not run the built-in client (a field PC that only serves); also
+    /// no web viewer.
     #[arg(long)]
     pub no_client: bool,
+    /// Do not serve the web viewer.
+    #[arg(long)]
+    pub no_view: bool,
+    /// Port of the web viewer on 127.0.0.1 (0: any free port; the address
+    /// is printed at start). `pcs view --http ADDR` serves elsewhere.
+    #[arg(long, default_value_t = pcs_viewer::DEFAULT_PORT)]
+    pub view_port: u16,
+    #[command(flatten)]
+    pub display: crate::view::DisplayArgs,
     /// Stop by itself after this many seconds.
     #[arg(long)]
     pub seconds: Option<f64>,
@@ -231,7 +241,25 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
     let client = if args.no_client {
         None
     } else {
-        Some(client_cmd::Running::start(&endpoints, args.interface)?)
+        let viewer = if args.no_view {
+            None
+        } else {
+            let addr = std::net::SocketAddr::from((Ipv4Addr::LOCALHOST, args.view_port));
+            Some(crate::view::start_viewer(
+                addr,
+                &args.display,
+                &format!("--view-port {}", args.view_port),
+            )?)
+        };
+        let sinks = client_cmd::Sinks {
+            viewer,
+            saver: None,
+        };
+        Some(client_cmd::Running::start(
+            &endpoints,
+            args.interface,
+            sinks,
+        )?)
     };
 
     let statuses: Statuses = Arc::default();

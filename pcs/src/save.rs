@@ -1,0 +1,246 @@
+//! `pcs client --save DIR`: merged clouds written as PCD or PLY files named
+//! by their merge time, for teams that process offline.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+
+use anyhow::{Context, bail};
+use pcs_client::MergedCloud;
+use pcs_formats::{PointCloud, pcd, ply};
+
+#[derive(Debug, clap::Args)]
+pub struct SaveArgs {
+    /// Write merged clouds into DIR (created if missing), one file per
+    /// cloud named by its merge time in UTC, coordinates in metres.
+    #[arg(long, value_name = "DIR")]
+    pub save: Option<PathBuf>,
+    /// With --save: write every N-th merged cloud.
+    #[arg(long, value_name = "N", default_value_t = 1, requires = "save")]
+    pub save_every: u64,
+    /// With --save: pcd (binary) or ply (binary little endian).
+    #[arg(long, value_name = "FORMAT", default_value = "pcd", requires = "save",
+          value_parser = ["pcd", "ply"])]
+    pub save_format: String,
+}
+
+impl SaveArgs {
+    /// The saver, or `None` without `--save`; the folder is created here so
+    /// a bad path fails before anything runs.
+    pub fn saver(&self) -> anyhow::Result<Option<Saver>> {
+        let Some(dir) = &self.save else {
+            return Ok(None);
+        };
+        if self.save_every == 0 {
+            bail!("--save-every 0: must be at least 1");
+        }
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("--save {}: cannot create the folder", dir.display()))?;
+        if !dir.is_dir() {
+            bail!("--save {}: not a folder", dir.display());
+        }
+        let format = if self.save_format == "ply" {
+            Format::Ply
+        } else {
+            Format::Pcd
+        };
+        Ok(Some(Saver {
+            dir: dir.clone(),
+            every: self.save_every,
+            format,
+            to_skip: 0,
+            progress: Arc::new(Progress {
+                dir: dir.clone(),
+                ..Progress::default()
+            }),
+        }))
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    Pcd,
+    Ply,
+}
+
+impl Format {
+    fn extension(self) -> &'static str {
+        match self {
+            Format::Pcd => "pcd",
+            Format::Ply => "ply",
+        }
+    }
+}
+
+/// What has been written, for the progress line (read by another thread).
+#[derive(Debug, Default)]
+pub struct Progress {
+    dir: PathBuf,
+    files: AtomicU64,
+    points: AtomicU64,
+    last_file: Mutex<Option<String>>,
+    error: Mutex<Option<String>>,
+}
+
+impl Progress {
+    pub fn files(&self) -> u64 {
+        self.files.load(Ordering::Relaxed)
+    }
+
+    /// The write that failed (saving stops at the first failure).
+    pub fn error(&self) -> Option<String> {
+        self.error
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
+    }
+
+    pub fn line(&self) -> String {
+        let last = self
+            .last_file
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone();
+        format!(
+            "saved {} merged clouds ({} points) to {}{}",
+            self.files(),
+            self.points.load(Ordering::Relaxed),
+            self.dir.display(),
+            last.map(|f| format!(", last {f}")).unwrap_or_default()
+        )
+    }
+}
+
+pub struct Saver {
+    dir: PathBuf,
+    every: u64,
+    format: Format,
+    /// Clouds still to skip before the next one written.
+    to_skip: u64,
+    progress: Arc<Progress>,
+}
+
+impl Saver {
+    pub fn progress(&self) -> Arc<Progress> {
+        Arc::clone(&self.progress)
+    }
+
+    /// Writes the cloud if it is an N-th one; after a failure, does nothing.
+    pub fn on_cloud(&mut self, cloud: &MergedCloud) {
+        let skip = self.to_skip > 0;
+        self.to_skip = if skip {
+            self.to_skip - 1
+        } else {
+            self.every - 1
+        };
+        if skip || self.progress.error().is_some() {
+            return;
+        }
+        let name = format!(
+            "{}.{}",
+            utc_name(cloud.merged_at_ns),
+            self.format.extension()
+        );
+        let path = self.dir.join(&name);
+        match write_cloud(&path, cloud, self.format) {
+            Ok(()) => {
+                self.progress.files.fetch_add(1, Ordering::Relaxed);
+                self.progress
+                    .points
+                    .fetch_add(cloud.point_count() as u64, Ordering::Relaxed);
+                *self
+                    .progress
+                    .last_file
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner) = Some(name);
+            }
+            Err(e) => {
+                *self
+                    .progress
+                    .error
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner) =
+                    Some(format!("--save: writing {}: {e:#}", path.display()));
+            }
+        }
+    }
+}
+
+/// Every camera's points, in metres (as PCL and Open3D expect), coloured.
+fn write_cloud(path: &Path, cloud: &MergedCloud, format: Format) -> anyhow::Result<()> {
+    let points = cloud
+        .points()
+        .map(|p| {
+            pcs_formats::Point::with_rgb(
+                f32::from(p.x_mm) / 1000.0,
+                f32::from(p.y_mm) / 1000.0,
+                f32::from(p.z_mm) / 1000.0,
+                p.rgb(),
+            )
+        })
+        .collect();
+    let cloud = PointCloud::unorganized(points);
+    match format {
+        Format::Pcd => pcd::write(
+            path,
+            &cloud,
+            &pcd::PcdWriteOptions::new(pcd::PcdEncoding::Binary, true),
+        )?,
+        Format::Ply => ply::write(
+            path,
+            &cloud,
+            &ply::PlyWriteOptions::new(ply::PlyEncoding::BinaryLittleEndian, true),
+        )?,
+    }
+    Ok(())
+}
+
+/// `YYYYMMDDTHHMMSS.nnnnnnnnnZ`: sorts by time, no characters file systems
+/// refuse.
+pub fn utc_name(ns_since_epoch: u64) -> String {
+    let secs = ns_since_epoch / 1_000_000_000;
+    let nanos = ns_since_epoch % 1_000_000_000;
+    let days = (secs / 86_400) as i64;
+    let rem = secs % 86_400;
+    let (y, m, d) = civil_from_days(days);
+    format!(
+        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}.{nanos:09}Z",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
+}
+
+/// Days since 1970-01-01 to (year, month, day), proleptic Gregorian
+/// (Howard Hinnant's algorithm).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    (y, m, d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_utc_times() {
+        assert_eq!(utc_name(0), "19700101T000000.000000000Z");
+        // 2024-02-29T23:59:59.5 UTC (a leap day).
+        assert_eq!(
+            utc_name(1_709_251_199_500_000_000),
+            "20240229T235959.500000000Z"
+        );
+        assert_eq!(
+            utc_name(951_782_400_000_000_001),
+            "20000229T000000.000000001Z"
+        );
+    }
+}

@@ -1,0 +1,249 @@
+//! The live web viewer of pcs: a small HTTP and WebSocket server (on
+//! `127.0.0.1` unless told otherwise) whose page shows the merged cloud in
+//! 3-D over the field, with a status panel per camera.
+//!
+//! This crate is for: serving the page and its assets (embedded, so it
+//! works offline), turning merged clouds from a [`pcs_client::Client`] into
+//! compact binary messages (the 8-byte wire points as they came, decimated to
+//! a cap and to the display rate; `docs/VIEWER.md`), once-a-second status
+//! messages ([`status`]), each browser's "latest only" outbox so a slow
+//! browser skips frames instead of growing a queue, and top-down snapshots
+//! ([`snapshot`]).
+//!
+//! It is not for: receiving from the cameras (that is `pcs-client`, which it
+//! takes clouds and statistics from), writing cloud files, or serving
+//! anything beyond loopback by default. It depends on no pipeline stage and
+//! not on `pcs-frame`.
+//!
+//! ```no_run
+//! use std::sync::atomic::AtomicBool;
+//! let client = pcs_client::Client::start(pcs_client::ClientConfig::with_default_endpoints(&[1, 2])?)?;
+//! let viewer = pcs_viewer::Viewer::start(pcs_viewer::ViewerConfig::default())?;
+//! println!("open {}", viewer.url());
+//! pcs_viewer::feed(&viewer, &client, &AtomicBool::new(false));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+#![forbid(unsafe_code)]
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
+
+mod assets;
+pub mod field;
+mod http;
+pub mod message;
+mod server;
+pub mod snapshot;
+pub mod status;
+
+use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use pcs_client::{Client, ClientStats, MergedCloud};
+
+/// The default port of the page.
+pub const DEFAULT_PORT: u16 = 8080;
+pub const DEFAULT_DISPLAY_HZ: f64 = 30.0;
+pub const DEFAULT_MAX_POINTS_PER_MESSAGE: usize = 150_000;
+pub const DEFAULT_MAX_CONNECTIONS: usize = 32;
+/// How often [`feed`] sends the status.
+pub const STATUS_INTERVAL: Duration = Duration::from_secs(1);
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ViewerConfig {
+    /// Where to listen; port 0 picks a free one ([`Viewer::local_addr`]).
+    pub http_addr: SocketAddr,
+    /// Cloud messages per second to each browser, at most.
+    pub display_hz: f64,
+    /// Larger clouds are decimated (every k-th point of each camera).
+    pub max_points_per_message: usize,
+    /// Open connections at once (page loads and WebSockets); more get 503.
+    pub max_connections: usize,
+    /// A browser that takes longer to accept one message is dropped.
+    pub write_timeout: Duration,
+}
+
+impl Default for ViewerConfig {
+    fn default() -> Self {
+        Self {
+            http_addr: SocketAddr::from((Ipv4Addr::LOCALHOST, DEFAULT_PORT)),
+            display_hz: DEFAULT_DISPLAY_HZ,
+            max_points_per_message: DEFAULT_MAX_POINTS_PER_MESSAGE,
+            max_connections: DEFAULT_MAX_CONNECTIONS,
+            write_timeout: Duration::from_secs(5),
+        }
+    }
+}
+
+impl ViewerConfig {
+    pub fn validate(&self) -> Result<(), ViewerError> {
+        if !(self.display_hz.is_finite() && self.display_hz > 0.0 && self.display_hz <= 240.0) {
+            return Err(ViewerError::Invalid(format!(
+                "display rate {} Hz: must be above 0 and at most 240",
+                self.display_hz
+            )));
+        }
+        if self.max_points_per_message == 0 {
+            return Err(ViewerError::Invalid(
+                "max points per message 0: must be at least 1".into(),
+            ));
+        }
+        if !(1..=4096).contains(&self.max_connections) {
+            return Err(ViewerError::Invalid(format!(
+                "max connections {}: must be 1–4096",
+                self.max_connections
+            )));
+        }
+        if self.write_timeout.is_zero() {
+            return Err(ViewerError::Invalid(
+                "write timeout 0: must be positive".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ViewerError {
+    #[error("{0}")]
+    Invalid(String),
+    #[error("cannot listen on {addr} ({source})")]
+    Bind {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
+    #[error("starting the viewer's thread: {0}")]
+    Thread(std::io::Error),
+}
+
+/// A running viewer. Dropping it stops it.
+pub struct Viewer {
+    shared: Arc<server::Shared>,
+    local_addr: SocketAddr,
+    acceptor: Option<JoinHandle<()>>,
+    workers: Arc<Mutex<Vec<JoinHandle<()>>>>,
+}
+
+impl Viewer {
+    /// Listens and starts accepting; clouds and statistics are given with
+    /// [`Viewer::publish_cloud`] and [`Viewer::publish_stats`] (or [`feed`]).
+    pub fn start(config: ViewerConfig) -> Result<Viewer, ViewerError> {
+        config.validate()?;
+        let listener = TcpListener::bind(config.http_addr).map_err(|source| ViewerError::Bind {
+            addr: config.http_addr,
+            source,
+        })?;
+        let local_addr = listener.local_addr().map_err(|source| ViewerError::Bind {
+            addr: config.http_addr,
+            source,
+        })?;
+        let shared = Arc::new(server::Shared::new(config));
+        let workers = Arc::new(Mutex::new(Vec::new()));
+        let acceptor = {
+            let shared = Arc::clone(&shared);
+            let workers = Arc::clone(&workers);
+            std::thread::Builder::new()
+                .name("pcs-view-accept".into())
+                .spawn(move || server::accept_loop(shared, listener, workers))
+                .map_err(ViewerError::Thread)?
+        };
+        Ok(Viewer {
+            shared,
+            local_addr,
+            acceptor: Some(acceptor),
+            workers,
+        })
+    }
+
+    pub fn local_addr(&self) -> SocketAddr {
+        self.local_addr
+    }
+
+    /// The page's address, e.g. `http://127.0.0.1:8080/`.
+    pub fn url(&self) -> String {
+        format!("http://{}/", self.local_addr)
+    }
+
+    /// Call with every merged cloud: it is sent to the browsers if due by
+    /// the display rate, and always counted in the status.
+    pub fn publish_cloud(&self, cloud: &MergedCloud) {
+        self.shared.publish_cloud(cloud);
+    }
+
+    /// Call about once a second: the status panel's figures.
+    pub fn publish_stats(&self, stats: &ClientStats) {
+        self.shared.publish_stats(stats);
+    }
+
+    /// Browsers connected by WebSocket now.
+    pub fn browsers(&self) -> usize {
+        self.shared.browsers()
+    }
+
+    /// Cloud messages made so far (sent to every browser connected then).
+    pub fn cloud_messages(&self) -> u64 {
+        self.shared.cloud_messages()
+    }
+
+    /// Closes every connection and joins the threads.
+    pub fn stop(mut self) {
+        self.shutdown();
+    }
+
+    fn shutdown(&mut self) {
+        self.shared.shut_down();
+        if let Some(acceptor) = self.acceptor.take() {
+            // Wakes the blocking accept so it sees the stop flag.
+            let mut wake = self.local_addr;
+            if wake.ip().is_unspecified() {
+                wake.set_ip(Ipv4Addr::LOCALHOST.into());
+            }
+            let _ = TcpStream::connect_timeout(&wake, Duration::from_secs(1));
+            let _ = acceptor.join();
+        }
+        let workers: Vec<_> = self
+            .workers
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .drain(..)
+            .collect();
+        for w in workers {
+            let _ = w.join();
+        }
+    }
+}
+
+impl Drop for Viewer {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+impl std::fmt::Debug for Viewer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Viewer")
+            .field("local_addr", &self.local_addr)
+            .field("browsers", &self.browsers())
+            .finish()
+    }
+}
+
+/// Feeds the viewer from a client until `stop` is set: every merged cloud,
+/// and the client's statistics every [`STATUS_INTERVAL`].
+pub fn feed(viewer: &Viewer, client: &Client, stop: &AtomicBool) {
+    let mut last_status = Instant::now() - STATUS_INTERVAL;
+    while !stop.load(Ordering::Relaxed) {
+        if let Some(cloud) = client.recv_timeout(Duration::from_millis(50)) {
+            viewer.publish_cloud(&cloud);
+        }
+        if last_status.elapsed() >= STATUS_INTERVAL {
+            last_status = Instant::now();
+            viewer.publish_stats(&client.stats());
+        }
+    }
+}
