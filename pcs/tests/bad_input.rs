@@ -1,0 +1,450 @@
+//! Runs every case of docs/BAD-INPUT.md and checks what the table says:
+//! a non-zero exit, no panic, a message containing each quoted fragment of
+//! the case's row, and an existing output file left exactly as it was.
+//! Every case here has a row there and every row a case here.
+
+use std::collections::BTreeMap;
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use pcs_formats::recording::{RecordingHeader, RecordingWriter};
+
+const PROTECTED: &[u8] = b"an earlier result that must survive\n";
+
+/// One case: how to run it and which output must stay untouched.
+enum Run {
+    Pcs(Vec<String>),
+    /// A library call for files no command reads yet; returns the error.
+    Library(Box<dyn Fn() -> String>),
+}
+
+/// The rows of the table: case name -> fragments of the message.
+fn table() -> BTreeMap<String, Vec<String>> {
+    let doc =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/BAD-INPUT.md"))
+            .unwrap();
+    let mut rows = BTreeMap::new();
+    for line in doc.lines().filter(|l| l.starts_with("| `")) {
+        let cells: Vec<&str> = line.split(" | ").collect();
+        let name = cells[0]
+            .trim_start_matches("| ")
+            .trim_matches('`')
+            .to_string();
+        let last = cells.last().unwrap().trim_end_matches(" |");
+        let fragments: Vec<String> = last
+            .split('`')
+            .enumerate()
+            .filter(|(i, _)| i % 2 == 1)
+            .map(|(_, f)| f.to_string())
+            .collect();
+        assert!(!fragments.is_empty(), "row {name} quotes no fragment");
+        assert!(
+            rows.insert(name.clone(), fragments).is_none(),
+            "row {name} twice"
+        );
+    }
+    rows
+}
+
+struct Fixtures {
+    dir: PathBuf,
+}
+
+impl Fixtures {
+    fn new() -> Fixtures {
+        let dir = std::env::temp_dir().join(format!("pcs-bad-input-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Fixtures { dir }
+    }
+
+    fn path(&self, name: &str) -> String {
+        self.dir.join(name).to_str().unwrap().to_string()
+    }
+
+    fn write(&self, name: &str, bytes: impl AsRef<[u8]>) -> String {
+        std::fs::write(self.dir.join(name), bytes).unwrap();
+        self.path(name)
+    }
+}
+
+impl Drop for Fixtures {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn pcs(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_pcs"))
+        .args(args)
+        .output()
+        .expect("running pcs")
+}
+
+fn args(a: &[&str]) -> Run {
+    Run::Pcs(a.iter().map(|s| s.to_string()).collect())
+}
+
+/// A 2 × 1 recording of one frame: header 72 bytes, frame 46 bytes.
+fn recording() -> Vec<u8> {
+    let header = RecordingHeader {
+        camera_id: 1,
+        width: 2,
+        height: 1,
+        ..Default::default()
+    };
+    let mut w = RecordingWriter::new(Vec::new(), "rec", header).unwrap();
+    w.append(7, 1_000, &[1500, 0], &[[1, 2, 3], [4, 5, 6]])
+        .unwrap();
+    w.finish().unwrap()
+}
+
+/// An 8-bit greyscale 2 × 2 PNG (written with Python's zlib; pcs has no
+/// PNG encoder of its own to make it with).
+const PNG_8_BIT: &[u8] = &[
+    137, 80, 78, 71, 13, 10, 26, 10, 0, 0, 0, 13, 73, 72, 68, 82, 0, 0, 0, 2, 0, 0, 0, 2, 8, 0, 0,
+    0, 0, 87, 221, 82, 248, 0, 0, 0, 14, 73, 68, 65, 84, 120, 156, 99, 96, 100, 98, 96, 102, 1, 0,
+    0, 29, 0, 11, 13, 181, 82, 6, 0, 0, 0, 0, 73, 69, 78, 68, 174, 66, 96, 130,
+];
+
+fn scale_first_rotation_entry(calibration: &str) -> String {
+    let start = calibration.find("rotation = [[").unwrap() + "rotation = [[".len();
+    let end = start + calibration[start..].find(',').unwrap();
+    format!("{}1.5{}", &calibration[..start], &calibration[end..])
+}
+
+#[test]
+fn every_bad_input_case_fails_with_its_documented_message() {
+    let f = Fixtures::new();
+    let good = pcs(&["sim-calibration", "--camera", "1"]);
+    assert!(good.status.success());
+    let good = String::from_utf8(good.stdout).unwrap();
+    let tr = |file: &str| -> Run {
+        args(&[
+            "transform",
+            "--camera",
+            "1",
+            "--calibration",
+            file,
+            "--instance",
+            "bad_input_tr",
+        ])
+    };
+    let existing_pcd = f.write("existing.pcd", PROTECTED);
+    let existing_rec = f.write("existing.pcsrec", PROTECTED);
+    let export_rec = |file: &str, frame: &str| -> Run {
+        args(&[
+            "export",
+            "--recording",
+            file,
+            "--frame",
+            frame,
+            "--fx",
+            "1",
+            "--fy",
+            "1",
+            "--cx",
+            "1",
+            "--cy",
+            "1",
+            "--out",
+            &existing_pcd,
+        ])
+    };
+    let export_depth = |file: &str, out: &str| -> Run {
+        args(&[
+            "export", "--depth", file, "--fx", "1", "--fy", "1", "--cx", "1", "--cy", "1", "--out",
+            out,
+        ])
+    };
+    let publish = |more: &[&str]| -> Run {
+        let mut a = vec!["publish", "--camera", "1", "--instance", "bad_input_pub"];
+        a.extend_from_slice(more);
+        args(&a)
+    };
+    let record = |more: &[&str]| -> Run {
+        let mut a = vec![
+            "record",
+            "--camera",
+            "1",
+            "--out",
+            &existing_rec,
+            "--instance",
+            "bad_input_rec",
+        ];
+        a.extend_from_slice(more);
+        args(&a)
+    };
+    let rec = recording();
+    let mut crc = rec.clone();
+    crc[72 + 32] ^= 0xff;
+    let library = |path: String, read: fn(&str) -> Option<String>| -> Run {
+        Run::Library(Box::new(move || {
+            read(&path).expect("the file was accepted")
+        }))
+    };
+    let pcd = |p: &str| pcs_formats::pcd::read(p).err().map(|e| e.to_string());
+    let ply = |p: &str| pcs_formats::ply::read(p).err().map(|e| e.to_string());
+    // A plain socket (no SO_REUSEADDR) holds the port.
+    let holder = UdpSocket::bind("0.0.0.0:0").unwrap();
+    let port = holder.local_addr().unwrap().port().to_string();
+    let endpoint = format!("1=239.255.203.2:{port}");
+
+    let cal_bad_value = f.write(
+        "cal-bad-value.toml",
+        good.replace("width = 512", "width = 4096"),
+    );
+    let cases: Vec<(&str, Run)> = vec![
+        ("cal-missing", tr(&f.path("missing.toml"))),
+        (
+            "cal-malformed",
+            tr(&f.write("cal-malformed.toml", "not = toml = [")),
+        ),
+        (
+            "cal-unknown-key",
+            tr(&f.write("cal-unknown-key.toml", good.replace("fy = ", "fyy = "))),
+        ),
+        (
+            "cal-missing-key",
+            tr(&f.write("cal-missing-key.toml", good.replace("fx = ", "# fx = "))),
+        ),
+        ("cal-bad-value", tr(&cal_bad_value)),
+        (
+            "cal-wrong-type",
+            tr(&f.write(
+                "cal-wrong-type.toml",
+                good.replacen("fx = ", "fx = \"fast\" #", 1),
+            )),
+        ),
+        (
+            "cal-not-orthonormal",
+            tr(&f.write(
+                "cal-not-orthonormal.toml",
+                scale_first_rotation_entry(&good),
+            )),
+        ),
+        (
+            "cal-metres",
+            tr(&f.write(
+                "cal-metres.toml",
+                good.replace("translation_mm = [", "translation_mm = [2.8, 2.0, 1.0] #["),
+            )),
+        ),
+        (
+            "crop-min-above-max",
+            args(&[
+                "filter",
+                "--camera",
+                "1",
+                "--crop-length-mm=-5",
+                "--instance",
+                "bad_input_f",
+            ]),
+        ),
+        (
+            "crop-height-below-floor",
+            args(&[
+                "filter",
+                "--camera",
+                "1",
+                "--floor-mm",
+                "100",
+                "--max-height-mm",
+                "50",
+                "--instance",
+                "bad_input_f",
+            ]),
+        ),
+        (
+            "crop-out-of-range",
+            args(&[
+                "filter",
+                "--camera",
+                "1",
+                "--crop-width-mm",
+                "70000",
+                "--instance",
+                "bad_input_f",
+            ]),
+        ),
+        (
+            "rec-missing",
+            export_rec(&f.path("rec-missing.pcsrec"), "0"),
+        ),
+        (
+            "rec-bad-magic",
+            export_rec(
+                &f.write("rec-bad-magic.pcsrec", "hello, not a recording"),
+                "0",
+            ),
+        ),
+        (
+            "rec-truncated",
+            export_rec(
+                &f.write("rec-truncated.pcsrec", &rec[..rec.len() - 10]),
+                "0",
+            ),
+        ),
+        ("rec-crc", export_rec(&f.write("rec-crc.pcsrec", &crc), "0")),
+        (
+            "rec-no-such-frame",
+            export_rec(&f.write("rec-good.pcsrec", &rec), "5"),
+        ),
+        (
+            "depth-8-bit",
+            export_depth(&f.write("depth-8-bit.png", PNG_8_BIT), &existing_pcd),
+        ),
+        (
+            "depth-not-image",
+            export_depth(&f.write("depth-not-image.png", "hello"), &existing_pcd),
+        ),
+        (
+            "depth-missing",
+            export_depth(&f.path("depth-missing.png"), &existing_pcd),
+        ),
+        (
+            "export-bad-extension",
+            export_depth(&f.write("depth-ok.png", PNG_8_BIT), &f.path("cloud.xyz")),
+        ),
+        (
+            "pcd-bad-header",
+            library(
+                f.write(
+                    "pcd-bad-header.pcd",
+                    "VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH many\n\
+                     HEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3\n",
+                ),
+                pcd,
+            ),
+        ),
+        (
+            "pcd-count-mismatch",
+            library(
+                f.write(
+                    "pcd-count-mismatch.pcd",
+                    "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 1\nPOINTS 7\n\
+                     DATA ascii\n1 2 3\n4 5 6\n",
+                ),
+                pcd,
+            ),
+        ),
+        (
+            "pcd-short-data",
+            library(
+                f.write(
+                    "pcd-short-data.pcd",
+                    "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 1\nPOINTS 2\n\
+                     DATA ascii\n1 2 3\n",
+                ),
+                pcd,
+            ),
+        ),
+        (
+            "ply-bad-header",
+            library(
+                f.write(
+                    "ply-bad-header.ply",
+                    "ply\nformat ascii 1.0\nelement vertex lots\nproperty float x\n\
+                     property float y\nproperty float z\nend_header\n1 2 3\n",
+                ),
+                ply,
+            ),
+        ),
+        (
+            "ply-count-mismatch",
+            library(
+                f.write(
+                    "ply-count-mismatch.ply",
+                    "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n\
+                     property float y\nproperty float z\nend_header\n1 2 3\n4 5 6\n",
+                ),
+                ply,
+            ),
+        ),
+        ("iface-not-local", publish(&["--interface", "192.0.2.1"])),
+        (
+            "iface-not-local-client",
+            args(&["client", "--interface", "192.0.2.1", "--seconds", "1"]),
+        ),
+        (
+            "iface-not-ipv4",
+            args(&["client", "--interface", "::1", "--seconds", "1"]),
+        ),
+        ("group-not-multicast", publish(&["--group", "10.1.2.3"])),
+        (
+            "endpoint-not-multicast",
+            args(&["client", "--endpoint", "1=10.1.2.3:5000", "--seconds", "1"]),
+        ),
+        (
+            "endpoint-malformed",
+            args(&["client", "--endpoint", "1=239.1.1.1", "--seconds", "1"]),
+        ),
+        ("port-zero", publish(&["--port", "0"])),
+        ("port-out-of-range", publish(&["--port", "70000"])),
+        (
+            "port-in-use",
+            args(&[
+                "client",
+                "--cameras",
+                "1",
+                "--endpoint",
+                &endpoint,
+                "--seconds",
+                "1",
+            ]),
+        ),
+        ("record-exists", record(&[])),
+        (
+            "record-bad-calibration",
+            record(&["--force", "--calibration", &cal_bad_value]),
+        ),
+        ("record-zero-frames", record(&["--force", "--frames", "0"])),
+        ("record-bad-seconds", record(&["--force", "--seconds=-1"])),
+    ];
+
+    let rows = table();
+    let names: Vec<&str> = cases.iter().map(|(n, _)| *n).collect();
+    for row in rows.keys() {
+        assert!(
+            names.contains(&row.as_str()),
+            "row {row} of BAD-INPUT.md has no case"
+        );
+    }
+    let mut failures = Vec::new();
+    for (name, run) in &cases {
+        let fragments = rows
+            .get(*name)
+            .unwrap_or_else(|| panic!("case {name} has no row in BAD-INPUT.md"));
+        let message = match run {
+            Run::Pcs(a) => {
+                let a: Vec<&str> = a.iter().map(String::as_str).collect();
+                let out = pcs(&a);
+                let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+                assert!(
+                    !out.status.success(),
+                    "{name}: pcs {a:?} succeeded: {stderr}"
+                );
+                assert!(!stderr.contains("panicked"), "{name}: panicked: {stderr}");
+                stderr
+            }
+            Run::Library(read) => read(),
+        };
+        for fragment in fragments {
+            let fragment = fragment.replace("{port}", &port);
+            if !message.contains(&fragment) {
+                failures.push(format!("{name}: {fragment:?} not in: {message}"));
+            }
+        }
+        for protected in [&existing_pcd, &existing_rec] {
+            assert_eq!(
+                std::fs::read(protected).unwrap(),
+                PROTECTED,
+                "{name} changed {protected}"
+            );
+        }
+    }
+    assert!(!Path::new(&f.path("cloud.xyz")).exists());
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    drop(holder);
+}
