@@ -191,17 +191,11 @@ pub fn solve(
         .iter()
         .filter_map(|m| clean(points, m, options))
         .collect();
-    let triple = match choose_triple(points, &candidates, options) {
-        Ok(t) => t,
-        Err(first) => {
-            let completions = complete(points, &candidates, options);
-            if completions.is_empty() {
-                return Err(first);
-            }
-            candidates.extend(completions);
-            choose_triple(points, &candidates, options)?
-        }
-    };
+    // Always: a chance triple of free planes can look valid while the real
+    // board is only a strip that free RANSAC missed.
+    let completions = complete(points, &candidates, options);
+    candidates.extend(completions);
+    let triple = choose_triple(points, &candidates, options)?;
     let (xz, yz, x_axis) = assign_boards(points, &candidates, &triple, options)?;
 
     // Least-squares planes of the RANSAC inliers, oriented as the field axes.

@@ -6,7 +6,7 @@
 use nalgebra::{Point3, Vector3};
 use pcs_acquire::sim::{SceneKind, SimConfig, SimulatedKinect};
 use pcs_calibrate::depth::DepthAverage;
-use pcs_calibrate::{CalibrateOptions, solve};
+use pcs_calibrate::{CalibrateOptions, Quadrant, RansacOptions, ransac_plane, solve};
 use pcs_frame::{CameraPose, Intrinsics, Rgb8};
 
 /// Frames averaged per calibration, as `pcs calibrate` does by default.
@@ -62,10 +62,19 @@ fn paper_cameras_calibrate_to_a_twentieth_of_a_degree_and_two_mm() {
             println!(
                 "camera {id} clutter {clutter}: rotation {rot:.4}° position {pos:.2} mm \
                  ({ms:.0} ms; without refinement {prot:.4}° {ppos:.2} mm); inliers {:?}",
-                sol.planes.iter().map(|p| p.inliers.len()).collect::<Vec<_>>()
+                sol.planes
+                    .iter()
+                    .map(|p| p.inliers.len())
+                    .collect::<Vec<_>>()
             );
-            assert!(rot <= 0.05, "camera {id} clutter {clutter}: rotation off by {rot}°");
-            assert!(pos <= 2.0, "camera {id} clutter {clutter}: position off by {pos} mm");
+            assert!(
+                rot <= 0.05,
+                "camera {id} clutter {clutter}: rotation off by {rot}°"
+            );
+            assert!(
+                pos <= 2.0,
+                "camera {id} clutter {clutter}: position off by {pos} mm"
+            );
         }
     }
 }
@@ -73,13 +82,34 @@ fn paper_cameras_calibrate_to_a_twentieth_of_a_degree_and_two_mm() {
 #[test]
 fn other_positions_around_the_field_calibrate_too() {
     let positions = [
-        (Point3::new(3200.0, 600.0, 1500.0), Point3::new(300.0, 300.0, 0.0)),
-        (Point3::new(-1000.0, 2600.0, 900.0), Point3::new(200.0, 0.0, 100.0)),
-        (Point3::new(-2500.0, -800.0, 2000.0), Point3::new(0.0, 200.0, 0.0)),
-        (Point3::new(1200.0, -2400.0, 1300.0), Point3::new(400.0, 200.0, 0.0)),
-        (Point3::new(-3300.0, 2200.0, 2400.0), Point3::new(0.0, 0.0, 0.0)),
-        (Point3::new(600.0, 3000.0, 1200.0), Point3::new(300.0, 0.0, 200.0)),
-        (Point3::new(2000.0, 1500.0, 700.0), Point3::new(0.0, 0.0, 200.0)),
+        (
+            Point3::new(3200.0, 600.0, 1500.0),
+            Point3::new(300.0, 300.0, 0.0),
+        ),
+        (
+            Point3::new(-1000.0, 2600.0, 900.0),
+            Point3::new(200.0, 0.0, 100.0),
+        ),
+        (
+            Point3::new(-2500.0, -800.0, 2000.0),
+            Point3::new(0.0, 200.0, 0.0),
+        ),
+        (
+            Point3::new(1200.0, -2400.0, 1300.0),
+            Point3::new(400.0, 200.0, 0.0),
+        ),
+        (
+            Point3::new(-3300.0, 2200.0, 2400.0),
+            Point3::new(0.0, 0.0, 0.0),
+        ),
+        (
+            Point3::new(600.0, 3000.0, 1200.0),
+            Point3::new(300.0, 0.0, 200.0),
+        ),
+        (
+            Point3::new(2000.0, 1500.0, 700.0),
+            Point3::new(0.0, 0.0, 200.0),
+        ),
     ];
     for (k, (at, target)) in positions.into_iter().enumerate() {
         let truth = CameraPose::looking_at(at, target);
@@ -91,4 +121,211 @@ fn other_positions_around_the_field_calibrate_too() {
         assert!(rot <= 0.05, "camera at {at}: rotation off by {rot}°");
         assert!(pos <= 2.0, "camera at {at}: position off by {pos} mm");
     }
+}
+
+fn shared_cloud_points(name: &str) -> Option<Vec<Point3<f64>>> {
+    let dir = pcs_tests::shared_data_dir()?;
+    let cloud = pcs_formats::pcd::read(dir.join(name)).unwrap();
+    Some(
+        cloud
+            .points
+            .iter()
+            .filter(|p| p.is_valid())
+            .map(|p| Point3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z)))
+            .collect(),
+    )
+}
+
+/// PCL's own test (`test/segmentation/test_segmentation.cpp`, SAC plane):
+/// threshold 0.03 m, its default 50 iterations.
+#[test]
+fn pcl_oracle_plane() {
+    let Some(pts) = shared_cloud_points("pcl_sac_plane_test.pcd") else {
+        return;
+    };
+    for seed in 0..5 {
+        let options = RansacOptions {
+            seed,
+            ..RansacOptions::pcl(0.03)
+        };
+        let model = ransac_plane(&pts, &options).unwrap();
+        let [a, b, c, d] = model.plane.coefficients();
+        println!(
+            "seed {seed}: {} inliers of {}, (a/d, b/d, c/d) = ({:.4}, {:.4}, {:.4}), {} iterations",
+            model.inliers.len(),
+            pts.len(),
+            a / d,
+            b / d,
+            c / d,
+            model.iterations
+        );
+        assert!(model.inliers.len() > 2000, "{}", model.inliers.len());
+        for (got, want) in [(a / d, -0.8964), (b / d, -0.5868), (c / d, -1.208)] {
+            assert!((got - want).abs() < 0.1, "seed {seed}: {got} vs {want}");
+        }
+    }
+}
+
+/// Open3D's `segment_plane(distance_threshold=0.01, ransac_n=3,
+/// num_iterations=1000)` on its fragment.
+#[test]
+fn open3d_oracle_plane() {
+    let Some(pts) = shared_cloud_points("o3d_fragment.pcd") else {
+        return;
+    };
+    let options = RansacOptions {
+        max_iterations: 1000,
+        probability: 0.999_999_99,
+        ..RansacOptions::pcl(0.01)
+    };
+    let model = ransac_plane(&pts, &options).unwrap();
+    let mut coefficients = model.plane.coefficients();
+    if coefficients[2] < 0.0 {
+        coefficients = coefficients.map(|v| -v);
+    }
+    println!(
+        "{} inliers of {}: {coefficients:.3?}",
+        model.inliers.len(),
+        pts.len()
+    );
+    for (got, want) in coefficients.iter().zip([-0.06, -0.10, 0.99, -1.06]) {
+        assert!((got - want).abs() < 0.1, "{coefficients:?}");
+    }
+}
+
+/// The method exactly as the paper has it (RANSAC, 0.05 m, 50 iterations,
+/// the three largest planes, no refinement) against ours, on the same
+/// noisy single frames: ours must be at least ten times closer.
+#[test]
+fn an_order_of_magnitude_better_than_the_paper_method() {
+    let (mut ours, mut paper) = ((0.0f64, 0.0f64), (0.0f64, 0.0f64));
+    for id in [1u16, 3] {
+        let truth = paper_pose(id);
+        let pts = view(truth, false, 500 + id as u64, 1);
+        let sol = solve(&pts, &CalibrateOptions::default()).unwrap();
+        let e = errors(&truth, &sol.pose);
+        ours = (ours.0.max(e.0), ours.1.max(e.1));
+        let base = paper_method(&pts, &truth);
+        let b = errors(&truth, &base);
+        paper = (paper.0.max(b.0), paper.1.max(b.1));
+        println!(
+            "camera {id}, one frame: ours {:.4}° {:.2} mm, paper's method {:.3}° {:.1} mm",
+            e.0, e.1, b.0, b.1
+        );
+    }
+    assert!(
+        ours.0 * 10.0 <= paper.0,
+        "rotation: ours {ours:?}, paper {paper:?}"
+    );
+    assert!(
+        ours.1 * 10.0 <= paper.1,
+        "position: ours {ours:?}, paper {paper:?}"
+    );
+}
+
+/// The paper's pipeline; roles and signs taken from the truth, so only
+/// the method's accuracy is measured.
+fn paper_method(pts: &[Point3<f64>], truth: &CameraPose) -> CameraPose {
+    let options = RansacOptions {
+        optimize_coefficients: false,
+        ..RansacOptions::pcl(50.0)
+    };
+    let planes = pcs_calibrate::extract_planes(pts, &options, 3, 3);
+    assert_eq!(planes.len(), 3);
+    let axes = [2usize, 1, 0].map(|axis| {
+        let want = truth.rotation().inverse() * Vector3::ith(axis, 1.0);
+        let best = planes
+            .iter()
+            .max_by(|a, b| {
+                a.plane
+                    .normal
+                    .dot(&want)
+                    .abs()
+                    .total_cmp(&b.plane.normal.dot(&want).abs())
+            })
+            .unwrap();
+        let p = best.plane;
+        if p.normal.dot(&want) < 0.0 {
+            p.flipped()
+        } else {
+            p
+        }
+    });
+    let [floor, xz, yz] = axes;
+    let n_z = floor.normal.into_inner();
+    let n_x = (yz.normal.into_inner() - yz.normal.dot(&n_z) * n_z).normalize();
+    let n_y = n_z.cross(&n_x);
+    let corner = pcs_calibrate::Plane::intersection(&floor, &xz, &yz).unwrap();
+    let r = nalgebra::Rotation3::from_matrix_unchecked(
+        nalgebra::Matrix3::from_columns(&[n_x, n_y, n_z]).transpose(),
+    );
+    CameraPose {
+        field_from_camera: nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::from(-(r * corner.coords)),
+            nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+        ),
+    }
+}
+
+#[test]
+fn missing_planes_and_empty_views_are_errors_that_say_what_is_missing() {
+    let e = solve(&[], &CalibrateOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("no points"), "{e}");
+
+    // The match scene from a paper position: floor, goals and robots, no
+    // boards.
+    let truth = paper_pose(1);
+    let config = SimConfig::new(SceneKind::Match, 4);
+    let k = Intrinsics::KINECT_V2;
+    let mut sim = SimulatedKinect::with_config(k, truth, &config);
+    let mut depth = vec![0u16; k.pixels()];
+    let mut colour = vec![Rgb8::default(); k.pixels()];
+    sim.render(0, &mut depth, &mut colour);
+    let mut avg = DepthAverage::new(k.width as usize, k.height as usize);
+    avg.add(&depth).unwrap();
+    let e = solve(&avg.points(&k), &CalibrateOptions::default())
+        .unwrap_err()
+        .to_string();
+    println!("{e}");
+    assert!(e.contains("corner") || e.contains("missing"), "{e}");
+
+    // Only the floor and one board: the points of one board removed.
+    let pts = view(truth, false, 7, 3);
+    let camera_from_field = truth.field_from_camera.inverse();
+    let one_board: Vec<Point3<f64>> = pts
+        .iter()
+        .copied()
+        .filter(|p| {
+            let f = truth.field_from_camera * p;
+            !(f.x.abs() < 30.0 && f.y > -30.0 && f.z > 10.0)
+        })
+        .collect();
+    let _ = camera_from_field;
+    let e = solve(&one_board, &CalibrateOptions::default())
+        .unwrap_err()
+        .to_string();
+    println!("{e}");
+    assert!(e.contains("board"), "{e}");
+
+    // A wrong quadrant says where the camera was measured.
+    let options = CalibrateOptions {
+        quadrant: Some(Quadrant::new(3).unwrap()),
+        ..CalibrateOptions::default()
+    };
+    let e = solve(&pts, &options).unwrap_err().to_string();
+    println!("{e}");
+    assert!(
+        e.contains("quadrant 3 was given") && e.contains("in quadrant 1"),
+        "{e}"
+    );
+    // The right one agrees with the inferred pose.
+    let options = CalibrateOptions {
+        quadrant: Some(Quadrant::new(1).unwrap()),
+        ..CalibrateOptions::default()
+    };
+    let given = solve(&pts, &options).unwrap();
+    assert!(errors(&truth, &given.pose).0 < 0.05);
+    assert!(Quadrant::new(5).is_err());
 }
