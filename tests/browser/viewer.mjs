@@ -83,6 +83,8 @@ try {
   figures.bytes_per_message = await page.evaluate(() => window.pcsViewer.status.viewer.bytes_per_message);
 
   if (args.screenshot) {
+    // Let the panel show a full second of recent figures first.
+    await page.waitForTimeout(2000);
     await page.screenshot({ path: args.screenshot });
   }
 

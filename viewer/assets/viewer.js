@@ -33,7 +33,6 @@ const state = {
   status: null,        // the latest status message
   messages: 0,         // cloud messages received
   drawnPoints: 0,
-  drawnFrames: 0,
   displayFps: 0,
   socket: 'connecting',
 };
@@ -284,7 +283,7 @@ function connect() {
     state.messages++;
     state.message = msg;
     fillGeometry();
-    state.drawnFrames++;
+    noteDrawn(performance.now());
   };
   ws.onclose = () => {
     setSocketState('closed');
@@ -292,10 +291,14 @@ function connect() {
   };
 }
 
-setInterval(() => {
-  state.displayFps = state.drawnFrames;
-  state.drawnFrames = 0;
-}, 1000);
+// Display rate over the last 30 clouds drawn.
+const drawnAt = [];
+function noteDrawn(t) {
+  drawnAt.push(t);
+  if (drawnAt.length > 30) drawnAt.shift();
+  const span = (drawnAt[drawnAt.length - 1] - drawnAt[0]) / 1000;
+  state.displayFps = span > 0 ? (drawnAt.length - 1) / span : 0;
+}
 
 // For tests and the console.
 window.pcsViewer = state;

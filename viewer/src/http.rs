@@ -2,6 +2,8 @@
 //! with one response and close (or hand over to the WebSocket).
 
 use std::io::{self, Read, Write};
+use std::net::{Shutdown, TcpStream};
+use std::time::Duration;
 
 /// A request head is at most this long; longer is answered 431.
 pub const MAX_HEAD_LEN: usize = 8 * 1024;
@@ -112,6 +114,22 @@ pub fn respond(
         stream.write_all(body)?;
     }
     stream.flush()
+}
+
+/// Closes after a response without losing it: unread request bytes at
+/// close would make the kernel reset the connection, and a reset can
+/// discard the response before the client reads it.
+pub fn close_gracefully(stream: &mut TcpStream) {
+    let _ = stream.shutdown(Shutdown::Write);
+    let _ = stream.set_read_timeout(Some(Duration::from_millis(250)));
+    let mut sink = [0u8; 4096];
+    let mut drained = 0usize;
+    while drained < 64 * 1024 {
+        match stream.read(&mut sink) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => drained += n,
+        }
+    }
 }
 
 /// A plain-text error response.

@@ -209,6 +209,7 @@ pub(crate) fn accept_loop(
         if shared.connections.load(Ordering::Relaxed) >= shared.config.max_connections {
             let _ = stream.set_write_timeout(Some(Duration::from_secs(1)));
             let _ = http::respond_text(&mut stream, 503, "too many connections to the viewer");
+            http::close_gracefully(&mut stream);
             continue;
         }
         shared.connections.fetch_add(1, Ordering::Relaxed);
@@ -234,31 +235,39 @@ pub(crate) fn accept_loop(
     }
 }
 
-fn handle(shared: &Shared, mut stream: TcpStream) {
+fn handle(shared: &Shared, stream: TcpStream) {
+    if let Some(mut answered) = handle_request(shared, stream) {
+        http::close_gracefully(&mut answered);
+    }
+}
+
+/// Answers one request; the stream back when it was a plain HTTP exchange
+/// (a WebSocket is served to its end here).
+fn handle_request(shared: &Shared, mut stream: TcpStream) -> Option<TcpStream> {
     let _ = stream.set_read_timeout(Some(HEAD_TIMEOUT));
     let _ = stream.set_write_timeout(Some(shared.config.write_timeout));
     let _ = stream.set_nodelay(true);
     let request = match http::read_request(&mut stream) {
         Ok(r) => r,
-        Err(HeadError::Closed) => return,
+        Err(HeadError::Closed) => return None,
         Err(HeadError::TooLong) => {
             let _ = http::respond_text(&mut stream, 431, "request head too long");
-            return;
+            return Some(stream);
         }
         Err(HeadError::Malformed(why)) => {
             let _ = http::respond_text(&mut stream, 400, &format!("bad request: {why}"));
-            return;
+            return Some(stream);
         }
     };
     let head_only = request.method == "HEAD";
     if request.method != "GET" && !head_only {
         let _ = http::respond_text(&mut stream, 405, "only GET is served");
-        return;
+        return Some(stream);
     }
     let _ = match request.path.as_str() {
         "/ws" => {
             websocket(shared, stream, request);
-            return;
+            return None;
         }
         "/status.json" => match lock(&shared.latest_status).clone() {
             Some(s) => http::respond(
@@ -282,6 +291,7 @@ fn handle(shared: &Shared, mut stream: TcpStream) {
             None => http::respond_text(&mut stream, 404, &format!("{path}: no such page")),
         },
     };
+    Some(stream)
 }
 
 fn snapshot_response(shared: &Shared, stream: &mut TcpStream, head_only: bool) -> io::Result<()> {

@@ -1,0 +1,326 @@
+//! The viewer's server against plain TCP and WebSocket clients: pages, 404,
+//! browsers that leave mid-stream, several browsers, a slow browser.
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use pcs_client::{CameraFrame, ClientStats, MergedCloud};
+use pcs_viewer::{Viewer, ViewerConfig, message};
+use pcs_wire::WirePoint;
+use tungstenite::{Message, WebSocket};
+
+fn cloud(seq: u64, points_per_camera: usize) -> MergedCloud {
+    MergedCloud {
+        merged_at_ns: seq,
+        frames: (1..=4u16)
+            .map(|camera_id| CameraFrame {
+                camera_id,
+                frame_seq: seq as u32,
+                capture_time_ns: seq,
+                sent_time_ns: seq,
+                completed_ns: seq,
+                points: (0..points_per_camera)
+                    .map(|i| WirePoint::new(i as i16, camera_id as i16, 100, 0x1234))
+                    .collect(),
+            })
+            .collect(),
+    }
+}
+
+fn start_viewer(display_hz: f64) -> Viewer {
+    Viewer::start(ViewerConfig {
+        http_addr: "127.0.0.1:0".parse().unwrap(),
+        display_hz,
+        max_connections: 8,
+        ..ViewerConfig::default()
+    })
+    .expect("viewer starts on a free loopback port")
+}
+
+/// Publishes clouds with increasing `merged_at_ns` until dropped; the last
+/// one published is in `last`.
+struct Feeder {
+    stop: Arc<AtomicBool>,
+    last: Arc<AtomicU64>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Feeder {
+    fn start(viewer: &Arc<Viewer>, hz: f64, points_per_camera: usize) -> Feeder {
+        let stop = Arc::new(AtomicBool::new(false));
+        let last = Arc::new(AtomicU64::new(0));
+        let thread = {
+            let (viewer, stop, last) = (Arc::clone(viewer), Arc::clone(&stop), Arc::clone(&last));
+            std::thread::spawn(move || {
+                let mut seq = 1;
+                while !stop.load(Ordering::Relaxed) {
+                    viewer.publish_cloud(&cloud(seq, points_per_camera));
+                    last.store(seq, Ordering::Relaxed);
+                    if seq % 10 == 0 {
+                        viewer.publish_stats(&ClientStats::default());
+                    }
+                    seq += 1;
+                    std::thread::sleep(Duration::from_secs_f64(1.0 / hz));
+                }
+            })
+        };
+        Feeder {
+            stop,
+            last,
+            thread: Some(thread),
+        }
+    }
+
+    /// Stops, then publishes one more cloud after a pause long enough that
+    /// the display rate lets it through; returns its `merged_at_ns`.
+    fn stop(&mut self, viewer: &Viewer) -> u64 {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            t.join().unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        let last = self.last.load(Ordering::Relaxed) + 1;
+        viewer.publish_cloud(&cloud(last, 2000));
+        last
+    }
+}
+
+impl Drop for Feeder {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn browser(addr: SocketAddr) -> WebSocket<TcpStream> {
+    let stream = TcpStream::connect(addr).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    let (ws, response) = tungstenite::client(format!("ws://{addr}/ws"), stream).unwrap();
+    assert_eq!(response.status(), 101);
+    ws
+}
+
+/// The next cloud message (status messages are checked and skipped).
+fn next_cloud(ws: &mut WebSocket<TcpStream>) -> message::CloudMessage {
+    loop {
+        match ws.read().expect("the stream goes on") {
+            Message::Binary(b) => return message::decode(&b).expect("a valid cloud message"),
+            Message::Text(t) => {
+                let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                assert_eq!(v["type"], "status", "{t}");
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Cloud messages received in `window`, each newer than the one before.
+fn receive_for(ws: &mut WebSocket<TcpStream>, window: Duration) -> Vec<u64> {
+    let mut seqs = Vec::new();
+    let end = Instant::now() + window;
+    while Instant::now() < end {
+        let m = next_cloud(ws);
+        if let Some(&prev) = seqs.last() {
+            assert!(m.merged_at_ns > prev, "{} after {prev}", m.merged_at_ns);
+        }
+        seqs.push(m.merged_at_ns);
+    }
+    seqs
+}
+
+/// A plain HTTP request; returns the status code and the body.
+fn http(addr: SocketAddr, request: &str) -> (u16, Vec<u8>) {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    s.write_all(request.as_bytes()).unwrap();
+    let mut out = Vec::new();
+    s.read_to_end(&mut out).unwrap();
+    let text = String::from_utf8_lossy(&out);
+    let code = text
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or_else(|| panic!("no status line in {text:?}"));
+    let body_at = out
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .map_or(out.len(), |i| i + 4);
+    (code, out[body_at..].to_vec())
+}
+
+fn get(addr: SocketAddr, path: &str) -> (u16, Vec<u8>) {
+    http(addr, &format!("GET {path} HTTP/1.1\r\nHost: x\r\n\r\n"))
+}
+
+fn wait_until(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
+    let end = Instant::now() + timeout;
+    while Instant::now() < end {
+        if f() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}
+
+#[test]
+fn pages_and_a_missing_page_do_not_disturb_the_stream() {
+    let viewer = Arc::new(start_viewer(50.0));
+    let addr = viewer.local_addr();
+    let _feeder = Feeder::start(&viewer, 100.0, 500);
+    let mut ws = browser(addr);
+    assert!(!receive_for(&mut ws, Duration::from_millis(300)).is_empty());
+
+    let (code, body) = get(addr, "/");
+    assert_eq!(code, 200);
+    let page = String::from_utf8(body).unwrap();
+    assert!(page.contains("<title>pcs viewer</title>"));
+    assert!(page.contains("\"three\": \"/vendor/three.module.min.js\""));
+    for asset in [
+        "/viewer.js",
+        "/viewer.css",
+        "/vendor/three.module.min.js",
+        "/vendor/OrbitControls.js",
+        "/vendor/LICENSE-three.txt",
+        "/field.json",
+        "/status.json",
+    ] {
+        let (code, body) = get(addr, asset);
+        assert_eq!(code, 200, "{asset}");
+        assert!(!body.is_empty(), "{asset}");
+    }
+    let (code, body) = get(addr, "/snapshot.png");
+    assert_eq!(code, 200);
+    assert_eq!(&body[1..4], b"PNG");
+
+    let (code, body) = get(addr, "/no/such/page.html");
+    assert_eq!(code, 404);
+    assert!(String::from_utf8_lossy(&body).contains("/no/such/page.html"));
+    assert_eq!(get(addr, "/ws").0, 426, "/ws without an upgrade");
+    assert_eq!(http(addr, "POST / HTTP/1.1\r\nHost: x\r\n\r\n").0, 405);
+    assert_eq!(http(addr, "\x00\x01garbage\r\n\r\n").0, 400);
+    let huge = format!("GET / HTTP/1.1\r\nX: {}\r\n\r\n", "a".repeat(10_000));
+    assert_eq!(http(addr, &huge).0, 431);
+    // A client that connects and says nothing, then leaves.
+    drop(TcpStream::connect(addr).unwrap());
+
+    let after = receive_for(&mut ws, Duration::from_millis(500));
+    assert!(
+        after.len() >= 10,
+        "the stream went on at the display rate: {} messages in 0.5 s",
+        after.len()
+    );
+}
+
+#[test]
+fn a_browser_leaving_mid_stream_does_not_disturb_the_others() {
+    let viewer = Arc::new(start_viewer(30.0));
+    let addr = viewer.local_addr();
+    // Large messages (4 × 25 000 points, 800 kB), so a leaving browser is
+    // likely in the middle of one.
+    let _feeder = Feeder::start(&viewer, 60.0, 25_000);
+    let mut staying = browser(addr);
+    let mut leaving = browser(addr);
+    assert!(wait_until(Duration::from_secs(2), || viewer.browsers() == 2));
+    next_cloud(&mut leaving);
+    // Read part of the next message, then vanish without a close frame.
+    let mut partial = [0u8; 1000];
+    leaving.get_mut().read_exact(&mut partial).unwrap();
+    drop(leaving);
+
+    let seqs = receive_for(&mut staying, Duration::from_secs(1));
+    assert!(seqs.len() >= 15, "{} messages in 1 s", seqs.len());
+    assert!(
+        wait_until(Duration::from_secs(6), || viewer.browsers() == 1),
+        "the server let go of the leaving browser"
+    );
+    // A browser that closes properly, also mid-stream.
+    let mut closing = browser(addr);
+    next_cloud(&mut closing);
+    closing.close(None).unwrap();
+    assert!(receive_for(&mut staying, Duration::from_millis(500)).len() >= 8);
+    assert!(wait_until(Duration::from_secs(6), || viewer.browsers() == 1));
+}
+
+#[test]
+fn several_browsers_each_get_the_stream_and_the_newest_cloud() {
+    let viewer = Arc::new(start_viewer(30.0));
+    let addr = viewer.local_addr();
+    let mut feeder = Feeder::start(&viewer, 30.0, 2000);
+    let mut browsers: Vec<_> = (0..5).map(|_| browser(addr)).collect();
+    assert!(wait_until(Duration::from_secs(2), || viewer.browsers() == 5));
+    let handles: Vec<_> = browsers
+        .drain(..)
+        .map(|mut ws| {
+            std::thread::spawn(move || {
+                let seqs = receive_for(&mut ws, Duration::from_secs(1));
+                (ws, seqs)
+            })
+        })
+        .collect();
+    let mut browsers = Vec::new();
+    for h in handles {
+        let (ws, seqs) = h.join().unwrap();
+        assert!(seqs.len() >= 20, "{} messages in 1 s", seqs.len());
+        browsers.push(ws);
+    }
+    let last = feeder.stop(&viewer);
+    for ws in &mut browsers {
+        let mut newest = 0;
+        while newest < last {
+            let m = next_cloud(ws);
+            assert_eq!(m.cameras.len(), 4);
+            assert_eq!(m.point_count(), 8000);
+            assert!(m.cameras.iter().all(|c| c.points_in_frame == 2000));
+            newest = m.merged_at_ns;
+        }
+        assert_eq!(newest, last, "every browser ends on the newest cloud");
+    }
+}
+
+#[test]
+fn a_slow_browser_skips_frames_instead_of_queueing_them() {
+    let viewer = Arc::new(start_viewer(100.0));
+    let addr = viewer.local_addr();
+    let mut feeder = Feeder::start(&viewer, 100.0, 25_000);
+    let mut slow = browser(addr);
+    let mut fast = browser(addr);
+    let fast_thread =
+        std::thread::spawn(move || receive_for(&mut fast, Duration::from_millis(1500)).len());
+    // The slow browser reads nothing for 1.5 s, while ~150 clouds go by.
+    std::thread::sleep(Duration::from_millis(1500));
+    let fast_count = fast_thread.join().unwrap();
+    let last = feeder.stop(&viewer);
+    let mut slow_count = 0;
+    let mut newest = 0;
+    while newest < last {
+        newest = next_cloud(&mut slow).merged_at_ns;
+        slow_count += 1;
+    }
+    assert!(fast_count >= 60, "the fast browser got {fast_count}");
+    assert!(
+        slow_count < 30,
+        "the slow browser got {slow_count} of {last} clouds: a queue, not the latest"
+    );
+}
+
+#[test]
+fn connections_beyond_the_cap_are_refused_with_503() {
+    let viewer = start_viewer(30.0);
+    let addr = viewer.local_addr();
+    let mut held: Vec<_> = (0..8).map(|_| browser(addr)).collect();
+    assert!(wait_until(Duration::from_secs(2), || viewer.browsers() == 8));
+    assert_eq!(get(addr, "/").0, 503);
+    held.pop();
+    assert!(wait_until(Duration::from_secs(6), || get(addr, "/").0 == 200));
+    drop(held);
+    viewer.stop();
+}
