@@ -294,7 +294,7 @@ pub fn solve(
 /// in whatever else happens to lie near the plane (clutter, goal parts),
 /// which tilts a least-squares fit. Narrow the band about the refit
 /// plane, then keep the largest spatially connected patch.
-fn clean(
+pub(crate) fn clean(
     points: &[Point3<f64>],
     model: &PlaneModel,
     options: &CalibrateOptions,
@@ -316,7 +316,7 @@ fn clean(
             .collect();
     }
     let inliers = largest_patch(points, &inliers, threshold);
-    (inliers.len() >= options.min_inliers.max(3)).then(|| PlaneModel {
+    (inliers.len() >= options.min_inliers.max(3)).then_some(PlaneModel {
         plane,
         inliers,
         iterations: model.iterations,
@@ -356,18 +356,20 @@ fn patches(points: &[Point3<f64>], set: &[usize], cell_mm: f64) -> Vec<Vec<usize
         let label = sizes.len();
         let mut size = 0;
         let mut stack = vec![start];
-        cells.get_mut(&start).map(|c| c.1 = label);
+        if let Some(c) = cells.get_mut(&start) {
+            c.1 = label;
+        }
         while let Some((x, y, z)) = stack.pop() {
             size += cells[&(x, y, z)].0.len();
             for dx in -1..=1 {
                 for dy in -1..=1 {
                     for dz in -1..=1 {
                         let n = (x + dx, y + dy, z + dz);
-                        if let Some(c) = cells.get_mut(&n) {
-                            if c.1 == usize::MAX {
-                                c.1 = label;
-                                stack.push(n);
-                            }
+                        if let Some(c) = cells.get_mut(&n)
+                            && c.1 == usize::MAX
+                        {
+                            c.1 = label;
+                            stack.push(n);
                         }
                     }
                 }
@@ -832,17 +834,17 @@ fn assign_boards(
             q.0
         )));
     };
-    if let Some(l) = layout {
-        if l.0 != chosen.0 || l.2.dot(&chosen.2) < 0.0 {
-            let p = position(&l.2);
-            let measured = Quadrant::of(&p)
-                .map_or("on an axis".to_string(), |m| format!("in quadrant {}", m.0));
-            return Err(CalibrateError::Quadrant(format!(
-                "quadrant {} was given, but the boards (the xz board extending along +x, the yz \
-                 board along +y from the corner) put the camera at ({:.0}, {:.0}, {:.0}) mm, {measured}",
-                q.0, p.x, p.y, p.z
-            )));
-        }
+    if let Some(l) = layout
+        && (l.0 != chosen.0 || l.2.dot(&chosen.2) < 0.0)
+    {
+        let p = position(&l.2);
+        let measured =
+            Quadrant::of(&p).map_or("on an axis".to_string(), |m| format!("in quadrant {}", m.0));
+        return Err(CalibrateError::Quadrant(format!(
+            "quadrant {} was given, but the boards (the xz board extending along +x, the yz \
+             board along +y from the corner) put the camera at ({:.0}, {:.0}, {:.0}) mm, {measured}",
+            q.0, p.x, p.y, p.z
+        )));
     }
     Ok(chosen)
 }

@@ -17,7 +17,7 @@ impl Plane {
         let ac = c - a;
         let n = ab.cross(&ac);
         let scale = ab.norm() * ac.norm();
-        if !(scale > 0.0) || n.norm() <= 1e-9 * scale {
+        if scale.is_nan() || scale <= 0.0 || n.norm() <= 1e-9 * scale {
             return None;
         }
         let normal = UnitVector3::new_normalize(n);
@@ -89,10 +89,10 @@ impl Plane {
             return None;
         }
         let mut normal: Vector3<f64> = eigen.eigenvectors.column(order[0]).into_owned();
-        if let Some(h) = hint {
-            if normal.dot(h) < 0.0 {
-                normal = -normal;
-            }
+        if let Some(h) = hint
+            && normal.dot(h) < 0.0
+        {
+            normal = -normal;
         }
         let normal = UnitVector3::new_normalize(normal);
         Some(Plane {
