@@ -5,6 +5,7 @@
 //! field PC can also run any of them alone.
 
 mod bench;
+mod calibrate;
 mod children;
 mod client_cmd;
 mod export;
@@ -41,6 +42,10 @@ enum Command {
     View(view::ViewArgs),
     /// Write a top-down PNG of the current merged cloud over the field lines.
     Snapshot(snapshot::SnapshotArgs),
+    /// A camera's pose from a view of the floor and the two calibration boards.
+    Calibrate(calibrate::CalibrateArgs),
+    /// How well calibrated cameras agree where their views overlap.
+    Agreement(calibrate::AgreementArgs),
     /// Stage: frames from a source into shared memory.
     Acquire(pcs_acquire::AcquireArgs),
     /// Stage: depth → coloured points in field coordinates.
@@ -69,6 +74,8 @@ fn main() -> ExitCode {
         Command::Client(args) => client_cmd::run(args),
         Command::View(args) => view::run(args),
         Command::Snapshot(args) => snapshot::run(args),
+        Command::Calibrate(args) => calibrate::run(args),
+        Command::Agreement(args) => calibrate::run_agreement(args),
         Command::Acquire(args) => pcs_acquire::run(&args),
         Command::Transform(args) => pcs_transform::run(&args),
         Command::Filter(args) => pcs_filter::run(&args),
