@@ -41,10 +41,10 @@ fn paper_pose(id: u16) -> CameraPose {
 
 #[test]
 fn paper_cameras_calibrate_to_a_twentieth_of_a_degree_and_two_mm() {
-    for clutter in [false, true] {
+    for (clutter, seed) in [(false, 2019), (true, 2019), (true, 7)] {
         for id in 1..=4u16 {
             let truth = paper_pose(id);
-            let pts = view(truth, clutter, 100 + id as u64, FRAMES);
+            let pts = view(truth, clutter, seed + id as u64, FRAMES);
             let t0 = std::time::Instant::now();
             let sol = solve(&pts, &CalibrateOptions::default())
                 .unwrap_or_else(|e| panic!("camera {id} clutter {clutter}: {e}"));
@@ -60,7 +60,7 @@ fn paper_cameras_calibrate_to_a_twentieth_of_a_degree_and_two_mm() {
             .unwrap();
             let (prot, ppos) = errors(&truth, &paper.pose);
             println!(
-                "camera {id} clutter {clutter}: rotation {rot:.4}° position {pos:.2} mm \
+                "camera {id} clutter {clutter} seed {seed}: rotation {rot:.4}° position {pos:.2} mm \
                  ({ms:.0} ms; without refinement {prot:.4}° {ppos:.2} mm); inliers {:?}",
                 sol.planes
                     .iter()
