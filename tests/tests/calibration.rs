@@ -329,3 +329,127 @@ fn missing_planes_and_empty_views_are_errors_that_say_what_is_missing() {
     assert!(errors(&truth, &given.pose).0 < 0.05);
     assert!(Quadrant::new(5).is_err());
 }
+
+/// `pcs calibrate --live` against a running acquire stage showing the
+/// calibration scene: frames averaged off shared memory, pose within the
+/// acceptance of the truth.
+#[test]
+fn calibrates_live_from_a_running_acquire_stage() {
+    let instance = pcs_tests::unique_instance("cal_live");
+    let mut acquire = std::process::Command::new(pcs_tests::pcs_bin())
+        .args(["acquire", "--camera", "1", "--instance", &instance])
+        .args(["--scene", "calibration", "--clutter"])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .expect("starting acquire");
+    let out = std::process::Command::new(pcs_tests::pcs_bin())
+        .args([
+            "calibrate",
+            "--camera",
+            "1",
+            "--live",
+            "--instance",
+            &instance,
+        ])
+        .args(["--frames", "5", "--json"])
+        .output()
+        .expect("running pcs calibrate");
+    let _ = acquire.kill();
+    let _ = acquire.wait();
+    pcs_tests::remove_instance_domain(&instance);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("frame 5/5"), "progress expected: {stderr}");
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["frames_averaged"], 5);
+    let p: Vec<f64> = report["camera_position_mm"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let truth = paper_pose(1).position_mm();
+    let error = (Point3::new(p[0], p[1], p[2]) - truth).norm();
+    assert!(
+        error < 2.0,
+        "live calibration {p:?} is {error} mm from the truth"
+    );
+}
+
+/// The same view as a 16-bit PNG depth image and as a PCD cloud in metres:
+/// `pcs calibrate --depth` and `--cloud` both land within the acceptance.
+#[test]
+fn calibrates_from_a_depth_image_and_from_a_pcd_file() {
+    let dir = std::env::temp_dir().join(format!("pcs-cal-files-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let truth = paper_pose(4);
+    let k = Intrinsics::KINECT_V2;
+    let config = SimConfig::new(SceneKind::Calibration { clutter: true }, 41);
+    let mut sim = SimulatedKinect::with_config(k, truth, &config);
+    let mut depth = vec![0u16; k.pixels()];
+    let mut colour = vec![Rgb8::default(); k.pixels()];
+    sim.render(0, &mut depth, &mut colour);
+
+    let png_path = dir.join("corner.png");
+    let mut enc = png::Encoder::new(std::fs::File::create(&png_path).unwrap(), k.width, k.height);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Sixteen);
+    let bytes: Vec<u8> = depth.iter().flat_map(|d| d.to_be_bytes()).collect();
+    enc.write_header()
+        .unwrap()
+        .write_image_data(&bytes)
+        .unwrap();
+
+    let mut avg = DepthAverage::new(k.width as usize, k.height as usize);
+    avg.add(&depth).unwrap();
+    let cloud = pcs_formats::PointCloud {
+        width: 0,
+        height: 1,
+        points: avg
+            .points(&k)
+            .iter()
+            .map(|p| {
+                let m = p / 1000.0;
+                pcs_formats::Point::new(m.x as f32, m.y as f32, m.z as f32)
+            })
+            .collect(),
+    };
+    let cloud = pcs_formats::PointCloud {
+        width: cloud.points.len() as u32,
+        ..cloud
+    };
+    let pcd_path = dir.join("corner.pcd");
+    pcs_formats::pcd::write(
+        &pcd_path,
+        &cloud,
+        &pcs_formats::PcdWriteOptions::new(pcs_formats::PcdEncoding::Binary, false),
+    )
+    .unwrap();
+
+    for source in [
+        ["--depth", png_path.to_str().unwrap()],
+        ["--cloud", pcd_path.to_str().unwrap()],
+    ] {
+        let out_path = dir.join("camera4.toml");
+        let _ = std::fs::remove_file(&out_path);
+        let out = std::process::Command::new(pcs_tests::pcs_bin())
+            .args(["calibrate", "--camera", "4"])
+            .args(source)
+            .args(["--out", out_path.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{source:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let found = pcs_frame::CalibrationFile::load(&out_path)
+            .unwrap()
+            .pose()
+            .unwrap();
+        let (rot, pos) = errors(&truth, &found);
+        println!("{source:?}: rotation {rot:.4}° position {pos:.2} mm");
+        assert!(rot <= 0.05 && pos <= 2.0, "{source:?}: {rot}° {pos} mm");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
