@@ -453,3 +453,35 @@ fn calibrates_from_a_depth_image_and_from_a_pcd_file() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A camera close to the corner whose view cuts off the far end of the yz
+/// board (its corner at y = 1000 mm projects outside the image).
+#[test]
+fn a_board_partly_out_of_view_still_calibrates() {
+    let truth = CameraPose::looking_at(
+        Point3::new(1400.0, 500.0, 900.0),
+        Point3::new(300.0, -300.0, 0.0),
+    );
+    let k = Intrinsics::KINECT_V2;
+    let camera_from_field = truth.field_from_camera.inverse();
+    let u = |p: Point3<f64>| {
+        let c = camera_from_field * p;
+        k.fx * c.x / c.z + k.cx
+    };
+    let far_end = [
+        Point3::new(0.0, 1000.0, 0.0),
+        Point3::new(0.0, 1000.0, 600.0),
+    ];
+    assert!(
+        far_end
+            .iter()
+            .all(|&p| !(0.0..k.width as f64).contains(&u(p))),
+        "the test view must cut the board: u = {:?}",
+        far_end.map(u)
+    );
+    let pts = view(truth, true, 77, FRAMES);
+    let sol = solve(&pts, &CalibrateOptions::default()).unwrap();
+    let (rot, pos) = errors(&truth, &sol.pose);
+    println!("board cut by the image edge: rotation {rot:.4}° position {pos:.2} mm");
+    assert!(rot <= 0.05 && pos <= 2.0, "{rot}° {pos} mm");
+}
