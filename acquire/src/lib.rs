@@ -201,6 +201,19 @@ pub struct AcquireArgs {
     /// Shared-memory instance (keeps separate pcs runs apart).
     #[arg(long, default_value = "default")]
     pub instance: String,
+    /// When the source fails or ends (an unplugged device, the end of a
+    /// replay without `--loop`): report the camera offline and reopen the
+    /// source with back-off (0.1 s doubling to 1 s) instead of exiting.
+    /// `pcs up` always sets it. The first open must succeed.
+    #[arg(long)]
+    pub reconnect: bool,
+    /// Fault injection for tests and drills: after this many frames the
+    /// source goes away (reads and reopens fail) for `--fail-for-ms`, once.
+    #[arg(long, value_name = "N", requires = "fail_for_ms")]
+    pub fail_after_frames: Option<u64>,
+    /// How long the injected fault lasts, in ms (with `--fail-after-frames`).
+    #[arg(long, value_name = "MS", requires = "fail_after_frames")]
+    pub fail_for_ms: Option<u64>,
 }
 
 impl AcquireArgs {
@@ -390,7 +403,6 @@ pub fn open_source_with(
     }
 }
 
-/// Runs the stage until SIGINT/SIGTERM (or `--frames`).
 /// With `--fps 0`: frames sent but not yet reported by `publish`.
 pub const FLOW_CONTROL_IN_FLIGHT: u64 = 2;
 
@@ -398,16 +410,75 @@ pub const FLOW_CONTROL_IN_FLIGHT: u64 = 2;
 /// (it may not run at all, e.g. `pcs up --stages acquire`).
 const FLOW_CONTROL_PATIENCE: Duration = Duration::from_millis(500);
 
+/// `--reconnect`: the first wait before reopening a lost source, doubled
+/// after every failed attempt up to [`SOURCE_RETRY_MAX`], so a camera that
+/// comes back is streaming again within about a second.
+pub const SOURCE_RETRY_FIRST: Duration = Duration::from_millis(100);
+pub const SOURCE_RETRY_MAX: Duration = Duration::from_secs(1);
+/// A source that delivered this long after a reopen starts its next outage
+/// at [`SOURCE_RETRY_FIRST`] again; one that fails sooner keeps backing off
+/// (a replay whose first frame is corrupt must not be reopened 10 times a
+/// second forever).
+const SOURCE_HEALTHY: Duration = Duration::from_secs(5);
+
+/// `--fail-after-frames N --fail-for-ms M`: one injected outage.
+struct InjectedFault {
+    after_frames: u64,
+    duration: Duration,
+    started: Option<Instant>,
+}
+
+impl InjectedFault {
+    fn from_args(args: &AcquireArgs) -> Option<InjectedFault> {
+        Some(InjectedFault {
+            after_frames: args.fail_after_frames?,
+            duration: Duration::from_millis(args.fail_for_ms?),
+            started: None,
+        })
+    }
+
+    /// The error a read or reopen gets now, if the fault is on.
+    fn check(&mut self, frames_read: u64) -> Option<String> {
+        if self.started.is_none() && frames_read >= self.after_frames {
+            self.started = Some(Instant::now());
+        }
+        let started = self.started?;
+        (started.elapsed() < self.duration).then(|| {
+            format!(
+                "injected fault: source gone for {} ms after {} frames",
+                self.duration.as_millis(),
+                self.after_frames
+            )
+        })
+    }
+}
+
+/// Whether the source delivers, and when to try again while it does not.
+enum SourceState {
+    Online {
+        since: Instant,
+    },
+    Offline {
+        error: String,
+        retries: u64,
+        backoff: Duration,
+        next_try: Instant,
+    },
+}
+
+/// Runs the stage until SIGINT/SIGTERM (or `--frames`).
 pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
     let position = args.sim_camera.unwrap_or(args.camera);
-    let mut source = args
-        .open_source(position)
-        .map_err(|e| match args.sim_camera {
-            Some(p) if args.source == SourceKind::Sim => {
-                anyhow::anyhow!("--sim-camera {p}: the simulator has positions 1–4")
-            }
-            _ => e,
-        })?;
+    let open = || {
+        args.open_source(position)
+            .map_err(|e| match args.sim_camera {
+                Some(p) if args.source == SourceKind::Sim => {
+                    anyhow::anyhow!("--sim-camera {p}: the simulator has positions 1–4")
+                }
+                _ => e,
+            })
+    };
+    let mut source = open()?;
     let intrinsics = source.intrinsics();
     intrinsics
         .validate()
@@ -415,6 +486,7 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
     debug_assert!(
         intrinsics.width as usize <= MAX_WIDTH && intrinsics.height as usize <= MAX_HEIGHT
     );
+    let mut fault = InjectedFault::from_args(args);
 
     let shm = Shm::open(&args.instance, &format!("acquire-{}", args.camera))?;
     let output_name =
@@ -432,13 +504,85 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
     // replay's seqs are the recorded ones, not the index).
     let mut last_published: Option<u64> = None;
     let mut in_flight: VecDeque<(u64, u64)> = VecDeque::new();
-    let start = Instant::now();
+    let mut start = Instant::now();
     let mut skipped = 0u64;
     let mut index = 0u64;
+    let mut frames_read = 0u64;
     let mut due = Duration::ZERO;
+    let mut state = SourceState::Online { since: start };
+    let mut losses = 0u64;
+    let mut backoff = SOURCE_RETRY_FIRST;
 
     let mut truth_out = shm.sender::<TruthRecord>(&service::truth_of(args.camera))?;
+    let report = |meter: &mut StageMeter, skipped: u64, state: &SourceState, losses: u64| {
+        let mut status = meter.report(skipped, None);
+        status.source_losses = losses;
+        match state {
+            SourceState::Online { .. } => status.source = Some("online".into()),
+            SourceState::Offline { error, retries, .. } => {
+                status.source = Some("offline".into());
+                status.source_retries = *retries;
+                status.source_error = Some(error.clone());
+            }
+        }
+        print_status(&status.to_line());
+    };
     while args.frames.is_none_or(|n| index < n) {
+        if let SourceState::Offline {
+            error,
+            retries,
+            backoff: wait,
+            next_try,
+        } = &mut state
+        {
+            let now = Instant::now();
+            if now >= *next_try {
+                let reopened = match fault.as_mut().and_then(|f| f.check(frames_read)) {
+                    Some(e) => Err(anyhow::anyhow!(e)),
+                    None => open().and_then(|s| {
+                        if s.intrinsics() == intrinsics {
+                            Ok(s)
+                        } else {
+                            anyhow::bail!("the reopened source has other intrinsics than at start")
+                        }
+                    }),
+                };
+                match reopened {
+                    Ok(s) => {
+                        source = s;
+                        eprintln!(
+                            "pcs acquire: camera {}: source back after {} retries",
+                            args.camera, retries
+                        );
+                        backoff = *wait;
+                        state = SourceState::Online { since: now };
+                        // Pace from now: the outage is no backlog to skip.
+                        start = Instant::now();
+                        due = Duration::ZERO;
+                        continue;
+                    }
+                    Err(e) => {
+                        *retries += 1;
+                        *error = format!("{e:#}");
+                        *wait = (*wait * 2).min(SOURCE_RETRY_MAX);
+                        *next_try = now + *wait;
+                    }
+                }
+            }
+            if meter.due(STATUS_INTERVAL) {
+                report(&mut meter, skipped, &state, losses);
+            }
+            let SourceState::Offline { next_try, .. } = &state else {
+                continue;
+            };
+            let nap = next_try
+                .saturating_duration_since(Instant::now())
+                .min(Duration::from_millis(100));
+            if !shm.sleep(nap) {
+                break;
+            }
+            continue;
+        }
         if let Some(interval) = interval {
             let elapsed = start.elapsed();
             if elapsed < due {
@@ -488,10 +632,39 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         frame.header.times = Default::default();
         frame.header.times.acquired.received_ns = received_ns;
         let (depth, colour) = frame.pixels_mut();
-        match source.read_frame(index, depth, colour) {
-            Ok(()) => {}
-            Err(SourceError::End) => break,
-            Err(SourceError::Failed(m)) => anyhow::bail!("camera {} source: {m}", args.camera),
+        let read = match fault.as_mut().and_then(|f| f.check(frames_read)) {
+            Some(e) => Err(SourceError::Failed(e)),
+            None => source.read_frame(index, depth, colour),
+        };
+        match read {
+            Ok(()) => frames_read += 1,
+            Err(SourceError::End) if !args.reconnect => break,
+            Err(SourceError::Failed(m)) if !args.reconnect => {
+                anyhow::bail!("camera {} source: {m}", args.camera)
+            }
+            Err(e) => {
+                // The loan goes back to the pool unsent.
+                drop(loan);
+                losses += 1;
+                if let SourceState::Online { since } = state
+                    && since.elapsed() >= SOURCE_HEALTHY
+                {
+                    backoff = SOURCE_RETRY_FIRST;
+                }
+                eprintln!(
+                    "pcs acquire: camera {}: source lost ({e}); camera offline, reopening in {:.1} s",
+                    args.camera,
+                    backoff.as_secs_f64()
+                );
+                state = SourceState::Offline {
+                    error: e.to_string(),
+                    retries: 0,
+                    backoff,
+                    next_try: Instant::now() + backoff,
+                };
+                report(&mut meter, skipped, &state, losses);
+                continue;
+            }
         }
         if let Some(seq) = source.recorded_seq() {
             frame.header.seq = seq;
@@ -518,7 +691,7 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         meter.record(&times, valid as u64);
         index += 1;
         if meter.due(STATUS_INTERVAL) {
-            print_status(&meter.report(skipped, None).to_line());
+            report(&mut meter, skipped, &state, losses);
         }
         if shm.terminated() {
             break;

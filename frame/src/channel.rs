@@ -143,6 +143,36 @@ pub fn live_nodes(instance: &str) -> Result<Vec<(String, u32)>, ChannelError> {
     Ok(out)
 }
 
+/// Removes the resources of the instance's dead nodes (stages killed with
+/// SIGKILL): their nodes, and their ports in every service. Returns how many
+/// dead nodes were cleaned up. A supervisor calls this when a stage died so
+/// nothing stale waits for the next node to be created; another process
+/// cleaning up the same node at the same time is no error.
+pub fn remove_dead_nodes(instance: &str) -> Result<u64, ChannelError> {
+    let config = instance_config(instance)?;
+    let mut dead = Vec::new();
+    Node::<Ipc>::list(&config, |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| err(format!("listing the nodes of instance {instance}"))(&e))?;
+    let mut removed = 0;
+    for view in dead {
+        match view.try_remove_stale_resources() {
+            Ok(()) => removed += 1,
+            Err(iceoryx2::node::NodeCleanupFailure::AnotherInstanceIsCleaningUpTheNode) => {}
+            Err(e) => {
+                return Err(err(format!(
+                    "removing a dead node's resources in instance {instance}"
+                ))(&e));
+            }
+        }
+    }
+    Ok(removed)
+}
+
 /// One process's connection to shared memory.
 pub struct Shm {
     node: Node<Ipc>,

@@ -36,6 +36,24 @@ pub struct StageStatus {
     /// A problem the stage survives but the operator should see.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warning: Option<String>,
+    /// `acquire` only: `"online"`, or `"offline"` while its source is gone
+    /// (a device error, the end of a replay) and being reopened.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
+    /// `acquire`: failed attempts to reopen the source in the current outage.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub source_retries: u64,
+    /// `acquire`: times the source went away since the stage started.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub source_losses: u64,
+    /// `acquire`, while offline: the latest reason (the loss, or the latest
+    /// failed reopen).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source_error: Option<String>,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 impl StageStatus {
@@ -131,6 +149,7 @@ impl StageMeter {
             process_us: percentiles(&self.process_us),
             hop_us: percentiles(&self.hop_us),
             warning,
+            ..StageStatus::default()
         };
         self.process_us.reset();
         self.hop_us.reset();
@@ -175,6 +194,26 @@ mod tests {
         );
         assert!((s.hop_us.p50 - 150.0).abs() <= 1.0, "{:?}", s.hop_us);
         let line = s.to_line();
+        assert!(
+            !line.contains("source"),
+            "only acquire reports a source: {line}"
+        );
+        assert_eq!(StageStatus::parse(&line), Some(s));
+    }
+
+    #[test]
+    fn an_offline_source_round_trips() {
+        let s = StageStatus {
+            camera: 1,
+            stage: "acquire".into(),
+            source: Some("offline".into()),
+            source_retries: 3,
+            source_losses: 1,
+            source_error: Some("end of stream".into()),
+            ..Default::default()
+        };
+        let line = s.to_line();
+        assert!(line.contains(r#""source":"offline""#), "{line}");
         assert_eq!(StageStatus::parse(&line), Some(s));
     }
 }

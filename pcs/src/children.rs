@@ -16,6 +16,33 @@ use nix::unistd::Pid;
 use pcs_frame::status::StageStatus;
 use pcs_frame::{CropBox, Stage};
 
+/// Set in the environment of every stage this binary starts, to the
+/// supervisor's pid: the stage then asks the kernel for SIGTERM when the
+/// supervisor dies (`PR_SET_PDEATHSIG`), so no stage outlives a killed
+/// `pcs up` or `pcs bench`.
+pub const SUPERVISOR_ENV: &str = "PCS_SUPERVISOR_PID";
+
+/// Called first by every stage subcommand: with [`SUPERVISOR_ENV`] set,
+/// the stage follows its supervisor into death. The parent-death signal is
+/// tied to the thread that spawned the child, so supervisors spawn stages
+/// from their main thread only.
+pub fn follow_supervisor() -> anyhow::Result<()> {
+    let Some(value) = std::env::var_os(SUPERVISOR_ENV) else {
+        return Ok(());
+    };
+    let pid: i32 = value
+        .to_str()
+        .and_then(|v| v.parse().ok())
+        .with_context(|| format!("{SUPERVISOR_ENV}={value:?}: not a process id"))?;
+    nix::sys::prctl::set_pdeathsig(Signal::SIGTERM)
+        .context("asking for SIGTERM when the supervisor dies")?;
+    // The supervisor may have died before the request took effect.
+    if nix::unistd::getppid() != Pid::from_raw(pid) {
+        anyhow::bail!("the supervisor (pid {pid}) is gone; not starting");
+    }
+    Ok(())
+}
+
 /// Everything a stage's command line needs.
 pub struct StagePlan {
     pub instance: String,
@@ -70,7 +97,8 @@ impl StagePlan {
                     .arg(self.port.to_string());
             }
         }
-        cmd.stdin(Stdio::null())
+        cmd.env(SUPERVISOR_ENV, std::process::id().to_string())
+            .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit());
         Ok(cmd)
@@ -84,7 +112,6 @@ pub struct StageProcess {
     pub camera: u16,
     pub stage: Stage,
     pub child: Child,
-    pub cpu: CpuMeter,
 }
 
 impl StageProcess {
@@ -116,7 +143,6 @@ impl StageProcess {
             camera: plan.camera,
             stage,
             child,
-            cpu: CpuMeter::new(),
         })
     }
 

@@ -68,6 +68,14 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if matches!(
+        cli.command,
+        Command::Acquire(_) | Command::Transform(_) | Command::Filter(_) | Command::Publish(_)
+    ) && let Err(e) = children::follow_supervisor()
+    {
+        eprintln!("pcs: error: {}", error_chain(&e));
+        return ExitCode::FAILURE;
+    }
     let result = match cli.command {
         Command::Up(args) => up::run(args),
         Command::Bench(args) => bench::run(args),

@@ -1,20 +1,28 @@
 //! `pcs up`: the supervisor. Starts the four stages of every camera as
 //! child processes of this same binary, shows a live status per camera,
-//! stops everything on Ctrl-C/SIGTERM, and fails naming the stage if one
-//! dies.
+//! restarts a stage that dies (backing off when one keeps dying), and stops
+//! everything on Ctrl-C/SIGTERM. A stage that cannot start at all (it exits
+//! by itself before its first status line, on its first start) is a
+//! configuration error: `pcs up` stops and fails naming it.
 
 use std::collections::BTreeMap;
-use std::io::{IsTerminal, Write};
+use std::io::{BufRead, BufReader, IsTerminal, Write};
 use std::net::Ipv4Addr;
+use std::os::unix::process::ExitStatusExt;
 use std::path::PathBuf;
-use std::sync::Arc;
+use std::process::Child;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use nix::sys::signal::{Signal, kill};
+use nix::sys::wait::{Id, WaitPidFlag, waitid};
+use nix::unistd::Pid;
 use pcs_frame::Stage;
+use pcs_frame::status::StageStatus;
 
-use crate::children::{StagePlan, StageProcess, Statuses, stop_all};
+use crate::children::{CpuMeter, StagePlan, Statuses};
 use crate::client_cmd;
 
 #[derive(Debug, clap::Args)]
@@ -62,6 +70,38 @@ pub struct UpArgs {
     /// Shared-memory instance name (separate runs on one host need different ones).
     #[arg(long, default_value = "default")]
     pub instance: String,
+    /// Fault drill: camera ID's source goes away after AFTER_FRAMES frames
+    /// for FOR_MS milliseconds, once (its acquire reports it offline and
+    /// reopens it), as ID:AFTER_FRAMES:FOR_MS (repeatable).
+    #[arg(long = "source-fault", value_name = "ID:AFTER_FRAMES:FOR_MS", value_parser = parse_source_fault)]
+    pub source_faults: Vec<SourceFault>,
+}
+
+/// `--source-fault`: an injected outage of one camera's source.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SourceFault {
+    pub camera: u16,
+    pub after_frames: u64,
+    pub for_ms: u64,
+}
+
+fn parse_source_fault(s: &str) -> Result<SourceFault, String> {
+    let parts: Vec<&str> = s.split(':').collect();
+    let [camera, after, ms] = parts[..] else {
+        return Err(format!(
+            "{s:?}: expected ID:AFTER_FRAMES:FOR_MS, e.g. 1:90:2000"
+        ));
+    };
+    let number = |v: &str, what: &str| {
+        v.parse::<u64>()
+            .map_err(|_| format!("{s:?}: {what} {v:?} is not a whole number"))
+    };
+    Ok(SourceFault {
+        camera: u16::try_from(number(camera, "camera id")?)
+            .map_err(|_| format!("{s:?}: camera id {camera} out of range"))?,
+        after_frames: number(after, "AFTER_FRAMES")?,
+        for_ms: number(ms, "FOR_MS")?,
+    })
 }
 
 fn parse_stage(s: &str) -> Result<Stage, String> {
@@ -94,6 +134,17 @@ fn validate(args: &UpArgs) -> anyhow::Result<()> {
                 "--endpoint for camera {} which is not in --cameras",
                 ep.camera_id
             );
+        }
+    }
+    for f in &args.source_faults {
+        if !args.cameras.contains(&f.camera) {
+            bail!(
+                "--source-fault for camera {} which is not in --cameras",
+                f.camera
+            );
+        }
+        if !args.stages.contains(&Stage::Acquire) {
+            bail!("--source-fault: acquire is not among --stages");
         }
     }
     if args.ttl > 255 {
@@ -156,19 +207,198 @@ fn calibrations(
     Ok(out)
 }
 
-/// A table: one row per camera, per stage its rate, time per frame and CPU,
-/// then what the built-in client receives.
+/// The supervisor wakes at least this often; a stage's exit wakes it at once
+/// (each child has a thread blocked in `waitid`), so a restart follows the
+/// exit by the time a spawn takes.
+const POLL: Duration = Duration::from_millis(100);
+/// A stage that ran this long before it died counts as healthy: it is
+/// restarted at once, and its back-off starts over.
+const HEALTHY_RUN: Duration = Duration::from_secs(10);
+/// The second restart in a row waits this long, each further one twice as
+/// long, up to [`BACKOFF_MAX`]: a stage that keeps crashing is not
+/// restarted in a tight loop.
+const BACKOFF_FIRST: Duration = Duration::from_millis(500);
+const BACKOFF_MAX: Duration = Duration::from_secs(30);
+/// A stage exiting with status 0 by itself has most likely seen the Ctrl-C
+/// that reaches the whole process group; its restart waits this long so
+/// the supervisor's own stop flag wins.
+const CLEAN_EXIT_GRACE: Duration = Duration::from_millis(300);
+/// How long stages get to stop on SIGTERM before SIGKILL.
+const STOP_TIMEOUT: Duration = Duration::from_secs(3);
+
+/// What to do about a stage that exited while `pcs up` was running.
+#[derive(Debug, PartialEq)]
+enum Verdict {
+    /// It never got going: a configuration error, `pcs up` fails.
+    Fatal,
+    /// Start it again after `delay`; it has now failed `in_a_row` times
+    /// without a healthy run in between.
+    Restart { delay: Duration, in_a_row: u32 },
+}
+
+/// The restart policy. `first_start`: this was the stage's first process;
+/// `reported`: it printed a status line; `by_signal`: a signal ended it
+/// (SIGKILL, a crash) rather than its own exit; `clean`: exit status 0;
+/// `ran`: its lifetime; `in_a_row`: failures in a row before this one.
+fn verdict(
+    first_start: bool,
+    reported: bool,
+    by_signal: bool,
+    clean: bool,
+    ran: Duration,
+    in_a_row: u32,
+) -> Verdict {
+    // A stage that exits by itself before its first status line on its
+    // first start met something it cannot work with (its error is on
+    // stderr): restarting would only repeat it.
+    if first_start && !reported && !by_signal {
+        return Verdict::Fatal;
+    }
+    let in_a_row = if ran >= HEALTHY_RUN { 1 } else { in_a_row + 1 };
+    let delay = match in_a_row {
+        0 | 1 => Duration::ZERO,
+        n => (BACKOFF_FIRST * 2u32.pow((n - 2).min(10))).min(BACKOFF_MAX),
+    };
+    let delay = if clean {
+        delay.max(CLEAN_EXIT_GRACE)
+    } else {
+        delay
+    };
+    Verdict::Restart { delay, in_a_row }
+}
+
+/// One stage of one camera, across all the processes it has had.
+struct Slot {
+    camera: u16,
+    stage: Stage,
+    child: Option<Child>,
+    /// Counts processes; an exit report of an older one is ignored.
+    generation: u64,
+    started: Instant,
+    /// Whether the current process has printed a status line.
+    reported: Arc<AtomicBool>,
+    restarts: u64,
+    in_a_row: u32,
+    restart_at: Option<Instant>,
+    exited_at: Option<Instant>,
+    last_exit: Option<String>,
+    max_restart_latency: Duration,
+    cpu: CpuMeter,
+}
+
+/// A child's exit, seen by its reaper thread.
+struct Exited {
+    slot: usize,
+    generation: u64,
+    at: Instant,
+}
+
+impl Slot {
+    /// Starts the slot's next process (from the main thread: the children's
+    /// parent-death signal follows the spawning thread).
+    fn spawn(
+        &mut self,
+        index: usize,
+        plan: &StagePlan,
+        statuses: &Statuses,
+        exits: &mpsc::Sender<Exited>,
+    ) -> anyhow::Result<()> {
+        let mut child = plan
+            .command(self.stage)?
+            .spawn()
+            .with_context(|| format!("starting camera {} {}", self.camera, self.stage))?;
+        self.generation += 1;
+        self.started = Instant::now();
+        self.reported = Arc::new(AtomicBool::new(false));
+        self.cpu = CpuMeter::new();
+        if let Some(out) = child.stdout.take() {
+            let (key, statuses, reported) = (
+                (self.camera, self.stage),
+                Arc::clone(statuses),
+                Arc::clone(&self.reported),
+            );
+            std::thread::spawn(move || {
+                for line in BufReader::new(out).lines() {
+                    let Ok(line) = line else { break };
+                    if let Some(status) = StageStatus::parse(&line) {
+                        reported.store(true, Ordering::Relaxed);
+                        statuses.lock().expect("status lock").insert(key, status);
+                    }
+                }
+            });
+        }
+        let (pid, generation, exits) = (
+            Pid::from_raw(child.id() as i32),
+            self.generation,
+            exits.clone(),
+        );
+        // WNOWAIT: the child stays a zombie until the main thread reaps it,
+        // so its pid cannot be reused while the supervisor may signal it.
+        std::thread::spawn(move || {
+            while let Err(nix::errno::Errno::EINTR) =
+                waitid(Id::Pid(pid), WaitPidFlag::WEXITED | WaitPidFlag::WNOWAIT)
+            {}
+            let _ = exits.send(Exited {
+                slot: index,
+                generation,
+                at: Instant::now(),
+            });
+        });
+        self.child = Some(child);
+        Ok(())
+    }
+
+    fn pid(&self) -> Option<u32> {
+        self.child.as_ref().map(Child::id)
+    }
+}
+
+/// SIGTERM to every running stage, SIGKILL to those still there after
+/// [`STOP_TIMEOUT`].
+fn stop_slots(slots: &mut [Slot]) {
+    for s in slots.iter() {
+        if let Some(pid) = s.pid() {
+            let _ = kill(Pid::from_raw(pid as i32), Signal::SIGTERM);
+        }
+    }
+    let deadline = Instant::now() + STOP_TIMEOUT;
+    for s in slots.iter_mut() {
+        let Some(mut child) = s.child.take() else {
+            continue;
+        };
+        loop {
+            match child.try_wait() {
+                Ok(Some(_)) => break,
+                Ok(None) if Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(20))
+                }
+                _ => {
+                    eprintln!(
+                        "pcs: camera {} {} did not stop; killing it",
+                        s.camera, s.stage
+                    );
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    break;
+                }
+            }
+        }
+    }
+}
+
+/// A table: one row per camera, per stage its rate, time per frame, CPU
+/// and restarts, then what the built-in client receives.
 fn status_lines(
     args: &UpArgs,
     statuses: &Statuses,
-    cpu: &BTreeMap<(u16, Stage), f64>,
+    slots: &mut [Slot],
     client: Option<&client_cmd::Running>,
 ) -> Vec<String> {
     let table = statuses.lock().expect("status lock");
     let client_stats = client.map(|c| c.stats());
     let mut header = format!("{:<6}", "camera");
     for stage in &args.stages {
-        header.push_str(&format!(" | {:<21}", format!("{stage} fps ms cpu%")));
+        header.push_str(&format!(" | {:<25}", format!("{stage} fps ms cpu% rst")));
     }
     header.push_str(" | points | client fps  lost incompl latency p50/p99");
     let mut lines = vec![header];
@@ -177,13 +407,40 @@ fn status_lines(
         let mut line = format!("{camera:<6}");
         let mut points = None;
         for &stage in &args.stages {
+            let Some(slot) = slots
+                .iter_mut()
+                .find(|s| s.camera == camera && s.stage == stage)
+            else {
+                continue;
+            };
+            let restarts = slot.restarts;
+            if let Some(at) = slot.restart_at {
+                let wait = at.saturating_duration_since(Instant::now()).as_secs_f64();
+                line.push_str(&format!(
+                    " | {:<21} {restarts:>3}",
+                    format!("restart in {wait:.1} s")
+                ));
+                continue;
+            }
+            let cpu = match slot.pid() {
+                Some(pid) => slot.cpu.update(pid),
+                None => 0.0,
+            };
             match table.get(&(camera, stage)) {
+                Some(s) if s.source.as_deref() == Some("offline") => {
+                    line.push_str(&format!(" | {:<21} {restarts:>3}", "source OFFLINE"));
+                    warnings.push(format!(
+                        "camera {camera} {stage}: source offline, {} reopen attempts failed: {}",
+                        s.source_retries,
+                        s.source_error.as_deref().unwrap_or("?")
+                    ));
+                }
                 Some(s) => {
                     line.push_str(&format!(
-                        " | {:>5.1} {:>6.2} {:>6.1}{}",
+                        " | {:>5.1} {:>6.2} {:>6.1}{} {restarts:>3}",
                         s.fps,
                         s.process_us.p50 / 1000.0,
-                        cpu.get(&(camera, stage)).copied().unwrap_or(0.0),
+                        cpu,
                         if s.dropped > 0 { "*" } else { " " }
                     ));
                     if s.dropped > 0 {
@@ -199,7 +456,14 @@ fn status_lines(
                         points = Some(s.points);
                     }
                 }
-                None => line.push_str(&format!(" | {:<21}", "starting")),
+                None => line.push_str(&format!(" | {:<21} {restarts:>3}", "starting")),
+            }
+            if restarts > 0
+                && let Some(exit) = &slot.last_exit
+            {
+                warnings.push(format!(
+                    "camera {camera} {stage}: restarted {restarts} times, last exit {exit}"
+                ));
             }
         }
         line.push_str(&match points {
@@ -263,33 +527,66 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
     };
 
     let statuses: Statuses = Arc::default();
-    let mut children: Vec<StageProcess> = Vec::new();
     let crop = args.crop.crop_box()?;
+    let mut plans = BTreeMap::new();
+    for endpoint in &endpoints {
+        let camera = endpoint.camera_id;
+        // A camera that goes away is reported offline and reopened, never
+        // a reason for acquire to exit.
+        let mut acquire_args = vec!["--reconnect".to_string()];
+        for f in args.source_faults.iter().filter(|f| f.camera == camera) {
+            acquire_args.extend([
+                "--fail-after-frames".to_string(),
+                f.after_frames.to_string(),
+                "--fail-for-ms".to_string(),
+                f.for_ms.to_string(),
+            ]);
+        }
+        plans.insert(
+            camera,
+            StagePlan {
+                instance: args.instance.clone(),
+                camera,
+                calibration: calibrations[&camera].clone(),
+                crop,
+                interface: args.interface,
+                ttl: args.ttl,
+                group: endpoint.group,
+                port: endpoint.port,
+                acquire_args,
+            },
+        );
+    }
     // Downstream first, so each stage's receiver is there before frames flow.
     let mut order: Vec<Stage> = args.stages.clone();
     order.sort();
     order.reverse();
-    for endpoint in &endpoints {
-        let camera = endpoint.camera_id;
-        let plan = StagePlan {
-            instance: args.instance.clone(),
-            camera,
-            calibration: calibrations[&camera].clone(),
-            crop,
-            interface: args.interface,
-            ttl: args.ttl,
-            group: endpoint.group,
-            port: endpoint.port,
-            acquire_args: Vec::new(),
-        };
+    let mut slots: Vec<Slot> = Vec::new();
+    for &camera in plans.keys() {
         for &stage in &order {
-            match StageProcess::spawn(&plan, stage, &statuses) {
-                Ok(p) => children.push(p),
-                Err(e) => {
-                    stop_all(&mut children);
-                    return Err(e);
-                }
-            }
+            slots.push(Slot {
+                camera,
+                stage,
+                child: None,
+                generation: 0,
+                started: Instant::now(),
+                reported: Arc::default(),
+                restarts: 0,
+                in_a_row: 0,
+                restart_at: None,
+                exited_at: None,
+                last_exit: None,
+                max_restart_latency: Duration::ZERO,
+                cpu: CpuMeter::new(),
+            });
+        }
+    }
+    let (exits_tx, exits) = mpsc::channel::<Exited>();
+    for i in 0..slots.len() {
+        let plan = &plans[&slots[i].camera];
+        if let Err(e) = slots[i].spawn(i, plan, &statuses, &exits_tx) {
+            stop_slots(&mut slots);
+            return Err(e);
         }
     }
 
@@ -298,36 +595,121 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
     let mut last_print = Instant::now();
     let mut failure = None;
     let mut printed_lines = 0usize;
-    while !stop.load(Ordering::Relaxed) {
+    'supervise: while !stop.load(Ordering::Relaxed) {
         if args
             .seconds
             .is_some_and(|s| started.elapsed().as_secs_f64() >= s)
         {
             break;
         }
-        for p in children.iter_mut() {
-            if let Ok(Some(status)) = p.child.try_wait() {
-                // Ctrl-C reaches the children too: a stage that stopped
-                // because we are stopping is no failure.
-                if !stop.load(Ordering::Relaxed) {
-                    failure = Some(format!(
-                        "camera {} {} stage exited ({status})",
-                        p.camera, p.stage
-                    ));
-                }
-                break;
-            }
+        let now = Instant::now();
+        let mut wake = (now + POLL).min(last_print + Duration::from_secs(1));
+        if let Some(t) = slots.iter().filter_map(|s| s.restart_at).min() {
+            wake = wake.min(t);
         }
-        if failure.is_some() || stop.load(Ordering::Relaxed) {
+        let mut exited: Vec<Exited> = exits
+            .recv_timeout(wake.saturating_duration_since(now))
+            .into_iter()
+            .collect();
+        exited.extend(exits.try_iter());
+        // Ctrl-C reaches the children too: a stage that stopped because we
+        // are stopping is no failure and is not restarted.
+        if stop.load(Ordering::Relaxed) {
             break;
+        }
+        for e in exited {
+            let slot = &mut slots[e.slot];
+            if e.generation != slot.generation {
+                continue;
+            }
+            let Some(mut child) = slot.child.take() else {
+                continue;
+            };
+            let status = child
+                .wait()
+                .with_context(|| format!("reaping camera {} {}", slot.camera, slot.stage))?;
+            let ran = e.at.saturating_duration_since(slot.started);
+            let verdict = verdict(
+                slot.generation == 1,
+                slot.reported.load(Ordering::Relaxed),
+                status.signal().is_some(),
+                status.success(),
+                ran,
+                slot.in_a_row,
+            );
+            statuses
+                .lock()
+                .expect("status lock")
+                .remove(&(slot.camera, slot.stage));
+            let Verdict::Restart { delay, in_a_row } = verdict else {
+                failure = Some(format!(
+                    "camera {} {} stage could not start: it exited ({status}) {:.1} s after \
+                     starting, before its first status line (its error is above)",
+                    slot.camera,
+                    slot.stage,
+                    ran.as_secs_f64()
+                ));
+                break 'supervise;
+            };
+            // Its node, ports and samples in shared memory, now rather than
+            // when the next node of the instance happens to be created.
+            if let Err(err) = pcs_frame::channel::remove_dead_nodes(&args.instance) {
+                eprintln!(
+                    "pcs up: cleaning up after camera {} {}: {err}",
+                    slot.camera, slot.stage
+                );
+            }
+            slot.in_a_row = in_a_row;
+            slot.exited_at = Some(e.at);
+            slot.restart_at = Some(e.at + delay);
+            slot.last_exit = Some(status.to_string());
+            let backing_off = if in_a_row > 1 {
+                format!(
+                    "; failed {in_a_row} times in a row (each within {} s), backing off",
+                    HEALTHY_RUN.as_secs()
+                )
+            } else {
+                String::new()
+            };
+            eprintln!(
+                "pcs up: camera {} {} stage exited ({status}) after {:.1} s{backing_off}; \
+                 restart {} in {:.1} s",
+                slot.camera,
+                slot.stage,
+                ran.as_secs_f64(),
+                slot.restarts + 1,
+                delay.as_secs_f64()
+            );
+            printed_lines = 0;
+        }
+        let now = Instant::now();
+        for i in 0..slots.len() {
+            if slots[i].restart_at.is_none_or(|t| t > now) {
+                continue;
+            }
+            let plan = &plans[&slots[i].camera];
+            let slot = &mut slots[i];
+            slot.restart_at = None;
+            if let Err(e) = slot.spawn(i, plan, &statuses, &exits_tx) {
+                failure = Some(format!("{e:#}"));
+                break 'supervise;
+            }
+            slot.restarts += 1;
+            let latency = slot.exited_at.map_or(Duration::ZERO, |t| t.elapsed());
+            slot.max_restart_latency = slot.max_restart_latency.max(latency);
+            eprintln!(
+                "pcs up: camera {} {} stage restarted: restart {}, pid {}, {:.0} ms after it exited",
+                slot.camera,
+                slot.stage,
+                slot.restarts,
+                slot.pid().unwrap_or(0),
+                latency.as_secs_f64() * 1e3
+            );
+            printed_lines = 0;
         }
         if last_print.elapsed() >= Duration::from_secs(1) {
             last_print = Instant::now();
-            let cpu: BTreeMap<(u16, Stage), f64> = children
-                .iter_mut()
-                .map(|p| ((p.camera, p.stage), p.cpu.update(p.child.id())))
-                .collect();
-            let lines = status_lines(args, &statuses, &cpu, client.as_ref());
+            let lines = status_lines(args, &statuses, &mut slots, client.as_ref());
             let mut out = std::io::stdout().lock();
             if interactive && printed_lines > 0 {
                 // Redraw in place.
@@ -339,9 +721,23 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
             let _ = out.flush();
             printed_lines = lines.len();
         }
-        std::thread::sleep(Duration::from_millis(50));
     }
-    stop_all(&mut children);
+    stop_slots(&mut slots);
+    println!("supervisor, whole run:");
+    let restarted: Vec<&Slot> = slots.iter().filter(|s| s.restarts > 0).collect();
+    if restarted.is_empty() {
+        println!("  no stage restarted");
+    }
+    for s in restarted {
+        println!(
+            "  camera {} {}: {} restarts, last exit {}, slowest restart {:.0} ms after the exit",
+            s.camera,
+            s.stage,
+            s.restarts,
+            s.last_exit.as_deref().unwrap_or("?"),
+            s.max_restart_latency.as_secs_f64() * 1e3
+        );
+    }
     if let Some(c) = client {
         let stats = c.stop();
         println!("client, whole run:");
@@ -352,5 +748,79 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
     match failure {
         Some(f) => bail!("{f}"),
         None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const S: Duration = Duration::from_secs(1);
+
+    #[test]
+    fn a_stage_that_cannot_start_is_fatal_one_that_ran_is_restarted_at_once() {
+        // Exited by itself before reporting, on its first start.
+        assert_eq!(
+            verdict(true, false, false, false, S / 10, 0),
+            Verdict::Fatal
+        );
+        // Killed before reporting: not its configuration.
+        assert_eq!(
+            verdict(true, false, true, false, S / 10, 0),
+            Verdict::Restart {
+                delay: Duration::ZERO,
+                in_a_row: 1
+            }
+        );
+        // Ran and reported, then died: restarted at once.
+        assert_eq!(
+            verdict(true, true, true, false, 20 * S, 0),
+            Verdict::Restart {
+                delay: Duration::ZERO,
+                in_a_row: 1
+            }
+        );
+        // A later process failing before reporting is restarted, backing off.
+        assert_eq!(
+            verdict(false, false, false, false, S / 10, 1),
+            Verdict::Restart {
+                delay: BACKOFF_FIRST,
+                in_a_row: 2
+            }
+        );
+        // An exit 0 waits for a Ctrl-C to be seen.
+        assert_eq!(
+            verdict(false, true, false, true, 20 * S, 0),
+            Verdict::Restart {
+                delay: CLEAN_EXIT_GRACE,
+                in_a_row: 1
+            }
+        );
+    }
+
+    #[test]
+    fn a_crash_loop_backs_off_exponentially_to_the_cap_and_resets_after_a_healthy_run() {
+        let mut in_a_row = 0;
+        let mut delays = Vec::new();
+        for _ in 0..10 {
+            let Verdict::Restart { delay, in_a_row: n } =
+                verdict(false, true, true, false, S, in_a_row)
+            else {
+                panic!("a crash loop is never fatal");
+            };
+            in_a_row = n;
+            delays.push(delay.as_secs_f64());
+        }
+        assert_eq!(
+            delays,
+            [0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 30.0, 30.0, 30.0]
+        );
+        assert_eq!(
+            verdict(false, true, true, false, HEALTHY_RUN, in_a_row),
+            Verdict::Restart {
+                delay: Duration::ZERO,
+                in_a_row: 1
+            }
+        );
     }
 }

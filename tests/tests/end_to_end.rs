@@ -4,15 +4,13 @@
 //! in-process on the same frames.
 
 use std::collections::BTreeMap;
-use std::io::Read;
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use pcs_client::{CameraFrame, Client, ClientConfig};
 use pcs_frame::CropBox;
 use pcs_tests::{
-    PcsProcess, endpoint_args, independent_points, reference_points, remove_instance_domain,
-    stale_resources, test_endpoints, unique_instance,
+    PcsProcess, Watched, child_processes, endpoint_args, independent_points, reference_points,
+    remove_instance_domain, stale_resources, test_endpoints, unique_instance,
 };
 
 const CAMERAS: [u16; 4] = [1, 2, 3, 4];
@@ -161,15 +159,14 @@ fn four_simulated_cameras_arrive_exactly_as_computed_in_process() {
 }
 
 #[test]
-fn a_killed_stage_fails_pcs_up_naming_it() {
+fn a_killed_stage_is_restarted_and_a_second_pcs_up_is_refused() {
     let instance = unique_instance("kill");
     let endpoints = test_endpoints(202, &[1]);
-    let mut up = PcsProcess::spawn_with_stderr(&up_args(&instance, &endpoints), Stdio::piped());
-    // Find the transform child of this pcs up and kill it.
+    let up = Watched::spawn(&up_args(&instance, &endpoints));
+    // Find the transform child of this pcs up.
     let deadline = Instant::now() + Duration::from_secs(30);
     let transform = loop {
-        let children = pcs_tests_children(up.child.id());
-        if let Some(pid) = children
+        if let Some(pid) = child_processes(up.process.child.id())
             .iter()
             .find(|(_, cmd)| cmd.contains("transform") && cmd.contains(&instance))
             .map(|(pid, _)| *pid)
@@ -196,34 +193,33 @@ fn a_killed_stage_fails_pcs_up_naming_it() {
         "{stderr}"
     );
 
+    // A killed stage is no reason to stop: pcs up starts it again.
     nix::sys::signal::kill(
         nix::unistd::Pid::from_raw(transform),
         nix::sys::signal::Signal::SIGKILL,
     )
     .expect("kill transform");
-    let deadline = Instant::now() + Duration::from_secs(15);
-    let status = loop {
-        if let Ok(Some(s)) = up.child.try_wait() {
-            break s;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "pcs up did not notice the dead stage"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    assert!(!status.success(), "pcs up must fail when a stage dies");
-    let mut stderr = String::new();
-    up.child
-        .stderr
-        .take()
-        .expect("piped stderr")
-        .read_to_string(&mut stderr)
-        .expect("reading stderr");
+    let (_, line) = up
+        .wait_stderr(Duration::from_secs(15), 0, |l| {
+            l.contains("camera 1 transform stage restarted: restart 1")
+        })
+        .expect("pcs up restarts the killed transform");
     assert!(
-        stderr.contains("camera 1 transform stage exited"),
-        "pcs up must name the dead stage: {stderr}"
+        up.stderr_lines()
+            .iter()
+            .any(|(_, l)| l.contains("camera 1 transform stage exited (signal: 9 (SIGKILL))")),
+        "pcs up must name the dead stage and how it died"
     );
+    let mut up = up;
+    assert!(
+        matches!(up.process.child.try_wait(), Ok(None)),
+        "pcs up must keep running: {line}"
+    );
+    let status = up
+        .process
+        .terminate(Duration::from_secs(10))
+        .expect("pcs up stops on SIGTERM");
+    assert!(status.success(), "pcs up exited with {status}");
     std::thread::sleep(Duration::from_millis(200));
     let left = stale_resources(&instance);
     assert!(
@@ -231,30 +227,4 @@ fn a_killed_stage_fails_pcs_up_naming_it() {
         "the killed stage left resources behind: {left:?}"
     );
     remove_instance_domain(&instance);
-}
-
-/// (pid, command line) of the children of `parent`.
-fn pcs_tests_children(parent: u32) -> Vec<(i32, String)> {
-    let mut out = Vec::new();
-    let Ok(dir) = std::fs::read_dir("/proc") else {
-        return out;
-    };
-    for entry in dir.flatten() {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-        // Field 4 (after the parenthesised name) is the parent pid.
-        let ppid = stat
-            .rsplit_once(')')
-            .and_then(|(_, rest)| rest.split_whitespace().nth(1))
-            .and_then(|p| p.parse::<u32>().ok());
-        if ppid == Some(parent) {
-            let cmd = std::fs::read(format!("/proc/{pid}/cmdline"))
-                .map(|b| String::from_utf8_lossy(&b).replace('\0', " "))
-                .unwrap_or_default();
-            out.push((pid, cmd));
-        }
-    }
-    out
 }
