@@ -64,6 +64,12 @@ pub fn parse_endpoint(s: &str) -> Result<CameraEndpoint, String> {
     let addr: SocketAddrV4 = addr
         .parse()
         .map_err(|_| format!("{s:?}: {addr:?} is not GROUP:PORT (expected ID=GROUP:PORT)"))?;
+    if !addr.ip().is_multicast() {
+        return Err(format!(
+            "{s:?}: camera {camera_id}: {} is not a multicast group (224.0.0.0/4)",
+            addr.ip()
+        ));
+    }
     Ok(CameraEndpoint {
         camera_id,
         group: *addr.ip(),
@@ -118,7 +124,20 @@ impl Running {
     }
 
     pub fn start_with(config: ClientConfig, sinks: Sinks) -> anyhow::Result<Running> {
-        let client = Arc::new(Client::start(config)?);
+        let client = Arc::new(Client::start(config).map_err(|e| {
+            // Say which option to change.
+            let option = match &e {
+                pcs_client::ClientError::InterfaceNotLocal { interface, .. }
+                | pcs_client::ClientError::Join { interface, .. } => {
+                    format!("--interface {interface}")
+                }
+                pcs_client::ClientError::NotMulticast { .. }
+                | pcs_client::ClientError::PortInUse { .. }
+                | pcs_client::ClientError::Bind { .. } => "--endpoint/--cameras".to_string(),
+                _ => return anyhow::Error::new(e),
+            };
+            anyhow::anyhow!("{option}: {e}")
+        })?);
         let merges = Arc::new(std::sync::atomic::AtomicU64::new(0));
         let stop = Arc::new(AtomicBool::new(false));
         let viewer = sinks.viewer.map(Arc::new);

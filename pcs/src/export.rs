@@ -71,6 +71,9 @@ pub struct ExportArgs {
     /// The cloud to write: .pcd or .ply.
     #[arg(long, value_name = "OUT.pcd|OUT.ply")]
     pub out: PathBuf,
+    /// Replace `--out` if it exists (without it an existing file is kept).
+    #[arg(long)]
+    pub force: bool,
     /// Keep the image layout (width × height, NaN where there is no depth).
     #[arg(long)]
     pub organized: bool,
@@ -223,6 +226,13 @@ pub fn run(args: ExportArgs) -> anyhow::Result<()> {
             let field = iso * mm / 1000.0;
             (p.x, p.y, p.z) = (field.x as f32, field.y as f32, field.z as f32);
         }
+    }
+    // Checked last, so every other mistake in the command is reported first.
+    if args.out.exists() && !args.force {
+        anyhow::bail!(
+            "--out {} exists: give --force to replace it (it is left as it is)",
+            args.out.display()
+        );
     }
     let colour = cloud.has_colour();
     if is_pcd {

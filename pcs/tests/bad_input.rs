@@ -108,6 +108,19 @@ const PNG_8_BIT: &[u8] = &[
     0, 29, 0, 11, 13, 181, 82, 6, 0, 0, 0, 0, 73, 69, 78, 68, 174, 66, 96, 130,
 ];
 
+/// A valid 2×2 16-bit depth PNG (1 m everywhere).
+fn png_16_bit() -> Vec<u8> {
+    let mut bytes = Vec::new();
+    let mut enc = png::Encoder::new(&mut bytes, 2, 2);
+    enc.set_color(png::ColorType::Grayscale);
+    enc.set_depth(png::BitDepth::Sixteen);
+    let pixels: Vec<u8> = [1000u16; 4].iter().flat_map(|d| d.to_be_bytes()).collect();
+    let mut writer = enc.write_header().unwrap();
+    writer.write_image_data(&pixels).unwrap();
+    writer.finish().unwrap();
+    bytes
+}
+
 fn scale_first_rotation_entry(calibration: &str) -> String {
     let start = calibration.find("rotation = [[").unwrap() + "rotation = [[".len();
     let end = start + calibration[start..].find(',').unwrap();
@@ -290,6 +303,10 @@ fn every_bad_input_case_fails_with_its_documented_message() {
         (
             "rec-no-such-frame",
             export_rec(&f.write("rec-good.pcsrec", &rec), "5"),
+        ),
+        (
+            "export-exists",
+            export_depth(&f.write("depth-16-bit.png", png_16_bit()), &existing_pcd),
         ),
         (
             "depth-8-bit",
