@@ -514,6 +514,7 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
     let mut backoff = SOURCE_RETRY_FIRST;
 
     let mut truth_out = shm.sender::<TruthRecord>(&service::truth_of(args.camera))?;
+    pcs_frame::stage::accept_termination();
     let report = |meter: &mut StageMeter, skipped: u64, state: &SourceState, losses: u64| {
         let mut status = meter.report(skipped, None);
         status.source_losses = losses;

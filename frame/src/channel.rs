@@ -149,6 +149,7 @@ pub fn live_nodes(instance: &str) -> Result<Vec<(String, u32)>, ChannelError> {
 /// nothing stale waits for the next node to be created; another process
 /// cleaning up the same node at the same time is no error.
 pub fn remove_dead_nodes(instance: &str) -> Result<u64, ChannelError> {
+    use iceoryx2::node::NodeView;
     let config = instance_config(instance)?;
     let mut dead = Vec::new();
     Node::<Ipc>::list(&config, |state| {
@@ -160,17 +161,41 @@ pub fn remove_dead_nodes(instance: &str) -> Result<u64, ChannelError> {
     .map_err(|e| err(format!("listing the nodes of instance {instance}"))(&e))?;
     let mut removed = 0;
     for view in dead {
+        let id = view.id().value();
         match view.try_remove_stale_resources() {
             Ok(()) => removed += 1,
             Err(iceoryx2::node::NodeCleanupFailure::AnotherInstanceIsCleaningUpTheNode) => {}
-            Err(e) => {
-                return Err(err(format!(
-                    "removing a dead node's resources in instance {instance}"
-                ))(&e));
+            Err(_) => {
+                // A node killed half-way through its creation, or while it
+                // was cleaning up another node, is beyond iceoryx2's own
+                // cleanup (its details are gone or incomplete), yet its
+                // monitor keeps it listed for ever. Dead means no process
+                // holds the monitor: its files are removed here.
+                remove_monitor_files(&config, id);
+                removed += 1;
             }
         }
     }
     Ok(removed)
+}
+
+/// Removes `<root>/<node dir>/<prefix><id>.node_monitor*`.
+fn remove_monitor_files(config: &Config, id: u128) {
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    let dir = std::path::Path::new(&text(config.global.root_path().as_bytes()))
+        .join(text(config.global.node.directory.as_bytes()));
+    let start = format!(
+        "{}{id}{}",
+        text(config.global.prefix.as_bytes()),
+        text(config.global.node.monitor_suffix.as_bytes())
+    );
+    if let Ok(entries) = std::fs::read_dir(&dir) {
+        for e in entries.flatten() {
+            if e.file_name().to_string_lossy().starts_with(&start) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
 }
 
 /// One process's connection to shared memory.

@@ -28,6 +28,31 @@ pub struct Handled {
     pub warning: Option<String>,
 }
 
+/// SIGINT and SIGTERM, held back while a stage sets up.
+fn termination_signals() -> nix::sys::signal::SigSet {
+    let mut set = nix::sys::signal::SigSet::empty();
+    set.add(nix::sys::signal::Signal::SIGINT);
+    set.add(nix::sys::signal::Signal::SIGTERM);
+    set
+}
+
+/// Called first by a stage process: SIGINT/SIGTERM wait until
+/// [`accept_termination`]. Until its node is created iceoryx2's handler is
+/// not installed, and the default action would kill the stage half-way
+/// through creating its node or a service, leaving files in shared memory
+/// that dead-node cleanup cannot find (a supervisor stopping everything
+/// just after starting it does exactly that).
+pub fn defer_termination() {
+    let _ = termination_signals().thread_block();
+}
+
+/// Called once a stage's node and hops are open: a SIGINT/SIGTERM that came
+/// meanwhile is delivered now, to iceoryx2's handler, and the stage stops
+/// cleanly at the top of its loop.
+pub fn accept_termination() {
+    let _ = termination_signals().thread_unblock();
+}
+
 /// Writes a status line to standard output; a closed pipe (the supervisor
 /// went away) is no reason for a stage to die mid-frame.
 pub fn print_status(line: &str) {
@@ -51,6 +76,7 @@ where
 {
     let mut meter = StageMeter::new(camera, stage);
     let mut warning = None;
+    accept_termination();
     loop {
         if shm.terminated() {
             return Ok(());

@@ -71,10 +71,12 @@ fn main() -> ExitCode {
     if matches!(
         cli.command,
         Command::Acquire(_) | Command::Transform(_) | Command::Filter(_) | Command::Publish(_)
-    ) && let Err(e) = children::follow_supervisor()
-    {
-        eprintln!("pcs: error: {}", error_chain(&e));
-        return ExitCode::FAILURE;
+    ) {
+        pcs_frame::stage::defer_termination();
+        if let Err(e) = children::follow_supervisor() {
+            eprintln!("pcs: error: {}", error_chain(&e));
+            return ExitCode::FAILURE;
+        }
     }
     let result = match cli.command {
         Command::Up(args) => up::run(args),

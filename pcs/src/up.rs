@@ -723,6 +723,10 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
         }
     }
     stop_slots(&mut slots);
+    // Stages stopped with SIGKILL (or killed earlier) leave their nodes.
+    if let Err(err) = pcs_frame::channel::remove_dead_nodes(&args.instance) {
+        eprintln!("pcs up: cleaning up the stopped stages: {err}");
+    }
     println!("supervisor, whole run:");
     let restarted: Vec<&Slot> = slots.iter().filter(|s| s.restarts > 0).collect();
     if restarted.is_empty() {

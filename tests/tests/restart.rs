@@ -1,0 +1,321 @@
+//! `pcs up` keeps running through dying stages: a stage killed at any
+//! moment is restarted at once (its shared-memory resources cleaned up)
+//! while the other camera misses nothing; a stage that keeps dying is
+//! backed off and reported; a stage that cannot start at all fails `pcs up`
+//! naming it; and no stage outlives a killed `pcs up`.
+
+use std::time::{Duration, Instant};
+
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use pcs_client::{Client, ClientConfig};
+use pcs_tests::{
+    Watched, child_processes, endpoint_args, process_alive, remove_instance_domain,
+    stale_resources, test_endpoints, unique_instance,
+};
+
+const LONG: Duration = Duration::from_secs(60);
+
+fn up_args(instance: &str, endpoints: &[pcs_client::CameraEndpoint]) -> Vec<String> {
+    let mut args = vec![
+        "up".to_string(),
+        "--no-client".into(),
+        "--instance".into(),
+        instance.into(),
+    ];
+    args.extend(endpoint_args(endpoints));
+    args
+}
+
+/// The pid of camera `camera`'s `stage` among `pcs up`'s children.
+fn stage_pid(up: &Watched, stage: &str, camera: u16) -> Option<i32> {
+    let pattern = format!(" {stage} --camera {camera} ");
+    child_processes(up.process.child.id())
+        .into_iter()
+        .find(|(_, cmd)| cmd.contains(&pattern))
+        .map(|(pid, _)| pid)
+}
+
+fn wait_until(timeout: Duration, mut done: impl FnMut() -> bool) -> bool {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        if done() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    false
+}
+
+/// From "camera C STAGE stage restarted: restart N, pid P, X ms after it
+/// exited": (N, P, X).
+fn parse_restarted(line: &str) -> (u64, i32, f64) {
+    let rest = line
+        .split_once("restarted: restart ")
+        .map(|(_, r)| r)
+        .unwrap_or_else(|| panic!("not a restart line: {line}"));
+    let mut parts = rest.split(", ");
+    let n = parts.next().and_then(|p| p.parse().ok());
+    let pid = parts
+        .next()
+        .and_then(|p| p.strip_prefix("pid "))
+        .and_then(|p| p.parse().ok());
+    let ms = parts
+        .next()
+        .and_then(|p| p.split_once(" ms"))
+        .and_then(|(v, _)| v.parse().ok());
+    match (n, pid, ms) {
+        (Some(n), Some(pid), Some(ms)) => (n, pid, ms),
+        _ => panic!("cannot parse the restart line: {line}"),
+    }
+}
+
+/// The delay announced in "… exited (…) after … s…; restart N in D s".
+fn announced_delay(line: &str) -> f64 {
+    line.rsplit_once(" in ")
+        .and_then(|(_, d)| d.strip_suffix(" s"))
+        .and_then(|d| d.parse().ok())
+        .unwrap_or_else(|| panic!("no restart delay in: {line}"))
+}
+
+#[test]
+fn every_killed_stage_is_restarted_at_once_and_the_other_camera_misses_nothing() {
+    let instance = unique_instance("restart");
+    let endpoints = test_endpoints(212, &[1, 2]);
+    let client = Client::start(ClientConfig::new(endpoints.clone())).expect("client starts");
+    let mut up = Watched::spawn(&up_args(&instance, &endpoints));
+    assert!(
+        wait_until(LONG, || {
+            let s = client.stats();
+            s.cameras.values().all(|c| c.frames >= 30)
+        }),
+        "both cameras stream: {:?}",
+        client.stats()
+    );
+    // Camera 2's counters from here on: the kills must not touch it.
+    let before = client.stats().cameras[&2].clone();
+
+    let mut latencies = Vec::new();
+    for stage in ["filter", "acquire", "publish", "transform"] {
+        let old = stage_pid(&up, stage, 1).unwrap_or_else(|| panic!("camera 1 {stage} runs"));
+        let frames_before = client.stats().cameras[&1].frames;
+        kill(Pid::from_raw(old), Signal::SIGKILL).expect("SIGKILL");
+        let (_, line) = up
+            .wait_stderr(LONG, 0, |l| {
+                l.contains(&format!("camera 1 {stage} stage restarted: restart 1,"))
+            })
+            .unwrap_or_else(|| panic!("camera 1 {stage} was not restarted"));
+        let (n, pid, ms) = parse_restarted(&line);
+        assert_eq!(n, 1);
+        assert_ne!(pid, old, "a new process");
+        // The supervisor's own figure: the child's exit (seen by its reaper
+        // thread) to the new process spawned.
+        assert!(
+            ms <= 1000.0,
+            "camera 1 {stage} restarted {ms} ms after it died"
+        );
+        latencies.push((stage, ms));
+        assert_eq!(
+            stage_pid(&up, stage, 1),
+            Some(pid),
+            "the new {stage} is a child of pcs up"
+        );
+        assert!(
+            wait_until(LONG, || client.stats().cameras[&1].frames
+                >= frames_before + 30),
+            "camera 1's stream did not resume after its {stage} was killed"
+        );
+    }
+    let after = client.stats().cameras[&2].clone();
+    eprintln!("restart latencies (exit → new process): {latencies:?}");
+    eprintln!(
+        "camera 2 during the kills: {} frames, {} missed, {} incomplete, {} lost datagrams",
+        after.frames - before.frames,
+        after.missed_frames - before.missed_frames,
+        after.incomplete_frames - before.incomplete_frames,
+        after.lost_packets - before.lost_packets
+    );
+    assert_eq!(
+        after.missed_frames, before.missed_frames,
+        "camera 2 missed frames while camera 1's stages were killed"
+    );
+    assert_eq!(after.incomplete_frames, before.incomplete_frames);
+    assert_eq!(after.stream_restarts, before.stream_restarts);
+    assert!(after.online && client.stats().cameras[&1].online);
+
+    let status = up
+        .process
+        .terminate(Duration::from_secs(15))
+        .expect("pcs up stops on SIGTERM");
+    assert!(status.success(), "pcs up exited with {status}");
+    std::thread::sleep(Duration::from_millis(300));
+    let stdout = up.stdout_lines().join("\n");
+    for stage in ["filter", "acquire", "publish", "transform"] {
+        assert!(
+            stdout.contains(&format!(
+                "camera 1 {stage}: 1 restarts, last exit signal: 9 (SIGKILL)"
+            )),
+            "the summary counts camera 1 {stage}'s restart:\n{stdout}"
+        );
+    }
+    assert!(
+        !stdout.contains("camera 2 acquire: 1 restarts"),
+        "camera 2 was never restarted:\n{stdout}"
+    );
+    // The table shows the count per stage: camera 1's row ends with a 1
+    // in each stage's restart column.
+    let row = stdout
+        .lines()
+        .rev()
+        .find(|l| l.starts_with("1      |"))
+        .expect("a table row of camera 1");
+    let restarts: Vec<&str> = row
+        .split('|')
+        .skip(1)
+        .take(4)
+        .map(|cell| cell.split_whitespace().last().unwrap_or(""))
+        .collect();
+    assert_eq!(restarts, ["1", "1", "1", "1"], "{row}");
+    client.stop();
+    let left = stale_resources(&instance);
+    assert!(left.is_empty(), "stale resources: {left:?}");
+    remove_instance_domain(&instance);
+}
+
+#[test]
+fn a_stage_that_keeps_dying_is_backed_off_and_reported() {
+    let instance = unique_instance("crashloop");
+    let endpoints = test_endpoints(213, &[1]);
+    let mut up = Watched::spawn(&up_args(&instance, &endpoints));
+    assert!(
+        wait_until(LONG, || stage_pid(&up, "filter", 1).is_some()),
+        "filter starts"
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+
+    let mut delays = Vec::new();
+    let mut measured = Vec::new();
+    for i in 1..=4usize {
+        let pid = stage_pid(&up, "filter", 1).expect("a filter runs");
+        kill(Pid::from_raw(pid), Signal::SIGKILL).expect("SIGKILL");
+        let (_, exited) = up
+            .wait_stderr(LONG, i - 1, |l| l.contains("camera 1 filter stage exited"))
+            .expect("the exit is reported");
+        assert!(
+            exited.contains("signal: 9 (SIGKILL)") && exited.contains(&format!("restart {i} in")),
+            "the report names camera, stage, exit status and restart count: {exited}"
+        );
+        if i > 1 {
+            assert!(
+                exited.contains(&format!("failed {i} times in a row"))
+                    && exited.contains("backing off"),
+                "{exited}"
+            );
+        }
+        delays.push(announced_delay(&exited));
+        let (_, restarted) = up
+            .wait_stderr(LONG, 0, |l| {
+                l.contains(&format!("camera 1 filter stage restarted: restart {i},"))
+            })
+            .expect("restarted after the back-off");
+        let (_, new_pid, ms) = parse_restarted(&restarted);
+        assert_ne!(new_pid, pid);
+        measured.push(ms);
+    }
+    eprintln!("announced delays {delays:?} s; exit → restart measured {measured:?} ms");
+    assert_eq!(delays, [0.0, 0.5, 1.0, 2.0], "exponential back-off");
+    for (d, ms) in delays.iter().zip(&measured) {
+        assert!(
+            *ms >= d * 1000.0 - 1.0,
+            "restarted before its back-off: {ms} ms < {d} s"
+        );
+    }
+    assert!(
+        measured[3] > measured[1],
+        "restart intervals grow: {measured:?}"
+    );
+    assert!(
+        matches!(up.process.child.try_wait(), Ok(None)),
+        "pcs up keeps running"
+    );
+
+    let status = up
+        .process
+        .terminate(Duration::from_secs(15))
+        .expect("pcs up stops");
+    assert!(status.success(), "pcs up exited with {status}");
+    std::thread::sleep(Duration::from_millis(300));
+    let left = stale_resources(&instance);
+    assert!(left.is_empty(), "stale resources: {left:?}");
+    remove_instance_domain(&instance);
+}
+
+#[test]
+fn a_stage_that_cannot_start_fails_pcs_up_naming_it() {
+    let instance = unique_instance("nostart");
+    // Port 0: publish refuses to start (no destination port).
+    let mut args = up_args(&instance, &test_endpoints(215, &[1]));
+    let endpoint = args
+        .iter_mut()
+        .find(|a| a.starts_with("1="))
+        .expect("endpoint");
+    *endpoint = "1=239.255.215.1:0".into();
+    let mut up = Watched::spawn(&args);
+    let status = up
+        .wait_exit(LONG)
+        .expect("pcs up gives up on a stage that cannot start");
+    assert!(!status.success());
+    let stderr: Vec<String> = up.stderr_lines().into_iter().map(|(_, l)| l).collect();
+    let stderr = stderr.join("\n");
+    assert!(
+        stderr.contains("--port 0"),
+        "the stage's own error: {stderr}"
+    );
+    assert!(
+        stderr.contains("camera 1 publish stage could not start"),
+        "pcs up names the stage: {stderr}"
+    );
+    assert!(
+        !stderr.contains("restarted"),
+        "no restart attempted: {stderr}"
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let left = stale_resources(&instance);
+    assert!(left.is_empty(), "stale resources: {left:?}");
+    remove_instance_domain(&instance);
+}
+
+#[test]
+fn stages_do_not_outlive_a_killed_pcs_up() {
+    let instance = unique_instance("orphan");
+    let endpoints = test_endpoints(214, &[1, 2]);
+    let mut up = Watched::spawn(&up_args(&instance, &endpoints));
+    let up_pid = up.process.child.id();
+    assert!(
+        wait_until(LONG, || child_processes(up_pid).len() == 8),
+        "eight stages start"
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    let stages: Vec<i32> = child_processes(up_pid).iter().map(|(p, _)| *p).collect();
+    up.process.child.kill().expect("SIGKILL pcs up");
+    let _ = up.process.child.wait();
+    let killed = Instant::now();
+    assert!(
+        wait_until(Duration::from_secs(10), || !stages
+            .iter()
+            .any(|&p| process_alive(p))),
+        "stages still running 10 s after pcs up was killed"
+    );
+    let gone_after = killed.elapsed();
+    eprintln!("all 8 stages gone {gone_after:?} after pcs up was SIGKILLed");
+    assert!(gone_after <= Duration::from_secs(5), "{gone_after:?}");
+    // They stopped on SIGTERM (the parent-death signal), so cleanly.
+    assert!(
+        wait_until(Duration::from_secs(5), || stale_resources(&instance)
+            .is_empty()),
+        "stale resources: {:?}",
+        stale_resources(&instance)
+    );
+    remove_instance_domain(&instance);
+    let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("pcs-{instance}-{up_pid}")));
+}
