@@ -1,0 +1,250 @@
+//! The soak run (ignored: it takes 10 minutes). `pcs up` with four
+//! simulated cameras; every 30 s one of camera 1's stages is SIGKILLed (in
+//! turn acquire, transform, filter, publish); every datagram passes a relay
+//! on loopback that drops 5 % of them before an in-process client. At the
+//! end it prints, per camera, the continuity of the merged stream (frames,
+//! missed, incomplete, longest gap), the RSS of every process at start and
+//! end, the restarts, and the stale resources.
+//!
+//! `PCS_SOAK_SECONDS=600 cargo test -p pcs-tests --test soak -- --ignored --nocapture`
+
+use std::collections::BTreeMap;
+use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use pcs_client::{CameraEndpoint, Client, ClientConfig};
+use pcs_tests::{
+    Watched, child_processes, endpoint_args, remove_instance_domain, rss_mb, stale_resources,
+    test_endpoints, unique_instance,
+};
+
+const CAMERAS: [u16; 4] = [1, 2, 3, 4];
+const KILL_EVERY: Duration = Duration::from_secs(30);
+/// One datagram in `LOSS_IN` is dropped.
+const LOSS_IN: u64 = 20;
+
+/// Forwards `from`'s datagrams to `to` on loopback, dropping one in
+/// [`LOSS_IN`] at random. Returns (forwarded, dropped) counters.
+fn relay(from: CameraEndpoint, to: CameraEndpoint, stop: Arc<AtomicBool>) -> Arc<[AtomicU64; 2]> {
+    let counts = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
+    let c = Arc::clone(&counts);
+    let input = UdpSocket::bind((from.group, from.port)).expect("relay input");
+    input
+        .join_multicast_v4(&from.group, &Ipv4Addr::LOCALHOST)
+        .expect("relay joins");
+    input
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .expect("timeout");
+    let output = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::DGRAM, None)
+        .expect("relay output");
+    output
+        .set_multicast_if_v4(&Ipv4Addr::LOCALHOST)
+        .expect("loopback only");
+    output.set_multicast_loop_v4(true).expect("loop");
+    output
+        .set_multicast_ttl_v4(0)
+        .expect("ttl 0: this host only");
+    output
+        .bind(&SocketAddrV4::new(Ipv4Addr::LOCALHOST, 0).into())
+        .expect("bind");
+    let dest: socket2::SockAddr = SocketAddrV4::new(to.group, to.port).into();
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 2048];
+        let mut rng = 0x9E37_79B9_7F4A_7C15u64 ^ u64::from(from.camera_id);
+        while !stop.load(Ordering::Relaxed) {
+            let Ok(n) = input.recv(&mut buf) else {
+                continue;
+            };
+            // xorshift64
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            if rng % LOSS_IN == 0 {
+                c[1].fetch_add(1, Ordering::Relaxed);
+            } else if output.send_to(&buf[..n], &dest).is_ok() {
+                c[0].fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    });
+    counts
+}
+
+/// RSS (MiB) of pcs up and each of its stages, by name.
+fn rss_of(up: &Watched) -> BTreeMap<String, f64> {
+    let up_pid = up.process.child.id();
+    let mut out = BTreeMap::new();
+    if let Some(r) = rss_mb(up_pid as i32) {
+        out.insert("pcs up".to_string(), r);
+    }
+    for (pid, cmd) in child_processes(up_pid) {
+        let mut words = cmd.split_whitespace().skip(1);
+        let (stage, camera) = (words.next().unwrap_or("?"), words.nth(1).unwrap_or("?"));
+        if let Some(r) = rss_mb(pid) {
+            out.insert(format!("camera {camera} {stage}"), r);
+        }
+    }
+    out
+}
+
+#[derive(Default, Debug)]
+struct Continuity {
+    frames: u64,
+    last_seq: Option<u32>,
+    last_at: Option<Instant>,
+    longest_gap: Duration,
+}
+
+#[test]
+#[ignore = "a 10-minute soak run; see the module docs"]
+fn soak_with_stage_kills_and_packet_loss() {
+    let seconds: u64 = std::env::var("PCS_SOAK_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(600);
+    let instance = unique_instance("soak");
+    let published = test_endpoints(217, &CAMERAS);
+    let relayed = test_endpoints(219, &CAMERAS);
+    let stop = Arc::new(AtomicBool::new(false));
+    let relays: Vec<_> = published
+        .iter()
+        .zip(&relayed)
+        .map(|(f, t)| relay(*f, *t, Arc::clone(&stop)))
+        .collect();
+    let client = Client::start(ClientConfig::new(relayed.clone())).expect("client");
+    let mut args = vec![
+        "up".to_string(),
+        "--no-client".into(),
+        "--instance".into(),
+        instance.clone(),
+    ];
+    args.extend(endpoint_args(&published));
+    let mut up = Watched::spawn(&args);
+
+    let mut continuity: BTreeMap<u16, Continuity> = BTreeMap::new();
+    let mut watch =
+        |client: &Client, until: Instant, continuity: &mut BTreeMap<u16, Continuity>| {
+            while Instant::now() < until {
+                let Some(m) = client.recv_timeout(Duration::from_millis(50)) else {
+                    continue;
+                };
+                let now = Instant::now();
+                for f in &m.frames {
+                    let c = continuity.entry(f.camera_id).or_default();
+                    if c.last_seq == Some(f.frame_seq) {
+                        continue;
+                    }
+                    if let Some(t) = c.last_at {
+                        c.longest_gap = c.longest_gap.max(now - t);
+                    }
+                    c.frames += 1;
+                    c.last_seq = Some(f.frame_seq);
+                    c.last_at = Some(now);
+                }
+            }
+        };
+    // Warm up, then the figures at the start.
+    watch(
+        &client,
+        Instant::now() + Duration::from_secs(10),
+        &mut BTreeMap::new(),
+    );
+    let rss_start = rss_of(&up);
+    let stats_start = client.stats();
+    let started = Instant::now();
+    let end = started + Duration::from_secs(seconds);
+    let stages = ["acquire", "transform", "filter", "publish"];
+    let mut kills = 0usize;
+    while Instant::now() < end {
+        let next = (Instant::now() + KILL_EVERY).min(end);
+        watch(&client, next, &mut continuity);
+        if Instant::now() >= end {
+            break;
+        }
+        let stage = stages[kills % stages.len()];
+        let pattern = format!(" {stage} --camera 1 ");
+        if let Some((pid, _)) = child_processes(up.process.child.id())
+            .into_iter()
+            .find(|(_, c)| c.contains(&pattern))
+        {
+            kill(Pid::from_raw(pid), Signal::SIGKILL).expect("SIGKILL");
+            kills += 1;
+        }
+    }
+    let rss_end = rss_of(&up);
+    let stats_end = client.stats();
+    let restarts: Vec<String> = up
+        .stderr_lines()
+        .into_iter()
+        .map(|(_, l)| l)
+        .filter(|l| l.contains("stage restarted"))
+        .collect();
+    let status = up
+        .process
+        .terminate(Duration::from_secs(15))
+        .expect("pcs up stops");
+    stop.store(true, Ordering::Relaxed);
+    client.stop();
+    std::thread::sleep(Duration::from_millis(500));
+    let left = stale_resources(&instance);
+    remove_instance_domain(&instance);
+
+    println!(
+        "soak: {seconds} s, {kills} stage kills (camera 1, every {KILL_EVERY:?}), 1 in {LOSS_IN} datagrams dropped"
+    );
+    for (i, r) in relays.iter().enumerate() {
+        println!(
+            "  relay camera {}: {} forwarded, {} dropped",
+            i + 1,
+            r[0].load(Ordering::Relaxed),
+            r[1].load(Ordering::Relaxed)
+        );
+    }
+    for camera in CAMERAS {
+        let (a, b) = (&stats_start.cameras[&camera], &stats_end.cameras[&camera]);
+        let c = continuity.get(&camera);
+        println!(
+            "  camera {camera}{}: {} complete frames in the merged stream, longest gap {:?}; \
+             client: {} missed, {} incomplete, {} lost datagrams, {} stream restarts",
+            if camera == 1 { " (killed)" } else { "" },
+            c.map_or(0, |c| c.frames),
+            c.map_or(Duration::ZERO, |c| c.longest_gap),
+            b.missed_frames - a.missed_frames,
+            b.incomplete_frames - a.incomplete_frames,
+            b.lost_packets - a.lost_packets,
+            b.stream_restarts - a.stream_restarts,
+        );
+    }
+    println!("  RSS MiB, start → end:");
+    for (name, start) in &rss_start {
+        let end = rss_end.get(name).copied().unwrap_or(f64::NAN);
+        println!("    {name:<20} {start:7.1} → {end:7.1}");
+    }
+    println!("  restarts: {}", restarts.len());
+    for r in &restarts {
+        println!("    {r}");
+    }
+    println!("  pcs up exited with {status}; stale resources at the end: {left:?}");
+
+    assert!(status.success());
+    assert_eq!(restarts.len(), kills, "every killed stage was restarted");
+    assert!(left.is_empty(), "stale resources: {left:?}");
+    for camera in [2u16, 3, 4] {
+        let c = &continuity[&camera];
+        assert!(
+            c.frames > 0 && c.longest_gap < Duration::from_secs(5),
+            "camera {camera}: {c:?}"
+        );
+    }
+    for (name, start) in &rss_start {
+        // Camera 1's stages are new processes by now; the others must be flat.
+        if let Some(end) = rss_end.get(name)
+            && !name.starts_with("camera 1 ")
+        {
+            assert!(end - start < 20.0, "{name}: RSS {start:.1} → {end:.1} MiB");
+        }
+    }
+}
