@@ -15,19 +15,26 @@ use pcs_frame::{CropBox, FieldCloud, Rgb8, Stage, service};
 /// returns how many. NaN points (pixels without a reading) are never kept.
 pub fn crop(input: &FieldCloud, crop: &CropBox, output: &mut FieldCloud) -> usize {
     let n = input.len();
-    let (x0, x1, y0, y1) = (crop.x_min_mm, crop.x_max_mm, crop.y_min_mm, crop.y_max_mm);
+    // x and y are whole millimetres: x ≥ x_min ⟺ x ≥ ⌈x_min⌉, x ≤ x_max ⟺
+    // x ≤ ⌊x_max⌋, so the integer bounds keep exactly what the box contains.
+    // Clamped above i16::MIN, so points without a reading never pass.
+    let lower = |v: f32| v.ceil().clamp(-32767.0, 32768.0) as i32;
+    let upper = |v: f32| v.floor().clamp(-32769.0, 32767.0) as i32;
+    let (x0, x1) = (lower(crop.x_min_mm), upper(crop.x_max_mm));
+    let (y0, y1) = (lower(crop.y_min_mm), upper(crop.y_max_mm));
     let (floor, top) = (crop.floor_mm, crop.z_max_mm());
-    let (xs, ys, zs) = (&input.x_mm[..n], &input.y_mm[..n], &input.z_mm[..n]);
+    let ins = (&input.x_mm[..n], &input.y_mm[..n], &input.z_mm[..n]);
     let (xo, yo, zo) = (
         &mut output.x_mm[..],
         &mut output.y_mm[..],
         &mut output.z_mm[..],
     );
     let k = crop_kernel(
-        [xs, ys, zs],
+        ins,
         &input.colour[..n],
-        [x0, x1, y0, y1, floor, top],
-        [xo, yo, zo],
+        [x0, x1, y0, y1],
+        [floor, top],
+        (xo, yo, zo),
         &mut output.colour[..],
     );
     output.len = k as u32;
@@ -40,10 +47,11 @@ pub fn crop(input: &FieldCloud, crop: &CropBox, output: &mut FieldCloud) -> usiz
 /// SSE4.1 too, picked at run time.
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 fn crop_kernel(
-    [xs, ys, zs]: [&[f32]; 3],
+    (xs, ys, zs): (&[i16], &[i16], &[f32]),
     colour: &[Rgb8],
-    [x0, x1, y0, y1, floor, top]: [f32; 6],
-    [xo, yo, zo]: [&mut [f32]; 3],
+    [x0, x1, y0, y1]: [i32; 4],
+    [floor, top]: [f32; 2],
+    (xo, yo, zo): (&mut [i16], &mut [i16], &mut [f32]),
     colour_out: &mut [Rgb8],
 ) -> usize {
     let mut k = 0;
@@ -55,6 +63,7 @@ fn crop_kernel(
         let mut mask = 0u64;
         for (j, ((&x, &y), &z)) in bx.iter().zip(by).zip(bz).enumerate() {
             // Same rule as CropBox::contains; comparisons with NaN are false.
+            let (x, y) = (i32::from(x), i32::from(y));
             let keep = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1) & (z > floor) & (z <= top);
             mask |= u64::from(keep) << j;
         }
@@ -166,14 +175,19 @@ mod tests {
             (0.0, 0.0, 5.0),
             (0.0, 0.0, 5.5),
             (2500.0, -1800.0, 10.0),
-            (2500.5, 0.0, 10.0),
-            (0.0, 1800.5, 10.0),
+            (2501.0, 0.0, 10.0),
+            (0.0, 1801.0, 10.0),
             (-100.0, 200.0, 2000.0),
             (f32::NAN, f32::NAN, f32::NAN),
         ];
         for (i, (x, y, z)) in samples.iter().enumerate() {
-            input.x_mm[i] = *x;
-            input.y_mm[i] = *y;
+            let (x, y) = if z.is_nan() {
+                (FieldCloud::MISSING_MM, FieldCloud::MISSING_MM)
+            } else {
+                (*x as i16, *y as i16)
+            };
+            input.x_mm[i] = x;
+            input.y_mm[i] = y;
             input.z_mm[i] = *z;
             input.colour[i] = Rgb8::new(i as u8, 0, 0);
         }
@@ -184,7 +198,10 @@ mod tests {
         let expected: Vec<u8> = samples
             .iter()
             .enumerate()
-            .filter(|(_, (x, y, z))| b.contains(*x, *y, *z))
+            .filter(|(i, _)| {
+                let ([x, y, z], _) = input.point(*i);
+                b.contains(x, y, z)
+            })
             .map(|(i, _)| i as u8)
             .collect();
         assert_eq!(expected, vec![0, 2, 3]);
@@ -205,8 +222,8 @@ mod tests {
             (state % 8000) as f32 - 4000.0
         };
         for i in 0..n {
-            input.x_mm[i] = next();
-            input.y_mm[i] = next() * 0.6;
+            input.x_mm[i] = next() as i16;
+            input.y_mm[i] = (next() * 0.6) as i16;
             input.z_mm[i] = if i % 3 == 0 { f32::NAN } else { next() * 0.1 };
             input.colour[i] = Rgb8::new((i % 251) as u8, (i / 251) as u8, 0);
         }
@@ -215,7 +232,10 @@ mod tests {
         let mut out = FieldCloud::boxed_zeroed();
         let kept = crop(&input, &b, &mut out);
         let expected: Vec<usize> = (0..n)
-            .filter(|&i| b.contains(input.x_mm[i], input.y_mm[i], input.z_mm[i]))
+            .filter(|&i| {
+                let ([x, y, z], _) = input.point(i);
+                b.contains(x, y, z)
+            })
             .collect();
         assert!(kept > 100 && kept < n / 2, "kept {kept}");
         assert_eq!(kept, expected.len());

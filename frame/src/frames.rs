@@ -174,15 +174,21 @@ impl DepthFrame {
 /// Coloured points in field coordinates (millimetres, origin at the field
 /// centre, z up, x along the goal-to-goal line), structure of arrays so the
 /// per-point loops vectorise. The first `len` entries of each array are used.
+///
+/// x and y are whole millimetres (the wire's resolution, ±32.767 m); z stays
+/// `f32` so the floor test (z > 5 mm, noise of a few mm around it) is exact.
+/// Half the bytes of three `f32`s for x and y: the stages are bound by
+/// memory traffic, not arithmetic. A point without a reading has z NaN and
+/// x = y = [`FieldCloud::MISSING_MM`].
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable, ZeroCopySend)]
-#[type_name("pcs::FieldCloud/1")]
+#[type_name("pcs::FieldCloud/2")]
 pub struct FieldCloud {
     pub header: FrameHeader,
     pub len: u32,
     pub _reserved: u32,
-    pub x_mm: [f32; MAX_PIXELS],
-    pub y_mm: [f32; MAX_PIXELS],
+    pub x_mm: [i16; MAX_PIXELS],
+    pub y_mm: [i16; MAX_PIXELS],
     pub z_mm: [f32; MAX_PIXELS],
     pub colour: [Rgb8; MAX_PIXELS],
 }
@@ -205,9 +211,19 @@ impl FieldCloud {
         self.len() == 0
     }
 
+    /// x and y of a point without a reading.
+    pub const MISSING_MM: i16 = i16::MIN;
+
     /// The point at `i` as (x, y, z) in mm and its colour.
     pub fn point(&self, i: usize) -> ([f32; 3], Rgb8) {
-        ([self.x_mm[i], self.y_mm[i], self.z_mm[i]], self.colour[i])
+        (
+            [
+                f32::from(self.x_mm[i]),
+                f32::from(self.y_mm[i]),
+                self.z_mm[i],
+            ],
+            self.colour[i],
+        )
     }
 
     pub fn boxed_zeroed() -> Box<FieldCloud> {

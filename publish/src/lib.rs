@@ -26,7 +26,12 @@ pub fn pack_points(cloud: &FieldCloud, out: &mut Vec<WirePoint>) {
     out.clear();
     out.extend((0..n).map(|i| {
         let c = cloud.colour[i];
-        WirePoint::from_mm_f32(cloud.x_mm[i], cloud.y_mm[i], cloud.z_mm[i], [c.r, c.g, c.b])
+        WirePoint::from_mm_f32(
+            f32::from(cloud.x_mm[i]),
+            f32::from(cloud.y_mm[i]),
+            cloud.z_mm[i],
+            [c.r, c.g, c.b],
+        )
     }));
 }
 
@@ -196,10 +201,10 @@ mod tests {
     use std::net::UdpSocket;
 
     #[test]
-    fn packing_rounds_to_millimetres_and_keeps_colour_bits() {
+    fn packing_rounds_z_to_millimetres_and_keeps_colour_bits() {
         let mut cloud = FieldCloud::boxed_zeroed();
-        cloud.x_mm[0] = 12.49;
-        cloud.y_mm[0] = -12.5;
+        cloud.x_mm[0] = 12;
+        cloud.y_mm[0] = -13;
         cloud.z_mm[0] = 1999.6;
         cloud.colour[0] = Rgb8::new(255, 120, 7);
         cloud.len = 1;

@@ -102,7 +102,7 @@ impl Deprojector {
                 row,
                 [tx, ty, tz],
                 (min, max),
-                [xs, ys, zs],
+                (xs, ys, zs),
             );
         }
         out.colour[..n].copy_from_slice(&colour[..n]);
@@ -111,7 +111,7 @@ impl Deprojector {
     }
 }
 
-/// One image row: `p = z · (column(u) + row) + origin`, NaN where the
+/// One image row: `p = z · (column(u) + row) + origin`, missing where the
 /// reading is missing or out of range; returns the valid count.
 ///
 /// Compiled for AVX2 and SSE4.1 as well as the baseline, the best picked at
@@ -124,7 +124,7 @@ fn deproject_row(
     row_mm: &[f32; 3],
     origin_mm: [f32; 3],
     (min, max): (u16, u16),
-    [xs, ys, zs]: [&mut [f32]; 3],
+    (xs, ys, zs): (&mut [i16], &mut [i16], &mut [f32]),
 ) -> usize {
     let [cx, cy, cz] = column_mm;
     let [rx, ry, rz] = *row_mm;
@@ -136,13 +136,32 @@ fn deproject_row(
     for ((&raw, ((&cx, &cy), &cz)), ((x, y), z_out)) in depth.iter().zip(columns).zip(outs) {
         let ok = raw >= min && raw <= max;
         valid += usize::from(ok);
-        let z = if ok { f32::from(raw) } else { f32::NAN };
+        let z = f32::from(raw);
         // Plain multiply-add: `mul_add` is a libm call on baseline x86-64.
-        *x = z * (cx + rx) + tx;
-        *y = z * (cy + ry) + ty;
-        *z_out = z * (cz + rz) + tz;
+        let (fx, fy) = (z * (cx + rx) + tx, z * (cy + ry) + ty);
+        *x = if ok {
+            round_mm(fx)
+        } else {
+            FieldCloud::MISSING_MM
+        };
+        *y = if ok {
+            round_mm(fy)
+        } else {
+            FieldCloud::MISSING_MM
+        };
+        *z_out = if ok { z * (cz + rz) + tz } else { f32::NAN };
     }
     valid
+}
+
+/// Nearest millimetre (ties to even), saturating at ±32767 mm. Adding
+/// 1.5·2²³ leaves the rounded integer in the low mantissa bits, which a bit
+/// cast reads: plain float and integer adds that vectorise, where a
+/// saturating `as i16` does not.
+#[inline(always)]
+fn round_mm(v: f32) -> i16 {
+    const MAGIC: f32 = 12_582_912.0;
+    ((v.clamp(-32767.0, 32767.0) + MAGIC).to_bits() as i32 - MAGIC.to_bits() as i32) as i16
 }
 
 /// Options of the transform stage.
@@ -252,9 +271,10 @@ mod tests {
         assert_eq!(d.deproject(&depth, &colour, &mut out), 1);
         assert_eq!(out.len(), intr.pixels(), "organized: one point per pixel");
         for i in [0usize, 1, 2] {
-            assert!(
-                out.point(i).0.iter().all(|c| c.is_nan()),
-                "pixel {i} has no reading"
+            assert!(out.z_mm[i].is_nan(), "pixel {i} has no reading");
+            assert_eq!(
+                (out.x_mm[i], out.y_mm[i]),
+                (FieldCloud::MISSING_MM, FieldCloud::MISSING_MM)
             );
         }
         let zf = f64::from(z);
@@ -265,9 +285,10 @@ mod tests {
         );
         let expected = pose.field_from_camera * camera;
         let (p, c) = out.point((v * intr.width + u) as usize);
-        for k in 0..3 {
+        // x and y to the nearest millimetre, z exact to f32.
+        for (k, tolerance) in [(0, 0.5), (1, 0.5), (2, 0.01)] {
             assert!(
-                (f64::from(p[k]) - expected[k]).abs() < 0.01,
+                (f64::from(p[k]) - expected[k]).abs() <= tolerance,
                 "{p:?} vs {expected}"
             );
         }
