@@ -60,7 +60,11 @@ pub struct StagePlan {
 impl StagePlan {
     pub fn command(&self, stage: Stage) -> anyhow::Result<Command> {
         let exe = std::env::current_exe().context("finding the pcs binary")?;
-        let mut cmd = Command::new(exe);
+        // This very binary, even after the file was replaced or removed (a
+        // new build, an upgrade mid-match): a restarted stage must still
+        // start, and speak the same frame layout as the others.
+        let mut cmd = Command::new("/proc/self/exe");
+        std::os::unix::process::CommandExt::arg0(&mut cmd, exe);
         cmd.arg(stage.name())
             .arg("--camera")
             .arg(self.camera.to_string())

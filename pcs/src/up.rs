@@ -625,9 +625,16 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
             let Some(mut child) = slot.child.take() else {
                 continue;
             };
-            let status = child
-                .wait()
-                .with_context(|| format!("reaping camera {} {}", slot.camera, slot.stage))?;
+            let status = match child.wait() {
+                Ok(s) => s,
+                Err(err) => {
+                    failure = Some(format!(
+                        "reaping camera {} {}: {err}",
+                        slot.camera, slot.stage
+                    ));
+                    break 'supervise;
+                }
+            };
             let ran = e.at.saturating_duration_since(slot.started);
             let verdict = verdict(
                 slot.generation == 1,

@@ -319,3 +319,43 @@ fn stages_do_not_outlive_a_killed_pcs_up() {
     remove_instance_domain(&instance);
     let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("pcs-{instance}-{up_pid}")));
 }
+
+#[test]
+fn a_stopped_stage_is_not_restarted_for_its_silence() {
+    let instance = unique_instance("sigstop");
+    let endpoints = test_endpoints(220, &[1]);
+    let mut up = Watched::spawn(&up_args(&instance, &endpoints));
+    assert!(
+        wait_until(LONG, || stage_pid(&up, "filter", 1).is_some()),
+        "filter starts"
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    let pid = stage_pid(&up, "filter", 1).expect("filter");
+    kill(Pid::from_raw(pid), Signal::SIGSTOP).expect("SIGSTOP");
+    // Well past a status interval: its status lines stop coming.
+    std::thread::sleep(Duration::from_secs(4));
+    kill(Pid::from_raw(pid), Signal::SIGCONT).expect("SIGCONT");
+    std::thread::sleep(Duration::from_millis(1500));
+    assert_eq!(
+        stage_pid(&up, "filter", 1),
+        Some(pid),
+        "the same filter runs on"
+    );
+    assert!(
+        !up.stderr_lines()
+            .iter()
+            .any(|(_, l)| l.contains("stage exited")),
+        "no stage was restarted"
+    );
+    let status = up
+        .process
+        .terminate(Duration::from_secs(15))
+        .expect("pcs up stops");
+    assert!(status.success(), "pcs up exited with {status}");
+    let stdout = up.stdout_lines().join("\n");
+    assert!(stdout.contains("no stage restarted"), "{stdout}");
+    std::thread::sleep(Duration::from_millis(300));
+    let left = stale_resources(&instance);
+    assert!(left.is_empty(), "stale resources: {left:?}");
+    remove_instance_domain(&instance);
+}

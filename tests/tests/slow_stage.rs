@@ -56,6 +56,13 @@ fn a_stopped_filter_drops_frames_without_slowing_transform() {
         .unwrap_or_else(|| panic!("filter after resuming: {:?}", filter.last()));
     // Only the buffered frames were handled late: the rest were dropped.
     assert!(resumed.dropped <= 70, "dropped {} frames", resumed.dropped);
+    // And what it takes next is fresh: a backlog would arrive ~2 s old.
+    let fresh = filter
+        .wait_for(long, |s| {
+            s.frames > resumed.frames && s.hop_us.p99 < 200_000.0
+        })
+        .unwrap_or_else(|| panic!("filter after resuming: {:?}", filter.last()));
+    assert!(fresh.fps > 20.0, "{fresh:?}");
 
     for mut s in [acquire, transform, filter] {
         let status = s

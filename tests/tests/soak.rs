@@ -63,7 +63,7 @@ fn relay(from: CameraEndpoint, to: CameraEndpoint, stop: Arc<AtomicBool>) -> Arc
             rng ^= rng << 13;
             rng ^= rng >> 7;
             rng ^= rng << 17;
-            if rng % LOSS_IN == 0 {
+            if rng.is_multiple_of(LOSS_IN) {
                 c[1].fetch_add(1, Ordering::Relaxed);
             } else if output.send_to(&buf[..n], &dest).is_ok() {
                 c[0].fetch_add(1, Ordering::Relaxed);
@@ -125,27 +125,26 @@ fn soak_with_stage_kills_and_packet_loss() {
     let mut up = Watched::spawn(&args);
 
     let mut continuity: BTreeMap<u16, Continuity> = BTreeMap::new();
-    let mut watch =
-        |client: &Client, until: Instant, continuity: &mut BTreeMap<u16, Continuity>| {
-            while Instant::now() < until {
-                let Some(m) = client.recv_timeout(Duration::from_millis(50)) else {
+    let watch = |client: &Client, until: Instant, continuity: &mut BTreeMap<u16, Continuity>| {
+        while Instant::now() < until {
+            let Some(m) = client.recv_timeout(Duration::from_millis(50)) else {
+                continue;
+            };
+            let now = Instant::now();
+            for f in &m.frames {
+                let c = continuity.entry(f.camera_id).or_default();
+                if c.last_seq == Some(f.frame_seq) {
                     continue;
-                };
-                let now = Instant::now();
-                for f in &m.frames {
-                    let c = continuity.entry(f.camera_id).or_default();
-                    if c.last_seq == Some(f.frame_seq) {
-                        continue;
-                    }
-                    if let Some(t) = c.last_at {
-                        c.longest_gap = c.longest_gap.max(now - t);
-                    }
-                    c.frames += 1;
-                    c.last_seq = Some(f.frame_seq);
-                    c.last_at = Some(now);
                 }
+                if let Some(t) = c.last_at {
+                    c.longest_gap = c.longest_gap.max(now - t);
+                }
+                c.frames += 1;
+                c.last_seq = Some(f.frame_seq);
+                c.last_at = Some(now);
             }
-        };
+        }
+    };
     // Warm up, then the figures at the start.
     watch(
         &client,
