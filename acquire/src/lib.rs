@@ -385,6 +385,13 @@ pub fn simulated_calibration(camera: u16) -> anyhow::Result<CalibrationFile> {
     Ok(CalibrationFile::new(Intrinsics::KINECT_V2, &pose))
 }
 
+/// Where in the frame interval camera `id` takes its frames: spread by the
+/// golden ratio, so any set of ids lands well apart.
+fn camera_phase(id: u16, interval: Duration) -> Duration {
+    const GOLDEN: f64 = 0.618_033_988_749_895;
+    interval.mul_f64((f64::from(id) * GOLDEN).fract())
+}
+
 /// A source with the default simulator configuration.
 pub fn open_source(kind: SourceKind, camera: u16) -> anyhow::Result<Box<dyn Source>> {
     open_source_with(kind, camera, &sim::SimConfig::DEFAULT)
@@ -508,7 +515,11 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
     let mut skipped = 0u64;
     let mut index = 0u64;
     let mut frames_read = 0u64;
-    let mut due = Duration::ZERO;
+    // Paced cameras start at different points of the frame interval, as
+    // free-running cameras do: four simulated cameras in lock-step would
+    // all hit the two cores at the same instant, a load no real field has.
+    let phase = interval.map_or(Duration::ZERO, |i| camera_phase(args.camera, i));
+    let mut due = phase;
     let mut state = SourceState::Online { since: start };
     let mut losses = 0u64;
     let mut backoff = SOURCE_RETRY_FIRST;
@@ -559,7 +570,7 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
                         state = SourceState::Online { since: now };
                         // Pace from now: the outage is no backlog to skip.
                         start = Instant::now();
-                        due = Duration::ZERO;
+                        due = phase;
                         continue;
                     }
                     Err(e) => {
@@ -638,7 +649,13 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
             None => source.read_frame(index, depth, colour),
         };
         match read {
-            Ok(()) => frames_read += 1,
+            Ok(()) => {
+                // Captured = when the source handed over a complete frame
+                // (a device delivers it whole; the simulator has rendered
+                // it); what follows is the pipeline's latency.
+                frame.header.capture_time_ns = now_ns();
+                frames_read += 1;
+            }
             Err(SourceError::End) if !args.reconnect => break,
             Err(SourceError::Failed(m)) if !args.reconnect => {
                 anyhow::bail!("camera {} source: {m}", args.camera)
@@ -956,5 +973,17 @@ mod tests {
             assert_eq!(file, CalibrationFile::new(sim.intrinsics(), &sim.pose()));
         }
         assert!(simulated_calibration(5).is_err());
+    }
+
+    #[test]
+    fn cameras_take_their_frames_at_different_phases() {
+        let interval = Duration::from_micros(33_333);
+        let mut phases: Vec<Duration> = (1..=4).map(|id| camera_phase(id, interval)).collect();
+        assert!(phases.iter().all(|p| *p < interval));
+        phases.sort();
+        // Four cameras at least a tenth of an interval apart.
+        for w in phases.windows(2) {
+            assert!(w[1] - w[0] > interval / 10, "{phases:?}");
+        }
     }
 }
