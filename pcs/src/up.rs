@@ -491,12 +491,31 @@ pub fn run(args: UpArgs) -> anyhow::Result<()> {
     validate(&args)?;
     let stop = crate::stop_on_signals()?;
 
+    remove_stale_run_dirs(&args.instance);
     let run_dir =
         std::env::temp_dir().join(format!("pcs-{}-{}", args.instance, std::process::id()));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let result = supervise(&args, &run_dir, &stop);
     let _ = std::fs::remove_dir_all(&run_dir);
     result
+}
+
+/// Run folders of earlier `pcs up`s of this instance whose process is gone
+/// (killed with SIGKILL, so it could not clean up).
+fn remove_stale_run_dirs(instance: &str) {
+    let prefix = format!("pcs-{instance}-");
+    let Ok(entries) = std::fs::read_dir(std::env::temp_dir()) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let Some(pid) = name.to_str().and_then(|n| n.strip_prefix(&prefix)) else {
+            continue;
+        };
+        if pid.parse::<u32>().is_ok() && !std::path::Path::new("/proc").join(pid).exists() {
+            let _ = std::fs::remove_dir_all(entry.path());
+        }
+    }
 }
 
 fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> anyhow::Result<()> {
@@ -833,5 +852,23 @@ mod tests {
                 in_a_row: 1
             }
         );
+    }
+
+    #[test]
+    fn run_folders_of_dead_supervisors_are_removed_and_live_ones_kept() {
+        let instance = format!("stale_test_{}", std::process::id());
+        let tmp = std::env::temp_dir();
+        // A pid above the kernel's limit can belong to no process.
+        let dead = tmp.join(format!("pcs-{instance}-4999999"));
+        let live = tmp.join(format!("pcs-{instance}-{}", std::process::id()));
+        let other = tmp.join(format!("pcs-{instance}x-4999999"));
+        for d in [&dead, &live, &other] {
+            std::fs::create_dir_all(d).unwrap();
+        }
+        remove_stale_run_dirs(&instance);
+        assert!(!dead.exists() && live.exists() && other.exists());
+        for d in [&live, &other] {
+            std::fs::remove_dir_all(d).unwrap();
+        }
     }
 }
