@@ -19,6 +19,18 @@ fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
 
+/// Runs `pcs calibrate ARGS`, expects a clean failure, returns stderr.
+fn calibrate_fails(args: &[&str]) -> String {
+    let o = pcs(&[&["calibrate"], args].concat());
+    let stderr = text(&o.stderr);
+    assert!(
+        !o.status.success(),
+        "pcs calibrate {args:?} succeeded: {stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    stderr
+}
+
 fn scratch(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("pcs-cal-{}-{tag}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -63,66 +75,24 @@ fn calibrates_a_simulated_camera_into_a_file_the_pipeline_reads() {
 
     // The file is never replaced without --force, and a failed run leaves it.
     let before = std::fs::read(&out).unwrap();
-    let o = pcs(&[
-        "calibrate",
-        "--camera",
-        "3",
-        "--sim",
-        "--frames",
-        "1",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(!o.status.success());
-    assert!(text(&o.stderr).contains("--force"), "{}", text(&o.stderr));
-    let o = pcs(&[
-        "calibrate",
-        "--camera",
-        "3",
-        "--sim",
-        "--frames",
-        "1",
-        "--min-inliers",
-        "1000000",
-        "--force",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let stderr = text(&o.stderr);
-    assert!(
-        !o.status.success() && !stderr.contains("panicked"),
-        "{stderr}"
-    );
+    let one_frame = ["--camera", "3", "--sim", "--frames", "1"];
+    let out_args = ["--out", out.to_str().unwrap()];
+    let stderr = calibrate_fails(&[&one_frame[..], &out_args].concat());
+    assert!(stderr.contains("--force"), "{stderr}");
+    let no_planes = ["--min-inliers", "1000000", "--force"];
+    let stderr = calibrate_fails(&[&one_frame[..], &no_planes, &out_args].concat());
     assert!(stderr.contains("both boards missing"), "{stderr}");
-    assert_eq!(
-        std::fs::read(&out).unwrap(),
-        before,
-        "a failed run changed the file"
-    );
+    let after = std::fs::read(&out).unwrap();
+    assert_eq!(after, before, "a failed run changed the file");
 
     // A quadrant that contradicts the boards is named with the measurement.
-    let o = pcs(&[
-        "calibrate",
-        "--camera",
-        "3",
-        "--sim",
-        "--frames",
-        "1",
-        "--quadrant",
-        "1",
-    ]);
-    let stderr = text(&o.stderr);
-    assert!(!o.status.success(), "{stderr}");
+    let stderr = calibrate_fails(&[&one_frame[..], &["--quadrant", "1"]].concat());
     assert!(
         stderr.contains("quadrant 1 was given") && stderr.contains("in quadrant 3"),
         "{stderr}"
     );
-    let o = pcs(&["calibrate", "--camera", "3", "--sim", "--quadrant", "7"]);
-    assert!(
-        text(&o.stderr).contains("quadrants are 1 to 4"),
-        "{}",
-        text(&o.stderr)
-    );
+    let stderr = calibrate_fails(&["--camera", "3", "--sim", "--quadrant", "7"]);
+    assert!(stderr.contains("quadrants are 1 to 4"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -138,34 +108,13 @@ fn empty_and_unreadable_views_are_clear_errors() {
         .unwrap()
         .write_image_data(&vec![0u8; 512 * 424 * 2])
         .unwrap();
-    let o = pcs(&[
-        "calibrate",
-        "--camera",
-        "1",
-        "--depth",
-        blank.to_str().unwrap(),
-    ]);
-    let stderr = text(&o.stderr);
-    assert!(
-        !o.status.success() && stderr.contains("no points"),
-        "{stderr}"
-    );
+    let stderr = calibrate_fails(&["--camera", "1", "--depth", blank.to_str().unwrap()]);
+    assert!(stderr.contains("no points"), "{stderr}");
 
     let junk = dir.join("junk.pcd");
     std::fs::write(&junk, b"not a point cloud").unwrap();
-    let o = pcs(&[
-        "calibrate",
-        "--camera",
-        "1",
-        "--cloud",
-        junk.to_str().unwrap(),
-    ]);
-    let stderr = text(&o.stderr);
-    assert!(
-        !o.status.success() && stderr.contains("junk.pcd"),
-        "{stderr}"
-    );
-    assert!(!stderr.contains("panicked"), "{stderr}");
+    let stderr = calibrate_fails(&["--camera", "1", "--cloud", junk.to_str().unwrap()]);
+    assert!(stderr.contains("junk.pcd"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
