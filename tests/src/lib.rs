@@ -163,6 +163,21 @@ pub fn stale_resources(instance: &str) -> Vec<String> {
 
 /// Removes the instance's global management segment once a test is done
 /// with the instance (no process of it may still run).
+/// Stops `process` with SIGTERM and checks it exits cleanly and leaves no
+/// iceoryx2 resources of `instance` behind.
+pub fn stop_cleanly(process: &mut PcsProcess, instance: &str) {
+    let status = process
+        .terminate(Duration::from_secs(15))
+        .expect("pcs stops on SIGTERM");
+    assert!(status.success(), "pcs exited with {status}");
+    std::thread::sleep(Duration::from_millis(300));
+    let left = stale_resources(instance);
+    assert!(
+        left.is_empty(),
+        "stale resources after pcs stopped: {left:?}"
+    );
+}
+
 pub fn remove_instance_domain(instance: &str) {
     let prefix = format!("pcs_{instance}_");
     if let Ok(entries) = std::fs::read_dir("/dev/shm") {

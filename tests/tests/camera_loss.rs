@@ -7,8 +7,7 @@ use std::time::{Duration, Instant};
 
 use pcs_client::{Client, ClientConfig};
 use pcs_tests::{
-    Watched, endpoint_args, remove_instance_domain, stale_resources, test_endpoints,
-    unique_instance,
+    Watched, endpoint_args, remove_instance_domain, stop_cleanly, test_endpoints, unique_instance,
 };
 
 #[test]
@@ -137,14 +136,7 @@ fn a_camera_that_goes_away_is_offline_while_the_other_streams_on_then_resumes() 
         "no stage died: a lost camera is no crash"
     );
 
-    let status = up
-        .process
-        .terminate(Duration::from_secs(15))
-        .expect("pcs up stops");
-    assert!(status.success(), "pcs up exited with {status}");
+    stop_cleanly(&mut up.process, &instance);
     client.stop();
-    std::thread::sleep(Duration::from_millis(300));
-    let left = stale_resources(&instance);
-    assert!(left.is_empty(), "stale resources: {left:?}");
     remove_instance_domain(&instance);
 }

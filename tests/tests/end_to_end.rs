@@ -10,7 +10,7 @@ use pcs_client::{CameraFrame, Client, ClientConfig};
 use pcs_frame::CropBox;
 use pcs_tests::{
     PcsProcess, Watched, child_processes, endpoint_args, independent_points, reference_points,
-    remove_instance_domain, stale_resources, test_endpoints, unique_instance,
+    remove_instance_domain, stale_resources, stop_cleanly, test_endpoints, unique_instance,
 };
 
 const CAMERAS: [u16; 4] = [1, 2, 3, 4];
@@ -120,16 +120,7 @@ fn four_simulated_cameras_arrive_exactly_as_computed_in_process() {
     }
 
     // SIGTERM stops everything cleanly and leaves nothing behind ...
-    let status = up
-        .terminate(Duration::from_secs(10))
-        .expect("pcs up stops on SIGTERM");
-    assert!(status.success(), "pcs up exited with {status}");
-    std::thread::sleep(Duration::from_millis(200));
-    let left = stale_resources(&instance);
-    assert!(
-        left.is_empty(),
-        "stale iceoryx2 resources after pcs up stopped: {left:?}"
-    );
+    stop_cleanly(&mut up, &instance);
 
     // ... so a second run on the same instance works at once.
     let mut again = PcsProcess::spawn(&up_args(&instance, &endpoints));
@@ -215,16 +206,6 @@ fn a_killed_stage_is_restarted_and_a_second_pcs_up_is_refused() {
         matches!(up.process.child.try_wait(), Ok(None)),
         "pcs up must keep running: {line}"
     );
-    let status = up
-        .process
-        .terminate(Duration::from_secs(10))
-        .expect("pcs up stops on SIGTERM");
-    assert!(status.success(), "pcs up exited with {status}");
-    std::thread::sleep(Duration::from_millis(200));
-    let left = stale_resources(&instance);
-    assert!(
-        left.is_empty(),
-        "the killed stage left resources behind: {left:?}"
-    );
+    stop_cleanly(&mut up.process, &instance);
     remove_instance_domain(&instance);
 }

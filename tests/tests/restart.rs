@@ -11,7 +11,7 @@ use nix::unistd::Pid;
 use pcs_client::{Client, ClientConfig};
 use pcs_tests::{
     Watched, child_processes, endpoint_args, process_alive, remove_instance_domain,
-    stale_resources, test_endpoints, unique_instance,
+    stale_resources, stop_cleanly, test_endpoints, unique_instance,
 };
 
 const LONG: Duration = Duration::from_secs(60);
@@ -143,12 +143,7 @@ fn every_killed_stage_is_restarted_at_once_and_the_other_camera_misses_nothing()
     assert_eq!(after.stream_restarts, before.stream_restarts);
     assert!(after.online && client.stats().cameras[&1].online);
 
-    let status = up
-        .process
-        .terminate(Duration::from_secs(15))
-        .expect("pcs up stops on SIGTERM");
-    assert!(status.success(), "pcs up exited with {status}");
-    std::thread::sleep(Duration::from_millis(300));
+    stop_cleanly(&mut up.process, &instance);
     let stdout = up.stdout_lines().join("\n");
     for stage in ["filter", "acquire", "publish", "transform"] {
         assert!(
@@ -239,14 +234,7 @@ fn a_stage_that_keeps_dying_is_backed_off_and_reported() {
         "pcs up keeps running"
     );
 
-    let status = up
-        .process
-        .terminate(Duration::from_secs(15))
-        .expect("pcs up stops");
-    assert!(status.success(), "pcs up exited with {status}");
-    std::thread::sleep(Duration::from_millis(300));
-    let left = stale_resources(&instance);
-    assert!(left.is_empty(), "stale resources: {left:?}");
+    stop_cleanly(&mut up.process, &instance);
     remove_instance_domain(&instance);
 }
 
@@ -347,15 +335,8 @@ fn a_stopped_stage_is_not_restarted_for_its_silence() {
             .any(|(_, l)| l.contains("stage exited")),
         "no stage was restarted"
     );
-    let status = up
-        .process
-        .terminate(Duration::from_secs(15))
-        .expect("pcs up stops");
-    assert!(status.success(), "pcs up exited with {status}");
+    stop_cleanly(&mut up.process, &instance);
     let stdout = up.stdout_lines().join("\n");
     assert!(stdout.contains("no stage restarted"), "{stdout}");
-    std::thread::sleep(Duration::from_millis(300));
-    let left = stale_resources(&instance);
-    assert!(left.is_empty(), "stale resources: {left:?}");
     remove_instance_domain(&instance);
 }
