@@ -1,13 +1,12 @@
 //! How far a fresh view's floor and boards are from where a calibration
 //! says they are.
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::Point3;
 use pcs_frame::CameraPose;
 use serde::Serialize;
 
 use crate::CalibrateError;
-use crate::corner::CalibrateOptions;
-use crate::plane::Plane;
+use crate::corner::{CalibrateOptions, rms_along};
 
 /// Beyond these the calibration no longer describes the camera.
 pub const OFFSET_WARNING_MM: f64 = 5.0;
@@ -48,20 +47,16 @@ impl CheckReport {
     }
 }
 
-/// Finds the floor and boards of the view near where `pose` puts them and
-/// measures how far off they are.
+/// Finds the floor and boards of the view by their geometry, as a
+/// calibration does (not where the calibration under test puts them), and
+/// measures them through `pose`.
 pub fn check(
     points: &[Point3<f64>],
     pose: &CameraPose,
     options: &CalibrateOptions,
 ) -> Result<CheckReport, CalibrateError> {
-    if points.len() < 3 {
-        return Err(CalibrateError::Empty(points.len()));
-    }
-    // The floor and boards are found as for a calibration (by their
-    // geometry, not by where the calibration under test says they are);
-    // then measured through that calibration.
     let solution = crate::corner::solve(points, options)?;
+    let rotation = pose.field_from_camera.rotation;
     let mut report = CheckReport {
         planes: Vec::new(),
         warnings: Vec::new(),
@@ -69,21 +64,18 @@ pub fn check(
     for found in &solution.planes {
         let role = found.role;
         let axis = role.axis();
-        let e = Vector3::ith(axis, 1.0);
-        let inliers = &found.inliers;
-        let field: Vec<Point3<f64>> = inliers
+        let n = found.inliers.len() as f64;
+        let offset_mm = found
+            .inliers
             .iter()
-            .map(|&i| pose.field_from_camera * points[i])
-            .collect();
-        let plane = Plane::least_squares(&field, Some(&e)).unwrap_or(Plane {
-            normal: nalgebra::UnitVector3::new_normalize(e),
-            offset: 0.0,
-        });
-        let inliers: Vec<usize> = (0..field.len()).collect();
-        let n = inliers.len() as f64;
-        let offset_mm = field.iter().map(|p| p[axis]).sum::<f64>() / n;
-        let rms_mm = (field.iter().map(|p| p[axis].powi(2)).sum::<f64>() / n).sqrt();
-        let tilt_deg = plane.normal.dot(&e).abs().min(1.0).acos().to_degrees();
+            .map(|&i| (pose.field_from_camera * points[i])[axis])
+            .sum::<f64>()
+            / n;
+        let rms_mm = rms_along(points, &found.inliers, &pose.field_from_camera, axis);
+        // The least-squares plane turns with the points: its normal through
+        // the calibration is the plane's normal in field coordinates.
+        let normal = rotation * found.plane.normal.into_inner();
+        let tilt_deg = normal[axis].abs().min(1.0).acos().to_degrees();
         if offset_mm.abs() > OFFSET_WARNING_MM || tilt_deg > TILT_WARNING_DEG {
             report.warnings.push(format!(
                 "the {} is {offset_mm:+.1} mm and {tilt_deg:.2}° from where the calibration puts it \
@@ -93,7 +85,7 @@ pub fn check(
         }
         report.planes.push(PlaneCheck {
             role: role.name(),
-            inliers: inliers.len(),
+            inliers: found.inliers.len(),
             offset_mm,
             rms_mm,
             tilt_deg,

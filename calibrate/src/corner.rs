@@ -148,8 +148,8 @@ pub struct Solution {
     pub pose: CameraPose,
     /// Floor, xz board, yz board.
     pub planes: [FoundPlane; 3],
-    /// Every plane RANSAC extracted: inliers and camera-frame coefficients.
-    pub candidates: Vec<(usize, [f64; 4])>,
+    /// Planes considered: extracted by RANSAC and proposed by geometry.
+    pub planes_extracted: usize,
     /// How the normal signs were chosen.
     pub quadrant_source: QuadrantSource,
     pub refinement_iterations: usize,
@@ -212,18 +212,8 @@ pub fn solve(
     let xz_ls = fit(xz, &y_axis);
     let yz_ls = fit(yz, &x_axis);
 
-    // The paper's equations 8–10: orthogonalise the x normal against the
-    // floor's, y completes the frame; the origin is where the planes meet.
-    let n_z = floor_ls.normal.into_inner();
-    let n_x = (yz_ls.normal.into_inner() - yz_ls.normal.dot(&n_z) * n_z).normalize();
-    let n_y = n_z.cross(&n_x);
     let corner = Plane::intersection(&floor_ls, &xz_ls, &yz_ls).unwrap_or(triple.corner);
-    let camera_from_field_rot = Matrix3::from_columns(&[n_x, n_y, n_z]);
-    let rotation = Rotation3::from_matrix_unchecked(camera_from_field_rot.transpose());
-    let mut field_from_camera = Isometry3::from_parts(
-        Translation3::from(-(rotation * corner.coords)),
-        UnitQuaternion::from_rotation_matrix(&rotation),
-    );
+    let mut field_from_camera = paper_pose(&floor_ls, &yz_ls, &corner).field_from_camera;
 
     let pool: Vec<usize> = {
         let mut v: Vec<usize> = [triple.floor, xz, yz]
@@ -252,35 +242,31 @@ pub fn solve(
 
     let hints = [up, y_axis, x_axis];
     let ransac_counts = [triple.floor, xz, yz].map(|c| candidates[c].inliers.len());
-    let planes = [0, 1, 2].map(|k| {
+    let mut planes = Vec::with_capacity(3);
+    for (k, inliers) in sets.into_iter().enumerate() {
         let role = Role::ALL[k];
-        let inliers = sets[k].clone();
-        let plane = Plane::least_squares(inliers.iter().map(|&i| &points[i]), Some(&hints[k]))
-            .unwrap_or(floor_ls);
+        let Some(plane) =
+            Plane::least_squares(inliers.iter().map(|&i| &points[i]), Some(&hints[k]))
+        else {
+            return Err(CalibrateError::PlaneLost {
+                role: role.name(),
+                inliers: inliers.len(),
+            });
+        };
         let rms_mm = rms_along(points, &inliers, &field_from_camera, role.axis());
-        FoundPlane {
+        planes.push(FoundPlane {
             role,
             plane,
             inliers,
             rms_mm,
             ransac_inliers: ransac_counts[k],
-        }
-    });
-    for p in &planes {
-        if p.inliers.len() < 3 {
-            return Err(CalibrateError::PlaneLost {
-                role: p.role.name(),
-                inliers: p.inliers.len(),
-            });
-        }
+        });
     }
+    let planes: [FoundPlane; 3] = planes.try_into().expect("one plane per role");
     Ok(Solution {
         pose: CameraPose { field_from_camera },
         planes,
-        candidates: candidates
-            .iter()
-            .map(|c| (c.inliers.len(), c.plane.coefficients()))
-            .collect(),
+        planes_extracted: candidates.len(),
         quadrant_source: if options.quadrant.is_some() {
             QuadrantSource::Given
         } else {
@@ -849,6 +835,24 @@ fn assign_boards(
     Ok(chosen)
 }
 
+/// The paper's equations 8–10: the x normal (the yz board's) made
+/// orthogonal to the floor's, y completing the frame, the origin at
+/// `corner` (camera frame, where the three planes meet). Normals must point
+/// along the field axes.
+pub fn paper_pose(floor: &Plane, yz_board: &Plane, corner: &Point3<f64>) -> CameraPose {
+    let n_z = floor.normal.into_inner();
+    let n_x = (yz_board.normal.into_inner() - yz_board.normal.dot(&n_z) * n_z).normalize();
+    let n_y = n_z.cross(&n_x);
+    let camera_from_field = Matrix3::from_columns(&[n_x, n_y, n_z]);
+    let rotation = Rotation3::from_matrix_unchecked(camera_from_field.transpose());
+    CameraPose {
+        field_from_camera: Isometry3::from_parts(
+            Translation3::from(-(rotation * corner.coords)),
+            UnitQuaternion::from_rotation_matrix(&rotation),
+        ),
+    }
+}
+
 /// Points of the pool assigned to exactly one plane of the pose's field
 /// frame, within that plane's band: [floor, xz board, yz board].
 fn assign(
@@ -869,7 +873,7 @@ fn assign(
     sets
 }
 
-fn rms_along(
+pub(crate) fn rms_along(
     points: &[Point3<f64>],
     set: &[usize],
     field_from_camera: &Isometry3<f64>,

@@ -28,7 +28,9 @@ pub mod plane;
 pub mod ransac;
 pub mod report;
 
-pub use corner::{CalibrateOptions, FoundPlane, Quadrant, QuadrantSource, Role, Solution, solve};
+pub use corner::{
+    CalibrateOptions, FoundPlane, Quadrant, QuadrantSource, Role, Solution, paper_pose, solve,
+};
 pub use plane::Plane;
 pub use ransac::{PlaneModel, RansacOptions, extract_planes, ransac_plane};
 pub use report::CalibrationReport;

@@ -128,7 +128,7 @@ impl CalibrationReport {
             looks_down_deg: (-view.z).asin().to_degrees(),
             quadrant: Quadrant::of(&Point3::from(position.coords)).map(|q| q.0),
             quadrant_from: solution.quadrant_source,
-            planes_extracted: solution.candidates.len(),
+            planes_extracted: solution.planes_extracted,
             elapsed_ms,
             warnings,
         }

@@ -252,19 +252,8 @@ fn paper_method(pts: &[Point3<f64>], truth: &CameraPose) -> CameraPose {
         }
     });
     let [floor, xz, yz] = axes;
-    let n_z = floor.normal.into_inner();
-    let n_x = (yz.normal.into_inner() - yz.normal.dot(&n_z) * n_z).normalize();
-    let n_y = n_z.cross(&n_x);
     let corner = pcs_calibrate::Plane::intersection(&floor, &xz, &yz).unwrap();
-    let r = nalgebra::Rotation3::from_matrix_unchecked(
-        nalgebra::Matrix3::from_columns(&[n_x, n_y, n_z]).transpose(),
-    );
-    CameraPose {
-        field_from_camera: nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::from(-(r * corner.coords)),
-            nalgebra::UnitQuaternion::from_rotation_matrix(&r),
-        ),
-    }
+    pcs_calibrate::paper_pose(&floor, &yz, &corner)
 }
 
 #[test]
