@@ -43,7 +43,7 @@ impl ReplaySource {
     ) -> anyhow::Result<ReplaySource> {
         let mut peek = RecordingReader::open(path)?;
         let header = peek.header().clone();
-        let intrinsics = recording_intrinsics(path, &header, calibration)?;
+        let intrinsics = recording_intrinsics(path, &header, calibration, "--calibration")?;
         // The first two frames give the pace when the header has none. A
         // read error here is left for playback to report in order, after
         // the frames before it have played.
@@ -97,11 +97,14 @@ impl ReplaySource {
     }
 }
 
-/// The intrinsics a recording is played with; errors name the option.
+/// The intrinsics a recording is played with: `calibration`'s, else the
+/// header's, else those of the calibration stored in it. Errors name the
+/// recording and `option`, the command's option that gives a calibration.
 pub fn recording_intrinsics(
     path: &Path,
     header: &RecordingHeader,
     calibration: Option<&CalibrationFile>,
+    option: &str,
 ) -> anyhow::Result<Intrinsics> {
     let intrinsics = if let Some(c) = calibration {
         c.intrinsics
@@ -123,7 +126,7 @@ pub fn recording_intrinsics(
     } else {
         anyhow::bail!(
             "--recording {}: has no intrinsics (recorded without --calibration); \
-             pass --calibration FILE",
+             pass {option} FILE",
             path.display()
         )
     };

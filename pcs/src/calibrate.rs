@@ -51,8 +51,9 @@ pub struct ViewArgs {
     /// Unit of the cloud file's coordinates.
     #[arg(long, default_value = "m", value_parser = ["m", "mm"])]
     pub cloud_unit: String,
-    /// Intrinsics of depth images and live frames: the `[intrinsics]` of
-    /// this calibration file (default: Kinect v2; recordings carry theirs).
+    /// Intrinsics: the `[intrinsics]` of this calibration file. Default for
+    /// depth images and live frames: Kinect v2; a recording's own otherwise
+    /// (as its replay takes them).
     #[arg(long, value_name = "CAL.toml")]
     pub intrinsics: Option<PathBuf>,
     /// Simulator: clutter (boxes, robots, a wall) around the boards.
@@ -214,19 +215,13 @@ pub fn read_view(camera: u16, args: &ViewArgs) -> anyhow::Result<View> {
     if let Some(path) = &s.recording {
         let mut reader = pcs_formats::recording::RecordingReader::open(path)?;
         let h = reader.header().clone();
-        let k = if h.has_intrinsics() {
-            Intrinsics {
-                width: u32::from(h.width),
-                height: u32::from(h.height),
-                fx: h.fx,
-                fy: h.fy,
-                cx: h.cx,
-                cy: h.cy,
-            }
-        } else {
-            intrinsics_from(&args.intrinsics)?
-        };
-        check_size(&k, u32::from(h.width), u32::from(h.height), path)?;
+        let given = args
+            .intrinsics
+            .as_deref()
+            .map(CalibrationFile::load)
+            .transpose()?;
+        let k =
+            pcs_acquire::replay::recording_intrinsics(path, &h, given.as_ref(), "--intrinsics")?;
         let mut avg = DepthAverage::new(usize::from(h.width), usize::from(h.height));
         while avg.frames() < frames {
             let Some(frame) = reader.next_frame()? else {

@@ -109,14 +109,15 @@ fn read_input(args: &ExportArgs) -> anyhow::Result<Input> {
                 );
             };
             if frame.frame_number == wanted {
-                let own = pcs_acquire::replay::recording_intrinsics(path, &header, None)
-                    .ok()
-                    .map(|k| Intrinsics {
-                        fx: k.fx,
-                        fy: k.fy,
-                        cx: k.cx,
-                        cy: k.cy,
-                    });
+                let own =
+                    pcs_acquire::replay::recording_intrinsics(path, &header, None, "--intrinsics")
+                        .ok()
+                        .map(|k| Intrinsics {
+                            fx: k.fx,
+                            fy: k.fy,
+                            cx: k.cx,
+                            cy: k.cy,
+                        });
                 return Ok(Input {
                     width: u32::from(header.width),
                     height: u32::from(header.height),
