@@ -148,9 +148,15 @@ pub fn live_nodes(instance: &str) -> Result<Vec<(String, u32)>, ChannelError> {
 /// dead nodes were cleaned up. A supervisor calls this when a stage died so
 /// nothing stale waits for the next node to be created; another process
 /// cleaning up the same node at the same time is no error.
+///
+/// iceoryx2's own cleanup misses what a stage killed in the middle of
+/// creating something leaves (see [`InstanceFiles`]); that is removed here
+/// too, so a stage may be killed at any instant and restarted at once.
 pub fn remove_dead_nodes(instance: &str) -> Result<u64, ChannelError> {
     use iceoryx2::node::NodeView;
     let config = instance_config(instance)?;
+    let files = InstanceFiles::new(&config);
+    files.remove_unfinished();
     let mut dead = Vec::new();
     Node::<Ipc>::list(&config, |state| {
         if let NodeState::Dead(view) = state {
@@ -171,28 +177,182 @@ pub fn remove_dead_nodes(instance: &str) -> Result<u64, ChannelError> {
                 // cleanup (its details are gone or incomplete), yet its
                 // monitor keeps it listed for ever. Dead means no process
                 // holds the monitor: its files are removed here.
-                remove_monitor_files(&config, id);
+                files.remove_monitor_files(id);
                 removed += 1;
             }
         }
     }
+    files.remove_untagged_listener_events();
     Ok(removed)
 }
 
-/// Removes `<root>/<node dir>/<prefix><id>.node_monitor*`.
-fn remove_monitor_files(config: &Config, id: u128) {
-    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
-    let dir = std::path::Path::new(&text(config.global.root_path().as_bytes()))
-        .join(text(config.global.node.directory.as_bytes()));
-    let start = format!(
-        "{}{id}{}",
-        text(config.global.prefix.as_bytes()),
-        text(config.global.node.monitor_suffix.as_bytes())
-    );
-    if let Ok(entries) = std::fs::read_dir(&dir) {
-        for e in entries.flatten() {
-            if e.file_name().to_string_lossy().starts_with(&start) {
-                let _ = std::fs::remove_file(e.path());
+/// How long a file may stay unfinished before it counts as the orphan of a
+/// killed creator: iceoryx2 finishes one microseconds after creating it, so
+/// only a process that died in between leaves it so.
+const ORPHAN_AGE: Duration = Duration::from_millis(500);
+
+/// Where iceoryx2 keeps an instance's files, and the leftovers of killed
+/// stages that iceoryx2 0.10's dead-node cleanup does not remove:
+/// - a shared-memory segment never finished (still write-only, or not even
+///   sized). Opening an empty one as root spins for ever (a zero-size
+///   mapping is retried without the timeout), which would hang the cleanup
+///   and every restarted stage that opens the service;
+/// - a static description (of a service, or a node's monitor context) still
+///   writable (a finished one is made read-only): every later open
+///   times out on it;
+/// - the event segment of a listener killed before it registered with its
+///   service: the cleanup of a dead node's ports (by us, or by any stage
+///   opening the service) removes their data segments and connections and
+///   the port tags, not such listener events. A listener's tag is created
+///   before its event, so an event no node's tag names is stale.
+struct InstanceFiles {
+    prefix: String,
+    nodes: std::path::PathBuf,
+    services: std::path::PathBuf,
+    port_tag_suffix: String,
+    monitor_suffix: String,
+    event_suffix: String,
+}
+
+const SHM_DIR: &str = "/dev/shm";
+
+impl InstanceFiles {
+    fn new(config: &Config) -> Self {
+        let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+        let root = std::path::PathBuf::from(text(config.global.root_path().as_bytes()));
+        Self {
+            prefix: text(config.global.prefix.as_bytes()),
+            nodes: root.join(text(config.global.node.directory.as_bytes())),
+            services: root.join(text(config.global.service.directory.as_bytes())),
+            port_tag_suffix: text(config.global.node.port_tag_suffix.as_bytes()),
+            monitor_suffix: text(config.global.node.monitor_suffix.as_bytes()),
+            // iceoryx2's event concept appends "_mgmt" to its segment.
+            event_suffix: format!(
+                "{}_mgmt",
+                text(config.global.service.event_connection_suffix.as_bytes())
+            ),
+        }
+    }
+
+    /// The instance's files in `dir` as (path, name, metadata).
+    fn entries(
+        &self,
+        dir: &std::path::Path,
+    ) -> Vec<(std::path::PathBuf, String, std::fs::Metadata)> {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return Vec::new();
+        };
+        entries
+            .flatten()
+            .filter_map(|e| {
+                let name = e.file_name().to_string_lossy().into_owned();
+                let meta = e.metadata().ok()?;
+                (name.starts_with(&self.prefix) && meta.is_file()).then(|| (e.path(), name, meta))
+            })
+            .collect()
+    }
+
+    /// Unfinished files as (path, age).
+    fn unfinished(&self) -> Vec<(std::path::PathBuf, Duration)> {
+        use std::os::unix::fs::PermissionsExt;
+        // A finished description is made read-only.
+        let locked = |m: &std::fs::Metadata| m.permissions().mode() & 0o200 != 0;
+        let context = format!("{}_context", self.monitor_suffix);
+        let shm = self.entries(std::path::Path::new(SHM_DIR));
+        // A finished segment is made readable.
+        let shm = shm
+            .into_iter()
+            .filter(|(_, _, m)| m.len() == 0 || m.permissions().mode() & 0o400 == 0);
+        let services = self.entries(&self.services);
+        let services = services.into_iter().filter(|(_, _, m)| locked(m));
+        let nodes = self.entries(&self.nodes);
+        let nodes = nodes
+            .into_iter()
+            .filter(|(_, name, m)| name.ends_with(&context) && locked(m));
+        shm.chain(services)
+            .chain(nodes)
+            .map(|(path, _, meta)| {
+                let age = meta.modified().ok().and_then(|t| t.elapsed().ok());
+                (path, age.unwrap_or(Duration::ZERO))
+            })
+            .collect()
+    }
+
+    /// Removes the unfinished files, after giving the youngest
+    /// [`ORPHAN_AGE`] to be finished. A node's unfinished monitor takes the
+    /// node's other monitor files with it.
+    fn remove_unfinished(&self) {
+        let found = self.unfinished();
+        let Some(youngest) = found.iter().map(|(_, age)| *age).min() else {
+            return;
+        };
+        if youngest < ORPHAN_AGE {
+            std::thread::sleep(ORPHAN_AGE - youngest);
+        }
+        for (path, _) in self.unfinished() {
+            if !found.iter().any(|(p, _)| *p == path) {
+                continue;
+            }
+            let node_id = path
+                .strip_prefix(&self.nodes)
+                .ok()
+                .and_then(|name| name.to_str())
+                .and_then(|name| name.strip_prefix(&self.prefix))
+                .and_then(|name| name.split('.').next())
+                .and_then(|id| id.parse::<u128>().ok());
+            match node_id {
+                Some(id) => self.remove_monitor_files(id),
+                None => {
+                    let _ = std::fs::remove_file(path);
+                }
+            }
+        }
+    }
+
+    /// Removes the listener events whose port no node (alive or dead) has a
+    /// tag for.
+    fn remove_untagged_listener_events(&self) {
+        let events: Vec<_> = self
+            .entries(std::path::Path::new(SHM_DIR))
+            .into_iter()
+            .filter_map(|(path, name, _)| {
+                let id = name.strip_suffix(&self.event_suffix)?.rsplit('_').next()?;
+                id.bytes()
+                    .all(|b| b.is_ascii_digit())
+                    .then(|| (path, id.to_owned()))
+            })
+            .collect();
+        if events.is_empty() {
+            return;
+        }
+        let mut tagged = std::collections::HashSet::new();
+        for node in std::fs::read_dir(&self.nodes)
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            for (_, name, _) in self.entries(&node.path()) {
+                if let Some(port) = name
+                    .strip_prefix(&self.prefix)
+                    .and_then(|n| n.strip_suffix(&self.port_tag_suffix))
+                {
+                    tagged.insert(port.to_owned());
+                }
+            }
+        }
+        for (path, id) in events {
+            if !tagged.contains(&id) {
+                let _ = std::fs::remove_file(path);
+            }
+        }
+    }
+
+    /// Removes `<node dir>/<prefix><id>.node_monitor*`.
+    fn remove_monitor_files(&self, id: u128) {
+        let start = format!("{}{id}{}", self.prefix, self.monitor_suffix);
+        for (path, name, _) in self.entries(&self.nodes) {
+            if name.starts_with(&start) {
+                let _ = std::fs::remove_file(path);
             }
         }
     }
@@ -219,6 +379,12 @@ impl Shm {
             .config(&config)
             .create::<Ipc>()
             .map_err(|e| err("creating node")(&e))?;
+        // iceoryx2 installs its SIGINT/SIGTERM handler on the first wait,
+        // not when the node is created: waiting once now means a signal held
+        // back during start-up (`stage::defer_termination`) reaches that
+        // handler, a clean stop, rather than the default action, a death
+        // that leaves the node behind.
+        let _ = node.wait(Duration::ZERO);
         Ok(Shm { node })
     }
 

@@ -154,7 +154,20 @@ pub fn stale_resources(instance: &str) -> Vec<String> {
         for e in entries.flatten() {
             let name = e.file_name().to_string_lossy().into_owned();
             if name.starts_with(&prefix) && !name.ends_with(".global_mgmt") {
-                out.push(format!("{dir}/{name}"));
+                use std::os::unix::fs::PermissionsExt;
+                // Size and mode tell a finished resource from one whose
+                // creator died half-way.
+                let what = e.metadata().map_or_else(
+                    |_| String::new(),
+                    |m| {
+                        format!(
+                            " ({} B, mode {:o})",
+                            m.len(),
+                            m.permissions().mode() & 0o7777
+                        )
+                    },
+                );
+                out.push(format!("{dir}/{name}{what}"));
             }
         }
     }

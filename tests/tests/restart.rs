@@ -16,6 +16,11 @@ use pcs_tests::{
 
 const LONG: Duration = Duration::from_secs(60);
 
+/// Held by the test counting camera 2's missed frames and by the one
+/// starting and killing stages in a tight loop, so the second's load does
+/// not show up as the first's missed frames on two cores.
+static ALONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn up_args(instance: &str, endpoints: &[pcs_client::CameraEndpoint]) -> Vec<String> {
     let mut args = vec![
         "up".to_string(),
@@ -80,6 +85,7 @@ fn announced_delay(line: &str) -> f64 {
 
 #[test]
 fn every_killed_stage_is_restarted_at_once_and_the_other_camera_misses_nothing() {
+    let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
     let instance = unique_instance("restart");
     let endpoints = test_endpoints(212, &[1, 2]);
     let client = Client::start(ClientConfig::new(endpoints.clone())).expect("client starts");
@@ -338,5 +344,78 @@ fn a_stopped_stage_is_not_restarted_for_its_silence() {
     stop_cleanly(&mut up.process, &instance);
     let stdout = up.stdout_lines().join("\n");
     assert!(stdout.contains("no stage restarted"), "{stdout}");
+    remove_instance_domain(&instance);
+}
+
+/// A stage may be killed at any instant, including half-way through creating
+/// its node, services or ports: the supervisor's cleanup then leaves nothing
+/// of it behind, and the next copy of the stage starts (iceoryx2 alone leaves
+/// unfinished monitors, empty segments that hang the next open, locked
+/// service descriptions and listener events; `remove_dead_nodes` takes
+/// those too).
+#[test]
+fn a_stage_killed_at_any_instant_of_its_start_leaves_nothing_behind() {
+    let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
+    let instance = unique_instance("startkill");
+    let endpoint = &test_endpoints(217, &[1])[0];
+    let (group, port) = (endpoint.group.to_string(), endpoint.port.to_string());
+    let calibration = std::env::temp_dir().join(format!("pcs-{instance}-camera1.toml"));
+    let toml = pcs_acquire::simulated_calibration(1)
+        .expect("calibration")
+        .to_toml();
+    std::fs::write(&calibration, toml).expect("write the calibration");
+    let calibration = calibration.to_string_lossy().into_owned();
+    let stage_args = |stage: &str| {
+        let mut args = vec![stage, "--camera", "1", "--instance", &instance];
+        match stage {
+            "publish" => args.extend(["--group", &group, "--port", &port]),
+            "transform" => args.extend(["--calibration", &calibration]),
+            _ => {}
+        }
+        args.into_iter().map(String::from).collect::<Vec<_>>()
+    };
+    let spawn = |stage: &str| {
+        std::process::Command::new(pcs_tests::pcs_bin())
+            .args(stage_args(stage))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("spawn a stage")
+    };
+    let is_live = |stage: &str| {
+        let node = format!("{stage}-1");
+        pcs_frame::channel::live_nodes(&instance)
+            .is_ok_and(|nodes| nodes.iter().any(|(name, _)| *name == node))
+    };
+    for stage in ["acquire", "transform", "filter", "publish"] {
+        // Kill instants spread over the start-up (a few ms to tens of ms).
+        for step in 0..12u64 {
+            let mut child = spawn(stage);
+            std::thread::sleep(Duration::from_micros(step * 1_900));
+            kill(Pid::from_raw(child.id() as i32), Signal::SIGKILL).expect("SIGKILL");
+            child.wait().expect("reaped");
+            pcs_frame::channel::remove_dead_nodes(&instance).expect("cleanup");
+            if step % 2 == 1 {
+                // As `pcs up` does: the next copy starts after the cleanup,
+                // and must come up (not hang on what the dead one left).
+                let mut next = spawn(stage);
+                assert!(
+                    wait_until(Duration::from_secs(20), || is_live(stage)),
+                    "{stage} starts again after being killed {} µs after its start",
+                    step * 1_900
+                );
+                kill(Pid::from_raw(next.id() as i32), Signal::SIGTERM).expect("SIGTERM");
+                let status = next.wait().expect("reaped");
+                assert!(status.success(), "{stage} stops on SIGTERM: {status}");
+            }
+            let left = stale_resources(&instance);
+            assert!(
+                left.is_empty(),
+                "{stage} killed {} µs after its start left {left:?}",
+                step * 1_900
+            );
+        }
+    }
+    let _ = std::fs::remove_file(&calibration);
     remove_instance_domain(&instance);
 }
