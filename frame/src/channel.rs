@@ -169,7 +169,12 @@ pub fn remove_dead_nodes(instance: &str) -> Result<u64, ChannelError> {
     for view in dead {
         let id = view.id().value();
         match view.try_remove_stale_resources() {
-            Ok(()) => removed += 1,
+            Ok(()) => {
+                // iceoryx2 skips the tags the node had not finished writing
+                // (and so keeps its folder); the node is dead, nobody will.
+                files.remove_node_dir(id);
+                removed += 1;
+            }
             Err(iceoryx2::node::NodeCleanupFailure::AnotherInstanceIsCleaningUpTheNode) => {}
             Err(_) => {
                 // A node killed half-way through its creation, or while it
@@ -178,6 +183,7 @@ pub fn remove_dead_nodes(instance: &str) -> Result<u64, ChannelError> {
                 // monitor keeps it listed for ever. Dead means no process
                 // holds the monitor: its files are removed here.
                 files.remove_monitor_files(id);
+                files.remove_node_dir(id);
                 removed += 1;
             }
         }
@@ -197,6 +203,8 @@ const ORPHAN_AGE: Duration = Duration::from_millis(500);
 ///   sized). Opening an empty one as root spins for ever (a zero-size
 ///   mapping is retried without the timeout), which would hang the cleanup
 ///   and every restarted stage that opens the service;
+/// - a node's folder of details and tags without a monitor (killed between
+///   writing the two), and empty node folders;
 /// - a static description (of a service, or a node's monitor context) still
 ///   writable (a finished one is made read-only): every later open
 ///   times out on it;
@@ -269,13 +277,55 @@ impl InstanceFiles {
         let nodes = nodes
             .into_iter()
             .filter(|(_, name, m)| name.ends_with(&context) && locked(m));
-        shm.chain(services)
+        let age = |meta: &std::fs::Metadata| {
+            let age = meta.modified().ok().and_then(|t| t.elapsed().ok());
+            age.unwrap_or(Duration::ZERO)
+        };
+        let mut out: Vec<_> = shm
+            .chain(services)
             .chain(nodes)
-            .map(|(path, _, meta)| {
-                let age = meta.modified().ok().and_then(|t| t.elapsed().ok());
-                (path, age.unwrap_or(Duration::ZERO))
+            .map(|(path, _, meta)| (path, age(&meta)))
+            .collect();
+        out.extend(
+            self.orphaned_node_dirs()
+                .map(|(path, meta)| (path, age(&meta))),
+        );
+        out
+    }
+
+    /// Node folders (`<node dir>/<id>/`: the node's details and tags) that
+    /// no monitor belongs to: iceoryx2 writes a node's details before its
+    /// monitor, so a node killed in between is invisible to its cleanup.
+    /// Empty folders count too (whatever instance left them): they only slow
+    /// down every later listing.
+    fn orphaned_node_dirs(&self) -> impl Iterator<Item = (std::path::PathBuf, std::fs::Metadata)> {
+        let monitors: std::collections::HashSet<String> = self
+            .entries(&self.nodes)
+            .into_iter()
+            .filter_map(|(_, name, _)| {
+                let id = name.strip_prefix(&self.prefix)?;
+                let id = id.strip_suffix(&self.monitor_suffix)?;
+                Some(id.to_owned())
             })
-            .collect()
+            .collect();
+        let dirs = std::fs::read_dir(&self.nodes)
+            .into_iter()
+            .flatten()
+            .flatten();
+        dirs.filter_map(move |e| {
+            let meta = e.metadata().ok()?;
+            let id = e.file_name().to_string_lossy().into_owned();
+            if !meta.is_dir() || !id.bytes().all(|b| b.is_ascii_digit()) {
+                return None;
+            }
+            let names: Vec<String> = std::fs::read_dir(e.path())
+                .ok()?
+                .flatten()
+                .map(|f| f.file_name().to_string_lossy().into_owned())
+                .collect();
+            let ours = !names.is_empty() && names.iter().all(|n| n.starts_with(&self.prefix));
+            (names.is_empty() || (ours && !monitors.contains(&id))).then(|| (e.path(), meta))
+        })
     }
 
     /// Removes the unfinished files, after giving the youngest
@@ -291,6 +341,10 @@ impl InstanceFiles {
         }
         for (path, _) in self.unfinished() {
             if !found.iter().any(|(p, _)| *p == path) {
+                continue;
+            }
+            if path.is_dir() {
+                let _ = std::fs::remove_dir_all(path);
                 continue;
             }
             let node_id = path
@@ -344,6 +398,21 @@ impl InstanceFiles {
             if !tagged.contains(&id) {
                 let _ = std::fs::remove_file(path);
             }
+        }
+    }
+
+    /// Removes the folder of dead node `id` (its details and tags) if it is
+    /// this instance's.
+    fn remove_node_dir(&self, id: u128) {
+        let dir = self.nodes.join(id.to_string());
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            return;
+        };
+        let ours = entries
+            .flatten()
+            .all(|e| e.file_name().to_string_lossy().starts_with(&self.prefix));
+        if ours {
+            let _ = std::fs::remove_dir_all(dir);
         }
     }
 

@@ -140,15 +140,26 @@ impl Drop for PcsProcess {
 }
 
 /// Resources of the instance that outlive its processes: files in
-/// /dev/shm and iceoryx2's node and service records under /tmp/iceoryx2,
-/// all named by the instance prefix. The instance's global management
+/// /dev/shm and iceoryx2's node and service records under /tmp/iceoryx2
+/// (including the nodes' folders of details and tags), all named by the
+/// instance prefix. The instance's global management
 /// segment (a node counter iceoryx2 keeps for the life of the domain) is not
 /// stale and is left out.
 pub fn stale_resources(instance: &str) -> Vec<String> {
     let prefix = format!("pcs_{instance}_");
     let mut out = Vec::new();
-    for dir in ["/dev/shm", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"] {
-        let Ok(entries) = std::fs::read_dir(dir) else {
+    let node_dirs = std::fs::read_dir("/tmp/iceoryx2/nodes")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.path().to_string_lossy().into_owned());
+    let dirs = ["/dev/shm", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"]
+        .into_iter()
+        .map(String::from)
+        .chain(node_dirs);
+    for dir in dirs {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
             continue;
         };
         for e in entries.flatten() {

@@ -343,11 +343,17 @@ fn calibrates_live_from_a_running_acquire_stage() {
         .args(["--frames", "5", "--json"])
         .output()
         .expect("running pcs calibrate");
-    let _ = acquire.kill();
-    let _ = acquire.wait();
+    let _ = nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(acquire.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    );
+    let stopped = acquire.wait().expect("acquire reaped");
+    let left = pcs_tests::stale_resources(&instance);
     pcs_tests::remove_instance_domain(&instance);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
+    assert!(stopped.success(), "acquire stops on SIGTERM: {stopped}");
+    assert!(left.is_empty(), "calibrate and acquire left {left:?}");
     assert!(stderr.contains("frame 5/5"), "progress expected: {stderr}");
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["frames_averaged"], 5);
