@@ -480,3 +480,73 @@ fn a_board_partly_out_of_view_still_calibrates() {
     println!("board cut by the image edge: rotation {rot:.4}° position {pos:.2} mm");
     assert!(rot <= 0.05 && pos <= 2.0, "{rot}° {pos} mm");
 }
+
+/// `pcs calibrate --recording` on a `pcs record` of the calibration scene:
+/// the intrinsics come from the recording (stored with `--calibration`), the
+/// frames are averaged, and the pose is within the acceptance of the truth.
+#[test]
+fn calibrates_from_a_recording_of_the_calibration_scene() {
+    let instance = pcs_tests::unique_instance("cal_rec");
+    let dir = std::env::temp_dir().join(format!("pcs-{instance}"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let calibration = dir.join("camera1.toml");
+    let toml = pcs_acquire::simulated_calibration(1).unwrap().to_toml();
+    std::fs::write(&calibration, toml).unwrap();
+    let recording = dir.join("corner.pcsrec");
+    let mut acquire = std::process::Command::new(pcs_tests::pcs_bin())
+        .args(["acquire", "--camera", "1", "--instance", &instance])
+        .args(["--scene", "calibration", "--clutter"])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .expect("starting acquire");
+    let record = std::process::Command::new(pcs_tests::pcs_bin())
+        .args([
+            "record",
+            "--camera",
+            "1",
+            "--frames",
+            "5",
+            "--instance",
+            &instance,
+        ])
+        .arg("--out")
+        .arg(&recording)
+        .arg("--calibration")
+        .arg(&calibration)
+        .output()
+        .expect("running pcs record");
+    let _ = nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(acquire.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    );
+    let _ = acquire.wait();
+    pcs_tests::remove_instance_domain(&instance);
+    assert!(
+        record.status.success(),
+        "{}",
+        String::from_utf8_lossy(&record.stderr)
+    );
+
+    let out = std::process::Command::new(pcs_tests::pcs_bin())
+        .args(["calibrate", "--camera", "1", "--json", "--recording"])
+        .arg(&recording)
+        .output()
+        .expect("running pcs calibrate");
+    let _ = std::fs::remove_dir_all(&dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["frames_averaged"], 5, "{report}");
+    let p: Vec<f64> = report["camera_position_mm"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let error = (Point3::new(p[0], p[1], p[2]) - paper_pose(1).position_mm()).norm();
+    eprintln!("calibrated from a 5-frame recording: {p:?}, {error:.2} mm from the truth");
+    assert!(
+        error < 2.0,
+        "calibration from the recording {p:?} is {error} mm from the truth"
+    );
+}
