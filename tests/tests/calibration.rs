@@ -319,18 +319,45 @@ fn missing_planes_and_empty_views_are_errors_that_say_what_is_missing() {
     assert!(Quadrant::new(5).is_err());
 }
 
+/// Camera 1's acquire stage showing the calibration scene with clutter.
+fn calibration_scene_acquire(instance: &str) -> std::process::Child {
+    std::process::Command::new(pcs_tests::pcs_bin())
+        .args(["acquire", "--camera", "1", "--instance", instance])
+        .args(["--scene", "calibration", "--clutter"])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .expect("starting acquire")
+}
+
+/// Stops a stage with SIGTERM; its exit status.
+fn stop_stage(mut stage: std::process::Child) -> std::process::ExitStatus {
+    let _ = nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(stage.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    );
+    stage.wait().expect("stage reaped")
+}
+
+/// The camera position of a `pcs calibrate --json` report of camera 1 and
+/// its distance from the truth (mm).
+fn camera1_position_error(report: &serde_json::Value) -> (Vec<f64>, f64) {
+    let p: Vec<f64> = report["camera_position_mm"]
+        .as_array()
+        .expect("camera_position_mm")
+        .iter()
+        .map(|v| v.as_f64().expect("a number"))
+        .collect();
+    let error = (Point3::new(p[0], p[1], p[2]) - paper_pose(1).position_mm()).norm();
+    (p, error)
+}
+
 /// `pcs calibrate --live` against a running acquire stage showing the
 /// calibration scene: frames averaged off shared memory, pose within the
 /// acceptance of the truth.
 #[test]
 fn calibrates_live_from_a_running_acquire_stage() {
     let instance = pcs_tests::unique_instance("cal_live");
-    let mut acquire = std::process::Command::new(pcs_tests::pcs_bin())
-        .args(["acquire", "--camera", "1", "--instance", &instance])
-        .args(["--scene", "calibration", "--clutter"])
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .expect("starting acquire");
+    let acquire = calibration_scene_acquire(&instance);
     let out = std::process::Command::new(pcs_tests::pcs_bin())
         .args([
             "calibrate",
@@ -343,11 +370,7 @@ fn calibrates_live_from_a_running_acquire_stage() {
         .args(["--frames", "5", "--json"])
         .output()
         .expect("running pcs calibrate");
-    let _ = nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(acquire.id() as i32),
-        nix::sys::signal::Signal::SIGTERM,
-    );
-    let stopped = acquire.wait().expect("acquire reaped");
+    let stopped = stop_stage(acquire);
     let left = pcs_tests::stale_resources(&instance);
     pcs_tests::remove_instance_domain(&instance);
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -357,14 +380,7 @@ fn calibrates_live_from_a_running_acquire_stage() {
     assert!(stderr.contains("frame 5/5"), "progress expected: {stderr}");
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["frames_averaged"], 5);
-    let p: Vec<f64> = report["camera_position_mm"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
-    let truth = paper_pose(1).position_mm();
-    let error = (Point3::new(p[0], p[1], p[2]) - truth).norm();
+    let (p, error) = camera1_position_error(&report);
     assert!(
         error < 2.0,
         "live calibration {p:?} is {error} mm from the truth"
@@ -493,12 +509,7 @@ fn calibrates_from_a_recording_of_the_calibration_scene() {
     let toml = pcs_acquire::simulated_calibration(1).unwrap().to_toml();
     std::fs::write(&calibration, toml).unwrap();
     let recording = dir.join("corner.pcsrec");
-    let mut acquire = std::process::Command::new(pcs_tests::pcs_bin())
-        .args(["acquire", "--camera", "1", "--instance", &instance])
-        .args(["--scene", "calibration", "--clutter"])
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .expect("starting acquire");
+    let acquire = calibration_scene_acquire(&instance);
     let record = std::process::Command::new(pcs_tests::pcs_bin())
         .args([
             "record",
@@ -515,11 +526,7 @@ fn calibrates_from_a_recording_of_the_calibration_scene() {
         .arg(&calibration)
         .output()
         .expect("running pcs record");
-    let _ = nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(acquire.id() as i32),
-        nix::sys::signal::Signal::SIGTERM,
-    );
-    let _ = acquire.wait();
+    stop_stage(acquire);
     pcs_tests::remove_instance_domain(&instance);
     assert!(
         record.status.success(),
@@ -537,13 +544,7 @@ fn calibrates_from_a_recording_of_the_calibration_scene() {
     assert!(out.status.success(), "{stderr}");
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["frames_averaged"], 5, "{report}");
-    let p: Vec<f64> = report["camera_position_mm"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_f64().unwrap())
-        .collect();
-    let error = (Point3::new(p[0], p[1], p[2]) - paper_pose(1).position_mm()).norm();
+    let (p, error) = camera1_position_error(&report);
     eprintln!("calibrated from a 5-frame recording: {p:?}, {error:.2} mm from the truth");
     assert!(
         error < 2.0,
