@@ -231,29 +231,40 @@ fn signal(child: &Child, sig: Signal) {
     }
 }
 
-/// Asks every child to stop, waits for them, kills what does not stop.
-pub fn stop_all(children: &mut [StageProcess]) {
-    for p in children.iter() {
-        signal(&p.child, Signal::SIGTERM);
+/// How long stages get to stop on SIGTERM before they are killed.
+pub const STOP_TIMEOUT: Duration = Duration::from_secs(3);
+
+/// SIGTERM to every (camera, stage, child), then waits for each; SIGKILL to
+/// those still there after [`STOP_TIMEOUT`].
+pub fn stop_children<'a>(children: impl IntoIterator<Item = (u16, Stage, &'a mut Child)>) {
+    let children: Vec<_> = children.into_iter().collect();
+    for (_, _, child) in &children {
+        signal(child, Signal::SIGTERM);
     }
-    let deadline = Instant::now() + Duration::from_secs(3);
-    for p in children.iter_mut() {
+    let deadline = Instant::now() + STOP_TIMEOUT;
+    for (camera, stage, child) in children {
         loop {
-            match p.child.try_wait() {
+            match child.try_wait() {
                 Ok(Some(_)) => break,
                 Ok(None) if Instant::now() < deadline => {
                     std::thread::sleep(Duration::from_millis(20))
                 }
                 _ => {
-                    eprintln!(
-                        "pcs: camera {} {} did not stop; killing it",
-                        p.camera, p.stage
-                    );
-                    let _ = p.child.kill();
-                    let _ = p.child.wait();
+                    eprintln!("pcs: camera {camera} {stage} did not stop; killing it");
+                    let _ = child.kill();
+                    let _ = child.wait();
                     break;
                 }
             }
         }
     }
+}
+
+/// Asks every child to stop, waits for them, kills what does not stop.
+pub fn stop_all(children: &mut [StageProcess]) {
+    stop_children(
+        children
+            .iter_mut()
+            .map(|p| (p.camera, p.stage, &mut p.child)),
+    );
 }

@@ -16,13 +16,12 @@ use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use nix::sys::signal::{Signal, kill};
 use nix::sys::wait::{Id, WaitPidFlag, waitid};
 use nix::unistd::Pid;
 use pcs_frame::Stage;
 use pcs_frame::status::StageStatus;
 
-use crate::children::{CpuMeter, StagePlan, Statuses};
+use crate::children::{self, CpuMeter, StagePlan, Statuses};
 use crate::client_cmd;
 
 #[derive(Debug, clap::Args)]
@@ -223,8 +222,6 @@ const BACKOFF_MAX: Duration = Duration::from_secs(30);
 /// that reaches the whole process group; its restart waits this long so
 /// the supervisor's own stop flag wins.
 const CLEAN_EXIT_GRACE: Duration = Duration::from_millis(300);
-/// How long stages get to stop on SIGTERM before SIGKILL.
-const STOP_TIMEOUT: Duration = Duration::from_secs(3);
 
 /// What to do about a stage that exited while `pcs up` was running.
 #[derive(Debug, PartialEq)]
@@ -353,36 +350,16 @@ impl Slot {
     }
 }
 
-/// SIGTERM to every running stage, SIGKILL to those still there after
-/// [`STOP_TIMEOUT`].
+/// Stops every running stage ([`children::stop_children`]); the slots keep
+/// no process.
 fn stop_slots(slots: &mut [Slot]) {
-    for s in slots.iter() {
-        if let Some(pid) = s.pid() {
-            let _ = kill(Pid::from_raw(pid as i32), Signal::SIGTERM);
-        }
-    }
-    let deadline = Instant::now() + STOP_TIMEOUT;
-    for s in slots.iter_mut() {
-        let Some(mut child) = s.child.take() else {
-            continue;
-        };
-        loop {
-            match child.try_wait() {
-                Ok(Some(_)) => break,
-                Ok(None) if Instant::now() < deadline => {
-                    std::thread::sleep(Duration::from_millis(20))
-                }
-                _ => {
-                    eprintln!(
-                        "pcs: camera {} {} did not stop; killing it",
-                        s.camera, s.stage
-                    );
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    break;
-                }
-            }
-        }
+    children::stop_children(
+        slots
+            .iter_mut()
+            .filter_map(|s| Some((s.camera, s.stage, s.child.as_mut()?))),
+    );
+    for s in slots {
+        s.child = None;
     }
 }
 
