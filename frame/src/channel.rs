@@ -336,13 +336,18 @@ impl InstanceFiles {
         let Some(youngest) = found.iter().map(|(_, age)| *age).min() else {
             return;
         };
-        if youngest < ORPHAN_AGE {
+        let orphans = if youngest < ORPHAN_AGE {
+            // Only what is still unfinished after the wait.
             std::thread::sleep(ORPHAN_AGE - youngest);
-        }
-        for (path, _) in self.unfinished() {
-            if !found.iter().any(|(p, _)| *p == path) {
-                continue;
-            }
+            let now = self.unfinished();
+            found
+                .into_iter()
+                .filter(|(p, _)| now.iter().any(|(q, _)| q == p))
+                .collect()
+        } else {
+            found
+        };
+        for (path, _) in orphans {
             if path.is_dir() {
                 let _ = std::fs::remove_dir_all(path);
                 continue;
