@@ -73,6 +73,19 @@ pub fn test_endpoints(block: u8, cameras: &[u16]) -> Vec<CameraEndpoint> {
         .collect()
 }
 
+/// `pcs up --no-client --instance INSTANCE` for the cameras of `endpoints`:
+/// the tests bring their own client.
+pub fn up_args(instance: &str, endpoints: &[CameraEndpoint]) -> Vec<String> {
+    let mut args = vec![
+        "up".to_string(),
+        "--no-client".into(),
+        "--instance".into(),
+        instance.into(),
+    ];
+    args.extend(endpoint_args(endpoints));
+    args
+}
+
 pub fn endpoint_args(endpoints: &[CameraEndpoint]) -> Vec<String> {
     let mut args = vec![
         "--cameras".to_string(),

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use pcs_client::{Client, ClientConfig};
 use pcs_tests::{
-    Watched, endpoint_args, remove_instance_domain, stop_cleanly, test_endpoints, unique_instance,
+    Watched, remove_instance_domain, stop_cleanly, test_endpoints, unique_instance, up_args,
 };
 
 #[test]
@@ -17,17 +17,10 @@ fn a_camera_that_goes_away_is_offline_while_the_other_streams_on_then_resumes() 
     let config = ClientConfig::new(endpoints.clone());
     let max_age = config.max_age;
     let client = Client::start(config).expect("client starts");
-    let mut args = vec![
-        "up".to_string(),
-        "--no-client".into(),
-        "--instance".into(),
-        instance.clone(),
-        // After 150 frames (5 s, time for both to settle) camera 1's source
-        // is gone for 2 s.
-        "--source-fault".into(),
-        "1:150:2000".into(),
-    ];
-    args.extend(endpoint_args(&endpoints));
+    let mut args = up_args(&instance, &endpoints);
+    // After 150 frames (5 s, time for both to settle) camera 1's source is
+    // gone for 2 s.
+    args.extend(["--source-fault".into(), "1:150:2000".into()]);
     let mut up = Watched::spawn(&args);
 
     // Watch every merged cloud: which cameras it holds, and when.

@@ -9,22 +9,12 @@ use std::time::{Duration, Instant};
 use pcs_client::{CameraFrame, Client, ClientConfig};
 use pcs_frame::CropBox;
 use pcs_tests::{
-    PcsProcess, Watched, child_processes, endpoint_args, independent_points, reference_points,
+    PcsProcess, Watched, child_processes, independent_points, reference_points,
     remove_instance_domain, stale_resources, stop_cleanly, test_endpoints, unique_instance,
+    up_args,
 };
 
 const CAMERAS: [u16; 4] = [1, 2, 3, 4];
-
-fn up_args(instance: &str, endpoints: &[pcs_client::CameraEndpoint]) -> Vec<String> {
-    let mut args = vec![
-        "up".to_string(),
-        "--no-client".into(),
-        "--instance".into(),
-        instance.into(),
-    ];
-    args.extend(endpoint_args(endpoints));
-    args
-}
 
 /// Collects complete frames per camera until each has `per_camera` or the
 /// time runs out.

@@ -10,8 +10,8 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use pcs_client::{Client, ClientConfig};
 use pcs_tests::{
-    Watched, child_processes, endpoint_args, process_alive, remove_instance_domain,
-    stale_resources, stop_cleanly, test_endpoints, unique_instance,
+    Watched, child_processes, process_alive, remove_instance_domain, stale_resources, stop_cleanly,
+    test_endpoints, unique_instance, up_args,
 };
 
 const LONG: Duration = Duration::from_secs(60);
@@ -21,17 +21,6 @@ const LONG: Duration = Duration::from_secs(60);
 /// not show up as the first's missed frames on two cores.
 static ALONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn up_args(instance: &str, endpoints: &[pcs_client::CameraEndpoint]) -> Vec<String> {
-    let mut args = vec![
-        "up".to_string(),
-        "--no-client".into(),
-        "--instance".into(),
-        instance.into(),
-    ];
-    args.extend(endpoint_args(endpoints));
-    args
-}
-
 /// The pid of camera `camera`'s `stage` among `pcs up`'s children.
 fn stage_pid(up: &Watched, stage: &str, camera: u16) -> Option<i32> {
     let pattern = format!(" {stage} --camera {camera} ");
@@ -39,6 +28,18 @@ fn stage_pid(up: &Watched, stage: &str, camera: u16) -> Option<i32> {
         .into_iter()
         .find(|(_, cmd)| cmd.contains(&pattern))
         .map(|(pid, _)| pid)
+}
+
+/// `pcs up` of camera 1 alone (endpoints of test block `block`), once its
+/// filter has run for 1.5 s.
+fn one_camera_running(instance: &str, block: u8) -> Watched {
+    let up = Watched::spawn(&up_args(instance, &test_endpoints(block, &[1])));
+    assert!(
+        wait_until(LONG, || stage_pid(&up, "filter", 1).is_some()),
+        "filter starts"
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    up
 }
 
 fn wait_until(timeout: Duration, mut done: impl FnMut() -> bool) -> bool {
@@ -186,13 +187,7 @@ fn every_killed_stage_is_restarted_at_once_and_the_other_camera_misses_nothing()
 #[test]
 fn a_stage_that_keeps_dying_is_backed_off_and_reported() {
     let instance = unique_instance("crashloop");
-    let endpoints = test_endpoints(213, &[1]);
-    let mut up = Watched::spawn(&up_args(&instance, &endpoints));
-    assert!(
-        wait_until(LONG, || stage_pid(&up, "filter", 1).is_some()),
-        "filter starts"
-    );
-    std::thread::sleep(Duration::from_millis(1500));
+    let mut up = one_camera_running(&instance, 213);
 
     let mut delays = Vec::new();
     let mut measured = Vec::new();
@@ -317,13 +312,7 @@ fn stages_do_not_outlive_a_killed_pcs_up() {
 #[test]
 fn a_stopped_stage_is_not_restarted_for_its_silence() {
     let instance = unique_instance("sigstop");
-    let endpoints = test_endpoints(220, &[1]);
-    let mut up = Watched::spawn(&up_args(&instance, &endpoints));
-    assert!(
-        wait_until(LONG, || stage_pid(&up, "filter", 1).is_some()),
-        "filter starts"
-    );
-    std::thread::sleep(Duration::from_millis(1500));
+    let mut up = one_camera_running(&instance, 220);
     let pid = stage_pid(&up, "filter", 1).expect("filter");
     kill(Pid::from_raw(pid), Signal::SIGSTOP).expect("SIGSTOP");
     // Well past a status interval: its status lines stop coming.

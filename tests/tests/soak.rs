@@ -18,8 +18,8 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use pcs_client::{CameraEndpoint, Client, ClientConfig};
 use pcs_tests::{
-    Watched, child_processes, endpoint_args, remove_instance_domain, rss_mb, stale_resources,
-    test_endpoints, unique_instance,
+    Watched, child_processes, remove_instance_domain, rss_mb, stale_resources, test_endpoints,
+    unique_instance, up_args,
 };
 
 const CAMERAS: [u16; 4] = [1, 2, 3, 4];
@@ -115,14 +115,7 @@ fn soak_with_stage_kills_and_packet_loss() {
         .map(|(f, t)| relay(*f, *t, Arc::clone(&stop)))
         .collect();
     let client = Client::start(ClientConfig::new(relayed.clone())).expect("client");
-    let mut args = vec![
-        "up".to_string(),
-        "--no-client".into(),
-        "--instance".into(),
-        instance.clone(),
-    ];
-    args.extend(endpoint_args(&published));
-    let mut up = Watched::spawn(&args);
+    let mut up = Watched::spawn(&up_args(&instance, &published));
 
     let mut continuity: BTreeMap<u16, Continuity> = BTreeMap::new();
     let watch = |client: &Client, until: Instant, continuity: &mut BTreeMap<u16, Continuity>| {

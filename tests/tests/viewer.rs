@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use pcs_tests::{
     PcsProcess, endpoint_args, pcs_bin, remove_instance_domain, test_endpoints, unique_instance,
+    up_args,
 };
 
 fn pcs(args: &[String]) -> Output {
@@ -23,9 +24,7 @@ fn strings(args: &[&str]) -> Vec<String> {
 fn saved_clouds_and_the_snapshot_hold_the_cameras_points() {
     let instance = unique_instance("viewcmd");
     let endpoints = test_endpoints(211, &[1, 2, 3, 4]);
-    let mut up_args = strings(&["up", "--no-client", "--instance", &instance]);
-    up_args.extend(endpoint_args(&endpoints));
-    let mut up = PcsProcess::spawn(&up_args);
+    let mut up = PcsProcess::spawn(&up_args(&instance, &endpoints));
     let dir = std::env::temp_dir().join(format!("pcs-viewer-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
 
