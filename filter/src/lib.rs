@@ -9,33 +9,35 @@
 use pcs_frame::channel::Shm;
 use pcs_frame::stage::{Handled, serve};
 use pcs_frame::time::now_ns;
-use pcs_frame::{CropBox, FieldCloud, Rgb8, Stage, service};
+use pcs_frame::{CropBox, FieldCloud, Stage, service};
 
 /// Copies the points of `input` inside `crop` to `output`, in order;
-/// returns how many. NaN points (pixels without a reading) are never kept.
+/// returns how many. Missing points (pixels without a reading) are never
+/// kept.
 pub fn crop(input: &FieldCloud, crop: &CropBox, output: &mut FieldCloud) -> usize {
     let n = input.len();
-    // x and y are whole millimetres: x ≥ x_min ⟺ x ≥ ⌈x_min⌉, x ≤ x_max ⟺
-    // x ≤ ⌊x_max⌋, so the integer bounds keep exactly what the box contains.
-    // Clamped above i16::MIN, so points without a reading never pass.
+    // Whole millimetres: x ≥ x_min ⟺ x ≥ ⌈x_min⌉, x ≤ x_max ⟺ x ≤ ⌊x_max⌋,
+    // so the integer bounds keep exactly what the box contains. Heights are
+    // ⌈2z⌉ half millimetres: ⌈2z⌉ > ⌊2·floor⌋ ⟺ z > floor and
+    // ⌈2z⌉ ≤ ⌊2·top⌋ ⟺ z ≤ top when 2·floor and 2·top are whole.
+    // Clamped above i16::MIN, so missing points never pass.
     let lower = |v: f32| v.ceil().clamp(-32767.0, 32768.0) as i32;
     let upper = |v: f32| v.floor().clamp(-32769.0, 32767.0) as i32;
     let (x0, x1) = (lower(crop.x_min_mm), upper(crop.x_max_mm));
     let (y0, y1) = (lower(crop.y_min_mm), upper(crop.y_max_mm));
-    let (floor, top) = (crop.floor_mm, crop.z_max_mm());
-    let ins = (&input.x_mm[..n], &input.y_mm[..n], &input.z_mm[..n]);
-    let (xo, yo, zo) = (
-        &mut output.x_mm[..],
-        &mut output.y_mm[..],
-        &mut output.z_mm[..],
-    );
+    let floor = upper(2.0 * crop.floor_mm).max(-32767);
+    // A saturated height (32767 half millimetres) is beyond every box.
+    let top = upper(2.0 * crop.z_max_mm()).min(32766);
     let k = crop_kernel(
-        ins,
-        &input.colour[..n],
-        [x0, x1, y0, y1],
-        [floor, top],
-        (xo, yo, zo),
-        &mut output.colour[..],
+        (&input.x_mm[..n], &input.y_mm[..n], &input.z_half_mm[..n]),
+        &input.rgb555[..n],
+        [x0, x1, y0, y1, floor, top],
+        (
+            &mut output.x_mm[..],
+            &mut output.y_mm[..],
+            &mut output.z_half_mm[..],
+        ),
+        &mut output.rgb555[..],
     );
     output.len = k as u32;
     k
@@ -47,12 +49,11 @@ pub fn crop(input: &FieldCloud, crop: &CropBox, output: &mut FieldCloud) -> usiz
 /// SSE4.1 too, picked at run time.
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 fn crop_kernel(
-    (xs, ys, zs): (&[i16], &[i16], &[f32]),
-    colour: &[Rgb8],
-    [x0, x1, y0, y1]: [i32; 4],
-    [floor, top]: [f32; 2],
-    (xo, yo, zo): (&mut [i16], &mut [i16], &mut [f32]),
-    colour_out: &mut [Rgb8],
+    (xs, ys, zs): (&[i16], &[i16], &[i16]),
+    colour: &[u16],
+    [x0, x1, y0, y1, floor, top]: [i32; 6],
+    (xo, yo, zo): (&mut [i16], &mut [i16], &mut [i16]),
+    colour_out: &mut [u16],
 ) -> usize {
     let mut k = 0;
     let blocks = xs
@@ -62,8 +63,8 @@ fn crop_kernel(
     for (b, ((bx, by), bz)) in blocks.enumerate() {
         let mut mask = 0u64;
         for (j, ((&x, &y), &z)) in bx.iter().zip(by).zip(bz).enumerate() {
-            // Same rule as CropBox::contains; comparisons with NaN are false.
-            let (x, y) = (i32::from(x), i32::from(y));
+            // Same rule as CropBox::contains.
+            let (x, y, z) = (i32::from(x), i32::from(y), i32::from(z));
             let keep = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1) & (z > floor) & (z <= top);
             mask |= u64::from(keep) << j;
         }
@@ -178,18 +179,21 @@ mod tests {
             (2501.0, 0.0, 10.0),
             (0.0, 1801.0, 10.0),
             (-100.0, 200.0, 2000.0),
+            (0.0, 0.0, 1500.0),
+            (0.0, 0.0, 1500.5),
             (f32::NAN, f32::NAN, f32::NAN),
         ];
-        for (i, (x, y, z)) in samples.iter().enumerate() {
-            let (x, y) = if z.is_nan() {
-                (FieldCloud::MISSING_MM, FieldCloud::MISSING_MM)
+        for (i, &(x, y, z)) in samples.iter().enumerate() {
+            let m = FieldCloud::MISSING;
+            let (x, y, z) = if z.is_nan() {
+                (m, m, m)
             } else {
-                (*x as i16, *y as i16)
+                (x as i16, y as i16, (2.0 * z) as i16)
             };
             input.x_mm[i] = x;
             input.y_mm[i] = y;
-            input.z_mm[i] = *z;
-            input.colour[i] = Rgb8::new(i as u8, 0, 0);
+            input.z_half_mm[i] = z;
+            input.rgb555[i] = i as u16;
         }
         input.len = samples.len() as u32;
         let b = CropBox::centred(5000.0, 3600.0, 5.0, Some(1500.0));
@@ -204,9 +208,9 @@ mod tests {
             })
             .map(|(i, _)| i as u8)
             .collect();
-        assert_eq!(expected, vec![0, 2, 3]);
+        assert_eq!(expected, vec![0, 2, 3, 7]);
         assert_eq!(kept, expected.len());
-        let got: Vec<u8> = (0..kept).map(|i| out.colour[i].r).collect();
+        let got: Vec<u8> = (0..kept).map(|i| out.rgb555[i] as u8).collect();
         assert_eq!(got, expected);
     }
 
@@ -222,10 +226,16 @@ mod tests {
             (state % 8000) as f32 - 4000.0
         };
         for i in 0..n {
-            input.x_mm[i] = next() as i16;
-            input.y_mm[i] = (next() * 0.6) as i16;
-            input.z_mm[i] = if i % 3 == 0 { f32::NAN } else { next() * 0.1 };
-            input.colour[i] = Rgb8::new((i % 251) as u8, (i / 251) as u8, 0);
+            let m = FieldCloud::MISSING;
+            input.x_mm[i] = if i % 3 == 0 { m } else { next() as i16 };
+            input.y_mm[i] = if i % 3 == 0 { m } else { (next() * 0.6) as i16 };
+            // Heights around the floor, every half millimetre.
+            input.z_half_mm[i] = if i % 3 == 0 {
+                m
+            } else {
+                (next() * 0.01) as i16
+            };
+            input.rgb555[i] = i as u16;
         }
         input.len = n as u32;
         let b = CropBox::default();

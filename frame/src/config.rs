@@ -33,7 +33,10 @@ impl DepthRange {
 
 /// The region of the field the filter keeps, in field millimetres:
 /// `x_min ≤ x ≤ x_max`, `y_min ≤ y ≤ y_max`, `z > floor_mm` and, when set,
-/// `z ≤ max_height_mm`.
+/// `z ≤ max_height_mm`. The filter applies the height limits at half a
+/// millimetre, the field hop's resolution of z: exactly for limits that
+/// are multiples of 0.5 mm (the default 5 mm), otherwise as if rounded
+/// down to one.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CropBox {
@@ -49,6 +52,8 @@ pub struct CropBox {
 
 /// Field coordinates travel as i16 millimetres: a crop box must stay inside.
 const WIRE_LIMIT_MM: f32 = i16::MAX as f32;
+/// Heights travel between transform and filter as i16 half millimetres.
+const HEIGHT_LIMIT_MM: f32 = crate::FieldCloud::Z_LIMIT_MM;
 
 impl Default for CropBox {
     /// The paper's box: 5000 mm along x by 3600 mm along y, centred; floor
@@ -75,9 +80,10 @@ impl CropBox {
         }
     }
 
-    /// The highest z kept (i16 limit when no maximum height is set).
+    /// The highest z kept (the field hop's limit when no maximum height is
+    /// set).
     pub fn z_max_mm(&self) -> f32 {
-        self.max_height_mm.unwrap_or(WIRE_LIMIT_MM)
+        self.max_height_mm.unwrap_or(HEIGHT_LIMIT_MM)
     }
 
     pub fn contains(&self, x_mm: f32, y_mm: f32, z_mm: f32) -> bool {
@@ -91,18 +97,18 @@ impl CropBox {
 
     pub fn validate(&self) -> Result<(), String> {
         let all = [
-            ("x_min_mm", self.x_min_mm),
-            ("x_max_mm", self.x_max_mm),
-            ("y_min_mm", self.y_min_mm),
-            ("y_max_mm", self.y_max_mm),
-            ("floor_mm", self.floor_mm),
-            ("max_height_mm", self.z_max_mm()),
+            ("x_min_mm", self.x_min_mm, WIRE_LIMIT_MM),
+            ("x_max_mm", self.x_max_mm, WIRE_LIMIT_MM),
+            ("y_min_mm", self.y_min_mm, WIRE_LIMIT_MM),
+            ("y_max_mm", self.y_max_mm, WIRE_LIMIT_MM),
+            ("floor_mm", self.floor_mm, HEIGHT_LIMIT_MM),
+            ("max_height_mm", self.z_max_mm(), HEIGHT_LIMIT_MM),
         ];
-        for (key, v) in all {
-            if !v.is_finite() || v.abs() > WIRE_LIMIT_MM {
+        for (key, v, limit) in all {
+            if !v.is_finite() || v.abs() > limit {
                 return Err(format!(
-                    "crop box {key} = {v}: must be finite and within ±{WIRE_LIMIT_MM} mm \
-                     (points travel as 16-bit millimetres)"
+                    "crop box {key} = {v}: must be finite and within ±{limit} mm \
+                     (points travel as 16-bit millimetres, heights as 16-bit half millimetres)"
                 ));
             }
         }

@@ -29,6 +29,13 @@ impl Rgb8 {
     pub const fn new(r: u8, g: u8, b: u8) -> Self {
         Self { r, g, b }
     }
+
+    /// The 5 high bits of each channel, red highest (bit 15 clear): the
+    /// colour of a [`FieldCloud`] point and of a point on the wire.
+    #[inline(always)]
+    pub const fn to_rgb555(self) -> u16 {
+        (((self.r >> 3) as u16) << 10) | (((self.g >> 3) as u16) << 5) | ((self.b >> 3) as u16)
+    }
 }
 
 /// The stages of a camera's pipeline, in order.
@@ -171,26 +178,33 @@ impl DepthFrame {
     }
 }
 
-/// Coloured points in field coordinates (millimetres, origin at the field
-/// centre, z up, x along the goal-to-goal line), structure of arrays so the
-/// per-point loops vectorise. The first `len` entries of each array are used.
+/// Coloured points in field coordinates (origin at the field centre, z up,
+/// x along the goal-to-goal line), structure of arrays so the per-point
+/// loops vectorise. The first `len` entries of each array are used.
 ///
-/// x and y are whole millimetres (the wire's resolution, ±32.767 m); z stays
-/// `f32` so the floor test (z > 5 mm, noise of a few mm around it) is exact.
-/// Half the bytes of three `f32`s for x and y: the stages are bound by
-/// memory traffic, not arithmetic. A point without a reading has z NaN and
-/// x = y = [`FieldCloud::MISSING_MM`].
+/// Points are already at the wire's resolution, 8 bytes each: the stages
+/// are bound by memory traffic, not arithmetic, so bytes per point decide
+/// their time.
+/// - x and y: whole millimetres, nearest (±32.767 m).
+/// - z: half millimetres, rounded *up* (`⌈2z⌉`, ±16.383 m), so the floor
+///   test `z > 5 mm` is exact (`⌈2z⌉ > 10 ⟺ z > 5`) although floor points
+///   are noise of a few millimetres around it; the wire's nearest millimetre
+///   is `z_half_mm >> 1` (see [`FieldCloud::wire_z_mm`]). A height beyond
+///   the limit saturates at ±32767 half millimetres.
+/// - colour: RGB555 as on the wire ([`Rgb8::to_rgb555`]).
+///
+/// A point without a reading has x = y = z = [`FieldCloud::MISSING`].
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable, ZeroCopySend)]
-#[type_name("pcs::FieldCloud/2")]
+#[type_name("pcs::FieldCloud/3")]
 pub struct FieldCloud {
     pub header: FrameHeader,
     pub len: u32,
     pub _reserved: u32,
     pub x_mm: [i16; MAX_PIXELS],
     pub y_mm: [i16; MAX_PIXELS],
-    pub z_mm: [f32; MAX_PIXELS],
-    pub colour: [Rgb8; MAX_PIXELS],
+    pub z_half_mm: [i16; MAX_PIXELS],
+    pub rgb555: [u16; MAX_PIXELS],
 }
 
 impl std::fmt::Debug for FieldCloud {
@@ -211,18 +225,28 @@ impl FieldCloud {
         self.len() == 0
     }
 
-    /// x and y of a point without a reading.
-    pub const MISSING_MM: i16 = i16::MIN;
+    /// x, y and z of a point without a reading.
+    pub const MISSING: i16 = i16::MIN;
 
-    /// The point at `i` as (x, y, z) in mm and its colour.
-    pub fn point(&self, i: usize) -> ([f32; 3], Rgb8) {
+    /// The largest height the field hop represents (mm).
+    pub const Z_LIMIT_MM: f32 = (i16::MAX / 2) as f32;
+
+    /// A height in half millimetres as the wire's nearest millimetre:
+    /// `⌈2z⌉ >> 1` is `z` rounded to the nearest millimetre (halves down).
+    #[inline(always)]
+    pub const fn wire_z_mm(z_half_mm: i16) -> i16 {
+        z_half_mm >> 1
+    }
+
+    /// The point at `i` as (x, y, z) in mm and its RGB555 colour.
+    pub fn point(&self, i: usize) -> ([f32; 3], u16) {
         (
             [
                 f32::from(self.x_mm[i]),
                 f32::from(self.y_mm[i]),
-                self.z_mm[i],
+                f32::from(self.z_half_mm[i]) * 0.5,
             ],
-            self.colour[i],
+            self.rgb555[i],
         )
     }
 
@@ -288,6 +312,11 @@ mod tests {
         assert_eq!(
             std::mem::size_of::<DepthFrame>(),
             std::mem::size_of::<FrameHeader>() + MAX_PIXELS * 5
+        );
+        assert_eq!(
+            std::mem::size_of::<FieldCloud>(),
+            std::mem::size_of::<FrameHeader>() + 8 + MAX_PIXELS * 8,
+            "8 bytes per point, as on the wire"
         );
         let f = DepthFrame::boxed_zeroed();
         assert_eq!(f.pixels().0.len(), 0);

@@ -20,19 +20,20 @@ use pcs_frame::{FieldCloud, MAX_PIXELS, PublishedRecord, Stage, service};
 use pcs_wire::{FrameEncoder, FrameHeader, WirePoint};
 use socket2::{Domain, Protocol, SockAddr, Socket, Type};
 
-/// Packs the cloud's points for the wire into `out` (cleared first).
+/// Packs the cloud's points for the wire into `out` (cleared first). The
+/// field hop already holds them at the wire's resolution: only z goes from
+/// half millimetres to the nearest millimetre.
 pub fn pack_points(cloud: &FieldCloud, out: &mut Vec<WirePoint>) {
     let n = cloud.len();
     out.clear();
-    out.extend((0..n).map(|i| {
-        let c = cloud.colour[i];
-        WirePoint::from_mm_f32(
-            f32::from(cloud.x_mm[i]),
-            f32::from(cloud.y_mm[i]),
-            cloud.z_mm[i],
-            [c.r, c.g, c.b],
-        )
-    }));
+    let points = cloud.x_mm[..n]
+        .iter()
+        .zip(&cloud.y_mm[..n])
+        .zip(&cloud.z_half_mm[..n])
+        .zip(&cloud.rgb555[..n]);
+    out.extend(
+        points.map(|(((&x, &y), &z), &c)| WirePoint::new(x, y, FieldCloud::wire_z_mm(z), c)),
+    );
 }
 
 /// A UDP socket that sends to one multicast group through one interface.
@@ -203,16 +204,20 @@ mod tests {
     #[test]
     fn packing_rounds_z_to_millimetres_and_keeps_colour_bits() {
         let mut cloud = FieldCloud::boxed_zeroed();
-        cloud.x_mm[0] = 12;
-        cloud.y_mm[0] = -13;
-        cloud.z_mm[0] = 1999.6;
-        cloud.colour[0] = Rgb8::new(255, 120, 7);
-        cloud.len = 1;
+        // ⌈2z⌉ of z = 1999.6, 1999.4, -3.2 and -3.7 mm.
+        for (i, z_half) in [4000, 3999, -6, -7].into_iter().enumerate() {
+            cloud.x_mm[i] = 12;
+            cloud.y_mm[i] = -13;
+            cloud.z_half_mm[i] = z_half;
+            cloud.rgb555[i] = Rgb8::new(255, 120, 7).to_rgb555();
+        }
+        cloud.len = 4;
         let mut out = Vec::new();
         pack_points(&cloud, &mut out);
-        assert_eq!(out.len(), 1);
+        let z: Vec<i16> = out.iter().map(|p| p.z_mm).collect();
+        assert_eq!(z, [2000, 1999, -3, -4], "nearest millimetre");
         let p = out[0];
-        assert_eq!((p.x_mm, p.y_mm, p.z_mm), (12, -13, 2000));
+        assert_eq!((p.x_mm, p.y_mm), (12, -13));
         assert_eq!(p.rgb555, (31 << 10) | (15 << 5));
     }
 

@@ -199,3 +199,17 @@ fn a_killed_stage_is_restarted_and_a_second_pcs_up_is_refused() {
     stop_cleanly(&mut up.process, &instance);
     remove_instance_domain(&instance);
 }
+
+#[test]
+fn the_field_hop_colour_is_the_wire_colour() {
+    // The field hop packs colour once (pcs-frame), clients decode it with
+    // pcs-wire: both must agree on every 24-bit colour.
+    for rgb in 0..1u32 << 24 {
+        let [r, g, b, _] = rgb.to_le_bytes();
+        assert_eq!(
+            pcs_frame::Rgb8::new(r, g, b).to_rgb555(),
+            pcs_wire::pack_rgb555(r, g, b),
+            "colour {r} {g} {b}"
+        );
+    }
+}

@@ -8,9 +8,10 @@
 //! `d = R · ((u − cx)/fx, (v − cy)/fy, 1)`, so a frame costs one
 //! multiply-add per coordinate per pixel.
 //!
-//! Its output is organized (one point per pixel, in pixel order); pixels
-//! without a reading or outside the depth range become NaN points, which
-//! the filter always drops. What it is not: cropping to the field and
+//! Its output is organized (one point per pixel, in pixel order) and
+//! already at the wire's resolution (see [`FieldCloud`]); pixels without a
+//! reading or outside the depth range become missing points, which the
+//! filter always drops. What it is not: cropping to the field and
 //! compacting the cloud are the filter's job.
 
 use std::path::PathBuf;
@@ -74,8 +75,9 @@ impl Deprojector {
 
     /// Writes every pixel of `depth_mm` as a field point into `out`, in
     /// pixel order (an organized cloud, as PCL's): pixels without a usable
-    /// reading become NaN points, which no crop box contains, so they never
-    /// leave the filter. Returns how many points are valid.
+    /// reading become [`FieldCloud::MISSING`] points, which no crop box
+    /// contains, so they never leave the filter. Returns how many points are
+    /// valid.
     ///
     /// One pass over contiguous rows with no data-dependent branch or
     /// index, so the compiler vectorises it; compaction is left to the
@@ -86,82 +88,163 @@ impl Deprojector {
         let n = (w * self.height as usize)
             .min(depth_mm.len())
             .min(colour.len());
-        let [tx, ty, tz] = self.origin_mm;
-        let (min, max) = (self.range.min_mm, self.range.max_mm);
         let rows = depth_mm[..n]
             .chunks(w)
+            .zip(colour[..n].chunks(w))
             .zip(out.x_mm[..n].chunks_mut(w))
             .zip(out.y_mm[..n].chunks_mut(w))
-            .zip(out.z_mm[..n].chunks_mut(w))
+            .zip(out.z_half_mm[..n].chunks_mut(w))
+            .zip(out.rgb555[..n].chunks_mut(w))
             .zip(&self.row_mm);
+        let range = (self.range.min_mm, self.range.max_mm);
         let mut valid = 0usize;
-        for ((((depth, xs), ys), zs), row) in rows {
+        for ((((((depth, colour), xs), ys), zs), cs), row) in rows {
             valid += deproject_row(
-                depth,
+                (depth, colour),
                 &self.column_mm,
-                row,
-                [tx, ty, tz],
-                (min, max),
-                (xs, ys, zs),
+                *row,
+                self.origin_mm,
+                range,
+                (xs, ys, zs, cs),
             );
         }
-        out.colour[..n].copy_from_slice(&colour[..n]);
         out.len = n as u32;
         valid
     }
 }
 
+/// Pixels per step of the row kernel: fixed-size blocks let the compiler
+/// use the full vector width for every array at once.
+const BLOCK: usize = 16;
+
 /// One image row: `p = z · (column(u) + row) + origin`, missing where the
-/// reading is missing or out of range; returns the valid count.
+/// reading is missing or out of range, and the row's colour as RGB555;
+/// returns the valid count.
 ///
 /// Compiled for AVX2 and SSE4.1 as well as the baseline, the best picked at
 /// run time (the same binary runs on an old field PC), with results
 /// identical in every version (no fused multiply-add).
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 fn deproject_row(
-    depth: &[u16],
-    column_mm: &[Vec<f32>; 3],
-    row_mm: &[f32; 3],
-    origin_mm: [f32; 3],
-    (min, max): (u16, u16),
-    (xs, ys, zs): (&mut [i16], &mut [i16], &mut [f32]),
+    (depth, colour): (&[u16], &[Rgb8]),
+    [cx, cy, cz]: &[Vec<f32>; 3],
+    row: [f32; 3],
+    origin: [f32; 3],
+    range: (u16, u16),
+    (xs, ys, zs, cs): (&mut [i16], &mut [i16], &mut [i16], &mut [u16]),
 ) -> usize {
-    let [cx, cy, cz] = column_mm;
-    let [rx, ry, rz] = *row_mm;
-    let [tx, ty, tz] = origin_mm;
-    let mut valid = 0usize;
-    // Zipped slices of one length: no bounds checks, so it vectorises.
-    let columns = cx.iter().zip(cy).zip(cz);
-    let outs = xs.iter_mut().zip(ys.iter_mut()).zip(zs.iter_mut());
-    for ((&raw, ((&cx, &cy), &cz)), ((x, y), z_out)) in depth.iter().zip(columns).zip(outs) {
-        let ok = raw >= min && raw <= max;
-        valid += usize::from(ok);
+    let n = depth
+        .len()
+        .min(cx.len())
+        .min(xs.len())
+        .min(ys.len())
+        .min(zs.len());
+    let whole = n / BLOCK * BLOCK;
+    let mut valid = 0u32;
+    for i in (0..whole).step_by(BLOCK) {
+        let b = i..i + BLOCK;
+        // Fixed-size views: one length check per block, none per pixel.
+        valid += block(
+            depth[b.clone()].try_into().expect("a whole block"),
+            [&cx[b.clone()], &cy[b.clone()], &cz[b.clone()]]
+                .map(|c| c.try_into().expect("a whole block")),
+            row,
+            origin,
+            range,
+            [&mut xs[b.clone()], &mut ys[b.clone()], &mut zs[b]]
+                .map(|o| o.try_into().expect("a whole block")),
+        );
+    }
+    if whole < n {
+        // The last partial block, through a padded copy (zero depth is
+        // never valid).
+        let tail = whole..n;
+        let mut depth_pad = [0u16; BLOCK];
+        depth_pad[..tail.len()].copy_from_slice(&depth[tail.clone()]);
+        let mut columns = [[0f32; BLOCK]; 3];
+        for (pad, c) in columns.iter_mut().zip([cx, cy, cz]) {
+            pad[..tail.len()].copy_from_slice(&c[tail.clone()]);
+        }
+        let mut outs = [[0i16; BLOCK]; 3];
+        let [ox, oy, oz] = &mut outs;
+        valid += block(
+            &depth_pad,
+            [&columns[0], &columns[1], &columns[2]],
+            row,
+            origin,
+            range,
+            [ox, oy, oz],
+        );
+        for (o, pad) in [
+            &mut xs[tail.clone()],
+            &mut ys[tail.clone()],
+            &mut zs[tail.clone()],
+        ]
+        .into_iter()
+        .zip(&outs)
+        {
+            o.copy_from_slice(&pad[..o.len()]);
+        }
+    }
+    for (c, rgb) in cs.iter_mut().zip(colour) {
+        *c = rgb.to_rgb555();
+    }
+    valid as usize
+}
+
+/// One block of pixels: (x mm, y mm, ⌈2z⌉ half mm), missing where the
+/// reading is missing or out of range; returns the valid count.
+/// Straight-line arithmetic and bit selects only, so that it vectorises (a
+/// branch here makes the compiler mask every load).
+#[inline(always)]
+fn block(
+    depth: &[u16; BLOCK],
+    [cx, cy, cz]: [&[f32; BLOCK]; 3],
+    [rx, ry, rz]: [f32; 3],
+    [tx, ty, tz]: [f32; 3],
+    (min, max): (u16, u16),
+    [xs, ys, zs]: [&mut [i16; BLOCK]; 3],
+) -> u32 {
+    let mut valid = 0;
+    for j in 0..BLOCK {
+        let raw = depth[j];
+        let ok = (raw >= min) & (raw <= max);
+        valid += u32::from(ok);
+        let keep = -i32::from(ok);
+        let missing = i32::from(FieldCloud::MISSING) & !keep;
         let z = f32::from(raw);
         // Plain multiply-add: `mul_add` is a libm call on baseline x86-64.
-        let (fx, fy) = (z * (cx + rx) + tx, z * (cy + ry) + ty);
-        *x = if ok {
-            round_mm(fx)
-        } else {
-            FieldCloud::MISSING_MM
-        };
-        *y = if ok {
-            round_mm(fy)
-        } else {
-            FieldCloud::MISSING_MM
-        };
-        *z_out = if ok { z * (cz + rz) + tz } else { f32::NAN };
+        let x = nearest(z * (cx[j] + rx) + tx);
+        let y = nearest(z * (cy[j] + ry) + ty);
+        let z2 = ceiling(2.0 * (z * (cz[j] + rz) + tz));
+        xs[j] = ((x & keep) | missing) as i16;
+        ys[j] = ((y & keep) | missing) as i16;
+        zs[j] = ((z2 & keep) | missing) as i16;
     }
     valid
 }
 
-/// Nearest millimetre (ties to even), saturating at ±32767 mm. Adding
-/// 1.5·2²³ leaves the rounded integer in the low mantissa bits, which a bit
-/// cast reads: plain float and integer adds that vectorise, where a
-/// saturating `as i16` does not.
+/// Bound of a coordinate in the field hop: i16 without its minimum, which
+/// marks a missing point.
+const LIMIT: f32 = 32767.0;
+
+/// Nearest integer (ties to even), saturating at ±32767. Adding 1.5·2²³
+/// leaves the rounded integer in the low mantissa bits, which a bit cast
+/// reads: plain float and integer adds that vectorise, where a saturating
+/// `as i16` or `f32::round` (a libm call on baseline x86-64) do not.
 #[inline(always)]
-fn round_mm(v: f32) -> i16 {
+fn nearest(v: f32) -> i32 {
     const MAGIC: f32 = 12_582_912.0;
-    ((v.clamp(-32767.0, 32767.0) + MAGIC).to_bits() as i32 - MAGIC.to_bits() as i32) as i16
+    (v.clamp(-LIMIT, LIMIT) + MAGIC).to_bits() as i32 - MAGIC.to_bits() as i32
+}
+
+/// Smallest integer ≥ `v`, saturating at ±32767: the nearest one, plus one
+/// when that is below.
+#[inline(always)]
+fn ceiling(v: f32) -> i32 {
+    let v = v.clamp(-LIMIT, LIMIT);
+    let r = nearest(v);
+    r + i32::from((r as f32) < v)
 }
 
 /// Options of the transform stage.
@@ -271,10 +354,11 @@ mod tests {
         assert_eq!(d.deproject(&depth, &colour, &mut out), 1);
         assert_eq!(out.len(), intr.pixels(), "organized: one point per pixel");
         for i in [0usize, 1, 2] {
-            assert!(out.z_mm[i].is_nan(), "pixel {i} has no reading");
+            let m = FieldCloud::MISSING;
             assert_eq!(
-                (out.x_mm[i], out.y_mm[i]),
-                (FieldCloud::MISSING_MM, FieldCloud::MISSING_MM)
+                (out.x_mm[i], out.y_mm[i], out.z_half_mm[i]),
+                (m, m, m),
+                "pixel {i} has no reading"
             );
         }
         let zf = f64::from(z);
@@ -285,13 +369,66 @@ mod tests {
         );
         let expected = pose.field_from_camera * camera;
         let (p, c) = out.point((v * intr.width + u) as usize);
-        // x and y to the nearest millimetre, z exact to f32.
-        for (k, tolerance) in [(0, 0.5), (1, 0.5), (2, 0.01)] {
+        // x and y to the nearest millimetre, z rounded up to half a one.
+        for k in [0, 1] {
             assert!(
-                (f64::from(p[k]) - expected[k]).abs() <= tolerance,
+                (f64::from(p[k]) - expected[k]).abs() <= 0.5,
                 "{p:?} vs {expected}"
             );
         }
-        assert_eq!(c, Rgb8::new(1, 2, 3));
+        let dz = f64::from(p[2]) - expected.z;
+        assert!((-0.001..0.501).contains(&dz), "{p:?} vs {expected}");
+        assert_eq!(c, Rgb8::new(1, 2, 3).to_rgb555());
+    }
+
+    #[test]
+    fn every_pixel_is_at_the_field_hops_resolution() {
+        // A whole frame of readings across and beyond the range, through
+        // whichever kernel this CPU runs: x, y the nearest millimetre, z the
+        // half millimetre at or just above the point.
+        let intr = Intrinsics::KINECT_V2;
+        let pose = CameraPose::looking_at(Point3::new(-3100.0, 2400.0, 1800.0), Point3::origin());
+        let d = Deprojector::new(&intr, &pose, DepthRange::default());
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let depth: Vec<u16> = (0..intr.pixels())
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state % 9000) as u16
+            })
+            .collect();
+        let colour: Vec<Rgb8> = (0..intr.pixels())
+            .map(|i| Rgb8::new(i as u8, (i >> 8) as u8, (i >> 16) as u8))
+            .collect();
+        let mut out = FieldCloud::boxed_zeroed();
+        let valid = d.deproject(&depth, &colour, &mut out);
+        let range = DepthRange::default();
+        let mut expected_valid = 0;
+        for (i, &raw) in depth.iter().enumerate() {
+            assert_eq!(out.rgb555[i], colour[i].to_rgb555());
+            if raw < range.min_mm || raw > range.max_mm {
+                let m = FieldCloud::MISSING;
+                assert_eq!((out.x_mm[i], out.y_mm[i], out.z_half_mm[i]), (m, m, m));
+                continue;
+            }
+            expected_valid += 1;
+            let (u, v) = ((i % 512) as f64, (i / 512) as f64);
+            let z = f64::from(raw);
+            let camera = Point3::new((u - intr.cx) * z / intr.fx, (v - intr.cy) * z / intr.fy, z);
+            let e = pose.field_from_camera * camera;
+            // f32 arithmetic: a few hundredths of a millimetre at 8 m.
+            let tol = 0.02;
+            assert!((f64::from(out.x_mm[i]) - e.x).abs() <= 0.5 + tol, "x {i}");
+            assert!((f64::from(out.y_mm[i]) - e.y).abs() <= 0.5 + tol, "y {i}");
+            let dz = f64::from(out.z_half_mm[i]) * 0.5 - e.z;
+            assert!(
+                (-tol..0.5 + tol).contains(&dz),
+                "z {i}: {} vs {}",
+                out.z_half_mm[i],
+                e.z
+            );
+        }
+        assert_eq!(valid, expected_valid);
     }
 }
