@@ -330,7 +330,7 @@ impl InstanceFiles {
 
     /// Removes the unfinished files, after giving the youngest
     /// [`ORPHAN_AGE`] to be finished. A node's unfinished monitor takes the
-    /// node's other monitor files with it.
+    /// node's other monitor files and its folder with it.
     fn remove_unfinished(&self) {
         let found = self.unfinished();
         let Some(youngest) = found.iter().map(|(_, age)| *age).min() else {
@@ -360,7 +360,12 @@ impl InstanceFiles {
                 .and_then(|name| name.split('.').next())
                 .and_then(|id| id.parse::<u128>().ok());
             match node_id {
-                Some(id) => self.remove_monitor_files(id),
+                Some(id) => {
+                    // Its creator died: the node's folder, listed with a
+                    // monitor a moment ago, goes with the monitor.
+                    self.remove_monitor_files(id);
+                    self.remove_node_dir(id);
+                }
                 None => {
                     let _ = std::fs::remove_file(path);
                 }
