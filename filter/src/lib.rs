@@ -20,14 +20,15 @@ pub fn crop(input: &FieldCloud, crop: &CropBox, output: &mut FieldCloud) -> usiz
     // so the integer bounds keep exactly what the box contains. Heights are
     // ⌈2z⌉ half millimetres: ⌈2z⌉ > ⌊2·floor⌋ ⟺ z > floor and
     // ⌈2z⌉ ≤ ⌊2·top⌋ ⟺ z ≤ top when 2·floor and 2·top are whole.
-    // Clamped above i16::MIN, so missing points never pass.
-    let lower = |v: f32| v.ceil().clamp(-32767.0, 32768.0) as i32;
-    let upper = |v: f32| v.floor().clamp(-32769.0, 32767.0) as i32;
+    // Clamped above i16::MIN, so missing points never pass, and below
+    // i16::MAX for heights, so a saturated one does not either; a validated
+    // box is inside these bounds anyway.
+    let lower = |v: f32| v.ceil().clamp(-32767.0, 32767.0) as i16;
+    let upper = |v: f32| v.floor().clamp(-32767.0, 32767.0) as i16;
     let (x0, x1) = (lower(crop.x_min_mm), upper(crop.x_max_mm));
     let (y0, y1) = (lower(crop.y_min_mm), upper(crop.y_max_mm));
-    let floor = upper(2.0 * crop.floor_mm).max(-32767);
-    // A saturated height (32767 half millimetres) is beyond every box.
-    let top = upper(2.0 * crop.z_max_mm()).min(32766);
+    let floor = upper(2.0 * crop.floor_mm);
+    let top = upper(2.0 * crop.z_max_mm()).min(i16::MAX - 1);
     let k = crop_kernel(
         (&input.x_mm[..n], &input.y_mm[..n], &input.z_half_mm[..n]),
         &input.rgb555[..n],
@@ -51,7 +52,7 @@ pub fn crop(input: &FieldCloud, crop: &CropBox, output: &mut FieldCloud) -> usiz
 fn crop_kernel(
     (xs, ys, zs): (&[i16], &[i16], &[i16]),
     colour: &[u16],
-    [x0, x1, y0, y1, floor, top]: [i32; 6],
+    [x0, x1, y0, y1, floor, top]: [i16; 6],
     (xo, yo, zo): (&mut [i16], &mut [i16], &mut [i16]),
     colour_out: &mut [u16],
 ) -> usize {
@@ -61,12 +62,18 @@ fn crop_kernel(
         .zip(ys.chunks(MASK_BLOCK))
         .zip(zs.chunks(MASK_BLOCK));
     for (b, ((bx, by), bz)) in blocks.enumerate() {
+        // Compares into bytes (vectorised), then eight bytes of 0/1 to eight
+        // bits by one multiply each: every product term lands on its own
+        // bit, so the top byte holds them in order.
+        let mut keep = [0u8; MASK_BLOCK];
+        for (k, ((&x, &y), &z)) in keep.iter_mut().zip(bx.iter().zip(by).zip(bz)) {
+            // Same rule as CropBox::contains, on 16-bit lanes.
+            *k = u8::from((x >= x0) & (x <= x1) & (y >= y0) & (y <= y1) & (z > floor) & (z <= top));
+        }
         let mut mask = 0u64;
-        for (j, ((&x, &y), &z)) in bx.iter().zip(by).zip(bz).enumerate() {
-            // Same rule as CropBox::contains.
-            let (x, y, z) = (i32::from(x), i32::from(y), i32::from(z));
-            let keep = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1) & (z > floor) & (z <= top);
-            mask |= u64::from(keep) << j;
+        for (j, bytes) in keep.chunks_exact(8).enumerate() {
+            let bytes = u64::from_le_bytes(bytes.try_into().expect("eight bytes"));
+            mask |= (bytes.wrapping_mul(0x0102_0408_1020_4080) >> 56) << (8 * j);
         }
         let start = b * MASK_BLOCK;
         while mask != 0 {
