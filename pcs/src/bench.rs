@@ -42,6 +42,13 @@ pub struct BenchArgs {
     /// Pin every process to the first N cores (1 ≈ a weak field PC).
     #[arg(long)]
     pub cores: Option<usize>,
+    /// Hold every CPU's wake-up latency at or below this many µs while
+    /// running (PM QoS, `/dev/cpu_dma_latency`; needs write access to it):
+    /// idle CPUs stay out of deep sleep, so a woken stage starts at once and
+    /// finds its caches warm. 0 = idle CPUs poll (lowest latency, most
+    /// power). See docs/PERFORMANCE.md.
+    #[arg(long, value_name = "US")]
+    pub cpu_latency_us: Option<u32>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -110,6 +117,7 @@ pub struct BenchReport {
     pub cameras: u16,
     pub rate: f64,
     pub cores: Option<usize>,
+    pub cpu_latency_us: Option<u32>,
     pub seconds: f64,
     pub frames: u64,
     pub total_cpu_percent: f64,
@@ -184,6 +192,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     if let Some(c) = args.cores {
         pin_to_cores(c)?;
     }
+    let _latency = args
+        .cpu_latency_us
+        .map(crate::cpu_latency::CpuLatencyRequest::hold)
+        .transpose()?;
     let stop = crate::stop_on_signals()?;
 
     let frame_copy_us = frame_copy_ns() as f64 / 1000.0;
@@ -409,6 +421,7 @@ fn sample(
         cameras: args.cameras,
         rate: args.rate,
         cores: args.cores,
+        cpu_latency_us: args.cpu_latency_us,
         seconds,
         frames,
         total_cpu_percent: stage_cpu.values().sum(),
@@ -433,6 +446,9 @@ fn print_table(r: &BenchReport) {
         r.cores
             .map(|c| format!(", pinned to {c} core(s)"))
             .unwrap_or_default()
+            + &r.cpu_latency_us
+                .map(|us| format!(", CPU wake-up latency held at {us} µs"))
+                .unwrap_or_default()
     );
     let _ = writeln!(
         out,

@@ -8,6 +8,7 @@ mod bench;
 mod calibrate;
 mod children;
 mod client_cmd;
+mod cpu_latency;
 mod export;
 mod record;
 mod save;

@@ -397,6 +397,10 @@ fn every_bad_input_case_fails_with_its_documented_message() {
             "endpoint-malformed",
             args(&["client", "--endpoint", "1=239.1.1.1", "--seconds", "1"]),
         ),
+        (
+            "cpu-latency-too-large",
+            args(&["bench", "--cpu-latency-us", "3000000000", "--seconds", "1"]),
+        ),
         ("port-zero", publish(&["--port", "0"])),
         ("port-out-of-range", publish(&["--port", "70000"])),
         (

@@ -63,3 +63,71 @@ fn bench_reports_every_stage_from_real_frames() {
     assert!(stale_resources(&instance).is_empty());
     remove_instance_domain(&instance);
 }
+
+/// The machine-wide PM QoS target: the smallest latency any process holds.
+fn cpu_latency_target_us() -> Option<i32> {
+    let bytes = std::fs::read("/dev/cpu_dma_latency").ok()?;
+    Some(i32::from_ne_bytes(bytes.get(..4)?.try_into().ok()?))
+}
+
+#[test]
+fn cpu_latency_is_held_while_the_benchmark_runs_and_released_after() {
+    let instance = unique_instance("benchqos");
+    let child = Command::new(pcs_bin())
+        .args([
+            "bench",
+            "--cameras",
+            "1",
+            "--seconds",
+            "2",
+            "--warmup-seconds",
+            "0.5",
+            "--cpu-latency-us",
+            "0",
+            "--json",
+            "--instance",
+            &instance,
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("running pcs bench");
+    if std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .is_err()
+    {
+        // Not allowed here: the benchmark must refuse, naming the device.
+        let out = child.wait_with_output().expect("pcs bench");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "ran without its latency request");
+        assert!(stderr.contains("/dev/cpu_dma_latency"), "{stderr}");
+        return;
+    }
+    let before_exit = std::time::Instant::now();
+    let mut held = false;
+    while before_exit.elapsed() < std::time::Duration::from_secs(2) && !held {
+        held = cpu_latency_target_us() == Some(0);
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().expect("pcs bench");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        held,
+        "the machine's wake-up latency target never became 0 µs"
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(report["cpu_latency_us"], 0, "{report}");
+    assert!(report["frames"].as_u64().unwrap() >= 10, "{report}");
+    assert_ne!(
+        cpu_latency_target_us(),
+        Some(0),
+        "the request ends with the process"
+    );
+    assert!(stale_resources(&instance).is_empty());
+    remove_instance_domain(&instance);
+}
