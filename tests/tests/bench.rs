@@ -70,47 +70,39 @@ fn cpu_latency_target_us() -> Option<i32> {
     Some(i32::from_ne_bytes(bytes.get(..4)?.try_into().ok()?))
 }
 
-#[test]
-fn cpu_latency_is_held_while_the_benchmark_runs_and_released_after() {
-    let instance = unique_instance("benchqos");
+/// Runs `pcs ARGS` (which hold `--cpu-latency-us 0`): while it runs the
+/// machine's target must become 0 µs, and be released when it exits.
+/// Returns its standard output; `None` where the device is not writable
+/// (then the command must refuse, naming the device).
+fn run_holding_cpu_latency(args: &[&str]) -> Option<Vec<u8>> {
+    // The target is machine-wide: one holder at a time, or "released"
+    // could see the other test's request.
+    static ONE_HOLDER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _one = ONE_HOLDER.lock().unwrap_or_else(|e| e.into_inner());
     let child = Command::new(pcs_bin())
-        .args([
-            "bench",
-            "--cameras",
-            "1",
-            "--seconds",
-            "2",
-            "--warmup-seconds",
-            "0.5",
-            "--cpu-latency-us",
-            "0",
-            "--json",
-            "--instance",
-            &instance,
-        ])
+        .args(args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
-        .expect("running pcs bench");
+        .expect("running pcs");
     if std::fs::OpenOptions::new()
         .write(true)
         .open("/dev/cpu_dma_latency")
         .is_err()
     {
-        // Not allowed here: the benchmark must refuse, naming the device.
-        let out = child.wait_with_output().expect("pcs bench");
+        let out = child.wait_with_output().expect("pcs");
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "ran without its latency request");
         assert!(stderr.contains("/dev/cpu_dma_latency"), "{stderr}");
-        return;
+        return None;
     }
-    let before_exit = std::time::Instant::now();
+    let started = std::time::Instant::now();
     let mut held = false;
-    while before_exit.elapsed() < std::time::Duration::from_secs(2) && !held {
+    while started.elapsed() < std::time::Duration::from_secs(2) && !held {
         held = cpu_latency_target_us() == Some(0);
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
-    let out = child.wait_with_output().expect("pcs bench");
+    let out = child.wait_with_output().expect("pcs");
     assert!(
         out.status.success(),
         "{}",
@@ -120,14 +112,59 @@ fn cpu_latency_is_held_while_the_benchmark_runs_and_released_after() {
         held,
         "the machine's wake-up latency target never became 0 µs"
     );
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
-    assert_eq!(report["cpu_latency_us"], 0, "{report}");
-    assert!(report["frames"].as_u64().unwrap() >= 10, "{report}");
     assert_ne!(
         cpu_latency_target_us(),
         Some(0),
         "the request ends with the process"
     );
+    Some(out.stdout)
+}
+
+#[test]
+fn cpu_latency_is_held_while_the_benchmark_runs_and_released_after() {
+    let instance = unique_instance("benchqos");
+    let args = [
+        "bench",
+        "--cameras",
+        "1",
+        "--seconds",
+        "2",
+        "--warmup-seconds",
+        "0.5",
+        "--cpu-latency-us",
+        "0",
+        "--json",
+        "--instance",
+        &instance,
+    ];
+    if let Some(stdout) = run_holding_cpu_latency(&args) {
+        let report: serde_json::Value = serde_json::from_slice(&stdout).expect("JSON");
+        assert_eq!(report["cpu_latency_us"], 0, "{report}");
+        assert!(report["frames"].as_u64().unwrap() >= 10, "{report}");
+    }
+    assert!(stale_resources(&instance).is_empty());
+    remove_instance_domain(&instance);
+}
+
+#[test]
+fn cpu_latency_is_held_while_pcs_up_runs_and_released_after() {
+    let instance = unique_instance("upqos");
+    let args = [
+        "up",
+        "--no-client",
+        "--no-view",
+        "--cameras",
+        "1",
+        "--endpoint",
+        "1=239.255.205.1:47951",
+        "--seconds",
+        "3",
+        "--cpu-latency-us",
+        "0",
+        "--instance",
+        &instance,
+    ];
+    run_holding_cpu_latency(&args);
     assert!(stale_resources(&instance).is_empty());
     remove_instance_domain(&instance);
 }
