@@ -42,13 +42,8 @@ pub struct BenchArgs {
     /// Pin every process to the first N cores (1 ≈ a weak field PC).
     #[arg(long)]
     pub cores: Option<usize>,
-    /// Hold every CPU's wake-up latency at or below this many µs while
-    /// running (PM QoS, `/dev/cpu_dma_latency`; needs write access to it):
-    /// idle CPUs stay out of deep sleep, so a woken stage starts at once and
-    /// finds its caches warm. 0 = idle CPUs poll (lowest latency, most
-    /// power). See docs/PERFORMANCE.md.
-    #[arg(long, value_name = "US")]
-    pub cpu_latency_us: Option<u32>,
+    #[command(flatten)]
+    pub cpu_latency: crate::cpu_latency::CpuLatencyArgs,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -192,10 +187,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     if let Some(c) = args.cores {
         pin_to_cores(c)?;
     }
-    let _latency = args
-        .cpu_latency_us
-        .map(crate::cpu_latency::CpuLatencyRequest::hold)
-        .transpose()?;
+    let _latency = args.cpu_latency.hold()?;
     let stop = crate::stop_on_signals()?;
 
     let frame_copy_us = frame_copy_ns() as f64 / 1000.0;
@@ -421,7 +413,7 @@ fn sample(
         cameras: args.cameras,
         rate: args.rate,
         cores: args.cores,
-        cpu_latency_us: args.cpu_latency_us,
+        cpu_latency_us: args.cpu_latency.cpu_latency_us,
         seconds,
         frames,
         total_cpu_percent: stage_cpu.values().sum(),

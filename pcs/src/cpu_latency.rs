@@ -19,6 +19,25 @@ const PM_QOS_DEVICE: &str = "/dev/cpu_dma_latency";
 /// The largest latency PM QoS accepts (µs).
 pub const MAX_US: u32 = 2_000_000_000;
 
+/// `--cpu-latency-us`, shared by `pcs up` and `pcs bench`.
+#[derive(Debug, clap::Args)]
+pub struct CpuLatencyArgs {
+    /// Hold every CPU's wake-up latency at or below this many µs while
+    /// running (PM QoS, `/dev/cpu_dma_latency`; needs write access to it):
+    /// idle CPUs stay out of deep sleep, so a woken stage starts at once and
+    /// finds its caches warm. 0 = idle CPUs poll (lowest latency, most
+    /// power). See docs/PERFORMANCE.md.
+    #[arg(long, value_name = "US")]
+    pub cpu_latency_us: Option<u32>,
+}
+
+impl CpuLatencyArgs {
+    /// The request, if one was asked for; held until the result is dropped.
+    pub fn hold(&self) -> anyhow::Result<Option<CpuLatencyRequest>> {
+        self.cpu_latency_us.map(CpuLatencyRequest::hold).transpose()
+    }
+}
+
 /// A wake-up latency request, held until dropped.
 pub struct CpuLatencyRequest {
     _device: std::fs::File,

@@ -66,13 +66,8 @@ pub struct UpArgs {
     /// Stop by itself after this many seconds.
     #[arg(long)]
     pub seconds: Option<f64>,
-    /// Hold every CPU's wake-up latency at or below this many µs while
-    /// running (PM QoS, `/dev/cpu_dma_latency`; needs write access to it):
-    /// idle CPUs stay out of deep sleep, so a woken stage starts at once and
-    /// finds its caches warm. 0 = idle CPUs poll (lowest latency, most
-    /// power). See docs/PERFORMANCE.md.
-    #[arg(long, value_name = "US")]
-    pub cpu_latency_us: Option<u32>,
+    #[command(flatten)]
+    pub cpu_latency: crate::cpu_latency::CpuLatencyArgs,
     /// Shared-memory instance name (separate runs on one host need different ones).
     #[arg(long, default_value = "default")]
     pub instance: String,
@@ -473,11 +468,8 @@ fn status_lines(
 
 pub fn run(args: UpArgs) -> anyhow::Result<()> {
     validate(&args)?;
-    let _latency = args
-        .cpu_latency_us
-        .map(crate::cpu_latency::CpuLatencyRequest::hold)
-        .transpose()?;
-    if let Some(us) = args.cpu_latency_us {
+    let _latency = args.cpu_latency.hold()?;
+    if let Some(us) = args.cpu_latency.cpu_latency_us {
         eprintln!("pcs up: CPU wake-up latency held at {us} µs while running");
     }
     let stop = crate::stop_on_signals()?;
