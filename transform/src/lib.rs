@@ -385,8 +385,19 @@ mod tests {
     fn every_pixel_is_at_the_field_hops_resolution() {
         // A whole frame of readings across and beyond the range, through
         // whichever kernel this CPU runs: x, y the nearest millimetre, z the
-        // half millimetre at or just above the point.
-        let intr = Intrinsics::KINECT_V2;
+        // half millimetre at or just above the point. A row width that is
+        // not a whole number of blocks takes the padded tail too.
+        let odd = Intrinsics {
+            width: 509,
+            height: 7,
+            ..Intrinsics::KINECT_V2
+        };
+        for intr in [Intrinsics::KINECT_V2, odd] {
+            assert_every_pixel_at_the_field_hops_resolution(intr);
+        }
+    }
+
+    fn assert_every_pixel_at_the_field_hops_resolution(intr: Intrinsics) {
         let pose = CameraPose::looking_at(Point3::new(-3100.0, 2400.0, 1800.0), Point3::origin());
         let d = Deprojector::new(&intr, &pose, DepthRange::default());
         let mut state = 0x9e37_79b9_7f4a_7c15u64;
@@ -413,7 +424,8 @@ mod tests {
                 continue;
             }
             expected_valid += 1;
-            let (u, v) = ((i % 512) as f64, (i / 512) as f64);
+            let w = intr.width as usize;
+            let (u, v) = ((i % w) as f64, (i / w) as f64);
             let z = f64::from(raw);
             let camera = Point3::new((u - intr.cx) * z / intr.fx, (v - intr.cy) * z / intr.fy, z);
             let e = pose.field_from_camera * camera;
