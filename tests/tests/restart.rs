@@ -16,10 +16,15 @@ use pcs_tests::{
 
 const LONG: Duration = Duration::from_secs(60);
 
-/// Held by the test counting camera 2's missed frames and by the one
-/// starting and killing stages in a tight loop, so the second's load does
-/// not show up as the first's missed frames on two cores.
-static ALONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+/// The test counting camera 2's missed frames runs alone (write); every
+/// other test here starts and kills processes of its own (read), and on two
+/// cores their load would show up as camera 2's missed frames.
+static ALONE: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+/// Held by every test but the one counting missed frames.
+fn beside_others() -> std::sync::RwLockReadGuard<'static, ()> {
+    ALONE.read().unwrap_or_else(|e| e.into_inner())
+}
 
 /// The pid of camera `camera`'s `stage` among `pcs up`'s children.
 fn stage_pid(up: &Watched, stage: &str, camera: u16) -> Option<i32> {
@@ -86,7 +91,7 @@ fn announced_delay(line: &str) -> f64 {
 
 #[test]
 fn every_killed_stage_is_restarted_at_once_and_the_other_camera_misses_nothing() {
-    let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
+    let _alone = ALONE.write().unwrap_or_else(|e| e.into_inner());
     let instance = unique_instance("restart");
     let endpoints = test_endpoints(212, &[1, 2]);
     let client = Client::start(ClientConfig::new(endpoints.clone())).expect("client starts");
@@ -186,6 +191,7 @@ fn every_killed_stage_is_restarted_at_once_and_the_other_camera_misses_nothing()
 
 #[test]
 fn a_stage_that_keeps_dying_is_backed_off_and_reported() {
+    let _others = beside_others();
     let instance = unique_instance("crashloop");
     let mut up = one_camera_running(&instance, 213);
 
@@ -241,6 +247,7 @@ fn a_stage_that_keeps_dying_is_backed_off_and_reported() {
 
 #[test]
 fn a_stage_that_cannot_start_fails_pcs_up_naming_it() {
+    let _others = beside_others();
     let instance = unique_instance("nostart");
     // Port 0: publish refuses to start (no destination port).
     let mut args = up_args(&instance, &test_endpoints(215, &[1]));
@@ -276,6 +283,7 @@ fn a_stage_that_cannot_start_fails_pcs_up_naming_it() {
 
 #[test]
 fn stages_do_not_outlive_a_killed_pcs_up() {
+    let _others = beside_others();
     let instance = unique_instance("orphan");
     let endpoints = test_endpoints(214, &[1, 2]);
     let mut up = Watched::spawn(&up_args(&instance, &endpoints));
@@ -311,6 +319,7 @@ fn stages_do_not_outlive_a_killed_pcs_up() {
 
 #[test]
 fn a_stopped_stage_is_not_restarted_for_its_silence() {
+    let _others = beside_others();
     let instance = unique_instance("sigstop");
     let mut up = one_camera_running(&instance, 220);
     let pid = stage_pid(&up, "filter", 1).expect("filter");
@@ -344,7 +353,7 @@ fn a_stopped_stage_is_not_restarted_for_its_silence() {
 /// those too).
 #[test]
 fn a_stage_killed_at_any_instant_of_its_start_leaves_nothing_behind() {
-    let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
+    let _others = beside_others();
     let instance = unique_instance("startkill");
     let endpoint = &test_endpoints(217, &[1])[0];
     let (group, port) = (endpoint.group.to_string(), endpoint.port.to_string());
