@@ -5,7 +5,7 @@ use std::path::Path;
 
 #[test]
 fn shipped_simulated_calibrations_are_the_true_poses() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../crates/crates/calibration/sim");
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../crates/calibration/sim");
     for camera in 1..=4u16 {
         let path = dir.join(format!("camera{camera}.toml"));
         let shipped = pcs_frame::CalibrationFile::load(&path).expect("shipped file parses");
