@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use pcs_formats::image;
-use pcs_frame::{Intrinsics, Rgb8};
+use pcs_geometry::{Intrinsics, Rgb8};
 
 use crate::{Source, SourceError};
 

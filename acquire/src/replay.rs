@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use pcs_formats::recording::{RecordedFrame, RecordingHeader, RecordingReader};
-use pcs_frame::{CalibrationFile, Intrinsics, Rgb8};
+use pcs_geometry::{CalibrationFile, Intrinsics, Rgb8};
 
 use crate::{Source, SourceError};
 

@@ -9,7 +9,8 @@
 use pcs_frame::channel::Shm;
 use pcs_frame::stage::{Handled, serve};
 use pcs_frame::time::now_ns;
-use pcs_frame::{CropBox, FieldCloud, Stage, service};
+use pcs_frame::{FieldCloud, Stage, service};
+use pcs_geometry::CropBox;
 
 /// Copies the points of `input` inside `crop` to `output`, in order;
 /// returns how many. Missing points (pixels without a reading) are never
@@ -97,13 +98,13 @@ const MASK_BLOCK: usize = 64;
 #[derive(Debug, Clone, clap::Args)]
 pub struct CropArgs {
     /// Length of the kept box along x (goal to goal), centred (mm).
-    #[arg(long, default_value_t = 5000.0)]
+    #[arg(long, default_value_t = CropBox::DEFAULT_LENGTH_MM)]
     pub crop_length_mm: f32,
     /// Width of the kept box along y, centred (mm).
-    #[arg(long, default_value_t = 3600.0)]
+    #[arg(long, default_value_t = CropBox::DEFAULT_WIDTH_MM)]
     pub crop_width_mm: f32,
     /// Points at or below this height are floor and dropped (mm).
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = CropBox::DEFAULT_FLOOR_MM)]
     pub floor_mm: f32,
     /// Points above this height are dropped (mm); no limit when absent.
     #[arg(long)]
@@ -111,7 +112,7 @@ pub struct CropArgs {
 }
 
 impl CropArgs {
-    /// The validated box; the error names the options.
+    /// The validated box; the error names the option at fault.
     pub fn crop_box(&self) -> anyhow::Result<CropBox> {
         let b = CropBox::centred(
             self.crop_length_mm,
@@ -119,8 +120,14 @@ impl CropArgs {
             self.floor_mm,
             self.max_height_mm,
         );
-        b.validate().map_err(|m| {
-            anyhow::anyhow!("--crop-length-mm/--crop-width-mm/--floor-mm/--max-height-mm: {m}")
+        b.validate().map_err(|e| {
+            let option = match e.key {
+                "x_min_mm" | "x_max_mm" => "--crop-length-mm",
+                "y_min_mm" | "y_max_mm" => "--crop-width-mm",
+                "floor_mm" => "--floor-mm",
+                _ => "--max-height-mm",
+            };
+            anyhow::anyhow!("{option}: {e}")
         })?;
         Ok(b)
     }
@@ -174,6 +181,36 @@ pub fn run(args: &FilterArgs) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(clap::Parser)]
+    struct Options {
+        #[command(flatten)]
+        crop: CropArgs,
+    }
+
+    #[test]
+    fn the_options_default_to_the_papers_box_and_errors_name_the_option() {
+        use clap::Parser;
+        let parse = |args: &[&str]| {
+            Options::try_parse_from(std::iter::once("filter").chain(args.iter().copied()))
+                .unwrap()
+                .crop
+                .crop_box()
+        };
+        assert_eq!(parse(&[]).unwrap(), CropBox::default());
+        for (args, option) in [
+            (&["--crop-length-mm=-5"][..], "--crop-length-mm: "),
+            (&["--crop-width-mm", "70000"][..], "--crop-width-mm: "),
+            (
+                &["--floor-mm", "100", "--max-height-mm", "50"][..],
+                "--max-height-mm: ",
+            ),
+            (&["--floor-mm", "inf"][..], "--floor-mm: "),
+        ] {
+            let e = parse(args).unwrap_err().to_string();
+            assert!(e.starts_with(option), "{args:?}: {e}");
+        }
+    }
 
     #[test]
     fn crop_keeps_exactly_what_the_box_contains() {

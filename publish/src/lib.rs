@@ -198,7 +198,7 @@ pub fn run(args: &PublishArgs) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pcs_frame::Rgb8;
+    use pcs_geometry::Rgb8;
     use std::net::UdpSocket;
 
     #[test]

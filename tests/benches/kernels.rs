@@ -11,7 +11,8 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use pcs_frame::{CropBox, DepthFrame, DepthRange, FieldCloud, Rgb8};
+use pcs_frame::{DepthFrame, FieldCloud};
+use pcs_geometry::{CropBox, DepthRange, Rgb8};
 use pcs_wire::{FrameEncoder, FrameHeader, MAX_DATAGRAM_LEN, Reassembler, WirePoint};
 
 struct Fixture {

@@ -13,7 +13,8 @@ use std::time::{Duration, Instant};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use pcs_client::CameraEndpoint;
-use pcs_frame::{CropBox, DepthFrame, DepthRange, FieldCloud};
+use pcs_frame::{DepthFrame, FieldCloud};
+use pcs_geometry::{CropBox, DepthRange};
 use pcs_wire::WirePoint;
 
 /// The `pcs` binary of this build (cargo builds it for the `pcs` package's
@@ -232,7 +233,7 @@ pub fn remove_instance_domain(instance: &str) {
 /// stages run, from the camera's calibration file as the stage reads it.
 pub fn reference_points(camera: u16, seq: u64, crop: &CropBox) -> Vec<WirePoint> {
     let mut sim = pcs_acquire::simulated_camera(camera).expect("simulated camera");
-    let calibration = pcs_frame::CalibrationFile::parse(
+    let calibration = pcs_geometry::CalibrationFile::parse(
         &pcs_acquire::simulated_calibration(camera)
             .expect("calibration")
             .to_toml(),
@@ -266,7 +267,7 @@ pub fn independent_points(camera: u16, seq: u64, crop: &CropBox) -> Vec<([f64; 3
     let intr = sim.intrinsics();
     let pose = sim.pose();
     let mut depth = vec![0u16; intr.pixels()];
-    let mut colour = vec![pcs_frame::Rgb8::default(); intr.pixels()];
+    let mut colour = vec![pcs_geometry::Rgb8::default(); intr.pixels()];
     sim.render(seq, &mut depth, &mut colour);
     let range = DepthRange::default();
     let mut out = Vec::new();

@@ -7,7 +7,7 @@ use nalgebra::{Point3, Vector3};
 use pcs_acquire::sim::{SceneKind, SimConfig, SimulatedKinect};
 use pcs_calibrate::depth::DepthAverage;
 use pcs_calibrate::{CalibrateOptions, Quadrant, RansacOptions, ransac_plane, solve};
-use pcs_frame::{CameraPose, Intrinsics, Rgb8};
+use pcs_geometry::{CameraPose, Intrinsics, Rgb8};
 
 /// Frames averaged per calibration, as `pcs calibrate` does by default.
 const FRAMES: usize = 10;
@@ -454,7 +454,7 @@ fn calibrates_from_a_depth_image_and_from_a_pcd_file() {
             "{source:?}: {}",
             String::from_utf8_lossy(&out.stderr)
         );
-        let found = pcs_frame::CalibrationFile::load(&out_path)
+        let found = pcs_geometry::CalibrationFile::load(&out_path)
             .unwrap()
             .pose()
             .unwrap();

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use pcs_client::{CameraFrame, Client, ClientConfig};
-use pcs_frame::CropBox;
+use pcs_geometry::CropBox;
 use pcs_tests::{
     PcsProcess, Watched, child_processes, independent_points, reference_points,
     remove_instance_domain, stale_resources, stop_cleanly, test_endpoints, unique_instance,
@@ -207,7 +207,7 @@ fn the_field_hop_colour_is_the_wire_colour() {
     for rgb in 0..1u32 << 24 {
         let [r, g, b, _] = rgb.to_le_bytes();
         assert_eq!(
-            pcs_frame::Rgb8::new(r, g, b).to_rgb555(),
+            pcs_geometry::Rgb8::new(r, g, b).to_rgb555(),
             pcs_wire::pack_rgb555(r, g, b),
             "colour {r} {g} {b}"
         );

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use pcs_client::{Client, ClientConfig};
 use pcs_formats::recording::{self, RecordingHeader};
-use pcs_frame::CropBox;
+use pcs_geometry::CropBox;
 use pcs_tests::{
     PcsProcess, StageChild, pcs_bin, reference_points, remove_instance_domain, stale_resources,
     test_endpoints, unique_instance,
@@ -96,11 +96,11 @@ fn a_recorded_simulation_replays_to_the_same_points() {
         (header.camera_id, header.width, header.height),
         (1, 512, 424)
     );
-    assert_eq!(header.fx, pcs_frame::Intrinsics::KINECT_V2.fx);
+    assert_eq!(header.fx, pcs_geometry::Intrinsics::KINECT_V2.fx);
     assert!(header.calibration_toml.contains("field_from_camera"));
     let mut sim = pcs_acquire::simulated_camera(1).unwrap();
     let mut depth = vec![0u16; 512 * 424];
-    let mut colour = vec![pcs_frame::Rgb8::default(); 512 * 424];
+    let mut colour = vec![pcs_geometry::Rgb8::default(); 512 * 424];
     for w in frames.windows(2) {
         assert!(w[1].seq > w[0].seq && w[1].capture_time_ns > w[0].capture_time_ns);
     }

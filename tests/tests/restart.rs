@@ -392,7 +392,7 @@ fn a_stage_killed_at_any_instant_of_its_start_leaves_nothing_behind() {
             std::thread::sleep(Duration::from_micros(step * 1_900));
             kill(Pid::from_raw(child.id() as i32), Signal::SIGKILL).expect("SIGKILL");
             child.wait().expect("reaped");
-            pcs_frame::channel::remove_dead_nodes(&instance).expect("cleanup");
+            pcs_frame::cleanup::remove_dead_nodes(&instance).expect("cleanup");
             if step % 2 == 1 {
                 // As `pcs up` does: the next copy starts after the cleanup,
                 // and must come up (not hang on what the dead one left).

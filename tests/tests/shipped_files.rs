@@ -5,10 +5,10 @@ use std::path::Path;
 
 #[test]
 fn shipped_simulated_calibrations_are_the_true_poses() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../crates/crates/calibration/sim");
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../crates/calibration/sim");
     for camera in 1..=4u16 {
         let path = dir.join(format!("camera{camera}.toml"));
-        let shipped = pcs_frame::CalibrationFile::load(&path).expect("shipped file parses");
+        let shipped = pcs_geometry::CalibrationFile::load(&path).expect("shipped file parses");
         let truth = pcs_acquire::simulated_calibration(camera).unwrap();
         assert_eq!(shipped.intrinsics, truth.intrinsics, "{}", path.display());
         let (a, b) = (shipped.pose().unwrap(), truth.pose().unwrap());

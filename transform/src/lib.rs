@@ -20,10 +20,8 @@ use nalgebra::Vector3;
 use pcs_frame::channel::Shm;
 use pcs_frame::stage::{Handled, serve};
 use pcs_frame::time::now_ns;
-use pcs_frame::{
-    CalibrationFile, CameraPose, DepthFrame, DepthRange, FieldCloud, Intrinsics, Rgb8, Stage,
-    service,
-};
+use pcs_frame::{DepthFrame, FieldCloud, Stage, service};
+use pcs_geometry::{CalibrationFile, CameraPose, DepthRange, Intrinsics, Rgb8};
 
 /// The per-pixel rays of one calibrated camera, in field coordinates.
 ///

@@ -7,7 +7,7 @@
 //! compares.
 
 use nalgebra::{Isometry3, Matrix3, Point3, Vector2, Vector3};
-use pcs_frame::{Intrinsics, Rgb8};
+use pcs_geometry::{Intrinsics, Rgb8};
 
 use super::noise::Shading;
 

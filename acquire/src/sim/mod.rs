@@ -49,7 +49,8 @@ mod truth;
 mod tests;
 
 use nalgebra::{Isometry3, Point3, Vector3};
-use pcs_frame::{CameraPose, Intrinsics, MAX_PIXELS, Rgb8};
+use pcs_frame::MAX_PIXELS;
+use pcs_geometry::{CameraPose, Intrinsics, Rgb8};
 use serde::{Deserialize, Serialize};
 
 use geometry::{Part, Rect, Surfaces, Targets, View};
@@ -57,9 +58,8 @@ use noise::Shading;
 
 pub use noise::{KinectNoise, MAX_DEPTH_MM, MIN_DEPTH_MM, NoiseModel, SensorModel};
 pub use scene::{
-    BALL_RADIUS_MM, BOARD_XZ_MM, BOARD_YZ_MM, CENTRE_CIRCLE_RADIUS_MM, FIELD_LENGTH_MM,
-    FIELD_WIDTH_MM, LARGE_ROBOT_MM, LINE_WIDTH_MM, ObjectKind, Posture, SMALL_ROBOT_MM, SceneKind,
-    SceneObject, Team, WALL_Y_MM, label, palette,
+    BALL_RADIUS_MM, BOARD_XZ_MM, BOARD_YZ_MM, FIELD, LARGE_ROBOT_MM, ObjectKind, Posture,
+    SMALL_ROBOT_MM, SceneKind, SceneObject, Team, WALL_Y_MM, label, palette,
 };
 pub use truth::{GroundTruth, TruthBoard, TruthCamera, TruthKind, TruthObject};
 

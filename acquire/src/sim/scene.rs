@@ -9,19 +9,14 @@ use std::f64::consts::{FRAC_PI_2, PI, TAU};
 use nalgebra::{
     Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector2, Vector3,
 };
-use pcs_frame::Rgb8;
+use pcs_geometry::Rgb8;
+use pcs_geometry::field::{FieldDimensions, FloorPaint};
 use serde::{Deserialize, Serialize};
 
 use super::geometry::{Mark, Paint, Part, Shape};
 
-/// Length of the playing area along x (goal line to goal line), mm.
-pub const FIELD_LENGTH_MM: f64 = 4050.0;
-/// Width of the playing area along y (touch line to touch line), mm.
-pub const FIELD_WIDTH_MM: f64 = 3025.0;
-/// Width of every painted line, mm (lines lie inside the area they bound).
-pub const LINE_WIDTH_MM: f64 = 50.0;
-/// Radius of the centre circle (to the middle of its line), mm.
-pub const CENTRE_CIRCLE_RADIUS_MM: f64 = 500.0;
+/// The field the simulator renders.
+pub const FIELD: FieldDimensions = FieldDimensions::DEFAULT;
 /// Radius of the ball, mm.
 pub const BALL_RADIUS_MM: f64 = 30.0;
 /// The calibration board standing in the field xz plane (y = 0): its
@@ -33,7 +28,7 @@ pub const BOARD_YZ_MM: [f64; 2] = [1000.0, 600.0];
 
 /// The colours the simulator paints.
 pub mod palette {
-    use pcs_frame::Rgb8;
+    use pcs_geometry::Rgb8;
 
     pub const CARPET: Rgb8 = Rgb8::new(40, 130, 50);
     pub const CARPET_OUTSIDE: Rgb8 = Rgb8::new(35, 110, 45);
@@ -694,23 +689,15 @@ pub(crate) fn wall() -> Part {
     )
 }
 
-const GOAL_POST_MM: f64 = 40.0;
-const GOAL_HEIGHT_MM: f64 = 600.0;
-const GOAL_INNER_WIDTH_MM: f64 = 1200.0;
-
 /// Two posts and a crossbar at each end, their field-side faces on the goal
 /// line's outer edge.
 pub(crate) fn goal_parts() -> [Part; 6] {
-    let x = FIELD_LENGTH_MM / 2.0 + GOAL_POST_MM / 2.0;
-    let post_y = (GOAL_INNER_WIDTH_MM + GOAL_POST_MM) / 2.0;
-    let post_height = GOAL_HEIGHT_MM - GOAL_POST_MM;
-    let post = Vector3::new(GOAL_POST_MM, GOAL_POST_MM, post_height);
-    let bar = Vector3::new(
-        GOAL_POST_MM,
-        GOAL_INNER_WIDTH_MM + 2.0 * GOAL_POST_MM,
-        GOAL_POST_MM,
-    );
-    let bar_z = GOAL_HEIGHT_MM - GOAL_POST_MM / 2.0;
+    let (x, post_y) = (FIELD.goal_post_x_mm(), FIELD.goal_post_y_mm());
+    let (thick, height) = (FIELD.goal_post_mm, FIELD.goal_height_mm);
+    let post_height = height - thick;
+    let post = Vector3::new(thick, thick, post_height);
+    let bar = Vector3::new(thick, FIELD.goal_inner_width_mm + 2.0 * thick, thick);
+    let bar_z = height - thick / 2.0;
     std::array::from_fn(|k| {
         let side = if k < 3 { 1.0 } else { -1.0 };
         let (centre, size) = match k % 3 {
@@ -731,18 +718,9 @@ pub(crate) fn goal_parts() -> [Part; 6] {
 
 /// The paint on the floor at a field position.
 pub(crate) fn floor_colour(x_mm: f64, y_mm: f64) -> Rgb8 {
-    let half_length = FIELD_LENGTH_MM / 2.0;
-    let half_width = FIELD_WIDTH_MM / 2.0;
-    let (ax, ay) = (x_mm.abs(), y_mm.abs());
-    if ax > half_length || ay > half_width {
-        return palette::CARPET_OUTSIDE;
-    }
-    let border = ax >= half_length - LINE_WIDTH_MM || ay >= half_width - LINE_WIDTH_MM;
-    let centre_line = ax <= LINE_WIDTH_MM / 2.0;
-    let circle = (x_mm.hypot(y_mm) - CENTRE_CIRCLE_RADIUS_MM).abs() <= LINE_WIDTH_MM / 2.0;
-    if border || centre_line || circle {
-        palette::LINE
-    } else {
-        palette::CARPET
+    match FIELD.floor_paint(x_mm, y_mm) {
+        FloorPaint::Outside => palette::CARPET_OUTSIDE,
+        FloorPaint::Line => palette::LINE,
+        FloorPaint::Carpet => palette::CARPET,
     }
 }

@@ -175,7 +175,7 @@ fn floor_pixels_deproject_onto_the_painted_floor() {
                 let r = p.coords.xy().norm();
                 if (30.0..1900.0).contains(&p.x.abs())
                     && p.y.abs() < 1400.0
-                    && (r - CENTRE_CIRCLE_RADIUS_MM).abs() > 30.0
+                    && (r - FIELD.centre_circle_radius_mm).abs() > 30.0
                 {
                     assert_eq!(c, palette::CARPET, "camera {id}: carpet at {p}");
                     carpet += 1;
@@ -500,11 +500,11 @@ fn objects_never_overlap_stay_on_the_field_walk_and_fall() {
         for (k, (a, b)) in now.iter().zip(&next).enumerate() {
             let r = a.footprint_radius_mm();
             assert!(
-                a.position_mm.x.abs() + r < FIELD_LENGTH_MM / 2.0,
+                a.position_mm.x.abs() + r < FIELD.length_mm / 2.0,
                 "{k} {a:?}"
             );
             assert!(
-                a.position_mm.y.abs() + r < FIELD_WIDTH_MM / 2.0,
+                a.position_mm.y.abs() + r < FIELD.width_mm / 2.0,
                 "{k} {a:?}"
             );
             assert_eq!(a.position_mm.z, 0.0);

@@ -1,8 +1,8 @@
 //! Ground truth of a simulated frame, serialisable (serde) to write beside
 //! recordings: the camera's true calibration and every object's state.
 
-use pcs_frame::calibration::PoseTable;
-use pcs_frame::{CalibrationFile, CameraPose, Intrinsics};
+use pcs_geometry::calibration::PoseTable;
+use pcs_geometry::{CalibrationFile, CameraPose, Intrinsics};
 use serde::{Deserialize, Serialize};
 
 use super::scene::{Board, ObjectKind, Posture, SceneKind, SceneObject, Team};

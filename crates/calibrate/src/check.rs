@@ -2,7 +2,7 @@
 //! says they are.
 
 use nalgebra::Point3;
-use pcs_frame::CameraPose;
+use pcs_geometry::CameraPose;
 use serde::Serialize;
 
 use crate::CalibrateError;

@@ -6,7 +6,7 @@ use nalgebra::{
     Isometry3, Matrix3, Matrix6, Point3, Rotation3, Translation3, UnitQuaternion, UnitVector3,
     Vector3, Vector6,
 };
-use pcs_frame::CameraPose;
+use pcs_geometry::CameraPose;
 
 use crate::CalibrateError;
 use crate::plane::Plane;

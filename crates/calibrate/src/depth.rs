@@ -2,7 +2,7 @@
 //! of the camera frame.
 
 use nalgebra::Point3;
-use pcs_frame::Intrinsics;
+use pcs_geometry::Intrinsics;
 
 /// Per-pixel mean of the valid readings of several frames: averaging N
 /// frames divides the sensor noise by about √N, which is what makes

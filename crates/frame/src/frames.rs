@@ -6,37 +6,7 @@
 
 use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::ZeroCopySend;
-
-/// Widest frame a stage accepts (VGA, so PrimeSense/Kinect v1 captures run too).
-pub const MAX_WIDTH: usize = 640;
-/// Tallest frame a stage accepts.
-pub const MAX_HEIGHT: usize = 480;
-/// Pixel (and so point) capacity of every frame in shared memory.
-pub const MAX_PIXELS: usize = MAX_WIDTH * MAX_HEIGHT;
-// The contract: VGA sensors and the Kinect v2 (512×424) both fit.
-const _: () = assert!(MAX_PIXELS >= 640 * 480 && MAX_PIXELS >= 512 * 424);
-
-/// An 8-bit-per-channel colour.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
-pub struct Rgb8 {
-    pub r: u8,
-    pub g: u8,
-    pub b: u8,
-}
-
-impl Rgb8 {
-    pub const fn new(r: u8, g: u8, b: u8) -> Self {
-        Self { r, g, b }
-    }
-
-    /// The 5 high bits of each channel, red highest (bit 15 clear): the
-    /// colour of a [`FieldCloud`] point and of a point on the wire.
-    #[inline(always)]
-    pub const fn to_rgb555(self) -> u16 {
-        (((self.r >> 3) as u16) << 10) | (((self.g >> 3) as u16) << 5) | ((self.b >> 3) as u16)
-    }
-}
+use pcs_geometry::{MAX_PIXELS, Rgb8};
 
 /// The stages of a camera's pipeline, in order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -142,13 +112,24 @@ impl FrameHeader {
 /// A depth image with the registered colour of every pixel, row-major,
 /// `width × height` of the arrays in use.
 #[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable, ZeroCopySend)]
-#[type_name("pcs::DepthFrame/1")]
+#[derive(Clone, Copy, Pod, Zeroable)]
 pub struct DepthFrame {
     pub header: FrameHeader,
     /// Depth along the optical axis in millimetres; 0 = no reading.
     pub depth_mm: [u16; MAX_PIXELS],
     pub colour: [Rgb8; MAX_PIXELS],
+}
+
+// SAFETY: `DepthFrame` is `#[repr(C)]` and `Pod`: plain integers and
+// `Rgb8` (three `u8`, `#[repr(C)]`), no pointers or references, so the same
+// bytes mean the same value in every process that maps them. The derive
+// cannot be used because `Rgb8` lives in `pcs-geometry`, which does not
+// link iceoryx2; the type name is the one the derive gave.
+#[allow(unsafe_code)]
+unsafe impl ZeroCopySend for DepthFrame {
+    unsafe fn type_name() -> &'static str {
+        "pcs::DepthFrame/1"
+    }
 }
 
 impl std::fmt::Debug for DepthFrame {
@@ -229,7 +210,7 @@ impl FieldCloud {
     pub const MISSING: i16 = i16::MIN;
 
     /// The largest height the field hop represents (mm).
-    pub const Z_LIMIT_MM: f32 = (i16::MAX / 2) as f32;
+    pub const Z_LIMIT_MM: f32 = pcs_geometry::HEIGHT_LIMIT_MM;
 
     /// A height in half millimetres as the wire's nearest millimetre:
     /// `⌈2z⌉ >> 1` is `z` rounded to the nearest millimetre (halves down).

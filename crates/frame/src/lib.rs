@@ -5,26 +5,29 @@
 //!   that stages exchange through iceoryx2 shared memory, with their
 //!   [`FrameHeader`] and per-stage [`StageTimes`];
 //! - the service names of every hop ([`service`]) and the plumbing that loans,
-//!   sends, wakes and counts drops ([`channel`]);
-//! - the files a stage reads: the per-camera calibration ([`calibration`]) and
-//!   the filter settings ([`config`]).
+//!   sends, wakes and counts drops ([`channel`]), and the cleanup after
+//!   killed stages that iceoryx2 0.10 misses ([`cleanup`]);
+//! - the receive loop every stage runs ([`stage`]) and its status lines
+//!   ([`status`]).
+//!
+//! The calibration, crop box and other plain geometry are `pcs-geometry`,
+//! which links no shared memory; the frame types hold its values.
 //!
 //! What it is not: it holds no processing (that is the stages' job) and
 //! nothing of the network protocol (that is `pcs-wire`, shared with clients,
 //! which never see this crate).
 
-pub mod calibration;
 pub mod channel;
-pub mod config;
+pub mod cleanup;
 mod frames;
 pub mod service;
 pub mod stage;
 pub mod status;
 pub mod time;
 
-pub use calibration::{CalibrationError, CalibrationFile, CameraPose, Intrinsics};
-pub use config::{CropBox, DepthRange};
 pub use frames::{
-    DepthFrame, FieldCloud, FrameHeader, MAX_HEIGHT, MAX_PIXELS, MAX_WIDTH, PublishedRecord, Rgb8,
-    Stage, StageStamp, StageTimes, TRUTH_CAPACITY, TruthRecord,
+    DepthFrame, FieldCloud, FrameHeader, PublishedRecord, Stage, StageStamp, StageTimes,
+    TRUTH_CAPACITY, TruthRecord,
 };
+// The capacity of every frame is the largest image pcs accepts.
+pub use pcs_geometry::{MAX_HEIGHT, MAX_PIXELS, MAX_WIDTH};

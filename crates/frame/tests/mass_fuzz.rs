@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 
 use nalgebra::Point3;
-use pcs_frame::{CalibrationFile, CameraPose, CropBox, DepthRange, Intrinsics};
+use pcs_geometry::{CalibrationFile, CameraPose, CropBox, DepthRange, Intrinsics};
 use proptest::prelude::*;
 
 fn config(cases: u32) -> ProptestConfig {
@@ -32,7 +32,7 @@ fn check_calibration(text: &str) {
             assert!(file.intrinsics.validate().is_ok());
             assert!(file.pose().is_ok());
         }
-        Err(message) => assert!(!message.is_empty()),
+        Err(e) => assert!(!e.to_string().is_empty()),
     }
 }
 

@@ -3,7 +3,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use pcs_frame::CalibrationFile;
+use pcs_geometry::CalibrationFile;
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {
@@ -14,6 +14,6 @@ fuzz_target!(|data: &[u8]| {
             assert!(file.intrinsics.validate().is_ok());
             assert!(file.pose().is_ok());
         }
-        Err(message) => assert!(!message.is_empty()),
+        Err(e) => assert!(!e.to_string().is_empty()),
     }
 });

@@ -18,7 +18,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use hdrhistogram::Histogram;
 use pcs_frame::channel::{FrameReceiver, Shm};
-use pcs_frame::{CropBox, DepthFrame, PublishedRecord, Stage, service};
+use pcs_frame::{DepthFrame, PublishedRecord, Stage, service};
+use pcs_geometry::CropBox;
 use serde::Serialize;
 
 use crate::children::{

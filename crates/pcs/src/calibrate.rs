@@ -12,7 +12,8 @@ use nalgebra::Point3;
 use pcs_calibrate::depth::DepthAverage;
 use pcs_calibrate::{CalibrateOptions, CalibrationReport, Quadrant, RansacOptions};
 use pcs_frame::channel::Shm;
-use pcs_frame::{CalibrationFile, CameraPose, DepthFrame, Intrinsics, Rgb8, Stage, service};
+use pcs_frame::{DepthFrame, Stage, service};
+use pcs_geometry::{CalibrationFile, CameraPose, Intrinsics, Rgb8};
 
 /// Where the view of the corner comes from (exactly one).
 #[derive(Args, Debug, Clone)]

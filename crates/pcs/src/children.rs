@@ -13,8 +13,9 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
+use pcs_frame::Stage;
 use pcs_frame::status::StageStatus;
-use pcs_frame::{CropBox, Stage};
+use pcs_geometry::CropBox;
 
 /// Set in the environment of every stage this binary starts, to the
 /// supervisor's pid: the stage then asks the kernel for SIGTERM when the

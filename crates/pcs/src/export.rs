@@ -15,7 +15,7 @@ use pcs_formats::recording::RecordingReader;
 use pcs_formats::{
     Intrinsics, PcdEncoding, PcdWriteOptions, PlyEncoding, PlyWriteOptions, pcd, ply,
 };
-use pcs_frame::CalibrationFile;
+use pcs_geometry::CalibrationFile;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum EncodingArg {

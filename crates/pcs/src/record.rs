@@ -14,7 +14,8 @@ use anyhow::Context;
 use pcs_formats::recording::{RecordingHeader, RecordingWriter};
 use pcs_frame::channel::Shm;
 use pcs_frame::time::now_ns;
-use pcs_frame::{CalibrationFile, DepthFrame, Stage, TruthRecord, service};
+use pcs_frame::{DepthFrame, Stage, TruthRecord, service};
+use pcs_geometry::CalibrationFile;
 
 #[derive(Debug, clap::Args)]
 pub struct RecordArgs {
@@ -333,7 +334,7 @@ fn progress<W: Write>(w: &RecordingWriter<W>, fps: f64, dropped: u64, interactiv
     }
 }
 
-fn bytemuck_rgb(colour: &[pcs_frame::Rgb8]) -> &[[u8; 3]] {
+fn bytemuck_rgb(colour: &[pcs_geometry::Rgb8]) -> &[[u8; 3]] {
     bytemuck::cast_slice(colour)
 }
 

@@ -192,7 +192,7 @@ fn calibrations(
         let path = match &args.calibration_dir {
             Some(dir) => {
                 let path = dir.join(format!("camera{camera}.toml"));
-                pcs_frame::CalibrationFile::load(&path)?;
+                pcs_geometry::CalibrationFile::load(&path)?;
                 path
             }
             None => {
@@ -662,7 +662,7 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
             };
             // Its node, ports and samples in shared memory, now rather than
             // when the next node of the instance happens to be created.
-            if let Err(err) = pcs_frame::channel::remove_dead_nodes(&args.instance) {
+            if let Err(err) = pcs_frame::cleanup::remove_dead_nodes(&args.instance) {
                 eprintln!(
                     "pcs up: cleaning up after camera {} {}: {err}",
                     slot.camera, slot.stage
@@ -733,7 +733,7 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
     }
     stop_slots(&mut slots);
     // Stages stopped with SIGKILL (or killed earlier) leave their nodes.
-    if let Err(err) = pcs_frame::channel::remove_dead_nodes(&args.instance) {
+    if let Err(err) = pcs_frame::cleanup::remove_dead_nodes(&args.instance) {
         eprintln!("pcs up: cleaning up the stopped stages: {err}");
     }
     println!("supervisor, whole run:");

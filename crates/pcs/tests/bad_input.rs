@@ -21,9 +21,10 @@ enum Run {
 
 /// The rows of the table: case name -> fragments of the message.
 fn table() -> BTreeMap<String, Vec<String>> {
-    let doc =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/BAD-INPUT.md"))
-            .unwrap();
+    let doc = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/BAD-INPUT.md"),
+    )
+    .unwrap();
     let mut rows = BTreeMap::new();
     for line in doc.lines().filter(|l| l.starts_with("| `")) {
         let cells: Vec<&str> = line.split(" | ").collect();

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use pcs_frame::CalibrationFile;
+use pcs_geometry::CalibrationFile;
 
 fn pcs(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_pcs"))

@@ -64,8 +64,8 @@ struct View {
 impl View {
     fn new(width_px: u32) -> (View, u32) {
         let margin_mm = 200.0;
-        let length = field::CROP_LENGTH_MM + 2.0 * margin_mm;
-        let width = field::CROP_WIDTH_MM + 2.0 * margin_mm;
+        let length = f64::from(pcs_geometry::CropBox::DEFAULT_LENGTH_MM) + 2.0 * margin_mm;
+        let width = f64::from(pcs_geometry::CropBox::DEFAULT_WIDTH_MM) + 2.0 * margin_mm;
         let mm_per_px = length / f64::from(width_px);
         let height_px = (width / mm_per_px).round().max(1.0) as u32;
         (
@@ -105,7 +105,7 @@ pub fn render_top_down<'a>(
     for py in 0..height {
         for px in 0..width {
             let (x, y) = view.field_of_pixel_centre(px, py);
-            rgb.extend_from_slice(&match field::floor_paint(x, y) {
+            rgb.extend_from_slice(&match field::FIELD.floor_paint(x, y) {
                 FloorPaint::Outside => BACKGROUND,
                 FloorPaint::Carpet => CARPET,
                 FloorPaint::Line => LINE,

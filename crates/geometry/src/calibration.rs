@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::frames::{MAX_HEIGHT, MAX_WIDTH};
+use crate::{Invalid, MAX_HEIGHT, MAX_WIDTH};
 
 /// Pinhole intrinsics of the depth image (the model of PCL and Open3D:
 /// column u, row v from 0, x = (u − cx)·z/fx, y = (v − cy)·z/fy).
@@ -40,33 +40,41 @@ impl Intrinsics {
     }
 
     /// Checks the values a stage relies on; the error names the key.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         if self.width == 0 || self.width as usize > MAX_WIDTH {
-            return Err(format!(
-                "intrinsics.width = {} is out of range 1..={MAX_WIDTH}",
-                self.width
+            return Err(Invalid::new(
+                "intrinsics.width",
+                format!(
+                    "intrinsics.width = {} is out of range 1..={MAX_WIDTH}",
+                    self.width
+                ),
             ));
         }
         if self.height == 0 || self.height as usize > MAX_HEIGHT {
-            return Err(format!(
-                "intrinsics.height = {} is out of range 1..={MAX_HEIGHT}",
-                self.height
+            return Err(Invalid::new(
+                "intrinsics.height",
+                format!(
+                    "intrinsics.height = {} is out of range 1..={MAX_HEIGHT}",
+                    self.height
+                ),
             ));
         }
-        for (key, v) in [("fx", self.fx), ("fy", self.fy)] {
+        for (key, v) in [("intrinsics.fx", self.fx), ("intrinsics.fy", self.fy)] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!(
-                    "intrinsics.{key} = {v} must be a positive focal length in pixels"
+                return Err(Invalid::new(
+                    key,
+                    format!("{key} = {v} must be a positive focal length in pixels"),
                 ));
             }
         }
         for (key, v, limit) in [
-            ("cx", self.cx, self.width as f64),
-            ("cy", self.cy, self.height as f64),
+            ("intrinsics.cx", self.cx, self.width as f64),
+            ("intrinsics.cy", self.cy, self.height as f64),
         ] {
             if !(v.is_finite() && (0.0..=limit).contains(&v)) {
-                return Err(format!(
-                    "intrinsics.{key} = {v} must lie inside the image (0..={limit} pixels)"
+                return Err(Invalid::new(
+                    key,
+                    format!("{key} = {v} must lie inside the image (0..={limit} pixels)"),
                 ));
             }
         }
@@ -126,12 +134,32 @@ pub struct CalibrationFile {
     pub quality: Option<toml::Table>,
 }
 
-/// A calibration that could not be used; says which file and which key.
+/// A calibration text that could not be used.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ParseError {
+    /// Not TOML of the calibration's shape (the message names the key).
+    #[error("{0}")]
+    Syntax(String),
+    /// Well-formed, but a value cannot be used.
+    #[error(transparent)]
+    Invalid(#[from] Invalid),
+}
+
+/// A calibration file that could not be used; says which file and which key.
 #[derive(Debug, thiserror::Error)]
-#[error("calibration {}: {message}", path.display())]
+#[error("calibration {}: {problem}", path.display())]
 pub struct CalibrationError {
     pub path: PathBuf,
-    pub message: String,
+    pub problem: CalibrationProblem,
+}
+
+/// What is wrong with a calibration file.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrationProblem {
+    #[error("cannot read: {0}")]
+    Read(std::io::Error),
+    #[error(transparent)]
+    Parse(#[from] ParseError),
 }
 
 /// How far from orthonormal a written rotation may be (files carry rounded
@@ -164,22 +192,22 @@ impl CalibrationFile {
     pub fn load(path: &Path) -> Result<CalibrationFile, CalibrationError> {
         let text = std::fs::read_to_string(path).map_err(|e| CalibrationError {
             path: path.to_owned(),
-            message: format!("cannot read: {e}"),
+            problem: CalibrationProblem::Read(e),
         })?;
-        Self::parse(&text).map_err(|message| CalibrationError {
+        Self::parse(&text).map_err(|e| CalibrationError {
             path: path.to_owned(),
-            message,
+            problem: e.into(),
         })
     }
 
     /// Parses and validates; the error names the key and value at fault.
-    pub fn parse(text: &str) -> Result<CalibrationFile, String> {
+    pub fn parse(text: &str) -> Result<CalibrationFile, ParseError> {
         let file: CalibrationFile = toml::from_str(text).map_err(|e| {
             let mut msg = e.to_string();
             if msg.contains("unknown field `translation") {
                 msg.push_str("\n(the translation key is `translation_mm`, in millimetres)");
             }
-            msg
+            ParseError::Syntax(msg)
         })?;
         file.intrinsics.validate()?;
         file.pose()?;
@@ -187,34 +215,51 @@ impl CalibrationFile {
     }
 
     /// The validated pose: the rotation must be orthonormal and right-handed.
-    pub fn pose(&self) -> Result<CameraPose, String> {
+    pub fn pose(&self) -> Result<CameraPose, Invalid> {
+        const ROTATION: &str = "field_from_camera.rotation";
+        const TRANSLATION: &str = "field_from_camera.translation_mm";
         let rows = &self.field_from_camera.rotation;
         if rows.iter().flatten().any(|v| !v.is_finite()) {
-            return Err("field_from_camera.rotation contains a non-finite value".into());
+            return Err(Invalid::new(
+                ROTATION,
+                "field_from_camera.rotation contains a non-finite value",
+            ));
         }
         let m = Matrix3::from_row_slice(&rows.concat());
         let error = (m.transpose() * m - Matrix3::identity()).abs().max();
         if error > ORTHONORMAL_TOLERANCE {
-            return Err(format!(
-                "field_from_camera.rotation is not orthonormal (|RᵀR − I| = {error:.2e}, \
-                 tolerance {ORTHONORMAL_TOLERANCE:.0e}): {rows:?}"
+            return Err(Invalid::new(
+                ROTATION,
+                format!(
+                    "field_from_camera.rotation is not orthonormal (|RᵀR − I| = {error:.2e}, \
+                     tolerance {ORTHONORMAL_TOLERANCE:.0e}): {rows:?}"
+                ),
             ));
         }
         let det = m.determinant();
         if det < 0.0 {
-            return Err(format!(
-                "field_from_camera.rotation has determinant {det:.4}: a reflection, not a rotation"
+            return Err(Invalid::new(
+                ROTATION,
+                format!(
+                    "field_from_camera.rotation has determinant {det:.4}: a reflection, not a rotation"
+                ),
             ));
         }
         let t = Vector3::from(self.field_from_camera.translation_mm);
         if t.iter().any(|v| !v.is_finite()) {
-            return Err("field_from_camera.translation_mm contains a non-finite value".into());
+            return Err(Invalid::new(
+                TRANSLATION,
+                "field_from_camera.translation_mm contains a non-finite value",
+            ));
         }
         if t.norm() < SUSPICIOUSLY_SMALL_TRANSLATION_MM {
-            return Err(format!(
-                "field_from_camera.translation_mm = {:?} is within {SUSPICIOUSLY_SMALL_TRANSLATION_MM} mm \
-                 of the field origin: these look like metres, the key is in millimetres",
-                self.field_from_camera.translation_mm
+            return Err(Invalid::new(
+                TRANSLATION,
+                format!(
+                    "field_from_camera.translation_mm = {:?} is within {SUSPICIOUSLY_SMALL_TRANSLATION_MM} mm \
+                     of the field origin: these look like metres, the key is in millimetres",
+                    self.field_from_camera.translation_mm
+                ),
             ));
         }
         let rotation = Rotation3::from_matrix_eps(&m, 1e-12, 100, Rotation3::identity());
@@ -274,18 +319,18 @@ mod tests {
     fn errors_name_the_key() {
         let text = sample();
         let missing = text.replace("fx = ", "#fx = ");
-        let e = CalibrationFile::parse(&missing).unwrap_err();
+        let e = CalibrationFile::parse(&missing).unwrap_err().to_string();
         assert!(e.contains("fx"), "{e}");
 
         let metres = text.replace(
             "translation_mm = [",
             "translation_mm = [0.0028, 0.002, 0.001] #[",
         );
-        let e = CalibrationFile::parse(&metres).unwrap_err();
+        let e = CalibrationFile::parse(&metres).unwrap_err().to_string();
         assert!(e.contains("translation_mm") && e.contains("metres"), "{e}");
 
         let renamed = text.replace("translation_mm", "translation_m");
-        let e = CalibrationFile::parse(&renamed).unwrap_err();
+        let e = CalibrationFile::parse(&renamed).unwrap_err().to_string();
         assert!(
             e.contains("translation_m") && e.contains("millimetres"),
             "{e}"
@@ -294,18 +339,20 @@ mod tests {
         let mut file = CalibrationFile::parse(&text).unwrap();
         file.field_from_camera.rotation[0][0] *= 1.1;
         let e = file.pose().unwrap_err();
-        assert!(
-            e.contains("field_from_camera.rotation") && e.contains("orthonormal"),
-            "{e}"
-        );
+        assert_eq!(e.key, "field_from_camera.rotation");
+        assert!(e.message.contains("orthonormal"), "{e}");
 
         let mut file = CalibrationFile::parse(&text).unwrap();
         file.field_from_camera.rotation[2] = file.field_from_camera.rotation[2].map(|v| -v);
         let e = file.pose().unwrap_err();
-        assert!(e.contains("reflection"), "{e}");
+        assert!(e.message.contains("reflection"), "{e}");
 
         let wide = text.replace("width = 512", "width = 4096");
         let e = CalibrationFile::parse(&wide).unwrap_err();
-        assert!(e.contains("intrinsics.width = 4096"), "{e}");
+        assert!(
+            matches!(&e, ParseError::Invalid(i) if i.key == "intrinsics.width"),
+            "{e:?}"
+        );
+        assert!(e.to_string().contains("intrinsics.width = 4096"), "{e}");
     }
 }

@@ -1,6 +1,8 @@
-//! Stage settings with their documented defaults.
+//! What the transform and the filter keep, with the paper's defaults.
 
 use serde::{Deserialize, Serialize};
+
+use crate::Invalid;
 
 /// Which depth readings the transform keeps (Kinect v2: 0.5–8 m).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -20,11 +22,14 @@ impl Default for DepthRange {
 }
 
 impl DepthRange {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         if self.min_mm == 0 || self.min_mm >= self.max_mm {
-            return Err(format!(
-                "depth range {}..={} mm: need 0 < min < max",
-                self.min_mm, self.max_mm
+            return Err(Invalid::new(
+                "depth_range",
+                format!(
+                    "depth range {}..={} mm: need 0 < min < max",
+                    self.min_mm, self.max_mm
+                ),
             ));
         }
         Ok(())
@@ -52,18 +57,32 @@ pub struct CropBox {
 
 /// Field coordinates travel as i16 millimetres: a crop box must stay inside.
 const WIRE_LIMIT_MM: f32 = i16::MAX as f32;
-/// Heights travel between transform and filter as i16 half millimetres.
-const HEIGHT_LIMIT_MM: f32 = crate::FieldCloud::Z_LIMIT_MM;
+/// Heights travel between transform and filter as i16 half millimetres, so
+/// this is the largest height a point can have.
+pub const HEIGHT_LIMIT_MM: f32 = (i16::MAX / 2) as f32;
 
 impl Default for CropBox {
-    /// The paper's box: 5000 mm along x by 3600 mm along y, centred; floor
-    /// removed at z ≤ 5 mm.
+    /// The paper's box, [`CropBox::DEFAULT_LENGTH_MM`] ×
+    /// [`CropBox::DEFAULT_WIDTH_MM`], centred; floor removed at z ≤
+    /// [`CropBox::DEFAULT_FLOOR_MM`].
     fn default() -> Self {
-        CropBox::centred(5000.0, 3600.0, 5.0, None)
+        CropBox::centred(
+            CropBox::DEFAULT_LENGTH_MM,
+            CropBox::DEFAULT_WIDTH_MM,
+            CropBox::DEFAULT_FLOOR_MM,
+            None,
+        )
     }
 }
 
 impl CropBox {
+    /// The paper's box along x: the field and a margin around it.
+    pub const DEFAULT_LENGTH_MM: f32 = 5000.0;
+    /// The paper's box along y.
+    pub const DEFAULT_WIDTH_MM: f32 = 3600.0;
+    /// The paper's floor threshold: points at or below it are floor.
+    pub const DEFAULT_FLOOR_MM: f32 = 5.0;
+
     pub fn centred(
         length_x_mm: f32,
         width_y_mm: f32,
@@ -95,7 +114,7 @@ impl CropBox {
             && z_mm <= self.z_max_mm()
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         let all = [
             ("x_min_mm", self.x_min_mm, WIRE_LIMIT_MM),
             ("x_max_mm", self.x_max_mm, WIRE_LIMIT_MM),
@@ -106,29 +125,35 @@ impl CropBox {
         ];
         for (key, v, limit) in all {
             if !v.is_finite() || v.abs() > limit {
-                return Err(format!(
-                    "crop box {key} = {v}: must be finite and within ±{limit} mm \
-                     (points travel as 16-bit millimetres, heights as 16-bit half millimetres)"
+                return Err(Invalid::new(
+                    key,
+                    format!(
+                        "crop box {key} = {v}: must be finite and within ±{limit} mm \
+                         (points travel as 16-bit millimetres, heights as 16-bit half millimetres)"
+                    ),
                 ));
             }
         }
         if self.x_min_mm >= self.x_max_mm {
-            return Err(format!(
-                "crop box x: min {} ≥ max {}",
-                self.x_min_mm, self.x_max_mm
+            return Err(Invalid::new(
+                "x_min_mm",
+                format!("crop box x: min {} ≥ max {}", self.x_min_mm, self.x_max_mm),
             ));
         }
         if self.y_min_mm >= self.y_max_mm {
-            return Err(format!(
-                "crop box y: min {} ≥ max {}",
-                self.y_min_mm, self.y_max_mm
+            return Err(Invalid::new(
+                "y_min_mm",
+                format!("crop box y: min {} ≥ max {}", self.y_min_mm, self.y_max_mm),
             ));
         }
         if self.z_max_mm() <= self.floor_mm {
-            return Err(format!(
-                "crop box: max_height_mm {} is not above floor_mm {}",
-                self.z_max_mm(),
-                self.floor_mm
+            return Err(Invalid::new(
+                "max_height_mm",
+                format!(
+                    "crop box: max_height_mm {} is not above floor_mm {}",
+                    self.z_max_mm(),
+                    self.floor_mm
+                ),
             ));
         }
         Ok(())
@@ -155,8 +180,13 @@ mod tests {
             x_min_mm: 40000.0,
             ..CropBox::default()
         };
-        assert!(b.validate().unwrap_err().contains("x_min_mm"));
+        let e = b.validate().unwrap_err();
+        assert!(e.key == "x_min_mm" && e.message.contains("x_min_mm"), "{e}");
         let b = CropBox::centred(5000.0, 3600.0, 5.0, Some(2.0));
-        assert!(b.validate().unwrap_err().contains("max_height_mm"));
+        let e = b.validate().unwrap_err();
+        assert!(
+            e.key == "max_height_mm" && e.message.contains("max_height_mm"),
+            "{e}"
+        );
     }
 }
