@@ -16,10 +16,9 @@
 //! deprojection is the transform stage's job.
 
 pub mod images;
+mod pacing;
 pub mod replay;
-pub mod sim;
 
-use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -29,6 +28,9 @@ use pcs_frame::status::StageMeter;
 use pcs_frame::time::now_ns;
 use pcs_frame::{DepthFrame, MAX_HEIGHT, MAX_WIDTH, PublishedRecord, Stage, TruthRecord, service};
 use pcs_geometry::{CalibrationFile, CameraPose, Intrinsics, Rgb8};
+use pcs_sim as sim;
+
+use pacing::{FLOW_CONTROL_PATIENCE, FlowControl, Pacer, SourceHealth};
 
 /// Why a source produced no frame.
 #[derive(Debug, thiserror::Error)]
@@ -383,13 +385,6 @@ pub fn simulated_calibration(camera: u16) -> anyhow::Result<CalibrationFile> {
     Ok(CalibrationFile::new(Intrinsics::KINECT_V2, &pose))
 }
 
-/// Where in the frame interval camera `id` takes its frames: spread by the
-/// golden ratio, so any set of ids lands well apart.
-fn camera_phase(id: u16, interval: Duration) -> Duration {
-    const GOLDEN: f64 = 0.618_033_988_749_895;
-    interval.mul_f64((f64::from(id) * GOLDEN).fract())
-}
-
 /// A source with the default simulator configuration.
 pub fn open_source(kind: SourceKind, camera: u16) -> anyhow::Result<Box<dyn Source>> {
     open_source_with(kind, camera, &sim::SimConfig::DEFAULT)
@@ -407,24 +402,6 @@ pub fn open_source_with(
         }
     }
 }
-
-/// With `--fps 0`: frames sent but not yet reported by `publish`.
-pub const FLOW_CONTROL_IN_FLIGHT: u64 = 2;
-
-/// With `--fps 0`, how long to wait for `publish` before sending anyway
-/// (it may not run at all, e.g. `pcs up --stages acquire`).
-const FLOW_CONTROL_PATIENCE: Duration = Duration::from_millis(500);
-
-/// `--reconnect`: the first wait before reopening a lost source, doubled
-/// after every failed attempt up to [`SOURCE_RETRY_MAX`], so a camera that
-/// comes back is streaming again within about a second.
-pub const SOURCE_RETRY_FIRST: Duration = Duration::from_millis(100);
-pub const SOURCE_RETRY_MAX: Duration = Duration::from_secs(1);
-/// A source that delivered this long after a reopen starts its next outage
-/// at [`SOURCE_RETRY_FIRST`] again; one that fails sooner keeps backing off
-/// (a replay whose first frame is corrupt must not be reopened 10 times a
-/// second forever).
-const SOURCE_HEALTHY: Duration = Duration::from_secs(5);
 
 /// `--fail-after-frames N --fail-for-ms M`: one injected outage.
 struct InjectedFault {
@@ -458,19 +435,6 @@ impl InjectedFault {
     }
 }
 
-/// Whether the source delivers, and when to try again while it does not.
-enum SourceState {
-    Online {
-        since: Instant,
-    },
-    Offline {
-        error: String,
-        retries: u64,
-        backoff: Duration,
-        next_try: Instant,
-    },
-}
-
 /// Runs the stage until SIGINT/SIGTERM (or `--frames`).
 pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
     let position = args.sim_camera.unwrap_or(args.camera);
@@ -499,54 +463,31 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
     let mut output = shm.sender::<DepthFrame>(&output_name)?;
     let mut meter = StageMeter::new(args.camera, Stage::Acquire);
     let interval = args.frame_interval(source.as_ref())?;
-    // `--fps 0`: pace by what publish reports, so the ceiling is measured
-    // without flooding the hops (which would only measure drops).
+    // `--fps 0`: pace by what publish reports.
     let mut published = match args.fps {
-        Some(0.0) => Some(shm.receiver::<PublishedRecord>(&service::published_of(args.camera))?),
+        Some(0.0) => Some((
+            shm.receiver::<PublishedRecord>(&service::published_of(args.camera))?,
+            FlowControl::default(),
+        )),
         _ => None,
     };
-    // Index of the newest frame publish reported, found by its seq (a
-    // replay's seqs are the recorded ones, not the index).
-    let mut last_published: Option<u64> = None;
-    let mut in_flight: VecDeque<(u64, u64)> = VecDeque::new();
-    let mut start = Instant::now();
+    let mut pacer = interval.map(|i| Pacer::new(i, args.camera, Instant::now()));
+    let mut health = SourceHealth::new(Instant::now());
     let mut skipped = 0u64;
     let mut index = 0u64;
     let mut frames_read = 0u64;
-    // Paced cameras start at different points of the frame interval, as
-    // free-running cameras do: four simulated cameras in lock-step would
-    // all hit the two cores at the same instant, a load no real field has.
-    let phase = interval.map_or(Duration::ZERO, |i| camera_phase(args.camera, i));
-    let mut due = phase;
-    let mut state = SourceState::Online { since: start };
-    let mut losses = 0u64;
-    let mut backoff = SOURCE_RETRY_FIRST;
 
     let mut truth_out = shm.sender::<TruthRecord>(&service::truth_of(args.camera))?;
     pcs_frame::stage::accept_termination();
-    let report = |meter: &mut StageMeter, skipped: u64, state: &SourceState, losses: u64| {
+    let report = |meter: &mut StageMeter, skipped: u64, health: &SourceHealth| {
         let mut status = meter.report(skipped, None);
-        status.source_losses = losses;
-        match state {
-            SourceState::Online { .. } => status.source = Some("online".into()),
-            SourceState::Offline { error, retries, .. } => {
-                status.source = Some("offline".into());
-                status.source_retries = *retries;
-                status.source_error = Some(error.clone());
-            }
-        }
+        health.fill_status(&mut status);
         print_status(&status.to_line());
     };
     while args.frames.is_none_or(|n| index < n) {
-        if let SourceState::Offline {
-            error,
-            retries,
-            backoff: wait,
-            next_try,
-        } = &mut state
-        {
+        if let Some(next_try) = health.next_try() {
             let now = Instant::now();
-            if now >= *next_try {
+            if now >= next_try {
                 let reopened = match fault.as_mut().and_then(|f| f.check(frames_read)) {
                     Some(e) => Err(anyhow::anyhow!(e)),
                     None => open().and_then(|s| {
@@ -560,29 +501,23 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
                 match reopened {
                     Ok(s) => {
                         source = s;
+                        let retries = health.reopened(now);
                         eprintln!(
-                            "pcs acquire: camera {}: source back after {} retries",
-                            args.camera, retries
+                            "pcs acquire: camera {}: source back after {retries} retries",
+                            args.camera
                         );
-                        backoff = *wait;
-                        state = SourceState::Online { since: now };
-                        // Pace from now: the outage is no backlog to skip.
-                        start = Instant::now();
-                        due = phase;
+                        if let Some(p) = pacer.as_mut() {
+                            p.restart(Instant::now());
+                        }
                         continue;
                     }
-                    Err(e) => {
-                        *retries += 1;
-                        *error = format!("{e:#}");
-                        *wait = (*wait * 2).min(SOURCE_RETRY_MAX);
-                        *next_try = now + *wait;
-                    }
+                    Err(e) => health.retry_failed(now, format!("{e:#}")),
                 }
             }
             if meter.due(STATUS_INTERVAL) {
-                report(&mut meter, skipped, &state, losses);
+                report(&mut meter, skipped, &health);
             }
-            let SourceState::Offline { next_try, .. } = &state else {
+            let Some(next_try) = health.next_try() else {
                 continue;
             };
             let nap = next_try
@@ -593,41 +528,29 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
             }
             continue;
         }
-        if let Some(interval) = interval {
-            let elapsed = start.elapsed();
-            if elapsed < due {
-                if !shm.sleep(due - elapsed) {
-                    break;
-                }
-            } else if elapsed > due + interval {
-                // Fell behind (the machine was busy or the process stopped):
-                // skip ahead to fresh frames rather than burst a backlog.
-                let behind = ((elapsed - due).as_secs_f64() / interval.as_secs_f64()) as u64;
-                index += behind;
-                skipped += behind;
-                due += interval * behind as u32;
+        if let Some(pacer) = pacer.as_mut() {
+            let slot = pacer.next(Instant::now());
+            index += slot.skipped;
+            skipped += slot.skipped;
+            if !slot.wait.is_zero() && !shm.sleep(slot.wait) {
+                break;
             }
-            due += interval;
         } else if shm.terminated() {
             break;
         }
-        if let Some(published) = published.as_mut() {
+        if let Some((receiver, flow)) = published.as_mut() {
             let waited = Instant::now();
             loop {
-                while let Some(r) = published.receive()? {
-                    let seq = r.payload().header.seq;
-                    if let Some(&(_, i)) = in_flight.iter().rev().find(|(s, _)| *s == seq) {
-                        last_published = Some(last_published.map_or(i, |l| l.max(i)));
-                    }
+                while let Some(r) = receiver.receive()? {
+                    flow.published(r.payload().header.seq);
                 }
-                let confirmed = last_published.map_or(0, |l| l + 1);
-                if index < confirmed + FLOW_CONTROL_IN_FLIGHT
+                if flow.may_send(index)
                     || waited.elapsed() > FLOW_CONTROL_PATIENCE
                     || shm.terminated()
                 {
                     break;
                 }
-                published.wait(Duration::from_millis(20))?;
+                receiver.wait(Duration::from_millis(20))?;
             }
         }
 
@@ -661,24 +584,13 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
             Err(e) => {
                 // The loan goes back to the pool unsent.
                 drop(loan);
-                losses += 1;
-                if let SourceState::Online { since } = state
-                    && since.elapsed() >= SOURCE_HEALTHY
-                {
-                    backoff = SOURCE_RETRY_FIRST;
-                }
+                let wait = health.lost(Instant::now(), e.to_string());
                 eprintln!(
                     "pcs acquire: camera {}: source lost ({e}); camera offline, reopening in {:.1} s",
                     args.camera,
-                    backoff.as_secs_f64()
+                    wait.as_secs_f64()
                 );
-                state = SourceState::Offline {
-                    error: e.to_string(),
-                    retries: 0,
-                    backoff,
-                    next_try: Instant::now() + backoff,
-                };
-                report(&mut meter, skipped, &state, losses);
+                report(&mut meter, skipped, &health);
                 continue;
             }
         }
@@ -698,16 +610,13 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         if let Some(truth) = source.ground_truth(index) {
             send_truth(&mut truth_out, &header, &truth)?;
         }
-        if published.is_some() {
-            in_flight.push_back((seq, index));
-            if in_flight.len() > 64 {
-                in_flight.pop_front();
-            }
+        if let Some((_, flow)) = published.as_mut() {
+            flow.sent(seq, index);
         }
         meter.record(&times, valid as u64);
         index += 1;
         if meter.due(STATUS_INTERVAL) {
-            report(&mut meter, skipped, &state, losses);
+            report(&mut meter, skipped, &health);
         }
         if shm.terminated() {
             break;
@@ -971,17 +880,5 @@ mod tests {
             assert_eq!(file, CalibrationFile::new(sim.intrinsics(), &sim.pose()));
         }
         assert!(simulated_calibration(5).is_err());
-    }
-
-    #[test]
-    fn cameras_take_their_frames_at_different_phases() {
-        let interval = Duration::from_micros(33_333);
-        let mut phases: Vec<Duration> = (1..=4).map(|id| camera_phase(id, interval)).collect();
-        assert!(phases.iter().all(|p| *p < interval));
-        phases.sort();
-        // Four cameras at least a tenth of an interval apart.
-        for w in phases.windows(2) {
-            assert!(w[1] - w[0] > interval / 10, "{phases:?}");
-        }
     }
 }

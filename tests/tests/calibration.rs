@@ -4,10 +4,10 @@
 //! PCL's and Open3D's own test data.
 
 use nalgebra::{Point3, Vector3};
-use pcs_acquire::sim::{SceneKind, SimConfig, SimulatedKinect};
 use pcs_calibrate::depth::DepthAverage;
 use pcs_calibrate::{CalibrateOptions, Quadrant, RansacOptions, ransac_plane, solve};
 use pcs_geometry::{CameraPose, Intrinsics, Rgb8};
+use pcs_sim::{SceneKind, SimConfig, SimulatedKinect};
 
 /// Frames averaged per calibration, as `pcs calibrate` does by default.
 const FRAMES: usize = 10;

@@ -25,7 +25,7 @@ fn temp_dir(tag: &str) -> PathBuf {
 
 fn sim_calibration(camera: u16) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join(format!("../crates/calibration/sim/camera{camera}.toml"))
+        .join(format!("../crates/sim/calibration/sim/camera{camera}.toml"))
         .to_string_lossy()
         .into_owned()
 }
@@ -121,7 +121,7 @@ fn a_recorded_simulation_replays_to_the_same_points() {
     for line in truth_text.lines() {
         let v: serde_json::Value = serde_json::from_str(line).expect("one JSON object per line");
         let seq = v["seq"].as_u64().expect("seq");
-        let truth: pcs_acquire::sim::GroundTruth =
+        let truth: pcs_sim::GroundTruth =
             serde_json::from_value(v["truth"].clone()).expect("a GroundTruth");
         assert_eq!(truth, sim.ground_truth(seq), "ground truth of seq {seq}");
         truth_seqs.push(seq);

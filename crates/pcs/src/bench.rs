@@ -126,7 +126,7 @@ fn frame_copy_ns() -> u64 {
     let mut source = DepthFrame::boxed_zeroed();
     source.header.width = 512;
     source.header.height = 424;
-    let mut sim = pcs_acquire::sim::SimulatedKinect::paper_camera(1).expect("camera 1");
+    let mut sim = pcs_sim::SimulatedKinect::paper_camera(1).expect("camera 1");
     let (d, c) = source.pixels_mut();
     sim.render(0, d, c);
     let mut target = DepthFrame::boxed_zeroed();

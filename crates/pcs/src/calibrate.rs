@@ -183,19 +183,19 @@ pub fn read_view(camera: u16, args: &ViewArgs) -> anyhow::Result<View> {
     let s = &args.source;
     let frames = args.frames as usize;
     if s.sim {
-        let pose = pcs_acquire::sim::SimulatedKinect::paper_pose(camera).ok_or_else(|| {
+        let pose = pcs_sim::SimulatedKinect::paper_pose(camera).ok_or_else(|| {
             anyhow::anyhow!(
                 "--sim --camera {camera}: the simulator has cameras 1–4 (the paper's positions)"
             )
         })?;
-        let config = pcs_acquire::sim::SimConfig::new(
-            pcs_acquire::sim::SceneKind::Calibration {
+        let config = pcs_sim::SimConfig::new(
+            pcs_sim::SceneKind::Calibration {
                 clutter: args.clutter,
             },
             args.sim_seed,
         );
         let k = Intrinsics::KINECT_V2;
-        let mut sim = pcs_acquire::sim::SimulatedKinect::with_config(k, pose, &config);
+        let mut sim = pcs_sim::SimulatedKinect::with_config(k, pose, &config);
         let mut avg = DepthAverage::new(k.width as usize, k.height as usize);
         let mut depth = vec![0u16; k.pixels()];
         let mut colour = vec![Rgb8::default(); k.pixels()];

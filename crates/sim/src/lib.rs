@@ -49,8 +49,7 @@ mod truth;
 mod tests;
 
 use nalgebra::{Isometry3, Point3, Vector3};
-use pcs_frame::MAX_PIXELS;
-use pcs_geometry::{CameraPose, Intrinsics, Rgb8};
+use pcs_geometry::{CameraPose, Intrinsics, MAX_PIXELS, Rgb8};
 use serde::{Deserialize, Serialize};
 
 use geometry::{Part, Rect, Surfaces, Targets, View};
