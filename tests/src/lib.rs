@@ -5,6 +5,9 @@
 //! What it is not: tests of one crate live in that crate; this crate is for
 //! what crosses processes and sockets.
 
+#[cfg(test)]
+mod architecture;
+
 use std::net::Ipv4Addr;
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
