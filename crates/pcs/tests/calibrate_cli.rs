@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use pcs_frame::CalibrationFile;
+use pcs_geometry::CalibrationFile;
 
 fn pcs(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_pcs"))
@@ -39,7 +39,7 @@ fn scratch(tag: &str) -> PathBuf {
 }
 
 fn sim_truth() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../calibration/sim")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../sim/calibration/sim")
 }
 
 #[test]
