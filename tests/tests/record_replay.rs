@@ -25,7 +25,7 @@ fn temp_dir(tag: &str) -> PathBuf {
 
 fn sim_calibration(camera: u16) -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join(format!("../crates/sim/calibration/sim/camera{camera}.toml"))
+        .join(format!("../crates/sim/calibration/camera{camera}.toml"))
         .to_string_lossy()
         .into_owned()
 }

@@ -1,11 +1,11 @@
 //! The calibration files shipped for the simulated cameras are their true
-//! poses: `pcs up --calibration-dir crates/sim/calibration/sim` is the same as the default.
+//! poses: `pcs up --calibration-dir crates/sim/calibration` is the same as the default.
 
 use std::path::Path;
 
 #[test]
 fn shipped_simulated_calibrations_are_the_true_poses() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../crates/sim/calibration/sim");
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../crates/sim/calibration");
     for camera in 1..=4u16 {
         let path = dir.join(format!("camera{camera}.toml"));
         let shipped = pcs_geometry::CalibrationFile::load(&path).expect("shipped file parses");

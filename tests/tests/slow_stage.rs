@@ -23,7 +23,7 @@ fn stage(name: &str, instance: &str, extra: &[&str]) -> StageChild {
 fn a_stopped_filter_drops_frames_without_slowing_transform() {
     let instance = unique_instance("stall");
     let calibration = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../crates/sim/calibration/sim/camera1.toml")
+        .join("../crates/sim/calibration/camera1.toml")
         .to_string_lossy()
         .into_owned();
     let filter = stage("filter", &instance, &[]);

@@ -39,7 +39,7 @@ fn scratch(tag: &str) -> PathBuf {
 }
 
 fn sim_truth() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../sim/calibration/sim")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../sim/calibration")
 }
 
 #[test]
