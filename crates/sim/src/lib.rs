@@ -39,6 +39,11 @@
 //! ray-casts each moving primitive inside its projected screen rectangle,
 //! then makes one branch-free pass over the image drawing the noise (a
 //! 32-bit hash per pixel). It does not allocate.
+//!
+//! It depends on `pcs-geometry` only (no stage, no shared memory), so
+//! calibration, evaluation and tests use it without pulling in a stage;
+//! `pcs-acquire` plays it as `--source sim`. The true calibrations of the
+//! four paper cameras are in this crate's `calibration/` folder.
 
 mod geometry;
 mod noise;
