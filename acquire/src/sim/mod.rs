@@ -19,8 +19,9 @@
 //!   then, and a 60 mm orange ball rolling round the centre;
 //! - **calibration**: floor, goals and two white boards (1100 × 600 mm in the
 //!   plane y = 0 along +x, 1000 × 600 mm in the plane x = 0 along +y) with
-//!   their common edge on the field origin; optionally clutter (boxes, two
-//!   still robots, a wall).
+//!   their common edge on the field origin, or laid toward the camera
+//!   ([`BoardLayout`]); optionally clutter (boxes, two still robots, a
+//!   wall).
 //!
 //! Sensor ([`SensorModel`]): 0.5–8 m, no reading beyond 80° incidence,
 //! depth noise growing with distance and incidence, dropouts toward grazing
@@ -57,9 +58,9 @@ use noise::Shading;
 
 pub use noise::{KinectNoise, MAX_DEPTH_MM, MIN_DEPTH_MM, NoiseModel, SensorModel};
 pub use scene::{
-    BALL_RADIUS_MM, BOARD_XZ_MM, BOARD_YZ_MM, CENTRE_CIRCLE_RADIUS_MM, FIELD_LENGTH_MM,
-    FIELD_WIDTH_MM, LARGE_ROBOT_MM, LINE_WIDTH_MM, ObjectKind, Posture, SMALL_ROBOT_MM, SceneKind,
-    SceneObject, Team, WALL_Y_MM, label, palette,
+    BALL_RADIUS_MM, BOARD_XZ_MM, BOARD_YZ_MM, BoardLayout, CENTRE_CIRCLE_RADIUS_MM,
+    FIELD_LENGTH_MM, FIELD_WIDTH_MM, LARGE_ROBOT_MM, LINE_WIDTH_MM, ObjectKind, Posture,
+    SMALL_ROBOT_MM, SceneKind, SceneObject, Team, WALL_Y_MM, label, palette,
 };
 pub use truth::{GroundTruth, TruthBoard, TruthCamera, TruthKind, TruthObject};
 
@@ -70,6 +71,9 @@ pub struct SimConfig {
     pub scene: SceneKind,
     pub seed: u64,
     pub sensor: SensorModel,
+    /// The calibration scene's boards (other scenes have none).
+    #[serde(default)]
+    pub boards: BoardLayout,
 }
 
 impl SimConfig {
@@ -81,6 +85,7 @@ impl SimConfig {
         scene: SceneKind::Match,
         seed: SimConfig::DEFAULT_SEED,
         sensor: SensorModel::KINECT_V2,
+        boards: BoardLayout::Documented,
     };
 
     pub fn new(scene: SceneKind, seed: u64) -> SimConfig {
@@ -101,6 +106,11 @@ impl SimConfig {
             },
             ..self
         }
+    }
+
+    /// The calibration scene's boards laid out as `boards` says.
+    pub fn with_boards(self, boards: BoardLayout) -> SimConfig {
+        SimConfig { boards, ..self }
     }
 }
 
@@ -225,7 +235,8 @@ impl SimulatedKinect {
         } = Floor::cast(&intrinsics, &pose, &shading, (min_mm, max_mm));
 
         let mut surfaces = SurfaceTable::new();
-        let (fixtures, static_objects) = fixtures(config.scene, &mut surfaces);
+        let boards = scene::boards(config.boards, &position);
+        let (fixtures, static_objects) = fixtures(config.scene, boards, &mut surfaces);
         let mut moving_surfaces = [NO_SURFACE; scene::MATCH_OBJECTS];
         if config.scene == SceneKind::Match {
             for (first, object) in moving_surfaces.iter_mut().zip(&scene::match_objects_at(0)) {
@@ -503,7 +514,12 @@ impl SimulatedKinect {
     pub fn ground_truth(&self, frame_index: u64) -> GroundTruth {
         let boards = match self.config.scene {
             SceneKind::Match => Vec::new(),
-            SceneKind::Calibration { .. } => scene::boards().iter().map(TruthBoard::from).collect(),
+            SceneKind::Calibration { .. } => {
+                scene::boards(self.config.boards, &self.pose.position_mm())
+                    .iter()
+                    .map(TruthBoard::from)
+                    .collect()
+            }
         };
         GroundTruth {
             frame_index,
@@ -613,7 +629,11 @@ impl SurfaceTable {
 
 /// The static primitives of a scene besides the floor (goals, boards, wall,
 /// clutter) with their surface ids, and the static objects among them.
-fn fixtures(kind: SceneKind, surfaces: &mut SurfaceTable) -> (Vec<Part>, Vec<SceneObject>) {
+fn fixtures(
+    kind: SceneKind,
+    boards: [scene::Board; 2],
+    surfaces: &mut SurfaceTable,
+) -> (Vec<Part>, Vec<SceneObject>) {
     let mut parts: Vec<Part> = Vec::new();
     for mut goal in scene::goal_parts() {
         goal.surface = surfaces.allocate(label::GOAL, 1);
@@ -622,7 +642,7 @@ fn fixtures(kind: SceneKind, surfaces: &mut SurfaceTable) -> (Vec<Part>, Vec<Sce
     let objects = match kind {
         SceneKind::Match => Vec::new(),
         SceneKind::Calibration { clutter } => {
-            for board in scene::boards() {
+            for board in boards {
                 let mut part = board.part();
                 part.surface = surfaces.allocate(board.label, 1);
                 parts.push(part);

@@ -25,10 +25,10 @@ pub const CENTRE_CIRCLE_RADIUS_MM: f64 = 500.0;
 /// Radius of the ball, mm.
 pub const BALL_RADIUS_MM: f64 = 30.0;
 /// The calibration board standing in the field xz plane (y = 0): its
-/// length along +x from the origin × height, mm.
+/// length from the origin (along +x as documented) × height, mm.
 pub const BOARD_XZ_MM: [f64; 2] = [1100.0, 600.0];
 /// The calibration board standing in the field yz plane (x = 0): its
-/// length along +y from the origin × height, mm.
+/// length from the origin (along +y as documented) × height, mm.
 pub const BOARD_YZ_MM: [f64; 2] = [1000.0, 600.0];
 
 /// The colours the simulator paints.
@@ -101,6 +101,20 @@ pub enum SceneKind {
     /// The floor and two perpendicular boards meeting at the origin, for
     /// calibration; `clutter` adds boxes, two standing robots and a wall.
     Calibration { clutter: bool },
+}
+
+/// Which way the calibration scene's boards extend from the origin.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BoardLayout {
+    /// As `docs/CALIBRATION.md` lays them out, wherever the camera stands:
+    /// the xz board along +x, the yz board along +y.
+    #[default]
+    Documented,
+    /// Toward the camera's quadrant: the xz board along the sign of the
+    /// camera's x, the yz board along the sign of its y (+ on an axis), as
+    /// an operator lays them in front of a camera and gives `--quadrant`.
+    TowardCamera,
 }
 
 /// A robot's team, shown by the colour of the top of its head.
@@ -649,22 +663,30 @@ impl Board {
 }
 
 /// The boards: zero thickness, standing on the floor, meeting at the origin
-/// and extending into x ≥ 0 (the xz board) and y ≥ 0 (the yz board).
-pub(crate) fn boards() -> [Board; 2] {
+/// and extending as `layout` says for a camera at `camera_mm`: into x ≥ 0
+/// (the xz board) and y ≥ 0 (the yz board) as documented.
+pub(crate) fn boards(layout: BoardLayout, camera_mm: &Point3<f64>) -> [Board; 2] {
     let [xz_length, xz_height] = BOARD_XZ_MM;
     let [yz_length, yz_height] = BOARD_YZ_MM;
+    let (sx, sy) = match layout {
+        BoardLayout::Documented => (1.0, 1.0),
+        BoardLayout::TowardCamera => (
+            if camera_mm.x < 0.0 { -1.0 } else { 1.0 },
+            if camera_mm.y < 0.0 { -1.0 } else { 1.0 },
+        ),
+    };
     [
         Board {
             label: label::BOARD_XZ,
-            centre_mm: Point3::new(xz_length / 2.0, 0.0, xz_height / 2.0),
-            along: Vector3::x(),
+            centre_mm: Point3::new(sx * xz_length / 2.0, 0.0, xz_height / 2.0),
+            along: sx * Vector3::x(),
             normal: Vector3::y(),
             size_mm: BOARD_XZ_MM,
         },
         Board {
             label: label::BOARD_YZ,
-            centre_mm: Point3::new(0.0, yz_length / 2.0, yz_height / 2.0),
-            along: Vector3::y(),
+            centre_mm: Point3::new(0.0, sy * yz_length / 2.0, yz_height / 2.0),
+            along: sy * Vector3::y(),
             normal: Vector3::x(),
             size_mm: BOARD_YZ_MM,
         },
