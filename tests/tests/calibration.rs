@@ -4,7 +4,7 @@
 //! PCL's and Open3D's own test data.
 
 use nalgebra::{Point3, Vector3};
-use pcs_acquire::sim::{SceneKind, SimConfig, SimulatedKinect};
+use pcs_acquire::sim::{BoardLayout, SceneKind, SimConfig, SimulatedKinect};
 use pcs_calibrate::depth::DepthAverage;
 use pcs_calibrate::{CalibrateOptions, Quadrant, RansacOptions, ransac_plane, solve};
 use pcs_frame::{CameraPose, Intrinsics, Rgb8};
@@ -14,8 +14,12 @@ const FRAMES: usize = 10;
 
 fn view(pose: CameraPose, clutter: bool, seed: u64, frames: usize) -> Vec<Point3<f64>> {
     let config = SimConfig::new(SceneKind::Calibration { clutter }, seed);
+    view_of(pose, &config, frames)
+}
+
+fn view_of(pose: CameraPose, config: &SimConfig, frames: usize) -> Vec<Point3<f64>> {
     let k = Intrinsics::KINECT_V2;
-    let mut sim = SimulatedKinect::with_config(k, pose, &config);
+    let mut sim = SimulatedKinect::with_config(k, pose, config);
     let mut depth = vec![0u16; k.pixels()];
     let mut colour = vec![Rgb8::default(); k.pixels()];
     let mut avg = DepthAverage::new(k.width as usize, k.height as usize);
@@ -74,6 +78,84 @@ fn paper_cameras_calibrate_to_a_twentieth_of_a_degree_and_two_mm() {
             assert!(
                 pos <= 2.0,
                 "camera {id} clutter {clutter}: position off by {pos} mm"
+            );
+        }
+    }
+}
+
+/// Where the boards of a view extend from the origin, from their points
+/// through the true pose: the mean field x of the xz board's points and
+/// the mean field y of the yz board's (mm).
+fn board_extensions(points: &[Point3<f64>], truth: &CameraPose) -> (f64, f64) {
+    let (mut x, mut y) = ((0.0, 0usize), (0.0, 0usize));
+    for p in points {
+        let f = truth.field_from_camera * p;
+        // Above the floor and inside the boards' reach (the goals are
+        // 2 m out).
+        if f.z < 100.0 || f.x.abs() > 1200.0 || f.y.abs() > 1200.0 {
+            continue;
+        }
+        if f.y.abs() < 20.0 {
+            x = (x.0 + f.x, x.1 + 1);
+        } else if f.x.abs() < 20.0 {
+            y = (y.0 + f.y, y.1 + 1);
+        }
+    }
+    (x.0 / x.1.max(1) as f64, y.0 / y.1.max(1) as f64)
+}
+
+/// The paper's sign rule: with `--quadrant`, the quadrant decides which
+/// board is which and the signs of the axes, whichever way the boards
+/// extend from the corner. From each of the paper's cameras (one per
+/// quadrant), with and without clutter, boards laid as documented (along
+/// +x and +y) and laid toward the camera (along the signs of its x and y)
+/// calibrate within the same bound.
+#[test]
+fn with_the_quadrant_given_boards_laid_either_way_calibrate_alike() {
+    const ROTATION_BOUND_DEG: f64 = 0.05;
+    const POSITION_BOUND_MM: f64 = 2.0;
+    for (layout, clutter) in [
+        (BoardLayout::Documented, false),
+        (BoardLayout::TowardCamera, false),
+        (BoardLayout::Documented, true),
+        (BoardLayout::TowardCamera, true),
+    ] {
+        for id in 1..=4u16 {
+            let truth = paper_pose(id);
+            let at = truth.position_mm();
+            let quadrant = Quadrant::of(&at).unwrap();
+            let seed = 900 + id as u64;
+            let config =
+                SimConfig::new(SceneKind::Calibration { clutter }, seed).with_boards(layout);
+            let pts = view_of(truth, &config, FRAMES);
+            // The scene shows the boards as laid.
+            let (sx, sy) = match layout {
+                BoardLayout::Documented => (1.0, 1.0),
+                BoardLayout::TowardCamera => quadrant.signs(),
+            };
+            let (x_mm, y_mm) = board_extensions(&pts, &truth);
+            assert!(
+                x_mm * sx > 100.0 && y_mm * sy > 100.0,
+                "camera {id} {layout:?} clutter {clutter}: the boards extend to x {x_mm:.0} mm \
+                 and y {y_mm:.0} mm"
+            );
+            let options = CalibrateOptions {
+                quadrant: Some(quadrant),
+                ..CalibrateOptions::default()
+            };
+            let sol = solve(&pts, &options)
+                .unwrap_or_else(|e| panic!("camera {id} {layout:?} clutter {clutter}: {e}"));
+            let (rot, pos) = errors(&truth, &sol.pose);
+            println!(
+                "camera {id} (quadrant {}) boards {layout:?} (xz board's mean x {x_mm:+.0} mm, \
+                 yz board's mean y {y_mm:+.0} mm) clutter {clutter}: rotation {rot:.4}° \
+                 position {pos:.2} mm",
+                quadrant.0
+            );
+            assert!(
+                rot <= ROTATION_BOUND_DEG && pos <= POSITION_BOUND_MM,
+                "camera {id} {layout:?} clutter {clutter}: rotation off by {rot}°, position by \
+                 {pos} mm"
             );
         }
     }
@@ -298,25 +380,38 @@ fn missing_planes_and_empty_views_are_errors_that_say_what_is_missing() {
     println!("{e}");
     assert!(e.contains("board"), "{e}");
 
-    // A wrong quadrant says where the camera was measured.
-    let options = CalibrateOptions {
-        quadrant: Some(Quadrant::new(3).unwrap()),
-        ..CalibrateOptions::default()
-    };
-    let e = solve(&pts, &options).unwrap_err().to_string();
-    println!("{e}");
-    assert!(
-        e.contains("quadrant 3 was given") && e.contains("in quadrant 1"),
-        "{e}"
-    );
-    // The right one agrees with the inferred pose.
-    let options = CalibrateOptions {
-        quadrant: Some(Quadrant::new(1).unwrap()),
-        ..CalibrateOptions::default()
-    };
-    let given = solve(&pts, &options).unwrap();
-    assert!(errors(&truth, &given.pose).0 < 0.05);
     assert!(Quadrant::new(5).is_err());
+}
+
+/// The quadrant decides, whatever the boards' layout: camera 1's view of
+/// the documented layout (boards along +x and +y, toward it) given
+/// quadrant 3 is read as a camera in quadrant 3 with the boards laid
+/// toward it, that is the truth turned 180° about the field z axis; given
+/// quadrant 1, it is the truth.
+#[test]
+fn the_given_quadrant_decides_which_board_is_which() {
+    let truth = paper_pose(1);
+    let pts = view(truth, false, 7, 3);
+    let solve_in = |q: u8| {
+        let options = CalibrateOptions {
+            quadrant: Some(Quadrant::new(q).unwrap()),
+            ..CalibrateOptions::default()
+        };
+        solve(&pts, &options).unwrap_or_else(|e| panic!("quadrant {q}: {e}"))
+    };
+    let (rot, pos) = errors(&truth, &solve_in(1).pose);
+    assert!(rot < 0.05 && pos < 2.0, "quadrant 1: {rot}° {pos} mm");
+    let half_turn = nalgebra::Isometry3::rotation(Vector3::z() * std::f64::consts::PI);
+    let turned = CameraPose {
+        field_from_camera: half_turn * truth.field_from_camera,
+    };
+    let found = solve_in(3).pose;
+    let (rot, pos) = errors(&turned, &found);
+    println!(
+        "camera 1 given quadrant 3: at {:.0?}, {rot:.4}° and {pos:.2} mm from the truth turned",
+        found.position_mm()
+    );
+    assert!(rot < 0.05 && pos < 2.0, "quadrant 3: {rot}° {pos} mm");
 }
 
 /// Camera 1's acquire stage showing the calibration scene with clutter.

@@ -18,9 +18,11 @@ use crate::ransac::{PlaneModel, RansacOptions, extract_planes};
 pub enum Role {
     /// The field's xy plane.
     Floor,
-    /// The board standing in the field's xz plane (y = 0), extending along +x.
+    /// The board standing in the field's xz plane (y = 0): extending along
+    /// +x as documented, either way with a quadrant given.
     XzBoard,
-    /// The board standing in the field's yz plane (x = 0), extending along +y.
+    /// The board standing in the field's yz plane (x = 0): extending along
+    /// +y as documented, either way with a quadrant given.
     YzBoard,
 }
 
@@ -95,8 +97,10 @@ pub struct CalibrateOptions {
     /// Each of the three planes must have points this close to the point
     /// where they meet (boards stand on the corner; a wall does not).
     pub corner_radius_mm: f64,
-    /// Given: normal signs from it (the paper's rule). Otherwise inferred
-    /// from how the boards extend from the corner.
+    /// Given: which board is which and the normals' signs from it (the
+    /// paper's rule), whatever way the boards extend. Otherwise from the
+    /// documented layout: the xz board extends from the corner along +x,
+    /// the yz board along +y.
     pub quadrant: Option<Quadrant>,
     /// Joint least-squares refinement of the pose on all three planes'
     /// points; off, the pose is the paper's (equations 8–10).
@@ -158,6 +162,7 @@ pub struct Solution {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum QuadrantSource {
+    /// The paper's sign rule on the given quadrant.
     Given,
     /// From the boards extending into +x and +y from the corner.
     BoardLayout,
@@ -747,15 +752,19 @@ fn choose_triple(
     })
 }
 
-/// Which board is which, and the field x axis (camera frame): from the
-/// given quadrant (the paper's rule), else from the layout (the xz board
-/// extends from the corner along +x, the yz board along +y).
+/// Which board is which, and the field x axis (camera frame). With a
+/// quadrant, the paper's rule, whatever way the boards extend; without,
+/// the documented layout (the xz board extends from the corner along +x,
+/// the yz board along +y).
 fn assign_boards(
     points: &[Point3<f64>],
     candidates: &[PlaneModel],
     t: &Triple,
     options: &CalibrateOptions,
 ) -> Result<(usize, usize, Vector3<f64>), CalibrateError> {
+    if let Some(q) = options.quadrant {
+        return sign_rule(candidates, t, q);
+    }
     let up = t.floor_plane.normal.into_inner();
     // Where a board extends along its foot line, from the corner (mm).
     let extension = |c: usize| -> Vector3<f64> {
@@ -769,71 +778,66 @@ fn assign_boards(
         foot * mean
     };
     let (ea, eb) = (extension(t.a), extension(t.b));
-    let layout = (ea.norm() > MIN_EXTENSION_MM && eb.norm() > MIN_EXTENSION_MM).then(|| {
-        // x × y = z: the board extending along x comes first.
-        let (xz, yz, ext) = if ea.cross(&eb).dot(&up) > 0.0 {
-            (t.a, t.b, ea)
-        } else {
-            (t.b, t.a, eb)
-        };
-        let n = candidates[yz].plane.normal.into_inner();
-        let x = if n.dot(&ext) > 0.0 { n } else { -n };
-        (xz, yz, x)
-    });
-    let position = |x: &Vector3<f64>| {
-        let x = (x - x.dot(&up) * up).normalize();
-        let y = up.cross(&x);
-        Point3::new(
-            -x.dot(&t.corner.coords),
-            -y.dot(&t.corner.coords),
-            -up.dot(&t.corner.coords),
-        )
-    };
-    let Some(q) = options.quadrant else {
-        return layout.ok_or_else(|| {
-            CalibrateError::Quadrant(format!(
-                "cannot tell the boards apart: they extend {:.0} mm and {:.0} mm from the corner \
-                 (at least {MIN_EXTENSION_MM} mm each is needed to infer the quadrant); give the \
-                 camera's quadrant",
-                ea.norm(),
-                eb.norm()
-            ))
-        });
-    };
-    let (sx, sy) = q.signs();
-    let mut chosen = None;
-    for (xz, yz) in [(t.a, t.b), (t.b, t.a)] {
-        let n = candidates[yz].plane.normal.into_inner();
-        let x = if (-n.dot(&t.corner.coords)) * sx > 0.0 {
-            n
-        } else {
-            -n
-        };
-        let p = position(&x);
-        if p.x * sx > 0.0 && p.y * sy > 0.0 {
-            chosen = Some((xz, yz, x));
-        }
-    }
-    let Some(chosen) = chosen else {
+    if ea.norm() <= MIN_EXTENSION_MM || eb.norm() <= MIN_EXTENSION_MM {
         return Err(CalibrateError::Quadrant(format!(
-            "quadrant {} is impossible for this view: the camera stands on a field axis",
-            q.0
-        )));
-    };
-    if let Some(l) = layout
-        && (l.0 != chosen.0 || l.2.dot(&chosen.2) < 0.0)
-    {
-        let p = position(&l.2);
-        let measured =
-            Quadrant::of(&p).map_or("on an axis".to_string(), |m| format!("in quadrant {}", m.0));
-        return Err(CalibrateError::Quadrant(format!(
-            "quadrant {} was given, but the boards (the xz board extending along +x, the yz \
-             board along +y from the corner) put the camera at ({:.0}, {:.0}, {:.0}) mm, {measured}",
-            q.0, p.x, p.y, p.z
+            "cannot tell the boards apart: they extend {:.0} mm and {:.0} mm from the corner \
+             (at least {MIN_EXTENSION_MM} mm each is needed to infer the quadrant); give the \
+             camera's quadrant",
+            ea.norm(),
+            eb.norm()
         )));
     }
-    Ok(chosen)
+    // x × y = z: the board extending along x comes first.
+    let (xz, yz, ext) = if ea.cross(&eb).dot(&up) > 0.0 {
+        (t.a, t.b, ea)
+    } else {
+        (t.b, t.a, eb)
+    };
+    let n = candidates[yz].plane.normal.into_inner();
+    let x = if n.dot(&ext) > 0.0 { n } else { -n };
+    Ok((xz, yz, x))
 }
+
+/// The paper's sign rule: the camera stands in quadrant `q`, so the field
+/// x axis is the yz board's normal turned to the camera's side times the
+/// sign of the camera's x, and y the xz board's likewise. Which board is
+/// which follows from the frame being right-handed (x × y along the floor
+/// normal, which faces the camera): swapping the boards flips x × y, so
+/// exactly one way round is right.
+fn sign_rule(
+    candidates: &[PlaneModel],
+    t: &Triple,
+    q: Quadrant,
+) -> Result<(usize, usize, Vector3<f64>), CalibrateError> {
+    let up = t.floor_plane.normal.into_inner();
+    let (sx, sy) = q.signs();
+    // The camera is the camera frame's origin: its signed distance from a
+    // plane n·p + d = 0 through the corner is d = −n·corner.
+    let toward_camera = |c: usize| -> Result<Vector3<f64>, CalibrateError> {
+        let n = candidates[c].plane.normal.into_inner();
+        let distance_mm = -n.dot(&t.corner.coords);
+        if distance_mm.abs() < ON_AXIS_MM {
+            return Err(CalibrateError::Quadrant(format!(
+                "quadrant {} cannot give the axes' signs: the camera stands {:.0} mm from one \
+                 board's plane (less than {ON_AXIS_MM} mm), on a field axis and so in no quadrant",
+                q.0,
+                distance_mm.abs()
+            )));
+        }
+        Ok(n * distance_mm.signum())
+    };
+    let (na, nb) = (toward_camera(t.a)?, toward_camera(t.b)?);
+    if (sx * nb).cross(&(sy * na)).dot(&up) > 0.0 {
+        Ok((t.a, t.b, sx * nb))
+    } else {
+        Ok((t.b, t.a, sx * na))
+    }
+}
+
+/// A camera closer than this to a board's plane stands on a field axis:
+/// which side of the board it is on, and so its quadrant, is lost in the
+/// noise of the plane.
+const ON_AXIS_MM: f64 = 50.0;
 
 /// The paper's equations 8–10: the x normal (the yz board's) made
 /// orthogonal to the floor's, y completing the frame, the origin at
@@ -950,4 +954,57 @@ fn refine(
 pub fn field_axis_in_camera(pose: &CameraPose, axis: usize) -> UnitVector3<f64> {
     let r = pose.field_from_camera.rotation.to_rotation_matrix();
     UnitVector3::new_normalize(r.matrix().row(axis).transpose())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The floor and the two boards as documented (xz along +x, yz along
+    /// +y), every 20 mm, in the camera frame of a camera at `at` looking at
+    /// the origin. Not a depth image: every point is kept, even on a board
+    /// the camera sees edge-on, which no sensor returns.
+    fn corner_points(at: Point3<f64>) -> Vec<Point3<f64>> {
+        let camera_from_field = CameraPose::looking_at(at, Point3::origin())
+            .field_from_camera
+            .inverse();
+        let step = |i: i32| f64::from(i) * 20.0;
+        let floor = (-60..=60).flat_map(|i| (-40..=60).map(move |j| (step(i), step(j), 0.0)));
+        let xz = (0..=55).flat_map(|i| (1..=30).map(move |k| (step(i), 0.0, step(k))));
+        let yz = (0..=50).flat_map(|j| (1..=30).map(move |k| (0.0, step(j), step(k))));
+        floor
+            .chain(xz)
+            .chain(yz)
+            .map(|(x, y, z)| camera_from_field * Point3::new(x, y, z))
+            .filter(|p| p.z > 0.0)
+            .collect()
+    }
+
+    fn with_quadrant(q: u8) -> CalibrateOptions {
+        CalibrateOptions {
+            quadrant: Some(Quadrant::new(q).unwrap()),
+            ..CalibrateOptions::default()
+        }
+    }
+
+    #[test]
+    fn a_quadrant_is_refused_for_a_camera_on_a_field_axis() {
+        // In the yz board's plane: on the field's y axis.
+        let at = Point3::new(0.0, 2500.0, 1000.0);
+        let points = corner_points(at);
+        let by_layout = solve(&points, &CalibrateOptions::default()).unwrap();
+        assert!((by_layout.pose.position_mm() - at).norm() < 1.0);
+        for q in 1..=4 {
+            let e = solve(&points, &with_quadrant(q)).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("quadrant {q} cannot give the axes' signs"))
+                    && e.contains("on a field axis"),
+                "{e}"
+            );
+        }
+        // A step off the axis and the quadrant applies again.
+        let at = Point3::new(-300.0, 2500.0, 1000.0);
+        let found = solve(&corner_points(at), &with_quadrant(2)).unwrap();
+        assert!((found.pose.position_mm() - at).norm() < 1.0);
+    }
 }

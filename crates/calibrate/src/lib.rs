@@ -4,13 +4,15 @@
 //! `[field_from_camera]` of its calibration file) from one view, or an
 //! average of views, of the calibration corner: the floor and two
 //! perpendicular boards standing on the field origin, the xz board
-//! extending along +x and the yz board along +y (`docs/CALIBRATION.md`).
+//! extending along +x and the yz board along +y, or any way when the
+//! camera's quadrant is given (`docs/CALIBRATION.md`).
 //! The method starts as the paper's: RANSAC planes (PCL's `SACMODEL_PLANE` +
 //! `SAC_RANSAC`, [`ransac`]) extracted largest first, normals made
 //! orthogonal against the floor, the origin where the three planes meet.
 //! It then chooses the three planes by the geometry they must have (not by
 //! size order: walls, boxes and goals are planes too), tells the boards
-//! apart from how they extend from the corner (or from a given quadrant),
+//! apart from how they extend from the corner (or, given the camera's
+//! quadrant, by the paper's sign rule whatever way they extend),
 //! and refines the pose jointly on all three planes' points by least
 //! squares in narrowing bands ([`corner::solve`]). [`report`] says whether
 //! to trust the result, [`check`] how far a fresh view is from a

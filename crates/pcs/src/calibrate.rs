@@ -62,6 +62,19 @@ pub struct ViewArgs {
     /// Simulator: noise seed.
     #[arg(long, default_value_t = 2019)]
     pub sim_seed: u64,
+    /// Simulator: which way the boards extend from the origin.
+    #[arg(long, value_enum, default_value_t = SimBoards::Documented)]
+    pub sim_boards: SimBoards,
+}
+
+/// `--sim-boards`: the simulator's board layout.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SimBoards {
+    /// The xz board along +x, the yz board along +y.
+    Documented,
+    /// Each board along the sign of the camera's own coordinate (the xz
+    /// board along its x, the yz board along its y): give `--quadrant`.
+    TowardCamera,
 }
 
 #[derive(Args, Debug)]
@@ -104,8 +117,9 @@ pub struct CalibrateArgs {
     /// How far from 90° the three planes may be.
     #[arg(long, default_value_t = 10.0)]
     pub max_angle_error_deg: f64,
-    /// The quadrant the camera stands in (1: x>0,y>0 … 4: x>0,y<0);
-    /// default: inferred from the boards (xz along +x, yz along +y).
+    /// The quadrant the camera stands in (1: x>0,y>0 … 4: x>0,y<0): it
+    /// decides which board is which, whichever way they extend; default:
+    /// the boards laid as documented (xz along +x, yz along +y).
     #[arg(long, value_parser = parse_quadrant)]
     pub quadrant: Option<Quadrant>,
     /// The paper's pose (equations 8–10) without the joint refinement.
@@ -192,7 +206,11 @@ pub fn read_view(camera: u16, args: &ViewArgs) -> anyhow::Result<View> {
                 clutter: args.clutter,
             },
             args.sim_seed,
-        );
+        )
+        .with_boards(match args.sim_boards {
+            SimBoards::Documented => pcs_acquire::sim::BoardLayout::Documented,
+            SimBoards::TowardCamera => pcs_acquire::sim::BoardLayout::TowardCamera,
+        });
         let k = Intrinsics::KINECT_V2;
         let mut sim = pcs_acquire::sim::SimulatedKinect::with_config(k, pose, &config);
         let mut avg = DepthAverage::new(k.width as usize, k.height as usize);

@@ -85,14 +85,56 @@ fn calibrates_a_simulated_camera_into_a_file_the_pipeline_reads() {
     let after = std::fs::read(&out).unwrap();
     assert_eq!(after, before, "a failed run changed the file");
 
-    // A quadrant that contradicts the boards is named with the measurement.
-    let stderr = calibrate_fails(&[&one_frame[..], &["--quadrant", "1"]].concat());
-    assert!(
-        stderr.contains("quadrant 1 was given") && stderr.contains("in quadrant 3"),
-        "{stderr}"
-    );
     let stderr = calibrate_fails(&["--camera", "3", "--sim", "--quadrant", "7"]);
     assert!(stderr.contains("quadrants are 1 to 4"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The paper's setup as a new user tries it: both boards laid toward
+/// camera 2 (quadrant 2: the xz board along −x, the yz board along +y) and
+/// `--quadrant 2`. The quadrant decides which board is which, and the file
+/// lands on the truth as with the documented layout. Without it the
+/// documented layout is assumed: the same view puts the camera in
+/// quadrant 1, turned 90° about the origin.
+#[test]
+fn boards_laid_toward_the_camera_calibrate_with_its_quadrant() {
+    let dir = scratch("toward");
+    let out = dir.join("camera2.toml");
+    let view = [
+        "calibrate",
+        "--camera",
+        "2",
+        "--sim",
+        "--clutter",
+        "--sim-boards",
+        "toward-camera",
+        "--frames",
+        "4",
+    ];
+    let o = pcs(&[
+        &view[..],
+        &["--quadrant", "2", "--out", out.to_str().unwrap()],
+    ]
+    .concat());
+    let stderr = text(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains("quadrant 2"), "{stderr}");
+    let found = CalibrationFile::load(&out).unwrap();
+    let truth = CalibrationFile::load(&sim_truth().join("camera2.toml")).unwrap();
+    let (f, t) = (found.pose().unwrap(), truth.pose().unwrap());
+    let rot_deg = (t.rotation().inverse() * f.rotation()).angle().to_degrees();
+    let pos_mm = (t.position_mm() - f.position_mm()).norm();
+    println!("boards toward camera 2, --quadrant 2: {rot_deg:.4}° {pos_mm:.2} mm");
+    assert!(rot_deg < 0.05 && pos_mm < 2.0, "{rot_deg}° {pos_mm} mm");
+    let quality = found.quality.expect("a [quality] table");
+    assert_eq!(quality["quadrant"].as_integer(), Some(2));
+    assert_eq!(quality["quadrant_from"].as_str(), Some("given"));
+
+    let o = pcs(&[&view[..], &["--json"]].concat());
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["quadrant"], 1, "{report}");
+    assert_eq!(report["quadrant_from"], "board_layout", "{report}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
