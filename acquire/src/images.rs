@@ -13,6 +13,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use anyhow::Context;
 use pcs_formats::image;
 use pcs_geometry::{Intrinsics, Rgb8};
 
@@ -110,13 +111,56 @@ impl ImageFolderSource {
             )?),
             None => None,
         };
-        let first = depth.first().map(PathBuf::as_path).unwrap_or(depth_dir);
+        let intrinsics_from = from_calibration.then_some("--calibration");
+        let what = format!("--depth-dir {}", depth_dir.display());
+        Self::with_files(
+            depth,
+            colour,
+            units_per_m,
+            intrinsics,
+            intrinsics_from,
+            looping,
+            &what,
+        )
+    }
+
+    /// One depth image as a source of one frame (`pcs calibrate --depth`):
+    /// its size must be that of `intrinsics`, which `intrinsics_option`
+    /// gave (named in the error).
+    pub fn single(
+        path: &Path,
+        units_per_m: f64,
+        intrinsics: Intrinsics,
+        intrinsics_option: &str,
+    ) -> anyhow::Result<ImageFolderSource> {
+        let what = path.display().to_string();
+        let files = vec![path.to_owned()];
+        let from = Some(intrinsics_option);
+        Self::with_files(files, None, units_per_m, intrinsics, from, false, &what)
+    }
+
+    /// `intrinsics_from`: the option the intrinsics came from, whose size
+    /// must then match the images; `None`: the size is the first image's.
+    fn with_files(
+        depth: Vec<PathBuf>,
+        colour: Option<Vec<PathBuf>>,
+        units_per_m: f64,
+        intrinsics: Intrinsics,
+        intrinsics_from: Option<&str>,
+        looping: bool,
+        what: &str,
+    ) -> anyhow::Result<ImageFolderSource> {
+        let first = depth
+            .first()
+            .with_context(|| format!("{what}: no depth image"))?;
         let image = image::read_depth(first, units_per_m)?;
         let mut intrinsics = intrinsics;
-        if from_calibration {
-            if (intrinsics.width, intrinsics.height) != (image.width, image.height) {
+        match intrinsics_from {
+            Some(option)
+                if (intrinsics.width, intrinsics.height) != (image.width, image.height) =>
+            {
                 anyhow::bail!(
-                    "--calibration: intrinsics are {}×{} but {} is {}×{}",
+                    "{option}: intrinsics are {}×{} but {} is {}×{}",
                     intrinsics.width,
                     intrinsics.height,
                     first.display(),
@@ -124,13 +168,15 @@ impl ImageFolderSource {
                     image.height
                 );
             }
-        } else {
-            intrinsics.width = image.width;
-            intrinsics.height = image.height;
+            Some(_) => {}
+            None => {
+                intrinsics.width = image.width;
+                intrinsics.height = image.height;
+            }
         }
         intrinsics
             .validate()
-            .map_err(|m| anyhow::anyhow!("--depth-dir {}: {m}", depth_dir.display()))?;
+            .map_err(|m| anyhow::anyhow!("{what}: {m}"))?;
         Ok(ImageFolderSource {
             depth,
             colour,

@@ -288,6 +288,7 @@ impl AcquireArgs {
                     path,
                     self.looping,
                     calibration.as_ref(),
+                    "--calibration",
                 )?))
             }
             SourceKind::Images => {
@@ -816,7 +817,7 @@ mod tests {
         let dir = temp("replay");
         let path = dir.join("r.pcsrec");
         write_recording(&path, 3, true);
-        let mut once = replay::ReplaySource::open(&path, false, None).unwrap();
+        let mut once = replay::ReplaySource::open(&path, false, None, "--calibration").unwrap();
         assert_eq!(once.frame_interval(), Some(Duration::from_millis(50)));
         assert_eq!((once.intrinsics().width, once.intrinsics().height), (8, 4));
         let (mut d, mut c) = (vec![0u16; 32], vec![Rgb8::default(); 32]);
@@ -830,7 +831,7 @@ mod tests {
             once.read_frame(0, &mut d, &mut c),
             Err(SourceError::End)
         ));
-        let mut looped = replay::ReplaySource::open(&path, true, None).unwrap();
+        let mut looped = replay::ReplaySource::open(&path, true, None, "--calibration").unwrap();
         let seqs: Vec<_> = (0..7)
             .map(|_| {
                 looped.read_frame(0, &mut d, &mut c).unwrap();
@@ -841,7 +842,7 @@ mod tests {
 
         // Without intrinsics the recording needs --calibration.
         write_recording(&path, 1, false);
-        let e = replay::ReplaySource::open(&path, false, None)
+        let e = replay::ReplaySource::open(&path, false, None, "--calibration")
             .err()
             .unwrap();
         assert!(e.to_string().contains("--calibration"), "{e}");
@@ -855,7 +856,7 @@ mod tests {
         write_recording(&path, 3, true);
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 7]).unwrap();
-        let mut source = replay::ReplaySource::open(&path, true, None).unwrap();
+        let mut source = replay::ReplaySource::open(&path, true, None, "--calibration").unwrap();
         let (mut d, mut c) = (vec![0u16; 32], vec![Rgb8::default(); 32]);
         source.read_frame(0, &mut d, &mut c).unwrap();
         source.read_frame(1, &mut d, &mut c).unwrap();

@@ -35,15 +35,17 @@ pub struct ReplaySource {
 
 impl ReplaySource {
     /// Opens `path`. Intrinsics: `calibration` if given, else the
-    /// recording's header, else the calibration stored in it.
+    /// recording's header, else the calibration stored in it; errors name
+    /// `calibration_option`, the caller's option that gives one.
     pub fn open(
         path: &Path,
         looping: bool,
         calibration: Option<&CalibrationFile>,
+        calibration_option: &str,
     ) -> anyhow::Result<ReplaySource> {
         let mut peek = RecordingReader::open(path)?;
         let header = peek.header().clone();
-        let intrinsics = recording_intrinsics(path, &header, calibration, "--calibration")?;
+        let intrinsics = recording_intrinsics(path, &header, calibration, calibration_option)?;
         // The first two frames give the pace when the header has none. A
         // read error here is left for playback to report in order, after
         // the frames before it have played.

@@ -4,6 +4,15 @@
 use nalgebra::Point3;
 use pcs_geometry::Intrinsics;
 
+/// A frame of another size than the frames being averaged.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("frame has {pixels} pixels, expected {width}×{height} = {}", width * height)]
+pub struct FrameSizeMismatch {
+    pub pixels: usize,
+    pub width: usize,
+    pub height: usize,
+}
+
 /// Per-pixel mean of the valid readings of several frames: averaging N
 /// frames divides the sensor noise by about √N, which is what makes
 /// millimetre calibration possible with a noisy sensor.
@@ -27,17 +36,14 @@ impl DepthAverage {
         }
     }
 
-    /// Adds one frame (mm, 0 = no reading); the error says what size was
-    /// expected.
-    pub fn add(&mut self, depth_mm: &[u16]) -> Result<(), String> {
+    /// Adds one frame (mm, 0 = no reading).
+    pub fn add(&mut self, depth_mm: &[u16]) -> Result<(), FrameSizeMismatch> {
         if depth_mm.len() != self.sum_mm.len() {
-            return Err(format!(
-                "frame has {} pixels, expected {}×{} = {}",
-                depth_mm.len(),
-                self.width,
-                self.height,
-                self.sum_mm.len()
-            ));
+            return Err(FrameSizeMismatch {
+                pixels: depth_mm.len(),
+                width: self.width,
+                height: self.height,
+            });
         }
         for ((s, c), &d) in self.sum_mm.iter_mut().zip(&mut self.count).zip(depth_mm) {
             if d > 0 {
@@ -96,7 +102,8 @@ mod tests {
         avg.add(&[1004, 500, 0]).unwrap();
         assert_eq!(avg.mean_mm(), vec![1002.0, 0.0, 0.0]);
         let e = avg.add(&[1, 2]).unwrap_err();
-        assert!(e.contains("expected 3×1"), "{e}");
+        assert_eq!((e.pixels, e.width, e.height), (2, 3, 1));
+        assert!(e.to_string().contains("expected 3×1"), "{e}");
         let k = Intrinsics {
             width: 3,
             height: 1,

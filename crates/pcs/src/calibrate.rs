@@ -9,6 +9,9 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use clap::Args;
 use nalgebra::Point3;
+use pcs_acquire::images::ImageFolderSource;
+use pcs_acquire::replay::ReplaySource;
+use pcs_acquire::{Source, SourceError};
 use pcs_calibrate::depth::DepthAverage;
 use pcs_calibrate::{CalibrateOptions, CalibrationReport, Quadrant, RansacOptions};
 use pcs_frame::channel::Shm;
@@ -192,16 +195,12 @@ fn intrinsics_from(path: &Option<PathBuf>) -> anyhow::Result<Intrinsics> {
     }
 }
 
-/// Reads the view from the chosen source.
+/// Reads the view from the chosen source: the simulator, a recording and
+/// a depth image are read through the same `Source`s acquire plays.
 pub fn read_view(camera: u16, args: &ViewArgs) -> anyhow::Result<View> {
     let s = &args.source;
     let frames = args.frames as usize;
     if s.sim {
-        let pose = pcs_sim::SimulatedKinect::paper_pose(camera).ok_or_else(|| {
-            anyhow::anyhow!(
-                "--sim --camera {camera}: the simulator has cameras 1–4 (the paper's positions)"
-            )
-        })?;
         let config = pcs_sim::SimConfig::new(
             pcs_sim::SceneKind::Calibration {
                 clutter: args.clutter,
@@ -212,62 +211,40 @@ pub fn read_view(camera: u16, args: &ViewArgs) -> anyhow::Result<View> {
             SimBoards::Documented => pcs_sim::BoardLayout::Documented,
             SimBoards::TowardCamera => pcs_sim::BoardLayout::TowardCamera,
         });
-        let k = Intrinsics::KINECT_V2;
-        let mut sim = pcs_sim::SimulatedKinect::with_config(k, pose, &config);
-        let mut avg = DepthAverage::new(k.width as usize, k.height as usize);
-        let mut depth = vec![0u16; k.pixels()];
-        let mut colour = vec![Rgb8::default(); k.pixels()];
-        for f in 0..frames {
-            sim.render(f as u64, &mut depth, &mut colour);
-            avg.add(&depth).map_err(anyhow::Error::msg)?;
-        }
-        return Ok(View {
-            points: avg.points(&k),
-            intrinsics: k,
-            frames,
-        });
+        let mut sim =
+            pcs_sim::SimulatedKinect::paper_camera_with(camera, &config).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--sim --camera {camera}: the simulator has cameras 1–4 (the paper's positions)"
+                )
+            })?;
+        return average(&mut sim, frames, "--sim");
     }
     if s.live {
         let k = intrinsics_from(&args.intrinsics)?;
         return live_view(camera, &args.instance, frames, k);
     }
     if let Some(path) = &s.recording {
-        let mut reader = pcs_formats::recording::RecordingReader::open(path)?;
-        let h = reader.header().clone();
         let given = args
             .intrinsics
             .as_deref()
             .map(CalibrationFile::load)
             .transpose()?;
-        let k =
-            pcs_acquire::replay::recording_intrinsics(path, &h, given.as_ref(), "--intrinsics")?;
-        let mut avg = DepthAverage::new(usize::from(h.width), usize::from(h.height));
-        while avg.frames() < frames {
-            let Some(frame) = reader.next_frame()? else {
-                break;
-            };
-            avg.add(&frame.depth_mm).map_err(anyhow::Error::msg)?;
-        }
-        if avg.frames() == 0 {
-            bail!("recording {}: has no frames", path.display());
-        }
-        return Ok(View {
-            points: avg.points(&k),
-            intrinsics: k,
-            frames: avg.frames(),
-        });
+        let mut replay = ReplaySource::open(path, false, given.as_ref(), "--intrinsics")?;
+        return average(
+            &mut replay,
+            frames,
+            &format!("recording {}", path.display()),
+        );
     }
     if let Some(path) = &s.depth {
         let k = intrinsics_from(&args.intrinsics)?;
-        let image = pcs_formats::image::read_depth(path, args.depth_scale)?;
-        check_size(&k, image.width, image.height, path)?;
-        let mut avg = DepthAverage::new(image.width as usize, image.height as usize);
-        avg.add(&image.depth).map_err(anyhow::Error::msg)?;
-        return Ok(View {
-            points: avg.points(&k),
-            intrinsics: k,
-            frames: 1,
-        });
+        let option = if args.intrinsics.is_some() {
+            "--intrinsics"
+        } else {
+            "the default Kinect v2 intrinsics (give --intrinsics)"
+        };
+        let mut image = ImageFolderSource::single(path, args.depth_scale, k, option)?;
+        return average(&mut image, 1, &path.display().to_string());
     }
     if let Some(path) = &s.cloud {
         let is_ply = path
@@ -294,16 +271,28 @@ pub fn read_view(camera: u16, args: &ViewArgs) -> anyhow::Result<View> {
     bail!("no view source given")
 }
 
-fn check_size(k: &Intrinsics, width: u32, height: u32, path: &Path) -> anyhow::Result<()> {
-    if k.width != width || k.height != height {
-        bail!(
-            "{}: the image is {width}×{height} but the intrinsics are for {}×{} (give --intrinsics)",
-            path.display(),
-            k.width,
-            k.height
-        );
+/// The average of up to `frames` frames of `source` (fewer if it ends
+/// first); `what` names the source in errors.
+fn average(source: &mut dyn Source, frames: usize, what: &str) -> anyhow::Result<View> {
+    let k = source.intrinsics();
+    let mut avg = DepthAverage::new(k.width as usize, k.height as usize);
+    let mut depth = vec![0u16; k.pixels()];
+    let mut colour = vec![Rgb8::default(); k.pixels()];
+    for index in 0..frames as u64 {
+        match source.read_frame(index, &mut depth, &mut colour) {
+            Ok(()) => avg.add(&depth)?,
+            Err(SourceError::End) => break,
+            Err(SourceError::Failed(m)) => bail!("{what}: frame {index}: {m}"),
+        }
     }
-    Ok(())
+    if avg.frames() == 0 {
+        bail!("{what}: has no frames");
+    }
+    Ok(View {
+        points: avg.points(&k),
+        intrinsics: k,
+        frames: avg.frames(),
+    })
 }
 
 fn live_view(camera: u16, instance: &str, frames: usize, k: Intrinsics) -> anyhow::Result<View> {
@@ -338,7 +327,7 @@ fn live_view(camera: u16, instance: &str, frames: usize, k: Intrinsics) -> anyho
                 k.height
             );
         }
-        avg.add(frame.pixels().0).map_err(anyhow::Error::msg)?;
+        avg.add(frame.pixels().0)?;
         eprint!("\rcalibrate: frame {}/{frames}", avg.frames());
     }
     eprintln!();
