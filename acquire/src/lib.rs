@@ -15,6 +15,7 @@
 //! What it is not: no geometry beyond what a source needs to produce depth;
 //! deprojection is the transform stage's job.
 
+mod cli;
 pub mod images;
 pub mod replay;
 pub mod sim;
@@ -129,8 +130,8 @@ pub enum NoiseArg {
     Off,
 }
 
-/// Options of the acquire stage.
-#[derive(Debug, clap::Args)]
+/// Options of the acquire stage (their command line: `cli.rs`).
+#[derive(Debug, PartialEq, clap::Args)]
 pub struct AcquireArgs {
     /// Camera id (1–254).
     #[arg(long)]

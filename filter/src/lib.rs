@@ -6,7 +6,10 @@
 //!
 //! What it is not: no clustering or recognition; clients do that.
 
+use std::ffi::OsString;
+
 use pcs_frame::channel::Shm;
+use pcs_frame::command_line::CommandLine;
 use pcs_frame::stage::{Handled, serve};
 use pcs_frame::time::now_ns;
 use pcs_frame::{CropBox, FieldCloud, Stage, service};
@@ -94,7 +97,7 @@ const MASK_BLOCK: usize = 64;
 
 /// The crop box as command-line options (the filter stage's, and `pcs up`'s
 /// for all its cameras).
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone, PartialEq, clap::Args)]
 pub struct CropArgs {
     /// Length of the kept box along x (goal to goal), centred (mm).
     #[arg(long, default_value_t = 5000.0)]
@@ -108,6 +111,18 @@ pub struct CropArgs {
     /// Points above this height are dropped (mm); no limit when absent.
     #[arg(long)]
     pub max_height_mm: Option<f32>,
+}
+
+impl Default for CropArgs {
+    /// The options' defaults: the paper's box ([`CropBox::default`]).
+    fn default() -> Self {
+        CropArgs {
+            crop_length_mm: 5000.0,
+            crop_width_mm: 3600.0,
+            floor_mm: 5.0,
+            max_height_mm: None,
+        }
+    }
 }
 
 impl CropArgs {
@@ -127,7 +142,7 @@ impl CropArgs {
 }
 
 /// Options of the filter stage.
-#[derive(Debug, clap::Args)]
+#[derive(Debug, PartialEq, clap::Args)]
 pub struct FilterArgs {
     /// Camera id (1–254).
     #[arg(long)]
@@ -137,6 +152,41 @@ pub struct FilterArgs {
     /// Shared-memory instance (keeps separate pcs runs apart).
     #[arg(long, default_value = "default")]
     pub instance: String,
+}
+
+impl FilterArgs {
+    /// Camera `camera` of `instance` with the default crop box.
+    pub fn new(camera: u16, instance: &str) -> FilterArgs {
+        FilterArgs {
+            camera,
+            crop: CropArgs::default(),
+            instance: instance.to_owned(),
+        }
+    }
+
+    /// The command line (after the subcommand) that parses back into these
+    /// options, every option written out.
+    pub fn to_args(&self) -> Vec<OsString> {
+        let FilterArgs {
+            camera,
+            crop:
+                CropArgs {
+                    crop_length_mm,
+                    crop_width_mm,
+                    floor_mm,
+                    max_height_mm,
+                },
+            instance,
+        } = self;
+        let mut line = CommandLine::new();
+        line.option("--camera", camera.to_string())
+            .option("--crop-length-mm", crop_length_mm.to_string())
+            .option("--crop-width-mm", crop_width_mm.to_string())
+            .option("--floor-mm", floor_mm.to_string())
+            .optional("--max-height-mm", max_height_mm.map(|h| h.to_string()))
+            .option("--instance", instance);
+        line.into_args()
+    }
 }
 
 /// Runs the stage until SIGINT/SIGTERM.
@@ -259,5 +309,51 @@ mod tests {
         for (k, &i) in expected.iter().enumerate() {
             assert_eq!(out.point(k), input.point(i), "kept point {k} is input {i}");
         }
+    }
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: FilterArgs,
+    }
+
+    fn parse(args: &[OsString]) -> FilterArgs {
+        use clap::Parser;
+        let argv = std::iter::once(OsString::from("filter")).chain(args.iter().cloned());
+        Cli::try_parse_from(argv)
+            .unwrap_or_else(|e| panic!("{args:?} does not parse: {e}"))
+            .args
+    }
+
+    #[test]
+    fn new_has_the_options_defaults() {
+        let args = FilterArgs::new(7, "x");
+        assert_eq!(
+            parse(&[
+                "--camera".into(),
+                "7".into(),
+                "--instance".into(),
+                "x".into()
+            ]),
+            args
+        );
+        assert_eq!(args.crop.crop_box().unwrap(), CropBox::default());
+    }
+
+    #[test]
+    fn the_command_line_parses_back_into_the_same_options() {
+        let mut args = FilterArgs::new(12, "-odd");
+        args.crop = CropArgs {
+            crop_length_mm: 4321.5,
+            crop_width_mm: 0.1,
+            floor_mm: -2.5,
+            max_height_mm: Some(1234.25),
+        };
+        assert_eq!(parse(&args.to_args()), args);
+        // Without a height limit too.
+        args.crop.max_height_mm = None;
+        assert_eq!(parse(&args.to_args()), args);
+        let defaults = FilterArgs::new(1, "default");
+        assert_eq!(parse(&defaults.to_args()), defaults);
     }
 }

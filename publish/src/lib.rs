@@ -10,10 +10,12 @@
 //! What it is not: no reliability or retransmission; a lost datagram loses
 //! its frame, and the next frame follows a thirtieth of a second later.
 
+use std::ffi::OsString;
 use std::net::{Ipv4Addr, SocketAddrV4};
 
 use anyhow::Context;
 use pcs_frame::channel::Shm;
+use pcs_frame::command_line::CommandLine;
 use pcs_frame::stage::{Handled, serve};
 use pcs_frame::time::now_ns;
 use pcs_frame::{FieldCloud, MAX_PIXELS, PublishedRecord, Stage, service};
@@ -96,7 +98,7 @@ impl MulticastSender {
 }
 
 /// Options of the publish stage.
-#[derive(Debug, clap::Args)]
+#[derive(Debug, PartialEq, clap::Args)]
 pub struct PublishArgs {
     /// Camera id (1–254).
     #[arg(long)]
@@ -119,6 +121,40 @@ pub struct PublishArgs {
 }
 
 impl PublishArgs {
+    /// Camera `camera` of `instance` with the default destination, interface
+    /// and TTL.
+    pub fn new(camera: u16, instance: &str) -> PublishArgs {
+        PublishArgs {
+            camera,
+            group: None,
+            port: None,
+            interface: pcs_wire::DEFAULT_INTERFACE,
+            ttl: pcs_wire::DEFAULT_TTL,
+            instance: instance.to_owned(),
+        }
+    }
+
+    /// The command line (after the subcommand) that parses back into these
+    /// options, every option written out.
+    pub fn to_args(&self) -> Vec<OsString> {
+        let PublishArgs {
+            camera,
+            group,
+            port,
+            interface,
+            ttl,
+            instance,
+        } = self;
+        let mut line = CommandLine::new();
+        line.option("--camera", camera.to_string())
+            .optional("--group", group.map(|g| g.to_string()))
+            .optional("--port", port.map(|p| p.to_string()))
+            .option("--interface", interface.to_string())
+            .option("--ttl", ttl.to_string())
+            .option("--instance", instance);
+        line.into_args()
+    }
+
     pub fn destination(&self) -> anyhow::Result<(Ipv4Addr, u16)> {
         let group = match self.group {
             Some(g) => g,
@@ -291,5 +327,41 @@ mod tests {
         .unwrap()
         .to_string();
         assert!(e.contains("--ttl 300"), "{e}");
+    }
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: PublishArgs,
+    }
+
+    fn parse(args: &[OsString]) -> PublishArgs {
+        use clap::Parser;
+        let argv = std::iter::once(OsString::from("publish")).chain(args.iter().cloned());
+        Cli::try_parse_from(argv)
+            .unwrap_or_else(|e| panic!("{args:?} does not parse: {e}"))
+            .args
+    }
+
+    #[test]
+    fn new_has_the_options_defaults() {
+        let args = PublishArgs::new(5, "x");
+        let given = ["--camera", "5", "--instance", "x"];
+        assert_eq!(parse(&given.map(OsString::from)), args);
+        let defaults = PublishArgs::new(1, "default");
+        assert_eq!(parse(&defaults.to_args()), defaults);
+    }
+
+    #[test]
+    fn the_command_line_parses_back_into_the_same_options() {
+        let args = PublishArgs {
+            camera: 9,
+            group: Some(Ipv4Addr::new(239, 1, 2, 3)),
+            port: Some(40123),
+            interface: Ipv4Addr::new(10, 0, 0, 7),
+            ttl: 4,
+            instance: "-dashed".into(),
+        };
+        assert_eq!(parse(&args.to_args()), args);
     }
 }

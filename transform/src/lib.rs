@@ -14,10 +14,12 @@
 //! filter always drops. What it is not: cropping to the field and
 //! compacting the cloud are the filter's job.
 
+use std::ffi::OsString;
 use std::path::PathBuf;
 
 use nalgebra::Vector3;
 use pcs_frame::channel::Shm;
+use pcs_frame::command_line::CommandLine;
 use pcs_frame::stage::{Handled, serve};
 use pcs_frame::time::now_ns;
 use pcs_frame::{
@@ -248,7 +250,7 @@ fn ceiling(v: f32) -> i32 {
 }
 
 /// Options of the transform stage.
-#[derive(Debug, clap::Args)]
+#[derive(Debug, PartialEq, clap::Args)]
 pub struct TransformArgs {
     /// Camera id (1–254).
     #[arg(long)]
@@ -265,6 +267,40 @@ pub struct TransformArgs {
     /// Shared-memory instance (keeps separate pcs runs apart).
     #[arg(long, default_value = "default")]
     pub instance: String,
+}
+
+impl TransformArgs {
+    /// Camera `camera` of `instance`, calibrated by `calibration`, with the
+    /// default depth range.
+    pub fn new(camera: u16, instance: &str, calibration: PathBuf) -> TransformArgs {
+        let range = DepthRange::default();
+        TransformArgs {
+            camera,
+            calibration,
+            min_depth_mm: range.min_mm,
+            max_depth_mm: range.max_mm,
+            instance: instance.to_owned(),
+        }
+    }
+
+    /// The command line (after the subcommand) that parses back into these
+    /// options, every option written out.
+    pub fn to_args(&self) -> Vec<OsString> {
+        let TransformArgs {
+            camera,
+            calibration,
+            min_depth_mm,
+            max_depth_mm,
+            instance,
+        } = self;
+        let mut line = CommandLine::new();
+        line.option("--camera", camera.to_string())
+            .option("--calibration", calibration)
+            .option("--min-depth-mm", min_depth_mm.to_string())
+            .option("--max-depth-mm", max_depth_mm.to_string())
+            .option("--instance", instance);
+        line.into_args()
+    }
 }
 
 /// Runs the stage until SIGINT/SIGTERM.
@@ -442,5 +478,52 @@ mod tests {
             );
         }
         assert_eq!(valid, expected_valid);
+    }
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: TransformArgs,
+    }
+
+    fn parse(args: &[OsString]) -> TransformArgs {
+        use clap::Parser;
+        let argv = std::iter::once(OsString::from("transform")).chain(args.iter().cloned());
+        Cli::try_parse_from(argv)
+            .unwrap_or_else(|e| panic!("{args:?} does not parse: {e}"))
+            .args
+    }
+
+    #[test]
+    fn new_has_the_options_defaults() {
+        let args = TransformArgs::new(3, "x", PathBuf::from("c.toml"));
+        let given = [
+            "--camera",
+            "3",
+            "--instance",
+            "x",
+            "--calibration",
+            "c.toml",
+        ];
+        assert_eq!(parse(&given.map(OsString::from)), args);
+    }
+
+    #[test]
+    fn the_command_line_parses_back_into_the_same_options() {
+        use std::os::unix::ffi::OsStringExt;
+        // A path that is not UTF-8, and one clap would take for an option.
+        for calibration in [
+            PathBuf::from(OsString::from_vec(b"/tmp/cam\xff era.toml".to_vec())),
+            PathBuf::from("-calibration.toml"),
+        ] {
+            let args = TransformArgs {
+                camera: 254,
+                calibration,
+                min_depth_mm: 301,
+                max_depth_mm: 6543,
+                instance: "run_2".into(),
+            };
+            assert_eq!(parse(&args.to_args()), args);
+        }
     }
 }

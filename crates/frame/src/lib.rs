@@ -6,6 +6,8 @@
 //!   [`FrameHeader`] and per-stage [`StageTimes`];
 //! - the service names of every hop ([`service`]) and the plumbing that loans,
 //!   sends, wakes and counts drops ([`channel`]);
+//! - how a stage's options are written back out as its command line
+//!   ([`command_line`]);
 //! - the files a stage reads: the per-camera calibration ([`calibration`]) and
 //!   the filter settings ([`config`]).
 //!
@@ -15,6 +17,7 @@
 
 pub mod calibration;
 pub mod channel;
+pub mod command_line;
 pub mod config;
 mod frames;
 pub mod service;

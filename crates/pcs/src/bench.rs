@@ -18,11 +18,11 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use hdrhistogram::Histogram;
 use pcs_frame::channel::{FrameReceiver, Shm};
-use pcs_frame::{CropBox, DepthFrame, PublishedRecord, Stage, service};
+use pcs_frame::{DepthFrame, PublishedRecord, Stage, service};
 use serde::Serialize;
 
 use crate::children::{
-    StagePlan, StageProcess, Statuses, clock_ticks_per_s, cpu_ticks, peak_rss_mb, stop_all,
+    StagePlan, StageProcess, Statuses, clock_ticks_per_s, cpu_ticks, peak_rss_mb, stop_children,
 };
 
 #[derive(Debug, clap::Args)]
@@ -230,23 +230,14 @@ fn measure(
             pcs_acquire::simulated_calibration(position)?.to_toml(),
         )
         .with_context(|| format!("writing {}", calibration.display()))?;
-        let plan = StagePlan {
-            instance: args.instance.clone(),
-            camera,
-            calibration,
-            crop: CropBox::default(),
-            interface: Ipv4Addr::LOCALHOST,
-            ttl: 0,
-            // Away from the defaults, so a running client is not disturbed.
-            group: Ipv4Addr::new(239, 255, 77, camera as u8),
-            port: 47700 + camera,
-            acquire_args: vec![
-                "--sim-camera".into(),
-                position.to_string(),
-                "--fps".into(),
-                args.rate.to_string(),
-            ],
-        };
+        let mut plan = StagePlan::new(camera, &args.instance, calibration);
+        plan.publish.interface = Ipv4Addr::LOCALHOST;
+        plan.publish.ttl = 0;
+        // Away from the defaults, so a running client is not disturbed.
+        plan.publish.group = Some(Ipv4Addr::new(239, 255, 77, camera as u8));
+        plan.publish.port = Some(47700 + camera);
+        plan.acquire.sim_camera = Some(position);
+        plan.acquire.fps = Some(args.rate);
         for stage in [
             Stage::Publish,
             Stage::Filter,
@@ -256,7 +247,7 @@ fn measure(
             match StageProcess::spawn(&plan, stage, &statuses) {
                 Ok(p) => children.push(p),
                 Err(e) => {
-                    stop_all(&mut children);
+                    stop_children(&mut children);
                     return Err(e);
                 }
             }
@@ -270,7 +261,7 @@ fn measure(
         stop,
         frame_copy_us,
     );
-    stop_all(&mut children);
+    stop_children(&mut children);
     result
 }
 

@@ -3,18 +3,23 @@
 //! how they are stopped. Shared by `pcs up` and `pcs bench`.
 
 use std::collections::BTreeMap;
+use std::ffi::OsString;
 use std::io::{BufRead, BufReader};
-use std::net::Ipv4Addr;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
+use pcs_acquire::AcquireArgs;
+use pcs_filter::FilterArgs;
+use pcs_frame::Stage;
 use pcs_frame::status::StageStatus;
-use pcs_frame::{CropBox, Stage};
+use pcs_publish::PublishArgs;
+use pcs_transform::TransformArgs;
 
 /// Set in the environment of every stage this binary starts, to the
 /// supervisor's pid: the stage then asks the kernel for SIGTERM when the
@@ -43,21 +48,40 @@ pub fn follow_supervisor() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Everything a stage's command line needs.
+/// The options of every stage of one camera; each stage's command line is
+/// written by its own crate (`to_args`, beside its clap options).
+#[derive(Debug)]
 pub struct StagePlan {
-    pub instance: String,
     pub camera: u16,
-    pub calibration: PathBuf,
-    pub crop: CropBox,
-    pub interface: Ipv4Addr,
-    pub ttl: u32,
-    pub group: Ipv4Addr,
-    pub port: u16,
-    /// Extra arguments for acquire (source selection, pacing).
-    pub acquire_args: Vec<String>,
+    pub acquire: AcquireArgs,
+    pub transform: TransformArgs,
+    pub filter: FilterArgs,
+    pub publish: PublishArgs,
 }
 
 impl StagePlan {
+    /// Every stage of `camera` in `instance` with its default options; the
+    /// transform reads `calibration`.
+    pub fn new(camera: u16, instance: &str, calibration: PathBuf) -> StagePlan {
+        StagePlan {
+            camera,
+            acquire: AcquireArgs::new(camera, instance),
+            transform: TransformArgs::new(camera, instance, calibration),
+            filter: FilterArgs::new(camera, instance),
+            publish: PublishArgs::new(camera, instance),
+        }
+    }
+
+    /// `stage`'s arguments after its subcommand.
+    pub fn args(&self, stage: Stage) -> Vec<OsString> {
+        match stage {
+            Stage::Acquire => self.acquire.to_args(),
+            Stage::Transform => self.transform.to_args(),
+            Stage::Filter => self.filter.to_args(),
+            Stage::Publish => self.publish.to_args(),
+        }
+    }
+
     pub fn command(&self, stage: Stage) -> anyhow::Result<Command> {
         let exe = std::env::current_exe().context("finding the pcs binary")?;
         // This very binary, even after the file was replaced or removed (a
@@ -66,42 +90,8 @@ impl StagePlan {
         let mut cmd = Command::new("/proc/self/exe");
         std::os::unix::process::CommandExt::arg0(&mut cmd, exe);
         cmd.arg(stage.name())
-            .arg("--camera")
-            .arg(self.camera.to_string())
-            .arg("--instance")
-            .arg(&self.instance);
-        match stage {
-            Stage::Acquire => {
-                cmd.args(&self.acquire_args);
-            }
-            Stage::Transform => {
-                cmd.arg("--calibration").arg(&self.calibration);
-            }
-            Stage::Filter => {
-                let c = &self.crop;
-                // The stage takes a centred box; callers validated that.
-                cmd.arg("--crop-length-mm")
-                    .arg((c.x_max_mm - c.x_min_mm).to_string())
-                    .arg("--crop-width-mm")
-                    .arg((c.y_max_mm - c.y_min_mm).to_string())
-                    .arg("--floor-mm")
-                    .arg(c.floor_mm.to_string());
-                if let Some(h) = c.max_height_mm {
-                    cmd.arg("--max-height-mm").arg(h.to_string());
-                }
-            }
-            Stage::Publish => {
-                cmd.arg("--interface")
-                    .arg(self.interface.to_string())
-                    .arg("--ttl")
-                    .arg(self.ttl.to_string())
-                    .arg("--group")
-                    .arg(self.group.to_string())
-                    .arg("--port")
-                    .arg(self.port.to_string());
-            }
-        }
-        cmd.env(SUPERVISOR_ENV, std::process::id().to_string())
+            .args(self.args(stage))
+            .env(SUPERVISOR_ENV, std::process::id().to_string())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit());
@@ -112,29 +102,37 @@ impl StagePlan {
 /// The latest status line of every (camera, stage).
 pub type Statuses = Arc<Mutex<BTreeMap<(u16, Stage), StageStatus>>>;
 
+/// A stage process this binary started, its status lines being read.
 pub struct StageProcess {
     pub camera: u16,
     pub stage: Stage,
     pub child: Child,
+    /// Set by the status reader at the process's first status line.
+    reported: Arc<AtomicBool>,
 }
 
 impl StageProcess {
-    /// Starts `stage` of `plan`, its status lines going into `statuses`.
+    /// Starts `stage` of `plan` and the thread that reads its status lines
+    /// into `statuses`: the one way `pcs up` and `pcs bench` start a stage.
+    /// Call it from the main thread only (see [`follow_supervisor`]).
     pub fn spawn(
         plan: &StagePlan,
         stage: Stage,
         statuses: &Statuses,
     ) -> anyhow::Result<StageProcess> {
+        let camera = plan.camera;
         let mut child = plan
             .command(stage)?
             .spawn()
-            .with_context(|| format!("starting camera {} {stage}", plan.camera))?;
+            .with_context(|| format!("starting camera {camera} {stage}"))?;
+        let reported = Arc::new(AtomicBool::new(false));
         if let Some(out) = child.stdout.take() {
-            let (camera, statuses) = (plan.camera, Arc::clone(statuses));
+            let (statuses, reported) = (Arc::clone(statuses), Arc::clone(&reported));
             std::thread::spawn(move || {
                 for line in BufReader::new(out).lines() {
                     let Ok(line) = line else { break };
                     if let Some(status) = StageStatus::parse(&line) {
+                        reported.store(true, Ordering::Relaxed);
                         statuses
                             .lock()
                             .expect("status lock")
@@ -144,14 +142,20 @@ impl StageProcess {
             });
         }
         Ok(StageProcess {
-            camera: plan.camera,
+            camera,
             stage,
             child,
+            reported,
         })
     }
 
     pub fn pid(&self) -> u32 {
         self.child.id()
+    }
+
+    /// Whether it has printed a status line.
+    pub fn has_reported(&self) -> bool {
+        self.reported.load(Ordering::Relaxed)
     }
 }
 
@@ -234,25 +238,28 @@ fn signal(child: &Child, sig: Signal) {
 /// How long stages get to stop on SIGTERM before they are killed.
 pub const STOP_TIMEOUT: Duration = Duration::from_secs(3);
 
-/// SIGTERM to every (camera, stage, child), then waits for each; SIGKILL to
-/// those still there after [`STOP_TIMEOUT`].
-pub fn stop_children<'a>(children: impl IntoIterator<Item = (u16, Stage, &'a mut Child)>) {
-    let children: Vec<_> = children.into_iter().collect();
-    for (_, _, child) in &children {
-        signal(child, Signal::SIGTERM);
+/// SIGTERM to every process, then waits for each; SIGKILL to those still
+/// there after [`STOP_TIMEOUT`].
+pub fn stop_children<'a>(processes: impl IntoIterator<Item = &'a mut StageProcess>) {
+    let processes: Vec<_> = processes.into_iter().collect();
+    for p in &processes {
+        signal(&p.child, Signal::SIGTERM);
     }
     let deadline = Instant::now() + STOP_TIMEOUT;
-    for (camera, stage, child) in children {
+    for p in processes {
         loop {
-            match child.try_wait() {
+            match p.child.try_wait() {
                 Ok(Some(_)) => break,
                 Ok(None) if Instant::now() < deadline => {
                     std::thread::sleep(Duration::from_millis(20))
                 }
                 _ => {
-                    eprintln!("pcs: camera {camera} {stage} did not stop; killing it");
-                    let _ = child.kill();
-                    let _ = child.wait();
+                    eprintln!(
+                        "pcs: camera {} {} did not stop; killing it",
+                        p.camera, p.stage
+                    );
+                    let _ = p.child.kill();
+                    let _ = p.child.wait();
                     break;
                 }
             }
@@ -260,11 +267,46 @@ pub fn stop_children<'a>(children: impl IntoIterator<Item = (u16, Stage, &'a mut
     }
 }
 
-/// Asks every child to stop, waits for them, kills what does not stop.
-pub fn stop_all(children: &mut [StageProcess]) {
-    stop_children(
-        children
-            .iter_mut()
-            .map(|p| (p.camera, p.stage, &mut p.child)),
-    );
+#[cfg(test)]
+mod tests {
+    use std::net::Ipv4Addr;
+
+    use clap::Parser;
+
+    use super::*;
+    use crate::{Cli, Command as Subcommand};
+
+    #[test]
+    fn each_stage_is_started_with_exactly_the_plans_options() {
+        let mut plan = StagePlan::new(3, "t_plan", PathBuf::from("/tmp/camera3.toml"));
+        plan.acquire.reconnect = true;
+        plan.acquire.fail_after_frames = Some(90);
+        plan.acquire.fail_for_ms = Some(2000);
+        plan.filter.crop.crop_length_mm = 4000.0;
+        plan.filter.crop.max_height_mm = Some(1500.0);
+        plan.publish.group = Some(Ipv4Addr::new(239, 255, 9, 3));
+        plan.publish.port = Some(40003);
+        plan.publish.ttl = 0;
+        for stage in Stage::ALL {
+            let command = plan.command(stage).unwrap();
+            assert_eq!(command.get_program(), "/proc/self/exe");
+            assert!(
+                command
+                    .get_envs()
+                    .any(|(k, v)| k == SUPERVISOR_ENV && v.is_some()),
+                "{stage} knows its supervisor"
+            );
+            let argv = std::iter::once(OsString::from("pcs"))
+                .chain(command.get_args().map(OsString::from));
+            let cli = Cli::try_parse_from(argv)
+                .unwrap_or_else(|e| panic!("{stage}'s command line does not parse: {e}"));
+            match (stage, cli.command) {
+                (Stage::Acquire, Subcommand::Acquire(a)) => assert_eq!(a, plan.acquire),
+                (Stage::Transform, Subcommand::Transform(t)) => assert_eq!(t, plan.transform),
+                (Stage::Filter, Subcommand::Filter(f)) => assert_eq!(f, plan.filter),
+                (Stage::Publish, Subcommand::Publish(p)) => assert_eq!(p, plan.publish),
+                (stage, _) => panic!("{stage}'s command line starts another subcommand"),
+            }
+        }
+    }
 }

@@ -6,11 +6,10 @@
 //! configuration error: `pcs up` stops and fails naming it.
 
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader, IsTerminal, Write};
+use std::io::{IsTerminal, Write};
 use std::net::Ipv4Addr;
 use std::os::unix::process::ExitStatusExt;
 use std::path::PathBuf;
-use std::process::Child;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
@@ -19,9 +18,8 @@ use anyhow::{Context, bail};
 use nix::sys::wait::{Id, WaitPidFlag, waitid};
 use nix::unistd::Pid;
 use pcs_frame::Stage;
-use pcs_frame::status::StageStatus;
 
-use crate::children::{self, CpuMeter, StagePlan, Statuses};
+use crate::children::{self, CpuMeter, StagePlan, StageProcess, Statuses};
 use crate::client_cmd;
 
 #[derive(Debug, clap::Args)]
@@ -73,7 +71,7 @@ pub struct UpArgs {
     pub instance: String,
     /// Fault drill: camera ID's source goes away after AFTER_FRAMES frames
     /// for FOR_MS milliseconds, once (its acquire reports it offline and
-    /// reopens it), as ID:AFTER_FRAMES:FOR_MS (repeatable).
+    /// reopens it), as ID:AFTER_FRAMES:FOR_MS (repeatable, once per camera).
     #[arg(long = "source-fault", value_name = "ID:AFTER_FRAMES:FOR_MS", value_parser = parse_source_fault)]
     pub source_faults: Vec<SourceFault>,
 }
@@ -137,7 +135,11 @@ fn validate(args: &UpArgs) -> anyhow::Result<()> {
             );
         }
     }
+    let mut faulty = std::collections::BTreeSet::new();
     for f in &args.source_faults {
+        if !faulty.insert(f.camera) {
+            bail!("--source-fault: camera {} given twice", f.camera);
+        }
         if !args.cameras.contains(&f.camera) {
             bail!(
                 "--source-fault for camera {} which is not in --cameras",
@@ -270,12 +272,10 @@ fn verdict(
 struct Slot {
     camera: u16,
     stage: Stage,
-    child: Option<Child>,
+    process: Option<StageProcess>,
     /// Counts processes; an exit report of an older one is ignored.
     generation: u64,
     started: Instant,
-    /// Whether the current process has printed a status line.
-    reported: Arc<AtomicBool>,
     restarts: u64,
     in_a_row: u32,
     restart_at: Option<Instant>,
@@ -302,32 +302,12 @@ impl Slot {
         statuses: &Statuses,
         exits: &mpsc::Sender<Exited>,
     ) -> anyhow::Result<()> {
-        let mut child = plan
-            .command(self.stage)?
-            .spawn()
-            .with_context(|| format!("starting camera {} {}", self.camera, self.stage))?;
+        let process = StageProcess::spawn(plan, self.stage, statuses)?;
         self.generation += 1;
         self.started = Instant::now();
-        self.reported = Arc::new(AtomicBool::new(false));
         self.cpu = CpuMeter::new();
-        if let Some(out) = child.stdout.take() {
-            let (key, statuses, reported) = (
-                (self.camera, self.stage),
-                Arc::clone(statuses),
-                Arc::clone(&self.reported),
-            );
-            std::thread::spawn(move || {
-                for line in BufReader::new(out).lines() {
-                    let Ok(line) = line else { break };
-                    if let Some(status) = StageStatus::parse(&line) {
-                        reported.store(true, Ordering::Relaxed);
-                        statuses.lock().expect("status lock").insert(key, status);
-                    }
-                }
-            });
-        }
         let (pid, generation, exits) = (
-            Pid::from_raw(child.id() as i32),
+            Pid::from_raw(process.pid() as i32),
             self.generation,
             exits.clone(),
         );
@@ -343,25 +323,21 @@ impl Slot {
                 at: Instant::now(),
             });
         });
-        self.child = Some(child);
+        self.process = Some(process);
         Ok(())
     }
 
     fn pid(&self) -> Option<u32> {
-        self.child.as_ref().map(Child::id)
+        self.process.as_ref().map(StageProcess::pid)
     }
 }
 
 /// Stops every running stage ([`children::stop_children`]); the slots keep
 /// no process.
 fn stop_slots(slots: &mut [Slot]) {
-    children::stop_children(
-        slots
-            .iter_mut()
-            .filter_map(|s| Some((s.camera, s.stage, s.child.as_mut()?))),
-    );
+    children::stop_children(slots.iter_mut().filter_map(|s| s.process.as_mut()));
     for s in slots {
-        s.child = None;
+        s.process = None;
     }
 }
 
@@ -529,35 +505,23 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
     };
 
     let statuses: Statuses = Arc::default();
-    let crop = args.crop.crop_box()?;
     let mut plans = BTreeMap::new();
     for endpoint in &endpoints {
         let camera = endpoint.camera_id;
+        let mut plan = StagePlan::new(camera, &args.instance, calibrations[&camera].clone());
         // A camera that goes away is reported offline and reopened, never
         // a reason for acquire to exit.
-        let mut acquire_args = vec!["--reconnect".to_string()];
-        for f in args.source_faults.iter().filter(|f| f.camera == camera) {
-            acquire_args.extend([
-                "--fail-after-frames".to_string(),
-                f.after_frames.to_string(),
-                "--fail-for-ms".to_string(),
-                f.for_ms.to_string(),
-            ]);
+        plan.acquire.reconnect = true;
+        if let Some(f) = args.source_faults.iter().find(|f| f.camera == camera) {
+            plan.acquire.fail_after_frames = Some(f.after_frames);
+            plan.acquire.fail_for_ms = Some(f.for_ms);
         }
-        plans.insert(
-            camera,
-            StagePlan {
-                instance: args.instance.clone(),
-                camera,
-                calibration: calibrations[&camera].clone(),
-                crop,
-                interface: args.interface,
-                ttl: args.ttl,
-                group: endpoint.group,
-                port: endpoint.port,
-                acquire_args,
-            },
-        );
+        plan.filter.crop = args.crop.clone();
+        plan.publish.interface = args.interface;
+        plan.publish.ttl = args.ttl;
+        plan.publish.group = Some(endpoint.group);
+        plan.publish.port = Some(endpoint.port);
+        plans.insert(camera, plan);
     }
     // Downstream first, so each stage's receiver is there before frames flow.
     let mut order: Vec<Stage> = args.stages.clone();
@@ -569,10 +533,9 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
             slots.push(Slot {
                 camera,
                 stage,
-                child: None,
+                process: None,
                 generation: 0,
                 started: Instant::now(),
-                reported: Arc::default(),
                 restarts: 0,
                 in_a_row: 0,
                 restart_at: None,
@@ -624,10 +587,10 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
             if e.generation != slot.generation {
                 continue;
             }
-            let Some(mut child) = slot.child.take() else {
+            let Some(mut process) = slot.process.take() else {
                 continue;
             };
-            let status = match child.wait() {
+            let status = match process.child.wait() {
                 Ok(s) => s,
                 Err(err) => {
                     failure = Some(format!(
@@ -640,7 +603,7 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
             let ran = e.at.saturating_duration_since(slot.started);
             let verdict = verdict(
                 slot.generation == 1,
-                slot.reported.load(Ordering::Relaxed),
+                process.has_reported(),
                 status.signal().is_some(),
                 status.success(),
                 ran,

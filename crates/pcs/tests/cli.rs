@@ -47,6 +47,14 @@ fn unknown_option_values_are_named() {
     assert_mentions(&e, &["--camera", "7", "1–4"]);
     let e = fails(&["up", "--cameras", "1,1"]);
     assert_mentions(&e, &["camera 1 given twice"]);
+    let e = fails(&[
+        "up",
+        "--source-fault",
+        "1:90:2000",
+        "--source-fault",
+        "1:10:500",
+    ]);
+    assert_mentions(&e, &["--source-fault", "camera 1 given twice"]);
     let e = fails(&["up", "--crop-length-mm=-5"]);
     assert_mentions(&e, &["crop", "x"]);
     let e = fails(&["up", "--instance", "no/slash"]);
