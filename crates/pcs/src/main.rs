@@ -13,6 +13,7 @@ mod export;
 mod record;
 mod save;
 mod snapshot;
+mod supervisor;
 mod up;
 mod view;
 

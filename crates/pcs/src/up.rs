@@ -4,11 +4,15 @@
 //! everything on Ctrl-C/SIGTERM. A stage that cannot start at all (it exits
 //! by itself before its first status line, on its first start) is a
 //! configuration error: `pcs up` stops and fails naming it.
+//!
+//! This is the process side: options and their checks, spawning and
+//! reaping, printing the events, the status table. What to do about an
+//! exit, and when, is decided by the [`Supervisor`] state machine
+//! (`supervisor.rs`), which touches no process.
 
 use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
 use std::net::Ipv4Addr;
-use std::os::unix::process::ExitStatusExt;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, mpsc};
@@ -21,6 +25,7 @@ use pcs_frame::Stage;
 
 use crate::children::{self, CpuMeter, StagePlan, StageProcess, Statuses};
 use crate::client_cmd;
+use crate::supervisor::{Event, ExitReport, Happened, StageExit, Supervisor, Tally};
 
 #[derive(Debug, clap::Args)]
 pub struct UpArgs {
@@ -214,130 +219,103 @@ fn calibrations(
 /// (each child has a thread blocked in `waitid`), so a restart follows the
 /// exit by the time a spawn takes.
 const POLL: Duration = Duration::from_millis(100);
-/// A stage that ran this long before it died counts as healthy: it is
-/// restarted at once, and its back-off starts over.
-const HEALTHY_RUN: Duration = Duration::from_secs(10);
-/// The second restart in a row waits this long, each further one twice as
-/// long, up to [`BACKOFF_MAX`]: a stage that keeps crashing is not
-/// restarted in a tight loop.
-const BACKOFF_FIRST: Duration = Duration::from_millis(500);
-const BACKOFF_MAX: Duration = Duration::from_secs(30);
-/// A stage exiting with status 0 by itself has most likely seen the Ctrl-C
-/// that reaches the whole process group; its restart waits this long so
-/// the supervisor's own stop flag wins.
-const CLEAN_EXIT_GRACE: Duration = Duration::from_millis(300);
-
-/// What to do about a stage that exited while `pcs up` was running.
-#[derive(Debug, PartialEq)]
-enum Verdict {
-    /// It never got going: a configuration error, `pcs up` fails.
-    Fatal,
-    /// Start it again after `delay`; it has now failed `in_a_row` times
-    /// without a healthy run in between.
-    Restart { delay: Duration, in_a_row: u32 },
-}
-
-/// The restart policy. `first_start`: this was the stage's first process;
-/// `reported`: it printed a status line; `by_signal`: a signal ended it
-/// (SIGKILL, a crash) rather than its own exit; `clean`: exit status 0;
-/// `ran`: its lifetime; `in_a_row`: failures in a row before this one.
-fn verdict(
-    first_start: bool,
-    reported: bool,
-    by_signal: bool,
-    clean: bool,
-    ran: Duration,
-    in_a_row: u32,
-) -> Verdict {
-    // A stage that exits by itself before its first status line on its
-    // first start met something it cannot work with (its error is on
-    // stderr): restarting would only repeat it.
-    if first_start && !reported && !by_signal {
-        return Verdict::Fatal;
-    }
-    let in_a_row = if ran >= HEALTHY_RUN { 1 } else { in_a_row + 1 };
-    let delay = match in_a_row {
-        0 | 1 => Duration::ZERO,
-        n => (BACKOFF_FIRST * 2u32.pow((n - 2).min(10))).min(BACKOFF_MAX),
-    };
-    let delay = if clean {
-        delay.max(CLEAN_EXIT_GRACE)
-    } else {
-        delay
-    };
-    Verdict::Restart { delay, in_a_row }
-}
-
-/// One stage of one camera, across all the processes it has had.
-struct Slot {
-    camera: u16,
-    stage: Stage,
-    process: Option<StageProcess>,
-    /// Counts processes; an exit report of an older one is ignored.
-    generation: u64,
-    started: Instant,
-    restarts: u64,
-    in_a_row: u32,
-    restart_at: Option<Instant>,
-    exited_at: Option<Instant>,
-    last_exit: Option<String>,
-    max_restart_latency: Duration,
-    cpu: CpuMeter,
-}
 
 /// A child's exit, seen by its reaper thread.
-struct Exited {
+struct Reaped {
     slot: usize,
     generation: u64,
     at: Instant,
 }
 
-impl Slot {
-    /// Starts the slot's next process (from the main thread: the children's
-    /// parent-death signal follows the spawning thread).
-    fn spawn(
-        &mut self,
-        index: usize,
-        plan: &StagePlan,
-        statuses: &Statuses,
-        exits: &mpsc::Sender<Exited>,
-    ) -> anyhow::Result<()> {
-        let process = StageProcess::spawn(plan, self.stage, statuses)?;
-        self.generation += 1;
-        self.started = Instant::now();
-        self.cpu = CpuMeter::new();
-        let (pid, generation, exits) = (
-            Pid::from_raw(process.pid() as i32),
-            self.generation,
-            exits.clone(),
-        );
+/// The running process of a slot.
+struct Current {
+    process: StageProcess,
+    /// Its number in the [`Supervisor`]: a reaper's report names the
+    /// process it waited for, so a report about another one reaps nothing.
+    generation: u64,
+    cpu: CpuMeter,
+}
+
+/// The process side of the supervisor: starts each slot's processes and
+/// their reapers, reaps them, and tells the [`Supervisor`] what happened.
+struct Processes<'a> {
+    plans: &'a BTreeMap<u16, StagePlan>,
+    statuses: &'a Statuses,
+    reaped: mpsc::Sender<Reaped>,
+    current: Vec<Option<Current>>,
+}
+
+impl Processes<'_> {
+    /// Starts `slot`'s next process and the thread that waits for its exit.
+    /// Called from the main thread only: the children's parent-death signal
+    /// follows the spawning thread.
+    fn start(&mut self, supervisor: &mut Supervisor, slot: usize) -> anyhow::Result<Event> {
+        let (camera, stage) = supervisor.key(slot);
+        let process = StageProcess::spawn(&self.plans[&camera], stage, self.statuses)?;
+        let event = supervisor.on_started(slot, process.pid(), Instant::now());
+        let generation = supervisor.generation(slot);
+        let (pid, reaped) = (Pid::from_raw(process.pid() as i32), self.reaped.clone());
         // WNOWAIT: the child stays a zombie until the main thread reaps it,
         // so its pid cannot be reused while the supervisor may signal it.
         std::thread::spawn(move || {
             while let Err(nix::errno::Errno::EINTR) =
                 waitid(Id::Pid(pid), WaitPidFlag::WEXITED | WaitPidFlag::WNOWAIT)
             {}
-            let _ = exits.send(Exited {
-                slot: index,
+            let _ = reaped.send(Reaped {
+                slot,
                 generation,
                 at: Instant::now(),
             });
         });
-        self.process = Some(process);
-        Ok(())
+        self.current[slot] = Some(Current {
+            process,
+            generation,
+            cpu: CpuMeter::new(),
+        });
+        Ok(event)
     }
 
-    fn pid(&self) -> Option<u32> {
-        self.process.as_ref().map(StageProcess::pid)
+    /// Reaps the process `exit` is about and forgets its last status; `None`
+    /// when it is not the slot's running process.
+    fn reap(&mut self, exit: &Reaped) -> anyhow::Result<Option<ExitReport>> {
+        let Some(mut current) =
+            self.current[exit.slot].take_if(|c| c.generation == exit.generation)
+        else {
+            return Ok(None);
+        };
+        let p = &mut current.process;
+        let status = p
+            .child
+            .wait()
+            .with_context(|| format!("reaping camera {} {}", p.camera, p.stage))?;
+        self.statuses
+            .lock()
+            .expect("status lock")
+            .remove(&(p.camera, p.stage));
+        Ok(Some(ExitReport {
+            generation: exit.generation,
+            exit: StageExit::from(status),
+            reported: p.has_reported(),
+            at: exit.at,
+        }))
     }
-}
 
-/// Stops every running stage ([`children::stop_children`]); the slots keep
-/// no process.
-fn stop_slots(slots: &mut [Slot]) {
-    children::stop_children(slots.iter_mut().filter_map(|s| s.process.as_mut()));
-    for s in slots {
-        s.process = None;
+    /// CPU % of every running process over the last few seconds.
+    fn cpu_percent(&mut self) -> BTreeMap<(u16, Stage), f64> {
+        self.current
+            .iter_mut()
+            .flatten()
+            .map(|c| {
+                let p = &c.process;
+                ((p.camera, p.stage), c.cpu.update(p.pid()))
+            })
+            .collect()
+    }
+
+    /// Stops every running process ([`children::stop_children`]).
+    fn stop(&mut self) {
+        children::stop_children(self.current.iter_mut().flatten().map(|c| &mut c.process));
+        self.current.iter_mut().for_each(|c| *c = None);
     }
 }
 
@@ -346,8 +324,10 @@ fn stop_slots(slots: &mut [Slot]) {
 fn status_lines(
     args: &UpArgs,
     statuses: &Statuses,
-    slots: &mut [Slot],
+    tally: &Tally,
+    cpu_percent: &BTreeMap<(u16, Stage), f64>,
     client: Option<&client_cmd::Running>,
+    now: Instant,
 ) -> Vec<String> {
     let table = statuses.lock().expect("status lock");
     let client_stats = client.map(|c| c.stats());
@@ -362,25 +342,19 @@ fn status_lines(
         let mut line = format!("{camera:<6}");
         let mut points = None;
         for &stage in &args.stages {
-            let Some(slot) = slots
-                .iter_mut()
-                .find(|s| s.camera == camera && s.stage == stage)
-            else {
+            let Some(slot) = tally.get(camera, stage) else {
                 continue;
             };
             let restarts = slot.restarts;
-            if let Some(at) = slot.restart_at {
-                let wait = at.saturating_duration_since(Instant::now()).as_secs_f64();
+            if let Some(at) = slot.restart_due {
+                let wait = at.saturating_duration_since(now).as_secs_f64();
                 line.push_str(&format!(
                     " | {:<21} {restarts:>3}",
                     format!("restart in {wait:.1} s")
                 ));
                 continue;
             }
-            let cpu = match slot.pid() {
-                Some(pid) => slot.cpu.update(pid),
-                None => 0.0,
-            };
+            let cpu = cpu_percent.get(&(camera, stage)).copied().unwrap_or(0.0);
             match table.get(&(camera, stage)) {
                 Some(s) if s.source.as_deref() == Some("offline") => {
                     line.push_str(&format!(" | {:<21} {restarts:>3}", "source OFFLINE"));
@@ -477,6 +451,13 @@ fn remove_stale_run_dirs(instance: &str) {
     }
 }
 
+/// An event's stderr line, if it has one.
+fn print_event(event: &Event) {
+    if let Some(message) = event.message() {
+        eprintln!("pcs up: {message}");
+    }
+}
+
 fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> anyhow::Result<()> {
     let calibrations = calibrations(args, run_dir)?;
     let endpoints = client_cmd::endpoints(&args.cameras, &args.endpoints)?;
@@ -523,35 +504,23 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
         plan.publish.port = Some(endpoint.port);
         plans.insert(camera, plan);
     }
-    // Downstream first, so each stage's receiver is there before frames flow.
-    let mut order: Vec<Stage> = args.stages.clone();
-    order.sort();
-    order.reverse();
-    let mut slots: Vec<Slot> = Vec::new();
-    for &camera in plans.keys() {
-        for &stage in &order {
-            slots.push(Slot {
-                camera,
-                stage,
-                process: None,
-                generation: 0,
-                started: Instant::now(),
-                restarts: 0,
-                in_a_row: 0,
-                restart_at: None,
-                exited_at: None,
-                last_exit: None,
-                max_restart_latency: Duration::ZERO,
-                cpu: CpuMeter::new(),
-            });
-        }
-    }
-    let (exits_tx, exits) = mpsc::channel::<Exited>();
-    for i in 0..slots.len() {
-        let plan = &plans[&slots[i].camera];
-        if let Err(e) = slots[i].spawn(i, plan, &statuses, &exits_tx) {
-            stop_slots(&mut slots);
-            return Err(e);
+    let cameras: Vec<u16> = plans.keys().copied().collect();
+    let mut supervisor = Supervisor::new(&cameras, &args.stages);
+    let mut tally = Tally::default();
+    let (reaped_tx, reaped) = mpsc::channel::<Reaped>();
+    let mut processes = Processes {
+        plans: &plans,
+        statuses: &statuses,
+        reaped: reaped_tx,
+        current: (0..supervisor.len()).map(|_| None).collect(),
+    };
+    for slot in 0..supervisor.len() {
+        match processes.start(&mut supervisor, slot) {
+            Ok(event) => tally.record(&event),
+            Err(e) => {
+                processes.stop();
+                return Err(e);
+            }
         }
     }
 
@@ -569,119 +538,64 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
         }
         let now = Instant::now();
         let mut wake = (now + POLL).min(last_print + Duration::from_secs(1));
-        if let Some(t) = slots.iter().filter_map(|s| s.restart_at).min() {
+        if let Some(t) = supervisor.next_restart() {
             wake = wake.min(t);
         }
-        let mut exited: Vec<Exited> = exits
+        let mut exits: Vec<Reaped> = reaped
             .recv_timeout(wake.saturating_duration_since(now))
             .into_iter()
             .collect();
-        exited.extend(exits.try_iter());
+        exits.extend(reaped.try_iter());
         // Ctrl-C reaches the children too: a stage that stopped because we
         // are stopping is no failure and is not restarted.
         if stop.load(Ordering::Relaxed) {
             break;
         }
-        for e in exited {
-            let slot = &mut slots[e.slot];
-            if e.generation != slot.generation {
-                continue;
-            }
-            let Some(mut process) = slot.process.take() else {
-                continue;
-            };
-            let status = match process.child.wait() {
-                Ok(s) => s,
-                Err(err) => {
-                    failure = Some(format!(
-                        "reaping camera {} {}: {err}",
-                        slot.camera, slot.stage
-                    ));
+        for exit in exits {
+            let report = match processes.reap(&exit) {
+                Ok(Some(report)) => report,
+                Ok(None) => continue,
+                Err(e) => {
+                    failure = Some(format!("{e:#}"));
                     break 'supervise;
                 }
             };
-            let ran = e.at.saturating_duration_since(slot.started);
-            let verdict = verdict(
-                slot.generation == 1,
-                process.has_reported(),
-                status.signal().is_some(),
-                status.success(),
-                ran,
-                slot.in_a_row,
-            );
-            statuses
-                .lock()
-                .expect("status lock")
-                .remove(&(slot.camera, slot.stage));
-            let Verdict::Restart { delay, in_a_row } = verdict else {
-                failure = Some(format!(
-                    "camera {} {} stage could not start: it exited ({status}) {:.1} s after \
-                     starting, before its first status line (its error is above)",
-                    slot.camera,
-                    slot.stage,
-                    ran.as_secs_f64()
-                ));
-                break 'supervise;
+            let Some(event) = supervisor.on_exit(exit.slot, report) else {
+                continue;
             };
+            tally.record(&event);
+            if let Happened::Fatal { .. } = event.what {
+                failure = event.message();
+                break 'supervise;
+            }
             // Its node, ports and samples in shared memory, now rather than
             // when the next node of the instance happens to be created.
             if let Err(err) = pcs_frame::channel::remove_dead_nodes(&args.instance) {
                 eprintln!(
                     "pcs up: cleaning up after camera {} {}: {err}",
-                    slot.camera, slot.stage
+                    event.camera, event.stage
                 );
             }
-            slot.in_a_row = in_a_row;
-            slot.exited_at = Some(e.at);
-            slot.restart_at = Some(e.at + delay);
-            slot.last_exit = Some(status.to_string());
-            let backing_off = if in_a_row > 1 {
-                format!(
-                    "; failed {in_a_row} times in a row (each within {} s), backing off",
-                    HEALTHY_RUN.as_secs()
-                )
-            } else {
-                String::new()
-            };
-            eprintln!(
-                "pcs up: camera {} {} stage exited ({status}) after {:.1} s{backing_off}; \
-                 restart {} in {:.1} s",
-                slot.camera,
-                slot.stage,
-                ran.as_secs_f64(),
-                slot.restarts + 1,
-                delay.as_secs_f64()
-            );
+            print_event(&event);
             printed_lines = 0;
         }
-        let now = Instant::now();
-        for i in 0..slots.len() {
-            if slots[i].restart_at.is_none_or(|t| t > now) {
-                continue;
+        for slot in supervisor.due_restarts(Instant::now()) {
+            match processes.start(&mut supervisor, slot) {
+                Ok(event) => {
+                    tally.record(&event);
+                    print_event(&event);
+                    printed_lines = 0;
+                }
+                Err(e) => {
+                    failure = Some(format!("{e:#}"));
+                    break 'supervise;
+                }
             }
-            let plan = &plans[&slots[i].camera];
-            let slot = &mut slots[i];
-            slot.restart_at = None;
-            if let Err(e) = slot.spawn(i, plan, &statuses, &exits_tx) {
-                failure = Some(format!("{e:#}"));
-                break 'supervise;
-            }
-            slot.restarts += 1;
-            let latency = slot.exited_at.map_or(Duration::ZERO, |t| t.elapsed());
-            slot.max_restart_latency = slot.max_restart_latency.max(latency);
-            eprintln!(
-                "pcs up: camera {} {} stage restarted: restart {}, pid {}, {:.0} ms after it exited",
-                slot.camera,
-                slot.stage,
-                slot.restarts,
-                slot.pid().unwrap_or(0),
-                latency.as_secs_f64() * 1e3
-            );
-            printed_lines = 0;
         }
         if last_print.elapsed() >= Duration::from_secs(1) {
             last_print = Instant::now();
-            let lines = status_lines(args, &statuses, &mut slots, client.as_ref());
+            let cpu = processes.cpu_percent();
+            let lines = status_lines(args, &statuses, &tally, &cpu, client.as_ref(), last_print);
             let mut out = std::io::stdout().lock();
             if interactive && printed_lines > 0 {
                 // Redraw in place.
@@ -694,25 +608,14 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
             printed_lines = lines.len();
         }
     }
-    stop_slots(&mut slots);
+    processes.stop();
     // Stages stopped with SIGKILL (or killed earlier) leave their nodes.
     if let Err(err) = pcs_frame::channel::remove_dead_nodes(&args.instance) {
         eprintln!("pcs up: cleaning up the stopped stages: {err}");
     }
     println!("supervisor, whole run:");
-    let restarted: Vec<&Slot> = slots.iter().filter(|s| s.restarts > 0).collect();
-    if restarted.is_empty() {
-        println!("  no stage restarted");
-    }
-    for s in restarted {
-        println!(
-            "  camera {} {}: {} restarts, last exit {}, slowest restart {:.0} ms after the exit",
-            s.camera,
-            s.stage,
-            s.restarts,
-            s.last_exit.as_deref().unwrap_or("?"),
-            s.max_restart_latency.as_secs_f64() * 1e3
-        );
+    for line in tally.summary_lines() {
+        println!("  {line}");
     }
     if let Some(c) = client {
         let stats = c.stop();
@@ -730,75 +633,6 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    const S: Duration = Duration::from_secs(1);
-
-    #[test]
-    fn a_stage_that_cannot_start_is_fatal_one_that_ran_is_restarted_at_once() {
-        // Exited by itself before reporting, on its first start.
-        assert_eq!(
-            verdict(true, false, false, false, S / 10, 0),
-            Verdict::Fatal
-        );
-        // Killed before reporting: not its configuration.
-        assert_eq!(
-            verdict(true, false, true, false, S / 10, 0),
-            Verdict::Restart {
-                delay: Duration::ZERO,
-                in_a_row: 1
-            }
-        );
-        // Ran and reported, then died: restarted at once.
-        assert_eq!(
-            verdict(true, true, true, false, 20 * S, 0),
-            Verdict::Restart {
-                delay: Duration::ZERO,
-                in_a_row: 1
-            }
-        );
-        // A later process failing before reporting is restarted, backing off.
-        assert_eq!(
-            verdict(false, false, false, false, S / 10, 1),
-            Verdict::Restart {
-                delay: BACKOFF_FIRST,
-                in_a_row: 2
-            }
-        );
-        // An exit 0 waits for a Ctrl-C to be seen.
-        assert_eq!(
-            verdict(false, true, false, true, 20 * S, 0),
-            Verdict::Restart {
-                delay: CLEAN_EXIT_GRACE,
-                in_a_row: 1
-            }
-        );
-    }
-
-    #[test]
-    fn a_crash_loop_backs_off_exponentially_to_the_cap_and_resets_after_a_healthy_run() {
-        let mut in_a_row = 0;
-        let mut delays = Vec::new();
-        for _ in 0..10 {
-            let Verdict::Restart { delay, in_a_row: n } =
-                verdict(false, true, true, false, S, in_a_row)
-            else {
-                panic!("a crash loop is never fatal");
-            };
-            in_a_row = n;
-            delays.push(delay.as_secs_f64());
-        }
-        assert_eq!(
-            delays,
-            [0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 30.0, 30.0, 30.0]
-        );
-        assert_eq!(
-            verdict(false, true, true, false, HEALTHY_RUN, in_a_row),
-            Verdict::Restart {
-                delay: Duration::ZERO,
-                in_a_row: 1
-            }
-        );
-    }
 
     #[test]
     fn run_folders_of_dead_supervisors_are_removed_and_live_ones_kept() {
