@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 
 use pcs_frame::channel::Shm;
 use pcs_frame::stage::{STATUS_INTERVAL, print_status};
-use pcs_frame::status::StageMeter;
+use pcs_frame::status::{SourceHealth, StageMeter};
 use pcs_frame::time::now_ns;
 use pcs_frame::{
     CalibrationFile, CameraPose, DepthFrame, Intrinsics, MAX_HEIGHT, MAX_WIDTH, PublishedRecord,
@@ -531,9 +531,9 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         let mut status = meter.report(skipped, None);
         status.source_losses = losses;
         match state {
-            SourceState::Online { .. } => status.source = Some("online".into()),
+            SourceState::Online { .. } => status.source = Some(SourceHealth::Online),
             SourceState::Offline { error, retries, .. } => {
-                status.source = Some("offline".into());
+                status.source = Some(SourceHealth::Offline);
                 status.source_retries = *retries;
                 status.source_error = Some(error.clone());
             }

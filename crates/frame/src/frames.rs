@@ -38,8 +38,12 @@ impl Rgb8 {
     }
 }
 
-/// The stages of a camera's pipeline, in order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+/// The stages of a camera's pipeline, in order. Serialised by
+/// [`name`](Stage::name), as status lines carry it.
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum Stage {
     Acquire,
     Transform,

@@ -15,11 +15,20 @@ pub struct Percentiles {
     pub max: f64,
 }
 
+/// Whether acquire's source delivers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SourceHealth {
+    Online,
+    /// Gone (a device error, the end of a replay) and being reopened.
+    Offline,
+}
+
 /// One status line of one stage of one camera.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StageStatus {
     pub camera: u16,
-    pub stage: String,
+    pub stage: Stage,
     /// Frames handled since the stage started.
     pub frames: u64,
     /// Frames lost on the hop into this stage (the previous stage sent them,
@@ -36,10 +45,9 @@ pub struct StageStatus {
     /// A problem the stage survives but the operator should see.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warning: Option<String>,
-    /// `acquire` only: `"online"`, or `"offline"` while its source is gone
-    /// (a device error, the end of a replay) and being reopened.
+    /// `acquire` only: `"online"`, or `"offline"` while its source is gone.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub source: Option<String>,
+    pub source: Option<SourceHealth>,
     /// `acquire`: failed attempts to reopen the source in the current outage.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub source_retries: u64,
@@ -141,7 +149,7 @@ impl StageMeter {
         };
         let status = StageStatus {
             camera: self.camera,
-            stage: self.stage.name().to_owned(),
+            stage: self.stage,
             frames: self.frames,
             dropped,
             fps,
@@ -149,7 +157,10 @@ impl StageMeter {
             process_us: percentiles(&self.process_us),
             hop_us: percentiles(&self.hop_us),
             warning,
-            ..StageStatus::default()
+            source: None,
+            source_retries: 0,
+            source_losses: 0,
+            source_error: None,
         };
         self.process_us.reset();
         self.hop_us.reset();
@@ -203,17 +214,51 @@ mod tests {
 
     #[test]
     fn an_offline_source_round_trips() {
-        let s = StageStatus {
-            camera: 1,
-            stage: "acquire".into(),
-            source: Some("offline".into()),
-            source_retries: 3,
-            source_losses: 1,
-            source_error: Some("end of stream".into()),
-            ..Default::default()
-        };
+        let mut s = StageMeter::new(1, Stage::Acquire).report(0, None);
+        s.source = Some(SourceHealth::Offline);
+        s.source_retries = 3;
+        s.source_losses = 1;
+        s.source_error = Some("end of stream".into());
         let line = s.to_line();
         assert!(line.contains(r#""source":"offline""#), "{line}");
         assert_eq!(StageStatus::parse(&line), Some(s));
+    }
+
+    #[test]
+    fn status_lines_keep_their_json_byte_for_byte() {
+        // The line as docs/ARCHITECTURE.md documents it, stage and source
+        // as lowercase strings.
+        let s = StageStatus {
+            camera: 2,
+            stage: Stage::Acquire,
+            frames: 90,
+            dropped: 1,
+            fps: 29.5,
+            points: 1234,
+            process_us: Percentiles {
+                p50: 1.0,
+                p90: 2.0,
+                p99: 3.0,
+                max: 4.5,
+            },
+            hop_us: Percentiles::default(),
+            warning: Some("slow".into()),
+            source: Some(SourceHealth::Online),
+            source_retries: 0,
+            source_losses: 2,
+            source_error: None,
+        };
+        let line = r#"{"camera":2,"stage":"acquire","frames":90,"dropped":1,"fps":29.5,"points":1234,"process_us":{"p50":1.0,"p90":2.0,"p99":3.0,"max":4.5},"hop_us":{"p50":0.0,"p90":0.0,"p99":0.0,"max":0.0},"warning":"slow","source":"online","source_losses":2}"#;
+        assert_eq!(s.to_line(), line);
+        assert_eq!(StageStatus::parse(line), Some(s));
+        for stage in Stage::ALL {
+            let line = StageMeter::new(1, stage).report(0, None).to_line();
+            assert!(
+                line.contains(&format!(r#""stage":"{}""#, stage.name())),
+                "{line}"
+            );
+        }
+        let unknown = line.replace(r#""stage":"acquire""#, r#""stage":"smooth""#);
+        assert_eq!(StageStatus::parse(&unknown), None);
     }
 }

@@ -22,6 +22,7 @@ use anyhow::{Context, bail};
 use nix::sys::wait::{Id, WaitPidFlag, waitid};
 use nix::unistd::Pid;
 use pcs_frame::Stage;
+use pcs_frame::status::SourceHealth;
 
 use crate::children::{self, CpuMeter, StagePlan, StageProcess, Statuses};
 use crate::client_cmd;
@@ -356,7 +357,7 @@ fn status_lines(
             }
             let cpu = cpu_percent.get(&(camera, stage)).copied().unwrap_or(0.0);
             match table.get(&(camera, stage)) {
-                Some(s) if s.source.as_deref() == Some("offline") => {
+                Some(s) if s.source == Some(SourceHealth::Offline) => {
                     line.push_str(&format!(" | {:<21} {restarts:>3}", "source OFFLINE"));
                     warnings.push(format!(
                         "camera {camera} {stage}: source offline, {} reopen attempts failed: {}",
