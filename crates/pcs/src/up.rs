@@ -452,6 +452,35 @@ fn remove_stale_run_dirs(instance: &str) {
     }
 }
 
+/// Every camera's stage options: acquire reconnects (and fails as
+/// `--source-fault` says), filter crops as asked, publish sends to the
+/// camera's endpoint.
+fn stage_plans(
+    args: &UpArgs,
+    endpoints: &[pcs_client::CameraEndpoint],
+    calibrations: &BTreeMap<u16, PathBuf>,
+) -> BTreeMap<u16, StagePlan> {
+    let mut plans = BTreeMap::new();
+    for endpoint in endpoints {
+        let camera = endpoint.camera_id;
+        let mut plan = StagePlan::new(camera, &args.instance, calibrations[&camera].clone());
+        // A camera that goes away is reported offline and reopened, never
+        // a reason for acquire to exit.
+        plan.acquire.reconnect = true;
+        if let Some(f) = args.source_faults.iter().find(|f| f.camera == camera) {
+            plan.acquire.fail_after_frames = Some(f.after_frames);
+            plan.acquire.fail_for_ms = Some(f.for_ms);
+        }
+        plan.filter.crop = args.crop.clone();
+        plan.publish.interface = args.interface;
+        plan.publish.ttl = args.ttl;
+        plan.publish.group = Some(endpoint.group);
+        plan.publish.port = Some(endpoint.port);
+        plans.insert(camera, plan);
+    }
+    plans
+}
+
 /// An event's stderr line, if it has one.
 fn print_event(event: &Event) {
     if let Some(message) = event.message() {
@@ -487,24 +516,7 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
     };
 
     let statuses: Statuses = Arc::default();
-    let mut plans = BTreeMap::new();
-    for endpoint in &endpoints {
-        let camera = endpoint.camera_id;
-        let mut plan = StagePlan::new(camera, &args.instance, calibrations[&camera].clone());
-        // A camera that goes away is reported offline and reopened, never
-        // a reason for acquire to exit.
-        plan.acquire.reconnect = true;
-        if let Some(f) = args.source_faults.iter().find(|f| f.camera == camera) {
-            plan.acquire.fail_after_frames = Some(f.after_frames);
-            plan.acquire.fail_for_ms = Some(f.for_ms);
-        }
-        plan.filter.crop = args.crop.clone();
-        plan.publish.interface = args.interface;
-        plan.publish.ttl = args.ttl;
-        plan.publish.group = Some(endpoint.group);
-        plan.publish.port = Some(endpoint.port);
-        plans.insert(camera, plan);
-    }
+    let plans = stage_plans(args, &endpoints, &calibrations);
     let cameras: Vec<u16> = plans.keys().copied().collect();
     let mut supervisor = Supervisor::new(&cameras, &args.stages);
     let mut tally = Tally::default();
