@@ -15,6 +15,7 @@
 //! What it is not: no geometry beyond what a source needs to produce depth;
 //! deprojection is the transform stage's job.
 
+mod cli;
 pub mod images;
 mod pacing;
 pub mod replay;
@@ -30,7 +31,7 @@ use pcs_frame::{DepthFrame, MAX_HEIGHT, MAX_WIDTH, PublishedRecord, Stage, Truth
 use pcs_geometry::{CalibrationFile, CameraPose, Intrinsics, Rgb8};
 use pcs_sim as sim;
 
-use pacing::{FLOW_CONTROL_PATIENCE, FlowControl, Pacer, SourceHealth};
+use pacing::{FLOW_CONTROL_PATIENCE, FlowControl, Pacer, SourceMonitor};
 
 /// Why a source produced no frame.
 #[derive(Debug, thiserror::Error)]
@@ -129,8 +130,8 @@ pub enum NoiseArg {
     Off,
 }
 
-/// Options of the acquire stage.
-#[derive(Debug, clap::Args)]
+/// Options of the acquire stage (their command line: `cli.rs`).
+#[derive(Debug, PartialEq, clap::Args)]
 pub struct AcquireArgs {
     /// Camera id (1–254).
     #[arg(long)]
@@ -473,14 +474,14 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         _ => None,
     };
     let mut pacer = interval.map(|i| Pacer::new(i, args.camera, Instant::now()));
-    let mut health = SourceHealth::new(Instant::now());
+    let mut health = SourceMonitor::new(Instant::now());
     let mut skipped = 0u64;
     let mut index = 0u64;
     let mut frames_read = 0u64;
 
     let mut truth_out = shm.sender::<TruthRecord>(&service::truth_of(args.camera))?;
     pcs_frame::stage::accept_termination();
-    let report = |meter: &mut StageMeter, skipped: u64, health: &SourceHealth| {
+    let report = |meter: &mut StageMeter, skipped: u64, health: &SourceMonitor| {
         let mut status = meter.report(skipped, None);
         health.fill_status(&mut status);
         print_status(&status.to_line());

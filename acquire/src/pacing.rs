@@ -5,13 +5,13 @@
 //!   frames to skip after falling behind;
 //! - [`FlowControl`]: with `--fps 0`, whether publish has caught up enough
 //!   to send the next frame;
-//! - [`SourceHealth`]: whether the source delivers, and when to reopen it
+//! - [`SourceMonitor`]: whether the source delivers, and when to reopen it
 //!   while it does not (`--reconnect`).
 
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use pcs_frame::status::StageStatus;
+use pcs_frame::status::{SourceHealth, StageStatus};
 
 /// Where in the frame interval camera `id` takes its frames: spread by the
 /// golden ratio, so any set of ids lands well apart.
@@ -153,15 +153,15 @@ enum SourceState {
 /// The source's health across outages: its state, how often it was lost,
 /// and the back-off the next outage starts with.
 #[derive(Debug)]
-pub struct SourceHealth {
+pub struct SourceMonitor {
     state: SourceState,
     losses: u64,
     backoff: Duration,
 }
 
-impl SourceHealth {
-    pub fn new(now: Instant) -> SourceHealth {
-        SourceHealth {
+impl SourceMonitor {
+    pub fn new(now: Instant) -> SourceMonitor {
+        SourceMonitor {
             state: SourceState::Online { since: now },
             losses: 0,
             backoff: SOURCE_RETRY_FIRST,
@@ -229,9 +229,9 @@ impl SourceHealth {
     pub fn fill_status(&self, status: &mut StageStatus) {
         status.source_losses = self.losses;
         match &self.state {
-            SourceState::Online { .. } => status.source = Some("online".into()),
+            SourceState::Online { .. } => status.source = Some(SourceHealth::Online),
             SourceState::Offline { error, retries, .. } => {
-                status.source = Some("offline".into());
+                status.source = Some(SourceHealth::Offline);
                 status.source_retries = *retries;
                 status.source_error = Some(error.clone());
             }
@@ -241,6 +241,9 @@ impl SourceHealth {
 
 #[cfg(test)]
 mod tests {
+    use pcs_frame::Stage;
+    use pcs_frame::status::StageMeter;
+
     use super::*;
 
     const MS: Duration = Duration::from_millis(1);
@@ -328,7 +331,7 @@ mod tests {
     #[test]
     fn a_lost_source_is_retried_backing_off_to_a_second_and_reset_after_a_healthy_run() {
         let t0 = Instant::now();
-        let mut health = SourceHealth::new(t0);
+        let mut health = SourceMonitor::new(t0);
         assert!(health.next_try().is_none());
         assert_eq!(health.lost(t0, "unplugged".into()), SOURCE_RETRY_FIRST);
         assert_eq!(health.next_try(), Some(t0 + SOURCE_RETRY_FIRST));
@@ -340,9 +343,9 @@ mod tests {
             waits.push((health.next_try().unwrap() - now).as_millis());
         }
         assert_eq!(waits, [200, 400, 800, 1000, 1000]);
-        let mut status = StageStatus::default();
+        let mut status = StageMeter::new(1, Stage::Acquire).report(0, None);
         health.fill_status(&mut status);
-        assert_eq!(status.source.as_deref(), Some("offline"));
+        assert_eq!(status.source, Some(SourceHealth::Offline));
         assert_eq!((status.source_retries, status.source_losses), (5, 1));
         assert_eq!(status.source_error.as_deref(), Some("still gone"));
 
@@ -354,7 +357,7 @@ mod tests {
         // Lost after a healthy run: back to the first wait.
         let later = now + 2 * MS + SOURCE_HEALTHY;
         assert_eq!(health.lost(later, "once more".into()), SOURCE_RETRY_FIRST);
-        let mut status = StageStatus::default();
+        let mut status = StageMeter::new(1, Stage::Acquire).report(0, None);
         health.fill_status(&mut status);
         assert_eq!((status.source_retries, status.source_losses), (0, 3));
     }

@@ -8,8 +8,12 @@ use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::ZeroCopySend;
 use pcs_geometry::{MAX_PIXELS, Rgb8};
 
-/// The stages of a camera's pipeline, in order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+/// The stages of a camera's pipeline, in order. Serialised by
+/// [`name`](Stage::name), as status lines carry it.
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum Stage {
     Acquire,
     Transform,

@@ -7,6 +7,8 @@
 //! - the service names of every hop ([`service`]) and the plumbing that loans,
 //!   sends, wakes and counts drops ([`channel`]), and the cleanup after
 //!   killed stages that iceoryx2 0.10 misses ([`cleanup`]);
+//! - how a stage's options are written back out as its command line
+//!   ([`command_line`]);
 //! - the receive loop every stage runs ([`stage`]) and its status lines
 //!   ([`status`]).
 //!
@@ -19,6 +21,7 @@
 
 pub mod channel;
 pub mod cleanup;
+pub mod command_line;
 mod frames;
 pub mod service;
 pub mod stage;
