@@ -14,6 +14,11 @@
 //! which never see this crate).
 
 pub mod calibration;
+// Zero-copy loans: a stage writes straight into an uninitialised iceoryx2
+// sample, which takes `unsafe` (two blocks, each with its SAFETY argument).
+// This is the only module of pcs allowed it; the workspace denies it
+// everywhere else.
+#[allow(unsafe_code)]
 pub mod channel;
 pub mod config;
 mod frames;
