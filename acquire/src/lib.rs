@@ -26,11 +26,11 @@ use std::time::{Duration, Instant};
 use pcs_frame::channel::Shm;
 use pcs_frame::stage::{STATUS_INTERVAL, print_status};
 use pcs_frame::status::StageMeter;
-use pcs_frame::time::now_ns;
 use pcs_frame::{
     CalibrationFile, CameraPose, DepthFrame, Intrinsics, MAX_HEIGHT, MAX_WIDTH, PublishedRecord,
     Rgb8, Stage, TruthRecord, service,
 };
+use pcs_metrics::now_ns;
 
 /// Why a source produced no frame.
 #[derive(Debug, thiserror::Error)]

@@ -8,8 +8,8 @@
 
 use pcs_frame::channel::Shm;
 use pcs_frame::stage::{Handled, serve};
-use pcs_frame::time::now_ns;
 use pcs_frame::{CropBox, FieldCloud, Stage, service};
+use pcs_metrics::now_ns;
 
 /// Copies the points of `input` inside `crop` to `output`, in order;
 /// returns how many. Missing points (pixels without a reading) are never

@@ -15,8 +15,8 @@ use std::net::{Ipv4Addr, SocketAddrV4};
 use anyhow::Context;
 use pcs_frame::channel::Shm;
 use pcs_frame::stage::{Handled, serve};
-use pcs_frame::time::now_ns;
 use pcs_frame::{FieldCloud, MAX_PIXELS, PublishedRecord, Stage, service};
+use pcs_metrics::now_ns;
 use pcs_wire::{FrameEncoder, FrameHeader, WirePoint};
 use socket2::{Domain, Protocol, SockAddr, Socket, Type};
 

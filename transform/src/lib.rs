@@ -19,11 +19,11 @@ use std::path::PathBuf;
 use nalgebra::Vector3;
 use pcs_frame::channel::Shm;
 use pcs_frame::stage::{Handled, serve};
-use pcs_frame::time::now_ns;
 use pcs_frame::{
     CalibrationFile, CameraPose, DepthFrame, DepthRange, FieldCloud, Intrinsics, Rgb8, Stage,
     service,
 };
+use pcs_metrics::now_ns;
 
 /// The per-pixel rays of one calibrated camera, in field coordinates.
 ///

@@ -6,6 +6,7 @@ use std::sync::{Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use hdrhistogram::Histogram;
+use pcs_metrics::{Percentiles, TimeUnit, latency_histogram};
 use pcs_wire::{DecodeErrorKind, ReassemblyStats};
 use serde::{Deserialize, Serialize};
 
@@ -22,10 +23,20 @@ pub struct ClientStats {
     pub merged_dropped: u64,
 }
 
+/// The two [`Percentiles`] a client reports (its JSON has only these keys).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LatencyMs {
     pub p50: f64,
     pub p99: f64,
+}
+
+impl From<Percentiles> for LatencyMs {
+    fn from(p: Percentiles) -> LatencyMs {
+        LatencyMs {
+            p50: p.p50,
+            p99: p.p99,
+        }
+    }
 }
 
 /// One camera. Rates are averages over the whole run, not recent values.
@@ -115,7 +126,7 @@ pub(crate) struct CameraCounters {
     pub first_frame_at: Option<Instant>,
     pub last_frame_at: Option<Instant>,
     /// Microseconds, 1 µs to 60 s (larger values saturate).
-    pub latency_us: Option<Histogram<u64>>,
+    pub latency_us: Histogram<u64>,
     pub dropped_frames: u64,
     pub socket_errors: u64,
     pub frames_in_progress: u64,
@@ -131,7 +142,7 @@ impl Default for CameraCounters {
             points_total: 0,
             first_frame_at: None,
             last_frame_at: None,
-            latency_us: Histogram::new_with_bounds(1, 60_000_000, 3).ok(),
+            latency_us: latency_histogram(TimeUnit::Microseconds),
             dropped_frames: 0,
             socket_errors: 0,
             frames_in_progress: 0,
@@ -147,9 +158,7 @@ impl CameraCounters {
         self.points_total += points as u64;
         self.first_frame_at.get_or_insert(now);
         self.last_frame_at = Some(now);
-        if let Some(h) = self.latency_us.as_mut() {
-            h.saturating_record(latency_us);
-        }
+        self.latency_us.saturating_record(latency_us);
     }
 
     fn snapshot(&self, now: Instant, elapsed: Duration, max_age: Duration) -> CameraStats {
@@ -174,13 +183,12 @@ impl CameraCounters {
         } else {
             0.0
         };
-        let latency_ms = match self.latency_us.as_ref() {
-            Some(h) if !h.is_empty() => LatencyMs {
-                p50: h.value_at_quantile(0.50) as f64 / 1e3,
-                p99: h.value_at_quantile(0.99) as f64 / 1e3,
-            },
-            _ => LatencyMs::default(),
-        };
+        let latency_ms = Percentiles::of(
+            &self.latency_us,
+            TimeUnit::Microseconds,
+            TimeUnit::Milliseconds,
+        )
+        .into();
         let age = self.last_frame_at.map(|t| now.saturating_duration_since(t));
         let decode_errors_by_kind = DecodeErrorKind::ALL
             .iter()

@@ -4,9 +4,10 @@ use std::io;
 use std::net::UdpSocket;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Receiver, RecvTimeoutError, SendTimeoutError, Sender, TrySendError};
+use pcs_metrics::now_ns;
 use pcs_wire::Reassembler;
 
 use crate::stats::SharedStats;
@@ -20,14 +21,6 @@ const STATS_PUBLISH_INTERVAL: Duration = Duration::from_millis(5);
 /// How long a receiver waits for room in the merger's queue before dropping
 /// a complete frame.
 const MERGER_SEND_TIMEOUT: Duration = Duration::from_millis(20);
-
-/// Realtime clock in ns since the Unix epoch (0 if the clock is before 1970).
-pub(crate) fn realtime_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
-        .unwrap_or(0)
-}
 
 pub(crate) struct CameraReceiver {
     pub camera_id: u16,
@@ -73,7 +66,7 @@ impl CameraReceiver {
             let got_frame = completed.is_some();
             let mut frame_result = None;
             if let Some(done) = completed {
-                let completed_ns = realtime_ns();
+                let completed_ns = now_ns();
                 let latency_us = completed_ns.saturating_sub(done.header.capture_time_ns) / 1_000;
                 let points = done.points.len();
                 let frame = CameraFrame {
@@ -192,7 +185,7 @@ impl Merger {
         }
         let frames: Vec<CameraFrame> = cams.iter_mut().filter_map(|c| c.pending.take()).collect();
         Some(MergedCloud {
-            merged_at_ns: realtime_ns(),
+            merged_at_ns: now_ns(),
             frames,
         })
     }

@@ -5,10 +5,11 @@
 
 use std::convert::Infallible;
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use pcs_client::wire::{FrameHeader, WirePoint, encode_frame};
 use pcs_client::{CameraEndpoint, Client, ClientConfig, ClientError, MergedCloud};
+use pcs_metrics::now_ns;
 use socket2::{Domain, Protocol, Socket, Type};
 
 const LOOPBACK: Ipv4Addr = Ipv4Addr::LOCALHOST;
@@ -28,13 +29,6 @@ fn config(cameras: Vec<CameraEndpoint>) -> ClientConfig {
         merged_queue_len: 256,
         ..ClientConfig::new(cameras)
     }
-}
-
-fn now_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .as_nanos() as u64
 }
 
 /// A multicast sender that can only reach loopback.

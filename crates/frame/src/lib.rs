@@ -25,7 +25,6 @@ mod frames;
 pub mod service;
 pub mod stage;
 pub mod status;
-pub mod time;
 
 pub use calibration::{CalibrationError, CalibrationFile, CameraPose, Intrinsics};
 pub use config::{CropBox, DepthRange};

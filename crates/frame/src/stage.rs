@@ -8,7 +8,7 @@ use std::time::Duration;
 use crate::channel::{ChannelError, Frame, FrameReceiver, Shm};
 use crate::frames::{Stage, StageTimes};
 use crate::status::StageMeter;
-use crate::time::now_ns;
+use pcs_metrics::now_ns;
 
 /// How often a stage prints its status line.
 pub const STATUS_INTERVAL: Duration = Duration::from_secs(1);

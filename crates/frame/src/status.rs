@@ -2,18 +2,16 @@
 //! standard output; `pcs up` reads these to show each camera's health.
 
 use hdrhistogram::Histogram;
+use pcs_metrics::{TimeUnit, latency_histogram};
 use serde::{Deserialize, Serialize};
 
 use crate::frames::{Stage, StageTimes};
 
-/// Percentiles of a duration, in microseconds.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Percentiles {
-    pub p50: f64,
-    pub p90: f64,
-    pub p99: f64,
-    pub max: f64,
-}
+/// Percentiles of a duration, here in microseconds.
+pub use pcs_metrics::Percentiles;
+
+/// Stages count and report their latencies in microseconds.
+const US: TimeUnit = TimeUnit::Microseconds;
 
 /// One status line of one stage of one camera.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -78,22 +76,6 @@ pub struct StageMeter {
     hop_us: Histogram<u64>,
 }
 
-fn histogram() -> Histogram<u64> {
-    Histogram::new_with_bounds(1, 60_000_000, 3).expect("static bounds are valid")
-}
-
-fn percentiles(h: &Histogram<u64>) -> Percentiles {
-    if h.is_empty() {
-        return Percentiles::default();
-    }
-    Percentiles {
-        p50: h.value_at_quantile(0.5) as f64,
-        p90: h.value_at_quantile(0.9) as f64,
-        p99: h.value_at_quantile(0.99) as f64,
-        max: h.max() as f64,
-    }
-}
-
 impl StageMeter {
     pub fn new(camera: u16, stage: Stage) -> StageMeter {
         StageMeter {
@@ -103,8 +85,8 @@ impl StageMeter {
             frames_at_last_report: 0,
             last_report: std::time::Instant::now(),
             points: 0,
-            process_us: histogram(),
-            hop_us: histogram(),
+            process_us: latency_histogram(US),
+            hop_us: latency_histogram(US),
         }
     }
 
@@ -146,8 +128,8 @@ impl StageMeter {
             dropped,
             fps,
             points: self.points,
-            process_us: percentiles(&self.process_us),
-            hop_us: percentiles(&self.hop_us),
+            process_us: Percentiles::of(&self.process_us, US, US),
+            hop_us: Percentiles::of(&self.hop_us, US, US),
             warning,
             ..StageStatus::default()
         };

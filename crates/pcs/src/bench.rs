@@ -19,6 +19,7 @@ use anyhow::{Context, bail};
 use hdrhistogram::Histogram;
 use pcs_frame::channel::{FrameReceiver, Shm};
 use pcs_frame::{CropBox, DepthFrame, PublishedRecord, Stage, service};
+use pcs_metrics::{Percentiles, TimeUnit, latency_histogram};
 use serde::Serialize;
 
 use crate::children::{
@@ -52,35 +53,13 @@ pub struct BenchArgs {
     pub instance: String,
 }
 
-#[derive(Serialize)]
-pub struct Percentiles {
-    pub p50: f64,
-    pub p90: f64,
-    pub p99: f64,
-    pub max: f64,
-}
-
-fn percentiles(h: &Histogram<u64>) -> Percentiles {
-    if h.is_empty() {
-        return Percentiles {
-            p50: 0.0,
-            p90: 0.0,
-            p99: 0.0,
-            max: 0.0,
-        };
-    }
-    // Recorded in ns; reported in µs.
-    let us = |v: u64| v as f64 / 1000.0;
-    Percentiles {
-        p50: us(h.value_at_quantile(0.5)),
-        p90: us(h.value_at_quantile(0.9)),
-        p99: us(h.value_at_quantile(0.99)),
-        max: us(h.max()),
-    }
-}
-
+/// Bench times every hop in nanoseconds and reports microseconds.
 fn histogram() -> Histogram<u64> {
-    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("static bounds are valid")
+    latency_histogram(TimeUnit::Nanoseconds)
+}
+
+fn percentiles_us(h: &Histogram<u64>) -> Percentiles {
+    Percentiles::of(h, TimeUnit::Nanoseconds, TimeUnit::Microseconds)
 }
 
 #[derive(Serialize)]
@@ -121,7 +100,7 @@ pub struct BenchReport {
 
 /// The memory-bandwidth floor: p50 of copying one 512×424 frame's depth and
 /// colour buffers.
-fn frame_copy_ns() -> u64 {
+fn frame_copy_us() -> f64 {
     let mut source = DepthFrame::boxed_zeroed();
     source.header.width = 512;
     source.header.height = 424;
@@ -140,7 +119,7 @@ fn frame_copy_ns() -> u64 {
         let _ = h.record(start.elapsed().as_nanos() as u64);
     }
     std::hint::black_box(&target);
-    h.value_at_quantile(0.5)
+    percentiles_us(&h).p50
 }
 
 fn pin_to_cores(cores: usize) -> anyhow::Result<()> {
@@ -190,7 +169,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let _latency = args.cpu_latency.hold()?;
     let stop = crate::stop_on_signals()?;
 
-    let frame_copy_us = frame_copy_ns() as f64 / 1000.0;
+    let frame_copy_us = frame_copy_us();
     let run_dir = std::env::temp_dir().join(format!("pcs-bench-{}", std::process::id()));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let result = measure(&args, &run_dir, &stop, frame_copy_us);
@@ -396,8 +375,8 @@ fn sample(
             (
                 s.name().to_owned(),
                 StageReport {
-                    process_us: percentiles(&process[&s]),
-                    hop_us: percentiles(&hop[&s]),
+                    process_us: percentiles_us(&process[&s]),
+                    hop_us: percentiles_us(&hop[&s]),
                     dropped,
                     cpu_percent: stage_cpu.get(&s).copied().unwrap_or(0.0),
                     rss_mb: stage_rss.get(&s).copied().unwrap_or(0.0),
@@ -407,7 +386,7 @@ fn sample(
         .collect();
     Ok(BenchReport {
         stages,
-        end_to_end_us: percentiles(&end_to_end),
+        end_to_end_us: percentiles_us(&end_to_end),
         fps: frames as f64 / seconds / f64::from(args.cameras),
         frame_copy_us,
         cameras: args.cameras,

@@ -13,8 +13,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use pcs_formats::recording::{RecordingHeader, RecordingWriter};
 use pcs_frame::channel::Shm;
-use pcs_frame::time::now_ns;
 use pcs_frame::{CalibrationFile, DepthFrame, Stage, TruthRecord, service};
+use pcs_metrics::now_ns;
 
 #[derive(Debug, clap::Args)]
 pub struct RecordArgs {
