@@ -7,15 +7,13 @@
 //! keywords written over header values, and for recordings the CRCs
 //! recomputed after the damage so the checks behind them are reached.
 
-use std::path::PathBuf;
-
 use pcs_formats::pcd::{self, PcdEncoding, PcdWriteOptions};
 use pcs_formats::ply::{self, PlyEncoding, PlyWriteOptions};
 use pcs_formats::recording::{
-    FILE_FIXED_LEN, FRAME_CRC_LEN, FRAME_HEADER_LEN, RecordingHeader, RecordingReader,
-    RecordingWriter,
+    FILE_FIXED_LEN, FRAME_CRC_LEN, FRAME_HEADER_LEN, RecordingHeader, RecordingWriter,
 };
 use pcs_formats::{Point, PointCloud};
+use pcs_fuzz_checks::{check_seed_corpus, replay_corpus};
 use proptest::prelude::*;
 
 fn config(cases: u32) -> ProptestConfig {
@@ -214,74 +212,17 @@ fn fix_crcs(b: &mut [u8]) {
     }
 }
 
-/// What the fuzz target `recording` checks.
-fn check_recording(bytes: &[u8]) -> usize {
-    let Ok(mut reader) = RecordingReader::new(bytes, "fuzz.pcsrec") else {
-        return 0;
-    };
-    let pixels = reader.header().pixels();
-    let mut frames = 0;
-    while let Ok(Some(f)) = reader.next_frame() {
-        assert_eq!(f.depth_mm.len(), pixels);
-        assert_eq!(f.colour.len(), pixels);
-        frames += 1;
-    }
-    frames
-}
-
-/// What the fuzz targets `pcd` and `ply` check.
-fn check_pcd(bytes: &[u8]) {
-    let _ = pcd::parse_header(bytes);
-    if let Ok(c) = pcd::from_bytes(bytes) {
-        assert!(c.check_shape().is_ok());
-    }
-}
-
-fn check_ply(bytes: &[u8]) {
-    if let Ok(c) = ply::from_bytes(bytes) {
-        assert!(c.check_shape().is_ok());
-    }
-}
-
-fn fuzz_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fuzz")
-}
-
-fn corpus(target: &str) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut files = Vec::new();
-    for kind in ["corpus", "regressions"] {
-        let Ok(entries) = std::fs::read_dir(fuzz_dir().join(kind).join(target)) else {
-            continue;
-        };
-        for e in entries {
-            let path = e.unwrap().path();
-            files.push((path.clone(), std::fs::read(&path).unwrap()));
-        }
-    }
-    assert!(!files.is_empty(), "no corpus for {target}");
-    files
-}
-
 #[test]
 fn corpus_and_regressions_replay() {
-    for (path, b) in corpus("recording") {
-        eprintln!("{}", path.display());
-        check_recording(&b);
-    }
-    for (path, b) in corpus("pcd") {
-        eprintln!("{}", path.display());
-        check_pcd(&b);
-    }
-    for (path, b) in corpus("ply") {
-        eprintln!("{}", path.display());
-        check_ply(&b);
-    }
+    replay_corpus("recording", pcs_fuzz_checks::recording);
+    replay_corpus("pcd", pcs_fuzz_checks::pcd);
+    replay_corpus("ply", pcs_fuzz_checks::ply);
 }
 
 #[test]
 fn seeds_read_back_whole() {
     for compressed in [false, true] {
-        assert_eq!(check_recording(&recording(compressed)), 3);
+        assert_eq!(pcs_fuzz_checks::recording(&recording(compressed)), 3);
     }
 }
 
@@ -299,15 +240,7 @@ fn seed_corpus_is_current() {
     for (i, f) in ply_files().into_iter().enumerate() {
         seeds.push(("ply", format!("seed-{i}"), f));
     }
-    let write = std::env::var_os("PCS_WRITE_FUZZ_SEEDS").is_some();
-    for (target, name, bytes) in seeds {
-        let path = fuzz_dir().join("corpus").join(target).join(name);
-        if write {
-            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-            std::fs::write(&path, &bytes).unwrap();
-        }
-        assert_eq!(std::fs::read(&path).ok(), Some(bytes), "{}", path.display());
-    }
+    check_seed_corpus(seeds);
 }
 
 proptest! {
@@ -326,7 +259,7 @@ proptest! {
         if fix {
             fix_crcs(&mut b);
         }
-        check_recording(&b);
+        pcs_fuzz_checks::recording(&b);
     }
 
     #[test]
@@ -339,7 +272,7 @@ proptest! {
         for d in &damages {
             apply(&mut b, d);
         }
-        check_pcd(&b);
+        pcs_fuzz_checks::pcd(&b);
     }
 
     #[test]
@@ -352,6 +285,6 @@ proptest! {
         for d in &damages {
             apply(&mut b, d);
         }
-        check_ply(&b);
+        pcs_fuzz_checks::ply(&b);
     }
 }

@@ -3,10 +3,9 @@
 //! machines where `cargo fuzz` cannot run, plus a replay of the fuzz corpus
 //! and regressions (`fuzz/{corpus,regressions}/{calibration,crop_config}`).
 
-use std::path::PathBuf;
-
 use nalgebra::Point3;
-use pcs_frame::{CalibrationFile, CameraPose, CropBox, DepthRange, Intrinsics};
+use pcs_frame::{CalibrationFile, CameraPose, CropBox, Intrinsics};
+use pcs_fuzz_checks::{calibration, check_seed_corpus, crop_box, crop_config, replay_corpus};
 use proptest::prelude::*;
 
 fn config(cases: u32) -> ProptestConfig {
@@ -23,44 +22,6 @@ fn calibration_text() -> String {
         Point3::new(0.0, 0.0, 0.0),
     );
     CalibrationFile::new(Intrinsics::KINECT_V2, &pose).to_toml()
-}
-
-/// What the fuzz target `calibration` checks.
-fn check_calibration(text: &str) {
-    match CalibrationFile::parse(text) {
-        Ok(file) => {
-            assert!(file.intrinsics.validate().is_ok());
-            assert!(file.pose().is_ok());
-        }
-        Err(message) => assert!(!message.is_empty()),
-    }
-}
-
-fn check_crop(b: &CropBox) {
-    if b.validate().is_ok() {
-        assert!(b.x_min_mm < b.x_max_mm && b.y_min_mm < b.y_max_mm);
-        assert!(b.floor_mm < b.z_max_mm());
-        assert!(b.x_max_mm.abs() <= 32767.0 && b.z_max_mm().is_finite());
-    }
-}
-
-/// What the fuzz target `crop_config` checks.
-fn check_crop_config(data: &[u8]) {
-    if let Ok(text) = std::str::from_utf8(data) {
-        if let Ok(b) = toml::from_str::<CropBox>(text) {
-            check_crop(&b);
-        }
-        if let Ok(r) = toml::from_str::<DepthRange>(text)
-            && r.validate().is_ok()
-        {
-            assert!(0 < r.min_mm && r.min_mm < r.max_mm);
-        }
-    }
-    if let Some((nums, rest)) = data.split_first_chunk::<16>() {
-        let f = |i: usize| f32::from_le_bytes([nums[i], nums[i + 1], nums[i + 2], nums[i + 3]]);
-        let max_height = rest.first().map(|_| f(12));
-        check_crop(&CropBox::centred(f(0), f(4), f(8), max_height));
-    }
 }
 
 #[derive(Clone, Debug)]
@@ -174,37 +135,10 @@ fn apply(text: &mut String, e: &Edit) {
     }
 }
 
-fn fuzz_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fuzz")
-}
-
-fn corpus(target: &str) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut files = Vec::new();
-    for kind in ["corpus", "regressions"] {
-        let Ok(entries) = std::fs::read_dir(fuzz_dir().join(kind).join(target)) else {
-            continue;
-        };
-        for e in entries {
-            let path = e.unwrap().path();
-            files.push((path.clone(), std::fs::read(&path).unwrap()));
-        }
-    }
-    assert!(!files.is_empty(), "no corpus for {target}");
-    files
-}
-
 #[test]
 fn corpus_and_regressions_replay() {
-    for (path, b) in corpus("calibration") {
-        eprintln!("{}", path.display());
-        if let Ok(text) = std::str::from_utf8(&b) {
-            check_calibration(text);
-        }
-    }
-    for (path, b) in corpus("crop_config") {
-        eprintln!("{}", path.display());
-        check_crop_config(&b);
-    }
+    replay_corpus("calibration", calibration);
+    replay_corpus("crop_config", crop_config);
 }
 
 /// The committed seed corpus is what this makes; with
@@ -228,15 +162,7 @@ fn seed_corpus_is_current() {
         ("crop_config", "numbers", numbers),
     ];
     assert!(CalibrationFile::parse(&calibration_text()).is_ok());
-    let write = std::env::var_os("PCS_WRITE_FUZZ_SEEDS").is_some();
-    for (target, name, bytes) in seeds {
-        let path = fuzz_dir().join("corpus").join(target).join(name);
-        if write {
-            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-            std::fs::write(&path, &bytes).unwrap();
-        }
-        assert_eq!(std::fs::read(&path).ok(), Some(bytes), "{}", path.display());
-    }
+    check_seed_corpus(seeds.map(|(target, name, bytes)| (target, name.to_string(), bytes)));
 }
 
 proptest! {
@@ -250,7 +176,7 @@ proptest! {
         for e in &edits {
             apply(&mut text, e);
         }
-        check_calibration(&text);
+        calibration(text.as_bytes());
     }
 }
 
@@ -271,6 +197,6 @@ proptest! {
         } else {
             (length, width, floor)
         };
-        check_crop(&CropBox::centred(length, width, floor, max_height));
+        crop_box(&CropBox::centred(length, width, floor, max_height));
     }
 }

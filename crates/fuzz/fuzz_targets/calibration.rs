@@ -1,19 +1,11 @@
 //! Text as a calibration TOML. Never a panic; a calibration accepted has
 //! valid intrinsics and an orthonormal pose.
+//!
+//! The check is `pcs_fuzz_checks::calibration`, which the `mass_fuzz` tests run too.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use pcs_frame::CalibrationFile;
 
 fuzz_target!(|data: &[u8]| {
-    let Ok(text) = std::str::from_utf8(data) else {
-        return;
-    };
-    match CalibrationFile::parse(text) {
-        Ok(file) => {
-            assert!(file.intrinsics.validate().is_ok());
-            assert!(file.pose().is_ok());
-        }
-        Err(message) => assert!(!message.is_empty()),
-    }
+    pcs_fuzz_checks::calibration(data);
 });

@@ -1,13 +1,11 @@
 //! Bytes as a PCD file (any encoding). Never a panic; a cloud read has a
 //! consistent shape.
+//!
+//! The check is `pcs_fuzz_checks::pcd`, which the `mass_fuzz` tests run too.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use pcs_formats::pcd;
 
 fuzz_target!(|data: &[u8]| {
-    let _ = pcd::parse_header(data);
-    if let Ok(cloud) = pcd::from_bytes(data) {
-        assert!(cloud.check_shape().is_ok());
-    }
+    pcs_fuzz_checks::pcd(data);
 });

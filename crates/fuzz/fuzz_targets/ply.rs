@@ -1,12 +1,11 @@
 //! Bytes as a PLY file (any encoding). Never a panic; a cloud read has a
 //! consistent shape.
+//!
+//! The check is `pcs_fuzz_checks::ply`, which the `mass_fuzz` tests run too.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use pcs_formats::ply;
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok(cloud) = ply::from_bytes(data) {
-        assert!(cloud.check_shape().is_ok());
-    }
+    pcs_fuzz_checks::ply(data);
 });

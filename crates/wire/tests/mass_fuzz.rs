@@ -3,15 +3,16 @@
 //! and regressions (`fuzz/corpus/{wire_decode,reassembler}`,
 //! `fuzz/regressions/...`).
 //!
-//! The decoder is checked against an independent reading of the rules of
-//! docs/PROTOCOL.md section 7 (`follows_the_rules`), on valid datagrams
-//! damaged in structured ways (bit flips, truncation, extension, header
-//! fields overwritten with edge values) and on random bytes.
+//! The checks are the fuzz targets' own (`pcs_fuzz_checks::wire_decode`,
+//! which holds the decoder to an independent reading of the rules of
+//! docs/PROTOCOL.md section 7, and `pcs_fuzz_checks::reassembler`), on
+//! valid datagrams damaged in structured ways (bit flips, truncation,
+//! extension, header fields overwritten with edge values) and on random
+//! bytes.
 
 use std::convert::Infallible;
-use std::path::PathBuf;
-use std::time::{Duration, Instant};
 
+use pcs_fuzz_checks::{check_seed_corpus, reassembler, replay_corpus, wire_decode};
 use pcs_wire::*;
 use proptest::prelude::*;
 
@@ -68,31 +69,6 @@ fn le(b: &[u8], at: usize, n: usize) -> u64 {
         .iter()
         .rev()
         .fold(0u64, |acc, &x| (acc << 8) | u64::from(x))
-}
-
-/// Section 7 of docs/PROTOCOL.md, read independently of the decoder.
-fn follows_the_rules(b: &[u8]) -> bool {
-    if b.len() < 44 || &b[..4] != b"PCSD" || b[4] != 1 {
-        return false;
-    }
-    let points_in_frame = le(b, 28, 4);
-    let first = le(b, 32, 4);
-    let index = le(b, 36, 2);
-    let count = le(b, 38, 2);
-    let n = le(b, 40, 2);
-    let expected_count = points_in_frame.div_ceil(178).max(1);
-    count >= 1
-        && index < count
-        && n <= 178
-        && b.len() as u64 == 44 + 8 * n
-        && first == index * 178
-        && first + n <= points_in_frame
-        && count == expected_count
-        && n == if index + 1 < count {
-            178
-        } else {
-            points_in_frame - first
-        }
 }
 
 /// Header field offsets and widths, for overwriting with edge values.
@@ -169,82 +145,10 @@ fn apply(d: &mut Vec<u8>, damage: &Damage) {
     }
 }
 
-/// What the fuzz target `wire_decode` checks, for corpus replay and here.
-fn check_decode(d: &[u8]) {
-    let result = decode(d);
-    assert_eq!(result.is_ok(), follows_the_rules(d), "{d:02x?}: {result:?}");
-    if let Ok(dg) = result {
-        assert_eq!(dg.len(), usize::from(dg.header().points_in_datagram));
-        assert_eq!(dg.points().count(), dg.len());
-    }
-}
-
-/// Records of `[delay_ms: u8][len: u16 LE][len bytes]`, as in the fuzz
-/// target `reassembler`.
-fn check_reassembler(data: &[u8]) {
-    let mut config = ReassemblerConfig::new(1);
-    config.max_points_in_frame = 2000;
-    let mut r = Reassembler::with_config(config);
-    let mut now = Instant::now();
-    let mut rest = data;
-    while let [delay, lo, hi, tail @ ..] = rest {
-        let len = usize::from(u16::from_le_bytes([*lo, *hi])).min(tail.len());
-        let (datagram, next) = tail.split_at(len);
-        now += Duration::from_millis(u64::from(*delay));
-        if let Some(f) = r.push(datagram, now) {
-            assert_eq!(f.points.len() as u64, u64::from(f.header.points_in_frame));
-            r.recycle(f.points);
-        }
-        assert!(r.buffered_points() <= r.max_buffered_points());
-        rest = next;
-    }
-    let s = *r.stats();
-    let counted = s.decode_errors.total()
-        + s.foreign_camera
-        + s.too_large
-        + s.stale
-        + s.inconsistent
-        + s.duplicates
-        + s.accepted;
-    assert_eq!(counted, s.datagrams);
-}
-
-fn fuzz_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../fuzz")
-}
-
-/// Every file of `fuzz/{corpus,regressions}/<target>/`; at least one
-/// corpus file must exist, so a moved folder does not pass silently.
-fn corpus(target: &str) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut files = Vec::new();
-    for kind in ["corpus", "regressions"] {
-        let dir = fuzz_dir().join(kind).join(target);
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for e in entries {
-            let path = e.unwrap().path();
-            files.push((path.clone(), std::fs::read(&path).unwrap()));
-        }
-    }
-    assert!(
-        !files.is_empty(),
-        "no corpus for {target} under {:?}",
-        fuzz_dir()
-    );
-    files
-}
-
 #[test]
 fn corpus_and_regressions_replay() {
-    for (path, bytes) in corpus("wire_decode") {
-        eprintln!("{}", path.display());
-        check_decode(&bytes);
-    }
-    for (path, bytes) in corpus("reassembler") {
-        eprintln!("{}", path.display());
-        check_reassembler(&bytes);
-    }
+    replay_corpus("wire_decode", wire_decode);
+    replay_corpus("reassembler", reassembler);
 }
 
 proptest! {
@@ -260,7 +164,7 @@ proptest! {
         for x in &damages {
             apply(&mut d, x);
         }
-        check_decode(&d);
+        wire_decode(&d);
     }
 }
 
@@ -275,7 +179,7 @@ proptest! {
         if header_ok && bytes.len() >= 5 {
             bytes[..5].copy_from_slice(b"PCSD\x01");
         }
-        check_decode(&bytes);
+        wire_decode(&bytes);
     }
 }
 
@@ -305,7 +209,7 @@ proptest! {
             data.extend_from_slice(&(d.len() as u16).to_le_bytes());
             data.extend_from_slice(&d);
         }
-        check_reassembler(&data);
+        reassembler(&data);
     }
 }
 
@@ -338,13 +242,5 @@ fn seeds() -> Vec<(&'static str, String, Vec<u8>)> {
 /// PCS_WRITE_FUZZ_SEEDS=1 it is (re)written instead.
 #[test]
 fn seed_corpus_is_current() {
-    let write = std::env::var_os("PCS_WRITE_FUZZ_SEEDS").is_some();
-    for (target, name, bytes) in seeds() {
-        let path = fuzz_dir().join("corpus").join(target).join(name);
-        if write {
-            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-            std::fs::write(&path, &bytes).unwrap();
-        }
-        assert_eq!(std::fs::read(&path).ok(), Some(bytes), "{}", path.display());
-    }
+    check_seed_corpus(seeds());
 }
