@@ -26,12 +26,12 @@ use std::time::{Duration, Instant};
 use pcs_frame::channel::Shm;
 use pcs_frame::stage::{STATUS_INTERVAL, print_status};
 use pcs_frame::status::StageMeter;
-use pcs_frame::time::now_ns;
 use pcs_frame::{DepthFrame, MAX_HEIGHT, MAX_WIDTH, PublishedRecord, Stage, TruthRecord, service};
 use pcs_geometry::{CalibrationFile, CameraPose, Intrinsics, Rgb8};
 use pcs_sim as sim;
 
 use pacing::{FLOW_CONTROL_PATIENCE, FlowControl, Pacer, SourceMonitor};
+use pcs_metrics::now_ns;
 
 /// Why a source produced no frame.
 #[derive(Debug, thiserror::Error)]

@@ -11,9 +11,9 @@ use std::ffi::OsString;
 use pcs_frame::channel::Shm;
 use pcs_frame::command_line::CommandLine;
 use pcs_frame::stage::{Handled, serve};
-use pcs_frame::time::now_ns;
 use pcs_frame::{FieldCloud, Stage, service};
 use pcs_geometry::CropBox;
+use pcs_metrics::now_ns;
 
 /// Copies the points of `input` inside `crop` to `output`, in order;
 /// returns how many. Missing points (pixels without a reading) are never

@@ -21,9 +21,9 @@ use nalgebra::Vector3;
 use pcs_frame::channel::Shm;
 use pcs_frame::command_line::CommandLine;
 use pcs_frame::stage::{Handled, serve};
-use pcs_frame::time::now_ns;
 use pcs_frame::{DepthFrame, FieldCloud, Stage, service};
 use pcs_geometry::{CalibrationFile, CameraPose, DepthRange, Intrinsics, Rgb8};
+use pcs_metrics::now_ns;
 
 /// The per-pixel rays of one calibrated camera, in field coordinates.
 ///

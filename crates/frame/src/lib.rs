@@ -19,6 +19,11 @@
 //! nothing of the network protocol (that is `pcs-wire`, shared with clients,
 //! which never see this crate).
 
+// Zero-copy loans: a stage writes straight into an uninitialised iceoryx2
+// sample, which takes `unsafe` (two blocks, each with its SAFETY argument).
+// This is the only module of pcs allowed it; the workspace denies it
+// everywhere else.
+#[allow(unsafe_code)]
 pub mod channel;
 pub mod cleanup;
 pub mod command_line;
@@ -26,7 +31,6 @@ mod frames;
 pub mod service;
 pub mod stage;
 pub mod status;
-pub mod time;
 
 pub use frames::{
     DepthFrame, FieldCloud, FrameHeader, PublishedRecord, Stage, StageStamp, StageTimes,
