@@ -10,6 +10,7 @@
 //! datagram sent so far was seen), so no datagram is lost to a full socket
 //! buffer and every count is exact. Loopback only.
 
+use crate::rng::Rng;
 use std::collections::BTreeMap;
 use std::convert::Infallible;
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
@@ -100,18 +101,6 @@ fn forged(
     set_u16(&mut d, 40, n);
     d.resize(HEADER_LEN + points * 8, 0x5a);
     d
-}
-
-/// xorshift64*, for the random-bytes datagrams.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
 }
 
 #[derive(Default)]

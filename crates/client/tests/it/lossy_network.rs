@@ -8,6 +8,7 @@
 //! Everything stays on 127.0.0.1: the publisher sends unicast to the relay,
 //! the relay sends multicast with IP_MULTICAST_IF = 127.0.0.1.
 
+use crate::rng::Rng;
 use std::collections::{BTreeMap, BTreeSet};
 use std::convert::Infallible;
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
@@ -26,26 +27,6 @@ const LOOPBACK: Ipv4Addr = Ipv4Addr::LOCALHOST;
 const CAM: u16 = 7;
 /// Frames hold 0..MAX_POINTS points, so up to 9 datagrams.
 const MAX_POINTS: u32 = 1500;
-
-/// xorshift64*: the relay's decisions are reproducible from the seed.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-
-    fn chance(&mut self, percent: u64) -> bool {
-        self.next() % 100 < percent
-    }
-
-    fn below(&mut self, n: u64) -> u64 {
-        self.next() % n
-    }
-}
 
 /// Points in frame `seq` (a hash of it, so sizes vary and repeat rarely).
 fn points_in(seq: u32) -> u32 {

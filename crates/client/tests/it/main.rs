@@ -5,3 +5,4 @@
 mod hostile;
 mod loopback;
 mod lossy_network;
+mod rng;
