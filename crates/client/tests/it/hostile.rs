@@ -10,7 +10,6 @@
 //! datagram sent so far was seen), so no datagram is lost to a full socket
 //! buffer and every count is exact. Loopback only.
 
-use crate::rng::Rng;
 use std::collections::BTreeMap;
 use std::convert::Infallible;
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
@@ -22,6 +21,8 @@ use pcs_client::wire::{
 };
 use pcs_client::{CameraEndpoint, CameraStats, Client, ClientConfig};
 use socket2::{Domain, Protocol, Socket, Type};
+
+use crate::rng::Rng;
 
 const LOOPBACK: Ipv4Addr = Ipv4Addr::LOCALHOST;
 const CAM: u16 = 8;

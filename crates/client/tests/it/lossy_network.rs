@@ -8,7 +8,6 @@
 //! Everything stays on 127.0.0.1: the publisher sends unicast to the relay,
 //! the relay sends multicast with IP_MULTICAST_IF = 127.0.0.1.
 
-use crate::rng::Rng;
 use std::collections::{BTreeMap, BTreeSet};
 use std::convert::Infallible;
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
@@ -22,6 +21,8 @@ use pcs_client::wire::{
 };
 use pcs_client::{CameraEndpoint, CameraStats, Client, ClientConfig, MergedCloud};
 use socket2::{Domain, Protocol, Socket, Type};
+
+use crate::rng::Rng;
 
 const LOOPBACK: Ipv4Addr = Ipv4Addr::LOCALHOST;
 const CAM: u16 = 7;
