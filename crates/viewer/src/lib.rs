@@ -38,6 +38,8 @@ mod server;
 pub mod snapshot;
 pub mod status;
 
+pub use server::{HEAD_DEADLINE, WEBSOCKET_IDLE_TIMEOUT, WEBSOCKET_PING_INTERVAL};
+
 use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
@@ -51,6 +53,9 @@ pub const DEFAULT_PORT: u16 = 8080;
 pub const DEFAULT_DISPLAY_HZ: f64 = 30.0;
 pub const DEFAULT_MAX_POINTS_PER_MESSAGE: usize = 150_000;
 pub const DEFAULT_MAX_CONNECTIONS: usize = 32;
+/// A browser opens up to 6 connections to a host for a page load, plus the
+/// WebSocket; two tabs fit.
+pub const DEFAULT_MAX_CONNECTIONS_PER_PEER: usize = 16;
 /// How often [`feed`] sends the status.
 pub const STATUS_INTERVAL: Duration = Duration::from_secs(1);
 
@@ -62,8 +67,11 @@ pub struct ViewerConfig {
     pub display_hz: f64,
     /// Larger clouds are decimated (every k-th point of each camera).
     pub max_points_per_message: usize,
-    /// Open connections at once (page loads and WebSockets); more get 503.
+    /// Open connections at once (page loads and WebSockets); more get 503,
+    /// unless one still reading its head can be closed to make room.
     pub max_connections: usize,
+    /// The same cap per peer address.
+    pub max_connections_per_peer: usize,
     /// A browser that takes longer to accept one message is dropped.
     pub write_timeout: Duration,
 }
@@ -75,6 +83,7 @@ impl Default for ViewerConfig {
             display_hz: DEFAULT_DISPLAY_HZ,
             max_points_per_message: DEFAULT_MAX_POINTS_PER_MESSAGE,
             max_connections: DEFAULT_MAX_CONNECTIONS,
+            max_connections_per_peer: DEFAULT_MAX_CONNECTIONS_PER_PEER,
             write_timeout: Duration::from_secs(5),
         }
     }
@@ -97,6 +106,12 @@ impl ViewerConfig {
             return Err(ViewerError::Invalid(format!(
                 "max connections {}: must be 1–4096",
                 self.max_connections
+            )));
+        }
+        if !(1..=4096).contains(&self.max_connections_per_peer) {
+            return Err(ViewerError::Invalid(format!(
+                "max connections per peer {}: must be 1–4096",
+                self.max_connections_per_peer
             )));
         }
         if self.write_timeout.is_zero() {

@@ -1,9 +1,16 @@
-//! The listener, one thread per connection, and the "latest only" outbox
-//! each browser has.
+//! The listener, one thread per connection, the connection caps (overall
+//! and per peer address), and the "latest only" outbox each browser has.
+//!
+//! Idle connections cannot hold the viewer: a request head must be complete
+//! within [`HEAD_DEADLINE`], and a connection still reading its head is the
+//! first to go when a cap is reached (the oldest such one of that peer, or
+//! overall), so a real request always finds a slot unless every slot is a
+//! connection actually being served. A WebSocket that answers nothing, not
+//! even pings, for [`WEBSOCKET_IDLE_TIMEOUT`] is closed.
 
-use std::io::{self, Write};
-use std::net::{Shutdown, TcpListener, TcpStream};
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::io::{self, Read, Write};
+use std::net::{IpAddr, Shutdown, TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -19,8 +26,14 @@ use crate::{ViewerConfig, assets, field, message, snapshot};
 /// How long a connection waits for its outbox before checking the browser
 /// for messages (and whether the viewer stops).
 const OUTBOX_WAIT: Duration = Duration::from_millis(200);
-/// Time a client gets to send its request head.
-const HEAD_TIMEOUT: Duration = Duration::from_secs(5);
+/// Time a client gets from connecting to the end of its request head, in
+/// all (not per read: a byte every few seconds does not keep it open).
+pub const HEAD_DEADLINE: Duration = Duration::from_secs(3);
+/// A WebSocket is pinged after this long without a message from the browser.
+pub const WEBSOCKET_PING_INTERVAL: Duration = Duration::from_secs(5);
+/// A WebSocket from which nothing (no pong either) came for this long is
+/// closed: the browser is gone without closing.
+pub const WEBSOCKET_IDLE_TIMEOUT: Duration = Duration::from_secs(15);
 /// Browsers send only control frames; anything larger is refused.
 const MAX_INCOMING_MESSAGE_BYTES: usize = 64 * 1024;
 
@@ -104,10 +117,10 @@ pub(crate) struct Shared {
     config: ViewerConfig,
     stop: AtomicBool,
     outboxes: Mutex<Vec<Arc<Outbox>>>,
-    /// Every open connection, so stopping can unblock their reads.
-    streams: Mutex<Vec<(u64, TcpStream)>>,
+    /// Every open connection in order of acceptance: the caps count them,
+    /// eviction and stopping unblock their reads.
+    connections: Mutex<Vec<Connection>>,
     next_connection: AtomicU64,
-    connections: AtomicUsize,
     latest_cloud: Mutex<Option<Bytes>>,
     latest_status: Mutex<Option<Utf8Bytes>>,
     tracker: Mutex<StatusTracker>,
@@ -122,9 +135,8 @@ impl Shared {
             config,
             stop: AtomicBool::new(false),
             outboxes: Mutex::default(),
-            streams: Mutex::default(),
+            connections: Mutex::default(),
             next_connection: AtomicU64::new(0),
-            connections: AtomicUsize::new(0),
             latest_cloud: Mutex::default(),
             latest_status: Mutex::default(),
             tracker: Mutex::default(),
@@ -183,14 +195,100 @@ impl Shared {
         for outbox in lock(&self.outboxes).iter() {
             outbox.close();
         }
-        for (_, s) in lock(&self.streams).iter() {
-            let _ = s.shutdown(Shutdown::Read);
+        for c in lock(&self.connections).iter() {
+            let _ = c.stream.shutdown(Shutdown::Read);
         }
+    }
+
+    /// Takes a new connection in, making room by closing a connection
+    /// still reading its head when a cap is reached: first the oldest such
+    /// of the same peer (per-peer cap), then the oldest such of any peer
+    /// (overall cap). `None` when every slot is a connection being served.
+    fn admit(&self, peer: IpAddr, stream: &TcpStream) -> Option<u64> {
+        let clone = stream.try_clone().ok()?;
+        let mut connections = lock(&self.connections);
+        let from_peer = connections.iter().filter(|c| c.peer == peer).count();
+        if from_peer >= self.config.max_connections_per_peer
+            && !evict_oldest_reading(&mut connections, |c| c.peer == peer)
+        {
+            return None;
+        }
+        if connections.len() >= self.config.max_connections
+            && !evict_oldest_reading(&mut connections, |_| true)
+        {
+            return None;
+        }
+        let id = self.next_connection.fetch_add(1, Ordering::Relaxed);
+        connections.push(Connection {
+            id,
+            peer,
+            stream: clone,
+            reading_head: true,
+        });
+        Some(id)
+    }
+
+    /// The connection's head is in: it is being served and no longer
+    /// evictable. False when it was evicted meanwhile.
+    fn mark_served(&self, id: u64) -> bool {
+        let mut connections = lock(&self.connections);
+        match connections.iter_mut().find(|c| c.id == id) {
+            Some(c) => {
+                c.reading_head = false;
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn forget(&self, id: u64) {
+        lock(&self.connections).retain(|c| c.id != id);
+    }
+}
+
+/// One open connection, as the caps see it.
+struct Connection {
+    id: u64,
+    peer: IpAddr,
+    stream: TcpStream,
+    /// Not yet a whole request head: the connection a cap closes first.
+    reading_head: bool,
+}
+
+/// Closes and forgets the oldest connection still reading its head among
+/// those `which` selects; false when there is none.
+fn evict_oldest_reading(
+    connections: &mut Vec<Connection>,
+    which: impl Fn(&Connection) -> bool,
+) -> bool {
+    let Some(at) = connections.iter().position(|c| c.reading_head && which(c)) else {
+        return false;
+    };
+    let evicted = connections.remove(at);
+    let _ = evicted.stream.shutdown(Shutdown::Both);
+    true
+}
+
+/// Reads a request head against one deadline for the whole head.
+struct HeadReader<'a> {
+    stream: &'a TcpStream,
+    deadline: Instant,
+}
+
+impl Read for HeadReader<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        let left = self.deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Err(io::ErrorKind::TimedOut.into());
+        }
+        self.stream.set_read_timeout(Some(left))?;
+        (&mut &*self.stream).read(buf)
     }
 }
 
 /// Accepts until the viewer stops; one thread per connection, at most
-/// `max_connections` at once (others get 503).
+/// `max_connections` at once and `max_connections_per_peer` from one
+/// address (see [`Shared::admit`]; others get 503).
 pub(crate) fn accept_loop(
     shared: Arc<Shared>,
     listener: TcpListener,
@@ -206,48 +304,59 @@ pub(crate) fn accept_loop(
             continue;
         };
         lock(&workers).retain(|h| !h.is_finished());
-        if shared.connections.load(Ordering::Relaxed) >= shared.config.max_connections {
-            let _ = stream.set_write_timeout(Some(Duration::from_secs(1)));
-            let _ = http::respond_text(&mut stream, 503, "too many connections to the viewer");
-            http::close_gracefully(&mut stream);
+        let peer = match stream.peer_addr() {
+            Ok(a) => a.ip(),
+            Err(_) => continue,
+        };
+        let Some(id) = shared.admit(peer, &stream) else {
+            refuse(&mut stream);
             continue;
-        }
-        shared.connections.fetch_add(1, Ordering::Relaxed);
-        let id = shared.next_connection.fetch_add(1, Ordering::Relaxed);
-        if let Ok(clone) = stream.try_clone() {
-            lock(&shared.streams).push((id, clone));
-        }
+        };
         let conn_shared = Arc::clone(&shared);
         let spawned = std::thread::Builder::new()
             .name(format!("pcs-view-conn{id}"))
             .spawn(move || {
-                handle(&conn_shared, stream);
-                lock(&conn_shared.streams).retain(|(i, _)| *i != id);
-                conn_shared.connections.fetch_sub(1, Ordering::Relaxed);
+                handle(&conn_shared, id, stream);
+                conn_shared.forget(id);
             });
         match spawned {
             Ok(h) => lock(&workers).push(h),
-            Err(_) => {
-                lock(&shared.streams).retain(|(i, _)| *i != id);
-                shared.connections.fetch_sub(1, Ordering::Relaxed);
-            }
+            Err(_) => shared.forget(id),
         }
     }
 }
 
-fn handle(shared: &Shared, stream: TcpStream) {
-    if let Some(mut answered) = handle_request(shared, stream) {
+/// The 503 of a full viewer, written by the accepting thread: it must not
+/// wait on the client, so only what has already arrived is drained.
+fn refuse(stream: &mut TcpStream) {
+    let _ = stream.set_write_timeout(Some(Duration::from_millis(200)));
+    let _ = http::respond_text(stream, 503, "too many connections to the viewer");
+    let _ = stream.shutdown(Shutdown::Write);
+    if stream.set_nonblocking(true).is_ok() {
+        let mut sink = [0u8; 4096];
+        while matches!(stream.read(&mut sink), Ok(n) if n > 0) {}
+    }
+}
+
+fn handle(shared: &Shared, id: u64, stream: TcpStream) {
+    if let Some(mut answered) = handle_request(shared, id, stream) {
         http::close_gracefully(&mut answered);
     }
 }
 
 /// Answers one request; the stream back when it was a plain HTTP exchange
 /// (a WebSocket is served to its end here).
-fn handle_request(shared: &Shared, mut stream: TcpStream) -> Option<TcpStream> {
-    let _ = stream.set_read_timeout(Some(HEAD_TIMEOUT));
+fn handle_request(shared: &Shared, id: u64, mut stream: TcpStream) -> Option<TcpStream> {
     let _ = stream.set_write_timeout(Some(shared.config.write_timeout));
     let _ = stream.set_nodelay(true);
-    let request = match http::read_request(&mut stream) {
+    let head = http::read_request(&mut HeadReader {
+        stream: &stream,
+        deadline: Instant::now() + HEAD_DEADLINE,
+    });
+    if !shared.mark_served(id) {
+        return None;
+    }
+    let request = match head {
         Ok(r) => r,
         Err(HeadError::Closed) => return None,
         Err(HeadError::TooLong) => {
@@ -355,14 +464,25 @@ fn websocket(shared: &Shared, mut stream: TcpStream, request: Request) {
     lock(&shared.outboxes).retain(|o| !Arc::ptr_eq(o, &outbox));
 }
 
-/// Sends until the browser goes away or the viewer stops.
+/// Sends until the browser goes away, closes, falls silent or the viewer
+/// stops.
 fn serve_browser(ws: &mut WebSocket<TcpStream>, outbox: &Outbox) {
+    let mut last_heard = Instant::now();
+    let mut last_ping = Instant::now();
     loop {
         let slot = outbox.take(OUTBOX_WAIT);
-        if slot.closed {
+        if slot.closed || last_heard.elapsed() >= WEBSOCKET_IDLE_TIMEOUT {
             let _ = ws.close(None);
             let _ = ws.flush();
             return;
+        }
+        if last_heard.elapsed() >= WEBSOCKET_PING_INTERVAL
+            && last_ping.elapsed() >= WEBSOCKET_PING_INTERVAL
+        {
+            last_ping = Instant::now();
+            if ws.send(Message::Ping(Bytes::new())).is_err() {
+                return;
+            }
         }
         if let Some(status) = slot.status
             && ws.send(Message::Text(status)).is_err()
@@ -374,30 +494,51 @@ fn serve_browser(ws: &mut WebSocket<TcpStream>, outbox: &Outbox) {
         {
             return;
         }
-        if !drain_incoming(ws) {
-            return;
+        match drain_incoming(ws) {
+            Incoming::Nothing => {}
+            Incoming::Heard => last_heard = Instant::now(),
+            Incoming::Closing => {
+                // tungstenite queued the answering close frame; send it
+                // (RFC 6455 §5.5.1) before the connection ends.
+                let _ = ws.flush();
+                return;
+            }
+            Incoming::Broken => return,
         }
     }
 }
 
+/// What [`drain_incoming`] found.
+enum Incoming {
+    Nothing,
+    /// At least one message (a pong counts).
+    Heard,
+    /// The browser sent a close frame.
+    Closing,
+    Broken,
+}
+
 /// Reads what the browser sent without waiting (pings are answered by
-/// tungstenite on the next write). False when the browser closed or broke
-/// the connection.
-fn drain_incoming(ws: &mut WebSocket<TcpStream>) -> bool {
+/// tungstenite on the next write), and leaves the stream blocking again.
+fn drain_incoming(ws: &mut WebSocket<TcpStream>) -> Incoming {
     if ws.get_mut().set_nonblocking(true).is_err() {
-        return false;
+        return Incoming::Broken;
     }
-    let open = loop {
+    let mut found = Incoming::Nothing;
+    let found = loop {
         match ws.read() {
-            Ok(Message::Close(_)) => break false,
-            Ok(_) => {}
+            Ok(Message::Close(_)) => break Incoming::Closing,
+            Ok(_) => found = Incoming::Heard,
             Err(tungstenite::Error::Io(e)) if e.kind() == io::ErrorKind::WouldBlock => {
-                break true;
+                break found;
             }
-            Err(_) => break false,
+            Err(_) => break Incoming::Broken,
         }
     };
-    open && ws.get_mut().set_nonblocking(false).is_ok()
+    if ws.get_mut().set_nonblocking(false).is_err() {
+        return Incoming::Broken;
+    }
+    found
 }
 
 #[cfg(test)]

@@ -1,5 +1,6 @@
 //! The viewer's server against plain TCP and WebSocket clients: pages, 404,
-//! browsers that leave mid-stream, several browsers, a slow browser.
+//! browsers that leave mid-stream, several browsers, a slow browser, idle
+//! and trickling connections, the caps, the close handshake.
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
@@ -323,4 +324,113 @@ fn connections_beyond_the_cap_are_refused_with_503() {
     assert!(wait_until(Duration::from_secs(6), || get(addr, "/").0 == 200));
     drop(held);
     viewer.stop();
+}
+
+/// A page load from a browser the way it sends it.
+const PAGE_REQUEST: &str = "GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nUser-Agent: Mozilla/5.0\r\n\
+                            Accept: text/html\r\nConnection: keep-alive\r\n\r\n";
+
+#[test]
+fn idle_half_open_connections_do_not_block_a_page_load_or_a_browser() {
+    let viewer = Arc::new(
+        Viewer::start(ViewerConfig {
+            http_addr: "127.0.0.1:0".parse().unwrap(),
+            ..ViewerConfig::default()
+        })
+        .unwrap(),
+    );
+    let addr = viewer.local_addr();
+    let _feeder = Feeder::start(&viewer, 30.0, 2000);
+    // 300 connections from this one address, each half a request line,
+    // then silence.
+    let idle: Vec<_> = (0..300)
+        .map(|_| {
+            let mut s = TcpStream::connect(addr).unwrap();
+            s.write_all(b"GET /index.ht").unwrap();
+            s
+        })
+        .collect();
+
+    let start = Instant::now();
+    let (code, body) = http(addr, PAGE_REQUEST);
+    assert_eq!(code, 200);
+    assert!(String::from_utf8_lossy(&body).contains("<title>pcs viewer</title>"));
+    let mut ws = browser(addr);
+    let m = next_cloud(&mut ws);
+    assert_eq!(m.cameras.len(), 4);
+    let took = start.elapsed();
+    assert!(
+        took < Duration::from_secs(2),
+        "page and first cloud took {took:?} behind 300 idle connections"
+    );
+    drop(idle);
+}
+
+#[test]
+fn a_request_head_not_complete_within_the_deadline_is_closed() {
+    let viewer = start_viewer(30.0);
+    let mut s = TcpStream::connect(viewer.local_addr()).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let start = Instant::now();
+    // A byte a second: each read is quick, the head never ends.
+    let mut closed_after = None;
+    for b in b"GET / HTTP/1.1\r\nHost: xxxxxxxxxxxxxxxxxx" {
+        if s.write_all(&[*b]).is_err() {
+            closed_after = Some(start.elapsed());
+            break;
+        }
+        let _ = s.set_nonblocking(true);
+        let mut buf = [0u8; 64];
+        let eof = matches!(s.read(&mut buf), Ok(0));
+        let _ = s.set_nonblocking(false);
+        if eof {
+            closed_after = Some(start.elapsed());
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let closed_after = closed_after.expect("the server closed the trickling connection");
+    assert!(
+        closed_after >= pcs_viewer::HEAD_DEADLINE
+            && closed_after < pcs_viewer::HEAD_DEADLINE + Duration::from_secs(2),
+        "closed after {closed_after:?}"
+    );
+}
+
+#[test]
+fn the_per_peer_cap_refuses_a_peer_holding_its_share() {
+    let viewer = Viewer::start(ViewerConfig {
+        http_addr: "127.0.0.1:0".parse().unwrap(),
+        max_connections: 8,
+        max_connections_per_peer: 3,
+        ..ViewerConfig::default()
+    })
+    .unwrap();
+    let addr = viewer.local_addr();
+    let held: Vec<_> = (0..3).map(|_| browser(addr)).collect();
+    assert!(wait_until(Duration::from_secs(2), || viewer.browsers() == 3));
+    assert_eq!(get(addr, "/").0, 503, "a fourth connection from 127.0.0.1");
+    drop(held);
+    assert!(wait_until(Duration::from_secs(6), || get(addr, "/").0 == 200));
+}
+
+#[test]
+fn a_close_frame_is_answered_with_a_close_frame() {
+    let viewer = Arc::new(start_viewer(30.0));
+    let _feeder = Feeder::start(&viewer, 30.0, 500);
+    let mut ws = browser(viewer.local_addr());
+    next_cloud(&mut ws);
+    ws.close(None).unwrap();
+    // Clouds already on their way may come first; then the answer.
+    loop {
+        match ws.read() {
+            Ok(Message::Close(_)) => break,
+            Ok(_) => {}
+            Err(e) => panic!("no close frame back: {e}"),
+        }
+    }
+    assert!(matches!(
+        ws.read(),
+        Err(tungstenite::Error::ConnectionClosed)
+    ));
 }
