@@ -52,12 +52,13 @@ pub use config::{
 pub use error::ClientError;
 pub use pcs_wire as wire;
 pub use stats::{CameraStats, ClientStats, LatencyMs};
+pub use threads::MERGER_SEND_TIMEOUT;
 
 /// How long a receiver blocks in `recv`: bounds how quickly it notices a stop
 /// request and how late an incomplete frame can be expired.
-const READ_TIMEOUT: Duration = Duration::from_millis(10);
+pub const READ_TIMEOUT: Duration = Duration::from_millis(10);
 /// Complete frames buffered per camera between receivers and the merger.
-const FRAMES_QUEUED_PER_CAMERA: usize = 4;
+pub const FRAMES_QUEUED_PER_CAMERA: usize = 4;
 
 /// One camera's complete frame as received.
 #[derive(Clone, Debug, PartialEq, Eq)]

@@ -20,7 +20,7 @@ const RECV_BUFFER_LEN: usize = 65_536;
 const STATS_PUBLISH_INTERVAL: Duration = Duration::from_millis(5);
 /// How long a receiver waits for room in the merger's queue before dropping
 /// a complete frame.
-const MERGER_SEND_TIMEOUT: Duration = Duration::from_millis(20);
+pub const MERGER_SEND_TIMEOUT: Duration = Duration::from_millis(20);
 
 pub(crate) struct CameraReceiver {
     pub camera_id: u16,

@@ -4,8 +4,8 @@
 //!
 //! This crate is for: serving the page and its assets (embedded, so it
 //! works offline), turning merged clouds from a [`pcs_client::Client`] into
-//! compact binary messages (the 8-byte wire points as they came, decimated to
-//! a cap and to the display rate; `docs/VIEWER.md`), once-a-second status
+//! compact binary messages (the 8-byte wire points as `pcs-wire` decoded
+//! them, decimated to a cap and to the display rate; `docs/VIEWER.md`), once-a-second status
 //! messages ([`status`]), each browser's "latest only" outbox so a slow
 //! browser skips frames instead of growing a queue, and top-down snapshots
 //! ([`snapshot`]).

@@ -44,7 +44,7 @@ pub use endpoint::{
 };
 pub use point::{POINT_LEN, WirePoint, pack_rgb555, unpack_rgb555};
 pub use reassembly::{
-    CompletedFrame, DEFAULT_INCOMPLETE_TIMEOUT, DEFAULT_MAX_FRAMES_IN_PROGRESS,
+    ABANDONED_MEMORY, CompletedFrame, DEFAULT_INCOMPLETE_TIMEOUT, DEFAULT_MAX_FRAMES_IN_PROGRESS,
     DEFAULT_MAX_POINTS_IN_FRAME, DEFAULT_RESTART_SEQ_GAP, DecodeErrorCounts, RESTART_AFTER_SILENCE,
     Reassembler, ReassemblerConfig, ReassemblyStats, seq_is_newer,
 };

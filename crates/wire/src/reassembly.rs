@@ -16,7 +16,7 @@ pub const DEFAULT_MAX_FRAMES_IN_PROGRESS: usize = 4;
 pub const DEFAULT_RESTART_SEQ_GAP: u32 = 1000;
 /// How many abandoned sequence numbers are remembered so their late
 /// datagrams do not start the frame again.
-const ABANDONED_MEMORY: usize = 8;
+pub const ABANDONED_MEMORY: usize = 8;
 /// A stream that has emitted nothing for this long accepts a sequence jump
 /// whose capture time is not later than the last emitted frame's as a
 /// restart (a publisher whose clock stepped back). While frames keep
