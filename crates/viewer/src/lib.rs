@@ -38,7 +38,7 @@ mod server;
 pub mod snapshot;
 pub mod status;
 
-pub use server::{HEAD_DEADLINE, WEBSOCKET_IDLE_TIMEOUT, WEBSOCKET_PING_INTERVAL};
+pub use server::HEAD_DEADLINE;
 
 use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -56,6 +56,9 @@ pub const DEFAULT_MAX_CONNECTIONS: usize = 32;
 /// A browser opens up to 6 connections to a host for a page load, plus the
 /// WebSocket; two tabs fit.
 pub const DEFAULT_MAX_CONNECTIONS_PER_PEER: usize = 16;
+/// A WebSocket with nothing from the browser (not even a pong) for this
+/// long is closed; it is pinged after a third of it.
+pub const DEFAULT_WEBSOCKET_IDLE_TIMEOUT: Duration = Duration::from_secs(15);
 /// How often [`feed`] sends the status.
 pub const STATUS_INTERVAL: Duration = Duration::from_secs(1);
 
@@ -74,6 +77,8 @@ pub struct ViewerConfig {
     pub max_connections_per_peer: usize,
     /// A browser that takes longer to accept one message is dropped.
     pub write_timeout: Duration,
+    /// A WebSocket silent this long (no message, no pong) is closed.
+    pub websocket_idle_timeout: Duration,
 }
 
 impl Default for ViewerConfig {
@@ -85,6 +90,7 @@ impl Default for ViewerConfig {
             max_connections: DEFAULT_MAX_CONNECTIONS,
             max_connections_per_peer: DEFAULT_MAX_CONNECTIONS_PER_PEER,
             write_timeout: Duration::from_secs(5),
+            websocket_idle_timeout: DEFAULT_WEBSOCKET_IDLE_TIMEOUT,
         }
     }
 }
@@ -118,6 +124,12 @@ impl ViewerConfig {
             return Err(ViewerError::Invalid(
                 "write timeout 0: must be positive".into(),
             ));
+        }
+        if self.websocket_idle_timeout < Duration::from_millis(300) {
+            return Err(ViewerError::Invalid(format!(
+                "WebSocket idle timeout {:?}: must be at least 300 ms",
+                self.websocket_idle_timeout
+            )));
         }
         Ok(())
     }

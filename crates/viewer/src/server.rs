@@ -6,7 +6,8 @@
 //! first to go when a cap is reached (the oldest such one of that peer, or
 //! overall), so a real request always finds a slot unless every slot is a
 //! connection actually being served. A WebSocket that answers nothing, not
-//! even pings, for [`WEBSOCKET_IDLE_TIMEOUT`] is closed.
+//! even pongs, for `websocket_idle_timeout` is closed; it is pinged after a
+//! third of that without a message.
 
 use std::io::{self, Read, Write};
 use std::net::{IpAddr, Shutdown, TcpListener, TcpStream};
@@ -29,11 +30,9 @@ const OUTBOX_WAIT: Duration = Duration::from_millis(200);
 /// Time a client gets from connecting to the end of its request head, in
 /// all (not per read: a byte every few seconds does not keep it open).
 pub const HEAD_DEADLINE: Duration = Duration::from_secs(3);
-/// A WebSocket is pinged after this long without a message from the browser.
-pub const WEBSOCKET_PING_INTERVAL: Duration = Duration::from_secs(5);
-/// A WebSocket from which nothing (no pong either) came for this long is
-/// closed: the browser is gone without closing.
-pub const WEBSOCKET_IDLE_TIMEOUT: Duration = Duration::from_secs(15);
+/// A WebSocket is pinged after this part of the idle timeout without a
+/// message from the browser: two more pings before it is given up.
+const PINGS_PER_IDLE_TIMEOUT: u32 = 3;
 /// Browsers send only control frames; anything larger is refused.
 const MAX_INCOMING_MESSAGE_BYTES: usize = 64 * 1024;
 
@@ -460,25 +459,24 @@ fn websocket(shared: &Shared, mut stream: TcpStream, request: Request) {
     if shared.stop.load(Ordering::Relaxed) {
         outbox.close();
     }
-    serve_browser(&mut ws, &outbox);
+    serve_browser(&mut ws, &outbox, shared.config.websocket_idle_timeout);
     lock(&shared.outboxes).retain(|o| !Arc::ptr_eq(o, &outbox));
 }
 
 /// Sends until the browser goes away, closes, falls silent or the viewer
 /// stops.
-fn serve_browser(ws: &mut WebSocket<TcpStream>, outbox: &Outbox) {
+fn serve_browser(ws: &mut WebSocket<TcpStream>, outbox: &Outbox, idle_timeout: Duration) {
+    let ping_interval = idle_timeout / PINGS_PER_IDLE_TIMEOUT;
     let mut last_heard = Instant::now();
     let mut last_ping = Instant::now();
     loop {
         let slot = outbox.take(OUTBOX_WAIT);
-        if slot.closed || last_heard.elapsed() >= WEBSOCKET_IDLE_TIMEOUT {
+        if slot.closed || last_heard.elapsed() >= idle_timeout {
             let _ = ws.close(None);
             let _ = ws.flush();
             return;
         }
-        if last_heard.elapsed() >= WEBSOCKET_PING_INTERVAL
-            && last_ping.elapsed() >= WEBSOCKET_PING_INTERVAL
-        {
+        if last_heard.elapsed() >= ping_interval && last_ping.elapsed() >= ping_interval {
             last_ping = Instant::now();
             if ws.send(Message::Ping(Bytes::new())).is_err() {
                 return;

@@ -479,10 +479,62 @@ fn viewer_md_states_the_viewers_numbers() {
     );
     assert_eq!(
         number("A WebSocket silent for"),
-        pcs_viewer::WEBSOCKET_PING_INTERVAL.as_secs()
+        defaults.websocket_idle_timeout.as_secs() / 3,
+        "pinged after a third of the idle timeout"
     );
     assert_eq!(
         number("one silent for"),
-        pcs_viewer::WEBSOCKET_IDLE_TIMEOUT.as_secs()
+        defaults.websocket_idle_timeout.as_secs()
     );
+}
+
+#[test]
+fn a_silent_websocket_is_closed_and_one_answering_pings_is_kept() {
+    let idle_timeout = Duration::from_secs(2);
+    let viewer = Viewer::start(ViewerConfig {
+        http_addr: "127.0.0.1:0".parse().unwrap(),
+        websocket_idle_timeout: idle_timeout,
+        ..ViewerConfig::default()
+    })
+    .unwrap();
+    let addr = viewer.local_addr();
+    // No clouds: the only traffic is the server's pings.
+    let mut silent = browser(addr);
+    let answering = std::thread::spawn(move || {
+        let mut ws = browser(addr);
+        ws.get_mut()
+            .set_read_timeout(Some(Duration::from_millis(100)))
+            .unwrap();
+        let end = Instant::now() + idle_timeout * 3;
+        let mut pings = 0;
+        while Instant::now() < end {
+            // Reading answers the pings (tungstenite queues the pong and
+            // sends it at the next read).
+            match ws.read() {
+                Ok(Message::Ping(_)) => pings += 1,
+                Ok(other) => panic!("the answering browser got {other:?}"),
+                Err(tungstenite::Error::Io(e))
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) => {}
+                Err(e) => panic!("the answering browser was dropped: {e}"),
+            }
+        }
+        pings
+    });
+    assert!(wait_until(Duration::from_secs(1), || viewer.browsers() == 2));
+    assert!(
+        wait_until(idle_timeout * 2, || viewer.browsers() == 1),
+        "the silent browser was let go"
+    );
+    // Read raw, so no pong goes back: pings (0x89 0x00), then the server's
+    // close frame (0x88 0x00), then the end of the connection.
+    let mut bytes = Vec::new();
+    silent.get_mut().read_to_end(&mut bytes).unwrap();
+    assert!(bytes.ends_with(&[0x88, 0x00]), "{bytes:02x?}");
+    assert!(bytes.starts_with(&[0x89, 0x00]), "{bytes:02x?}");
+    let pings = answering.join().unwrap();
+    assert!(pings >= 3, "{pings} pings");
+    assert_eq!(viewer.browsers(), 1);
 }
