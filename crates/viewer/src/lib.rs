@@ -4,8 +4,8 @@
 //!
 //! This crate is for: serving the page and its assets (embedded, so it
 //! works offline), turning merged clouds from a [`pcs_client::Client`] into
-//! compact binary messages (the 8-byte wire points as they came, decimated to
-//! a cap and to the display rate; `docs/VIEWER.md`), once-a-second status
+//! compact binary messages (the 8-byte wire points as `pcs-wire` decoded
+//! them, decimated to a cap and to the display rate; `docs/VIEWER.md`), once-a-second status
 //! messages ([`status`]), each browser's "latest only" outbox so a slow
 //! browser skips frames instead of growing a queue, and top-down snapshots
 //! ([`snapshot`]).
@@ -38,6 +38,8 @@ mod server;
 pub mod snapshot;
 pub mod status;
 
+pub use server::HEAD_DEADLINE;
+
 use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
@@ -51,6 +53,12 @@ pub const DEFAULT_PORT: u16 = 8080;
 pub const DEFAULT_DISPLAY_HZ: f64 = 30.0;
 pub const DEFAULT_MAX_POINTS_PER_MESSAGE: usize = 150_000;
 pub const DEFAULT_MAX_CONNECTIONS: usize = 32;
+/// A browser opens up to 6 connections to a host for a page load, plus the
+/// WebSocket; two tabs fit.
+pub const DEFAULT_MAX_CONNECTIONS_PER_PEER: usize = 16;
+/// A WebSocket with nothing from the browser (not even a pong) for this
+/// long is closed; it is pinged after a third of it.
+pub const DEFAULT_WEBSOCKET_IDLE_TIMEOUT: Duration = Duration::from_secs(15);
 /// How often [`feed`] sends the status.
 pub const STATUS_INTERVAL: Duration = Duration::from_secs(1);
 
@@ -62,10 +70,15 @@ pub struct ViewerConfig {
     pub display_hz: f64,
     /// Larger clouds are decimated (every k-th point of each camera).
     pub max_points_per_message: usize,
-    /// Open connections at once (page loads and WebSockets); more get 503.
+    /// Open connections at once (page loads and WebSockets); more get 503,
+    /// unless one still reading its head can be closed to make room.
     pub max_connections: usize,
+    /// The same cap per peer address.
+    pub max_connections_per_peer: usize,
     /// A browser that takes longer to accept one message is dropped.
     pub write_timeout: Duration,
+    /// A WebSocket silent this long (no message, no pong) is closed.
+    pub websocket_idle_timeout: Duration,
 }
 
 impl Default for ViewerConfig {
@@ -75,7 +88,9 @@ impl Default for ViewerConfig {
             display_hz: DEFAULT_DISPLAY_HZ,
             max_points_per_message: DEFAULT_MAX_POINTS_PER_MESSAGE,
             max_connections: DEFAULT_MAX_CONNECTIONS,
+            max_connections_per_peer: DEFAULT_MAX_CONNECTIONS_PER_PEER,
             write_timeout: Duration::from_secs(5),
+            websocket_idle_timeout: DEFAULT_WEBSOCKET_IDLE_TIMEOUT,
         }
     }
 }
@@ -99,10 +114,22 @@ impl ViewerConfig {
                 self.max_connections
             )));
         }
+        if !(1..=4096).contains(&self.max_connections_per_peer) {
+            return Err(ViewerError::Invalid(format!(
+                "max connections per peer {}: must be 1–4096",
+                self.max_connections_per_peer
+            )));
+        }
         if self.write_timeout.is_zero() {
             return Err(ViewerError::Invalid(
                 "write timeout 0: must be positive".into(),
             ));
+        }
+        if self.websocket_idle_timeout < Duration::from_millis(300) {
+            return Err(ViewerError::Invalid(format!(
+                "WebSocket idle timeout {:?}: must be at least 300 ms",
+                self.websocket_idle_timeout
+            )));
         }
         Ok(())
     }

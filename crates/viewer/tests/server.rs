@@ -1,5 +1,6 @@
 //! The viewer's server against plain TCP and WebSocket clients: pages, 404,
-//! browsers that leave mid-stream, several browsers, a slow browser.
+//! browsers that leave mid-stream, several browsers, a slow browser, idle
+//! and trickling connections, the caps, the close handshake.
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
@@ -323,4 +324,217 @@ fn connections_beyond_the_cap_are_refused_with_503() {
     assert!(wait_until(Duration::from_secs(6), || get(addr, "/").0 == 200));
     drop(held);
     viewer.stop();
+}
+
+/// A page load from a browser the way it sends it.
+const PAGE_REQUEST: &str = "GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nUser-Agent: Mozilla/5.0\r\n\
+                            Accept: text/html\r\nConnection: keep-alive\r\n\r\n";
+
+#[test]
+fn idle_half_open_connections_do_not_block_a_page_load_or_a_browser() {
+    let viewer = Arc::new(
+        Viewer::start(ViewerConfig {
+            http_addr: "127.0.0.1:0".parse().unwrap(),
+            ..ViewerConfig::default()
+        })
+        .unwrap(),
+    );
+    let addr = viewer.local_addr();
+    let _feeder = Feeder::start(&viewer, 30.0, 2000);
+    // 300 connections from this one address, each half a request line,
+    // then silence.
+    let idle: Vec<_> = (0..300)
+        .map(|_| {
+            let mut s = TcpStream::connect(addr).unwrap();
+            s.write_all(b"GET /index.ht").unwrap();
+            s
+        })
+        .collect();
+
+    let start = Instant::now();
+    let (code, body) = http(addr, PAGE_REQUEST);
+    assert_eq!(code, 200);
+    assert!(String::from_utf8_lossy(&body).contains("<title>pcs viewer</title>"));
+    let mut ws = browser(addr);
+    let m = next_cloud(&mut ws);
+    assert_eq!(m.cameras.len(), 4);
+    let took = start.elapsed();
+    assert!(
+        took < Duration::from_secs(2),
+        "page and first cloud took {took:?} behind 300 idle connections"
+    );
+    drop(idle);
+}
+
+#[test]
+fn a_request_head_not_complete_within_the_deadline_is_closed() {
+    let viewer = start_viewer(30.0);
+    let mut s = TcpStream::connect(viewer.local_addr()).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let start = Instant::now();
+    // A byte a second: each read is quick, the head never ends.
+    let mut closed_after = None;
+    for b in b"GET / HTTP/1.1\r\nHost: xxxxxxxxxxxxxxxxxx" {
+        if s.write_all(&[*b]).is_err() {
+            closed_after = Some(start.elapsed());
+            break;
+        }
+        let _ = s.set_nonblocking(true);
+        let mut buf = [0u8; 64];
+        let eof = matches!(s.read(&mut buf), Ok(0));
+        let _ = s.set_nonblocking(false);
+        if eof {
+            closed_after = Some(start.elapsed());
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let closed_after = closed_after.expect("the server closed the trickling connection");
+    assert!(
+        closed_after >= pcs_viewer::HEAD_DEADLINE
+            && closed_after < pcs_viewer::HEAD_DEADLINE + Duration::from_secs(2),
+        "closed after {closed_after:?}"
+    );
+}
+
+#[test]
+fn the_per_peer_cap_refuses_a_peer_holding_its_share() {
+    let viewer = Viewer::start(ViewerConfig {
+        http_addr: "127.0.0.1:0".parse().unwrap(),
+        max_connections: 8,
+        max_connections_per_peer: 3,
+        ..ViewerConfig::default()
+    })
+    .unwrap();
+    let addr = viewer.local_addr();
+    let held: Vec<_> = (0..3).map(|_| browser(addr)).collect();
+    assert!(wait_until(Duration::from_secs(2), || viewer.browsers() == 3));
+    assert_eq!(get(addr, "/").0, 503, "a fourth connection from 127.0.0.1");
+    drop(held);
+    assert!(wait_until(Duration::from_secs(6), || get(addr, "/").0 == 200));
+}
+
+#[test]
+fn a_close_frame_is_answered_with_a_close_frame() {
+    let viewer = Arc::new(start_viewer(30.0));
+    let _feeder = Feeder::start(&viewer, 30.0, 500);
+    let mut ws = browser(viewer.local_addr());
+    next_cloud(&mut ws);
+    ws.close(None).unwrap();
+    // Clouds already on their way may come first; then the answer.
+    loop {
+        match ws.read() {
+            Ok(Message::Close(_)) => break,
+            Ok(_) => {}
+            Err(e) => panic!("no close frame back: {e}"),
+        }
+    }
+    assert!(matches!(
+        ws.read(),
+        Err(tungstenite::Error::ConnectionClosed)
+    ));
+}
+
+/// The bold number right after `phrase` in `text` (whitespace and line
+/// breaks count as one space); the phrase must occur once with a number.
+fn documented_number(doc: &str, text: &str, phrase: &str) -> u64 {
+    let text = text.split_whitespace().collect::<Vec<_>>().join(" ");
+    let marked = format!("{phrase} **");
+    let found: Vec<usize> = text.match_indices(&marked).map(|(i, _)| i).collect();
+    assert_eq!(
+        found.len(),
+        1,
+        "{doc}: \"{marked}N**\" must occur exactly once, found {} times",
+        found.len()
+    );
+    let rest = &text[found[0] + marked.len()..];
+    let number = &rest[..rest.find("**").unwrap_or(rest.len())];
+    number
+        .parse()
+        .unwrap_or_else(|e| panic!("{doc}: \"{phrase} **{number}**\" is not a number: {e}"))
+}
+
+#[test]
+fn viewer_md_states_the_viewers_numbers() {
+    let doc = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/VIEWER.md");
+    let text = std::fs::read_to_string(doc).unwrap();
+    let number = |phrase| documented_number("docs/VIEWER.md", &text, phrase);
+    let defaults = ViewerConfig::default();
+    assert_eq!(
+        number("`--display-hz` (default") as f64,
+        defaults.display_hz
+    );
+    assert_eq!(
+        number("`--max-points` (default") as usize,
+        defaults.max_points_per_message
+    );
+    assert_eq!(number("At most") as usize, defaults.max_connections);
+    assert_eq!(
+        number("(`max_connections`) and") as usize,
+        defaults.max_connections_per_peer
+    );
+    assert_eq!(
+        number("must arrive within"),
+        pcs_viewer::HEAD_DEADLINE.as_secs()
+    );
+    assert_eq!(
+        number("A WebSocket silent for"),
+        defaults.websocket_idle_timeout.as_secs() / 3,
+        "pinged after a third of the idle timeout"
+    );
+    assert_eq!(
+        number("one silent for"),
+        defaults.websocket_idle_timeout.as_secs()
+    );
+}
+
+#[test]
+fn a_silent_websocket_is_closed_and_one_answering_pings_is_kept() {
+    let idle_timeout = Duration::from_secs(2);
+    let viewer = Viewer::start(ViewerConfig {
+        http_addr: "127.0.0.1:0".parse().unwrap(),
+        websocket_idle_timeout: idle_timeout,
+        ..ViewerConfig::default()
+    })
+    .unwrap();
+    let addr = viewer.local_addr();
+    // No clouds: the only traffic is the server's pings.
+    let mut silent = browser(addr);
+    let answering = std::thread::spawn(move || {
+        let mut ws = browser(addr);
+        ws.get_mut()
+            .set_read_timeout(Some(Duration::from_millis(100)))
+            .unwrap();
+        let end = Instant::now() + idle_timeout * 3;
+        let mut pings = 0;
+        while Instant::now() < end {
+            // Reading answers the pings (tungstenite queues the pong and
+            // sends it at the next read).
+            match ws.read() {
+                Ok(Message::Ping(_)) => pings += 1,
+                Ok(other) => panic!("the answering browser got {other:?}"),
+                Err(tungstenite::Error::Io(e))
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) => {}
+                Err(e) => panic!("the answering browser was dropped: {e}"),
+            }
+        }
+        pings
+    });
+    assert!(wait_until(Duration::from_secs(1), || viewer.browsers() == 2));
+    assert!(
+        wait_until(idle_timeout * 2, || viewer.browsers() == 1),
+        "the silent browser was let go"
+    );
+    // Read raw, so no pong goes back: pings (0x89 0x00), then the server's
+    // close frame (0x88 0x00), then the end of the connection.
+    let mut bytes = Vec::new();
+    silent.get_mut().read_to_end(&mut bytes).unwrap();
+    assert!(bytes.ends_with(&[0x88, 0x00]), "{bytes:02x?}");
+    assert!(bytes.starts_with(&[0x89, 0x00]), "{bytes:02x?}");
+    let pings = answering.join().unwrap();
+    assert!(pings >= 3, "{pings} pings");
+    assert_eq!(viewer.browsers(), 1);
 }
