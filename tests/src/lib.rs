@@ -157,24 +157,29 @@ impl Drop for PcsProcess {
 }
 
 /// Resources of the instance that outlive its processes: files in
-/// /dev/shm and iceoryx2's node and service records under /tmp/iceoryx2
+/// /dev/shm and iceoryx2's node and service records under the user's
+/// iceoryx2 root folder
 /// (including the nodes' folders of details and tags), all named by the
 /// instance prefix. The instance's global management
 /// segment (a node counter iceoryx2 keeps for the life of the domain) is not
 /// stale and is left out.
 pub fn stale_resources(instance: &str) -> Vec<String> {
-    let prefix = format!("pcs_{instance}_");
+    let prefix = pcs_frame::channel::instance_prefix(instance);
+    let root = pcs_frame::channel::user_root_path();
     let mut out = Vec::new();
-    let node_dirs = std::fs::read_dir("/tmp/iceoryx2/nodes")
+    let node_dirs = std::fs::read_dir(format!("{root}nodes"))
         .into_iter()
         .flatten()
         .flatten()
         .filter(|e| e.path().is_dir())
         .map(|e| e.path().to_string_lossy().into_owned());
-    let dirs = ["/dev/shm", "/tmp/iceoryx2/nodes", "/tmp/iceoryx2/services"]
-        .into_iter()
-        .map(String::from)
-        .chain(node_dirs);
+    let dirs = [
+        "/dev/shm".to_owned(),
+        format!("{root}nodes"),
+        format!("{root}services"),
+    ]
+    .into_iter()
+    .chain(node_dirs);
     for dir in dirs {
         let Ok(entries) = std::fs::read_dir(&dir) else {
             continue;
@@ -220,7 +225,7 @@ pub fn stop_cleanly(process: &mut PcsProcess, instance: &str) {
 }
 
 pub fn remove_instance_domain(instance: &str) {
-    let prefix = format!("pcs_{instance}_");
+    let prefix = pcs_frame::channel::instance_prefix(instance);
     if let Ok(entries) = std::fs::read_dir("/dev/shm") {
         for e in entries.flatten() {
             let name = e.file_name().to_string_lossy().into_owned();

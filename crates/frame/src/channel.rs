@@ -97,9 +97,13 @@ pub(crate) fn err(context: impl Into<String>) -> impl FnOnce(&dyn std::fmt::Debu
     }
 }
 
-/// The iceoryx2 configuration of one pcs instance. Instances with different
-/// names share nothing in `/dev/shm`, which is what keeps parallel tests
-/// and several `pcs up` apart.
+/// The iceoryx2 configuration of one pcs instance of the calling user.
+/// Instances with different names, or of different users, share nothing in
+/// `/dev/shm` or under iceoryx2's root folder, which is what keeps parallel
+/// tests, several `pcs up` and several users of one PC apart: iceoryx2
+/// creates its folders with mode 0750, so one user's folders (root's, after
+/// `sudo pcs up`) would lock every other user out of a shared root folder.
+/// The stages of one `pcs up` always run as the same user, so they share it.
 pub fn instance_config(instance: &str) -> Result<Config, ChannelError> {
     if instance.is_empty()
         || instance.len() > 32
@@ -113,10 +117,78 @@ pub fn instance_config(instance: &str) -> Result<Config, ChannelError> {
         });
     }
     let mut config = Config::default();
-    let prefix = format!("pcs_{instance}_");
+    let prefix = instance_prefix(instance);
     config.global.prefix = FileName::new(prefix.as_bytes())
         .map_err(|e| err(format!("instance prefix {prefix}"))(&e))?;
+    let root = user_root_path();
+    let root_path =
+        Path::new(root.as_bytes()).map_err(|e| err(format!("iceoryx2 root folder {root}"))(&e))?;
+    config.global.set_root_path(&root_path);
     Ok(config)
+}
+
+/// The prefix of every file of `instance` of the calling user, in
+/// `/dev/shm` and under [`user_root_path`]: `pcs_<uid>_<instance>_`. The
+/// uid is digits and an instance name cannot make two users' prefixes equal
+/// (the uid ends at the first `_`).
+pub fn instance_prefix(instance: &str) -> String {
+    format!("pcs_{}_{instance}_", nix::unistd::getuid().as_raw())
+}
+
+/// iceoryx2's root folder (its node and service records) for the calling
+/// user: `/tmp/pcs-iceoryx2-<uid>/`, created by iceoryx2 on first use.
+pub fn user_root_path() -> String {
+    format!("/tmp/pcs-iceoryx2-{}/", nix::unistd::getuid().as_raw())
+}
+
+/// A shared-memory failure of `context`; when it comes from permissions on
+/// the user's iceoryx2 folders (created by another user, or with a mode that
+/// locks this user out), the detail names the folder, what is wrong with it,
+/// and how to fix it.
+pub(crate) fn access_err(
+    config: &Config,
+    context: impl Into<String>,
+) -> impl FnOnce(&dyn std::fmt::Debug) -> ChannelError {
+    let context = context.into();
+    let dirs = [
+        config.global.root_path().to_string(),
+        config.global.node_dir().to_string(),
+        config.global.service_dir().to_string(),
+    ];
+    move |e| {
+        let mut detail = format!("{e:?}");
+        if let Some(problem) = dirs.iter().find_map(|d| folder_access_problem(d)) {
+            detail = format!("{detail}: {problem}");
+        }
+        ChannelError { context, detail }
+    }
+}
+
+/// What keeps the calling user from using folder `dir` (owned by another
+/// user, or not readable, writable and searchable by its owner), with the
+/// fix; `None` if nothing does or it does not exist yet.
+fn folder_access_problem(dir: &str) -> Option<String> {
+    use std::os::unix::fs::MetadataExt;
+    let meta = std::fs::metadata(dir).ok()?;
+    let uid = nix::unistd::getuid().as_raw();
+    if uid == 0 {
+        // Permissions do not stop root.
+        return None;
+    }
+    let mode = meta.mode() & 0o7777;
+    if meta.uid() != uid {
+        return Some(format!(
+            "{dir} belongs to uid {owner} (mode {mode:o}), pcs runs as uid {uid}: \
+             remove it (`sudo rm -rf {dir}`) when no pcs of uid {owner} runs",
+            owner = meta.uid()
+        ));
+    }
+    (mode & 0o700 != 0o700).then(|| {
+        format!(
+            "{dir} has mode {mode:o}, its owner needs rwx: `chmod u+rwx {dir}` \
+             (or remove it when no pcs of this user runs)"
+        )
+    })
 }
 
 /// The names and process ids of the live nodes of an instance (one per
@@ -139,7 +211,7 @@ pub fn live_nodes(instance: &str) -> Result<Vec<(String, u32)>, ChannelError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| err(format!("listing the nodes of instance {instance}"))(&e))?;
+    .map_err(|e| access_err(&config, format!("listing the nodes of instance {instance}"))(&e))?;
     Ok(out)
 }
 
@@ -163,7 +235,7 @@ impl Shm {
             .name(&name)
             .config(&config)
             .create::<Ipc>()
-            .map_err(|e| err("creating node")(&e))?;
+            .map_err(|e| access_err(&config, "creating node")(&e))?;
         // iceoryx2 installs its SIGINT/SIGTERM handler on the first wait,
         // not when the node is created: waiting once now means a signal held
         // back during start-up (`stage::defer_termination`) reaches that

@@ -22,7 +22,7 @@ use std::time::Duration;
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
 
-use crate::channel::{ChannelError, Ipc, err, instance_config};
+use crate::channel::{ChannelError, Ipc, access_err, instance_config};
 
 /// Removes the resources of the instance's dead nodes (stages killed with
 /// SIGKILL): their nodes, and their ports in every service. Returns how many
@@ -45,7 +45,7 @@ pub fn remove_dead_nodes(instance: &str) -> Result<u64, ChannelError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| err(format!("listing the nodes of instance {instance}"))(&e))?;
+    .map_err(|e| access_err(&config, format!("listing the nodes of instance {instance}"))(&e))?;
     let mut removed = 0;
     for view in dead {
         let id = view.id().value();
