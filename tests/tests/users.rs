@@ -99,6 +99,23 @@ fn an_unprivileged_user_runs_pcs_after_root_on_the_same_instance() {
         .map(|p| p.to_string_lossy().into_owned())
         .collect()
     };
+    // A folder of nobody's taken over by root (as a shared root folder
+    // was): the error names it, its owner and mode, and the fix.
+    let nodes = format!("{nobody_root}nodes");
+    let locked_out = {
+        let _restore = ChownBack(nodes.clone());
+        std::os::unix::fs::chown(&nodes, Some(0), Some(0)).expect("chown nodes to root");
+        let mut as_nobody = Command::new("setpriv");
+        as_nobody
+            .args([
+                "--reuid=nobody",
+                "--regid=nogroup",
+                "--clear-groups",
+                "--reset-env",
+            ])
+            .arg(&bin);
+        run_up(as_nobody, &instance)
+    };
     let nobody_files = nobody_left(&nobody_prefix);
     for f in &nobody_files {
         let _ = std::fs::remove_file(f);
@@ -124,4 +141,21 @@ fn an_unprivileged_user_runs_pcs_after_root_on_the_same_instance() {
         nobody_files.iter().any(|f| f.starts_with("/dev/shm/")),
         "nobody's shared memory is named by its own prefix {nobody_prefix}"
     );
+    let (status, _, stderr) = locked_out;
+    assert!(!status.success(), "nobody's pcs up without its folder ran");
+    assert!(
+        stderr.contains(&format!(
+            "{nodes} belongs to uid 0 (mode 750), pcs runs as uid {NOBODY_UID}"
+        )) && stderr.contains(&format!("sudo rm -rf {nodes}")),
+        "the error names the folder, what is wrong and the fix: {stderr}"
+    );
+}
+
+/// Gives `nobody` its folder back on every path.
+struct ChownBack(String);
+
+impl Drop for ChownBack {
+    fn drop(&mut self) {
+        let _ = std::os::unix::fs::chown(&self.0, Some(NOBODY_UID), Some(NOBODY_UID));
+    }
 }

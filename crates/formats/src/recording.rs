@@ -274,7 +274,29 @@ impl RecordingWriter<BufWriter<File>> {
                 source,
             },
         })?;
-        RecordingWriter::new(BufWriter::new(file), path, header)
+        RecordingWriter::new(BufWriter::new(file), path, header).inspect_err(|_| {
+            // A file without a whole header is no recording: absent instead.
+            let _ = std::fs::remove_file(path);
+        })
+    }
+
+    /// Cuts the file back to its first `bytes` bytes (the header and the
+    /// frames up to [`RecordingWriter::bytes`] at some earlier point), what
+    /// is buffered and not written included, so a write that failed half-way
+    /// (a full disk) leaves a valid recording of every frame before it.
+    pub fn truncate_to(self, bytes: u64) -> Result<(), RecordingError> {
+        // Unwritten bytes are dropped, not flushed: they are what is cut.
+        let (file, _unwritten) = self.out.into_parts();
+        file.set_len(bytes)
+            .and_then(|()| file.sync_all())
+            .map_err(|source| RecordingError {
+                file: self.file.clone(),
+                problem: RecordingProblem::Io {
+                    action: "cut back to its last whole frame",
+                    offset: bytes,
+                    source,
+                },
+            })
     }
 }
 
@@ -1078,6 +1100,40 @@ mod tests {
                 "{e}"
             );
         }
+    }
+
+    #[test]
+    fn a_file_cut_back_after_a_half_written_frame_reads_back_whole() {
+        let dir = std::env::temp_dir().join(format!("pcs_cutback_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("cut.pcsrec");
+        let mut w = RecordingWriter::create(&path, header(), true).unwrap();
+        for i in 0..2 {
+            let (d, c) = frame(i);
+            w.append(i, 1000 + i, &d, &c).unwrap();
+        }
+        let whole = w.bytes();
+        // What a write that failed half-way leaves: the start of frame 2.
+        let third = recording(3)[whole as usize..][..40].to_vec();
+        let mut file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .unwrap();
+        file.write_all(&third).unwrap();
+        let (_, _, error) = read_all(&path).unwrap();
+        assert!(
+            matches!(
+                error.map(|e| e.problem),
+                Some(RecordingProblem::Truncated { frame: 2, .. })
+            ),
+            "the half frame is there before the cut"
+        );
+        w.truncate_to(whole).unwrap();
+        let (_, frames, error) = read_all(&path).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(error.is_none(), "{error:?}");
+        assert_eq!(frames.len(), 2);
+        assert_eq!(frames[1].depth_mm, frame(1).0);
     }
 
     #[test]

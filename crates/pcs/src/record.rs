@@ -96,8 +96,13 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
     let mut window = (Instant::now(), 0u64);
     let mut fps = 0.0;
     let dropped_before = input.dropped();
+    // Where each whole frame ends (seq, bytes), to cut back to after a
+    // failed write.
+    let mut frame_ends: Vec<(u64, u64)> = Vec::new();
+    let mut header_bytes = 0;
+    let mut write_failed = false;
 
-    let result = (|| -> anyhow::Result<()> {
+    let mut result = (|| -> anyhow::Result<()> {
         loop {
             if shm.terminated()
                 || args
@@ -111,7 +116,9 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
             }
             // Truth travels on its own hop: match it to recorded frames by seq.
             while let Some(record) = truth_in.receive()? {
-                truth_match.truth(record.payload(), &truth_path, args.force, &mut truth)?;
+                truth_match
+                    .truth(record.payload(), &truth_path, args.force, &mut truth)
+                    .inspect_err(|_| write_failed = true)?;
             }
             let Some(sample) = input.receive()? else {
                 input.wait(Duration::from_millis(100))?;
@@ -121,7 +128,9 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
             let h = frame.header;
             let (depth, colour) = frame.pixels();
             if writer.is_none() {
-                writer = Some(open_writer(&args, &h, calibration.as_ref())?);
+                let w = open_writer(&args, &h, calibration.as_ref())?;
+                header_bytes = w.bytes();
+                writer = Some(w);
                 first_at = Some(Instant::now());
                 window = (Instant::now(), 0);
             }
@@ -140,9 +149,15 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
                 );
             }
             let colour: &[[u8; 3]] = bytemuck_rgb(colour);
-            w.append(h.seq, h.capture_time_ns, depth, colour)?;
+            if let Err(e) = w.append(h.seq, h.capture_time_ns, depth, colour) {
+                write_failed = true;
+                return Err(e.into());
+            }
+            frame_ends.push((h.seq, w.bytes()));
             drop(sample);
-            truth_match.recorded(h.seq, &truth_path, args.force, &mut truth)?;
+            truth_match
+                .recorded(h.seq, &truth_path, args.force, &mut truth)
+                .inspect_err(|_| write_failed = true)?;
 
             if window.0.elapsed() >= Duration::from_secs(1) {
                 fps = (w.frames() - window.1) as f64 / window.0.elapsed().as_secs_f64();
@@ -160,8 +175,35 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
     if writer.is_some() {
         std::thread::sleep(Duration::from_millis(50));
         while let Ok(Some(record)) = truth_in.receive() {
-            truth_match.truth(record.payload(), &truth_path, args.force, &mut truth)?;
+            if let Err(e) = truth_match.truth(record.payload(), &truth_path, args.force, &mut truth)
+            {
+                if write_failed {
+                    // Already stopping for a failed write: the cut below
+                    // leaves this truth's frame out.
+                    break;
+                }
+                write_failed = true;
+                result = Err(e);
+                break;
+            }
         }
+    }
+    if write_failed && let Some(w) = writer.take() {
+        let had_truth = truth.is_some();
+        let kept = cut_back(w, truth.take(), &frame_ends, header_bytes)?;
+        let e = result
+            .err()
+            .unwrap_or_else(|| anyhow::anyhow!("a write failed"));
+        let truth_note = if had_truth {
+            format!(" ({} to the same frame)", truth_path.display())
+        } else {
+            String::new()
+        };
+        return Err(e.context(format!(
+            "pcs record stopped: {} cut back to its last whole frame{truth_note}, \
+             {kept} frames kept",
+            args.out.display()
+        )));
     }
     if let Some(t) = truth.take() {
         let lines = t.finish()?;
@@ -199,6 +241,34 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         ),
     }
     result
+}
+
+/// After a failed write (a full disk): cuts the recording back to its last
+/// whole frame, and to the last frame whose truth line was written whole
+/// when there is a truth file, and the truth file to the same frame, so
+/// both stay valid and match. Returns the frames kept.
+fn cut_back(
+    recording: RecordingWriter<std::io::BufWriter<std::fs::File>>,
+    truth: Option<TruthWriter>,
+    frame_ends: &[(u64, u64)],
+    header_bytes: u64,
+) -> anyhow::Result<usize> {
+    let last_frame = frame_ends.last().map(|&(seq, _)| seq);
+    let last_seq = match &truth {
+        Some(t) => t.line_ends.last().map(|&(seq, _)| seq).min(last_frame),
+        None => last_frame,
+    };
+    let kept = last_seq.map_or(0, |last| {
+        frame_ends.partition_point(|&(seq, _)| seq <= last)
+    });
+    let bytes = kept
+        .checked_sub(1)
+        .map_or(header_bytes, |i| frame_ends[i].1);
+    recording.truncate_to(bytes)?;
+    if let Some(t) = truth {
+        t.truncate_after(last_seq)?;
+    }
+    Ok(kept)
 }
 
 /// Where the ground truth of a recording goes: beside it, `<out>.truth.jsonl`.
@@ -280,7 +350,8 @@ fn writer<'a>(
 struct TruthWriter {
     file: std::io::BufWriter<std::fs::File>,
     path: PathBuf,
-    lines: u64,
+    /// Where each whole line ends (seq, bytes), to cut back to.
+    line_ends: Vec<(u64, u64)>,
 }
 
 impl TruthWriter {
@@ -298,26 +369,45 @@ impl TruthWriter {
         Ok(TruthWriter {
             file: std::io::BufWriter::new(file),
             path: path.to_owned(),
-            lines: 0,
+            line_ends: Vec::new(),
         })
     }
 
     fn append(&mut self, seq: u64, capture_time_ns: u64, json: &str) -> anyhow::Result<()> {
-        writeln!(
-            self.file,
-            "{{\"seq\":{seq},\"capture_time_ns\":{capture_time_ns},\"truth\":{json}}}"
-        )
-        .and_then(|()| self.file.flush())
-        .with_context(|| format!("writing {}", self.path.display()))?;
-        self.lines += 1;
+        let line =
+            format!("{{\"seq\":{seq},\"capture_time_ns\":{capture_time_ns},\"truth\":{json}}}\n");
+        self.file
+            .write_all(line.as_bytes())
+            .and_then(|()| self.file.flush())
+            .with_context(|| format!("writing {}", self.path.display()))?;
+        let end = self.line_ends.last().map_or(0, |&(_, end)| end) + line.len() as u64;
+        self.line_ends.push((seq, end));
         Ok(())
+    }
+
+    /// Cuts the file back to the lines of frames up to `last_seq` (lines are
+    /// in seq order), dropping what is buffered and not written.
+    fn truncate_after(self, last_seq: Option<u64>) -> anyhow::Result<()> {
+        let kept = last_seq.map_or(0, |last| {
+            self.line_ends.partition_point(|&(seq, _)| seq <= last)
+        });
+        let bytes = kept.checked_sub(1).map_or(0, |i| self.line_ends[i].1);
+        let (file, _unwritten) = self.file.into_parts();
+        file.set_len(bytes)
+            .and_then(|()| file.sync_all())
+            .with_context(|| {
+                format!(
+                    "cutting {} back to its last whole line",
+                    self.path.display()
+                )
+            })
     }
 
     fn finish(mut self) -> anyhow::Result<u64> {
         self.file
             .flush()
             .with_context(|| format!("writing {}", self.path.display()))?;
-        Ok(self.lines)
+        Ok(self.line_ends.len() as u64)
     }
 }
 

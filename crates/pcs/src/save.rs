@@ -166,8 +166,24 @@ impl Saver {
     }
 }
 
-/// Every camera's points, in metres (as PCL and Open3D expect), coloured.
+/// Writes the cloud to `path` whole or not at all: to a hidden `.partial`
+/// file beside it, renamed when complete and removed when a write fails (a
+/// full disk), so a saved cloud file is never cut short.
 fn write_cloud(path: &Path, cloud: &MergedCloud, format: Format) -> anyhow::Result<()> {
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    let partial = path.with_file_name(format!(".{name}.partial"));
+    let written = write_cloud_to(&partial, cloud, format).and_then(|()| {
+        std::fs::rename(&partial, path)
+            .with_context(|| format!("renaming {} to {}", partial.display(), path.display()))
+    });
+    if written.is_err() {
+        let _ = std::fs::remove_file(&partial);
+    }
+    written
+}
+
+/// Every camera's points, in metres (as PCL and Open3D expect), coloured.
+fn write_cloud_to(path: &Path, cloud: &MergedCloud, format: Format) -> anyhow::Result<()> {
     let points = cloud
         .points()
         .map(|p| {
