@@ -75,28 +75,37 @@ fn strings(list: &[&str]) -> Vec<String> {
 
 #[test]
 fn a_recording_cut_by_a_full_disk_reads_back_whole_with_its_truth() {
+    record_until_the_disk_is_full("fullrec", &[]);
+}
+
+#[test]
+fn a_compressed_recording_cut_by_a_full_disk_reads_back_whole_with_its_truth() {
+    record_until_the_disk_is_full("fullrecz", &["--compress"]);
+}
+
+/// `pcs record` (with `extra` options) of a simulated camera onto a 6 MB
+/// tmpfs until it is full: about five uncompressed 512×424 frames
+/// (1.08 MB each).
+fn record_until_the_disk_is_full(tag: &str, extra: &[&str]) {
     if !can_mount() {
         return;
     }
-    let dir = temp_dir("fullrec");
-    let instance = unique_instance("fullrec");
+    let dir = temp_dir(tag);
+    let instance = unique_instance(tag);
     let out = dir.join("disk/camera1.pcsrec");
-    // 6 MB: about five uncompressed 512×424 frames (1.08 MB each).
-    let record = spawn_on_small_disk(
-        &dir,
-        "6m",
-        &strings(&[
-            "record",
-            "--camera",
-            "1",
-            "--out",
-            out.to_str().unwrap(),
-            "--frames",
-            "300",
-            "--instance",
-            &instance,
-        ]),
-    );
+    let mut args = strings(&[
+        "record",
+        "--camera",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+        "--frames",
+        "300",
+        "--instance",
+        &instance,
+    ]);
+    args.extend(strings(extra));
+    let record = spawn_on_small_disk(&dir, "6m", &args);
     // The tap's receiver must exist before the first frame is sent.
     std::thread::sleep(Duration::from_millis(800));
     let mut acquire = PcsProcess::spawn(&strings(&[
