@@ -3,8 +3,8 @@
 use std::time::{Duration, Instant};
 
 use pcs_wire::{
-    HEADER_LEN, MAX_POINTS_PER_DATAGRAM, POINT_LEN, Reassembler, ReassemblerConfig,
-    ReassemblyStats, decode,
+    CompletedFrame, HEADER_LEN, MAX_POINTS_PER_DATAGRAM, POINT_LEN, Reassembler, ReassemblerConfig,
+    ReassemblyStats, decode, seq_is_newer,
 };
 
 /// One buffer as a received datagram: never a panic, accepted exactly when
@@ -71,13 +71,22 @@ pub const REASSEMBLER_INCOMPLETE_TIMEOUT: Duration = Duration::from_millis(100);
 /// is left); time moves on by each record's delay, so frames time out.
 /// Never a panic; every emitted frame has exactly its announced points;
 /// memory stays within its bound; every datagram is counted exactly once.
-/// Returns the counters, so a test can see what an input exercised.
+/// The same input goes to a second reassembler delivering partial frames:
+/// there every partial frame has some but not all of its points, frames are
+/// delivered in sequence order and never twice (within one stream), and
+/// points delivered never exceed points announced.
+/// Returns the counters of the complete-only reassembler, so a test can see
+/// what an input exercised.
 pub fn reassembler(data: &[u8]) -> ReassemblyStats {
     let mut config = ReassemblerConfig::new(1);
     // Small, so a fuzzer can fill and evict slots.
     config.max_points_in_frame = 2000;
     config.incomplete_timeout = REASSEMBLER_INCOMPLETE_TIMEOUT;
-    let mut r = Reassembler::with_config(config);
+    let mut r = Reassembler::with_config(config.clone());
+    let mut partial = PartialCheck::new(ReassemblerConfig {
+        deliver_partial: true,
+        ..config
+    });
     let mut now = Instant::now();
     let mut rest = data;
     while let [delay, lo, hi, tail @ ..] = rest {
@@ -89,9 +98,20 @@ pub fn reassembler(data: &[u8]) -> ReassemblyStats {
             r.recycle(f.points);
         }
         assert!(r.buffered_points() <= r.max_buffered_points());
+        partial.push(datagram, now);
         rest = next;
     }
+    partial.expire(now + REASSEMBLER_INCOMPLETE_TIMEOUT);
     let s = *r.stats();
+    assert_counted_once(&s);
+    let p = *partial.r.stats();
+    assert_counted_once(&p);
+    assert!(p.points_delivered <= p.points_announced, "{p:?}");
+    assert!(p.partial_frames <= p.incomplete_frames, "{p:?}");
+    s
+}
+
+fn assert_counted_once(s: &ReassemblyStats) {
     let counted = s.decode_errors.total()
         + s.foreign_camera
         + s.too_large
@@ -100,7 +120,68 @@ pub fn reassembler(data: &[u8]) -> ReassemblyStats {
         + s.duplicates
         + s.accepted;
     assert_eq!(counted, s.datagrams);
-    s
+}
+
+/// A reassembler delivering partial frames, and what it delivered last.
+struct PartialCheck {
+    r: Reassembler,
+    last_delivered: Option<u32>,
+    restarts: u64,
+}
+
+impl PartialCheck {
+    fn new(config: ReassemblerConfig) -> Self {
+        Self {
+            r: Reassembler::with_config(config),
+            last_delivered: None,
+            restarts: 0,
+        }
+    }
+
+    fn push(&mut self, datagram: &[u8], now: Instant) {
+        let complete = self.r.push(datagram, now);
+        self.delivered_all(complete);
+    }
+
+    fn expire(&mut self, now: Instant) {
+        self.r.expire(now);
+        self.delivered_all(None);
+    }
+
+    /// Checks the waiting partial frames, then the complete one, in the
+    /// order a caller delivers them.
+    fn delivered_all(&mut self, complete: Option<CompletedFrame>) {
+        while let Some(f) = self.r.pop_partial() {
+            assert!(f.is_partial());
+            assert!(!f.points.is_empty());
+            let fraction = f.received_fraction();
+            assert!(fraction > 0.0 && fraction < 1.0, "{fraction}");
+            self.delivered(f);
+        }
+        // Partial frames waiting through a restart are the old stream's; the
+        // new one may start from any sequence number.
+        if self.r.stats().stream_restarts != self.restarts {
+            self.restarts = self.r.stats().stream_restarts;
+            self.last_delivered = None;
+        }
+        if let Some(f) = complete {
+            assert_eq!(f.points.len() as u64, u64::from(f.header.points_in_frame));
+            self.delivered(f);
+        }
+        assert!(self.r.buffered_points() <= self.r.max_buffered_points());
+    }
+
+    fn delivered(&mut self, f: CompletedFrame) {
+        let seq = f.header.frame_seq;
+        if let Some(last) = self.last_delivered {
+            assert!(
+                seq_is_newer(seq, last),
+                "frame {seq} delivered after frame {last}"
+            );
+        }
+        self.last_delivered = Some(seq);
+        self.r.recycle(f.points);
+    }
 }
 
 #[cfg(test)]
@@ -148,6 +229,27 @@ mod tests {
         assert_eq!(late.frames_completed, 0);
         assert_eq!(late.incomplete_frames, 1, "{late:?}");
         assert_eq!(late.lost_datagrams, 1);
+    }
+
+    #[test]
+    fn the_partial_path_is_checked_on_the_same_input() {
+        let data = two_datagrams_apart(100);
+        assert_eq!(reassembler(&data).incomplete_frames, 1);
+        let mut config = ReassemblerConfig::new(1);
+        config.deliver_partial = true;
+        let mut check = PartialCheck::new(config);
+        let (mut now, mut rest) = (Instant::now(), &data[..]);
+        while let [delay, lo, hi, tail @ ..] = rest {
+            let len = usize::from(u16::from_le_bytes([*lo, *hi]));
+            now += Duration::from_millis(u64::from(*delay));
+            check.push(&tail[..len], now);
+            rest = &tail[len..];
+        }
+        // The first datagram timed out into a partial frame; the second,
+        // late, was stale instead of a second delivery.
+        let s = check.r.stats();
+        assert_eq!((s.partial_frames, s.frames_completed, s.stale), (1, 0, 1));
+        assert_eq!(check.last_delivered, Some(5));
     }
 
     #[test]

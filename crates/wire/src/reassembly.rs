@@ -5,7 +5,11 @@
 
 use std::time::{Duration, Instant};
 
-use crate::datagram::{DatagramHeader, DecodeErrorKind, FrameHeader, decode};
+use std::collections::VecDeque;
+
+use crate::datagram::{
+    DatagramHeader, DecodeErrorKind, FrameHeader, MAX_POINTS_PER_DATAGRAM, decode,
+};
 use crate::point::WirePoint;
 
 /// 640 × 480: the largest depth image the project's cameras produce.
@@ -36,6 +40,11 @@ pub struct ReassemblerConfig {
     pub max_frames_in_progress: usize,
     /// See [`DEFAULT_RESTART_SEQ_GAP`].
     pub restart_seq_gap: u32,
+    /// Deliver frames still missing datagrams (through
+    /// [`Reassembler::pop_partial`]) instead of dropping them: when a newer
+    /// frame completes, when they time out, or when their slot is needed.
+    /// Off by default: version-1 receivers deliver complete frames only.
+    pub deliver_partial: bool,
 }
 
 impl ReassemblerConfig {
@@ -46,6 +55,7 @@ impl ReassemblerConfig {
             max_points_in_frame: DEFAULT_MAX_POINTS_IN_FRAME,
             max_frames_in_progress: DEFAULT_MAX_FRAMES_IN_PROGRESS,
             restart_seq_gap: DEFAULT_RESTART_SEQ_GAP,
+            deliver_partial: false,
         }
     }
 }
@@ -109,8 +119,17 @@ pub struct ReassemblyStats {
     pub accepted: u64,
     pub frames_completed: u64,
     /// Frames abandoned before all their datagrams arrived (timeout, a newer
-    /// frame completed, slot needed, or stream restart).
+    /// frame completed, slot needed, or stream restart), whether or not they
+    /// were then delivered partially.
     pub incomplete_frames: u64,
+    /// Incomplete frames delivered with the points that did arrive (only
+    /// with [`ReassemblerConfig::deliver_partial`]).
+    pub partial_frames: u64,
+    /// Points announced (`points_in_frame`) by every frame completed or
+    /// abandoned: the points sent in the frames this receiver saw at all.
+    pub points_announced: u64,
+    /// Points handed to the caller, in complete and partial frames.
+    pub points_delivered: u64,
     /// Datagrams missing from the incomplete frames.
     pub lost_datagrams: u64,
     pub duplicates: u64,
@@ -128,14 +147,33 @@ pub struct ReassemblyStats {
     pub decode_errors: DecodeErrorCounts,
 }
 
-/// A frame whose datagrams all arrived.
+/// A frame as delivered: complete (every datagram arrived), or partial
+/// (see [`ReassemblerConfig::deliver_partial`]).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct CompletedFrame {
     pub header: FrameHeader,
-    /// Exactly `header.points_in_frame` points, in frame order.
+    /// The points received, in frame order: exactly `header.points_in_frame`
+    /// when complete; a partial frame holds only its received datagrams'
+    /// points (nothing stands in for the missing ones).
     pub points: Vec<WirePoint>,
     /// When the frame's first datagram was pushed.
     pub first_datagram_at: Instant,
+}
+
+impl CompletedFrame {
+    /// Some datagrams of this frame never arrived.
+    pub fn is_partial(&self) -> bool {
+        self.points.len() < self.header.points_in_frame as usize
+    }
+
+    /// Points received / points in the frame; 1 for a complete frame
+    /// (and for an empty one).
+    pub fn received_fraction(&self) -> f64 {
+        match self.header.points_in_frame {
+            0 => 1.0,
+            n => self.points.len() as f64 / f64::from(n),
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -189,6 +227,9 @@ pub struct Reassembler {
     abandoned_next: usize,
     /// Point buffers handed back by the caller, reused for new frames.
     spare: Vec<Vec<WirePoint>>,
+    /// Partial frames not yet taken by [`Self::pop_partial`], oldest first.
+    /// With `spare` at most one buffer per slot, so the memory bound holds.
+    partial: VecDeque<CompletedFrame>,
     stats: ReassemblyStats,
 }
 
@@ -210,6 +251,7 @@ impl Reassembler {
             abandoned: [None; ABANDONED_MEMORY],
             abandoned_next: 0,
             spare: Vec::new(),
+            partial: VecDeque::new(),
             stats: ReassemblyStats::default(),
         }
     }
@@ -236,11 +278,13 @@ impl Reassembler {
     pub fn buffered_points(&self) -> usize {
         let slots: usize = self.slots.iter().map(|s| s.points.capacity()).sum();
         let spare: usize = self.spare.iter().map(Vec::capacity).sum();
-        slots + spare
+        let partial: usize = self.partial.iter().map(|f| f.points.capacity()).sum();
+        slots + spare + partial
     }
 
     /// The bound on [`Self::buffered_points`]: each slot's buffer plus as
-    /// many spares, each at most `max_points_in_frame` points.
+    /// many spares or partial frames waiting, each at most
+    /// `max_points_in_frame` points.
     pub fn max_buffered_points(&self) -> usize {
         let per_frame = usize::try_from(self.config.max_points_in_frame).unwrap_or(usize::MAX);
         self.slots.len().saturating_mul(2).saturating_mul(per_frame)
@@ -252,35 +296,63 @@ impl Reassembler {
         // A buffer larger than any frame we accept would break the memory
         // bound; it is dropped instead.
         let fits = points.capacity() <= self.config.max_points_in_frame as usize;
-        if self.spare.len() < self.slots.len() && points.capacity() > 0 && fits {
+        let held = self.spare.len() + self.partial.len();
+        if held < self.slots.len() && points.capacity() > 0 && fits {
             points.clear();
             self.spare.push(points);
         }
     }
 
     /// Forgets the stream: abandons frames in progress (counted as
-    /// incomplete) and accepts any sequence number next.
+    /// incomplete, never delivered partially: they belong to the old stream)
+    /// and accepts any sequence number next. Partial frames not yet taken
+    /// are kept.
     pub fn reset(&mut self) {
         for i in 0..self.slots.len() {
-            self.abandon(i);
+            self.abandon(i, None);
         }
         self.last_emitted = None;
         self.abandoned = [None; ABANDONED_MEMORY];
     }
 
-    /// Abandons frames in progress for `incomplete_timeout` or longer.
+    /// Abandons frames in progress for `incomplete_timeout` or longer. With
+    /// `deliver_partial`, they (and any older frame still in progress, so
+    /// delivery stays in sequence order) become partial frames.
     pub fn expire(&mut self, now: Instant) {
         let timeout = self.config.incomplete_timeout;
-        for i in 0..self.slots.len() {
-            let expired = self
-                .slots
-                .get(i)
-                .and_then(|s| s.state)
-                .is_some_and(|p| now.saturating_duration_since(p.started) >= timeout);
-            if expired {
-                self.abandon(i);
+        let newest_expired = self
+            .slots
+            .iter()
+            .filter_map(|s| s.state)
+            .filter(|p| now.saturating_duration_since(p.started) >= timeout)
+            .map(|p| p.frame.frame_seq)
+            .reduce(|a, b| if seq_is_newer(b, a) { b } else { a });
+        let Some(newest) = newest_expired else {
+            return;
+        };
+        if self.config.deliver_partial {
+            self.deliver_partial_through(newest, now);
+        } else {
+            for i in 0..self.slots.len() {
+                let expired = self
+                    .slots
+                    .get(i)
+                    .and_then(|s| s.state)
+                    .is_some_and(|p| now.saturating_duration_since(p.started) >= timeout);
+                if expired {
+                    self.abandon(i, None);
+                }
             }
         }
+    }
+
+    /// The oldest partial frame waiting, if any. Partial frames are queued
+    /// by [`push`](Self::push) and [`expire`](Self::expire); all those
+    /// waiting are older than the frame `push` returns, so take them first
+    /// to deliver in sequence order. At most one per slot waits: when more
+    /// are abandoned before the caller takes them, the oldest are dropped.
+    pub fn pop_partial(&mut self) -> Option<CompletedFrame> {
+        self.partial.pop_front()
     }
 
     /// Feeds one received UDP payload. Returns the frame this datagram
@@ -389,7 +461,13 @@ impl Reassembler {
                 if behind <= 0 {
                     return Err(Reject::Stale);
                 }
-                self.abandon(victim);
+                if self.config.deliver_partial {
+                    // The victim is the oldest in progress, so delivering it
+                    // keeps sequence order.
+                    self.abandon(victim, Some(now));
+                } else {
+                    self.abandon(victim, None);
+                }
                 victim
             }
         };
@@ -465,23 +543,19 @@ impl Reassembler {
     }
 
     fn complete(&mut self, i: usize, now: Instant) -> Option<CompletedFrame> {
+        let seq = self.slots.get(i)?.state?.frame.frame_seq;
+        if self.config.deliver_partial {
+            // Older frames go out (partially) before this one.
+            self.deliver_partial_older_than(seq, now);
+        }
         let replacement = self.spare.pop().unwrap_or_default();
         let slot = self.slots.get_mut(i)?;
         let state = slot.state.take()?;
         let points = std::mem::replace(&mut slot.points, replacement);
-        let seq = state.frame.frame_seq;
-        if let Some(prev) = self.last_emitted {
-            // 0 < distance <= restart_seq_gap here (older frames are stale,
-            // larger jumps are restarts).
-            let distance = seq.wrapping_sub(prev.seq);
-            self.stats.missed_frames += u64::from(distance.saturating_sub(1));
-        }
-        self.last_emitted = Some(Emitted {
-            seq,
-            capture_time_ns: state.frame.capture_time_ns,
-            at: now,
-        });
+        self.emitted(&state.frame, now);
         self.stats.frames_completed += 1;
+        self.stats.points_announced += u64::from(state.frame.points_in_frame);
+        self.stats.points_delivered += points.len() as u64;
         for j in 0..self.slots.len() {
             let older = self
                 .slots
@@ -489,7 +563,7 @@ impl Reassembler {
                 .and_then(|s| s.state)
                 .is_some_and(|p| seq_is_newer(seq, p.frame.frame_seq));
             if older {
-                self.abandon(j);
+                self.abandon(j, None);
             }
         }
         Some(CompletedFrame {
@@ -499,15 +573,111 @@ impl Reassembler {
         })
     }
 
-    fn abandon(&mut self, i: usize) {
-        let Some(state) = self.slots.get_mut(i).and_then(|s| s.state.take()) else {
+    /// Records `frame` as the last emitted: later datagrams of it, or of
+    /// anything older, are stale from now on.
+    fn emitted(&mut self, frame: &FrameHeader, now: Instant) {
+        if let Some(prev) = self.last_emitted {
+            // 0 < distance <= restart_seq_gap here (older frames are stale,
+            // larger jumps are restarts).
+            let distance = frame.frame_seq.wrapping_sub(prev.seq);
+            self.stats.missed_frames += u64::from(distance.saturating_sub(1));
+        }
+        self.last_emitted = Some(Emitted {
+            seq: frame.frame_seq,
+            capture_time_ns: frame.capture_time_ns,
+            at: now,
+        });
+    }
+
+    /// Delivers every frame in progress older than `seq`, oldest first.
+    fn deliver_partial_older_than(&mut self, seq: u32, now: Instant) {
+        while let Some(i) = self.oldest_in_progress_before(seq) {
+            self.abandon(i, Some(now));
+        }
+    }
+
+    /// Delivers every frame in progress up to and including `seq`, oldest first.
+    fn deliver_partial_through(&mut self, seq: u32, now: Instant) {
+        self.deliver_partial_older_than(seq.wrapping_add(1), now);
+    }
+
+    fn oldest_in_progress_before(&self, seq: u32) -> Option<usize> {
+        self.slots
+            .iter()
+            .enumerate()
+            .filter_map(|(i, s)| s.state.map(|p| (i, p.frame.frame_seq)))
+            .filter(|&(_, s)| seq_is_newer(seq, s))
+            .max_by_key(|&(_, s)| seq.wrapping_sub(s))
+            .map(|(i, _)| i)
+    }
+
+    /// Ends slot `i`'s frame as incomplete. With `deliver_at`, its received
+    /// points are queued as a partial frame (a frame with none is not), which
+    /// counts as emitted at that time.
+    fn abandon(&mut self, i: usize, deliver_at: Option<Instant>) {
+        let Some(slot) = self.slots.get_mut(i) else {
+            return;
+        };
+        let Some(state) = slot.state.take() else {
             return;
         };
         self.stats.incomplete_frames += 1;
+        self.stats.points_announced += u64::from(state.frame.points_in_frame);
         self.stats.lost_datagrams += u64::from(state.datagram_count.saturating_sub(state.received));
         if let Some(entry) = self.abandoned.get_mut(self.abandoned_next) {
             *entry = Some(state.frame.frame_seq);
         }
         self.abandoned_next = (self.abandoned_next + 1) % ABANDONED_MEMORY;
+        let Some(now) = deliver_at.filter(|_| state.received > 0) else {
+            return;
+        };
+        compact_received(&mut slot.points, &slot.received, state.datagram_count);
+        let replacement = self.spare.pop().unwrap_or_default();
+        let points = std::mem::replace(&mut slot.points, replacement);
+        self.stats.partial_frames += 1;
+        self.stats.points_delivered += points.len() as u64;
+        // One buffer per slot between spares and waiting partial frames; a
+        // caller that does not take them loses the oldest.
+        while self.partial.len() >= self.slots.len() {
+            if let Some(dropped) = self.partial.pop_front() {
+                self.stats.partial_frames -= 1;
+                self.stats.points_delivered -= dropped.points.len() as u64;
+            }
+        }
+        while self.spare.len() + self.partial.len() >= self.slots.len()
+            && self.spare.pop().is_some()
+        {}
+        self.emitted(&state.frame, now);
+        self.partial.push_back(CompletedFrame {
+            header: state.frame,
+            points,
+            first_datagram_at: state.started,
+        });
     }
+}
+
+/// Moves the points of the received datagrams (bits in `received`) to the
+/// front of `points`, in frame order, and drops the rest. Datagram `k` holds
+/// points `k·MAX_POINTS_PER_DATAGRAM..` (decode enforces it), so ranges never
+/// overlap and the write position never passes the read position.
+fn compact_received(points: &mut Vec<WirePoint>, received: &[u64], datagram_count: u16) {
+    let mut kept = 0usize;
+    for k in 0..usize::from(datagram_count) {
+        let has = received
+            .get(k / 64)
+            .is_some_and(|w| w & (1u64 << (k % 64)) != 0);
+        if !has {
+            continue;
+        }
+        let start = k.saturating_mul(MAX_POINTS_PER_DATAGRAM);
+        let end = start
+            .saturating_add(MAX_POINTS_PER_DATAGRAM)
+            .min(points.len());
+        if start >= end {
+            continue;
+        }
+        points.copy_within(start..end, kept);
+        kept += end - start;
+    }
+    points.truncate(kept);
 }

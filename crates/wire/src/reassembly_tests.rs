@@ -516,3 +516,182 @@ fn at_least_one_slot() {
     let f = frame(1, 400);
     assert_eq!(push_all(&mut r, &f.datagrams, t0).len(), 1);
 }
+
+// Partial frames (docs/PROTOCOL.md, "Partial frames"): receiver rules with
+// `deliver_partial` on.
+
+fn partial_reassembler() -> Reassembler {
+    Reassembler::with_config(ReassemblerConfig {
+        deliver_partial: true,
+        ..ReassemblerConfig::new(CAM)
+    })
+}
+
+/// The points of frame `f` without those of the datagrams in `missing`.
+fn points_without(f: &Frame, missing: &[usize]) -> Vec<WirePoint> {
+    f.points
+        .chunks(MAX_POINTS_PER_DATAGRAM)
+        .enumerate()
+        .filter(|(k, _)| !missing.contains(k))
+        .flat_map(|(_, c)| c.iter().copied())
+        .collect()
+}
+
+#[test]
+fn partial_frame_is_delivered_when_the_next_frame_completes() {
+    let t0 = Instant::now();
+    let mut r = partial_reassembler();
+    let f1 = frame(1, 1000); // 6 datagrams
+    let f2 = frame(2, 1000);
+    let lossy: Vec<&Vec<u8>> = f1
+        .datagrams
+        .iter()
+        .enumerate()
+        .filter(|&(k, _)| k != 2)
+        .map(|(_, d)| d)
+        .collect();
+    assert!(push_all(&mut r, lossy, t0).is_empty());
+    assert!(
+        r.pop_partial().is_none(),
+        "not while frame 1 may still complete"
+    );
+    let done = push_all(&mut r, &f2.datagrams, ms(t0, 33));
+    assert_eq!(done.len(), 1);
+    // Frame 1 waits, older than the frame push returned; take it first.
+    let partial = r.pop_partial().expect("frame 1 delivered partially");
+    assert!(r.pop_partial().is_none());
+    assert_eq!(partial.header, f1.header);
+    assert!(partial.is_partial());
+    assert_eq!(partial.points, points_without(&f1, &[2]));
+    assert_eq!(partial.first_datagram_at, t0);
+    assert_is(&done[0], &f2);
+    assert!(!done[0].is_partial());
+    let s = r.stats();
+    assert_eq!((s.frames_completed, s.partial_frames), (1, 1));
+    assert_eq!((s.incomplete_frames, s.lost_datagrams), (1, 1));
+    assert_eq!(s.missed_frames, 0, "a partial frame is not a missed one");
+    assert_eq!((s.points_announced, s.points_delivered), (2000, 2000 - 178));
+}
+
+#[test]
+fn partial_frame_is_delivered_when_the_timeout_passes() {
+    let t0 = Instant::now();
+    let mut r = partial_reassembler();
+    let f = frame(7, 500); // 178 + 178 + 144
+    push_all(&mut r, &f.datagrams[..2], t0);
+    r.expire(ms(t0, 99));
+    assert!(r.pop_partial().is_none(), "not before the timeout");
+    r.expire(ms(t0, 100));
+    let partial = r.pop_partial().expect("delivered at the timeout");
+    assert_eq!(partial.points, points_without(&f, &[2]));
+    assert_eq!(r.last_emitted_seq(), Some(7));
+    assert_eq!(r.frames_in_progress(), 0);
+}
+
+#[test]
+fn partial_fraction_is_points_received_over_points_in_frame() {
+    let t0 = Instant::now();
+    let mut r = partial_reassembler();
+    // 500 points: datagrams of 178, 178 and 144; only the last arrives.
+    let f = frame(3, 500);
+    r.push(&f.datagrams[2], t0);
+    r.expire(ms(t0, 100));
+    let partial = r.pop_partial().unwrap();
+    assert_eq!(partial.points.len(), 144);
+    assert_eq!(partial.received_fraction(), 144.0 / 500.0);
+    assert_eq!(partial.points, f.points[356..].to_vec());
+    // A complete frame's fraction is 1, an empty one's too.
+    let full = push_all(&mut r, &frame(4, 500).datagrams, ms(t0, 110));
+    assert_eq!(full[0].received_fraction(), 1.0);
+    let empty = push_all(&mut r, &frame(5, 0).datagrams, ms(t0, 120));
+    assert_eq!(empty[0].received_fraction(), 1.0);
+    assert!(!empty[0].is_partial());
+}
+
+#[test]
+fn late_datagrams_of_a_partial_frame_are_stale_not_a_second_delivery() {
+    let t0 = Instant::now();
+    let mut r = partial_reassembler();
+    let f = frame(9, 1000);
+    let (late, early) = f.datagrams.split_last().unwrap();
+    push_all(&mut r, early, t0);
+    r.expire(ms(t0, 100));
+    assert!(r.pop_partial().is_some());
+    // More frames than ABANDONED_MEMORY go out partially (none completes),
+    // then frame 9's missing datagram and repeats of the others arrive.
+    let mut t = 100;
+    for seq in 10..30 {
+        r.push(&frame(seq, 400).datagrams[0], ms(t0, t));
+        t += 100;
+        r.expire(ms(t0, t));
+        assert_eq!(r.pop_partial().map(|p| p.header.frame_seq), Some(seq));
+    }
+    let stale_before = r.stats().stale;
+    assert!(r.push(late, ms(t0, t)).is_none());
+    assert!(push_all(&mut r, early, ms(t0, t)).is_empty());
+    r.expire(ms(t0, t + 100));
+    assert!(r.pop_partial().is_none(), "frame 9 delivered a second time");
+    assert_eq!(r.frames_in_progress(), 0);
+    assert_eq!(r.stats().stale - stale_before, f.datagrams.len() as u64);
+    assert_eq!(r.stats().partial_frames, 21);
+}
+
+#[test]
+fn partial_frames_are_delivered_in_sequence_order() {
+    let t0 = Instant::now();
+    let mut r = partial_reassembler();
+    // Frame 2's first datagram arrives before frame 1's, so 2 times out
+    // first; 1 must still go out before it (and never after).
+    let (f1, f2) = (frame(1, 400), frame(2, 400));
+    r.push(&f2.datagrams[0], t0);
+    r.push(&f1.datagrams[0], ms(t0, 50));
+    r.expire(ms(t0, 100));
+    let seqs: Vec<u32> = std::iter::from_fn(|| r.pop_partial())
+        .map(|p| p.header.frame_seq)
+        .collect();
+    assert_eq!(seqs, [1, 2]);
+    assert!(r.push(&f1.datagrams[1], ms(t0, 101)).is_none());
+    assert!(r.pop_partial().is_none());
+}
+
+#[test]
+fn partial_frames_not_taken_stay_within_the_bound() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::with_config(ReassemblerConfig {
+        deliver_partial: true,
+        max_points_in_frame: 10_000,
+        ..ReassemblerConfig::new(CAM)
+    });
+    // A caller that never takes partial frames, and hands buffers back.
+    for k in 1..100u32 {
+        let now = ms(t0, u64::from(k));
+        push_all(&mut r, &frame(2 * k, 10_000).datagrams[1..], now);
+        let done = push_all(&mut r, &frame(2 * k + 1, 1).datagrams, now);
+        assert_eq!(done.len(), 1);
+        for d in done {
+            r.recycle(d.points);
+        }
+        assert!(r.buffered_points() <= r.max_buffered_points());
+    }
+    assert_eq!(r.stats().frames_completed, 99);
+    let waiting: Vec<u32> = std::iter::from_fn(|| r.pop_partial())
+        .map(|p| p.header.frame_seq)
+        .collect();
+    // The newest wait; the oldest were dropped and are not counted delivered.
+    assert_eq!(waiting, [192, 194, 196, 198]);
+    assert_eq!(r.stats().partial_frames, 4);
+}
+
+#[test]
+fn without_deliver_partial_incomplete_frames_are_dropped() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::new(CAM);
+    let f1 = frame(1, 1000);
+    push_all(&mut r, &f1.datagrams[1..], t0);
+    assert_eq!(push_all(&mut r, &frame(2, 10).datagrams, t0).len(), 1);
+    r.expire(ms(t0, 1000));
+    assert!(r.pop_partial().is_none());
+    let s = r.stats();
+    assert_eq!((s.partial_frames, s.incomplete_frames), (0, 1));
+    assert_eq!((s.points_announced, s.points_delivered), (1010, 10));
+}
