@@ -50,6 +50,11 @@ pub struct ClientConfig {
     pub merge_tick: Duration,
     /// Merged clouds waiting for the user; when full the oldest is dropped.
     pub merged_queue_len: usize,
+    /// Deliver (and merge) frames that lost datagrams, with the points that
+    /// arrived, once the camera's next frame completes or
+    /// `incomplete_timeout` passes ([`crate::CameraFrame::is_partial`] tells
+    /// them apart). Off: only complete frames, as version-1 receivers do.
+    pub accept_partial: bool,
 }
 
 impl Default for ClientConfig {
@@ -63,6 +68,7 @@ impl Default for ClientConfig {
             recv_buffer_bytes: DEFAULT_RECV_BUFFER_BYTES,
             merge_tick: DEFAULT_MERGE_TICK,
             merged_queue_len: DEFAULT_MERGED_QUEUE_LEN,
+            accept_partial: true,
         }
     }
 }
@@ -128,6 +134,7 @@ mod tests {
         assert_eq!(c.interface, Ipv4Addr::LOCALHOST);
         assert_eq!(c.max_age, Duration::from_millis(200));
         assert_eq!(c.incomplete_timeout, Duration::from_millis(100));
+        assert!(c.accept_partial);
         assert!(c.validate().is_ok());
         assert!(matches!(
             ClientConfig::with_default_endpoints(&[1, 300]),

@@ -59,7 +59,9 @@ const READ_TIMEOUT: Duration = Duration::from_millis(10);
 /// Complete frames buffered per camera between receivers and the merger.
 const FRAMES_QUEUED_PER_CAMERA: usize = 4;
 
-/// One camera's complete frame as received.
+/// One camera's frame as received: complete, or partial (some datagrams
+/// lost; see [`ClientConfig::accept_partial`] and docs/PROTOCOL.md,
+/// "Partial frames").
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct CameraFrame {
     pub camera_id: u16,
@@ -67,10 +69,30 @@ pub struct CameraFrame {
     /// Publisher's realtime clock, ns since the Unix epoch.
     pub capture_time_ns: u64,
     pub sent_time_ns: u64,
-    /// Client's realtime clock when the last datagram arrived.
+    /// Client's realtime clock when the frame was delivered: its last
+    /// datagram arrived or, for a partial frame, it was given up on.
     pub completed_ns: u64,
-    /// Field coordinates in mm, in the publisher's order.
+    /// Points the publisher sent in this frame; more than `points.len()`
+    /// when the frame is partial.
+    pub points_in_frame: u32,
+    /// Field coordinates in mm, in the publisher's order (a partial frame
+    /// holds the points of the datagrams that arrived).
     pub points: Vec<WirePoint>,
+}
+
+impl CameraFrame {
+    /// Some of the frame's datagrams were lost.
+    pub fn is_partial(&self) -> bool {
+        self.points.len() < self.points_in_frame as usize
+    }
+
+    /// Points received / points sent: 1 for a complete frame.
+    pub fn received_fraction(&self) -> f64 {
+        match self.points_in_frame {
+            0 => 1.0,
+            n => self.points.len() as f64 / f64::from(n),
+        }
+    }
 }
 
 /// The latest frame of every live camera, ordered by camera id.
@@ -93,6 +115,11 @@ impl MergedCloud {
 
     pub fn frame(&self, camera_id: u16) -> Option<&CameraFrame> {
         self.frames.iter().find(|f| f.camera_id == camera_id)
+    }
+
+    /// Some camera's frame in this cloud is partial.
+    pub fn is_partial(&self) -> bool {
+        self.frames.iter().any(CameraFrame::is_partial)
     }
 }
 
@@ -157,6 +184,7 @@ impl Client {
             let reassembler = Reassembler::with_config(ReassemblerConfig {
                 incomplete_timeout: config.incomplete_timeout,
                 max_points_in_frame: config.max_points_in_frame,
+                deliver_partial: config.accept_partial,
                 ..ReassemblerConfig::new(ep.camera_id)
             });
             let receiver = threads::CameraReceiver {

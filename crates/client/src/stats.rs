@@ -42,19 +42,29 @@ impl From<Percentiles> for LatencyMs {
 /// One camera. Rates are averages over the whole run, not recent values.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CameraStats {
-    /// Complete frames received.
+    /// Frames delivered: complete ones, and partial ones (`partial_frames`
+    /// of them) when the client accepts partial frames.
     pub frames: u64,
-    /// `(frames - 1) / seconds from the first to the last complete frame`;
+    /// `(frames - 1) / seconds from the first to the last delivered frame`;
     /// 0 until two frames arrived.
     pub fps: f64,
-    /// Mean points per complete frame.
+    /// Mean points per delivered frame.
     pub points_mean: f64,
     /// UDP payload bytes received (valid or not) per second since the client
     /// started.
     pub bytes_per_s: f64,
     /// Datagrams missing from incomplete frames.
     pub lost_packets: u64,
+    /// Frames that lost datagrams, whether delivered partially or dropped.
     pub incomplete_frames: u64,
+    /// Incomplete frames delivered with the points that arrived.
+    #[serde(default)]
+    pub partial_frames: u64,
+    /// Points delivered / points sent in the frames the client saw any
+    /// datagram of (frames lost whole are in `missed_frames`, not here);
+    /// 0 until a frame was seen.
+    #[serde(default)]
+    pub delivered_points_fraction: f64,
     /// Capture (publisher clock) to complete at the client (client clock):
     /// includes any clock offset between the two hosts.
     pub latency_ms: LatencyMs,
@@ -202,6 +212,12 @@ impl CameraCounters {
             bytes_per_s,
             lost_packets: r.lost_datagrams,
             incomplete_frames: r.incomplete_frames,
+            partial_frames: r.partial_frames,
+            delivered_points_fraction: if r.points_announced > 0 {
+                r.points_delivered as f64 / r.points_announced as f64
+            } else {
+                0.0
+            },
             latency_ms,
             missed_frames: r.missed_frames,
             datagrams: r.datagrams,
@@ -308,6 +324,8 @@ mod tests {
             "bytes_per_s",
             "lost_packets",
             "incomplete_frames",
+            "partial_frames",
+            "delivered_points_fraction",
         ] {
             assert!(cam[key].is_number(), "{key}");
         }
@@ -345,6 +363,8 @@ mod tests {
                 );
             }
             c.reassembly.lost_datagrams = 4;
+            c.reassembly.points_announced = 11_000;
+            c.reassembly.points_delivered = 9_900;
         });
         let s = shared.snapshot();
         let c = &s.cameras[&1];
@@ -352,6 +372,7 @@ mod tests {
         assert!((c.fps - 10.0).abs() < 1e-6, "{}", c.fps);
         assert_eq!(c.points_mean, 1000.0);
         assert_eq!(c.lost_packets, 4);
+        assert!((c.delivered_points_fraction - 0.9).abs() < 1e-12);
         assert!((c.latency_ms.p50 - 2.5).abs() < 0.01, "{:?}", c.latency_ms);
         assert!((c.latency_ms.p99 - 3.0).abs() < 0.01, "{:?}", c.latency_ms);
         assert!(c.online);

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Receiver, RecvTimeoutError, SendTimeoutError, Sender, TrySendError};
 use pcs_metrics::now_ns;
-use pcs_wire::Reassembler;
+use pcs_wire::{CompletedFrame, Reassembler};
 
 use crate::stats::SharedStats;
 use crate::{CameraFrame, MergedCloud};
@@ -63,30 +63,19 @@ impl CameraReceiver {
                     None
                 }
             };
-            let got_frame = completed.is_some();
-            let mut frame_result = None;
-            if let Some(done) = completed {
-                let completed_ns = now_ns();
-                let latency_us = completed_ns.saturating_sub(done.header.capture_time_ns) / 1_000;
-                let points = done.points.len();
-                let frame = CameraFrame {
-                    camera_id: self.camera_id,
-                    frame_seq: done.header.frame_seq,
-                    capture_time_ns: done.header.capture_time_ns,
-                    sent_time_ns: done.header.sent_time_ns,
-                    completed_ns,
-                    points: done.points,
-                };
-                // Waiting briefly rides out a burst; a merger that stays
-                // stuck costs frames, not an unbounded queue.
-                let dropped = match self.frames.send_timeout(frame, MERGER_SEND_TIMEOUT) {
-                    Ok(()) => false,
-                    Err(SendTimeoutError::Timeout(_)) => true,
-                    // Merger gone: we are shutting down.
-                    Err(SendTimeoutError::Disconnected(_)) => return,
-                };
-                frame_result = Some((points, latency_us, dropped));
+            // Partial frames waiting are older than the one just completed:
+            // they go first, so the merger always holds the newest.
+            let mut ready: Vec<CompletedFrame> =
+                std::iter::from_fn(|| self.reassembler.pop_partial()).collect();
+            ready.extend(completed);
+            let mut delivered = Vec::new();
+            for done in ready {
+                match self.forward(done) {
+                    Some(result) => delivered.push(result),
+                    None => return,
+                }
             }
+            let got_frame = !delivered.is_empty();
             if got_frame
                 || idle
                 || now.saturating_duration_since(last_publish) >= STATS_PUBLISH_INTERVAL
@@ -102,13 +91,41 @@ impl CameraReceiver {
                     c.buffered_points = buffered;
                     c.max_buffered_points = bound;
                     c.socket_errors = socket_errors;
-                    if let Some((points, latency_us, dropped)) = frame_result {
+                    for &(points, latency_us, dropped) in &delivered {
                         c.record_frame(points, latency_us, now);
                         c.dropped_frames += u64::from(dropped);
                     }
                 });
             }
         }
+    }
+}
+
+impl CameraReceiver {
+    /// Sends a delivered frame to the merger; returns (points, latency in
+    /// µs, dropped for want of room), or `None` once the merger is gone.
+    fn forward(&self, done: CompletedFrame) -> Option<(usize, u64, bool)> {
+        let completed_ns = now_ns();
+        let latency_us = completed_ns.saturating_sub(done.header.capture_time_ns) / 1_000;
+        let points = done.points.len();
+        let frame = CameraFrame {
+            camera_id: self.camera_id,
+            frame_seq: done.header.frame_seq,
+            capture_time_ns: done.header.capture_time_ns,
+            sent_time_ns: done.header.sent_time_ns,
+            completed_ns,
+            points_in_frame: done.header.points_in_frame,
+            points: done.points,
+        };
+        // Waiting briefly rides out a burst; a merger that stays stuck costs
+        // frames, not an unbounded queue.
+        let dropped = match self.frames.send_timeout(frame, MERGER_SEND_TIMEOUT) {
+            Ok(()) => false,
+            Err(SendTimeoutError::Timeout(_)) => true,
+            // Merger gone: we are shutting down.
+            Err(SendTimeoutError::Disconnected(_)) => return None,
+        };
+        Some((points, latency_us, dropped))
     }
 }
 

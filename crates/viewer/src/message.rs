@@ -226,6 +226,7 @@ mod tests {
             capture_time_ns: 1_000_000 * u64::from(camera_id),
             sent_time_ns: 0,
             completed_ns: 0,
+            points_in_frame: n as u32,
             points: (0..n)
                 .map(|i| WirePoint::new(i as i16, -(i as i16), camera_id as i16, 0x7fff))
                 .collect(),

@@ -244,6 +244,7 @@ mod tests {
                     capture_time_ns: t * 1_000_000,
                     sent_time_ns: 0,
                     completed_ns: t * 1_000_000 + 4_000_000,
+                    points_in_frame: 10,
                     points: vec![pcs_wire::WirePoint::default(); 10],
                 })
                 .collect(),

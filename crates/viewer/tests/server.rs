@@ -23,6 +23,7 @@ fn cloud(seq: u64, points_per_camera: usize) -> MergedCloud {
                 capture_time_ns: seq,
                 sent_time_ns: seq,
                 completed_ns: seq,
+                points_in_frame: points_per_camera as u32,
                 points: (0..points_per_camera)
                     .map(|i| WirePoint::new(i as i16, camera_id as i16, 100, 0x1234))
                     .collect(),

@@ -243,7 +243,11 @@ fn silent_camera_is_left_out_after_max_age() {
 #[test]
 fn skipped_datagram_counts_as_lost_and_incomplete() {
     let c = endpoint(5, 5, 51005);
-    let client = Client::start(config(vec![c])).unwrap();
+    let client = Client::start(ClientConfig {
+        accept_partial: false,
+        ..config(vec![c])
+    })
+    .unwrap();
     let tx = Sender::new();
     tx.send_frame(&c, 1, 400, &[]);
     tx.send_frame(&c, 2, 400, &[1]); // 3 datagrams, the middle one skipped
@@ -262,6 +266,39 @@ fn skipped_datagram_counts_as_lost_and_incomplete() {
         .map(|m| m.frames[0].frame_seq)
         .collect();
     assert_eq!(seqs, vec![1, 3]);
+}
+
+#[test]
+fn frame_with_a_skipped_datagram_is_delivered_partial_and_merged() {
+    let c = endpoint(9, 9, 51009);
+    let client = Client::start(config(vec![c])).unwrap();
+    let tx = Sender::new();
+    tx.send_frame(&c, 1, 400, &[]);
+    let (_, sent) = tx.send_frame(&c, 2, 400, &[1]); // 3 datagrams, the middle one skipped
+    tx.send_frame(&c, 3, 400, &[]); // completes: frame 2 goes out first
+    wait_for(&client, "frame 3", |s| s.cameras[&9].frames == 3);
+    let s = &client.stats().cameras[&9];
+    assert_eq!((s.incomplete_frames, s.partial_frames), (1, 1));
+    assert_eq!((s.lost_packets, s.missed_frames), (1, 0));
+    assert!((s.delivered_points_fraction - 1022.0 / 1200.0).abs() < 1e-9);
+    let clouds = drain(&client, Duration::from_millis(50));
+    let received: Vec<WirePoint> = sent[..178].iter().chain(&sent[356..]).copied().collect();
+    assert_eq!(
+        clouds[1].frames[0].points, received,
+        "what arrived, in order"
+    );
+    let frames: Vec<(u32, usize, bool)> = clouds
+        .iter()
+        .map(|m| {
+            let f = &m.frames[0];
+            assert_eq!(m.is_partial(), f.is_partial());
+            (f.frame_seq, f.points.len(), f.is_partial())
+        })
+        .collect();
+    assert_eq!(
+        frames,
+        vec![(1, 400, false), (2, 222, true), (3, 400, false)]
+    );
 }
 
 #[test]
@@ -288,6 +325,8 @@ fn stats_json_has_the_agreed_shape() {
         "bytes_per_s",
         "lost_packets",
         "incomplete_frames",
+        "partial_frames",
+        "delivered_points_fraction",
     ] {
         assert!(cam[key].is_number(), "{key}: {cam}");
     }

@@ -3,7 +3,9 @@
 //! and across frames) and duplicates some. The client must only ever emit
 //! complete frames made of exactly what was sent, count the incomplete ones,
 //! give up on them after a bounded wait, keep its buffers within their bound,
-//! and deliver every frame once the loss stops.
+//! and deliver every frame once the loss stops. Then the delivered-point
+//! fraction under 1, 5 and 20 % random loss and under bursts, complete-only
+//! against partial frames (`--nocapture` prints the table).
 //!
 //! Everything stays on 127.0.0.1: the publisher sends unicast to the relay,
 //! the relay sends multicast with IP_MULTICAST_IF = 127.0.0.1.
@@ -231,6 +233,8 @@ fn lossy_relay_never_yields_a_corrupted_frame_and_recovers() {
         // does not give up on a frame whose datagrams are all on their way.
         incomplete_timeout: Duration::from_secs(1),
         max_points_in_frame: MAX_POINTS,
+        // This test is about complete frames only.
+        accept_partial: false,
         ..ClientConfig::new(vec![ep])
     })
     .unwrap();
@@ -335,4 +339,229 @@ fn lossy_relay_never_yields_a_corrupted_frame_and_recovers() {
         "no frame lost once the loss stopped"
     );
     assert_eq!(s.lost_packets, lossy_stats.lost_packets);
+}
+
+/// Which datagrams a lossy link drops.
+#[derive(Clone, Copy, Debug)]
+enum Loss {
+    /// Each datagram independently, this many per mille.
+    Random { per_mille: u64 },
+    /// Gilbert–Elliott: a good state losing nothing enters a bad state losing
+    /// everything with `enter_per_mille`, and leaves it with
+    /// `leave_per_mille` per datagram.
+    Bursts {
+        enter_per_mille: u64,
+        leave_per_mille: u64,
+    },
+}
+
+/// A seeded relay between publisher and client, in line with the sender:
+/// datagrams of a frame leave in a shuffled order, some dropped by `loss`.
+struct InlineRelay {
+    out: UdpSocket,
+    dest: SocketAddrV4,
+    rng: Rng,
+    loss: Loss,
+    in_burst: bool,
+    sent_datagrams: u64,
+    dropped_datagrams: u64,
+}
+
+impl InlineRelay {
+    fn new(to: CameraEndpoint, loss: Loss, seed: u64) -> Self {
+        let out = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP)).unwrap();
+        out.set_multicast_if_v4(&LOOPBACK).unwrap();
+        out.set_multicast_loop_v4(true).unwrap();
+        out.set_multicast_ttl_v4(1).unwrap();
+        out.bind(&SocketAddrV4::new(LOOPBACK, 0).into()).unwrap();
+        InlineRelay {
+            out: out.into(),
+            dest: SocketAddrV4::new(to.group, to.port),
+            rng: Rng(seed),
+            loss,
+            in_burst: false,
+            sent_datagrams: 0,
+            dropped_datagrams: 0,
+        }
+    }
+
+    fn drops(&mut self) -> bool {
+        match self.loss {
+            Loss::Random { per_mille } => self.rng.below(1000) < per_mille,
+            Loss::Bursts {
+                enter_per_mille,
+                leave_per_mille,
+            } => {
+                let p = if self.in_burst {
+                    1000 - leave_per_mille
+                } else {
+                    enter_per_mille
+                };
+                self.in_burst = self.rng.below(1000) < p;
+                self.in_burst
+            }
+        }
+    }
+
+    fn relay_frame(&mut self, seq: u32) {
+        let mut datagrams = Vec::new();
+        encode_frame(&header(seq), &frame_points(seq), |d| {
+            datagrams.push(d.to_vec());
+            Ok::<(), Infallible>(())
+        })
+        .unwrap();
+        for i in (1..datagrams.len()).rev() {
+            let j = self.rng.below(i as u64 + 1) as usize;
+            datagrams.swap(i, j);
+        }
+        for d in datagrams {
+            self.sent_datagrams += 1;
+            if self.drops() {
+                self.dropped_datagrams += 1;
+            } else {
+                self.out.send_to(&d, self.dest).unwrap();
+            }
+        }
+    }
+}
+
+/// What one run of [`delivered_fraction`] measured.
+struct Delivery {
+    loss_fraction: f64,
+    points_fraction: f64,
+    frames: u64,
+    partial_frames: u64,
+    stats: CameraStats,
+}
+
+/// Sends `frames` frames through an [`InlineRelay`] and returns the fraction
+/// of the sent points the client delivered. Every delivered frame is checked
+/// to hold only points it was sent with, in order, and no frame twice.
+fn delivered_fraction(port: u16, loss: Loss, seed: u64, accept_partial: bool) -> Delivery {
+    let ep = CameraEndpoint {
+        camera_id: CAM,
+        group: Ipv4Addr::new(239, 255, 198, 2),
+        port,
+    };
+    let client = Client::start(ClientConfig {
+        interface: LOOPBACK,
+        merged_queue_len: 100_000,
+        max_age: Duration::from_secs(60),
+        max_points_in_frame: MAX_POINTS,
+        accept_partial,
+        ..ClientConfig::new(vec![ep])
+    })
+    .unwrap();
+    let mut relay = InlineRelay::new(ep, loss, seed);
+    let frames = 400u32;
+    let mut sent_points = 0u64;
+    for seq in 1..=frames {
+        relay.relay_frame(seq);
+        sent_points += u64::from(points_in(seq));
+        // A frame every 2 ms: no socket buffer overflows on loopback, so
+        // the relay's drops are the only losses.
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    // The last frames go out partially at the incomplete timeout.
+    std::thread::sleep(Duration::from_millis(300));
+    let mut delivered_points = 0u64;
+    let (mut delivered, mut partial) = (0u64, 0u64);
+    let mut previous: Option<u32> = None;
+    while let Some(cloud) = client.recv_timeout(Duration::from_millis(300)) {
+        let f = &cloud.frames[0];
+        let sent = frame_points(f.frame_seq);
+        assert_eq!(f.points_in_frame as usize, sent.len());
+        assert_eq!(f.is_partial(), f.points.len() < sent.len());
+        assert!(!f.is_partial() || accept_partial, "frame {}", f.frame_seq);
+        // Each point names its index in the frame (y): it must be the
+        // point sent there, and indices only go up.
+        let mut next_index = 0usize;
+        for p in &f.points {
+            let i = usize::try_from(p.y_mm).unwrap();
+            assert!(
+                i >= next_index,
+                "frame {}: point {i} out of order",
+                f.frame_seq
+            );
+            assert_eq!(Some(p), sent.get(i), "frame {}: point {i}", f.frame_seq);
+            next_index = i + 1;
+        }
+        if let Some(prev) = previous {
+            assert!(
+                seq_is_newer(f.frame_seq, prev),
+                "frame {} after {prev}",
+                f.frame_seq
+            );
+        }
+        previous = Some(f.frame_seq);
+        delivered += 1;
+        partial += u64::from(f.is_partial());
+        delivered_points += f.points.len() as u64;
+    }
+    let stats = camera(&client);
+    assert_eq!(stats.frames, delivered, "{stats:#?}");
+    assert_eq!(stats.partial_frames, partial, "{stats:#?}");
+    Delivery {
+        loss_fraction: relay.dropped_datagrams as f64 / relay.sent_datagrams as f64,
+        points_fraction: delivered_points as f64 / sent_points as f64,
+        frames: delivered,
+        partial_frames: partial,
+        stats,
+    }
+}
+
+#[test]
+fn partial_frames_deliver_most_points_under_loss() {
+    let cases = [
+        ("1 % random", Loss::Random { per_mille: 10 }),
+        ("5 % random", Loss::Random { per_mille: 50 }),
+        ("20 % random", Loss::Random { per_mille: 200 }),
+        // Bursts of 5 datagrams on average, about 5 % of all lost.
+        (
+            "bursts",
+            Loss::Bursts {
+                enter_per_mille: 10,
+                leave_per_mille: 200,
+            },
+        ),
+    ];
+    println!(
+        "{:<12} {:>6} | {:>22} | {:>30}",
+        "loss", "lost", "complete only: points", "partial frames: points (partial)"
+    );
+    for (k, (name, loss)) in cases.into_iter().enumerate() {
+        let port = 52010 + 2 * k as u16;
+        // The same seed: both modes see the same datagrams lost.
+        let seed = 0x2545_f491_4f6c_dd1d ^ k as u64;
+        let complete = delivered_fraction(port, loss, seed, false);
+        let partial = delivered_fraction(port + 1, loss, seed, true);
+        println!(
+            "{name:<12} {:>5.1}% | {:>8.1}% ({:>3} frames) | {:>8.1}% ({:>3} frames, {:>3} partial) \
+             client says {:.3}",
+            100.0 * partial.loss_fraction,
+            100.0 * complete.points_fraction,
+            complete.frames,
+            100.0 * partial.points_fraction,
+            partial.frames,
+            partial.partial_frames,
+            partial.stats.delivered_points_fraction,
+        );
+        assert_eq!(complete.partial_frames, 0);
+        assert!(
+            partial.points_fraction > complete.points_fraction,
+            "{name}: partial frames deliver no more points"
+        );
+        if name == "5 % random" {
+            assert!(
+                partial.points_fraction >= 0.90,
+                "5 % loss: only {:.3} of the points delivered; {:#?}",
+                partial.points_fraction,
+                partial.stats
+            );
+            assert!(partial.partial_frames > 0);
+        }
+        // The client's own figure, over the frames it saw, is at least the
+        // fraction of all points sent (frames lost whole count only there).
+        assert!(partial.stats.delivered_points_fraction >= partial.points_fraction - 1e-9);
+    }
 }
