@@ -3,7 +3,7 @@
 //! turn acquire, transform, filter, publish); every datagram passes a relay
 //! on loopback that drops 5 % of them before an in-process client. At the
 //! end it prints, per camera, the continuity of the merged stream (frames,
-//! missed, incomplete, longest gap), the RSS of every process at start and
+//! partial frames, missed, incomplete, points delivered, longest gap), the RSS of every process at start and
 //! end, the restarts, and the stale resources.
 //!
 //! `PCS_SOAK_SECONDS=600 cargo test -p pcs-tests --test soak -- --ignored --nocapture`
@@ -93,6 +93,8 @@ fn rss_of(up: &Watched) -> BTreeMap<String, f64> {
 #[derive(Default, Debug)]
 struct Continuity {
     frames: u64,
+    /// Of `frames`, those merged with some datagrams lost.
+    partial: u64,
     last_seq: Option<u32>,
     last_at: Option<Instant>,
     longest_gap: Duration,
@@ -133,6 +135,7 @@ fn soak_with_stage_kills_and_packet_loss() {
                     c.longest_gap = c.longest_gap.max(now - t);
                 }
                 c.frames += 1;
+                c.partial += u64::from(f.is_partial());
                 c.last_seq = Some(f.frame_seq);
                 c.last_at = Some(now);
             }
@@ -199,14 +202,17 @@ fn soak_with_stage_kills_and_packet_loss() {
         let (a, b) = (&stats_start.cameras[&camera], &stats_end.cameras[&camera]);
         let c = continuity.get(&camera);
         println!(
-            "  camera {camera}{}: {} complete frames in the merged stream, longest gap {:?}; \
-             client: {} missed, {} incomplete, {} lost datagrams, {} stream restarts",
+            "  camera {camera}{}: {} frames ({} partial) in the merged stream, longest gap {:?}; \
+             client: {} missed, {} incomplete, {} lost datagrams, {:.1} % of points delivered, \
+             {} stream restarts",
             if camera == 1 { " (killed)" } else { "" },
             c.map_or(0, |c| c.frames),
+            c.map_or(0, |c| c.partial),
             c.map_or(Duration::ZERO, |c| c.longest_gap),
             b.missed_frames - a.missed_frames,
             b.incomplete_frames - a.incomplete_frames,
             b.lost_packets - a.lost_packets,
+            100.0 * b.delivered_points_fraction,
             b.stream_restarts - a.stream_restarts,
         );
     }

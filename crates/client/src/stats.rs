@@ -113,12 +113,14 @@ impl ClientStats {
                 };
                 format!(
                     "camera {id}: {:5.1} fps, {:6.0} points, {:8.1} kB/s, lost {}, incomplete {}, \
-                     latency p50 {:.1} ms p99 {:.1} ms, {state}",
+                     partial {}, points delivered {:.1} %, latency p50 {:.1} ms p99 {:.1} ms, {state}",
                     c.fps,
                     c.points_mean,
                     c.bytes_per_s / 1e3,
                     c.lost_packets,
                     c.incomplete_frames,
+                    c.partial_frames,
+                    100.0 * c.delivered_points_fraction,
                     c.latency_ms.p50,
                     c.latency_ms.p99,
                 )
@@ -344,7 +346,7 @@ mod tests {
             stats.status_lines(),
             vec![
                 "camera 3:   0.0 fps,      0 points,      0.0 kB/s, lost 0, incomplete 0, \
-                 latency p50 0.0 ms p99 0.0 ms, OFFLINE (no frame yet)"
+                 partial 0, points delivered 0.0 %, latency p50 0.0 ms p99 0.0 ms, OFFLINE (no frame yet)"
                     .to_string()
             ]
         );
@@ -382,6 +384,7 @@ mod tests {
             "{line}"
         );
         assert!(line.contains("lost 4"), "{line}");
+        assert!(line.contains("points delivered 90.0 %"), "{line}");
         assert!(line.contains("age "), "{line}");
     }
 }

@@ -26,6 +26,10 @@ pub struct ReceiveArgs {
     /// A camera silent for longer is left out of merging (ms).
     #[arg(long, default_value_t = 200)]
     pub max_age_ms: u64,
+    /// Merge complete frames only: drop a frame that lost a datagram instead
+    /// of using the points that arrived (docs/PROTOCOL.md, "Partial frames").
+    #[arg(long)]
+    pub complete_only: bool,
 }
 
 impl ReceiveArgs {
@@ -36,6 +40,7 @@ impl ReceiveArgs {
         let mut config = ClientConfig::new(endpoints(&self.cameras, &self.endpoints)?);
         config.interface = self.interface;
         config.max_age = Duration::from_millis(self.max_age_ms);
+        config.accept_partial = !self.complete_only;
         Ok(config)
     }
 }
