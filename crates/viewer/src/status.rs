@@ -30,6 +30,12 @@ pub struct CameraStatus {
     pub latency_p99_ms: f64,
     pub lost_packets: u64,
     pub incomplete_frames: u64,
+    /// Frames shown with some datagrams lost (docs/PROTOCOL.md section 11a).
+    #[serde(default)]
+    pub partial_frames: u64,
+    /// Whole-run points delivered / points sent in the frames seen.
+    #[serde(default)]
+    pub delivered_points_fraction: f64,
     /// `null` until the first frame.
     pub last_frame_age_ms: Option<f64>,
 }
@@ -149,6 +155,8 @@ impl StatusTracker {
                 latency_p99_ms: c.latency_ms.p99,
                 lost_packets: c.lost_packets,
                 incomplete_frames: c.incomplete_frames,
+                partial_frames: c.partial_frames,
+                delivered_points_fraction: c.delivered_points_fraction,
                 last_frame_age_ms: c.last_frame_age_ms,
             });
         }
@@ -263,6 +271,8 @@ mod tests {
                             bytes: frames * 1000,
                             online,
                             last_frame_age_ms: Some(if online { 10.0 } else { 2500.0 }),
+                            partial_frames: frames / 10,
+                            delivered_points_fraction: 0.95,
                             ..CameraStats::default()
                         },
                     )
@@ -289,6 +299,8 @@ mod tests {
         assert!((c1.bytes_per_s - 30_000.0).abs() < 1e-6);
         assert_eq!(c1.points, 10);
         assert!((c1.latency_ms - 4.0).abs() < 1e-9);
+        assert_eq!(c1.partial_frames, 13);
+        assert_eq!(c1.delivered_points_fraction, 0.95);
         let c2 = &s.cameras[1];
         assert!(!c2.online);
         assert_eq!(c2.fps, 0.0, "an offline camera shows no rate");
