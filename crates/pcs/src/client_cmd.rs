@@ -293,3 +293,28 @@ pub fn run(args: ClientArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Debug, Parser)]
+    struct Receive {
+        #[command(flatten)]
+        receive: ReceiveArgs,
+    }
+
+    fn config(args: &[&str]) -> ClientConfig {
+        let parsed = Receive::try_parse_from(std::iter::once("pcs").chain(args.iter().copied()))
+            .expect("options parse");
+        parsed.receive.client_config().expect("valid options")
+    }
+
+    #[test]
+    fn partial_frames_are_accepted_unless_complete_only() {
+        assert!(config(&[]).accept_partial);
+        assert!(!config(&["--complete-only"]).accept_partial);
+    }
+}
