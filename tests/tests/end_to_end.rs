@@ -47,6 +47,9 @@ fn four_simulated_cameras_arrive_exactly_as_computed_in_process() {
     let endpoints = test_endpoints(201, &CAMERAS);
     let mut config = ClientConfig::new(endpoints.clone());
     config.max_age = Duration::from_millis(2000);
+    // Frames are compared point for point with the reference: a frame that
+    // lost a datagram on a loaded machine is left out, not compared.
+    config.accept_partial = false;
     let client = Client::start(config).expect("client starts on loopback");
     let mut up = PcsProcess::spawn(&up_args(&instance, &endpoints));
 

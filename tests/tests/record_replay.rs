@@ -148,7 +148,13 @@ fn a_recorded_simulation_replays_to_the_same_points() {
     // Replay through the real stages to a loopback client.
     let instance = unique_instance("rrplay");
     let endpoints = test_endpoints(205, &[1]);
-    let client = Client::start(ClientConfig::new(endpoints.clone())).expect("client");
+    // Frames are compared point for point with the recording: a frame that
+    // lost a datagram on a loaded machine is left out, not compared.
+    let client = Client::start(ClientConfig {
+        accept_partial: false,
+        ..ClientConfig::new(endpoints.clone())
+    })
+    .expect("client");
     let e = &endpoints[0];
     let (group, port) = (e.group.to_string(), e.port.to_string());
     let stage = |list: &[&str]| {
