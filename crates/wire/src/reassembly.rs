@@ -3,9 +3,8 @@
 //! The rules here are the receiver rules of docs/PROTOCOL.md; keep the two in
 //! step.
 
-use std::time::{Duration, Instant};
-
 use std::collections::VecDeque;
+use std::time::{Duration, Instant};
 
 use crate::datagram::{
     DatagramHeader, DecodeErrorKind, FrameHeader, MAX_POINTS_PER_DATAGRAM, decode,
@@ -217,7 +216,10 @@ pub fn seq_is_newer(a: u32, b: u32) -> bool {
 ///
 /// Callers route datagrams by camera id (in practice: one socket per camera)
 /// and call [`push`](Self::push) for each, and [`expire`](Self::expire) when
-/// idle so timeouts are noticed.
+/// idle so timeouts are noticed. With
+/// [`deliver_partial`](ReassemblerConfig::deliver_partial), after each call
+/// they take the partial frames ([`pop_partial`](Self::pop_partial)) before
+/// the frame `push` returned.
 #[derive(Debug)]
 pub struct Reassembler {
     config: ReassemblerConfig,
