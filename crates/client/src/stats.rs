@@ -42,19 +42,29 @@ impl From<Percentiles> for LatencyMs {
 /// One camera. Rates are averages over the whole run, not recent values.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CameraStats {
-    /// Complete frames received.
+    /// Frames delivered: complete ones, and partial ones (`partial_frames`
+    /// of them) when the client accepts partial frames.
     pub frames: u64,
-    /// `(frames - 1) / seconds from the first to the last complete frame`;
+    /// `(frames - 1) / seconds from the first to the last delivered frame`;
     /// 0 until two frames arrived.
     pub fps: f64,
-    /// Mean points per complete frame.
+    /// Mean points per delivered frame.
     pub points_mean: f64,
     /// UDP payload bytes received (valid or not) per second since the client
     /// started.
     pub bytes_per_s: f64,
     /// Datagrams missing from incomplete frames.
     pub lost_packets: u64,
+    /// Frames that lost datagrams, whether delivered partially or dropped.
     pub incomplete_frames: u64,
+    /// Incomplete frames delivered with the points that arrived.
+    #[serde(default)]
+    pub partial_frames: u64,
+    /// Points delivered / points sent in the frames the client saw any
+    /// datagram of (frames lost whole are in `missed_frames`, not here);
+    /// 0 until a frame was seen.
+    #[serde(default)]
+    pub delivered_points_fraction: f64,
     /// Capture (publisher clock) to complete at the client (client clock):
     /// includes any clock offset between the two hosts.
     pub latency_ms: LatencyMs,
@@ -103,12 +113,14 @@ impl ClientStats {
                 };
                 format!(
                     "camera {id}: {:5.1} fps, {:6.0} points, {:8.1} kB/s, lost {}, incomplete {}, \
-                     latency p50 {:.1} ms p99 {:.1} ms, {state}",
+                     partial {}, points delivered {:.1} %, latency p50 {:.1} ms p99 {:.1} ms, {state}",
                     c.fps,
                     c.points_mean,
                     c.bytes_per_s / 1e3,
                     c.lost_packets,
                     c.incomplete_frames,
+                    c.partial_frames,
+                    100.0 * c.delivered_points_fraction,
                     c.latency_ms.p50,
                     c.latency_ms.p99,
                 )
@@ -202,6 +214,12 @@ impl CameraCounters {
             bytes_per_s,
             lost_packets: r.lost_datagrams,
             incomplete_frames: r.incomplete_frames,
+            partial_frames: r.partial_frames,
+            delivered_points_fraction: if r.points_announced > 0 {
+                r.points_delivered as f64 / r.points_announced as f64
+            } else {
+                0.0
+            },
             latency_ms,
             missed_frames: r.missed_frames,
             datagrams: r.datagrams,
@@ -308,6 +326,8 @@ mod tests {
             "bytes_per_s",
             "lost_packets",
             "incomplete_frames",
+            "partial_frames",
+            "delivered_points_fraction",
         ] {
             assert!(cam[key].is_number(), "{key}");
         }
@@ -326,7 +346,7 @@ mod tests {
             stats.status_lines(),
             vec![
                 "camera 3:   0.0 fps,      0 points,      0.0 kB/s, lost 0, incomplete 0, \
-                 latency p50 0.0 ms p99 0.0 ms, OFFLINE (no frame yet)"
+                 partial 0, points delivered 0.0 %, latency p50 0.0 ms p99 0.0 ms, OFFLINE (no frame yet)"
                     .to_string()
             ]
         );
@@ -345,6 +365,8 @@ mod tests {
                 );
             }
             c.reassembly.lost_datagrams = 4;
+            c.reassembly.points_announced = 11_000;
+            c.reassembly.points_delivered = 9_900;
         });
         let s = shared.snapshot();
         let c = &s.cameras[&1];
@@ -352,6 +374,7 @@ mod tests {
         assert!((c.fps - 10.0).abs() < 1e-6, "{}", c.fps);
         assert_eq!(c.points_mean, 1000.0);
         assert_eq!(c.lost_packets, 4);
+        assert!((c.delivered_points_fraction - 0.9).abs() < 1e-12);
         assert!((c.latency_ms.p50 - 2.5).abs() < 0.01, "{:?}", c.latency_ms);
         assert!((c.latency_ms.p99 - 3.0).abs() < 0.01, "{:?}", c.latency_ms);
         assert!(c.online);
@@ -361,6 +384,7 @@ mod tests {
             "{line}"
         );
         assert!(line.contains("lost 4"), "{line}");
+        assert!(line.contains("points delivered 90.0 %"), "{line}");
         assert!(line.contains("age "), "{line}");
     }
 }

@@ -26,6 +26,10 @@ pub struct ReceiveArgs {
     /// A camera silent for longer is left out of merging (ms).
     #[arg(long, default_value_t = 200)]
     pub max_age_ms: u64,
+    /// Merge complete frames only: drop a frame that lost a datagram instead
+    /// of using the points that arrived (docs/PROTOCOL.md, "Partial frames").
+    #[arg(long)]
+    pub complete_only: bool,
 }
 
 impl ReceiveArgs {
@@ -36,6 +40,7 @@ impl ReceiveArgs {
         let mut config = ClientConfig::new(endpoints(&self.cameras, &self.endpoints)?);
         config.interface = self.interface;
         config.max_age = Duration::from_millis(self.max_age_ms);
+        config.accept_partial = !self.complete_only;
         Ok(config)
     }
 }
@@ -287,4 +292,29 @@ pub fn run(args: ClientArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Debug, Parser)]
+    struct Receive {
+        #[command(flatten)]
+        receive: ReceiveArgs,
+    }
+
+    fn config(args: &[&str]) -> ClientConfig {
+        let parsed = Receive::try_parse_from(std::iter::once("pcs").chain(args.iter().copied()))
+            .expect("options parse");
+        parsed.receive.client_config().expect("valid options")
+    }
+
+    #[test]
+    fn partial_frames_are_accepted_unless_complete_only() {
+        assert!(config(&[]).accept_partial);
+        assert!(!config(&["--complete-only"]).accept_partial);
+    }
 }
