@@ -9,6 +9,7 @@ mod calibrate;
 mod children;
 mod client_cmd;
 mod cpu_latency;
+mod deployment;
 mod export;
 mod record;
 mod save;

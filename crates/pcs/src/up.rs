@@ -26,10 +26,19 @@ use pcs_frame::status::SourceHealth;
 
 use crate::children::{self, CpuMeter, StagePlan, StageProcess, Statuses};
 use crate::client_cmd;
+use crate::deployment::{Calibration, Deployment};
 use crate::supervisor::{Event, ExitReport, Happened, StageExit, Supervisor, Tally};
 
 #[derive(Debug, clap::Args)]
 pub struct UpArgs {
+    /// The deployment file of this field PC: its cameras, their sources,
+    /// calibrations, endpoints, interface and crop (`docs/DEPLOYMENT.md`).
+    /// The options it covers cannot be given with it.
+    #[arg(long, value_name = "FIELD.toml", conflicts_with_all = [
+        "cameras", "calibration_dir", "interface", "ttl", "endpoints",
+        "crop_length_mm", "crop_width_mm", "floor_mm", "max_height_mm",
+    ])]
+    pub config: Option<PathBuf>,
     /// Cameras to run (comma-separated ids). Default: the four simulated Kinects.
     #[arg(long, value_delimiter = ',', default_values_t = [1u16, 2, 3, 4])]
     pub cameras: Vec<u16>,
@@ -115,9 +124,9 @@ fn parse_stage(s: &str) -> Result<Stage, String> {
     })
 }
 
-/// Checks everything that can be checked before a process starts, so a bad
-/// option fails here with one clear message instead of in a child.
-fn validate(args: &UpArgs) -> anyhow::Result<()> {
+/// Checks the options of `pcs up` without `--config` that the
+/// [`Deployment`] they make does not check itself.
+fn validate_command_line(args: &UpArgs) -> anyhow::Result<()> {
     if args.cameras.is_empty() {
         bail!("--cameras: no camera given");
     }
@@ -141,14 +150,56 @@ fn validate(args: &UpArgs) -> anyhow::Result<()> {
             );
         }
     }
+    if args.ttl > 255 {
+        bail!("--ttl {}: must be 0–255", args.ttl);
+    }
+    args.crop.crop_box()?;
+    if let Some(dir) = &args.calibration_dir {
+        for &camera in &args.cameras {
+            pcs_geometry::CalibrationFile::load(&dir.join(format!("camera{camera}.toml")))?;
+        }
+    }
+    // The interface must be an address of this host: try binding to it.
+    std::net::UdpSocket::bind((args.interface, 0)).with_context(|| {
+        format!(
+            "--interface {}: not an address of this host (cannot bind to it)",
+            args.interface
+        )
+    })?;
+    Ok(())
+}
+
+/// What this `pcs up` runs: the deployment file's cameras, or those of the
+/// command line; every check that can be made before a process starts.
+fn deployment(args: &UpArgs) -> anyhow::Result<Deployment> {
+    match &args.config {
+        Some(path) => Deployment::load(path),
+        None => {
+            validate_command_line(args)?;
+            Deployment::from_command_line(
+                &args.cameras,
+                &args.endpoints,
+                args.calibration_dir.as_deref(),
+                &args.crop,
+                args.interface,
+                args.ttl,
+            )
+        }
+    }
+}
+
+/// Checks everything that can be checked before a process starts, so a bad
+/// option fails here with one clear message instead of in a child.
+fn validate(args: &UpArgs, deployment: &Deployment) -> anyhow::Result<()> {
+    let cameras = deployment.camera_ids();
     let mut faulty = std::collections::BTreeSet::new();
     for f in &args.source_faults {
         if !faulty.insert(f.camera) {
             bail!("--source-fault: camera {} given twice", f.camera);
         }
-        if !args.cameras.contains(&f.camera) {
+        if !cameras.contains(&f.camera) {
             bail!(
-                "--source-fault for camera {} which is not in --cameras",
+                "--source-fault for camera {} which is not among the cameras run",
                 f.camera
             );
         }
@@ -156,14 +207,10 @@ fn validate(args: &UpArgs) -> anyhow::Result<()> {
             bail!("--source-fault: acquire is not among --stages");
         }
     }
-    if args.ttl > 255 {
-        bail!("--ttl {}: must be 0–255", args.ttl);
-    }
-    args.crop.crop_box()?;
     pcs_frame::channel::instance_config(&args.instance).context("--instance")?;
     // A second copy of a running stage would send on the same hops.
     let running = pcs_frame::channel::live_nodes(&args.instance)?;
-    for &camera in &args.cameras {
+    for &camera in &cameras {
         for stage in &args.stages {
             let name = format!("{stage}-{camera}");
             if let Some((_, pid)) = running.iter().find(|(n, _)| *n == name) {
@@ -180,38 +227,28 @@ fn validate(args: &UpArgs) -> anyhow::Result<()> {
     {
         bail!("--seconds {s}: must be a positive number");
     }
-    // The interface must be an address of this host: try binding to it.
-    std::net::UdpSocket::bind((args.interface, 0)).with_context(|| {
-        format!(
-            "--interface {}: not an address of this host (cannot bind to it)",
-            args.interface
-        )
-    })?;
     Ok(())
 }
 
-/// The calibration file each camera's transform reads.
+/// The calibration file each camera's transform reads: the simulator's
+/// true ones are written to the run folder.
 fn calibrations(
-    args: &UpArgs,
+    deployment: &Deployment,
     run_dir: &std::path::Path,
 ) -> anyhow::Result<BTreeMap<u16, PathBuf>> {
     let mut out = BTreeMap::new();
-    for &camera in &args.cameras {
-        let path = match &args.calibration_dir {
-            Some(dir) => {
-                let path = dir.join(format!("camera{camera}.toml"));
-                pcs_geometry::CalibrationFile::load(&path)?;
-                path
-            }
-            None => {
-                let path = run_dir.join(format!("camera{camera}.toml"));
-                let cal = pcs_acquire::simulated_calibration(camera)?;
+    for camera in &deployment.cameras {
+        let path = match &camera.calibration {
+            Calibration::File(path) => path.clone(),
+            Calibration::Simulated(position) => {
+                let path = run_dir.join(format!("camera{}.toml", camera.id));
+                let cal = pcs_acquire::simulated_calibration(*position)?;
                 std::fs::write(&path, cal.to_toml())
                     .with_context(|| format!("writing {}", path.display()))?;
                 path
             }
         };
-        out.insert(camera, path);
+        out.insert(camera.id, path);
     }
     Ok(out)
 }
@@ -324,6 +361,7 @@ impl Processes<'_> {
 /// and restarts, then what the built-in client receives.
 fn status_lines(
     args: &UpArgs,
+    cameras: &[u16],
     statuses: &Statuses,
     tally: &Tally,
     cpu_percent: &BTreeMap<(u16, Stage), f64>,
@@ -339,7 +377,7 @@ fn status_lines(
     header.push_str(" | points | client fps  lost incompl latency p50/p99");
     let mut lines = vec![header];
     let mut warnings = Vec::new();
-    for &camera in &args.cameras {
+    for &camera in cameras {
         let mut line = format!("{camera:<6}");
         let mut points = None;
         for &stage in &args.stages {
@@ -418,7 +456,8 @@ fn status_lines(
 }
 
 pub fn run(args: UpArgs) -> anyhow::Result<()> {
-    validate(&args)?;
+    let deployment = deployment(&args)?;
+    validate(&args, &deployment)?;
     let _latency = args.cpu_latency.hold()?;
     if let Some(us) = args.cpu_latency.cpu_latency_us {
         eprintln!("pcs up: CPU wake-up latency held at {us} µs while running");
@@ -429,7 +468,7 @@ pub fn run(args: UpArgs) -> anyhow::Result<()> {
     let run_dir =
         std::env::temp_dir().join(format!("pcs-{}-{}", args.instance, std::process::id()));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
-    let result = supervise(&args, &run_dir, &stop);
+    let result = supervise(&args, &deployment, &run_dir, &stop);
     let _ = std::fs::remove_dir_all(&run_dir);
     result
 }
@@ -452,18 +491,19 @@ fn remove_stale_run_dirs(instance: &str) {
     }
 }
 
-/// Every camera's stage options: acquire reconnects (and fails as
-/// `--source-fault` says), filter crops as asked, publish sends to the
-/// camera's endpoint.
+/// Every camera's stage options: acquire reads the camera's source and
+/// reconnects (and fails as `--source-fault` says), filter crops as the
+/// camera's crop says, publish sends to the camera's endpoint.
 fn stage_plans(
     args: &UpArgs,
-    endpoints: &[pcs_client::CameraEndpoint],
+    deployment: &Deployment,
     calibrations: &BTreeMap<u16, PathBuf>,
 ) -> BTreeMap<u16, StagePlan> {
     let mut plans = BTreeMap::new();
-    for endpoint in endpoints {
-        let camera = endpoint.camera_id;
+    for c in &deployment.cameras {
+        let camera = c.id;
         let mut plan = StagePlan::new(camera, &args.instance, calibrations[&camera].clone());
+        c.apply_source(&mut plan.acquire);
         // A camera that goes away is reported offline and reopened, never
         // a reason for acquire to exit.
         plan.acquire.reconnect = true;
@@ -471,11 +511,11 @@ fn stage_plans(
             plan.acquire.fail_after_frames = Some(f.after_frames);
             plan.acquire.fail_for_ms = Some(f.for_ms);
         }
-        plan.filter.crop = args.crop.clone();
-        plan.publish.interface = args.interface;
-        plan.publish.ttl = args.ttl;
-        plan.publish.group = Some(endpoint.group);
-        plan.publish.port = Some(endpoint.port);
+        plan.filter.crop = c.crop.clone();
+        plan.publish.interface = deployment.interface;
+        plan.publish.ttl = deployment.ttl;
+        plan.publish.group = Some(c.endpoint.group);
+        plan.publish.port = Some(c.endpoint.port);
         plans.insert(camera, plan);
     }
     plans
@@ -488,9 +528,14 @@ fn print_event(event: &Event) {
     }
 }
 
-fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> anyhow::Result<()> {
-    let calibrations = calibrations(args, run_dir)?;
-    let endpoints = client_cmd::endpoints(&args.cameras, &args.endpoints)?;
+fn supervise(
+    args: &UpArgs,
+    deployment: &Deployment,
+    run_dir: &std::path::Path,
+    stop: &AtomicBool,
+) -> anyhow::Result<()> {
+    let calibrations = calibrations(deployment, run_dir)?;
+    let endpoints = deployment.endpoints();
     let client = if args.no_client {
         None
     } else {
@@ -510,13 +555,13 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
         };
         Some(client_cmd::Running::start(
             &endpoints,
-            args.interface,
+            deployment.interface,
             sinks,
         )?)
     };
 
     let statuses: Statuses = Arc::default();
-    let plans = stage_plans(args, &endpoints, &calibrations);
+    let plans = stage_plans(args, deployment, &calibrations);
     let cameras: Vec<u16> = plans.keys().copied().collect();
     let mut supervisor = Supervisor::new(&cameras, &args.stages);
     let mut tally = Tally::default();
@@ -608,7 +653,15 @@ fn supervise(args: &UpArgs, run_dir: &std::path::Path, stop: &AtomicBool) -> any
         if last_print.elapsed() >= Duration::from_secs(1) {
             last_print = Instant::now();
             let cpu = processes.cpu_percent();
-            let lines = status_lines(args, &statuses, &tally, &cpu, client.as_ref(), last_print);
+            let lines = status_lines(
+                args,
+                &cameras,
+                &statuses,
+                &tally,
+                &cpu,
+                client.as_ref(),
+                last_print,
+            );
             let mut out = std::io::stdout().lock();
             if interactive && printed_lines > 0 {
                 // Redraw in place.

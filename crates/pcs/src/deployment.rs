@@ -1,0 +1,605 @@
+//! The deployment file of `pcs up --config FIELD.toml`: what one field PC
+//! runs, per camera its id, source, calibration, endpoint and crop, with
+//! the interface, TTL and crop given once for all. `docs/DEPLOYMENT.md` is
+//! the format.
+//!
+//! Everything here is checked when the file is loaded, before any process
+//! starts; an error names the file, the camera and the key. Without
+//! `--config`, [`Deployment::from_command_line`] builds the same value
+//! from `pcs up`'s options. What it is not: no process handling (that is
+//! `up.rs`), and no device code — `kinect2` and `kinect1` are named by
+//! the format so a file can be written now, and are refused by this build.
+
+use std::collections::BTreeMap;
+use std::net::{Ipv4Addr, SocketAddrV4};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use pcs_acquire::{AcquireArgs, SourceKind};
+use pcs_client::CameraEndpoint;
+use pcs_filter::CropArgs;
+use serde::Deserialize;
+
+/// What one field PC runs.
+#[derive(Debug)]
+pub struct Deployment {
+    /// Address of the interface every camera multicasts through (and the
+    /// built-in client receives on).
+    pub interface: Ipv4Addr,
+    pub ttl: u32,
+    pub cameras: Vec<Camera>,
+}
+
+/// One camera of a [`Deployment`].
+#[derive(Debug)]
+pub struct Camera {
+    pub id: u16,
+    pub endpoint: CameraEndpoint,
+    pub calibration: Calibration,
+    pub crop: CropArgs,
+    pub source: Source,
+    /// Frames per second of a paced source (simulator, replay, images);
+    /// `None`: the source's own.
+    pub fps: Option<f64>,
+}
+
+/// Where a camera's transform reads its pose from.
+#[derive(Debug)]
+pub enum Calibration {
+    File(PathBuf),
+    /// The simulator's true calibration of this position (1–4), written to
+    /// the run folder at start.
+    Simulated(u16),
+}
+
+/// Where a camera's frames come from.
+#[derive(Debug)]
+pub enum Source {
+    Sim {
+        /// The simulator's position (1–4) this camera renders.
+        position: u16,
+        seed: Option<u64>,
+    },
+    Replay {
+        recording: PathBuf,
+        looping: bool,
+    },
+    Images {
+        depth_dir: PathBuf,
+        colour_dir: Option<PathBuf>,
+        depth_scale: Option<f64>,
+        looping: bool,
+    },
+}
+
+impl Camera {
+    /// Sets `acquire`'s source options to this camera's.
+    pub fn apply_source(&self, acquire: &mut AcquireArgs) {
+        acquire.fps = self.fps;
+        match &self.source {
+            Source::Sim { position, seed } => {
+                acquire.source = SourceKind::Sim;
+                if *position != self.id {
+                    acquire.sim_camera = Some(*position);
+                }
+                if let Some(seed) = seed {
+                    acquire.seed = *seed;
+                }
+            }
+            Source::Replay { recording, looping } => {
+                acquire.source = SourceKind::Replay;
+                acquire.recording = Some(recording.clone());
+                acquire.looping = *looping;
+                // The camera's intrinsics, those its transform deprojects
+                // with (a recording may carry none).
+                if let Calibration::File(path) = &self.calibration {
+                    acquire.calibration = Some(path.clone());
+                }
+            }
+            Source::Images {
+                depth_dir,
+                colour_dir,
+                depth_scale,
+                looping,
+            } => {
+                acquire.source = SourceKind::Images;
+                acquire.depth_dir = Some(depth_dir.clone());
+                acquire.colour_dir = colour_dir.clone();
+                if let Some(scale) = depth_scale {
+                    acquire.depth_scale = *scale;
+                }
+                acquire.looping = *looping;
+                // The images carry no intrinsics.
+                if let Calibration::File(path) = &self.calibration {
+                    acquire.calibration = Some(path.clone());
+                }
+            }
+        }
+    }
+}
+
+impl Deployment {
+    /// `pcs up` without `--config`: simulated cameras `cameras` (their
+    /// true calibrations, or `DIR/camera<ID>.toml` from `calibration_dir`),
+    /// all with one crop.
+    pub fn from_command_line(
+        cameras: &[u16],
+        endpoints: &[CameraEndpoint],
+        calibration_dir: Option<&Path>,
+        crop: &CropArgs,
+        interface: Ipv4Addr,
+        ttl: u32,
+    ) -> anyhow::Result<Deployment> {
+        let endpoints = crate::client_cmd::endpoints(cameras, endpoints)?;
+        let cameras = endpoints
+            .into_iter()
+            .map(|endpoint| Camera {
+                id: endpoint.camera_id,
+                endpoint,
+                calibration: match calibration_dir {
+                    Some(dir) => {
+                        Calibration::File(dir.join(format!("camera{}.toml", endpoint.camera_id)))
+                    }
+                    None => Calibration::Simulated(endpoint.camera_id),
+                },
+                crop: crop.clone(),
+                source: Source::Sim {
+                    position: endpoint.camera_id,
+                    seed: None,
+                },
+                fps: None,
+            })
+            .collect();
+        Ok(Deployment {
+            interface,
+            ttl,
+            cameras,
+        })
+    }
+
+    /// Reads and checks a deployment file; relative paths in it are
+    /// relative to the file's folder.
+    pub fn load(path: &Path) -> anyhow::Result<Deployment> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("--config {}: cannot read", path.display()))?;
+        let folder = path.parent().unwrap_or(Path::new("."));
+        parse(&text, folder).with_context(|| format!("--config {}", path.display()))
+    }
+
+    pub fn camera_ids(&self) -> Vec<u16> {
+        self.cameras.iter().map(|c| c.id).collect()
+    }
+
+    pub fn endpoints(&self) -> Vec<CameraEndpoint> {
+        self.cameras.iter().map(|c| c.endpoint).collect()
+    }
+}
+
+/// The file's top level, as written.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileTop {
+    interface: Option<String>,
+    ttl: Option<u32>,
+    crop: Option<CropTable>,
+}
+
+/// A `[crop]` table (global or per camera); absent keys keep the value of
+/// the level above.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CropTable {
+    length_mm: Option<f32>,
+    width_mm: Option<f32>,
+    floor_mm: Option<f32>,
+    max_height_mm: Option<f32>,
+}
+
+impl CropTable {
+    fn over(&self, base: &CropArgs) -> CropArgs {
+        CropArgs {
+            crop_length_mm: self.length_mm.unwrap_or(base.crop_length_mm),
+            crop_width_mm: self.width_mm.unwrap_or(base.crop_width_mm),
+            floor_mm: self.floor_mm.unwrap_or(base.floor_mm),
+            max_height_mm: self.max_height_mm.or(base.max_height_mm),
+        }
+    }
+}
+
+/// A `[[camera]]` table, as written.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraTable {
+    id: u16,
+    source: String,
+    calibration: Option<PathBuf>,
+    endpoint: Option<String>,
+    crop: Option<CropTable>,
+    fps: Option<f64>,
+    sim_camera: Option<u16>,
+    seed: Option<u64>,
+    recording: Option<PathBuf>,
+    #[serde(rename = "loop")]
+    looping: Option<bool>,
+    depth_dir: Option<PathBuf>,
+    colour_dir: Option<PathBuf>,
+    depth_scale: Option<f64>,
+    serial: Option<String>,
+    index: Option<u32>,
+}
+
+/// The sources the format names, and the keys only some of them take.
+const SOURCES: &str = "sim, replay, images, kinect2 or kinect1";
+
+fn parse(text: &str, folder: &Path) -> anyhow::Result<Deployment> {
+    let mut table: toml::Table = toml::from_str(text)?;
+    let camera_tables = match table.remove("camera") {
+        None => bail!("no [[camera]]: a deployment runs at least one camera"),
+        Some(toml::Value::Array(a)) => a,
+        Some(other) => bail!(
+            "camera: expected [[camera]] tables, found a {}",
+            other.type_str()
+        ),
+    };
+    let top = FileTop::deserialize(toml::Value::Table(table))?;
+    let interface = match &top.interface {
+        None => pcs_wire::DEFAULT_INTERFACE,
+        Some(s) => s
+            .parse()
+            .map_err(|_| anyhow::anyhow!("interface = {s:?}: not an IPv4 address"))?,
+    };
+    let ttl = top.ttl.unwrap_or(pcs_wire::DEFAULT_TTL);
+    if ttl > 255 {
+        bail!("ttl = {ttl}: must be 0–255");
+    }
+    let crop = top.crop.unwrap_or_default().over(&CropArgs::default());
+    check_crop(&crop).context("[crop]")?;
+
+    let mut cameras: Vec<Camera> = Vec::new();
+    let mut endpoints: BTreeMap<(Ipv4Addr, u16), u16> = BTreeMap::new();
+    for (n, value) in camera_tables.into_iter().enumerate() {
+        // Named by id when it has one, else by its place in the file.
+        let name = match value.get("id").and_then(toml::Value::as_integer) {
+            Some(id) => format!("camera {id}"),
+            None => format!("[[camera]] number {}", n + 1),
+        };
+        let table = CameraTable::deserialize(value).with_context(|| name.clone())?;
+        let camera = camera(table, &crop, folder).with_context(|| name.clone())?;
+        if cameras.iter().any(|c| c.id == camera.id) {
+            bail!("{name}: id = {} given to two cameras", camera.id);
+        }
+        let ep = camera.endpoint;
+        if let Some(other) = endpoints.insert((ep.group, ep.port), camera.id) {
+            bail!(
+                "{name}: endpoint {}:{} is camera {other}'s too (each camera needs its own)",
+                ep.group,
+                ep.port
+            );
+        }
+        cameras.push(camera);
+    }
+    // Last: a file written for the field PC names its LAN address, and its
+    // cameras' mistakes are worth seeing on any machine.
+    std::net::UdpSocket::bind((interface, 0)).map_err(|_| {
+        anyhow::anyhow!(
+            "interface = \"{interface}\": not an address of this host (cannot bind to it)"
+        )
+    })?;
+    Ok(Deployment {
+        interface,
+        ttl,
+        cameras,
+    })
+}
+
+fn check_crop(crop: &CropArgs) -> anyhow::Result<()> {
+    pcs_geometry::CropBox::centred(
+        crop.crop_length_mm,
+        crop.crop_width_mm,
+        crop.floor_mm,
+        crop.max_height_mm,
+    )
+    .validate()?;
+    Ok(())
+}
+
+fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Result<Camera> {
+    if pcs_wire::default_group(t.id).is_none() {
+        bail!("id = {}: out of range 1–254", t.id);
+    }
+    let source = t.source.as_str();
+    // Each key a source does not take is an error, not silently ignored.
+    let only = |given: bool, key: &str, sources: &[&str]| {
+        if given && !sources.contains(&source) {
+            bail!(
+                "{key}: only with source = {} (this camera's source is {source:?})",
+                sources
+                    .iter()
+                    .map(|s| format!("{s:?}"))
+                    .collect::<Vec<_>>()
+                    .join(" or ")
+            );
+        }
+        Ok(())
+    };
+    match source {
+        "sim" | "replay" | "images" => {}
+        "kinect2" | "kinect1" => {
+            only(t.serial.is_some(), "serial", &["kinect2"])?;
+            only(t.index.is_some(), "index", &["kinect1"])?;
+            bail!(
+                "source = {source:?}: this pcs was built without the `{source}` feature \
+                 (no device support); build it with `cargo build --release --features {source}`"
+            );
+        }
+        other => bail!("source = {other:?}: unknown source; expected {SOURCES}"),
+    }
+    only(t.serial.is_some(), "serial", &["kinect2"])?;
+    only(t.index.is_some(), "index", &["kinect1"])?;
+    only(t.sim_camera.is_some(), "sim_camera", &["sim"])?;
+    only(t.seed.is_some(), "seed", &["sim"])?;
+    only(t.recording.is_some(), "recording", &["replay"])?;
+    only(t.looping.is_some(), "loop", &["replay", "images"])?;
+    only(t.depth_dir.is_some(), "depth_dir", &["images"])?;
+    only(t.colour_dir.is_some(), "colour_dir", &["images"])?;
+    only(t.depth_scale.is_some(), "depth_scale", &["images"])?;
+
+    let resolve = |p: &Path| folder.join(p);
+    let calibration = match &t.calibration {
+        Some(p) => {
+            let path = resolve(p);
+            pcs_geometry::CalibrationFile::load(&path).context("calibration")?;
+            Calibration::File(path)
+        }
+        None if source == "sim" => Calibration::Simulated(t.sim_camera.unwrap_or(t.id)),
+        None => bail!("calibration: missing (a {source} camera needs its calibration file)"),
+    };
+    let endpoint = match &t.endpoint {
+        Some(s) => parse_endpoint(t.id, s)?,
+        None => pcs_client::default_endpoint(t.id)
+            .with_context(|| format!("id = {}: has no default endpoint", t.id))?,
+    };
+    let crop = t.crop.unwrap_or_default().over(global_crop);
+    check_crop(&crop).context("crop")?;
+    if let Some(fps) = t.fps
+        && !(fps.is_finite() && fps >= 0.0)
+    {
+        bail!("fps = {fps}: frames per second, ≥ 0 (0 = as fast as the stages go)");
+    }
+    let looping = t.looping.unwrap_or(false);
+    let source = match source {
+        "sim" => {
+            let position = t.sim_camera.unwrap_or(t.id);
+            if pcs_sim::SimulatedKinect::paper_pose(position).is_none() {
+                bail!(
+                    "sim_camera = {position}: the simulator has positions 1–4 \
+                     (give sim_camera for a camera id above 4)"
+                );
+            }
+            Source::Sim {
+                position,
+                seed: t.seed,
+            }
+        }
+        "replay" => {
+            let recording = resolve(
+                t.recording
+                    .as_deref()
+                    .context("recording: missing (the file to replay, made by pcs record)")?,
+            );
+            Source::Replay { recording, looping }
+        }
+        _ => {
+            let depth_dir = resolve(
+                t.depth_dir
+                    .as_deref()
+                    .context("depth_dir: missing (the folder of depth images)")?,
+            );
+            if !depth_dir.is_dir() {
+                bail!("depth_dir = {:?}: not a folder", depth_dir.display());
+            }
+            let colour_dir = t.colour_dir.as_deref().map(resolve);
+            if let Some(dir) = &colour_dir
+                && !dir.is_dir()
+            {
+                bail!("colour_dir = {:?}: not a folder", dir.display());
+            }
+            if let Some(scale) = t.depth_scale
+                && !(scale.is_finite() && scale > 0.0)
+            {
+                bail!("depth_scale = {scale}: depth units per metre, > 0 (1000 = mm, 5000 = TUM)");
+            }
+            Source::Images {
+                depth_dir,
+                colour_dir,
+                depth_scale: t.depth_scale,
+                looping,
+            }
+        }
+    };
+    let camera = Camera {
+        id: t.id,
+        endpoint,
+        calibration,
+        crop,
+        source,
+        fps: t.fps,
+    };
+    if !matches!(camera.source, Source::Sim { .. }) {
+        // Opened here as acquire will open it (its first open must
+        // succeed), so a bad recording or image folder stops `pcs up`
+        // before anything starts.
+        let mut acquire = AcquireArgs::new(camera.id, "deployment-check");
+        camera.apply_source(&mut acquire);
+        acquire.open_source(camera.id)?;
+    }
+    Ok(camera)
+}
+
+fn parse_endpoint(camera_id: u16, s: &str) -> anyhow::Result<CameraEndpoint> {
+    let addr: SocketAddrV4 = s.parse().map_err(|_| {
+        anyhow::anyhow!("endpoint = {s:?}: expected \"GROUP:PORT\", e.g. \"239.255.76.1:47601\"")
+    })?;
+    if !addr.ip().is_multicast() {
+        bail!(
+            "endpoint = {s:?}: {} is not a multicast group (224.0.0.0/4)",
+            addr.ip()
+        );
+    }
+    if addr.port() == 0 {
+        bail!("endpoint = {s:?}: port 0 (a destination port is needed)");
+    }
+    Ok(CameraEndpoint {
+        camera_id,
+        group: *addr.ip(),
+        port: addr.port(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sim_calibration_dir() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../sim/calibration")
+    }
+
+    fn error(text: &str) -> String {
+        format!("{:#}", parse(text, &sim_calibration_dir()).unwrap_err())
+    }
+
+    #[test]
+    fn global_settings_apply_to_every_camera_and_a_camera_overrides_them() {
+        let d = parse(
+            r#"
+            ttl = 0
+            [crop]
+            length_mm = 4000
+            floor_mm = 10
+
+            [[camera]]
+            id = 1
+            source = "sim"
+
+            [[camera]]
+            id = 7
+            source = "sim"
+            sim_camera = 3
+            calibration = "camera3.toml"
+            endpoint = "239.255.9.7:40007"
+            crop = { floor_mm = 20, max_height_mm = 1500 }
+            "#,
+            &sim_calibration_dir(),
+        )
+        .unwrap();
+        assert_eq!(d.ttl, 0);
+        assert_eq!(d.interface, pcs_wire::DEFAULT_INTERFACE);
+        let (one, seven) = (&d.cameras[0], &d.cameras[1]);
+        assert_eq!(one.endpoint, pcs_client::default_endpoint(1).unwrap());
+        assert!(matches!(one.calibration, Calibration::Simulated(1)));
+        assert_eq!(
+            (
+                one.crop.crop_length_mm,
+                one.crop.crop_width_mm,
+                one.crop.floor_mm
+            ),
+            (4000.0, 3600.0, 10.0)
+        );
+        assert_eq!(
+            (seven.endpoint.group, seven.endpoint.port),
+            (Ipv4Addr::new(239, 255, 9, 7), 40007)
+        );
+        assert_eq!(
+            (
+                seven.crop.crop_length_mm,
+                seven.crop.floor_mm,
+                seven.crop.max_height_mm
+            ),
+            (4000.0, 20.0, Some(1500.0))
+        );
+        let Calibration::File(path) = &seven.calibration else {
+            panic!("camera 7 names its calibration file");
+        };
+        assert_eq!(path, &sim_calibration_dir().join("camera3.toml"));
+        let mut acquire = AcquireArgs::new(7, "x");
+        seven.apply_source(&mut acquire);
+        assert_eq!(
+            (acquire.source, acquire.sim_camera),
+            (SourceKind::Sim, Some(3))
+        );
+    }
+
+    #[test]
+    fn each_mistake_is_named_with_its_camera_and_key() {
+        let cases = [
+            (
+                "[[camera]]\nid = 1\nsource = \"kinect3\"",
+                &["camera 1", "\"kinect3\"", "unknown source"][..],
+            ),
+            (
+                "[[camera]]\nid = 1\nsource = \"sim\"\n[[camera]]\nid = 1\nsource = \"sim\"",
+                &["camera 1", "id = 1 given to two cameras"],
+            ),
+            (
+                "[[camera]]\nid = 2\nsource = \"sim\"\nserial = \"012345\"",
+                &["camera 2", "serial: only with source = \"kinect2\""],
+            ),
+            (
+                "[[camera]]\nid = 2\nsource = \"sim\"\nserail = \"012345\"",
+                &["camera 2", "unknown field `serail`"],
+            ),
+            (
+                "[[camera]]\nid = 1\nsource = \"sim\"\nendpoint = \"10.0.0.1:5000\"",
+                &[
+                    "camera 1",
+                    "endpoint = \"10.0.0.1:5000\"",
+                    "not a multicast group",
+                ],
+            ),
+            (
+                "[[camera]]\nid = 1\nsource = \"sim\"\ncalibration = \"nowhere.toml\"",
+                &["camera 1", "calibration", "nowhere.toml", "cannot read"],
+            ),
+            (
+                "[[camera]]\nid = 1\nsource = \"replay\"\ncalibration = \"camera1.toml\"",
+                &["camera 1", "recording: missing"],
+            ),
+            (
+                "[[camera]]\nid = 5\nsource = \"sim\"",
+                &["camera 5", "sim_camera = 5", "1–4"],
+            ),
+            (
+                "[[camera]]\nid = 1\nsource = \"sim\"\n[[camera]]\nid = 2\nsource = \"sim\"\n\
+                 endpoint = \"239.255.76.1:47601\"",
+                &["camera 2", "camera 1's too"],
+            ),
+            ("ttl = 1", &["no [[camera]]"]),
+            (
+                "[crop]\nlength_mm = -5\n[[camera]]\nid = 1\nsource = \"sim\"",
+                &["[crop]", "min 2.5 ≥ max -2.5"],
+            ),
+        ];
+        for (text, fragments) in cases {
+            let e = error(text);
+            for f in fragments {
+                assert!(e.contains(f), "{f:?} not in {e:?} (file: {text})");
+            }
+        }
+    }
+
+    #[test]
+    fn a_kinect_source_names_the_missing_feature_and_how_to_build_it() {
+        let e = error(
+            "[[camera]]\nid = 1\nsource = \"kinect2\"\nserial = \"003\"\ncalibration = \"camera1.toml\"",
+        );
+        assert!(e.contains("without the `kinect2` feature"), "{e}");
+        assert!(
+            e.contains("cargo build --release --features kinect2"),
+            "{e}"
+        );
+        let e = error("[[camera]]\nid = 1\nsource = \"kinect1\"\nserial = \"003\"");
+        assert!(e.contains("serial: only with source = \"kinect2\""), "{e}");
+        let e = error("[[camera]]\nid = 1\nsource = \"kinect1\"\nindex = 0");
+        assert!(e.contains("--features kinect1"), "{e}");
+    }
+}
