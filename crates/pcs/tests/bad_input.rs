@@ -209,6 +209,13 @@ fn every_bad_input_case_fails_with_its_documented_message() {
         "cal-bad-value.toml",
         good.replace("width = 512", "width = 4096"),
     );
+    // Deployment files: one sim camera that is right, then the mistake.
+    let cal_good = f.write("camera1.toml", &good);
+    let up_config = |name: &str, text: &str| -> Run {
+        let file = f.write(name, text);
+        args(&["up", "--config", &file, "--instance", "bad_input_up"])
+    };
+    let sim_camera = "[[camera]]\nid = 1\nsource = \"sim\"\n";
     let cases: Vec<(&str, Run)> = vec![
         ("cal-missing", tr(&f.path("missing.toml"))),
         (
@@ -423,6 +430,92 @@ fn every_bad_input_case_fails_with_its_documented_message() {
         ),
         ("record-zero-frames", record(&["--force", "--frames", "0"])),
         ("record-bad-seconds", record(&["--force", "--seconds=-1"])),
+        (
+            "deploy-missing",
+            args(&["up", "--config", &f.path("deploy-missing.toml")]),
+        ),
+        (
+            "deploy-malformed",
+            up_config("deploy-malformed.toml", "[[camera]\nid = 1\n"),
+        ),
+        (
+            "deploy-unknown-key",
+            up_config(
+                "deploy-unknown-key.toml",
+                &format!("{sim_camera}[[camera]]\nid = 2\nsource = \"sim\"\nserail = \"0042\"\n"),
+            ),
+        ),
+        (
+            "deploy-unknown-source",
+            up_config(
+                "deploy-unknown-source.toml",
+                &format!("{sim_camera}[[camera]]\nid = 2\nsource = \"kinect3\"\n"),
+            ),
+        ),
+        (
+            "deploy-duplicate-id",
+            up_config(
+                "deploy-duplicate-id.toml",
+                &format!("{sim_camera}{sim_camera}"),
+            ),
+        ),
+        (
+            "deploy-missing-calibration",
+            up_config(
+                "deploy-missing-calibration.toml",
+                &format!("{sim_camera}calibration = \"cal/camera1.toml\"\n"),
+            ),
+        ),
+        (
+            "deploy-serial-not-kinect2",
+            up_config(
+                "deploy-serial-not-kinect2.toml",
+                &format!("{sim_camera}serial = \"011054343347\"\n"),
+            ),
+        ),
+        (
+            "deploy-bad-group",
+            up_config(
+                "deploy-bad-group.toml",
+                &format!("{sim_camera}endpoint = \"10.1.2.3:47601\"\n"),
+            ),
+        ),
+        (
+            "deploy-kinect2-no-feature",
+            up_config(
+                "deploy-kinect2.toml",
+                &format!(
+                    "[[camera]]\nid = 1\nsource = \"kinect2\"\nserial = \"011054343347\"\n\
+                     calibration = \"{cal_good}\"\n"
+                ),
+            ),
+        ),
+        (
+            "deploy-replay-no-calibration",
+            up_config(
+                "deploy-replay-no-calibration.toml",
+                &format!(
+                    "[[camera]]\nid = 1\nsource = \"replay\"\nrecording = \"{existing_rec}\"\n"
+                ),
+            ),
+        ),
+        (
+            "deploy-interface-not-local",
+            up_config(
+                "deploy-interface.toml",
+                &format!("interface = \"192.0.2.1\"\n{sim_camera}"),
+            ),
+        ),
+        (
+            "deploy-and-cameras",
+            args(&[
+                "up",
+                "--config",
+                &f.path("deploy-duplicate-id.toml"),
+                "--cameras",
+                "1",
+            ]),
+        ),
     ];
 
     let rows = table();
