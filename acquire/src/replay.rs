@@ -20,6 +20,29 @@ use crate::{Source, SourceError};
 /// Pace of a recording whose header and capture times say nothing usable.
 const FALLBACK_INTERVAL: Duration = Duration::from_nanos(33_333_333);
 
+/// How many gaps between the first frames' capture times set the pace of
+/// a recording whose header has no frame rate.
+const PACE_GAPS: usize = 8;
+
+/// The median gap between consecutive capture times (ns), if it is a
+/// plausible frame interval (1 ms to 1 s); else [`FALLBACK_INTERVAL`].
+fn pace_of(capture_times_ns: &[u64]) -> Duration {
+    let mut gaps: Vec<u64> = capture_times_ns
+        .windows(2)
+        .map(|w| w[1].saturating_sub(w[0]))
+        .collect();
+    gaps.sort_unstable();
+    let Some(&median) = gaps.get(gaps.len() / 2) else {
+        return FALLBACK_INTERVAL;
+    };
+    let gap = Duration::from_nanos(median);
+    if (Duration::from_millis(1)..=Duration::from_secs(1)).contains(&gap) {
+        gap
+    } else {
+        FALLBACK_INTERVAL
+    }
+}
+
 /// A recording played as a camera.
 pub struct ReplaySource {
     path: PathBuf,
@@ -46,9 +69,11 @@ impl ReplaySource {
         let mut peek = RecordingReader::open(path)?;
         let header = peek.header().clone();
         let intrinsics = recording_intrinsics(path, &header, calibration, calibration_option)?;
-        // The first two frames give the pace when the header has none. A
-        // read error here is left for playback to report in order, after
-        // the frames before it have played.
+        // The first frames give the pace when the header has none: the
+        // median gap of their capture times, since one gap alone carries
+        // the recording machine's scheduling jitter. A read error here is
+        // left for playback to report in order, after the frames before it
+        // have played.
         let first = peek.next_frame();
         if matches!(first, Ok(None)) {
             anyhow::bail!("--recording {}: holds no frames", path.display());
@@ -56,18 +81,16 @@ impl ReplaySource {
         let interval = if header.frame_rate > 0.0 {
             Duration::from_secs_f64(1.0 / header.frame_rate)
         } else {
-            match (first, peek.next_frame()) {
-                (Ok(Some(a)), Ok(Some(b))) => {
-                    let d =
-                        Duration::from_nanos(b.capture_time_ns.saturating_sub(a.capture_time_ns));
-                    if (Duration::from_millis(1)..=Duration::from_secs(1)).contains(&d) {
-                        d
-                    } else {
-                        FALLBACK_INTERVAL
-                    }
+            let mut times = Vec::new();
+            let mut next = first;
+            while let Ok(Some(frame)) = next {
+                times.push(frame.capture_time_ns);
+                if times.len() > PACE_GAPS {
+                    break;
                 }
-                _ => FALLBACK_INTERVAL,
+                next = peek.next_frame();
             }
+            pace_of(&times)
         };
         Ok(ReplaySource {
             path: path.to_owned(),
@@ -189,5 +212,28 @@ impl Source for ReplaySource {
         self.seq = Some(self.frame.seq);
         self.played += 1;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pace_is_the_median_gap_so_one_jittery_frame_does_not_set_it() {
+        const MS: u64 = 1_000_000;
+        // 30 fps with the second frame 9 ms early: the first gap alone
+        // would replay at 41 fps.
+        let times: Vec<u64> = [0, 24, 66, 100, 133, 166, 200, 233, 266]
+            .iter()
+            .map(|t| t * MS)
+            .collect();
+        let pace = pace_of(&times);
+        assert!(
+            (Duration::from_millis(33)..=Duration::from_millis(34)).contains(&pace),
+            "{pace:?}"
+        );
+        assert_eq!(pace_of(&times[..1]), FALLBACK_INTERVAL);
+        assert_eq!(pace_of(&[0, 5_000 * MS]), FALLBACK_INTERVAL);
     }
 }
