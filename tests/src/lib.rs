@@ -7,6 +7,8 @@
 
 #[cfg(test)]
 mod architecture;
+#[cfg(test)]
+mod documented_numbers;
 
 use std::net::Ipv4Addr;
 use std::path::PathBuf;

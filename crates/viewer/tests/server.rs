@@ -436,59 +436,6 @@ fn a_close_frame_is_answered_with_a_close_frame() {
     ));
 }
 
-/// The bold number right after `phrase` in `text` (whitespace and line
-/// breaks count as one space); the phrase must occur once with a number.
-fn documented_number(doc: &str, text: &str, phrase: &str) -> u64 {
-    let text = text.split_whitespace().collect::<Vec<_>>().join(" ");
-    let marked = format!("{phrase} **");
-    let found: Vec<usize> = text.match_indices(&marked).map(|(i, _)| i).collect();
-    assert_eq!(
-        found.len(),
-        1,
-        "{doc}: \"{marked}N**\" must occur exactly once, found {} times",
-        found.len()
-    );
-    let rest = &text[found[0] + marked.len()..];
-    let number = &rest[..rest.find("**").unwrap_or(rest.len())];
-    number
-        .parse()
-        .unwrap_or_else(|e| panic!("{doc}: \"{phrase} **{number}**\" is not a number: {e}"))
-}
-
-#[test]
-fn viewer_md_states_the_viewers_numbers() {
-    let doc = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/VIEWER.md");
-    let text = std::fs::read_to_string(doc).unwrap();
-    let number = |phrase| documented_number("docs/VIEWER.md", &text, phrase);
-    let defaults = ViewerConfig::default();
-    assert_eq!(
-        number("`--display-hz` (default") as f64,
-        defaults.display_hz
-    );
-    assert_eq!(
-        number("`--max-points` (default") as usize,
-        defaults.max_points_per_message
-    );
-    assert_eq!(number("At most") as usize, defaults.max_connections);
-    assert_eq!(
-        number("(`max_connections`) and") as usize,
-        defaults.max_connections_per_peer
-    );
-    assert_eq!(
-        number("must arrive within"),
-        pcs_viewer::HEAD_DEADLINE.as_secs()
-    );
-    assert_eq!(
-        number("A WebSocket silent for"),
-        defaults.websocket_idle_timeout.as_secs() / 3,
-        "pinged after a third of the idle timeout"
-    );
-    assert_eq!(
-        number("one silent for"),
-        defaults.websocket_idle_timeout.as_secs()
-    );
-}
-
 #[test]
 fn a_silent_websocket_is_closed_and_one_answering_pings_is_kept() {
     let idle_timeout = Duration::from_secs(2);

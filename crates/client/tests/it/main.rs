@@ -2,7 +2,6 @@
 //! here is a module. Every module uses its own multicast groups and ports,
 //! so all of them run in parallel.
 
-mod documented_numbers;
 mod hostile;
 mod loopback;
 mod lossy_network;

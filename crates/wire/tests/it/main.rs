@@ -2,6 +2,6 @@
 //! here is a module. proptest keeps its regressions in
 //! `tests/proptest-regressions/<module>.txt`, beside this folder.
 
-mod documented_numbers;
+mod documented_rules;
 mod mass_fuzz;
 mod never_panics;

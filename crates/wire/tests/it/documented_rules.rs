@@ -1,56 +1,14 @@
-//! The numbers `docs/PROTOCOL.md` gives for the Rust receiver are the
-//! code's: each is written in bold right after a fixed phrase
-//! ("remembers the last **8** abandoned sequence numbers"), found here and
-//! compared with the constant; and the behaviour those sentences describe
-//! (a frame exactly at the timeout has expired, the abandoned memory).
+//! The receiver behaviour `docs/PROTOCOL.md` states beside its numbers: a
+//! frame exactly at the timeout has expired, and the last abandoned
+//! sequence numbers are remembered until a reset. (The numbers themselves
+//! are checked against the constants in `pcs-tests`,
+//! `tests/src/documented_numbers.rs`.)
 
 use std::time::{Duration, Instant};
 
 use pcs_wire::{
-    ABANDONED_MEMORY, DEFAULT_INCOMPLETE_TIMEOUT, DEFAULT_MAX_FRAMES_IN_PROGRESS, FrameHeader,
-    Reassembler, WirePoint, encode_frame,
+    ABANDONED_MEMORY, DEFAULT_INCOMPLETE_TIMEOUT, FrameHeader, Reassembler, WirePoint, encode_frame,
 };
-
-/// The bold number right after `phrase` in `text` (whitespace and line
-/// breaks count as one space); the phrase must occur once with a number.
-fn documented_number(doc: &str, text: &str, phrase: &str) -> u64 {
-    let text = text.split_whitespace().collect::<Vec<_>>().join(" ");
-    let marked = format!("{phrase} **");
-    let found: Vec<usize> = text.match_indices(&marked).map(|(i, _)| i).collect();
-    assert_eq!(
-        found.len(),
-        1,
-        "{doc}: \"{marked}N**\" must occur exactly once, found {} times",
-        found.len()
-    );
-    let rest = &text[found[0] + marked.len()..];
-    let number = &rest[..rest.find("**").unwrap_or(rest.len())];
-    number
-        .parse()
-        .unwrap_or_else(|e| panic!("{doc}: \"{phrase} **{number}**\" is not a number: {e}"))
-}
-
-#[test]
-fn protocol_md_states_the_receivers_numbers() {
-    let doc = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/PROTOCOL.md");
-    let text = std::fs::read_to_string(doc).unwrap();
-    let number = |phrase| documented_number("docs/PROTOCOL.md", &text, phrase);
-    assert_eq!(
-        number("remembers the last"),
-        ABANDONED_MEMORY as u64,
-        "abandoned sequence numbers remembered"
-    );
-    assert_eq!(
-        number("incomplete timeout (default"),
-        DEFAULT_INCOMPLETE_TIMEOUT.as_millis() as u64,
-        "incomplete timeout, ms"
-    );
-    assert_eq!(
-        number("(the Rust receiver:"),
-        DEFAULT_MAX_FRAMES_IN_PROGRESS as u64,
-        "frames in progress"
-    );
-}
 
 /// The two datagrams of a 300-point frame of camera 1.
 fn two_datagrams(frame_seq: u32) -> [Vec<u8>; 2] {
