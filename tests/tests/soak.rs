@@ -1,12 +1,17 @@
-//! The soak run (ignored: it takes 10 minutes). `pcs up` with four
-//! simulated cameras; every 30 s one of camera 1's stages is SIGKILLed (in
-//! turn acquire, transform, filter, publish); every datagram passes a relay
-//! on loopback that drops 5 % of them before an in-process client. At the
-//! end it prints, per camera, the continuity of the merged stream (frames,
-//! partial frames, missed, incomplete, points delivered, longest gap), the RSS of every process at start and
-//! end, the restarts, and the stale resources.
+//! The soak run (ignored: it takes 10 minutes by default, an hour or more
+//! for a tournament day). `pcs up` with four simulated cameras; every 30 s
+//! one of camera 1's stages is SIGKILLed (in turn acquire, transform,
+//! filter, publish); every datagram passes a relay on loopback that drops
+//! 5 % of them before an in-process client. Every minute, 15 s after a
+//! kill, it samples each process's RSS and open file descriptors and the
+//! instance's `/dev/shm` entries. At the end it prints, per camera, the
+//! continuity of the merged stream (frames, partial frames, missed,
+//! incomplete, points delivered, longest gap), per process the RSS at start
+//! and end with its slope after warm-up (least squares over the samples)
+//! and the range of its descriptors, the range of `/dev/shm` entries, the
+//! restarts, and the stale resources.
 //!
-//! `PCS_SOAK_SECONDS=600 cargo test -p pcs-tests --test soak -- --ignored --nocapture`
+//! `PCS_SOAK_SECONDS=3600 cargo test --release -p pcs-tests --test soak -- --ignored --nocapture`
 
 use std::collections::BTreeMap;
 use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
@@ -73,21 +78,83 @@ fn relay(from: CameraEndpoint, to: CameraEndpoint, stop: Arc<AtomicBool>) -> Arc
     counts
 }
 
-/// RSS (MiB) of pcs up and each of its stages, by name.
-fn rss_of(up: &Watched) -> BTreeMap<String, f64> {
+/// Samples are not used for slopes before this much of the run has passed:
+/// shared-memory pools are mapped page by page as they are first used.
+const WARM_UP: Duration = Duration::from_secs(300);
+
+/// pcs up and each of its stages, by name, with their pids.
+fn processes_of(up: &Watched) -> BTreeMap<String, i32> {
     let up_pid = up.process.child.id();
     let mut out = BTreeMap::new();
-    if let Some(r) = rss_mb(up_pid as i32) {
-        out.insert("pcs up".to_string(), r);
-    }
+    out.insert("pcs up".to_string(), up_pid as i32);
     for (pid, cmd) in child_processes(up_pid) {
         let mut words = cmd.split_whitespace().skip(1);
         let (stage, camera) = (words.next().unwrap_or("?"), words.nth(1).unwrap_or("?"));
-        if let Some(r) = rss_mb(pid) {
-            out.insert(format!("camera {camera} {stage}"), r);
-        }
+        out.insert(format!("camera {camera} {stage}"), pid);
     }
     out
+}
+
+/// RSS (MiB) of pcs up and each of its stages, by name.
+fn rss_of(up: &Watched) -> BTreeMap<String, f64> {
+    processes_of(up)
+        .into_iter()
+        .filter_map(|(name, pid)| Some((name, rss_mb(pid)?)))
+        .collect()
+}
+
+fn open_fds(pid: i32) -> Option<usize> {
+    Some(std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count())
+}
+
+/// The instance's entries in `/dev/shm`.
+fn shm_entries(instance: &str) -> usize {
+    let prefix = pcs_frame::channel::instance_prefix(instance);
+    std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .count()
+}
+
+/// One minute's figures.
+struct Sample {
+    at: Duration,
+    rss_mb: BTreeMap<String, f64>,
+    fds: BTreeMap<String, usize>,
+    shm: usize,
+}
+
+fn sample(up: &Watched, instance: &str, at: Duration) -> Sample {
+    let processes = processes_of(up);
+    Sample {
+        at,
+        rss_mb: processes
+            .iter()
+            .filter_map(|(n, p)| Some((n.clone(), rss_mb(*p)?)))
+            .collect(),
+        fds: processes
+            .iter()
+            .filter_map(|(n, p)| Some((n.clone(), open_fds(*p)?)))
+            .collect(),
+        shm: shm_entries(instance),
+    }
+}
+
+/// Least-squares slope of `(t, y)` in y-units per hour.
+fn slope_per_hour(points: &[(f64, f64)]) -> Option<f64> {
+    if points.len() < 3 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let (mt, my) = points
+        .iter()
+        .fold((0.0, 0.0), |(a, b), (t, y)| (a + t / n, b + y / n));
+    let (sty, stt) = points.iter().fold((0.0, 0.0), |(a, b), (t, y)| {
+        (a + (t - mt) * (y - my), b + (t - mt) * (t - mt))
+    });
+    (stt > 0.0).then(|| sty / stt * 3600.0)
 }
 
 #[derive(Default, Debug)]
@@ -153,8 +220,14 @@ fn soak_with_stage_kills_and_packet_loss() {
     let end = started + Duration::from_secs(seconds);
     let stages = ["acquire", "transform", "filter", "publish"];
     let mut kills = 0usize;
+    let mut samples = vec![sample(&up, &instance, Duration::ZERO)];
     while Instant::now() < end {
-        let next = (Instant::now() + KILL_EVERY).min(end);
+        let half = (Instant::now() + KILL_EVERY / 2).min(end);
+        watch(&client, half, &mut continuity);
+        if kills.is_multiple_of(2) {
+            samples.push(sample(&up, &instance, started.elapsed()));
+        }
+        let next = (Instant::now() + KILL_EVERY / 2).min(end);
         watch(&client, next, &mut continuity);
         if Instant::now() >= end {
             break;
@@ -216,11 +289,41 @@ fn soak_with_stage_kills_and_packet_loss() {
             b.stream_restarts - a.stream_restarts,
         );
     }
-    println!("  RSS MiB, start → end:");
+    let warm: Vec<&Sample> = samples.iter().filter(|s| s.at >= WARM_UP).collect();
+    let mut slopes = BTreeMap::new();
+    println!(
+        "  per process: RSS MiB start → end, slope after {} s warm-up; open descriptors min–max ({} samples):",
+        WARM_UP.as_secs(),
+        samples.len()
+    );
     for (name, start) in &rss_start {
         let end = rss_end.get(name).copied().unwrap_or(f64::NAN);
-        println!("    {name:<20} {start:7.1} → {end:7.1}");
+        let points: Vec<(f64, f64)> = warm
+            .iter()
+            .filter_map(|s| Some((s.at.as_secs_f64(), *s.rss_mb.get(name)?)))
+            .collect();
+        let slope = slope_per_hour(&points);
+        if let Some(m) = slope {
+            slopes.insert(name.clone(), m);
+        }
+        let fds: Vec<usize> = samples
+            .iter()
+            .filter_map(|s| s.fds.get(name).copied())
+            .collect();
+        println!(
+            "    {name:<20} {start:7.1} → {end:7.1}, slope {} MiB/h; fds {}–{}",
+            slope.map_or("n/a".to_string(), |m| format!("{m:+.2}")),
+            fds.iter().min().unwrap_or(&0),
+            fds.iter().max().unwrap_or(&0),
+        );
     }
+    let shm: Vec<usize> = samples.iter().map(|s| s.shm).collect();
+    println!(
+        "  /dev/shm entries of the instance: {}–{} over {} samples",
+        shm.iter().min().unwrap_or(&0),
+        shm.iter().max().unwrap_or(&0),
+        shm.len()
+    );
     println!("  restarts: {}", restarts.len());
     for r in &restarts {
         println!("    {r}");
@@ -237,12 +340,34 @@ fn soak_with_stage_kills_and_packet_loss() {
             "camera {camera}: {c:?}"
         );
     }
+    assert!(
+        restarts.iter().all(|l| l.contains(": camera 1 ")),
+        "only camera 1 was killed: {restarts:?}"
+    );
     for (name, start) in &rss_start {
         // Camera 1's stages are new processes by now; the others must be flat.
         if let Some(end) = rss_end.get(name)
             && !name.starts_with("camera 1 ")
         {
             assert!(end - start < 20.0, "{name}: RSS {start:.1} → {end:.1} MiB");
+            if seconds >= 1800
+                && let Some(m) = slopes.get(name)
+            {
+                assert!(m.abs() < 1.0, "{name}: RSS grows {m:+.2} MiB/h");
+            }
+            let fds: Vec<usize> = samples
+                .iter()
+                .filter_map(|s| s.fds.get(name).copied())
+                .collect();
+            assert!(
+                fds.iter().max() == fds.iter().min(),
+                "{name}: open descriptors {fds:?}"
+            );
         }
     }
+    let after_warm_up: Vec<usize> = warm.iter().map(|s| s.shm).collect();
+    assert!(
+        after_warm_up.iter().max() == after_warm_up.iter().min(),
+        "/dev/shm entries {shm:?}"
+    );
 }
