@@ -179,6 +179,23 @@ fn kernels(c: &mut Criterion) {
             assert_eq!(merged.len(), total);
         })
     });
+    // What `pcs vision` does with each merged cloud (the simulator's field
+    // and robots; docs/VISION.md).
+    let merged: Vec<WirePoint> = cameras
+        .iter()
+        .flat_map(|c| c.wire_points.iter().copied())
+        .collect();
+    let mut config = pcs_vision::VisionConfig::default();
+    let f = pcs_sim::FIELD;
+    (config.field.length_mm, config.field.width_mm) = (f.length_mm, f.width_mm);
+    config.robot_min_height_mm = 150.0;
+    config.ball_diameter_mm = 2.0 * pcs_sim::BALL_RADIUS_MM;
+    let mut perception = pcs_vision::Perception::new(config);
+    let found = perception.detect(&merged);
+    assert_eq!(found.robots.iter().filter(|r| r.team.is_some()).count(), 6);
+    group.bench_function("detect_robots_and_ball_4_cameras", |b| {
+        b.iter(|| black_box(perception.detect(black_box(&merged))))
+    });
     group.finish();
 }
 

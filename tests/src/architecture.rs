@@ -104,7 +104,13 @@ fn no_stage_depends_on_another_stage() {
 #[test]
 fn clients_never_link_a_stage_or_shared_memory() {
     let ws = workspace();
-    let clients = ["pcs-wire", "pcs-client", "pcs-viewer", "pcs-ssl"];
+    let clients = [
+        "pcs-wire",
+        "pcs-client",
+        "pcs-viewer",
+        "pcs-ssl",
+        "pcs-vision",
+    ];
     ws.assert_never(&clients, &STAGES, "a team takes the client crates alone");
     ws.assert_never(
         &clients,

@@ -104,6 +104,8 @@ pub fn endpoints(
 pub struct Sinks {
     pub viewer: Option<pcs_viewer::Viewer>,
     pub saver: Option<crate::save::Saver>,
+    /// Perception and the league's packets (`pcs vision`).
+    pub vision: Option<Arc<std::sync::Mutex<crate::vision::VisionRun>>>,
 }
 
 /// A client running in the background, its merged clouds consumed: counted,
@@ -115,6 +117,7 @@ pub struct Running {
     drain: Option<std::thread::JoinHandle<()>>,
     viewer: Option<Arc<pcs_viewer::Viewer>>,
     save_progress: Option<Arc<crate::save::Progress>>,
+    vision: Option<Arc<std::sync::Mutex<crate::vision::VisionRun>>>,
 }
 
 impl Running {
@@ -153,6 +156,7 @@ impl Running {
             let stop = Arc::clone(&stop);
             let viewer = viewer.clone();
             let mut saver = sinks.saver;
+            let vision = sinks.vision.clone();
             std::thread::spawn(move || {
                 let mut last_status: Option<Instant> = None;
                 while !stop.load(Ordering::Relaxed) {
@@ -163,6 +167,9 @@ impl Running {
                         }
                         if let Some(s) = saver.as_mut() {
                             s.on_cloud(&cloud);
+                        }
+                        if let Some(v) = &vision {
+                            v.lock().expect("not poisoned").on_cloud(&cloud);
                         }
                     }
                     if let Some(v) = &viewer
@@ -181,6 +188,7 @@ impl Running {
             drain: Some(drain),
             viewer,
             save_progress,
+            vision: sinks.vision,
         })
     }
 
@@ -193,6 +201,12 @@ impl Running {
         );
         if let Some(v) = &self.viewer {
             line.push_str(&format!("; viewer {} ({} browsers)", v.url(), v.browsers()));
+        }
+        if let Some(v) = &self.vision {
+            line.push_str(&format!(
+                "; {}",
+                v.lock().expect("not poisoned").status_line()
+            ));
         }
         line
     }
@@ -236,6 +250,7 @@ pub fn run(args: ClientArgs) -> anyhow::Result<()> {
         Sinks {
             viewer: None,
             saver,
+            vision: None,
         },
     )?;
 

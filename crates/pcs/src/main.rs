@@ -17,6 +17,7 @@ mod snapshot;
 mod supervisor;
 mod up;
 mod view;
+mod vision;
 
 use std::process::ExitCode;
 
@@ -43,6 +44,8 @@ enum Command {
     Client(client_cmd::ClientArgs),
     /// Receive the cameras and serve the live web viewer (3-D cloud, status per camera).
     View(view::ViewArgs),
+    /// Find robots and ball in the merged cloud; send SSL-Vision and tracker packets.
+    Vision(vision::VisionArgs),
     /// Write a top-down PNG of the current merged cloud over the field lines.
     Snapshot(snapshot::SnapshotArgs),
     /// A camera's pose from a view of the floor and the two calibration boards.
@@ -86,6 +89,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench::run(args),
         Command::Client(args) => client_cmd::run(args),
         Command::View(args) => view::run(args),
+        Command::Vision(args) => vision::run(args),
         Command::Snapshot(args) => snapshot::run(args),
         Command::Calibrate(args) => calibrate::run(args),
         Command::Agreement(args) => calibrate::run_agreement(args),

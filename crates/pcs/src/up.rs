@@ -70,6 +70,11 @@ pub struct UpArgs {
     /// Do not serve the web viewer.
     #[arg(long)]
     pub no_view: bool,
+    /// Do not run perception (no SSL-Vision or tracker packets).
+    #[arg(long)]
+    pub no_vision: bool,
+    #[command(flatten)]
+    pub vision: crate::vision::VisionOptions,
     /// Port of the web viewer on 127.0.0.1 (0: any free port; the address
     /// is printed at start). `pcs view --http ADDR` serves elsewhere.
     #[arg(long, default_value_t = pcs_viewer::DEFAULT_PORT)]
@@ -549,9 +554,24 @@ fn supervise(
                 &format!("--view-port {}", args.view_port),
             )?)
         };
+        let vision = if args.no_vision {
+            None
+        } else {
+            let mut options = args.vision.clone();
+            // Simulated cameras show the simulator's field and robots.
+            options.simulated_field |= options.vision_config.is_none()
+                && deployment
+                    .cameras
+                    .iter()
+                    .all(|c| matches!(c.source, crate::deployment::Source::Sim { .. }));
+            Some(Arc::new(std::sync::Mutex::new(
+                options.start(deployment.interface, false)?,
+            )))
+        };
         let sinks = client_cmd::Sinks {
             viewer,
             saver: None,
+            vision,
         };
         Some(client_cmd::Running::start(
             &endpoints,

@@ -70,6 +70,7 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         Sinks {
             viewer: Some(viewer),
             saver: None,
+            vision: None,
         },
     )?;
     let started = Instant::now();

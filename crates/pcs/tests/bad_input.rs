@@ -216,7 +216,17 @@ fn every_bad_input_case_fails_with_its_documented_message() {
         args(&["up", "--config", &file, "--instance", "bad_input_up"])
     };
     let sim_camera = "[[camera]]\nid = 1\nsource = \"sim\"\n";
-    let cases: Vec<(&str, Run)> = vec![
+    let vision_config = |name: &str, text: &str| {
+        args(&[
+            "vision",
+            "--seconds",
+            "1",
+            "--vision-config",
+            &f.write(name, text),
+        ])
+    };
+    let cases: Vec<(&str, Run)> =
+        vec![
         ("cal-missing", tr(&f.path("missing.toml"))),
         (
             "cal-malformed",
@@ -505,6 +515,22 @@ fn every_bad_input_case_fails_with_its_documented_message() {
                 "deploy-interface.toml",
                 &format!("interface = \"192.0.2.1\"\n{sim_camera}"),
             ),
+        ),
+        (
+            "vision-unknown-colour",
+            vision_config("vision-unknown-colour.toml", "[ball]\ncolour = \"orange\"\n"),
+        ),
+        (
+            "vision-negative-size",
+            vision_config("vision-negative-size.toml", "[ball]\ndiameter_mm = -70\n"),
+        ),
+        (
+            "vision-unknown-key",
+            vision_config("vision-unknown-key.toml", "[robots]\nmax_heigth_mm = 500\n"),
+        ),
+        (
+            "vision-bad-group",
+            args(&["vision", "--seconds", "1", "--vision-group", "10.1.2.3"]),
         ),
         (
             "deploy-and-cameras",

@@ -9,27 +9,8 @@ use std::process::Command;
 
 use pcs_ssl::*;
 
-const READER: &str = r#"
-import json, os, subprocess, sys, tempfile
-from grpc_tools import protoc
-proto_dir, packets = sys.argv[1], sys.argv[2:]
-out = tempfile.mkdtemp()
-if protoc.main(["protoc", "-I" + proto_dir, "--python_out=" + out, "pcs_ssl.proto"]) != 0:
-    sys.exit("protoc failed")
-sys.path.insert(0, out)
-import pcs_ssl_pb2
-from google.protobuf.json_format import MessageToDict
-result = []
-for path in packets:
-    data = open(path, "rb").read()
-    kind = pcs_ssl_pb2.TrackerWrapperPacket if "tracker" in os.path.basename(path) else pcs_ssl_pb2.SSL_WrapperPacket
-    m = kind()
-    m.ParseFromString(data)
-    # Every required field set, in this message and every one inside it.
-    result.append({"initialized": m.IsInitialized(), "errors": m.FindInitializationErrors(),
-                   "message": MessageToDict(m, preserving_proto_field_name=True)})
-print(json.dumps(result))
-"#;
+/// The independent reader, shared with the end-to-end vision test.
+const READER: &str = "tests/decode_packets.py";
 
 fn detection() -> WrapperPacket {
     let robot = |id, x: f32, heading: f32| DetectionRobot {
@@ -164,8 +145,7 @@ fn python_protobuf_decodes_every_packet_pcs_sends_with_every_required_field_set(
     }
     let proto = Path::new(env!("CARGO_MANIFEST_DIR")).join("proto");
     let out = Command::new(&python)
-        .arg("-c")
-        .arg(READER)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join(READER))
         .arg(&proto)
         .args(files.iter().map(|(name, _)| dir.join(name)))
         .output()

@@ -1,0 +1,391 @@
+//! `pcs vision`: robots and ball found in each merged cloud, sent as the
+//! league's SSL-Vision detection and geometry packets and as tracker
+//! packets; `pcs up` runs it as a sink of its client.
+
+use std::net::{Ipv4Addr, SocketAddrV4};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use hdrhistogram::Histogram;
+use pcs_client::MergedCloud;
+use pcs_metrics::{Percentiles, TimeUnit, latency_histogram, now_ns};
+use pcs_ssl::Message;
+use pcs_vision::eval::{EvalSummary, Evaluation, TrueBall, TrueRobot, TruthFrame};
+use pcs_vision::{Perception, Tracker, VisionConfig};
+use serde::Serialize;
+
+use crate::client_cmd::{ReceiveArgs, Running, Sinks};
+
+/// Where and how the packets go: shared by `pcs vision` and `pcs up`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct VisionOptions {
+    /// Vision configuration (field, ball, team colours, robot heights) as
+    /// TOML; default SSL Humanoid (docs/VISION.md).
+    #[arg(long)]
+    pub vision_config: Option<PathBuf>,
+    /// Use the field and ball the built-in simulator draws instead of the
+    /// configuration's (what `pcs up` does for simulated cameras).
+    #[arg(long)]
+    pub simulated_field: bool,
+    /// Group of the SSL-Vision packets (detection and geometry).
+    #[arg(long, default_value_t = pcs_ssl::VISION_GROUP)]
+    pub vision_group: Ipv4Addr,
+    #[arg(long, default_value_t = pcs_ssl::VISION_PORT)]
+    pub vision_port: u16,
+    /// Port of the tracker packets (same group).
+    #[arg(long, default_value_t = pcs_ssl::TRACKER_PORT)]
+    pub tracker_port: u16,
+    /// Multicast TTL of the packets (1: the local network only).
+    #[arg(long, default_value_t = 1)]
+    pub vision_ttl: u32,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct VisionArgs {
+    #[command(flatten)]
+    pub receive: ReceiveArgs,
+    #[command(flatten)]
+    pub options: VisionOptions,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long)]
+    pub seconds: Option<f64>,
+    /// At the end, print the summary as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Score the detections against the built-in simulator's match (the
+    /// cameras must be `pcs up`'s simulated ones, started together).
+    #[arg(long)]
+    pub eval: bool,
+}
+
+impl VisionOptions {
+    pub fn load_config(&self) -> anyhow::Result<VisionConfig> {
+        let mut c = match &self.vision_config {
+            Some(path) => VisionConfig::load(path)?,
+            None => VisionConfig::default(),
+        };
+        if self.simulated_field {
+            simulator_field(&mut c);
+        }
+        Ok(c)
+    }
+
+    /// The sockets and the perception, ready for clouds.
+    pub fn start(&self, interface: Ipv4Addr, eval: bool) -> anyhow::Result<VisionRun> {
+        let config = self.load_config()?;
+        if !self.vision_group.is_multicast() {
+            bail!(
+                "--vision-group {}: not a multicast group (224.0.0.0/4)",
+                self.vision_group
+            );
+        }
+        let vision = pcs_publish::MulticastSender::new(
+            self.vision_group,
+            self.vision_port,
+            interface,
+            self.vision_ttl,
+        )
+        .context("--vision-group/--vision-port")?;
+        let tracker = pcs_publish::MulticastSender::new(
+            self.vision_group,
+            self.tracker_port,
+            interface,
+            self.vision_ttl,
+        )
+        .context("--vision-group/--tracker-port")?;
+        Ok(VisionRun::new(config, vision, tracker, eval))
+    }
+}
+
+/// The simulator's paper field, ball and robots (170–190 mm tall).
+fn simulator_field(c: &mut VisionConfig) {
+    let f = pcs_sim::FIELD;
+    c.field.length_mm = f.length_mm;
+    c.field.width_mm = f.width_mm;
+    c.field.goal_width_mm = f.goal_inner_width_mm;
+    c.field.goal_height_mm = f.goal_height_mm;
+    c.field.goal_post_mm = f.goal_post_mm;
+    c.field.line_width_mm = f.line_width_mm;
+    c.field.centre_circle_radius_mm = f.centre_circle_radius_mm;
+    c.ball_diameter_mm = 2.0 * pcs_sim::BALL_RADIUS_MM;
+    c.robot_min_height_mm = 150.0;
+}
+
+/// Perception, tracker and senders: fed one merged cloud at a time.
+pub struct VisionRun {
+    perception: Perception,
+    tracker: Tracker,
+    vision: pcs_publish::MulticastSender,
+    tracker_out: pcs_publish::MulticastSender,
+    uuid: String,
+    frame_number: u32,
+    last_geometry: Option<Instant>,
+    geometry: Vec<u8>,
+    frames: u64,
+    packets_sent: u64,
+    send_errors: u64,
+    robots: u64,
+    balls: u64,
+    detect_ns: Histogram<u64>,
+    capture_to_sent_us: Histogram<u64>,
+    eval: Option<Evaluation>,
+}
+
+/// What `pcs vision --seconds S --json` prints.
+#[derive(Debug, Serialize)]
+pub struct VisionSummary {
+    pub frames: u64,
+    pub packets_sent: u64,
+    pub send_errors: u64,
+    pub robots_mean: f64,
+    pub balls_mean: f64,
+    pub detect_us: Percentiles,
+    pub capture_to_sent_ms: Percentiles,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub eval: Option<EvalSummary>,
+}
+
+impl VisionRun {
+    fn new(
+        config: VisionConfig,
+        vision: pcs_publish::MulticastSender,
+        tracker_out: pcs_publish::MulticastSender,
+        eval: bool,
+    ) -> VisionRun {
+        let geometry = pcs_vision::ssl::geometry_packet(&config).encode_to_vec();
+        VisionRun {
+            tracker: Tracker::new(config.robots_per_team),
+            perception: Perception::new(config),
+            vision,
+            tracker_out,
+            // Stays the same while this tracker runs (the protocol's rule);
+            // the pid and start time tell runs apart.
+            uuid: format!("pcs-{}-{}", std::process::id(), now_ns()),
+            frame_number: 0,
+            last_geometry: None,
+            geometry,
+            frames: 0,
+            packets_sent: 0,
+            send_errors: 0,
+            robots: 0,
+            balls: 0,
+            detect_ns: latency_histogram(TimeUnit::Nanoseconds),
+            capture_to_sent_us: latency_histogram(TimeUnit::Microseconds),
+            eval: eval.then(Evaluation::new),
+        }
+    }
+
+    fn send(&mut self, to: Destination, bytes: &[u8]) {
+        let sender = match to {
+            Destination::Vision => &self.vision,
+            Destination::Tracker => &self.tracker_out,
+        };
+        match sender.send(bytes) {
+            Ok(()) => self.packets_sent += 1,
+            Err(_) => self.send_errors += 1,
+        }
+    }
+
+    /// Geometry when due (at the start, then every 3 s), whether or not any
+    /// camera sends.
+    pub fn tick(&mut self) {
+        if self
+            .last_geometry
+            .is_none_or(|t| t.elapsed().as_secs_f64() >= pcs_ssl::GEOMETRY_INTERVAL_S)
+        {
+            self.last_geometry = Some(Instant::now());
+            let geometry = std::mem::take(&mut self.geometry);
+            self.send(Destination::Vision, &geometry);
+            self.geometry = geometry;
+        }
+    }
+
+    pub fn on_cloud(&mut self, cloud: &MergedCloud) {
+        self.tick();
+        if cloud.frames.is_empty() {
+            return;
+        }
+        let started = now_ns();
+        let mut detections = self
+            .perception
+            .detect_frames(cloud.frames.iter().map(|f| &f.points));
+        // The oldest camera frame in the cloud: what it shows is that old.
+        let capture_ns = cloud
+            .frames
+            .iter()
+            .map(|f| f.capture_time_ns)
+            .min()
+            .unwrap_or(started);
+        let capture_s = capture_ns as f64 * 1e-9;
+        let fed = self.tracker.update(capture_s, &mut detections);
+        let detected = now_ns();
+        let _ = self
+            .detect_ns
+            .record(detected.saturating_sub(started).max(1));
+        let packet = pcs_vision::ssl::detection_packet(
+            self.frame_number,
+            capture_s,
+            now_ns() as f64 * 1e-9,
+            &detections,
+            &fed,
+            &self.tracker,
+        );
+        self.send(Destination::Vision, &packet.encode_to_vec());
+        let sent = now_ns();
+        let _ = self
+            .capture_to_sent_us
+            .record((sent.saturating_sub(capture_ns) / 1000).max(1));
+        let tracked = pcs_vision::ssl::tracker_packet(
+            &self.uuid,
+            self.frame_number,
+            capture_s,
+            &self.tracker,
+        );
+        self.send(Destination::Tracker, &tracked.encode_to_vec());
+        self.frame_number = self.frame_number.wrapping_add(1);
+        self.frames += 1;
+        if let Some(d) = packet.detection {
+            self.robots += (d.robots_yellow.len() + d.robots_blue.len()) as u64;
+            self.balls += d.balls.len() as u64;
+        }
+        if let Some(eval) = self.eval.as_mut() {
+            let (robots, balls) = simulator_truth(median_seq(cloud));
+            eval.add(&robots, &balls, &detections, &fed, &self.tracker);
+        }
+    }
+
+    pub fn summary(&self) -> VisionSummary {
+        let per_frame = |n: u64| {
+            if self.frames == 0 {
+                0.0
+            } else {
+                n as f64 / self.frames as f64
+            }
+        };
+        VisionSummary {
+            frames: self.frames,
+            packets_sent: self.packets_sent,
+            send_errors: self.send_errors,
+            robots_mean: per_frame(self.robots),
+            balls_mean: per_frame(self.balls),
+            detect_us: Percentiles::of(
+                &self.detect_ns,
+                TimeUnit::Nanoseconds,
+                TimeUnit::Microseconds,
+            ),
+            capture_to_sent_ms: Percentiles::of(
+                &self.capture_to_sent_us,
+                TimeUnit::Microseconds,
+                TimeUnit::Milliseconds,
+            ),
+            eval: self.eval.as_ref().map(|e| e.summary(30.0)),
+        }
+    }
+
+    /// One line for `pcs up`'s status.
+    pub fn status_line(&self) -> String {
+        let s = self.summary();
+        format!(
+            "vision: {} clouds, {:.1} robots and {:.1} balls a cloud, detection p50 {:.0} µs, to {}",
+            s.frames,
+            s.robots_mean,
+            s.balls_mean,
+            s.detect_us.p50,
+            self.vision.destination()
+        )
+    }
+
+    pub fn destinations(&self) -> (SocketAddrV4, SocketAddrV4) {
+        (self.vision.destination(), self.tracker_out.destination())
+    }
+}
+
+#[derive(Clone, Copy)]
+enum Destination {
+    Vision,
+    Tracker,
+}
+
+/// The frame index the cloud's cameras mostly show (simulated cameras
+/// started together count frames alike).
+fn median_seq(cloud: &MergedCloud) -> u64 {
+    let mut seqs: Vec<u32> = cloud.frames.iter().map(|f| f.frame_seq).collect();
+    seqs.sort_unstable();
+    u64::from(seqs[seqs.len() / 2])
+}
+
+/// The simulator's match at a frame index, through the truth JSON that
+/// recordings hold (one reader of truth for both); posture is not scored
+/// within half a second (15 frames) of a change.
+pub fn simulator_truth(seq: u64) -> (Vec<TrueRobot>, Vec<TrueBall>) {
+    let camera = pcs_sim::SimulatedKinect::paper_camera(1).expect("camera 1 is simulated");
+    let frame = |s: u64| {
+        let json = serde_json::to_string(&camera.ground_truth(s)).expect("truth serialises");
+        TruthFrame::parse(&json).expect("the simulator's truth parses")
+    };
+    let around = [frame(seq.saturating_sub(15)), frame(seq + 15)];
+    frame(seq)
+        .scored(&[&around[0], &around[1]])
+        .expect("the simulator's robots have teams")
+}
+
+pub fn run(args: VisionArgs) -> anyhow::Result<()> {
+    if let Some(s) = args.seconds
+        && !(s.is_finite() && s > 0.0)
+    {
+        bail!("--seconds {s}: must be a positive number");
+    }
+    let config = args.receive.client_config()?;
+    let vision = Arc::new(Mutex::new(args.options.start(config.interface, args.eval)?));
+    let (to_vision, to_tracker) = vision.lock().expect("not poisoned").destinations();
+    let stop = crate::stop_on_signals()?;
+    let running = Running::start_with(
+        config,
+        Sinks {
+            vision: Some(Arc::clone(&vision)),
+            ..Sinks::default()
+        },
+    )?;
+    eprintln!("pcs vision: detection and geometry to {to_vision}, tracker packets to {to_tracker}");
+    let started = Instant::now();
+    let mut live_said: Option<bool> = None;
+    while !stop.load(std::sync::atomic::Ordering::Relaxed)
+        && args
+            .seconds
+            .is_none_or(|s| started.elapsed().as_secs_f64() < s)
+    {
+        std::thread::sleep(Duration::from_millis(50));
+        vision.lock().expect("not poisoned").tick();
+        let stats = running.stats();
+        let live = stats.cameras.values().any(|c| c.online);
+        if live_said != Some(live) && (live || started.elapsed() > Duration::from_secs(1)) {
+            live_said = Some(live);
+            if live {
+                eprintln!("pcs vision: cameras live, sending detections");
+            } else {
+                eprintln!(
+                    "pcs vision: no camera live: no detection packets (geometry still every {} s)",
+                    pcs_ssl::GEOMETRY_INTERVAL_S
+                );
+            }
+        }
+    }
+    running.stop();
+    let summary = vision.lock().expect("not poisoned").summary();
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        eprintln!(
+            "pcs vision: {} clouds, {} packets sent, {:.2} robots and {:.2} balls a cloud, detection p50 {:.0} µs p99 {:.0} µs",
+            summary.frames,
+            summary.packets_sent,
+            summary.robots_mean,
+            summary.balls_mean,
+            summary.detect_us.p50,
+            summary.detect_us.p99
+        );
+    }
+    Ok(())
+}

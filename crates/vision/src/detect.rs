@@ -1,0 +1,989 @@
+//! Finding robots and balls in one merged cloud.
+//!
+//! What: every point a little above the floor and off the goal frames is
+//! given a colour class (ball, yellow, blue, chest mark, other) by a
+//! 32768-entry table over the wire's RGB555 colour. Ball-coloured points
+//! are grouped and each group fitted with a sphere of the configured
+//! radius, which gives the ball's centre including its height. The other
+//! points are binned into 20 mm floor cells; cells within 40 mm of each
+//! other form an object. In an object, each patch of team colour is a
+//! robot's head marker: the object is split between its markers by
+//! nearest marker (robots touching each other are one object with two
+//! markers), and each robot's floor position is its marker's centre, the
+//! body's vertical axis, not the centroid an outstretched arm would pull.
+//! A marker lying flat means the robot stands; on edge, that it lies, and
+//! the body's long axis then runs from its feet to its head. The heading is
+//! across the shoulders (the long axis of the torso seen from above), the
+//! chest mark telling front from back.
+//!
+//! Why this way: the cloud is small (tens of thousands of points) and
+//! already in field coordinates, so a floor grid and one pass of flood
+//! fill cost far less than 3-D clustering, and the league's robots carry
+//! team colour on top of the head, which every camera above the field sees.
+//!
+//! Cost: one table look-up and one cell index per point, a counting sort
+//! over the grid, and work per object proportional to its points: about
+//! 1 ms for a 27,000-point cloud of six robots on this machine
+//! (`pcs vision --seconds S --json` prints `detect_us`).
+
+use nalgebra::{Matrix2, Matrix3, Point3, SymmetricEigen, Vector2, Vector3};
+use pcs_wire::WirePoint;
+
+use crate::config::{Colour, VisionConfig, hsv, hue_distance};
+
+/// What a point's colour says it may belong to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum ColourClass {
+    Other = 0,
+    Ball = 1,
+    Yellow = 2,
+    Blue = 3,
+    Chest = 4,
+}
+
+/// The team a robot's head marker shows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Team {
+    Yellow,
+    Blue,
+}
+
+/// How a robot is found standing or lying.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Posture {
+    Standing,
+    /// Lying face down: the chest mark is against the floor.
+    LyingFront,
+    /// Lying face up: the chest mark faces the ceiling.
+    LyingBack,
+}
+
+impl Posture {
+    pub fn is_fallen(self) -> bool {
+        self != Posture::Standing
+    }
+}
+
+/// One robot in one merged cloud (field mm, rad).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RobotDetection {
+    /// `None` when no head marker was seen (a tracker may know it).
+    pub team: Option<Team>,
+    /// Where the body's vertical axis meets the floor; for a lying robot,
+    /// the floor point between its feet where it stood.
+    pub position_mm: Vector2<f64>,
+    /// The way its chest faces, anticlockwise from field +x.
+    pub heading_rad: f64,
+    /// Whether the chest mark told front from back; otherwise the heading
+    /// may be half a turn off and a tracker picks the side.
+    pub heading_sure: bool,
+    /// Top of the head above the floor (standing) or of the lying body.
+    pub height_mm: f64,
+    pub posture: Posture,
+    pub confidence: f64,
+    pub points: usize,
+}
+
+/// One ball in one merged cloud.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BallDetection {
+    /// Its centre: z is the radius when it lies on the floor.
+    pub centre_mm: Point3<f64>,
+    pub confidence: f64,
+    pub points: usize,
+}
+
+/// What one merged cloud shows.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Detections {
+    pub robots: Vec<RobotDetection>,
+    pub balls: Vec<BallDetection>,
+    /// Objects too tall to be a robot (people, furniture), left out.
+    pub rejected_tall: usize,
+}
+
+/// Points this close to the floor are left to the filter's floor removal
+/// (its threshold and the depth noise leave some carpet below this).
+const MIN_Z_MM: f32 = 12.0;
+const CELL_MM: f32 = 20.0;
+/// Cells this many apart (in x and y) still join one object: a 40 mm gap.
+const JOIN_CELLS: i32 = 2;
+/// Cells with fewer points are left out: flying pixels, which smear along
+/// the rays behind an edge, are sparse; a body's surfaces are not.
+const MIN_CELL_POINTS: u32 = 3;
+/// A head marker patch needs this many points, and a tenth of the largest
+/// marker's in its object: flying pixels keep the colour of the edge they
+/// fly from, a few of them in a cluster of their own.
+const MIN_MARKER_POINTS: usize = 15;
+/// Team-coloured points in floor cells this size that touch are one marker:
+/// it bridges gaps in a partly hidden marker, and the heads of robots whose
+/// bodies touch are further apart (shoulders are wider than heads).
+const MARKER_JOIN_MM: f32 = 25.0;
+const MIN_OBJECT_POINTS: usize = 20;
+/// A head marker tipped less than this lies flat on a standing robot;
+/// more than `LYING_TILT_RAD`, on a lying one; between, the robot is tipping
+/// over or getting up.
+const STANDING_TILT_RAD: f64 = 0.26;
+const LYING_TILT_RAD: f64 = 1.05;
+/// Points this low on a tipping robot are its feet.
+const FEET_MM: f32 = 40.0;
+
+#[derive(Clone, Copy, Debug)]
+struct Point {
+    p: Vector3<f32>,
+    class: ColourClass,
+}
+
+/// The detector, with its colour table and scratch memory.
+pub struct Perception {
+    config: VisionConfig,
+    classes: Vec<ColourClass>,
+    origin: Vector2<f32>,
+    cells_x: i32,
+    cells_y: i32,
+    body: Vec<Point>,
+    ball: Vec<Point>,
+    cell_of: Vec<u32>,
+    cell_start: Vec<u32>,
+    /// Scratch of the counting sort: the next free slot of each cell.
+    fill: Vec<u32>,
+    sorted: Vec<u32>,
+    label: Vec<u32>,
+    stamp: u32,
+    stack: Vec<u32>,
+}
+
+impl Perception {
+    pub fn new(config: VisionConfig) -> Perception {
+        let classes = (0..1u32 << 15)
+            .map(|c| classify(WirePoint::new(0, 0, 0, c as u16).rgb(), &config))
+            .collect();
+        let f = &config.field;
+        // The crop box may reach past the boundary; the grid covers half a
+        // metre more all round (a robot that left the field is still
+        // seen) and ignores points beyond.
+        let half_x = (f.length_mm / 2.0 + f.boundary_width_mm + 500.0) as f32;
+        let half_y = (f.width_mm / 2.0 + f.boundary_width_mm + 500.0) as f32;
+        let cells_x = (2.0 * half_x / CELL_MM).ceil() as i32;
+        let cells_y = (2.0 * half_y / CELL_MM).ceil() as i32;
+        let cells = (cells_x * cells_y) as usize;
+        Perception {
+            config,
+            classes,
+            origin: Vector2::new(-half_x, -half_y),
+            cells_x,
+            cells_y,
+            body: Vec::new(),
+            ball: Vec::new(),
+            cell_of: Vec::new(),
+            cell_start: vec![0; cells + 1],
+            fill: Vec::new(),
+            sorted: Vec::new(),
+            label: vec![0; cells],
+            stamp: 0,
+            stack: Vec::new(),
+        }
+    }
+
+    pub fn config(&self) -> &VisionConfig {
+        &self.config
+    }
+
+    /// The colour class the table gives a wire colour.
+    pub fn class_of(&self, rgb555: u16) -> ColourClass {
+        self.classes[usize::from(rgb555 & 0x7fff)]
+    }
+
+    /// Robots and balls in the points of one merged cloud.
+    pub fn detect<'a>(&mut self, points: impl IntoIterator<Item = &'a WirePoint>) -> Detections {
+        self.detect_frames([points])
+    }
+
+    /// Robots and balls in the camera frames of one merged cloud. Balls
+    /// are fitted in each camera's frame and then joined: cameras do not
+    /// capture at the same instant, and a ball rolls a few centimetres
+    /// between two cameras' frames.
+    pub fn detect_frames<'a, F, P>(&mut self, frames: F) -> Detections
+    where
+        F: IntoIterator<Item = P>,
+        P: IntoIterator<Item = &'a WirePoint>,
+    {
+        self.body.clear();
+        let goals = GoalFrames::new(&self.config);
+        let radius = self.config.ball_radius_mm();
+        let mut balls = Vec::new();
+        for frame in frames {
+            self.ball.clear();
+            for w in frame {
+                let p = Vector3::new(f32::from(w.x_mm), f32::from(w.y_mm), f32::from(w.z_mm));
+                if p.z < MIN_Z_MM || goals.contains(&p) {
+                    continue;
+                }
+                let class = self.classes[usize::from(w.rgb555 & 0x7fff)];
+                let point = Point { p, class };
+                if class == ColourClass::Ball {
+                    self.ball.push(point);
+                } else {
+                    self.body.push(point);
+                }
+            }
+            balls.extend(find_balls(&self.ball, radius));
+        }
+        let mut out = Detections {
+            balls: join_balls(balls, radius),
+            ..Detections::default()
+        };
+        self.bin();
+        let objects = self.objects();
+        for object in objects {
+            let points: Vec<Point> = object.iter().map(|&i| self.body[i as usize]).collect();
+            self.robots_in(&points, &mut out);
+        }
+        out
+    }
+
+    /// Counting sort of the body points by floor cell.
+    fn bin(&mut self) {
+        let (nx, ny) = (self.cells_x, self.cells_y);
+        self.cell_of.clear();
+        self.cell_start.fill(0);
+        for pt in &self.body {
+            let cx = ((pt.p.x - self.origin.x) / CELL_MM) as i32;
+            let cy = ((pt.p.y - self.origin.y) / CELL_MM) as i32;
+            let cell = if pt.p.x < self.origin.x || pt.p.y < self.origin.y || cx >= nx || cy >= ny {
+                u32::MAX
+            } else {
+                (cy * nx + cx) as u32
+            };
+            self.cell_of.push(cell);
+            if cell != u32::MAX {
+                self.cell_start[cell as usize + 1] += 1;
+            }
+        }
+        for i in 1..self.cell_start.len() {
+            self.cell_start[i] += self.cell_start[i - 1];
+        }
+        self.sorted.clear();
+        self.sorted
+            .resize(*self.cell_start.last().unwrap_or(&0) as usize, 0);
+        self.fill.clone_from(&self.cell_start);
+        for (i, &cell) in self.cell_of.iter().enumerate() {
+            if cell != u32::MAX {
+                let slot = &mut self.fill[cell as usize];
+                self.sorted[*slot as usize] = i as u32;
+                *slot += 1;
+            }
+        }
+    }
+
+    fn cell_points(&self, cell: usize) -> &[u32] {
+        &self.sorted[self.cell_start[cell] as usize..self.cell_start[cell + 1] as usize]
+    }
+
+    /// Groups of body-point indices whose cells are within `JOIN_CELLS`.
+    fn objects(&mut self) -> Vec<Vec<u32>> {
+        self.stamp = self.stamp.wrapping_add(1);
+        if self.stamp == 0 {
+            self.label.fill(0);
+            self.stamp = 1;
+        }
+        let nx = self.cells_x;
+        let mut objects = Vec::new();
+        for start in 0..self.cell_of.len() {
+            let first = self.cell_of[start];
+            if first == u32::MAX
+                || self.label[first as usize] == self.stamp
+                || self.cell_points(first as usize).len() < MIN_CELL_POINTS as usize
+            {
+                continue;
+            }
+            self.label[first as usize] = self.stamp;
+            self.stack.clear();
+            self.stack.push(first);
+            let mut members = Vec::new();
+            while let Some(cell) = self.stack.pop() {
+                members.extend_from_slice(self.cell_points(cell as usize));
+                let (cx, cy) = (cell as i32 % nx, cell as i32 / nx);
+                for dy in -JOIN_CELLS..=JOIN_CELLS {
+                    for dx in -JOIN_CELLS..=JOIN_CELLS {
+                        let (x, y) = (cx + dx, cy + dy);
+                        if x < 0 || y < 0 || x >= nx || y >= self.cells_y {
+                            continue;
+                        }
+                        let n = (y * nx + x) as usize;
+                        if self.label[n] != self.stamp
+                            && self.cell_start[n + 1] - self.cell_start[n] >= MIN_CELL_POINTS
+                        {
+                            self.label[n] = self.stamp;
+                            self.stack.push(n as u32);
+                        }
+                    }
+                }
+            }
+            objects.push(members);
+        }
+        objects
+    }
+
+    /// The robots of one object (none, one, or several touching).
+    fn robots_in(&self, points: &[Point], out: &mut Detections) {
+        let c = &self.config;
+        if points.len() < MIN_OBJECT_POINTS {
+            return;
+        }
+        let top = percentile_z(points, 0.99);
+        if f64::from(top) > c.robot_max_height_mm * 1.3 {
+            out.rejected_tall += 1;
+            return;
+        }
+        // Lying robots are about as high as they are deep; smaller objects
+        // are not robots.
+        if f64::from(top) < c.robot_min_height_mm * 0.35 {
+            return;
+        }
+        let mut markers = markers(points);
+        let largest = markers.iter().map(|m| m.points.len()).max().unwrap_or(0);
+        markers.retain(|m| m.points.len() * 10 >= largest);
+        join_markers(&mut markers, (0.3 * c.robot_min_height_mm).max(60.0) as f32);
+        if markers.is_empty() {
+            // No marker seen (head hidden): one robot of unknown team.
+            if let Some(r) = robot(points, None) {
+                out.robots.push(r);
+            }
+            return;
+        }
+        let mut parts: Vec<Vec<Point>> = vec![Vec::new(); markers.len()];
+        for pt in points {
+            let nearest = markers
+                .iter()
+                .enumerate()
+                .min_by(|(_, a), (_, b)| {
+                    let da = (a.centre - pt.p.xy()).norm_squared();
+                    let db = (b.centre - pt.p.xy()).norm_squared();
+                    da.total_cmp(&db)
+                })
+                .map_or(0, |(i, _)| i);
+            parts[nearest].push(*pt);
+        }
+        for (marker, part) in markers.iter().zip(&parts) {
+            if let Some(r) = robot(part, Some(marker)) {
+                out.robots.push(r);
+            }
+        }
+    }
+}
+
+/// A head marker: a patch of one team's colour.
+#[derive(Clone, Debug)]
+struct Marker {
+    team: Team,
+    centre: Vector2<f32>,
+    points: Vec<Vector3<f32>>,
+}
+
+/// Patches of team colour in an object, of at least `MIN_MARKER_POINTS`.
+fn markers(points: &[Point]) -> Vec<Marker> {
+    let coloured: Vec<(Team, Vector3<f32>)> = points
+        .iter()
+        .filter_map(|pt| match pt.class {
+            ColourClass::Yellow => Some((Team::Yellow, pt.p)),
+            ColourClass::Blue => Some((Team::Blue, pt.p)),
+            _ => None,
+        })
+        .collect();
+    let positions: Vec<Vector3<f32>> = coloured.iter().map(|(_, p)| *p).collect();
+    clusters(&positions, MARKER_JOIN_MM)
+        .into_iter()
+        .filter(|members| members.len() >= MIN_MARKER_POINTS)
+        .map(|members| {
+            let yellow = members
+                .iter()
+                .filter(|&&i| coloured[i].0 == Team::Yellow)
+                .count();
+            let points: Vec<Vector3<f32>> = members.iter().map(|&i| positions[i]).collect();
+            let centre = points.iter().map(|p| p.xy()).sum::<Vector2<f32>>() / points.len() as f32;
+            Marker {
+                team: if 2 * yellow >= members.len() {
+                    Team::Yellow
+                } else {
+                    Team::Blue
+                },
+                centre,
+                points,
+            }
+        })
+        .collect()
+}
+
+/// Joins markers of one team closer than `within_mm`: one head seen by two
+/// cameras a frame or two apart (a moving robot) gives two patches a few
+/// centimetres apart, while the heads of two robots whose bodies touch are
+/// further apart than that (shoulders are wider than heads).
+fn join_markers(markers: &mut Vec<Marker>, within_mm: f32) {
+    let mut i = 0;
+    while i < markers.len() {
+        let near = (i + 1..markers.len()).find(|&j| {
+            markers[j].team == markers[i].team
+                && (markers[j].centre - markers[i].centre).norm() < within_mm
+        });
+        match near {
+            Some(j) => {
+                let other = markers.swap_remove(j);
+                let m = &mut markers[i];
+                m.points.extend(other.points);
+                m.centre =
+                    m.points.iter().map(|p| p.xy()).sum::<Vector2<f32>>() / m.points.len() as f32;
+            }
+            None => i += 1,
+        }
+    }
+}
+
+/// Groups of points whose floor cells (`cell_mm` square) touch, as indices.
+/// For the few coloured points of markers and balls, where a hash map of
+/// cells costs less than clearing a grid.
+fn clusters(points: &[Vector3<f32>], cell_mm: f32) -> Vec<Vec<usize>> {
+    use std::collections::{HashMap, HashSet};
+    let cell = |p: &Vector3<f32>| {
+        (
+            (p.x / cell_mm).floor() as i32,
+            (p.y / cell_mm).floor() as i32,
+        )
+    };
+    let mut cells: HashMap<(i32, i32), Vec<usize>> = HashMap::new();
+    for (i, p) in points.iter().enumerate() {
+        cells.entry(cell(p)).or_default().push(i);
+    }
+    let mut seen = HashSet::new();
+    let mut out = Vec::new();
+    for p in points {
+        let start = cell(p);
+        if !seen.insert(start) {
+            continue;
+        }
+        let mut stack = vec![start];
+        let mut members = Vec::new();
+        while let Some((cx, cy)) = stack.pop() {
+            members.extend_from_slice(&cells[&(cx, cy)]);
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let n = (cx + dx, cy + dy);
+                    if cells.contains_key(&n) && seen.insert(n) {
+                        stack.push(n);
+                    }
+                }
+            }
+        }
+        out.push(members);
+    }
+    out
+}
+
+/// One robot from its points and head marker.
+fn robot(points: &[Point], marker: Option<&Marker>) -> Option<RobotDetection> {
+    if points.len() < MIN_OBJECT_POINTS {
+        return None;
+    }
+    let top = f64::from(percentile_z(points, 0.99));
+    let xy: Vec<Vector2<f64>> = points.iter().map(|p| p.p.xy().cast()).collect();
+    let chest: Vec<Vector3<f64>> = points
+        .iter()
+        .filter(|p| p.class == ColourClass::Chest)
+        .map(|p| p.p.cast())
+        .collect();
+    let tilt = marker.and_then(|m| marker_tilt(&m.points));
+    let standing = tilt.is_none_or(|(t, _)| t < STANDING_TILT_RAD);
+    if let Some((t, facing)) = tilt
+        && (STANDING_TILT_RAD..LYING_TILT_RAD).contains(&t)
+    {
+        // Tipping over or getting up: the feet stay where it stood.
+        let feet: Vec<Vector2<f64>> = points
+            .iter()
+            .filter(|p| p.p.z < FEET_MM)
+            .map(|p| p.p.xy().cast())
+            .collect();
+        if feet.len() >= 5 {
+            let marker = marker?;
+            return Some(RobotDetection {
+                team: Some(marker.team),
+                position_mm: mean(feet.iter().copied()),
+                heading_rad: facing.y.atan2(facing.x),
+                heading_sure: false,
+                height_mm: top,
+                posture: if t < std::f64::consts::FRAC_PI_4 {
+                    Posture::Standing
+                } else {
+                    Posture::LyingFront
+                },
+                confidence: (points.len() as f64 / 150.0).min(1.0) * 0.5,
+                points: points.len(),
+            });
+        }
+    }
+    let confidence =
+        (points.len() as f64 / 150.0).min(1.0) * if marker.is_some() { 1.0 } else { 0.5 };
+    if standing {
+        let axis: Vector2<f64> = match marker {
+            Some(m) => mean(m.points.iter().map(|p| p.xy().cast())),
+            None => {
+                let upper = points.iter().filter(|p| f64::from(p.p.z) > 0.7 * top);
+                mean(upper.map(|p| p.p.xy().cast()))
+            }
+        };
+        let height = marker.map_or(top, |m| f64::from(mean_z(&m.points)));
+        // Shoulders: the long axis of the torso and arms seen from above.
+        let band: Vec<Vector2<f64>> = points
+            .iter()
+            .filter(|p| {
+                let z = f64::from(p.p.z);
+                z > 0.42 * height && z < 1.01 * height
+            })
+            .map(|p| p.p.xy().cast())
+            .collect();
+        let shoulders = major_axis(if band.len() >= 10 { &band } else { &xy })?;
+        let rough = shoulders.y.atan2(shoulders.x);
+        let across = align_to_faces(&band, rough);
+        let mut heading = Vector2::new(-across.sin(), across.cos());
+        let mut sure = false;
+        if chest.len() >= 3 {
+            let to_chest = mean(chest.iter().map(|p| p.xy())) - axis;
+            if to_chest.dot(&heading) < 0.0 {
+                heading = -heading;
+            }
+            sure = true;
+        }
+        Some(RobotDetection {
+            team: marker.map(|m| m.team),
+            position_mm: axis,
+            heading_rad: heading.y.atan2(heading.x),
+            heading_sure: sure,
+            height_mm: height,
+            posture: Posture::Standing,
+            confidence,
+            points: points.len(),
+        })
+    } else {
+        let marker = marker?;
+        // Lying: feet to head along the body's long axis.
+        // The marker is on the top of the head, at one end of the body;
+        // the body's box faces give the exact direction.
+        let centre = mean(xy.iter().copied());
+        let head: Vector2<f64> = mean(marker.points.iter().map(|p| p.xy().cast()));
+        let to_head = (head - centre).try_normalize(1e-6)?;
+        let theta = align_to_faces(&xy, to_head.y.atan2(to_head.x));
+        let along = Vector2::new(theta.cos(), theta.sin());
+        // From the head along the body to its feet (the head marker is
+        // across the body's middle, whichever side the cameras see more of).
+        let mut projections: Vec<f64> = xy.iter().map(|p| (p - head).dot(&along)).collect();
+        projections.sort_by(f64::total_cmp);
+        let feet_end = projections[projections.len() / 50];
+        // The body rotated about the feet's edge: the lying height is the
+        // feet's length, half of which lies beyond where it stood.
+        let position = head + along * (feet_end - top / 2.0);
+        let face_up = chest.len() >= 3
+            && chest.iter().map(|p| p.z).sum::<f64>() / chest.len() as f64 > 0.6 * top;
+        let (posture, heading) = if face_up {
+            (Posture::LyingBack, -along)
+        } else {
+            (Posture::LyingFront, along)
+        };
+        Some(RobotDetection {
+            team: Some(marker.team),
+            position_mm: position,
+            heading_rad: heading.y.atan2(heading.x),
+            heading_sure: true,
+            height_mm: top,
+            posture,
+            confidence,
+            points: points.len(),
+        })
+    }
+}
+
+/// The body's parts are boxes square to its heading, and a box's faces seen
+/// from above are lines: the direction, within 25° of `rough` (rad), along
+/// which the points' profiles across and along are sharpest (sum of squared
+/// 4 mm bin counts). Unlike the long axis of the points, it does not turn
+/// with arms swinging forward and back.
+const FACE_BIN_MM: f64 = 2.0;
+
+fn align_to_faces(points: &[Vector2<f64>], rough: f64) -> f64 {
+    if points.len() < 10 {
+        return rough;
+    }
+    let centre = mean(points.iter().copied());
+    // Points stacked on one vertical face share their floor position: one
+    // weighted point per 2 mm cell (the bins' width) makes the sweep
+    // several times cheaper.
+    let mut cells: Vec<(i32, i32)> = points
+        .iter()
+        .map(|p| {
+            let d = (p - centre) / FACE_BIN_MM;
+            (d.x.round() as i32, d.y.round() as i32)
+        })
+        .collect();
+    cells.sort_unstable();
+    let cell_of = |w: &(f64, f64, u32)| {
+        (
+            (w.0 / FACE_BIN_MM).round() as i32,
+            (w.1 / FACE_BIN_MM).round() as i32,
+        )
+    };
+    let mut weighted: Vec<(f64, f64, u32)> = Vec::with_capacity(cells.len());
+    for c in cells {
+        match weighted.last_mut() {
+            Some(last) if cell_of(last) == c => last.2 += 1,
+            _ => weighted.push((
+                f64::from(c.0) * FACE_BIN_MM,
+                f64::from(c.1) * FACE_BIN_MM,
+                1,
+            )),
+        }
+    }
+    let reach = weighted
+        .iter()
+        .map(|&(x, y, _)| x.abs().max(y.abs()))
+        .fold(0.0, f64::max);
+    // Offsets lie within ±reach·√2 whatever the angle: one dense row of
+    // bins per direction, indices kept positive so `as` truncation floors.
+    let half = (reach * std::f64::consts::SQRT_2 / FACE_BIN_MM).ceil() + 1.0;
+    let mut bins = vec![0u32; 4 * half as usize + 2];
+    let row = 2 * half as usize + 1;
+    // The coarse sweep looks at every fourth cell: enough to land within a
+    // degree, a quarter of the cost.
+    let mut score = |theta: f64, stride: usize| {
+        bins.fill(0);
+        let (c, s) = (theta.cos() / FACE_BIN_MM, theta.sin() / FACE_BIN_MM);
+        for &(x, y, w) in weighted.iter().step_by(stride) {
+            let along = (x * c + y * s + half) as usize;
+            let across = (-x * s + y * c + half) as usize;
+            bins[along] += w;
+            bins[row + across] += w;
+        }
+        bins.iter()
+            .map(|&n| u64::from(n) * u64::from(n))
+            .sum::<u64>()
+    };
+    let mut best = |from: f64, step: f64, steps: i32, stride: usize| {
+        (-steps..=steps)
+            .map(|k| from + f64::from(k) * step)
+            .max_by_key(|&t| score(t, stride))
+            .unwrap_or(from)
+    };
+    let coarse = best(rough, 2f64.to_radians(), 13, 4);
+    best(coarse, 0.25f64.to_radians(), 12, 1)
+}
+
+/// How far a marker (on top of the head) is tipped from lying flat, in
+/// radians, and the floor direction its top faces: the normal of the plane
+/// through its points (the direction they spread least in).
+fn marker_tilt(points: &[Vector3<f32>]) -> Option<(f64, Vector2<f64>)> {
+    if points.len() < 3 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let m = points.iter().map(|p| p.cast::<f64>()).sum::<Vector3<f64>>() / n;
+    let c = points.iter().fold(Matrix3::zeros(), |acc, p| {
+        let d = p.cast::<f64>() - m;
+        acc + d * d.transpose()
+    }) / n;
+    let eig = SymmetricEigen::new(c);
+    let mut normal: Vector3<f64> = eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned();
+    if normal.z < 0.0 {
+        normal = -normal;
+    }
+    let facing = normal.xy().try_normalize(1e-9).unwrap_or_else(Vector2::x);
+    Some((normal.z.clamp(-1.0, 1.0).acos(), facing))
+}
+
+fn mean<I: Iterator<Item = Vector2<f64>>>(it: I) -> Vector2<f64> {
+    let (sum, n) = it.fold((Vector2::zeros(), 0usize), |(s, n), p| (s + p, n + 1));
+    if n == 0 { sum } else { sum / n as f64 }
+}
+
+fn mean_z(points: &[Vector3<f32>]) -> f32 {
+    points.iter().map(|p| p.z).sum::<f32>() / points.len().max(1) as f32
+}
+
+fn covariance(points: &[Vector2<f64>]) -> Option<Matrix2<f64>> {
+    if points.len() < 3 {
+        return None;
+    }
+    let m = mean(points.iter().copied());
+    let c = points.iter().fold(Matrix2::zeros(), |acc, p| {
+        acc + (p - m) * (p - m).transpose()
+    });
+    Some(c / points.len() as f64)
+}
+
+/// The unit direction along which points spread most.
+fn major_axis(points: &[Vector2<f64>]) -> Option<Vector2<f64>> {
+    let eig = SymmetricEigen::new(covariance(points)?);
+    let i = eig.eigenvalues.imax();
+    Some(eig.eigenvectors.column(i).into_owned().normalize())
+}
+
+/// The z below which `fraction` of the points lie.
+fn percentile_z(points: &[Point], fraction: f64) -> f32 {
+    let mut zs: Vec<f32> = points.iter().map(|p| p.p.z).collect();
+    let k = ((zs.len() as f64 - 1.0) * fraction) as usize;
+    let (_, z, _) = zs.select_nth_unstable_by(k, f32::total_cmp);
+    *z
+}
+
+/// Groups ball-coloured points (touching floor cells of half a radius)
+/// and fits each group with a sphere of the ball's radius.
+fn find_balls(points: &[Point], radius_mm: f64) -> Vec<BallDetection> {
+    let positions: Vec<Vector3<f32>> = points.iter().map(|p| p.p).collect();
+    clusters(&positions, (radius_mm / 2.0) as f32)
+        .into_iter()
+        .filter(|m| m.len() >= 4)
+        .filter_map(|members| {
+            let m: Vec<Vector3<f64>> = members.iter().map(|&i| positions[i].cast()).collect();
+            let centre = fit_sphere(&m, radius_mm)?;
+            Some(BallDetection {
+                centre_mm: Point3::from(centre),
+                confidence: (m.len() as f64 / 30.0).min(1.0),
+                points: m.len(),
+            })
+        })
+        .collect()
+}
+
+/// One ball per group of per-camera fits within two diameters of each
+/// other: their centres averaged, weighted by their points.
+fn join_balls(fits: Vec<BallDetection>, radius_mm: f64) -> Vec<BallDetection> {
+    let mut joined: Vec<(BallDetection, f64)> = Vec::new();
+    for fit in fits {
+        let w = fit.points as f64;
+        match joined
+            .iter_mut()
+            .find(|(b, _)| (b.centre_mm - fit.centre_mm).norm() < 4.0 * radius_mm)
+        {
+            Some((b, weight)) => {
+                let total = *weight + w;
+                b.centre_mm =
+                    Point3::from((b.centre_mm.coords * *weight + fit.centre_mm.coords * w) / total);
+                b.points += fit.points;
+                b.confidence = (b.points as f64 / 30.0).min(1.0);
+                *weight = total;
+            }
+            None => joined.push((fit, w)),
+        }
+    }
+    joined.into_iter().map(|(b, _)| b).collect()
+}
+
+/// The centre of the sphere of radius `r` nearest (least squares of the
+/// distance to its surface) to points on part of it, by Gauss–Newton from
+/// below their centroid: cameras see a ball's upper half.
+fn fit_sphere(points: &[Vector3<f64>], r: f64) -> Option<Vector3<f64>> {
+    let n = points.len() as f64;
+    let mut c = points.iter().sum::<Vector3<f64>>() / n - Vector3::z() * (r / 2.0);
+    for _ in 0..10 {
+        let mut jtj = Matrix3::zeros();
+        let mut jtr = Vector3::zeros();
+        for p in points {
+            let d = p - c;
+            let len = d.norm();
+            if len < 1e-6 {
+                continue;
+            }
+            let j = -d / len;
+            jtj += j * j.transpose();
+            jtr += j * (len - r);
+        }
+        let step = jtj.try_inverse()? * jtr;
+        c -= step;
+        if step.norm() < 0.01 {
+            break;
+        }
+    }
+    c.iter().all(|v| v.is_finite()).then_some(c)
+}
+
+/// The goal frames (posts and crossbar), which stand still and are not
+/// robots: points within a post's width of them are ignored.
+struct GoalFrames {
+    post_x: f32,
+    post_y: f32,
+    height: f32,
+    reach: f32,
+}
+
+impl GoalFrames {
+    fn new(c: &VisionConfig) -> GoalFrames {
+        let f = &c.field;
+        GoalFrames {
+            post_x: (f.length_mm / 2.0 + f.goal_post_mm / 2.0) as f32,
+            post_y: ((f.goal_width_mm + f.goal_post_mm) / 2.0) as f32,
+            height: (f.goal_height_mm - f.goal_post_mm / 2.0) as f32,
+            reach: f.goal_post_mm as f32,
+        }
+    }
+
+    fn contains(&self, p: &Vector3<f32>) -> bool {
+        let dx = (p.x.abs() - self.post_x).abs();
+        if dx > self.reach || p.z > self.height + self.reach {
+            return false;
+        }
+        let post = (p.y.abs() - self.post_y).abs() <= self.reach;
+        let bar = p.y.abs() <= self.post_y + self.reach && (p.z - self.height).abs() <= self.reach;
+        post || bar
+    }
+}
+
+fn classify(rgb: [u8; 3], c: &VisionConfig) -> ColourClass {
+    let (h, s, v) = hsv(rgb[0], rgb[1], rgb[2]);
+    if s < 0.45 || v < 0.2 {
+        return ColourClass::Other;
+    }
+    let tol = c.hue_tolerance_deg as f32;
+    let near = |colour: Colour| hue_distance(h, colour.hsv().0) <= tol;
+    if near(c.ball_colour) {
+        ColourClass::Ball
+    } else if near(c.yellow_colour) {
+        ColourClass::Yellow
+    } else if near(c.blue_colour) {
+        ColourClass::Blue
+    } else if near(c.chest_colour) {
+        ColourClass::Chest
+    } else {
+        ColourClass::Other
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wire(p: [f64; 3], c: Colour) -> WirePoint {
+        WirePoint::from_mm_f32(p[0] as f32, p[1] as f32, p[2] as f32, [c.r, c.g, c.b])
+    }
+
+    /// Points on a sphere's upper half, as cameras above see a ball.
+    fn ball_points(centre: [f64; 3], r: f64, c: Colour) -> Vec<WirePoint> {
+        let mut out = Vec::new();
+        for i in 0..12 {
+            for j in 1..6 {
+                let (a, e) = (f64::from(i) * 0.52, f64::from(j) * 0.25);
+                out.push(wire(
+                    [
+                        centre[0] + r * e.cos() * a.cos(),
+                        centre[1] + r * e.cos() * a.sin(),
+                        centre[2] + r * e.sin(),
+                    ],
+                    c,
+                ));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn colours_are_classed_by_hue_whatever_their_brightness() {
+        let c = VisionConfig::default();
+        let p = Perception::new(c.clone());
+        let dim = |k: Colour| WirePoint::from_mm_f32(0.0, 0.0, 0.0, [k.r / 2, k.g / 2, k.b / 2]);
+        assert_eq!(p.class_of(dim(c.ball_colour).rgb555), ColourClass::Ball);
+        assert_eq!(p.class_of(dim(c.yellow_colour).rgb555), ColourClass::Yellow);
+        assert_eq!(p.class_of(dim(c.blue_colour).rgb555), ColourClass::Blue);
+        assert_eq!(p.class_of(dim(c.chest_colour).rgb555), ColourClass::Chest);
+        let grey = WirePoint::from_mm_f32(0.0, 0.0, 0.0, [150, 150, 160]);
+        assert_eq!(p.class_of(grey.rgb555), ColourClass::Other);
+    }
+
+    #[test]
+    fn a_ball_in_the_air_is_fitted_with_its_height() {
+        let c = VisionConfig::default();
+        let mut p = Perception::new(c.clone());
+        let points = ball_points([400.0, -300.0, 250.0], 35.0, c.ball_colour);
+        let d = p.detect(&points);
+        assert_eq!(d.balls.len(), 1);
+        let e = d.balls[0].centre_mm - Point3::new(400.0, -300.0, 250.0);
+        assert!(e.norm() < 2.0, "{e:?}");
+    }
+
+    #[test]
+    fn two_balls_apart_are_two_detections() {
+        let c = VisionConfig::default();
+        let mut p = Perception::new(c.clone());
+        let mut points = ball_points([0.0, 0.0, 35.0], 35.0, c.ball_colour);
+        points.extend(ball_points([1000.0, 0.0, 35.0], 35.0, c.ball_colour));
+        assert_eq!(p.detect(&points).balls.len(), 2);
+    }
+
+    /// A box of points: a body with a flat marker on top.
+    fn column(at: [f64; 2], height: f64, marker: Colour, c: &VisionConfig) -> Vec<WirePoint> {
+        let mut out = Vec::new();
+        let body = Colour::new(45, 45, 50);
+        for i in -4..=4 {
+            for j in -2..=2 {
+                for k in 1..(height / 20.0) as i32 {
+                    let (x, y) = (at[0] + f64::from(j) * 15.0, at[1] + f64::from(i) * 15.0);
+                    let z = f64::from(k) * 20.0;
+                    out.push(wire([x, y, z], body));
+                }
+                let (x, y) = (at[0] + f64::from(j) * 10.0, at[1] + f64::from(i) * 5.0);
+                out.push(wire([x, y, height], marker));
+            }
+        }
+        // The chest mark on the +x face.
+        for k in 0..4 {
+            out.push(wire(
+                [at[0] + 35.0, at[1], height * 0.6 + f64::from(k) * 5.0],
+                c.chest_colour,
+            ));
+        }
+        out
+    }
+
+    #[test]
+    fn touching_robots_are_split_by_their_markers() {
+        let c = VisionConfig::default();
+        let mut p = Perception::new(c.clone());
+        let mut points = column([0.0, 0.0], 300.0, c.yellow_colour, &c);
+        points.extend(column([0.0, 140.0], 300.0, c.blue_colour, &c));
+        let mut d = p.detect(&points);
+        d.robots.sort_by_key(|r| r.team);
+        assert_eq!(d.robots.len(), 2, "{d:?}");
+        assert_eq!(d.robots[0].team, Some(Team::Yellow));
+        assert_eq!(d.robots[1].team, Some(Team::Blue));
+        assert!((d.robots[0].position_mm - Vector2::new(0.0, 0.0)).norm() < 5.0);
+        assert!((d.robots[1].position_mm - Vector2::new(0.0, 140.0)).norm() < 5.0);
+        for r in &d.robots {
+            assert_eq!(r.posture, Posture::Standing);
+            assert!(r.heading_sure && r.heading_rad.abs() < 0.05, "{r:?}");
+            assert!((r.height_mm - 300.0).abs() < 1.0);
+        }
+    }
+
+    #[test]
+    fn a_person_at_the_field_edge_is_not_a_robot() {
+        let c = VisionConfig::default();
+        let mut p = Perception::new(c.clone());
+        let points = column([2300.0, 1600.0], 1200.0, c.blue_colour, &c);
+        let d = p.detect(&points);
+        assert!(d.robots.is_empty());
+        assert_eq!(d.rejected_tall, 1);
+    }
+
+    #[test]
+    fn goal_frames_are_ignored() {
+        let c = VisionConfig::default();
+        let mut p = Perception::new(c.clone());
+        let g = GoalFrames::new(&c);
+        let white = Colour::new(235, 235, 235);
+        let mut points = Vec::new();
+        for k in 1..30 {
+            let z = f64::from(k) * 20.0;
+            points.push(wire([f64::from(g.post_x), f64::from(g.post_y), z], white));
+            points.push(wire(
+                [f64::from(g.post_x) - 15.0, f64::from(g.post_y), z],
+                white,
+            ));
+        }
+        assert_eq!(p.detect(&points), Detections::default());
+    }
+}

@@ -1,0 +1,445 @@
+//! Following robots and balls from one merged cloud to the next.
+//!
+//! Each track is an alpha–beta filter (position and velocity) fed by the
+//! nearest detection within a gate; a track not seen coasts on its velocity
+//! for [`COAST_S`] and is then dropped. Robot tracks take the team of their
+//! first marker and keep it when the marker is hidden, pick the heading's
+//! side when the chest mark is not seen, and get the smallest robot number
+//! of their team not in use (see `docs/VISION.md` for how numbers are
+//! given).
+
+use nalgebra::{Point3, Vector2, Vector3};
+
+use crate::detect::{BallDetection, Detections, Posture, RobotDetection, Team};
+
+/// How long a track lives on its prediction without a detection.
+pub const COAST_S: f64 = 1.0;
+/// Robots walk well under 1.5 m/s; a detection further than this from a
+/// track's prediction (plus the distance it could walk) is not it.
+const ROBOT_GATE_MM: f64 = 150.0;
+const ROBOT_SPEED_MM_S: f64 = 1500.0;
+const BALL_GATE_MM: f64 = 150.0;
+const BALL_SPEED_MM_S: f64 = 8000.0;
+/// Filter gains: detections are precise (millimetres), so the position
+/// follows them closely and the velocity is smoothed.
+const ALPHA: f64 = 0.85;
+const BETA: f64 = 0.3;
+
+/// A robot being followed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RobotTrack {
+    pub robot_id: u32,
+    pub team: Team,
+    pub position_mm: Vector2<f64>,
+    pub velocity_mm_s: Vector2<f64>,
+    pub heading_rad: f64,
+    pub angular_velocity_rad_s: f64,
+    pub height_mm: f64,
+    pub posture: Posture,
+    pub last_seen_s: f64,
+    /// Detections that fed it.
+    pub seen: u64,
+}
+
+/// A ball being followed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BallTrack {
+    pub track_id: u32,
+    pub centre_mm: Point3<f64>,
+    pub velocity_mm_s: Vector3<f64>,
+    pub last_seen_s: f64,
+    pub seen: u64,
+}
+
+impl RobotTrack {
+    /// 1 when seen in the latest cloud, falling to 0 over the coasting time.
+    pub fn visibility(&self, now_s: f64) -> f64 {
+        (1.0 - (now_s - self.last_seen_s) / COAST_S).clamp(0.0, 1.0)
+    }
+}
+
+impl BallTrack {
+    pub fn visibility(&self, now_s: f64) -> f64 {
+        (1.0 - (now_s - self.last_seen_s) / COAST_S).clamp(0.0, 1.0)
+    }
+}
+
+/// The tracks of one match.
+#[derive(Debug)]
+pub struct Tracker {
+    robots: Vec<RobotTrack>,
+    balls: Vec<BallTrack>,
+    last_s: Option<f64>,
+    next_ball: u32,
+    robots_per_team: usize,
+}
+
+impl Default for Tracker {
+    fn default() -> Tracker {
+        Tracker::new(3)
+    }
+}
+
+impl Tracker {
+    /// A team has at most `robots_per_team` robots on the field: a
+    /// detection beyond that takes over a track not seen in this cloud (the
+    /// robot came back elsewhere) or is not followed.
+    pub fn new(robots_per_team: usize) -> Tracker {
+        Tracker {
+            robots: Vec::new(),
+            balls: Vec::new(),
+            last_s: None,
+            next_ball: 0,
+            robots_per_team,
+        }
+    }
+
+    pub fn robots(&self) -> &[RobotTrack] {
+        &self.robots
+    }
+
+    pub fn balls(&self) -> &[BallTrack] {
+        &self.balls
+    }
+
+    /// Feeds the detections of the cloud captured at `time_s`. Returns,
+    /// per robot detection, the track it fed (an index into
+    /// [`Tracker::robots`] after the call), and changes each detection's
+    /// team and heading side to its track's where the detection did not
+    /// see them.
+    pub fn update(&mut self, time_s: f64, detections: &mut Detections) -> Vec<Option<usize>> {
+        let dt = self.last_s.map_or(0.0, |t| (time_s - t).max(0.0));
+        self.last_s = Some(time_s);
+        let assigned = self.update_robots(time_s, dt, &mut detections.robots);
+        self.update_balls(time_s, dt, &detections.balls);
+        self.robots.retain(|t| time_s - t.last_seen_s <= COAST_S);
+        self.balls.retain(|t| time_s - t.last_seen_s <= COAST_S);
+        // Indices into the retained list: every fed track was seen now.
+        assigned
+            .into_iter()
+            .map(|a| {
+                a.and_then(|id| {
+                    self.robots
+                        .iter()
+                        .position(|t| t.robot_id == id.0 && t.team == id.1)
+                })
+            })
+            .collect()
+    }
+
+    fn update_robots(
+        &mut self,
+        now_s: f64,
+        dt: f64,
+        detections: &mut [RobotDetection],
+    ) -> Vec<Option<(u32, Team)>> {
+        let predicted: Vec<Vector2<f64>> = self
+            .robots
+            .iter()
+            .map(|t| t.position_mm + t.velocity_mm_s * dt)
+            .collect();
+        let gate = ROBOT_GATE_MM + ROBOT_SPEED_MM_S * dt;
+        // Nearest pairs first, each track and detection used once.
+        let mut pairs = Vec::new();
+        for (d, det) in detections.iter().enumerate() {
+            for (t, track) in self.robots.iter().enumerate() {
+                if det.team.is_some_and(|team| team != track.team) {
+                    continue;
+                }
+                let distance = (det.position_mm - predicted[t]).norm();
+                // Without a marker only a track's own neighbourhood: other
+                // things (furniture, flying pixels) must not take it over.
+                let gate = if det.team.is_some() {
+                    gate
+                } else {
+                    ROBOT_GATE_MM
+                };
+                if distance <= gate {
+                    pairs.push((distance, d, t));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut track_of = vec![None; detections.len()];
+        let mut taken = vec![false; self.robots.len()];
+        for (_, d, t) in pairs {
+            if track_of[d].is_none() && !taken[t] {
+                track_of[d] = Some(t);
+                taken[t] = true;
+            }
+        }
+        let mut fed = vec![None; detections.len()];
+        for (d, det) in detections.iter_mut().enumerate() {
+            match track_of[d] {
+                Some(t) => {
+                    let track = &mut self.robots[t];
+                    det.team = Some(track.team);
+                    if !det.heading_sure
+                        && angle_between(det.heading_rad, track.heading_rad).abs()
+                            > std::f64::consts::FRAC_PI_2
+                    {
+                        det.heading_rad = wrap(det.heading_rad + std::f64::consts::PI);
+                    }
+                    let residual = det.position_mm - predicted[t];
+                    track.position_mm = predicted[t] + residual * ALPHA;
+                    if dt > 0.0 {
+                        track.velocity_mm_s += residual * (BETA / dt);
+                        let turn = angle_between(det.heading_rad, track.heading_rad);
+                        track.angular_velocity_rad_s =
+                            0.7 * track.angular_velocity_rad_s + 0.3 * turn / dt;
+                    }
+                    track.heading_rad = det.heading_rad;
+                    track.height_mm = det.height_mm;
+                    track.posture = det.posture;
+                    track.last_seen_s = now_s;
+                    track.seen += 1;
+                    fed[d] = Some((track.robot_id, track.team));
+                }
+                None => {
+                    let Some(team) = det.team else { continue };
+                    let of_team = self.robots.iter().filter(|t| t.team == team).count();
+                    if of_team >= self.robots_per_team {
+                        // The team is complete: the robot reappeared where
+                        // none of its tracks expected it, or this is not a
+                        // robot. Take over the nearest unseen track, if any.
+                        let free = (0..taken.len())
+                            .filter(|&t| !taken[t] && self.robots[t].team == team)
+                            .min_by(|&a, &b| {
+                                let da = (det.position_mm - predicted[a]).norm();
+                                let db = (det.position_mm - predicted[b]).norm();
+                                da.total_cmp(&db)
+                            });
+                        if let Some(t) = free {
+                            taken[t] = true;
+                            let track = &mut self.robots[t];
+                            track.position_mm = det.position_mm;
+                            track.velocity_mm_s = Vector2::zeros();
+                            track.heading_rad = det.heading_rad;
+                            track.height_mm = det.height_mm;
+                            track.posture = det.posture;
+                            track.last_seen_s = now_s;
+                            track.seen += 1;
+                            fed[d] = Some((track.robot_id, track.team));
+                        }
+                        continue;
+                    }
+                    let robot_id = (0..)
+                        .find(|id| {
+                            !self
+                                .robots
+                                .iter()
+                                .any(|t| t.team == team && t.robot_id == *id)
+                        })
+                        .unwrap_or(0);
+                    self.robots.push(RobotTrack {
+                        robot_id,
+                        team,
+                        position_mm: det.position_mm,
+                        velocity_mm_s: Vector2::zeros(),
+                        heading_rad: det.heading_rad,
+                        angular_velocity_rad_s: 0.0,
+                        height_mm: det.height_mm,
+                        posture: det.posture,
+                        last_seen_s: now_s,
+                        seen: 1,
+                    });
+                    fed[d] = Some((robot_id, team));
+                }
+            }
+        }
+        // Tracks not seen coast on their velocity.
+        for (t, track) in self.robots.iter_mut().enumerate() {
+            if !taken.get(t).copied().unwrap_or(true) {
+                track.position_mm = predicted[t];
+            }
+        }
+        fed
+    }
+
+    fn update_balls(&mut self, now_s: f64, dt: f64, detections: &[BallDetection]) {
+        let predicted: Vec<Point3<f64>> = self
+            .balls
+            .iter()
+            .map(|t| t.centre_mm + t.velocity_mm_s * dt)
+            .collect();
+        let gate = BALL_GATE_MM + BALL_SPEED_MM_S * dt;
+        let mut pairs = Vec::new();
+        for (d, det) in detections.iter().enumerate() {
+            for (t, p) in predicted.iter().enumerate() {
+                let distance = (det.centre_mm - p).norm();
+                if distance <= gate {
+                    pairs.push((distance, d, t));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut used = vec![false; detections.len()];
+        let mut taken = vec![false; self.balls.len()];
+        for (_, d, t) in pairs {
+            if used[d] || taken[t] {
+                continue;
+            }
+            used[d] = true;
+            taken[t] = true;
+            let track = &mut self.balls[t];
+            let residual = detections[d].centre_mm - predicted[t];
+            track.centre_mm = predicted[t] + residual * ALPHA;
+            if dt > 0.0 {
+                track.velocity_mm_s += residual * (BETA / dt);
+            }
+            track.last_seen_s = now_s;
+            track.seen += 1;
+        }
+        for (t, track) in self.balls.iter_mut().enumerate() {
+            if !taken[t] {
+                track.centre_mm = predicted[t];
+            }
+        }
+        for (d, det) in detections.iter().enumerate() {
+            if !used[d] {
+                self.balls.push(BallTrack {
+                    track_id: self.next_ball,
+                    centre_mm: det.centre_mm,
+                    velocity_mm_s: Vector3::zeros(),
+                    last_seen_s: now_s,
+                    seen: 1,
+                });
+                self.next_ball += 1;
+            }
+        }
+    }
+}
+
+/// `a − b` in (−π, π].
+pub fn angle_between(a: f64, b: f64) -> f64 {
+    wrap(a - b)
+}
+
+/// An angle in (−π, π].
+pub fn wrap(a: f64) -> f64 {
+    let w = a.rem_euclid(std::f64::consts::TAU);
+    if w > std::f64::consts::PI {
+        w - std::f64::consts::TAU
+    } else {
+        w
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn robot(x: f64, y: f64, team: Option<Team>) -> RobotDetection {
+        RobotDetection {
+            team,
+            position_mm: Vector2::new(x, y),
+            heading_rad: 0.0,
+            heading_sure: true,
+            height_mm: 300.0,
+            posture: Posture::Standing,
+            confidence: 1.0,
+            points: 200,
+        }
+    }
+
+    fn frame(robots: Vec<RobotDetection>) -> Detections {
+        Detections {
+            robots,
+            ..Detections::default()
+        }
+    }
+
+    #[test]
+    fn ids_stay_with_robots_and_velocity_is_measured() {
+        let mut tracker = Tracker::default();
+        for k in 0..30 {
+            let t = f64::from(k) / 30.0;
+            // Yellow walks +x at 300 mm/s; blue stands.
+            let mut d = frame(vec![
+                robot(1000.0, 0.0, Some(Team::Blue)),
+                robot(300.0 * t, 0.0, Some(Team::Yellow)),
+            ]);
+            let fed = tracker.update(t, &mut d);
+            assert!(fed.iter().all(Option::is_some));
+        }
+        let yellow = tracker
+            .robots()
+            .iter()
+            .find(|t| t.team == Team::Yellow)
+            .unwrap();
+        assert_eq!(yellow.robot_id, 0);
+        assert!((yellow.velocity_mm_s.x - 300.0).abs() < 15.0, "{yellow:?}");
+        assert_eq!(tracker.robots().len(), 2);
+    }
+
+    #[test]
+    fn a_hidden_marker_keeps_the_team_and_a_short_occlusion_the_id() {
+        let mut tracker = Tracker::default();
+        let mut d = frame(vec![
+            robot(0.0, 0.0, Some(Team::Blue)),
+            robot(500.0, 0.0, Some(Team::Blue)),
+        ]);
+        tracker.update(0.0, &mut d);
+        let mut unknown = frame(vec![robot(505.0, 0.0, None)]);
+        tracker.update(1.0 / 30.0, &mut unknown);
+        assert_eq!(unknown.robots[0].team, Some(Team::Blue));
+        // Unseen for half a second: still the same robot numbers.
+        let mut back = frame(vec![
+            robot(2.0, 0.0, Some(Team::Blue)),
+            robot(505.0, 0.0, Some(Team::Blue)),
+        ]);
+        let fed = tracker.update(0.5, &mut back);
+        let ids: Vec<u32> = fed
+            .iter()
+            .map(|f| tracker.robots()[f.unwrap()].robot_id)
+            .collect();
+        assert_eq!(ids, [0, 1]);
+    }
+
+    #[test]
+    fn an_unsure_heading_takes_the_tracks_side() {
+        let mut tracker = Tracker::default();
+        let mut d = frame(vec![robot(0.0, 0.0, Some(Team::Yellow))]);
+        d.robots[0].heading_rad = 0.1;
+        tracker.update(0.0, &mut d);
+        let mut flipped = frame(vec![robot(0.0, 0.0, Some(Team::Yellow))]);
+        flipped.robots[0].heading_rad = 0.1 - std::f64::consts::PI;
+        flipped.robots[0].heading_sure = false;
+        tracker.update(1.0 / 30.0, &mut flipped);
+        assert!((flipped.robots[0].heading_rad - 0.1).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_complete_team_gets_no_fourth_track() {
+        let mut tracker = Tracker::new(3);
+        let mut d = frame(
+            (0..4)
+                .map(|k| robot(f64::from(k) * 500.0, 0.0, Some(Team::Blue)))
+                .collect(),
+        );
+        let fed = tracker.update(0.0, &mut d);
+        assert_eq!(fed.iter().filter(|f| f.is_some()).count(), 3);
+        assert_eq!(tracker.robots().len(), 3);
+        // Robot 2 unseen, a blue robot far from every track: it is robot 2
+        // come back (its number kept).
+        let mut back = frame(vec![
+            robot(0.0, 0.0, Some(Team::Blue)),
+            robot(500.0, 0.0, Some(Team::Blue)),
+            robot(-900.0, 800.0, Some(Team::Blue)),
+        ]);
+        let fed = tracker.update(1.0 / 30.0, &mut back);
+        let ids: Vec<u32> = fed
+            .iter()
+            .map(|f| tracker.robots()[f.unwrap()].robot_id)
+            .collect();
+        assert_eq!(ids, [0, 1, 2]);
+    }
+
+    #[test]
+    fn tracks_end_after_coasting() {
+        let mut tracker = Tracker::default();
+        tracker.update(0.0, &mut frame(vec![robot(0.0, 0.0, Some(Team::Yellow))]));
+        tracker.update(COAST_S + 0.1, &mut frame(Vec::new()));
+        assert!(tracker.robots().is_empty());
+    }
+}

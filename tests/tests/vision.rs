@@ -1,0 +1,71 @@
+//! Perception on the simulated match, in-process: the four cameras'
+//! clouds as the pipeline sends them, merged, detected, tracked and scored
+//! against the simulator's truth (read as the JSON recordings hold).
+//! The full measurement is `pcs vision --eval` (docs/VISION.md); this
+//! checks a second of frames spread over ten, a fall included.
+
+use pcs_geometry::CropBox;
+use pcs_sim::SimulatedKinect;
+use pcs_tests::reference_points;
+use pcs_vision::eval::{EvalSummary, Evaluation, TruthFrame};
+use pcs_vision::{Perception, Tracker, VisionConfig};
+
+fn truth(camera: &SimulatedKinect, seq: u64) -> TruthFrame {
+    TruthFrame::parse(&serde_json::to_string(&camera.ground_truth(seq)).unwrap()).unwrap()
+}
+
+fn evaluate(frames: impl Iterator<Item = u64>, config: VisionConfig) -> EvalSummary {
+    let crop = CropBox::default();
+    let camera = SimulatedKinect::paper_camera(1).unwrap();
+    let mut perception = Perception::new(config);
+    let mut tracker = Tracker::default();
+    let mut eval = Evaluation::new();
+    for seq in frames {
+        let frames: Vec<_> = (1..=4)
+            .map(|camera| reference_points(camera, seq, &crop))
+            .collect();
+        let mut detections = perception.detect_frames(&frames);
+        let fed = tracker.update(seq as f64 / 30.0, &mut detections);
+        let around = [
+            truth(&camera, seq.saturating_sub(15)),
+            truth(&camera, seq + 15),
+        ];
+        let (robots, balls) = truth(&camera, seq)
+            .scored(&[&around[0], &around[1]])
+            .unwrap();
+        eval.add(&robots, &balls, &detections, &fed, &tracker);
+    }
+    eval.summary(30.0)
+}
+
+/// The simulator draws the paper's robots (170–190 mm) on the paper's field.
+fn simulator_config() -> VisionConfig {
+    let mut c = VisionConfig::default();
+    let f = pcs_sim::FIELD;
+    c.field.length_mm = f.length_mm;
+    c.field.width_mm = f.width_mm;
+    c.field.goal_width_mm = f.goal_inner_width_mm;
+    c.field.goal_height_mm = f.goal_height_mm;
+    c.field.goal_post_mm = f.goal_post_mm;
+    c.ball_diameter_mm = 2.0 * pcs_sim::BALL_RADIUS_MM;
+    c.robot_min_height_mm = 150.0;
+    c
+}
+
+#[test]
+fn robots_and_ball_of_the_simulated_match_are_found_where_they_are() {
+    // Every 10th frame of 10 s: robot 0 falls at 2 s and lies until 5.8 s.
+    let s = evaluate((0..300).step_by(10), simulator_config());
+    println!("{}", serde_json::to_string_pretty(&s).unwrap());
+    assert_eq!(s.frames, 30);
+    // Robots mid-fall (about 3 % of robot-frames here) are the misses.
+    assert!(s.robot_recall >= 0.95, "{s:?}");
+    assert!(s.robot_precision >= 0.97, "{s:?}");
+    assert!(s.position_error_mm.p95 <= 20.0, "{s:?}");
+    assert!(s.heading_error_deg.p95 <= 5.0, "{s:?}");
+    assert_eq!(s.team_accuracy, 1.0, "{s:?}");
+    assert!(s.fallen_accuracy >= 0.99, "{s:?}");
+    assert_eq!(s.id_switches_per_robot_minute, 0.0, "{s:?}");
+    assert_eq!(s.ball_recall, 1.0, "{s:?}");
+    assert!(s.ball_error_mm.p95 <= 15.0, "{s:?}");
+}
