@@ -80,6 +80,13 @@ try {
   });
   figures.points_drawn = drawn.drawnPoints;
   figures.display_fps = await page.evaluate(() => window.pcsViewer.displayFps);
+  // pcs up runs vision: the six robots and the ball of the simulated match.
+  const seen = await waitFor('robots and ball from pcs vision', 10000, async () => {
+    const d = await page.evaluate(() => window.pcsViewer.detections);
+    return { ok: d && d.robots.length >= 5 && d.balls.length >= 1, detections: d };
+  });
+  figures.detected_robots = seen.detections.robots.length;
+  figures.detected_balls = seen.detections.balls.length;
   figures.bytes_per_message = await page.evaluate(() => window.pcsViewer.status.viewer.bytes_per_message);
 
   if (args.screenshot) {

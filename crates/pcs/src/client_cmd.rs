@@ -169,7 +169,10 @@ impl Running {
                             s.on_cloud(&cloud);
                         }
                         if let Some(v) = &vision {
-                            v.lock().expect("not poisoned").on_cloud(&cloud);
+                            let marks = v.lock().expect("not poisoned").on_cloud(&cloud);
+                            if let (Some(viewer), Some(marks)) = (&viewer, marks) {
+                                viewer.publish_detections(&marks);
+                            }
                         }
                     }
                     if let Some(v) = &viewer

@@ -202,10 +202,11 @@ impl VisionRun {
         }
     }
 
-    pub fn on_cloud(&mut self, cloud: &MergedCloud) {
+    /// Detects, tracks and sends; returns what the viewer draws.
+    pub fn on_cloud(&mut self, cloud: &MergedCloud) -> Option<pcs_viewer::DetectionsMessage> {
         self.tick();
         if cloud.frames.is_empty() {
-            return;
+            return None;
         }
         let started = now_ns();
         let mut detections = self
@@ -253,6 +254,50 @@ impl VisionRun {
         if let Some(eval) = self.eval.as_mut() {
             let (robots, balls) = simulator_truth(median_seq(cloud));
             eval.add(&robots, &balls, &detections, &fed, &self.tracker);
+        }
+        Some(self.marks(&detections, &fed))
+    }
+
+    /// The sent robots (those with a track) and the balls, for the viewer.
+    fn marks(
+        &self,
+        detections: &pcs_vision::Detections,
+        fed: &[Option<usize>],
+    ) -> pcs_viewer::DetectionsMessage {
+        let robots = detections
+            .robots
+            .iter()
+            .zip(fed)
+            .filter_map(|(r, t)| {
+                let track = self.tracker.robots().get((*t)?)?;
+                Some(pcs_viewer::RobotMark {
+                    team: match track.team {
+                        pcs_vision::Team::Yellow => "yellow",
+                        pcs_vision::Team::Blue => "blue",
+                    },
+                    robot_id: track.robot_id,
+                    x_mm: r.position_mm.x,
+                    y_mm: r.position_mm.y,
+                    heading_rad: r.heading_rad,
+                    height_mm: r.height_mm,
+                    fallen: r.posture.is_fallen(),
+                })
+            })
+            .collect();
+        let balls = detections
+            .balls
+            .iter()
+            .map(|b| pcs_viewer::BallMark {
+                x_mm: b.centre_mm.x,
+                y_mm: b.centre_mm.y,
+                z_mm: b.centre_mm.z,
+            })
+            .collect();
+        pcs_viewer::DetectionsMessage {
+            kind: "detections",
+            frame_number: self.frame_number.wrapping_sub(1),
+            robots,
+            balls,
         }
     }
 

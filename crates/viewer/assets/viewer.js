@@ -31,6 +31,7 @@ const state = {
   colourMode: 'real',
   message: null,       // the latest decoded cloud message
   status: null,        // the latest status message
+  detections: null,    // the latest detections message (pcs vision)
   messages: 0,         // cloud messages received
   drawnPoints: 0,
   displayFps: 0,
@@ -155,6 +156,94 @@ async function loadField() {
   requestRender();
 }
 
+// --- detections (pcs vision) ------------------------------------------------
+// Robots as team-coloured columns (lying: flat boxes) with a heading stick
+// and their number, balls as orange spheres at their height, and each
+// one's positions over the last second as a line on the floor.
+const TEAM_COLOURS = { yellow: 0xf0d020, blue: 0x3070ff };
+const TRACK_S = 1.0;
+const detectionGroup = new THREE.Group();
+scene.add(detectionGroup);
+const trails = new Map(); // "team/id" or "ball" → [{t, x, y}]
+
+function numberSprite(text, colour) {
+  const canvas = document.createElement('canvas');
+  canvas.width = 64; canvas.height = 64;
+  const g = canvas.getContext('2d');
+  g.fillStyle = '#' + colour.toString(16).padStart(6, '0');
+  g.font = 'bold 48px sans-serif';
+  g.textAlign = 'center'; g.textBaseline = 'middle';
+  g.fillText(text, 32, 34);
+  const sprite = new THREE.Sprite(new THREE.SpriteMaterial({ map: new THREE.CanvasTexture(canvas), depthTest: false }));
+  sprite.scale.set(160, 160, 1);
+  return sprite;
+}
+
+function clearGroup(group) {
+  for (const child of [...group.children]) {
+    group.remove(child);
+    child.traverse((o) => {
+      if (o.geometry) o.geometry.dispose();
+      if (o.material) { if (o.material.map) o.material.map.dispose(); o.material.dispose(); }
+    });
+  }
+}
+
+function noteTrail(key, x, y, now) {
+  const trail = trails.get(key) || [];
+  trail.push({ t: now, x, y });
+  while (trail.length && now - trail[0].t > TRACK_S) trail.shift();
+  trails.set(key, trail);
+}
+
+function drawDetections(m) {
+  state.detections = m;
+  const now = performance.now() / 1000;
+  clearGroup(detectionGroup);
+  for (const r of m.robots) {
+    const colour = TEAM_COLOURS[r.team] ?? 0xffffff;
+    const material = new THREE.MeshBasicMaterial({ color: colour, transparent: true, opacity: 0.45 });
+    const h = Math.max(r.height_mm, 20);
+    const body = r.fallen
+      ? new THREE.Mesh(new THREE.BoxGeometry(h, 120, 60), material)
+      : new THREE.Mesh(new THREE.CylinderGeometry(70, 70, h, 16), material);
+    if (r.fallen) {
+      body.position.set(r.x_mm + Math.cos(r.heading_rad) * h / 2, r.y_mm + Math.sin(r.heading_rad) * h / 2, 30);
+      body.rotation.z = r.heading_rad;
+    } else {
+      body.rotation.x = Math.PI / 2; // the cylinder's axis is y; the field's up is z
+      body.position.set(r.x_mm, r.y_mm, h / 2);
+    }
+    detectionGroup.add(body);
+    const stick = new THREE.BufferGeometry();
+    const z = r.fallen ? 70 : h + 10;
+    stick.setAttribute('position', new THREE.Float32BufferAttribute([
+      r.x_mm, r.y_mm, z, r.x_mm + Math.cos(r.heading_rad) * 200, r.y_mm + Math.sin(r.heading_rad) * 200, z], 3));
+    detectionGroup.add(new THREE.Line(stick, new THREE.LineBasicMaterial({ color: colour })));
+    const label = numberSprite(String(r.robot_id), colour);
+    label.position.set(r.x_mm, r.y_mm, (r.fallen ? 100 : h) + 140);
+    detectionGroup.add(label);
+    noteTrail(`${r.team}/${r.robot_id}`, r.x_mm, r.y_mm, now);
+  }
+  m.balls.forEach((b, i) => {
+    const ball = new THREE.Mesh(new THREE.SphereGeometry(40, 16, 12), new THREE.MeshBasicMaterial({ color: 0xff7a00 }));
+    ball.position.set(b.x_mm, b.y_mm, b.z_mm);
+    detectionGroup.add(ball);
+    const drop = new THREE.BufferGeometry();
+    drop.setAttribute('position', new THREE.Float32BufferAttribute([b.x_mm, b.y_mm, 0, b.x_mm, b.y_mm, b.z_mm], 3));
+    detectionGroup.add(new THREE.Line(drop, new THREE.LineBasicMaterial({ color: 0xff7a00 })));
+    noteTrail(`ball/${i}`, b.x_mm, b.y_mm, now);
+  });
+  for (const [key, trail] of trails) {
+    if (!trail.length || now - trail[trail.length - 1].t > TRACK_S) { trails.delete(key); continue; }
+    const line = new THREE.BufferGeometry();
+    line.setAttribute('position', new THREE.Float32BufferAttribute(trail.flatMap((p) => [p.x, p.y, 3]), 3));
+    const team = key.split('/')[0];
+    detectionGroup.add(new THREE.Line(line, new THREE.LineBasicMaterial({ color: TEAM_COLOURS[team] ?? 0xff7a00 })));
+  }
+  requestRender();
+}
+
 // --- view --------------------------------------------------------------
 function fitDistance() {
   const halfFov = THREE.MathUtils.degToRad(camera.fov / 2);
@@ -212,6 +301,10 @@ sizeInput.addEventListener('input', () => {
 });
 document.getElementById('show-field').addEventListener('change', (e) => {
   fieldGroup.visible = e.target.checked;
+  requestRender();
+});
+document.getElementById('show-detections').addEventListener('change', (e) => {
+  detectionGroup.visible = e.target.checked;
   requestRender();
 });
 
@@ -275,6 +368,8 @@ function connect() {
       if (m.type === 'status') {
         state.status = m;
         renderStatus();
+      } else if (m.type === 'detections') {
+        drawDetections(m);
       }
       return;
     }

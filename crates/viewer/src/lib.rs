@@ -59,6 +59,39 @@ pub const DEFAULT_MAX_CONNECTIONS_PER_PEER: usize = 16;
 /// A WebSocket with nothing from the browser (not even a pong) for this
 /// long is closed; it is pinged after a third of it.
 pub const DEFAULT_WEBSOCKET_IDLE_TIMEOUT: Duration = Duration::from_secs(15);
+/// The robots and balls of one merged cloud as the page draws them (a text
+/// message `{"type": "detections", …}`; `docs/VIEWER.md`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct DetectionsMessage {
+    /// Always `detections`.
+    #[serde(rename = "type")]
+    pub kind: &'static str,
+    pub frame_number: u32,
+    pub robots: Vec<RobotMark>,
+    pub balls: Vec<BallMark>,
+}
+
+/// A robot on the page: field mm and radians.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct RobotMark {
+    /// `yellow` or `blue`.
+    pub team: &'static str,
+    pub robot_id: u32,
+    pub x_mm: f64,
+    pub y_mm: f64,
+    pub heading_rad: f64,
+    pub height_mm: f64,
+    pub fallen: bool,
+}
+
+/// A ball on the page: its centre, field mm.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct BallMark {
+    pub x_mm: f64,
+    pub y_mm: f64,
+    pub z_mm: f64,
+}
+
 /// How often [`feed`] sends the status.
 pub const STATUS_INTERVAL: Duration = Duration::from_secs(1);
 
@@ -200,6 +233,12 @@ impl Viewer {
     /// the display rate, and always counted in the status.
     pub fn publish_cloud(&self, cloud: &MergedCloud) {
         self.shared.publish_cloud(cloud);
+    }
+
+    /// Call with the robots and balls found in a merged cloud (`pcs vision`):
+    /// each browser gets the latest.
+    pub fn publish_detections(&self, detections: &DetectionsMessage) {
+        self.shared.publish_detections(detections);
     }
 
     /// Call about once a second: the status panel's figures.

@@ -53,6 +53,7 @@ struct Outbox {
 struct Slot {
     cloud: Option<Bytes>,
     status: Option<Utf8Bytes>,
+    detections: Option<Utf8Bytes>,
     closed: bool,
 }
 
@@ -67,6 +68,11 @@ impl Outbox {
         self.ready.notify_one();
     }
 
+    fn put_detections(&self, detections: Utf8Bytes) {
+        lock(&self.slot).detections = Some(detections);
+        self.ready.notify_one();
+    }
+
     fn close(&self) {
         lock(&self.slot).closed = true;
         self.ready.notify_one();
@@ -75,7 +81,11 @@ impl Outbox {
     /// Takes what is waiting, or waits up to `timeout` for something.
     fn take(&self, timeout: Duration) -> Slot {
         let mut slot = lock(&self.slot);
-        if slot.cloud.is_none() && slot.status.is_none() && !slot.closed {
+        if slot.cloud.is_none()
+            && slot.status.is_none()
+            && slot.detections.is_none()
+            && !slot.closed
+        {
             slot = self
                 .ready
                 .wait_timeout(slot, timeout)
@@ -85,6 +95,7 @@ impl Outbox {
         Slot {
             cloud: slot.cloud.take(),
             status: slot.status.take(),
+            detections: slot.detections.take(),
             closed: slot.closed,
         }
     }
@@ -184,6 +195,17 @@ impl Shared {
         *lock(&self.latest_status) = Some(text.clone());
         for outbox in lock(&self.outboxes).iter() {
             outbox.put_status(text.clone());
+        }
+    }
+
+    /// The robots and balls of the latest merged cloud, for the page to draw.
+    pub fn publish_detections(&self, detections: &crate::DetectionsMessage) {
+        let Ok(json) = serde_json::to_string(detections) else {
+            return;
+        };
+        let text = Utf8Bytes::from(json);
+        for outbox in lock(&self.outboxes).iter() {
+            outbox.put_detections(text.clone());
         }
     }
 
@@ -489,6 +511,11 @@ fn serve_browser(ws: &mut WebSocket<TcpStream>, outbox: &Outbox, idle_timeout: D
         }
         if let Some(cloud) = slot.cloud
             && ws.send(Message::Binary(cloud)).is_err()
+        {
+            return;
+        }
+        if let Some(detections) = slot.detections
+            && ws.send(Message::Text(detections)).is_err()
         {
             return;
         }

@@ -117,7 +117,7 @@ fn next_cloud(ws: &mut WebSocket<TcpStream>) -> message::CloudMessage {
             Message::Binary(b) => return message::decode(&b).expect("a valid cloud message"),
             Message::Text(t) => {
                 let v: serde_json::Value = serde_json::from_str(&t).unwrap();
-                assert_eq!(v["type"], "status", "{t}");
+                assert!(v["type"] == "status" || v["type"] == "detections", "{t}");
             }
             _ => {}
         }
@@ -485,4 +485,48 @@ fn a_silent_websocket_is_closed_and_one_answering_pings_is_kept() {
     let pings = answering.join().unwrap();
     assert!(pings >= 3, "{pings} pings");
     assert_eq!(viewer.browsers(), 1);
+}
+
+#[test]
+fn detections_reach_the_browser_as_a_text_message_latest_only() {
+    let viewer = start_viewer(30.0);
+    let mut ws = browser(viewer.local_addr());
+    assert!(wait_until(Duration::from_secs(2), || viewer.browsers() == 1));
+    let marks = |frame_number| pcs_viewer::DetectionsMessage {
+        kind: "detections",
+        frame_number,
+        robots: vec![pcs_viewer::RobotMark {
+            team: "blue",
+            robot_id: 2,
+            x_mm: -1031.5,
+            y_mm: 949.5,
+            heading_rad: 1.5,
+            height_mm: 190.0,
+            fallen: false,
+        }],
+        balls: vec![pcs_viewer::BallMark {
+            x_mm: 720.0,
+            y_mm: 104.0,
+            z_mm: 30.0,
+        }],
+    };
+    // Three before the browser reads: it gets the newest only.
+    for n in 1..=3 {
+        viewer.publish_detections(&marks(n));
+    }
+    let text = loop {
+        match ws.read().expect("the stream goes on") {
+            Message::Text(t) if t.contains("\"detections\"") => break t,
+            _ => {}
+        }
+    };
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["type"], "detections");
+    assert_eq!(v["frame_number"], 3);
+    assert_eq!(v["robots"][0]["team"], "blue");
+    assert_eq!(v["robots"][0]["robot_id"], 2);
+    assert_eq!(v["robots"][0]["x_mm"], -1031.5);
+    assert_eq!(v["robots"][0]["fallen"], false);
+    assert_eq!(v["balls"][0]["z_mm"], 30.0);
+    viewer.stop();
 }
