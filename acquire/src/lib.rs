@@ -509,7 +509,7 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
                             args.camera
                         );
                         if let Some(p) = pacer.as_mut() {
-                            p.restart(Instant::now());
+                            index += p.resume(Instant::now());
                         }
                         continue;
                     }

@@ -54,10 +54,18 @@ impl Pacer {
         }
     }
 
-    /// Paces from `now` again: an outage is no backlog to skip.
-    pub fn restart(&mut self, now: Instant) {
-        self.start = now;
-        self.due = self.phase;
+    /// After an outage of the source: the frames that fell due while it was
+    /// away, which the scene's clock (the frame index) passes over, as the
+    /// world went on; pacing goes on from `now` without a burst. A simulated
+    /// camera that came back shows the same instant as the others.
+    pub fn resume(&mut self, now: Instant) -> u64 {
+        let elapsed = now.saturating_duration_since(self.start);
+        if elapsed <= self.due {
+            return 0;
+        }
+        let missed = ((elapsed - self.due).as_secs_f64() / self.interval.as_secs_f64()) as u64;
+        self.due += self.interval * missed as u32;
+        missed
     }
 
     /// The next frame's slot, seen at `now`.
@@ -286,16 +294,26 @@ mod tests {
             "{next:?}"
         );
         assert_eq!(next.skipped, 0);
-        // After an outage pacing starts over from the phase.
-        let t1 = t0 + Duration::from_secs(5);
-        pacer.restart(t1);
-        assert_eq!(
-            pacer.next(t1),
-            Slot {
-                wait: phase,
-                skipped: 0
-            }
-        );
+    }
+
+    #[test]
+    fn after_an_outage_the_frame_index_passes_over_the_frames_it_missed() {
+        let t0 = Instant::now();
+        let interval = 10 * MS;
+        let mut pacer = Pacer::new(interval, 2, t0);
+        let phase = camera_phase(2, interval);
+        for k in 0..3u32 {
+            pacer.next(t0 + phase + interval * k);
+        }
+        // Frame 3 was due at phase + 30 ms; the source came back 2 s later.
+        let back = t0 + phase + 30 * MS + Duration::from_secs(2);
+        assert_eq!(pacer.resume(back), 200);
+        // No burst and nothing counted as skipped: the next frame is within
+        // one interval.
+        let next = pacer.next(back);
+        assert!(next.wait <= interval && next.skipped == 0, "{next:?}");
+        // Back before the next frame was due: nothing missed.
+        assert_eq!(pacer.resume(back), 0);
     }
 
     #[test]

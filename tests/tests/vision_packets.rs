@@ -25,11 +25,19 @@ fn listen(port: u16) -> UdpSocket {
 }
 
 fn receive(socket: &UdpSocket, until: Instant) -> Vec<Vec<u8>> {
+    receive_timed(socket, until)
+        .into_iter()
+        .map(|(_, b)| b)
+        .collect()
+}
+
+/// Packets with the time each arrived.
+fn receive_timed(socket: &UdpSocket, until: Instant) -> Vec<(Instant, Vec<u8>)> {
     let mut out = Vec::new();
     let mut buf = [0u8; 65536];
     while Instant::now() < until {
         if let Ok(n) = socket.recv(&mut buf) {
-            out.push(buf[..n].to_vec());
+            out.push((Instant::now(), buf[..n].to_vec()));
         }
     }
     out
@@ -86,10 +94,13 @@ fn pcs_up_sends_detections_geometry_and_tracks_a_league_consumer_decodes() {
         .collect();
     args.push("--no-view".into());
     args.extend(vision_args(vision_port, tracker_port));
+    // Camera 2's source goes away after 150 frames (5 s) for 3 s.
+    args.extend(["--source-fault".into(), "2:150:3000".into()]);
     let mut up = Watched::spawn(&args);
     let until = Instant::now() + Duration::from_secs(12);
     let tracker_thread = std::thread::spawn(move || receive(&tracker, until));
-    let vision_packets = receive(&vision, until);
+    let timed = receive_timed(&vision, until);
+    let vision_packets: Vec<Vec<u8>> = timed.iter().map(|(_, b)| b.clone()).collect();
     let tracker_packets = tracker_thread.join().unwrap();
     stop_cleanly(&mut up.process, &instance);
 
@@ -158,6 +169,41 @@ fn pcs_up_sends_detections_geometry_and_tracks_a_league_consumer_decodes() {
             );
         }
     }
+    // While camera 2 is away (from 5 s after its first frame, for 3 s;
+    // pcs up took a moment to start), the other three go on being detected.
+    let offline_since = up
+        .stderr_lines()
+        .into_iter()
+        .find(|(_, l)| l.contains("camera 2: source lost"))
+        .map(|(at, _)| at)
+        .expect("camera 2 went offline");
+    let during: Vec<WrapperPacket> = timed
+        .iter()
+        .filter(|(at, _)| {
+            *at > offline_since + Duration::from_millis(500)
+                && *at < offline_since + Duration::from_millis(2500)
+        })
+        .map(|(_, b)| WrapperPacket::decode(&b[..]).unwrap())
+        .filter(|p| p.detection.is_some())
+        .collect();
+    assert!(
+        during.len() >= 40,
+        "{} detection packets in 2 s without camera 2",
+        during.len()
+    );
+    let robots_during: usize = during
+        .iter()
+        .map(|p| {
+            let d = p.detection.as_ref().unwrap();
+            d.robots_yellow.len() + d.robots_blue.len()
+        })
+        .sum();
+    let mean_during = robots_during as f64 / during.len() as f64;
+    assert!(
+        mean_during >= 5.0,
+        "robots a frame without camera 2: {mean_during}"
+    );
+
     let tracks: Vec<TrackerWrapperPacket> = tracker_packets
         .iter()
         .map(|b| TrackerWrapperPacket::decode(&b[..]).expect("a TrackerWrapperPacket"))
