@@ -24,7 +24,6 @@ pub fn camera_phase(id: u16, interval: Duration) -> Duration {
 #[derive(Debug)]
 pub struct Pacer {
     interval: Duration,
-    phase: Duration,
     start: Instant,
     /// When the next frame is due, from `start`.
     due: Duration,
@@ -48,7 +47,6 @@ impl Pacer {
         let phase = camera_phase(camera, interval);
         Pacer {
             interval,
-            phase,
             start,
             due: phase,
         }
