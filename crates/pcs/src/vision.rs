@@ -156,7 +156,8 @@ impl VisionRun {
     ) -> VisionRun {
         let geometry = pcs_vision::ssl::geometry_packet(&config).encode_to_vec();
         VisionRun {
-            tracker: Tracker::new(config.robots_per_team),
+            tracker: Tracker::new(config.robots_per_team)
+                .with_numbers(config.robot_numbers.clone()),
             perception: Perception::new(config),
             vision,
             tracker_out,

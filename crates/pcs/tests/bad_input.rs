@@ -529,6 +529,13 @@ fn every_bad_input_case_fails_with_its_documented_message() {
             vision_config("vision-unknown-key.toml", "[robots]\nmax_heigth_mm = 500\n"),
         ),
         (
+            "vision-bad-number",
+            vision_config(
+                "vision-bad-number.toml",
+                "[[robots.number]]\nteam = \"red\"\nid = 1\nstart_mm = [0, 0]\n",
+            ),
+        ),
+        (
             "vision-bad-group",
             args(&["vision", "--seconds", "1", "--vision-group", "10.1.2.3"]),
         ),

@@ -6,6 +6,8 @@ use std::path::Path;
 
 use serde::Deserialize;
 
+use crate::detect::Team;
+
 /// A colour as `#rrggbb`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Colour {
@@ -81,6 +83,15 @@ pub struct FieldConfig {
     pub centre_circle_radius_mm: f64,
 }
 
+/// A robot's number, by the spot it stands on when it is first seen (put
+/// there before kick-off).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RobotNumber {
+    pub team: Team,
+    pub robot_id: u32,
+    pub start_mm: nalgebra::Vector2<f64>,
+}
+
 /// Everything perception is told, not measured.
 #[derive(Clone, Debug, PartialEq)]
 pub struct VisionConfig {
@@ -97,6 +108,9 @@ pub struct VisionConfig {
     pub robot_max_height_mm: f64,
     /// Robots a team has on the field: the tracker follows no more.
     pub robots_per_team: usize,
+    /// The numbers the game controller knows robots by, given by where each
+    /// stands when its track starts (`[[robots.number]]`).
+    pub robot_numbers: Vec<RobotNumber>,
     /// A colour matches when its hue is within this many degrees.
     pub hue_tolerance_deg: f64,
 }
@@ -125,6 +139,7 @@ impl Default for VisionConfig {
             robot_min_height_mm: 250.0,
             robot_max_height_mm: 450.0,
             robots_per_team: 3,
+            robot_numbers: Vec::new(),
             hue_tolerance_deg: 12.0,
         }
     }
@@ -176,9 +191,19 @@ struct FileRobots {
     min_height_mm: Option<f64>,
     max_height_mm: Option<f64>,
     per_team: Option<usize>,
+    #[serde(default)]
+    number: Vec<FileNumber>,
     yellow_colour: Option<String>,
     blue_colour: Option<String>,
     chest_colour: Option<String>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileNumber {
+    team: String,
+    id: u32,
+    start_mm: [f64; 2],
 }
 
 #[derive(Deserialize, Default)]
@@ -243,6 +268,48 @@ impl VisionConfig {
                 ));
             }
             c.robots_per_team = n;
+        }
+        for (i, n) in file.robots.number.iter().enumerate() {
+            let key = |field: &str| format!("robots.number[{i}].{field}");
+            let team = match n.team.as_str() {
+                "yellow" => Team::Yellow,
+                "blue" => Team::Blue,
+                other => {
+                    return Err(invalid(path, &key("team"), other, "must be yellow or blue"));
+                }
+            };
+            if n.id > 15 {
+                return Err(invalid(
+                    path,
+                    &key("id"),
+                    &n.id.to_string(),
+                    "must be 0 to 15 (SSL-Vision numbers robots 0–15)",
+                ));
+            }
+            if !n.start_mm.iter().all(|v| v.is_finite()) {
+                return Err(invalid(
+                    path,
+                    &key("start_mm"),
+                    &format!("{:?}", n.start_mm),
+                    "must be two finite numbers (field mm)",
+                ));
+            }
+            if c.robot_numbers
+                .iter()
+                .any(|m| m.team == team && m.robot_id == n.id)
+            {
+                return Err(invalid(
+                    path,
+                    &key("id"),
+                    &n.id.to_string(),
+                    &format!("given to two {} robots", n.team),
+                ));
+            }
+            c.robot_numbers.push(RobotNumber {
+                team,
+                robot_id: n.id,
+                start_mm: nalgebra::Vector2::new(n.start_mm[0], n.start_mm[1]),
+            });
         }
         for (value, slot) in [
             (&file.ball.colour, &mut c.ball_colour),
@@ -443,6 +510,29 @@ mod tests {
                 .contains("too close in hue to ball.colour")
         );
         assert!(error("[field]\nlenght_mm = 1\n").contains("unknown field `lenght_mm`"));
+    }
+
+    #[test]
+    fn robot_numbers_are_read_and_checked() {
+        let c = VisionConfig::parse(
+            "[[robots.number]]\nteam = \"blue\"\nid = 4\nstart_mm = [-1000, 500]\n",
+            "n.toml",
+        )
+        .unwrap();
+        assert_eq!(c.robot_numbers.len(), 1);
+        assert_eq!(
+            (c.robot_numbers[0].team, c.robot_numbers[0].robot_id),
+            (Team::Blue, 4)
+        );
+        assert_eq!(
+            error("[[robots.number]]\nteam = \"red\"\nid = 1\nstart_mm = [0, 0]\n"),
+            "v.toml: robots.number[0].team = red: must be yellow or blue"
+        );
+        let twice = "[[robots.number]]\nteam = \"blue\"\nid = 1\nstart_mm = [0, 0]\n";
+        assert_eq!(
+            error(&format!("{twice}{twice}")),
+            "v.toml: robots.number[1].id = 1: given to two blue robots"
+        );
     }
 
     #[test]

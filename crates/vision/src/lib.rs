@@ -20,6 +20,6 @@ pub mod eval;
 pub mod ssl;
 pub mod track;
 
-pub use config::{Colour, ConfigError, VisionConfig};
+pub use config::{Colour, ConfigError, RobotNumber, VisionConfig};
 pub use detect::{BallDetection, Detections, Perception, Posture, RobotDetection, Team};
 pub use track::{BallTrack, RobotTrack, Tracker};

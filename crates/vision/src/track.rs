@@ -10,7 +10,11 @@
 
 use nalgebra::{Point3, Vector2, Vector3};
 
+use crate::config::RobotNumber;
 use crate::detect::{BallDetection, Detections, Posture, RobotDetection, Team};
+
+/// A track starting this close to a listed start spot takes its number.
+pub const NUMBER_REACH_MM: f64 = 500.0;
 
 /// How long a track lives on its prediction without a detection.
 pub const COAST_S: f64 = 1.0;
@@ -72,6 +76,7 @@ pub struct Tracker {
     last_s: Option<f64>,
     next_ball: u32,
     robots_per_team: usize,
+    numbers: Vec<RobotNumber>,
 }
 
 impl Default for Tracker {
@@ -91,7 +96,44 @@ impl Tracker {
             last_s: None,
             next_ball: 0,
             robots_per_team,
+            numbers: Vec::new(),
         }
+    }
+
+    /// Numbers by start spot: a track that starts within
+    /// [`NUMBER_REACH_MM`] of a listed spot of its team takes that number
+    /// (the nearest free one); any other takes the smallest number its team
+    /// neither uses nor lists.
+    pub fn with_numbers(mut self, numbers: Vec<RobotNumber>) -> Tracker {
+        self.numbers = numbers;
+        self
+    }
+
+    fn number_for(&self, team: Team, at: Vector2<f64>) -> u32 {
+        let used = |id: u32| {
+            self.robots
+                .iter()
+                .any(|t| t.team == team && t.robot_id == id)
+        };
+        let listed = self
+            .numbers
+            .iter()
+            .filter(|n| n.team == team && !used(n.robot_id))
+            .map(|n| (n.robot_id, (n.start_mm - at).norm()))
+            .filter(|(_, d)| *d <= NUMBER_REACH_MM)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((id, _)) = listed {
+            return id;
+        }
+        let is_listed = |id: u32| {
+            self.numbers
+                .iter()
+                .any(|n| n.team == team && n.robot_id == id)
+        };
+        (0..16)
+            .find(|&id| !used(id) && !is_listed(id))
+            .or_else(|| (0..).find(|&id| !used(id)))
+            .unwrap_or(0)
     }
 
     pub fn robots(&self) -> &[RobotTrack] {
@@ -223,14 +265,7 @@ impl Tracker {
                         }
                         continue;
                     }
-                    let robot_id = (0..)
-                        .find(|id| {
-                            !self
-                                .robots
-                                .iter()
-                                .any(|t| t.team == team && t.robot_id == *id)
-                        })
-                        .unwrap_or(0);
+                    let robot_id = self.number_for(team, det.position_mm);
                     self.robots.push(RobotTrack {
                         robot_id,
                         team,
@@ -433,6 +468,28 @@ mod tests {
             .map(|f| tracker.robots()[f.unwrap()].robot_id)
             .collect();
         assert_eq!(ids, [0, 1, 2]);
+    }
+
+    #[test]
+    fn a_robot_starting_on_a_listed_spot_gets_its_number() {
+        let spot = |id, x| RobotNumber {
+            team: Team::Yellow,
+            robot_id: id,
+            start_mm: Vector2::new(x, 0.0),
+        };
+        let mut tracker = Tracker::new(3).with_numbers(vec![spot(7, -1000.0), spot(3, 1000.0)]);
+        let mut d = frame(vec![
+            robot(980.0, 30.0, Some(Team::Yellow)),
+            robot(-1020.0, 0.0, Some(Team::Yellow)),
+            robot(0.0, 900.0, Some(Team::Yellow)),
+        ]);
+        let fed = tracker.update(0.0, &mut d);
+        let ids: Vec<u32> = fed
+            .iter()
+            .map(|f| tracker.robots()[f.unwrap()].robot_id)
+            .collect();
+        // The third stands on no listed spot: the smallest unlisted number.
+        assert_eq!(ids, [3, 7, 0]);
     }
 
     #[test]
