@@ -565,7 +565,7 @@ fn supervise(
                     .iter()
                     .all(|c| matches!(c.source, crate::deployment::Source::Sim { .. }));
             Some(Arc::new(std::sync::Mutex::new(
-                options.start(deployment.interface, false)?,
+                options.start(deployment.interface, None)?,
             )))
         };
         let sinks = client_cmd::Sinks {

@@ -58,6 +58,56 @@ pub struct VisionArgs {
     /// cameras must be `pcs up`'s simulated ones, started together).
     #[arg(long)]
     pub eval: bool,
+    /// Score against the ground truth of a recording instead
+    /// (`REC.pcsrec.truth.jsonl`, written by `pcs record` of a simulated
+    /// camera), for its replay.
+    #[arg(long, value_name = "TRUTH.jsonl", conflicts_with = "eval")]
+    pub eval_truth: Option<PathBuf>,
+}
+
+/// Where the evaluation's truth comes from.
+pub enum TruthSource {
+    Simulator,
+    /// A recording's truth, by frame index.
+    Recorded(std::collections::HashMap<u64, TruthFrame>),
+}
+
+impl TruthSource {
+    /// Reads a `.truth.jsonl` file; a line that is not truth is an error
+    /// naming the file and line.
+    pub fn load(path: &std::path::Path) -> anyhow::Result<TruthSource> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("--eval-truth {}: cannot read", path.display()))?;
+        let mut frames = std::collections::HashMap::new();
+        for (i, line) in text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty())
+        {
+            let frame = TruthFrame::parse(line).map_err(|e| {
+                anyhow::anyhow!("--eval-truth {}: line {}: {e}", path.display(), i + 1)
+            })?;
+            frames.insert(frame.frame_index, frame);
+        }
+        if frames.is_empty() {
+            bail!("--eval-truth {}: no truth in it", path.display());
+        }
+        Ok(TruthSource::Recorded(frames))
+    }
+
+    /// The truth to score a cloud of frame `seq` by, if there is any.
+    fn at(&self, seq: u64) -> Option<(Vec<TrueRobot>, Vec<TrueBall>)> {
+        match self {
+            TruthSource::Simulator => Some(simulator_truth(seq)),
+            TruthSource::Recorded(frames) => {
+                let around: Vec<&TruthFrame> = [seq.saturating_sub(15), seq + 15]
+                    .iter()
+                    .filter_map(|s| frames.get(s))
+                    .collect();
+                frames.get(&seq)?.scored(&around).ok()
+            }
+        }
+    }
 }
 
 impl VisionOptions {
@@ -73,7 +123,11 @@ impl VisionOptions {
     }
 
     /// The sockets and the perception, ready for clouds.
-    pub fn start(&self, interface: Ipv4Addr, eval: bool) -> anyhow::Result<VisionRun> {
+    pub fn start(
+        &self,
+        interface: Ipv4Addr,
+        eval: Option<TruthSource>,
+    ) -> anyhow::Result<VisionRun> {
         let config = self.load_config()?;
         if !self.vision_group.is_multicast() {
             bail!(
@@ -130,7 +184,7 @@ pub struct VisionRun {
     balls: u64,
     detect_ns: Histogram<u64>,
     capture_to_sent_us: Histogram<u64>,
-    eval: Option<Evaluation>,
+    eval: Option<(Evaluation, TruthSource)>,
 }
 
 /// What `pcs vision --seconds S --json` prints.
@@ -152,7 +206,7 @@ impl VisionRun {
         config: VisionConfig,
         vision: pcs_publish::MulticastSender,
         tracker_out: pcs_publish::MulticastSender,
-        eval: bool,
+        eval: Option<TruthSource>,
     ) -> VisionRun {
         let geometry = pcs_vision::ssl::geometry_packet(&config).encode_to_vec();
         VisionRun {
@@ -174,7 +228,7 @@ impl VisionRun {
             balls: 0,
             detect_ns: latency_histogram(TimeUnit::Nanoseconds),
             capture_to_sent_us: latency_histogram(TimeUnit::Microseconds),
-            eval: eval.then(Evaluation::new),
+            eval: eval.map(|truth| (Evaluation::new(), truth)),
         }
     }
 
@@ -252,8 +306,9 @@ impl VisionRun {
             self.robots += (d.robots_yellow.len() + d.robots_blue.len()) as u64;
             self.balls += d.balls.len() as u64;
         }
-        if let Some(eval) = self.eval.as_mut() {
-            let (robots, balls) = simulator_truth(median_seq(cloud));
+        if let Some((eval, truth)) = self.eval.as_mut()
+            && let Some((robots, balls)) = truth.at(median_seq(cloud))
+        {
             eval.add(&robots, &balls, &detections, &fed, &self.tracker);
         }
         Some(self.marks(&detections, &fed))
@@ -326,7 +381,7 @@ impl VisionRun {
                 TimeUnit::Microseconds,
                 TimeUnit::Milliseconds,
             ),
-            eval: self.eval.as_ref().map(|e| e.summary(30.0)),
+            eval: self.eval.as_ref().map(|(e, _)| e.summary(30.0)),
         }
     }
 
@@ -384,7 +439,12 @@ pub fn run(args: VisionArgs) -> anyhow::Result<()> {
         bail!("--seconds {s}: must be a positive number");
     }
     let config = args.receive.client_config()?;
-    let vision = Arc::new(Mutex::new(args.options.start(config.interface, args.eval)?));
+    let truth = match (&args.eval_truth, args.eval) {
+        (Some(path), _) => Some(TruthSource::load(path)?),
+        (None, true) => Some(TruthSource::Simulator),
+        (None, false) => None,
+    };
+    let vision = Arc::new(Mutex::new(args.options.start(config.interface, truth)?));
     let (to_vision, to_tracker) = vision.lock().expect("not poisoned").destinations();
     let stop = crate::stop_on_signals()?;
     let running = Running::start_with(

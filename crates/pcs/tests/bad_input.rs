@@ -536,6 +536,19 @@ fn every_bad_input_case_fails_with_its_documented_message() {
             ),
         ),
         (
+            "vision-bad-truth",
+            args(&[
+                "vision",
+                "--seconds",
+                "1",
+                "--eval-truth",
+                &f.write(
+                    "vision-bad-truth.jsonl",
+                    "{\"frame_index\": 0, \"objects\": []}\nnot truth\n",
+                ),
+            ]),
+        ),
+        (
             "vision-bad-group",
             args(&["vision", "--seconds", "1", "--vision-group", "10.1.2.3"]),
         ),
