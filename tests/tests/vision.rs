@@ -24,7 +24,8 @@ fn evaluate(frames: impl Iterator<Item = u64>, config: VisionConfig) -> EvalSumm
         let frames: Vec<_> = (1..=4)
             .map(|camera| reference_points(camera, seq, &crop))
             .collect();
-        let mut detections = perception.detect_frames(&frames);
+        let mut detections =
+            perception.detect_frames(frames.iter().map(|f| (seq as f64 / 30.0, f)));
         let fed = tracker.update(seq as f64 / 30.0, &mut detections);
         let around = [
             truth(&camera, seq.saturating_sub(15)),

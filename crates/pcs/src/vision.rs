@@ -264,15 +264,25 @@ impl VisionRun {
             return None;
         }
         let started = now_ns();
-        let mut detections = self
-            .perception
-            .detect_frames(cloud.frames.iter().map(|f| &f.points));
-        // The oldest camera frame in the cloud: what it shows is that old.
+        self.perception.set_ball_motion(
+            self.tracker
+                .balls()
+                .iter()
+                .map(|b| (b.centre_mm, b.velocity_mm_s)),
+        );
+        let mut detections = self.perception.detect_frames(
+            cloud
+                .frames
+                .iter()
+                .map(|f| (f.capture_time_ns as f64 * 1e-9, &f.points)),
+        );
+        // The newest camera frame in the cloud: balls are brought to its
+        // instant; robots move little in a frame interval.
         let capture_ns = cloud
             .frames
             .iter()
             .map(|f| f.capture_time_ns)
-            .min()
+            .max()
             .unwrap_or(started);
         let capture_s = capture_ns as f64 * 1e-9;
         let fed = self.tracker.update(capture_s, &mut detections);
@@ -307,7 +317,7 @@ impl VisionRun {
             self.balls += d.balls.len() as u64;
         }
         if let Some((eval, truth)) = self.eval.as_mut()
-            && let Some((robots, balls)) = truth.at(median_seq(cloud))
+            && let Some((robots, balls)) = truth.at(newest_seq(cloud))
         {
             eval.add(&robots, &balls, &detections, &fed, &self.tracker);
         }
@@ -409,12 +419,14 @@ enum Destination {
     Tracker,
 }
 
-/// The frame index the cloud's cameras mostly show (simulated cameras
-/// started together count frames alike).
-fn median_seq(cloud: &MergedCloud) -> u64 {
-    let mut seqs: Vec<u32> = cloud.frames.iter().map(|f| f.frame_seq).collect();
-    seqs.sort_unstable();
-    u64::from(seqs[seqs.len() / 2])
+/// The frame index of the cloud's newest camera frame (simulated cameras
+/// started together count frames alike): the instant its packet is for.
+fn newest_seq(cloud: &MergedCloud) -> u64 {
+    cloud
+        .frames
+        .iter()
+        .max_by_key(|f| f.capture_time_ns)
+        .map_or(0, |f| u64::from(f.frame_seq))
 }
 
 /// The simulator's match at a frame index, through the truth JSON that

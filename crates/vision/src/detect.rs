@@ -121,6 +121,8 @@ const MIN_MARKER_POINTS: usize = 15;
 /// bodies touch are further apart (shoulders are wider than heads).
 const MARKER_JOIN_MM: f32 = 25.0;
 const MIN_OBJECT_POINTS: usize = 20;
+/// A camera's sight of a ball moves with the tracked ball this close.
+const BALL_MOTION_REACH_MM: f64 = 300.0;
 /// A head marker tipped less than this lies flat on a standing robot;
 /// more than `LYING_TILT_RAD`, on a lying one; between, the robot is tipping
 /// over or getting up.
@@ -152,6 +154,7 @@ pub struct Perception {
     label: Vec<u32>,
     stamp: u32,
     stack: Vec<u32>,
+    ball_motion: Vec<(Point3<f64>, Vector3<f64>)>,
 }
 
 impl Perception {
@@ -183,6 +186,7 @@ impl Perception {
             label: vec![0; cells],
             stamp: 0,
             stack: Vec::new(),
+            ball_motion: Vec::new(),
         }
     }
 
@@ -197,23 +201,38 @@ impl Perception {
 
     /// Robots and balls in the points of one merged cloud.
     pub fn detect<'a>(&mut self, points: impl IntoIterator<Item = &'a WirePoint>) -> Detections {
-        self.detect_frames([points])
+        self.detect_frames([(0.0, points)])
     }
 
-    /// Robots and balls in the camera frames of one merged cloud. Balls
-    /// are fitted in each camera's frame and then joined: cameras do not
-    /// capture at the same instant, and a ball rolls a few centimetres
-    /// between two cameras' frames.
+    /// How the balls a tracker follows move (centre, velocity, mm and
+    /// mm/s): [`Perception::detect_frames`] moves each camera's sight of a
+    /// ball to the newest frame's instant with the velocity of the ball
+    /// nearest it.
+    pub fn set_ball_motion(
+        &mut self,
+        balls: impl IntoIterator<Item = (Point3<f64>, Vector3<f64>)>,
+    ) {
+        self.ball_motion.clear();
+        self.ball_motion.extend(balls);
+    }
+
+    /// Robots and balls in the camera frames of one merged cloud, each
+    /// frame with its capture time (s). Balls are fitted in each camera's
+    /// frame, moved to the newest frame's instant (cameras do not capture
+    /// at the same instant, and a kicked ball flies centimetres between two
+    /// cameras' frames) and joined.
     pub fn detect_frames<'a, F, P>(&mut self, frames: F) -> Detections
     where
-        F: IntoIterator<Item = P>,
+        F: IntoIterator<Item = (f64, P)>,
         P: IntoIterator<Item = &'a WirePoint>,
     {
         self.body.clear();
         let goals = GoalFrames::new(&self.config);
         let radius = self.config.ball_radius_mm();
-        let mut balls = Vec::new();
-        for frame in frames {
+        let mut fits = Vec::new();
+        let mut newest_s = f64::NEG_INFINITY;
+        for (time_s, frame) in frames {
+            newest_s = newest_s.max(time_s);
             self.ball.clear();
             for w in frame {
                 let p = Vector3::new(f32::from(w.x_mm), f32::from(w.y_mm), f32::from(w.z_mm));
@@ -228,10 +247,27 @@ impl Perception {
                     self.body.push(point);
                 }
             }
-            balls.extend(find_balls(&self.ball, radius));
+            fits.extend(
+                find_balls(&self.ball, radius)
+                    .into_iter()
+                    .map(|b| (time_s, b)),
+            );
+        }
+        for (time_s, fit) in &mut fits {
+            let velocity = self
+                .ball_motion
+                .iter()
+                .filter(|(c, _)| (c - fit.centre_mm).norm() < BALL_MOTION_REACH_MM)
+                .min_by(|a, b| {
+                    (a.0 - fit.centre_mm)
+                        .norm()
+                        .total_cmp(&(b.0 - fit.centre_mm).norm())
+                })
+                .map_or(Vector3::zeros(), |(_, v)| *v);
+            fit.centre_mm += velocity * (newest_s - *time_s);
         }
         let mut out = Detections {
-            balls: join_balls(balls, radius),
+            balls: join_balls(fits.into_iter().map(|(_, b)| b).collect(), radius),
             ..Detections::default()
         };
         self.bin();
