@@ -57,6 +57,8 @@ pub enum Posture {
     LyingFront,
     /// Lying face up: the chest mark faces the ceiling.
     LyingBack,
+    /// Lying on its side: the chest mark faces across the floor.
+    LyingSide,
 }
 
 impl Posture {
@@ -248,23 +250,24 @@ impl Perception {
                 }
             }
             fits.extend(
-                find_balls(&self.ball, radius)
+                ball_sights(&self.ball, radius)
                     .into_iter()
                     .map(|b| (time_s, b)),
             );
         }
-        for (time_s, fit) in &mut fits {
+        for (time_s, sight) in &mut fits {
+            let at = Point3::from(sight.centre);
             let velocity = self
                 .ball_motion
                 .iter()
-                .filter(|(c, _)| (c - fit.centre_mm).norm() < BALL_MOTION_REACH_MM)
-                .min_by(|a, b| {
-                    (a.0 - fit.centre_mm)
-                        .norm()
-                        .total_cmp(&(b.0 - fit.centre_mm).norm())
-                })
+                .filter(|(c, _)| (c - at).norm() < BALL_MOTION_REACH_MM)
+                .min_by(|a, b| (a.0 - at).norm().total_cmp(&(b.0 - at).norm()))
                 .map_or(Vector3::zeros(), |(_, v)| *v);
-            fit.centre_mm += velocity * (newest_s - *time_s);
+            let shift = velocity * (newest_s - *time_s);
+            sight.centre += shift;
+            for p in &mut sight.points {
+                *p += shift;
+            }
         }
         let mut out = Detections {
             balls: join_balls(fits.into_iter().map(|(_, b)| b).collect(), radius),
@@ -617,10 +620,24 @@ fn robot(points: &[Point], marker: Option<&Marker>) -> Option<RobotDetection> {
         // The body rotated about the feet's edge: the lying height is the
         // feet's length, half of which lies beyond where it stood.
         let position = head + along * (feet_end - top / 2.0);
-        let face_up = chest.len() >= 3
-            && chest.iter().map(|p| p.z).sum::<f64>() / chest.len() as f64 > 0.6 * top;
-        let (posture, heading) = if face_up {
-            (Posture::LyingBack, -along)
+        // Where the chest mark is tells which side is down: hidden, face
+        // down; on top, face up; at mid height, on its side, the chest
+        // facing across the body's long axis.
+        let (posture, heading) = if chest.len() >= 3 {
+            let n = chest.len() as f64;
+            let chest_z = chest.iter().map(|p| p.z).sum::<f64>() / n;
+            if chest_z > 0.6 * top {
+                (Posture::LyingBack, -along)
+            } else {
+                let to_chest = mean(chest.iter().map(|p| p.xy())) - head;
+                let across = Vector2::new(-along.y, along.x);
+                let side = if to_chest.dot(&across) >= 0.0 {
+                    across
+                } else {
+                    -across
+                };
+                (Posture::LyingSide, side)
+            }
         } else {
             (Posture::LyingFront, along)
         };
@@ -768,47 +785,63 @@ fn percentile_z(points: &[Point], fraction: f64) -> f32 {
     *z
 }
 
-/// Groups ball-coloured points (touching floor cells of half a radius)
-/// and fits each group with a sphere of the ball's radius.
-fn find_balls(points: &[Point], radius_mm: f64) -> Vec<BallDetection> {
+/// One camera's sight of a ball: its points and the sphere fitted to them.
+struct BallSight {
+    points: Vec<Vector3<f64>>,
+    centre: Vector3<f64>,
+}
+
+/// Groups one camera's ball-coloured points (touching floor cells of half
+/// a radius) and fits each group with a sphere of the ball's radius.
+fn ball_sights(points: &[Point], radius_mm: f64) -> Vec<BallSight> {
     let positions: Vec<Vector3<f32>> = points.iter().map(|p| p.p).collect();
     clusters(&positions, (radius_mm / 2.0) as f32)
         .into_iter()
         .filter(|m| m.len() >= 4)
         .filter_map(|members| {
             let m: Vec<Vector3<f64>> = members.iter().map(|&i| positions[i].cast()).collect();
-            let centre = fit_sphere(&m, radius_mm)?;
-            Some(BallDetection {
-                centre_mm: Point3::from(centre),
-                confidence: (m.len() as f64 / 30.0).min(1.0),
-                points: m.len(),
-            })
+            let centre = ball_fit(&m, radius_mm)?;
+            Some(BallSight { points: m, centre })
         })
         .collect()
 }
 
-/// One ball per group of per-camera fits within two diameters of each
-/// other: their centres averaged, weighted by their points.
-fn join_balls(fits: Vec<BallDetection>, radius_mm: f64) -> Vec<BallDetection> {
-    let mut joined: Vec<(BallDetection, f64)> = Vec::new();
-    for fit in fits {
-        let w = fit.points as f64;
-        match joined
+/// The sphere fitted to points, if they are ball-sized: an orange shirt or
+/// box fits a ball's sphere badly, most of its points far off the surface.
+fn ball_fit(points: &[Vector3<f64>], radius_mm: f64) -> Option<Vector3<f64>> {
+    let centre = fit_sphere(points, radius_mm)?;
+    let far = points
+        .iter()
+        .filter(|p| ((*p - centre).norm() - radius_mm).abs() > 0.5 * radius_mm)
+        .count();
+    (far * 2 <= points.len()).then_some(centre)
+}
+
+/// One ball per group of sights within two diameters of each other, fitted
+/// again to all their points together (several sides of a ball fix its
+/// centre better than any one).
+fn join_balls(sights: Vec<BallSight>, radius_mm: f64) -> Vec<BallDetection> {
+    let mut groups: Vec<BallSight> = Vec::new();
+    for sight in sights {
+        match groups
             .iter_mut()
-            .find(|(b, _)| (b.centre_mm - fit.centre_mm).norm() < 4.0 * radius_mm)
+            .find(|g| (g.centre - sight.centre).norm() < 4.0 * radius_mm)
         {
-            Some((b, weight)) => {
-                let total = *weight + w;
-                b.centre_mm =
-                    Point3::from((b.centre_mm.coords * *weight + fit.centre_mm.coords * w) / total);
-                b.points += fit.points;
-                b.confidence = (b.points as f64 / 30.0).min(1.0);
-                *weight = total;
-            }
-            None => joined.push((fit, w)),
+            Some(g) => g.points.extend(sight.points),
+            None => groups.push(sight),
         }
     }
-    joined.into_iter().map(|(b, _)| b).collect()
+    groups
+        .into_iter()
+        .map(|g| {
+            let centre = ball_fit(&g.points, radius_mm).unwrap_or(g.centre);
+            BallDetection {
+                centre_mm: Point3::from(centre),
+                confidence: (g.points.len() as f64 / 30.0).min(1.0),
+                points: g.points.len(),
+            }
+        })
+        .collect()
 }
 
 /// The centre of the sphere of radius `r` nearest (least squares of the
@@ -939,6 +972,21 @@ mod tests {
         assert_eq!(d.balls.len(), 1);
         let e = d.balls[0].centre_mm - Point3::new(400.0, -300.0, 250.0);
         assert!(e.norm() < 2.0, "{e:?}");
+    }
+
+    #[test]
+    fn an_orange_thing_larger_than_a_ball_is_not_one() {
+        let c = VisionConfig::default();
+        let mut p = Perception::new(c.clone());
+        // The top of an orange box, 200 mm square, 300 mm up.
+        let mut points = Vec::new();
+        for i in 0..40 {
+            for j in 0..40 {
+                let (x, y) = (f64::from(i) * 5.0, f64::from(j) * 5.0);
+                points.push(wire([x, y, 300.0], c.ball_colour));
+            }
+        }
+        assert!(p.detect(&points).balls.is_empty());
     }
 
     #[test]
