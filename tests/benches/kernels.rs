@@ -185,9 +185,7 @@ fn kernels(c: &mut Criterion) {
         .iter()
         .flat_map(|c| c.wire_points.iter().copied())
         .collect();
-    let mut config = pcs_vision::VisionConfig::default();
-    let f = pcs_sim::FIELD;
-    (config.field.length_mm, config.field.width_mm) = (f.length_mm, f.width_mm);
+    let mut config = pcs_vision::VisionConfig::default().with_field(&pcs_sim::FIELD);
     config.robot_min_height_mm = 150.0;
     config.ball_diameter_mm = 2.0 * pcs_sim::BALL_RADIUS_MM;
     let mut perception = pcs_vision::Perception::new(config);

@@ -41,13 +41,7 @@ fn evaluate(frames: impl Iterator<Item = u64>, config: VisionConfig) -> EvalSumm
 
 /// The simulator draws the paper's robots (170–190 mm) on the paper's field.
 fn simulator_config() -> VisionConfig {
-    let mut c = VisionConfig::default();
-    let f = pcs_sim::FIELD;
-    c.field.length_mm = f.length_mm;
-    c.field.width_mm = f.width_mm;
-    c.field.goal_width_mm = f.goal_inner_width_mm;
-    c.field.goal_height_mm = f.goal_height_mm;
-    c.field.goal_post_mm = f.goal_post_mm;
+    let mut c = VisionConfig::default().with_field(&pcs_sim::FIELD);
     c.ball_diameter_mm = 2.0 * pcs_sim::BALL_RADIUS_MM;
     c.robot_min_height_mm = 150.0;
     c

@@ -155,14 +155,7 @@ impl VisionOptions {
 
 /// The simulator's paper field, ball and robots (170–190 mm tall).
 fn simulator_field(c: &mut VisionConfig) {
-    let f = pcs_sim::FIELD;
-    c.field.length_mm = f.length_mm;
-    c.field.width_mm = f.width_mm;
-    c.field.goal_width_mm = f.goal_inner_width_mm;
-    c.field.goal_height_mm = f.goal_height_mm;
-    c.field.goal_post_mm = f.goal_post_mm;
-    c.field.line_width_mm = f.line_width_mm;
-    c.field.centre_circle_radius_mm = f.centre_circle_radius_mm;
+    *c = c.clone().with_field(&pcs_sim::FIELD);
     c.ball_diameter_mm = 2.0 * pcs_sim::BALL_RADIUS_MM;
     c.robot_min_height_mm = 150.0;
 }

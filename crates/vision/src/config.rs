@@ -429,6 +429,21 @@ impl VisionConfig {
         Ok(())
     }
 
+    /// The field's lines and goals from pcs's own description of a field
+    /// (what the simulator draws and the viewer shows); goal depth and
+    /// boundary stay.
+    pub fn with_field(mut self, field: &pcs_geometry::field::FieldDimensions) -> VisionConfig {
+        let f = &mut self.field;
+        f.length_mm = field.length_mm;
+        f.width_mm = field.width_mm;
+        f.goal_width_mm = field.goal_inner_width_mm;
+        f.goal_height_mm = field.goal_height_mm;
+        f.goal_post_mm = field.goal_post_mm;
+        f.line_width_mm = field.line_width_mm;
+        f.centre_circle_radius_mm = field.centre_circle_radius_mm;
+        self
+    }
+
     pub fn ball_radius_mm(&self) -> f64 {
         self.ball_diameter_mm / 2.0
     }

@@ -181,35 +181,21 @@ impl Tracker {
             .map(|t| t.position_mm + t.velocity_mm_s * dt)
             .collect();
         let gate = ROBOT_GATE_MM + ROBOT_SPEED_MM_S * dt;
-        // Nearest pairs first, each track and detection used once.
-        let mut pairs = Vec::new();
-        for (d, det) in detections.iter().enumerate() {
-            for (t, track) in self.robots.iter().enumerate() {
-                if det.team.is_some_and(|team| team != track.team) {
-                    continue;
-                }
-                let distance = (det.position_mm - predicted[t]).norm();
-                // Without a marker only a track's own neighbourhood: other
-                // things (furniture, flying pixels) must not take it over.
-                let gate = if det.team.is_some() {
-                    gate
-                } else {
-                    ROBOT_GATE_MM
-                };
-                if distance <= gate {
-                    pairs.push((distance, d, t));
-                }
+        let (track_of, mut taken) = nearest_pairs(detections.len(), self.robots.len(), |d, t| {
+            let (det, track) = (&detections[d], &self.robots[t]);
+            if det.team.is_some_and(|team| team != track.team) {
+                return None;
             }
-        }
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut track_of = vec![None; detections.len()];
-        let mut taken = vec![false; self.robots.len()];
-        for (_, d, t) in pairs {
-            if track_of[d].is_none() && !taken[t] {
-                track_of[d] = Some(t);
-                taken[t] = true;
-            }
-        }
+            // Without a marker only a track's own neighbourhood: other
+            // things (furniture, flying pixels) must not take it over.
+            let gate = if det.team.is_some() {
+                gate
+            } else {
+                ROBOT_GATE_MM
+            };
+            let distance = (det.position_mm - predicted[t]).norm();
+            (distance <= gate).then_some(distance)
+        });
         let mut fed = vec![None; detections.len()];
         for (d, det) in detections.iter_mut().enumerate() {
             match track_of[d] {
@@ -298,24 +284,13 @@ impl Tracker {
             .map(|t| t.centre_mm + t.velocity_mm_s * dt)
             .collect();
         let gate = BALL_GATE_MM + BALL_SPEED_MM_S * dt;
-        let mut pairs = Vec::new();
-        for (d, det) in detections.iter().enumerate() {
-            for (t, p) in predicted.iter().enumerate() {
-                let distance = (det.centre_mm - p).norm();
-                if distance <= gate {
-                    pairs.push((distance, d, t));
-                }
-            }
-        }
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut used = vec![false; detections.len()];
-        let mut taken = vec![false; self.balls.len()];
-        for (_, d, t) in pairs {
-            if used[d] || taken[t] {
-                continue;
-            }
-            used[d] = true;
-            taken[t] = true;
+        let (track_of, taken) = nearest_pairs(detections.len(), self.balls.len(), |d, t| {
+            let distance = (detections[d].centre_mm - predicted[t]).norm();
+            (distance <= gate).then_some(distance)
+        });
+        let used: Vec<bool> = track_of.iter().map(Option::is_some).collect();
+        for (d, t) in track_of.iter().enumerate() {
+            let Some(t) = *t else { continue };
             let track = &mut self.balls[t];
             let residual = detections[d].centre_mm - predicted[t];
             track.centre_mm = predicted[t] + residual * ALPHA;
@@ -343,6 +318,34 @@ impl Tracker {
             }
         }
     }
+}
+
+/// Pairs detections with tracks, nearest first, each used once, where
+/// `distance(d, t)` allows it. Returns each detection's track and which
+/// tracks were taken.
+fn nearest_pairs(
+    detections: usize,
+    tracks: usize,
+    distance: impl Fn(usize, usize) -> Option<f64>,
+) -> (Vec<Option<usize>>, Vec<bool>) {
+    let mut pairs = Vec::new();
+    for d in 0..detections {
+        for t in 0..tracks {
+            if let Some(e) = distance(d, t) {
+                pairs.push((e, d, t));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut track_of = vec![None; detections];
+    let mut taken = vec![false; tracks];
+    for (_, d, t) in pairs {
+        if track_of[d].is_none() && !taken[t] {
+            track_of[d] = Some(t);
+            taken[t] = true;
+        }
+    }
+    (track_of, taken)
 }
 
 /// `a − b` in (−π, π].
