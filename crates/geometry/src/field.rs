@@ -41,6 +41,18 @@ impl FieldDimensions {
         goal_post_mm: 40.0,
     };
 
+    /// The RoboCup SSL Humanoid field (the simulator's `humanoid_match`
+    /// scene).
+    pub const SSL_HUMANOID: FieldDimensions = FieldDimensions {
+        length_mm: 4505.0,
+        width_mm: 3005.0,
+        line_width_mm: 50.0,
+        centre_circle_radius_mm: 500.0,
+        goal_inner_width_mm: 1200.0,
+        goal_height_mm: 600.0,
+        goal_post_mm: 40.0,
+    };
+
     /// The paint at a field position: the border lines, the centre line
     /// and the centre circle, to scale.
     pub fn floor_paint(&self, x_mm: f64, y_mm: f64) -> FloorPaint {

@@ -55,6 +55,7 @@ mod truth;
 mod tests;
 
 use nalgebra::{Isometry3, Point3, Vector3};
+use pcs_geometry::field::FieldDimensions;
 use pcs_geometry::{CameraPose, Intrinsics, MAX_PIXELS, Rgb8};
 use serde::{Deserialize, Serialize};
 
@@ -63,8 +64,9 @@ use noise::Shading;
 
 pub use noise::{KinectNoise, MAX_DEPTH_MM, MIN_DEPTH_MM, NoiseModel, SensorModel};
 pub use scene::{
-    BALL_RADIUS_MM, BOARD_XZ_MM, BOARD_YZ_MM, BoardLayout, FIELD, LARGE_ROBOT_MM, ObjectKind,
-    Posture, SMALL_ROBOT_MM, SceneKind, SceneObject, Team, WALL_Y_MM, label, palette,
+    BALL_RADIUS_MM, BOARD_XZ_MM, BOARD_YZ_MM, BoardLayout, FIELD, HUMANOID_BALL_RADIUS_MM,
+    LARGE_ROBOT_MM, ObjectKind, Posture, SMALL_ROBOT_MM, SceneKind, SceneObject, Team, WALL_Y_MM,
+    label, palette,
 };
 pub use truth::{GroundTruth, TruthBoard, TruthCamera, TruthKind, TruthObject};
 
@@ -155,11 +157,11 @@ pub struct SimulatedKinect {
     /// Objects that never move (calibration clutter).
     static_objects: Vec<SceneObject>,
     /// First surface id of each moving object.
-    moving_surfaces: [u8; scene::MATCH_OBJECTS],
+    moving_surfaces: [u8; scene::MAX_MOVING_OBJECTS],
     /// Reused per frame: primitives of the moving objects, and each
     /// object's screen rectangle.
     parts: Vec<Part>,
-    rects: [Option<Rect>; scene::MATCH_OBJECTS],
+    rects: [Option<Rect>; scene::MAX_MOVING_OBJECTS],
     stream_key: u64,
 }
 
@@ -236,16 +238,21 @@ impl SimulatedKinect {
             mut background,
             mut background_colour,
             depth_mm: floor_depth_mm,
-        } = Floor::cast(&intrinsics, &pose, &shading, (min_mm, max_mm));
+        } = Floor::cast(
+            &intrinsics,
+            &pose,
+            &config.scene.field(),
+            &shading,
+            (min_mm, max_mm),
+        );
 
         let mut surfaces = SurfaceTable::new();
         let boards = scene::boards(config.boards, &position);
         let (fixtures, static_objects) = fixtures(config.scene, boards, &mut surfaces);
-        let mut moving_surfaces = [NO_SURFACE; scene::MATCH_OBJECTS];
-        if config.scene == SceneKind::Match {
-            for (first, object) in moving_surfaces.iter_mut().zip(&scene::match_objects_at(0)) {
-                *first = surfaces.allocate(object.label, scene::parts_of(object.kind));
-            }
+        let mut moving_surfaces = [NO_SURFACE; scene::MAX_MOVING_OBJECTS];
+        let moving = scene::moving_objects_at(config.scene, config.seed, 0);
+        for (first, object) in moving_surfaces.iter_mut().zip(moving.as_slice()) {
+            *first = surfaces.allocate(object.label, scene::parts_of(object.kind));
         }
 
         let camera_from_field = pose.field_from_camera.inverse();
@@ -309,8 +316,8 @@ impl SimulatedKinect {
             surface_labels: surfaces.labels,
             static_objects,
             moving_surfaces,
-            parts: Vec::with_capacity(scene::MATCH_OBJECTS * scene::ROBOT_PARTS),
-            rects: [None; scene::MATCH_OBJECTS],
+            parts: Vec::with_capacity(scene::ROBOT_PARTS),
+            rects: [None; scene::MAX_MOVING_OBJECTS],
             stream_key: noise::stream_key(config.seed, camera_key(&intrinsics, &pose)),
         }
     }
@@ -376,8 +383,9 @@ impl SimulatedKinect {
         colour.copy_from_slice(&self.background_colour);
 
         // Moving parts into the scratch surfaces.
-        self.rects = [None; scene::MATCH_OBJECTS];
-        if self.config.scene == SceneKind::Match {
+        self.rects = [None; scene::MAX_MOVING_OBJECTS];
+        let moving = scene::moving_objects_at(self.config.scene, self.config.seed, frame_index);
+        if !moving.as_slice().is_empty() {
             let view = View {
                 width: self.width,
                 height: self.height,
@@ -392,8 +400,7 @@ impl SimulatedKinect {
                 colour,
                 shading: &self.shading,
             };
-            let objects = scene::match_objects_at(frame_index);
-            for (k, object) in objects.iter().enumerate() {
+            for (k, object) in moving.as_slice().iter().enumerate() {
                 self.parts.clear();
                 scene::push_parts(object, self.moving_surfaces[k], &mut self.parts);
                 for part in &self.parts {
@@ -499,11 +506,16 @@ impl SimulatedKinect {
     }
 
     /// The scene's objects at a frame (index `k` has label
-    /// `label::object(k)`): the match's six robots and ball, or the
-    /// calibration clutter (none without clutter).
+    /// `label::object(k)`): the match's six robots and ball, the humanoid
+    /// match's six robots, ball and referee, or the calibration clutter
+    /// (none without clutter).
     pub fn scene_objects(&self, frame_index: u64) -> Vec<SceneObject> {
         match self.config.scene {
-            SceneKind::Match => scene::match_objects_at(frame_index).to_vec(),
+            SceneKind::Match | SceneKind::HumanoidMatch => {
+                scene::moving_objects_at(self.config.scene, self.config.seed, frame_index)
+                    .as_slice()
+                    .to_vec()
+            }
             SceneKind::Calibration { .. } => self.static_objects.clone(),
         }
     }
@@ -517,7 +529,7 @@ impl SimulatedKinect {
     /// Everything true about frame `frame_index` of this camera.
     pub fn ground_truth(&self, frame_index: u64) -> GroundTruth {
         let boards = match self.config.scene {
-            SceneKind::Match => Vec::new(),
+            SceneKind::Match | SceneKind::HumanoidMatch => Vec::new(),
             SceneKind::Calibration { .. } => {
                 scene::boards(self.config.boards, &self.pose.position_mm())
                     .iter()
@@ -556,6 +568,7 @@ impl Floor {
     fn cast(
         intrinsics: &Intrinsics,
         pose: &CameraPose,
+        field: &FieldDimensions,
         shading: &Shading,
         (min_mm, max_mm): (f32, f32),
     ) -> Floor {
@@ -593,7 +606,7 @@ impl Floor {
                 b.sigma_mm[i] = sigma;
                 b.keep[i] = keep;
                 b.surface[i] = FLOOR_SURFACE;
-                floor.background_colour[i] = scene::floor_colour(hit.x, hit.y);
+                floor.background_colour[i] = scene::floor_colour(field, hit.x, hit.y);
                 let z = t.round();
                 if keep > 0 && z >= f64::from(min_mm) && z <= f64::from(max_mm) {
                     floor.depth_mm[i] = z as u16;
@@ -639,12 +652,12 @@ fn fixtures(
     surfaces: &mut SurfaceTable,
 ) -> (Vec<Part>, Vec<SceneObject>) {
     let mut parts: Vec<Part> = Vec::new();
-    for mut goal in scene::goal_parts() {
+    for mut goal in scene::goal_parts(&kind.field()) {
         goal.surface = surfaces.allocate(label::GOAL, 1);
         parts.push(goal);
     }
     let objects = match kind {
-        SceneKind::Match => Vec::new(),
+        SceneKind::Match | SceneKind::HumanoidMatch => Vec::new(),
         SceneKind::Calibration { clutter } => {
             for board in boards {
                 let mut part = board.part();

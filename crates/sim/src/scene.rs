@@ -15,7 +15,14 @@ use serde::{Deserialize, Serialize};
 
 use super::geometry::{Mark, Paint, Part, Shape};
 
-/// The field the simulator renders.
+mod humanoid;
+
+pub use humanoid::HUMANOID_BALL_RADIUS_MM;
+#[cfg(test)]
+pub(crate) use humanoid::exclusion_radius_mm as humanoid_exclusion_radius_mm;
+
+/// The field the simulator renders in the paper's scenes (match and
+/// calibration); [`SceneKind::field`] gives each scene's.
 pub const FIELD: FieldDimensions = FieldDimensions::DEFAULT;
 /// Radius of the ball, mm.
 pub const BALL_RADIUS_MM: f64 = 30.0;
@@ -45,6 +52,9 @@ pub mod palette {
     /// Top of the head, blue team.
     pub const BLUE_TOP: Rgb8 = Rgb8::new(30, 80, 220);
     pub const BALL: Rgb8 = Rgb8::new(255, 120, 0);
+    /// The humanoid match's referee: dark trousers, grey shirt.
+    pub const REFEREE_LEGS: Rgb8 = Rgb8::new(25, 25, 30);
+    pub const REFEREE_SHIRT: Rgb8 = Rgb8::new(110, 110, 115);
     pub const BOARD: Rgb8 = Rgb8::new(225, 225, 215);
     pub const WALL: Rgb8 = Rgb8::new(190, 185, 175);
     pub const CLUTTER_BOX: Rgb8 = Rgb8::new(160, 110, 60);
@@ -96,6 +106,20 @@ pub enum SceneKind {
     /// The floor and two perpendicular boards meeting at the origin, for
     /// calibration; `clutter` adds boxes, two standing robots and a wall.
     Calibration { clutter: bool },
+    /// A 3 v 3 SSL Humanoid match on the 4505 × 3005 mm field: robots of
+    /// seeded shapes on seeded paths, contact, a fall, a ball kicked into
+    /// the air and passing under a robot, a referee beside the field.
+    HumanoidMatch,
+}
+
+impl SceneKind {
+    /// The painted field and goals of the scene.
+    pub fn field(self) -> FieldDimensions {
+        match self {
+            SceneKind::Match | SceneKind::Calibration { .. } => FIELD,
+            SceneKind::HumanoidMatch => FieldDimensions::SSL_HUMANOID,
+        }
+    }
 }
 
 /// Which way the calibration scene's boards extend from the origin.
@@ -138,6 +162,8 @@ pub enum ObjectKind {
     Ball,
     /// A box standing on the floor (calibration clutter).
     Box,
+    /// A person walking beside the field (the humanoid match's referee).
+    Person,
 }
 
 /// A robot's posture; balls and boxes are always `Standing`.
@@ -187,7 +213,7 @@ impl SceneObject {
     pub fn field_from_object(&self) -> Isometry3<f64> {
         let heading = Isometry3::new(Vector3::zeros(), Vector3::z() * self.heading_rad);
         match self.kind {
-            ObjectKind::Robot { .. } => {
+            ObjectKind::Robot { .. } | ObjectKind::Person => {
                 let ground = Translation3::from(self.position_mm.coords);
                 // Tip about the edge of the feet the robot falls over.
                 let pivot_x = self.tilt_rad.signum() * self.size_mm.x / 2.0;
@@ -217,7 +243,7 @@ impl SceneObject {
         match self.kind {
             ObjectKind::Robot { .. } => (s.x / 2.0 + s.z).hypot(s.y / 2.0),
             ObjectKind::Ball => s.x / 2.0,
-            ObjectKind::Box => (s.x / 2.0).hypot(s.y / 2.0),
+            ObjectKind::Box | ObjectKind::Person => (s.x / 2.0).hypot(s.y / 2.0),
         }
     }
 }
@@ -256,6 +282,7 @@ pub(crate) fn parts_of(kind: ObjectKind) -> usize {
     match kind {
         ObjectKind::Robot { .. } => ROBOT_PARTS,
         ObjectKind::Ball | ObjectKind::Box => 1,
+        ObjectKind::Person => humanoid::PERSON_PARTS,
     }
 }
 
@@ -280,6 +307,7 @@ pub(crate) fn push_parts(object: &SceneObject, surface_base: u8, out: &mut Vec<P
             Paint::plain(palette::CLUTTER_BOX),
             false,
         )),
+        ObjectKind::Person => humanoid::push_person(object, out),
     }
     for (j, part) in out[first..].iter_mut().enumerate() {
         part.surface = surface_base + j as u8;
@@ -526,6 +554,57 @@ const BALL_PATH: EllipsePath = EllipsePath {
 
 /// Objects moving in the match scene: six robots, then the ball.
 pub(crate) const MATCH_OBJECTS: usize = ROBOTS.len() + 1;
+/// Most objects moving in any scene (the humanoid match's six robots, ball
+/// and referee); labels and surface ids have room for them.
+pub(crate) const MAX_MOVING_OBJECTS: usize = 8;
+
+/// Fills the unused slots of [`MovingObjects`].
+const UNUSED_OBJECT: SceneObject = SceneObject {
+    label: label::NONE,
+    kind: ObjectKind::Box,
+    position_mm: Point3::new(0.0, 0.0, 0.0),
+    centre_mm: Point3::new(0.0, 0.0, 0.0),
+    heading_rad: 0.0,
+    size_mm: Vector3::new(0.0, 0.0, 0.0),
+    posture: Posture::Standing,
+    tilt_rad: 0.0,
+    swing: 0.0,
+};
+
+/// The moving objects of a scene at one frame, without allocating.
+pub(crate) struct MovingObjects {
+    objects: [SceneObject; MAX_MOVING_OBJECTS],
+    len: usize,
+}
+
+impl MovingObjects {
+    pub fn as_slice(&self) -> &[SceneObject] {
+        &self.objects[..self.len]
+    }
+}
+
+/// The moving objects of `scene` (seeded by `seed`) at a frame; none in
+/// the calibration scene.
+pub(crate) fn moving_objects_at(scene: SceneKind, seed: u64, frame_index: u64) -> MovingObjects {
+    let mut moving = MovingObjects {
+        objects: [UNUSED_OBJECT; MAX_MOVING_OBJECTS],
+        len: 0,
+    };
+    match scene {
+        SceneKind::Match => {
+            let objects = match_objects_at(frame_index);
+            moving.objects[..objects.len()].copy_from_slice(&objects);
+            moving.len = objects.len();
+        }
+        SceneKind::HumanoidMatch => {
+            let objects = humanoid::objects_at(seed, frame_index);
+            moving.objects[..objects.len()].copy_from_slice(&objects);
+            moving.len = objects.len();
+        }
+        SceneKind::Calibration { .. } => {}
+    }
+    moving
+}
 
 fn robot_at(k: usize, spec: &RobotSpec, t_s: f64) -> SceneObject {
     let motion = match &spec.falls {
@@ -713,12 +792,12 @@ pub(crate) fn wall() -> Part {
 
 /// Two posts and a crossbar at each end, their field-side faces on the goal
 /// line's outer edge.
-pub(crate) fn goal_parts() -> [Part; 6] {
-    let (x, post_y) = (FIELD.goal_post_x_mm(), FIELD.goal_post_y_mm());
-    let (thick, height) = (FIELD.goal_post_mm, FIELD.goal_height_mm);
+pub(crate) fn goal_parts(field: &FieldDimensions) -> [Part; 6] {
+    let (x, post_y) = (field.goal_post_x_mm(), field.goal_post_y_mm());
+    let (thick, height) = (field.goal_post_mm, field.goal_height_mm);
     let post_height = height - thick;
     let post = Vector3::new(thick, thick, post_height);
-    let bar = Vector3::new(thick, FIELD.goal_inner_width_mm + 2.0 * thick, thick);
+    let bar = Vector3::new(thick, field.goal_inner_width_mm + 2.0 * thick, thick);
     let bar_z = height - thick / 2.0;
     std::array::from_fn(|k| {
         let side = if k < 3 { 1.0 } else { -1.0 };
@@ -739,8 +818,8 @@ pub(crate) fn goal_parts() -> [Part; 6] {
 }
 
 /// The paint on the floor at a field position.
-pub(crate) fn floor_colour(x_mm: f64, y_mm: f64) -> Rgb8 {
-    match FIELD.floor_paint(x_mm, y_mm) {
+pub(crate) fn floor_colour(field: &FieldDimensions, x_mm: f64, y_mm: f64) -> Rgb8 {
+    match field.floor_paint(x_mm, y_mm) {
         FloorPaint::Outside => palette::CARPET_OUTSIDE,
         FloorPaint::Line => palette::LINE,
         FloorPaint::Carpet => palette::CARPET,

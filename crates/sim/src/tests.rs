@@ -256,7 +256,7 @@ fn object_pixels_lie_on_their_objects_with_the_right_paint() {
                             assert!(q.y.abs() < s.y * 0.2, "chest mark centred: {q}");
                         }
                     }
-                    ObjectKind::Box => unreachable!(),
+                    ObjectKind::Box | ObjectKind::Person => unreachable!(),
                 }
                 counts[k] += 1;
             }
@@ -340,7 +340,7 @@ fn reference_hit(part: &Part, origin: &Point3<f64>, dir: &Vector3<f64>) -> Optio
 /// no bounding rectangles.
 fn reference_depth(camera: &SimulatedKinect, frame: u64) -> Vec<u16> {
     let k = camera.intrinsics();
-    let mut parts: Vec<Part> = scene::goal_parts().to_vec();
+    let mut parts: Vec<Part> = scene::goal_parts(&FIELD).to_vec();
     for object in &SimulatedKinect::objects_at(frame) {
         scene::push_parts(object, 100, &mut parts);
     }
@@ -528,7 +528,7 @@ fn objects_never_overlap_stay_on_the_field_walk_and_fall() {
                     assert!((b.heading_rad - a.heading_rad).abs() < 1e-12);
                 }
                 ObjectKind::Robot { .. } => {} // falls or gets up in between
-                ObjectKind::Box => unreachable!(),
+                ObjectKind::Box | ObjectKind::Person => unreachable!(),
             }
             if k < 6 {
                 if a.posture == Posture::Fallen {
@@ -1207,4 +1207,192 @@ fn render_timing() {
     let camera = SimulatedKinect::paper_camera(1).unwrap();
     let elapsed_ms = start.elapsed().as_secs_f64() * 1e3;
     println!("new(): {elapsed_ms:.1} ms for {} pixels", camera.rays.len());
+}
+
+/// The humanoid match's seeds the tests sample.
+const HUMANOID_SEEDS: [u64; 3] = [1, SimConfig::DEFAULT_SEED, 987_654_321];
+
+fn humanoid_objects(seed: u64, frame_index: u64) -> Vec<SceneObject> {
+    scene::moving_objects_at(SceneKind::HumanoidMatch, seed, frame_index)
+        .as_slice()
+        .to_vec()
+}
+
+/// Whether the ball rests on the floor partly under a standing robot's
+/// torso (between or right beside its feet).
+fn ball_under(ball: &SceneObject, robot: &SceneObject) -> bool {
+    let local = robot.field_from_object().inverse() * ball.centre_mm;
+    let (d, s) = (robot.size_mm.x, robot.size_mm.y);
+    let radius = HUMANOID_BALL_RADIUS_MM;
+    robot.posture == Posture::Standing
+        && (ball.centre_mm.z - radius).abs() < 1e-9
+        && local.x - radius < d / 2.0
+        && local.x + radius > -d / 2.0
+        && local.y.abs() < 0.3 * s
+}
+
+#[test]
+fn humanoid_match_objects_never_interpenetrate_and_stay_in_place() {
+    let field = FieldDimensions::SSL_HUMANOID;
+    let inner = [
+        field.length_mm / 2.0 - field.line_width_mm,
+        field.width_mm / 2.0 - field.line_width_mm,
+    ];
+    let step = 3;
+    let seconds = 60;
+    let dt = step as f64 / SimulatedKinect::FPS;
+    for seed in HUMANOID_SEEDS {
+        let (mut contact, mut airborne, mut fallen) = (0, 0, 0);
+        let mut under_per_cycle = [0usize; 3];
+        for frame in (0..30 * seconds).step_by(step as usize) {
+            let now = humanoid_objects(seed, frame);
+            let next = humanoid_objects(seed, frame + step);
+            assert_eq!(now.len(), 8);
+            let (robots, ball, referee) = (&now[..6], &now[6], &now[7]);
+            assert_eq!(ball.kind, ObjectKind::Ball);
+            assert_eq!(referee.kind, ObjectKind::Person);
+            let anyone_down = robots.iter().any(|r| r.posture != Posture::Standing);
+            for (k, robot) in robots.iter().enumerate() {
+                let team = if k < 3 { Team::Yellow } else { Team::Blue };
+                assert_eq!(robot.kind, ObjectKind::Robot { team });
+                assert_eq!(robot.label, label::object(k));
+                let [d, s, h] = [robot.size_mm.x, robot.size_mm.y, robot.size_mm.z];
+                assert!((250.0..=450.0).contains(&h), "{seed}: height {h}");
+                assert!((0.3..=0.45).contains(&(d / h)), "{seed}: depth {d} of {h}");
+                assert!((0.5..=0.7).contains(&(s / h)), "{seed}: span {s} of {h}");
+                for (axis, half_mm) in inner.iter().enumerate() {
+                    let reach = robot.position_mm[axis].abs() + s / 2.0;
+                    assert!(reach <= half_mm + 1e-6, "{seed} frame {frame}: {robot:?}");
+                }
+                let mut alone = true;
+                for other in &robots[k + 1..] {
+                    let distance = (robot.position_mm - other.position_mm).xy().norm();
+                    let least = scene::humanoid_exclusion_radius_mm(robot)
+                        + scene::humanoid_exclusion_radius_mm(other);
+                    assert!(
+                        distance > least - 1.0,
+                        "{seed} frame {frame}: {distance} < {least}: {robot:?} {other:?}"
+                    );
+                    if distance < least + 1.0 && !anyone_down {
+                        contact += 1;
+                    }
+                    alone &= distance > least + 30.0;
+                }
+                // Walking speed (away from pushes), heading along it.
+                let later = &next[k];
+                let velocity = (later.position_mm - robot.position_mm) / dt;
+                let speed = velocity.norm();
+                let walking = robot.posture == Posture::Standing
+                    && later.posture == Posture::Standing
+                    && !anyone_down;
+                let pushed = robots.iter().zip(&next[..6]).any(|(a, b)| {
+                    robots.iter().zip(&next[..6]).any(|(c, e)| {
+                        a.label != c.label
+                            && (a.position_mm - c.position_mm)
+                                .xy()
+                                .norm()
+                                .min((b.position_mm - e.position_mm).xy().norm())
+                                < scene::humanoid_exclusion_radius_mm(a)
+                                    + scene::humanoid_exclusion_radius_mm(c)
+                                    + 30.0
+                    })
+                });
+                if walking && alone && !pushed {
+                    assert!((90.0..410.0).contains(&speed), "{seed} {k}: {speed} mm/s");
+                    assert!(robot.heading().dot(&velocity) / speed > 0.9, "{seed} {k}");
+                }
+                if robot.posture == Posture::Fallen {
+                    fallen += 1;
+                }
+                if ball_under(ball, robot) {
+                    under_per_cycle[(frame / (30 * 20)) as usize] += 1;
+                }
+                // The ball touches no part of a robot.
+                let gap = parts_of_object(robot)
+                    .iter()
+                    .map(|part| part_distance(part, &ball.centre_mm))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(
+                    gap > HUMANOID_BALL_RADIUS_MM - 2.0,
+                    "{seed} frame {frame}: ball {gap} mm from robot {k}: {ball:?} {robot:?}"
+                );
+            }
+            if ball.centre_mm.z > HUMANOID_BALL_RADIUS_MM + 100.0 {
+                airborne += 1;
+            }
+            assert!(ball.centre_mm.z >= HUMANOID_BALL_RADIUS_MM - 1e-9);
+            // The referee walks outside the touch line.
+            assert!(
+                referee.position_mm.y - referee.size_mm.y / 2.0 > field.width_mm / 2.0,
+                "{referee:?}"
+            );
+            assert!(referee.position_mm.x.abs() < field.length_mm / 2.0);
+        }
+        println!(
+            "seed {seed}: contact {contact}, airborne {airborne}, fallen {fallen}, \
+             under the robots {under_per_cycle:?} (of {} frames)",
+            30 * seconds / step
+        );
+        assert!(contact > 0, "{seed}: no two robots touch");
+        assert!(airborne > 0, "{seed}: the ball never flies");
+        assert!(fallen > 0, "{seed}: no robot falls");
+        assert!(
+            under_per_cycle.iter().all(|&n| n > 0),
+            "{seed}: the ball passes under a robot every 20 s: {under_per_cycle:?}"
+        );
+    }
+}
+
+#[test]
+fn humanoid_match_is_seeded_and_deterministic() {
+    for frame in [0, 77, 1234] {
+        let a = humanoid_objects(5, frame);
+        assert_eq!(a, humanoid_objects(5, frame), "one seed, one scene");
+        let b = humanoid_objects(6, frame);
+        for (x, y) in a.iter().zip(&b).take(7) {
+            assert_ne!(x.position_mm, y.position_mm, "two seeds, two scenes");
+        }
+        assert_ne!(a[0].size_mm, b[0].size_mm);
+    }
+    // Any camera, any order: each process draws the same match.
+    let config = exact_config(SceneKind::HumanoidMatch);
+    let one = SimulatedKinect::paper_camera_with(1, &config).unwrap();
+    let three = SimulatedKinect::paper_camera_with(3, &config).unwrap();
+    assert_eq!(
+        one.ground_truth(300).objects,
+        three.ground_truth(300).objects
+    );
+}
+
+#[test]
+fn humanoid_match_renders_every_robot_ball_and_field() {
+    let config = exact_config(SceneKind::HumanoidMatch);
+    let mut camera = SimulatedKinect::paper_camera_with(1, &config).unwrap();
+    let mut seen = [0usize; 8];
+    for frame in [0, 150, 300] {
+        let f = render(&mut camera, frame);
+        for (&d, &l) in f.depth.iter().zip(&f.labels) {
+            if let Some(k) = label::object_index(l)
+                && d != 0
+            {
+                seen[k] += 1;
+            }
+        }
+        let truth = camera.ground_truth(frame);
+        assert_eq!(truth.objects.len(), 8);
+        assert_eq!(truth.objects[7].kind, TruthKind::Person);
+        let json = serde_json::to_string(&truth).unwrap();
+        // pcs-frame's TRUTH_CAPACITY: the truth travels beside each frame.
+        assert!(json.len() < 16 * 1024, "{} bytes", json.len());
+        assert!(json.contains("\"kind\":\"person\""), "{json}");
+        assert!(json.contains("\"scene\":\"humanoid_match\""), "{json}");
+    }
+    println!("pixels of each object {seen:?}");
+    assert!(seen[..7].iter().all(|&n| n > 0), "{seen:?}");
+    // The floor is the SSL Humanoid field: a line where the paper's field
+    // has none.
+    let field = FieldDimensions::SSL_HUMANOID;
+    let x = field.length_mm / 2.0 - 10.0;
+    assert_eq!(scene::floor_colour(&field, x, 0.0), palette::LINE);
+    assert_eq!(scene::floor_colour(&FIELD, x, 0.0), palette::CARPET_OUTSIDE);
 }

@@ -69,6 +69,8 @@ pub enum TruthKind {
     Robot,
     Ball,
     Box,
+    /// Someone beside the field (the humanoid match's referee).
+    Person,
 }
 
 impl From<&SceneObject> for TruthObject {
@@ -77,6 +79,7 @@ impl From<&SceneObject> for TruthObject {
             ObjectKind::Robot { team } => (TruthKind::Robot, Some(team)),
             ObjectKind::Ball => (TruthKind::Ball, None),
             ObjectKind::Box => (TruthKind::Box, None),
+            ObjectKind::Person => (TruthKind::Person, None),
         };
         TruthObject {
             label: o.label,
