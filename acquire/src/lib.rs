@@ -120,6 +120,9 @@ pub enum SceneArg {
     Match,
     /// The floor and the two calibration boards at the field origin.
     Calibration,
+    /// A 3 v 3 SSL Humanoid match on the 4505 × 3005 mm field, drawn from
+    /// `--seed`: seeded robots, contact, a fall, a kicked ball, a referee.
+    HumanoidMatch,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -145,7 +148,7 @@ pub struct AcquireArgs {
     /// With `--scene calibration`: boxes, two robots and a wall around the boards.
     #[arg(long)]
     pub clutter: bool,
-    /// Seed of the simulated sensor noise.
+    /// Seed of the simulated sensor noise (and of the humanoid match).
     #[arg(long, default_value_t = sim::SimConfig::DEFAULT_SEED)]
     pub seed: u64,
     /// Simulated sensor noise.
@@ -221,10 +224,11 @@ impl AcquireArgs {
     /// The simulator configuration the options ask for.
     pub fn sim_config(&self) -> anyhow::Result<sim::SimConfig> {
         let scene = match (self.scene, self.clutter) {
-            (SceneArg::Match, true) => {
+            (SceneArg::Match | SceneArg::HumanoidMatch, true) => {
                 anyhow::bail!("--clutter: only with --scene calibration (the match has no clutter)")
             }
             (SceneArg::Match, false) => sim::SceneKind::Match,
+            (SceneArg::HumanoidMatch, false) => sim::SceneKind::HumanoidMatch,
             (SceneArg::Calibration, clutter) => sim::SceneKind::Calibration { clutter },
         };
         Ok(sim::SimConfig::new(scene, self.seed).with_noise(self.noise == NoiseArg::On))
@@ -724,6 +728,20 @@ mod tests {
             .unwrap_err();
         assert!(error.to_string().contains("--scene calibration"), "{error}");
         assert!(Cli::try_parse_from(["acquire", "--camera", "1", "--noise", "maybe"]).is_err());
+
+        let args = parse(&["--camera", "4", "--scene", "humanoid-match", "--seed", "9"]);
+        let config = args.sim_config().unwrap();
+        assert_eq!(config.scene, sim::SceneKind::HumanoidMatch);
+        assert_eq!(config.seed, 9);
+        let truth = open_source_with(args.source, args.camera, &config)
+            .unwrap()
+            .ground_truth(0)
+            .expect("the simulator knows the truth");
+        assert_eq!(truth.objects.len(), 8);
+        let clutter = ["--camera", "1", "--scene", "humanoid-match", "--clutter"];
+        assert!(parse(&clutter).sim_config().is_err());
+        let unknown = ["acquire", "--camera", "1", "--scene", "humanoid"];
+        assert!(Cli::try_parse_from(unknown).is_err());
     }
 
     #[test]

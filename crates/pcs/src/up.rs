@@ -63,6 +63,14 @@ pub struct UpArgs {
     pub endpoints: Vec<pcs_client::CameraEndpoint>,
     #[command(flatten)]
     pub crop: pcs_filter::CropArgs,
+    /// Scene every simulated camera renders (`docs/SIMULATOR.md`).
+    #[arg(long, value_enum, default_value_t = pcs_acquire::SceneArg::Match)]
+    pub scene: pcs_acquire::SceneArg,
+    /// Seed of every simulated camera (noise, and the humanoid match's
+    /// robots, paths and events). Default: the simulator's; with `--config`
+    /// each camera's `seed`.
+    #[arg(long, conflicts_with = "config")]
+    pub seed: Option<u64>,
     /// Do not run the built-in client (a field PC that only serves); also
     /// no web viewer.
     #[arg(long)]
@@ -509,6 +517,14 @@ fn stage_plans(
         let camera = c.id;
         let mut plan = StagePlan::new(camera, &args.instance, calibrations[&camera].clone());
         c.apply_source(&mut plan.acquire);
+        if plan.acquire.source == pcs_acquire::SourceKind::Sim {
+            // One scene and one seed for all: each camera process draws the
+            // same match.
+            plan.acquire.scene = args.scene;
+            if let Some(seed) = args.seed {
+                plan.acquire.seed = seed;
+            }
+        }
         // A camera that goes away is reported offline and reopened, never
         // a reason for acquire to exit.
         plan.acquire.reconnect = true;
@@ -736,5 +752,47 @@ mod tests {
         for d in [&live, &other] {
             std::fs::remove_dir_all(d).unwrap();
         }
+    }
+
+    #[test]
+    fn every_simulated_camera_gets_the_scene_and_seed() {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Cli {
+            #[command(flatten)]
+            up: UpArgs,
+        }
+        let plans = |line: &[&str]| {
+            let args = Cli::try_parse_from(std::iter::once("up").chain(line.iter().copied()))
+                .unwrap()
+                .up;
+            let deployment = Deployment::from_command_line(
+                &args.cameras,
+                &args.endpoints,
+                None,
+                &args.crop,
+                args.interface,
+                args.ttl,
+            )
+            .unwrap();
+            let calibrations = deployment
+                .camera_ids()
+                .into_iter()
+                .map(|id| (id, PathBuf::from(format!("camera{id}.toml"))))
+                .collect();
+            stage_plans(&args, &deployment, &calibrations)
+        };
+        let humanoid = plans(&["--scene", "humanoid-match", "--seed", "9"]);
+        assert_eq!(humanoid.len(), 4);
+        for plan in humanoid.values() {
+            assert_eq!(plan.acquire.scene, pcs_acquire::SceneArg::HumanoidMatch);
+            assert_eq!(plan.acquire.seed, 9);
+        }
+        for plan in plans(&[]).values() {
+            assert_eq!(plan.acquire.scene, pcs_acquire::SceneArg::Match);
+            assert_eq!(plan.acquire.seed, pcs_sim::SimConfig::DEFAULT_SEED);
+        }
+        let seed_and_file = ["up", "--config", "field.toml", "--seed", "3"];
+        assert!(Cli::try_parse_from(seed_and_file).is_err());
     }
 }
