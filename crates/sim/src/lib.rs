@@ -21,7 +21,12 @@
 //!   plane y = 0 along +x, 1000 × 600 mm in the plane x = 0 along +y) with
 //!   their common edge on the field origin, or laid toward the camera
 //!   ([`BoardLayout`]); optionally clutter (boxes, two still robots, a
-//!   wall).
+//!   wall);
+//! - **humanoid match**: a 3 v 3 match on the 4505 × 3005 mm SSL Humanoid
+//!   field drawn from the seed: robots 250–450 mm tall of seeded
+//!   proportions on seeded paths, two of them touching now and then, one
+//!   falling and getting up, a 70 mm ball kicked into the air and passing
+//!   under a robot, a referee walking beside the field.
 //!
 //! Sensor ([`SensorModel`]): 0.5–8 m, no reading beyond 80° incidence,
 //! depth noise growing with distance and incidence, dropouts toward grazing

@@ -219,7 +219,8 @@ fn layout(seed: u64) -> Layout {
         falls: None,
     };
     // The referee walks up and down just outside one touch line, turning
-    // smoothly (a small loop) at each end.
+    // smoothly (a small loop) at each end, and short of the corners so as
+    // not to stand a metre from cameras 1 and 2.
     let referee_omega = rng.uniform(0.15, 0.22);
     let referee = Walker {
         team: Team::Yellow,
@@ -229,7 +230,7 @@ fn layout(seed: u64) -> Layout {
         mirror_y: 1.0,
         omega_rad_s: 0.0,
         phase_rad: 0.0,
-        wobble_mm: [rng.uniform(1200.0, 1700.0), 120.0],
+        wobble_mm: [rng.uniform(700.0, 1200.0), 120.0],
         wobble_omega_rad_s: referee_omega,
         wobble_phase_rad: rng.uniform(0.0, TAU),
         falls: None,
