@@ -72,11 +72,9 @@ impl Rng {
 const LAYOUT_STREAM: u64 = 1;
 const CYCLE_STREAM: u64 = 1000;
 
-/// A robot's path: a circle walked at a steady speed plus a slower wobble,
-/// `centre + R (cos θ, m sin θ) + (ax sin ψ, ay cos ψ)`.
-struct Walker {
-    team: Team,
-    size_mm: [f64; 3],
+/// A path on the floor: a circle walked at a steady speed plus a slower
+/// wobble, `centre + R (cos θ, m sin θ) + (ax sin ψ, ay cos ψ)`.
+struct Path {
     centre_mm: [f64; 2],
     radius_mm: f64,
     /// +1, or −1 to mirror the circle about its centre's x axis.
@@ -86,10 +84,23 @@ struct Walker {
     wobble_mm: [f64; 2],
     wobble_omega_rad_s: f64,
     wobble_phase_rad: f64,
-    falls: Option<FallSchedule>,
 }
 
-impl Walker {
+impl Path {
+    /// The ellipse `centre + (ax sin ψ, ay cos ψ)`: the wobble alone.
+    fn ellipse(centre_mm: [f64; 2], radii_mm: [f64; 2], omega_rad_s: f64, phase_rad: f64) -> Path {
+        Path {
+            centre_mm,
+            radius_mm: 0.0,
+            mirror_y: 1.0,
+            omega_rad_s: 0.0,
+            phase_rad: 0.0,
+            wobble_mm: radii_mm,
+            wobble_omega_rad_s: omega_rad_s,
+            wobble_phase_rad: phase_rad,
+        }
+    }
+
     /// Position on the floor and heading (along the velocity) at `t_s`.
     fn at(&self, t_s: f64) -> (Vector2<f64>, f64) {
         let (s, c) = (self.phase_rad + self.omega_rad_s * t_s).sin_cos();
@@ -107,11 +118,19 @@ impl Walker {
     }
 }
 
+struct Walker {
+    team: Team,
+    size_mm: [f64; 3],
+    path: Path,
+    falls: Option<FallSchedule>,
+}
+
 /// The match's fixed layout, drawn from the seed.
 struct Layout {
     walkers: [Walker; ROBOTS],
-    ball: Walker,
-    referee: Walker,
+    /// The ball's path before it is kicked, drawn under a robot or pushed.
+    ball: Path,
+    referee: Path,
 }
 
 /// Robot `k`'s column (−1, 0, +1 along x) and row (±1 along y): teams
@@ -142,7 +161,6 @@ fn layout(seed: u64) -> Layout {
             height,
         ];
         let half_span = size_mm[1] / 2.0;
-        let speed_mm_s = rng.uniform(180.0, 300.0);
         let (column, row) = place(k);
         let in_pair = PAIR.contains(&k);
         let radius_mm = if in_pair {
@@ -178,6 +196,7 @@ fn layout(seed: u64) -> Layout {
         let (omega_rad_s, phase_rad, mirror_y) = if in_pair {
             (pair_omega, pair_phase, -row)
         } else {
+            let speed_mm_s = rng.uniform(180.0, 300.0);
             (
                 rng.sign() * speed_mm_s / radius_mm,
                 rng.uniform(0.0, TAU),
@@ -187,14 +206,16 @@ fn layout(seed: u64) -> Layout {
         Walker {
             team: if k < 3 { Team::Yellow } else { Team::Blue },
             size_mm,
-            centre_mm,
-            radius_mm,
-            mirror_y,
-            omega_rad_s,
-            phase_rad,
-            wobble_mm,
-            wobble_omega_rad_s,
-            wobble_phase_rad,
+            path: Path {
+                centre_mm,
+                radius_mm,
+                mirror_y,
+                omega_rad_s,
+                phase_rad,
+                wobble_mm,
+                wobble_omega_rad_s,
+                wobble_phase_rad,
+            },
             falls: None,
         }
     });
@@ -203,38 +224,21 @@ fn layout(seed: u64) -> Layout {
         first_s: rng.uniform(3.0, 10.0),
         period_s: rng.uniform(20.0, 35.0),
     });
-    // The ball's free path is an ellipse round the centre: the wobble term
-    // alone.
-    let ball = Walker {
-        team: Team::Yellow,
-        size_mm: [2.0 * HUMANOID_BALL_RADIUS_MM; 3],
-        centre_mm: [rng.uniform(-200.0, 200.0), rng.uniform(-150.0, 150.0)],
-        radius_mm: 0.0,
-        mirror_y: 1.0,
-        omega_rad_s: 0.0,
-        phase_rad: 0.0,
-        wobble_mm: [rng.uniform(900.0, 1400.0), rng.uniform(500.0, 800.0)],
-        wobble_omega_rad_s: rng.sign() * rng.uniform(0.5, 0.7),
-        wobble_phase_rad: rng.uniform(0.0, TAU),
-        falls: None,
-    };
+    let ball = Path::ellipse(
+        [rng.uniform(-200.0, 200.0), rng.uniform(-150.0, 150.0)],
+        [rng.uniform(900.0, 1400.0), rng.uniform(500.0, 800.0)],
+        rng.sign() * rng.uniform(0.5, 0.7),
+        rng.uniform(0.0, TAU),
+    );
     // The referee walks up and down just outside one touch line, turning
     // smoothly (a small loop) at each end, and short of the corners so as
     // not to stand a metre from cameras 1 and 2.
-    let referee_omega = rng.uniform(0.15, 0.22);
-    let referee = Walker {
-        team: Team::Yellow,
-        size_mm: REFEREE_MM,
-        centre_mm: [0.0, SSL_FIELD.width_mm / 2.0 + REFEREE_OFFSET_MM],
-        radius_mm: 0.0,
-        mirror_y: 1.0,
-        omega_rad_s: 0.0,
-        phase_rad: 0.0,
-        wobble_mm: [rng.uniform(700.0, 1200.0), 120.0],
-        wobble_omega_rad_s: referee_omega,
-        wobble_phase_rad: rng.uniform(0.0, TAU),
-        falls: None,
-    };
+    let referee = Path::ellipse(
+        [0.0, SSL_FIELD.width_mm / 2.0 + REFEREE_OFFSET_MM],
+        [rng.uniform(700.0, 1200.0), 120.0],
+        rng.uniform(0.15, 0.22),
+        rng.uniform(0.0, TAU),
+    );
     Layout {
         walkers,
         ball,
@@ -397,7 +401,7 @@ fn robots_at(layout: &Layout, t_s: f64) -> [SceneObject; ROBOTS] {
                 tilt_rad: 0.0,
             },
         };
-        let (position, heading_rad) = walker.at(motion.walk_s);
+        let (position, heading_rad) = walker.path.at(motion.walk_s);
         SceneObject {
             label: label::object(k),
             kind: ObjectKind::Robot { team: walker.team },
