@@ -25,9 +25,9 @@ const FALLER: usize = 0;
 /// The two centre robots walk mirrored paths that meet near the centre
 /// line, so they touch and hide each other.
 const PAIR: [usize; 2] = [1, 4];
-/// Closest the two centre robots' paths come to the x axis, mm; their
-/// paths' centres are never nearer than twice this, so pushing them apart
-/// has a well-defined direction.
+/// Closest the two centre robots' paths come to the x axis, mm: where
+/// their paths put them is never nearer than twice this, so pushing them
+/// apart has a well-defined direction.
 const PAIR_GAP_MM: f64 = 40.0;
 /// Room left between a side robot's path and the field lines, mm.
 const SIDE_SLACK_MM: f64 = 60.0;
@@ -146,8 +146,8 @@ fn layout(seed: u64) -> Layout {
     let inner_x = SSL_FIELD.length_mm / 2.0 - SSL_FIELD.line_width_mm;
     let inner_y = SSL_FIELD.width_mm / 2.0 - SSL_FIELD.line_width_mm;
     let pair_radius_mm = rng.uniform(250.0, 420.0);
-    let pair_omega = rng.sign() * rng.uniform(180.0, 300.0) / pair_radius_mm;
-    let pair_phase = rng.uniform(0.0, TAU);
+    let pair_omega_rad_s = rng.sign() * rng.uniform(180.0, 300.0) / pair_radius_mm;
+    let pair_phase_rad = rng.uniform(0.0, TAU);
     let pair_wobble = [
         rng.uniform(40.0, 80.0),
         rng.uniform(0.3, 0.7),
@@ -194,7 +194,7 @@ fn layout(seed: u64) -> Layout {
         };
         // Mirrored circles in lockstep: both reach the x axis together.
         let (omega_rad_s, phase_rad, mirror_y) = if in_pair {
-            (pair_omega, pair_phase, -row)
+            (pair_omega_rad_s, pair_phase_rad, -row)
         } else {
             let speed_mm_s = rng.uniform(180.0, 300.0);
             (
@@ -251,6 +251,7 @@ const REFEREE_MM: [f64; 3] = [250.0, 450.0, 1500.0];
 const REFEREE_LEG_TOP_MM: f64 = 900.0;
 const REFEREE_LEG_RADIUS_MM: f64 = 70.0;
 const REFEREE_LEG_Y_MM: f64 = 110.0;
+const REFEREE_STEP_HZ: f64 = 0.9;
 /// Beyond the touch line's outer edge to the referee's path, mm.
 const REFEREE_OFFSET_MM: f64 = 450.0;
 
@@ -522,7 +523,6 @@ pub(crate) fn objects_at(seed: u64, frame_index: u64) -> [SceneObject; OBJECTS] 
         swing: 0.0,
     };
     let (position, heading_rad) = layout.referee.at(t_s);
-    let referee_step_hz = 0.9;
     let mut referee = SceneObject {
         label: label::object(ROBOTS + 1),
         kind: ObjectKind::Person,
@@ -532,7 +532,7 @@ pub(crate) fn objects_at(seed: u64, frame_index: u64) -> [SceneObject; OBJECTS] 
         size_mm: Vector3::from(REFEREE_MM),
         posture: Posture::Standing,
         tilt_rad: 0.0,
-        swing: (TAU * referee_step_hz * t_s).sin(),
+        swing: (TAU * REFEREE_STEP_HZ * t_s).sin(),
     };
     referee.centre_mm = referee.field_from_object()
         * Point3::new(0.0, 0.0, (REFEREE_MM[2] + REFEREE_LEG_TOP_MM) / 2.0);
