@@ -242,7 +242,17 @@ pub fn remove_instance_domain(instance: &str) {
 /// computed in-process by the same transform, filter and packing code the
 /// stages run, from the camera's calibration file as the stage reads it.
 pub fn reference_points(camera: u16, seq: u64, crop: &CropBox) -> Vec<WirePoint> {
-    let mut sim = pcs_acquire::simulated_camera(camera).expect("simulated camera");
+    reference_points_in(&pcs_sim::SimConfig::DEFAULT, camera, seq, crop)
+}
+
+/// [`reference_points`] of a simulated camera showing another scene.
+pub fn reference_points_in(
+    config: &pcs_sim::SimConfig,
+    camera: u16,
+    seq: u64,
+    crop: &CropBox,
+) -> Vec<WirePoint> {
+    let mut sim = pcs_acquire::simulated_camera_with(camera, config).expect("simulated camera");
     let calibration = pcs_geometry::CalibrationFile::parse(
         &pcs_acquire::simulated_calibration(camera)
             .expect("calibration")

@@ -6,7 +6,7 @@
 
 use pcs_geometry::CropBox;
 use pcs_sim::SimulatedKinect;
-use pcs_tests::reference_points;
+use pcs_tests::reference_points_in;
 use pcs_vision::eval::{EvalSummary, Evaluation, TruthFrame};
 use pcs_vision::{Perception, Tracker, VisionConfig};
 
@@ -14,15 +14,19 @@ fn truth(camera: &SimulatedKinect, seq: u64) -> TruthFrame {
     TruthFrame::parse(&serde_json::to_string(&camera.ground_truth(seq)).unwrap()).unwrap()
 }
 
-fn evaluate(frames: impl Iterator<Item = u64>, config: VisionConfig) -> EvalSummary {
+fn evaluate(
+    scene: &pcs_sim::SimConfig,
+    frames: impl Iterator<Item = u64>,
+    config: VisionConfig,
+) -> EvalSummary {
     let crop = CropBox::default();
-    let camera = SimulatedKinect::paper_camera(1).unwrap();
+    let camera = SimulatedKinect::paper_camera_with(1, scene).unwrap();
     let mut perception = Perception::new(config);
     let mut tracker = Tracker::default();
     let mut eval = Evaluation::new();
     for seq in frames {
         let frames: Vec<_> = (1..=4)
-            .map(|camera| reference_points(camera, seq, &crop))
+            .map(|camera| reference_points_in(scene, camera, seq, &crop))
             .collect();
         let mut detections =
             perception.detect_frames(frames.iter().map(|f| (seq as f64 / 30.0, f)));
@@ -50,7 +54,11 @@ fn simulator_config() -> VisionConfig {
 #[test]
 fn robots_and_ball_of_the_simulated_match_are_found_where_they_are() {
     // Every 10th frame of 10 s: robot 0 falls at 2 s and lies until 5.8 s.
-    let s = evaluate((0..300).step_by(10), simulator_config());
+    let s = evaluate(
+        &pcs_sim::SimConfig::DEFAULT,
+        (0..300).step_by(10),
+        simulator_config(),
+    );
     println!("{}", serde_json::to_string_pretty(&s).unwrap());
     assert_eq!(s.frames, 30);
     // Robots mid-fall (about 3 % of robot-frames here) are the misses.
@@ -62,5 +70,25 @@ fn robots_and_ball_of_the_simulated_match_are_found_where_they_are() {
     assert!(s.fallen_accuracy >= 0.99, "{s:?}");
     assert_eq!(s.id_switches_per_robot_minute, 0.0, "{s:?}");
     assert_eq!(s.ball_recall, 1.0, "{s:?}");
+    assert!(s.ball_error_mm.p95 <= 15.0, "{s:?}");
+}
+
+#[test]
+fn the_humanoid_match_is_found_where_it_is() {
+    // Every 10th frame of 20 s of seed 1: 3 v 3 humanoids of 250–450 mm,
+    // two of them touching, a fall, the ball kicked and under a robot.
+    let scene = pcs_sim::SimConfig::new(pcs_sim::SceneKind::HumanoidMatch, 1);
+    let config =
+        VisionConfig::default().with_field(&pcs_geometry::field::FieldDimensions::SSL_HUMANOID);
+    let s = evaluate(&scene, (0..600).step_by(10), config);
+    println!("{}", serde_json::to_string_pretty(&s).unwrap());
+    assert_eq!(s.frames, 60);
+    assert!(s.robot_recall >= 0.97, "{s:?}");
+    assert!(s.robot_precision >= 0.97, "{s:?}");
+    assert!(s.position_error_mm.p95 <= 20.0, "{s:?}");
+    assert!(s.heading_error_deg.p95 <= 6.0, "{s:?}");
+    assert_eq!(s.team_accuracy, 1.0, "{s:?}");
+    assert!(s.fallen_accuracy >= 0.99, "{s:?}");
+    assert!(s.ball_recall >= 0.95, "{s:?}");
     assert!(s.ball_error_mm.p95 <= 15.0, "{s:?}");
 }

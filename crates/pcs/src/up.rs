@@ -574,8 +574,10 @@ fn supervise(
             None
         } else {
             let mut options = args.vision.clone();
-            // Simulated cameras show the simulator's field and robots.
+            // Simulated cameras of the paper's match show its field and
+            // robots; the humanoid match is SSL Humanoid's, the defaults.
             options.simulated_field |= options.vision_config.is_none()
+                && args.scene == pcs_acquire::SceneArg::Match
                 && deployment
                     .cameras
                     .iter()

@@ -63,11 +63,20 @@ pub struct VisionArgs {
     /// camera), for its replay.
     #[arg(long, value_name = "TRUTH.jsonl", conflicts_with = "eval")]
     pub eval_truth: Option<PathBuf>,
+    /// With `--eval`: the scene the simulated cameras show (as given to
+    /// `pcs up`).
+    #[arg(long, value_enum, default_value_t = pcs_acquire::SceneArg::Match, requires = "eval")]
+    pub scene: pcs_acquire::SceneArg,
+    /// With `--eval`: the simulator's seed (as given to `pcs up`).
+    #[arg(long, default_value_t = pcs_sim::SimConfig::DEFAULT_SEED, requires = "eval")]
+    pub seed: u64,
 }
 
 /// Where the evaluation's truth comes from.
 pub enum TruthSource {
-    Simulator,
+    /// A simulated camera of the scene the cameras show: the truth is the
+    /// same for all of them.
+    Simulator(Box<pcs_sim::SimulatedKinect>),
     /// A recording's truth, by frame index.
     Recorded(std::collections::HashMap<u64, TruthFrame>),
 }
@@ -98,7 +107,7 @@ impl TruthSource {
     /// The truth to score a cloud of frame `seq` by, if there is any.
     fn at(&self, seq: u64) -> Option<(Vec<TrueRobot>, Vec<TrueBall>)> {
         match self {
-            TruthSource::Simulator => Some(simulator_truth(seq)),
+            TruthSource::Simulator(camera) => Some(simulator_truth(camera, seq)),
             TruthSource::Recorded(frames) => {
                 let around: Vec<&TruthFrame> = [seq.saturating_sub(15), seq + 15]
                     .iter()
@@ -425,8 +434,10 @@ fn newest_seq(cloud: &MergedCloud) -> u64 {
 /// The simulator's match at a frame index, through the truth JSON that
 /// recordings hold (one reader of truth for both); posture is not scored
 /// within half a second (15 frames) of a change.
-pub fn simulator_truth(seq: u64) -> (Vec<TrueRobot>, Vec<TrueBall>) {
-    let camera = pcs_sim::SimulatedKinect::paper_camera(1).expect("camera 1 is simulated");
+pub fn simulator_truth(
+    camera: &pcs_sim::SimulatedKinect,
+    seq: u64,
+) -> (Vec<TrueRobot>, Vec<TrueBall>) {
     let frame = |s: u64| {
         let json = serde_json::to_string(&camera.ground_truth(s)).expect("truth serialises");
         TruthFrame::parse(&json).expect("the simulator's truth parses")
@@ -446,7 +457,16 @@ pub fn run(args: VisionArgs) -> anyhow::Result<()> {
     let config = args.receive.client_config()?;
     let truth = match (&args.eval_truth, args.eval) {
         (Some(path), _) => Some(TruthSource::load(path)?),
-        (None, true) => Some(TruthSource::Simulator),
+        (None, true) => {
+            let acquire = pcs_acquire::AcquireArgs {
+                scene: args.scene,
+                seed: args.seed,
+                ..pcs_acquire::AcquireArgs::new(1, "eval")
+            };
+            let camera = pcs_sim::SimulatedKinect::paper_camera_with(1, &acquire.sim_config()?)
+                .expect("camera 1 is simulated");
+            Some(TruthSource::Simulator(Box::new(camera)))
+        }
         (None, false) => None,
     };
     let vision = Arc::new(Mutex::new(args.options.start(config.interface, truth)?));

@@ -111,13 +111,16 @@ const MIN_Z_MM: f32 = 12.0;
 const CELL_MM: f32 = 20.0;
 /// Cells this many apart (in x and y) still join one object: a 40 mm gap.
 const JOIN_CELLS: i32 = 2;
+/// Marker points further than this from its plane are not used for its tilt.
+const MARKER_PLANE_MM: f64 = 10.0;
 /// Cells with fewer points are left out: flying pixels, which smear along
 /// the rays behind an edge, are sparse; a body's surfaces are not.
 const MIN_CELL_POINTS: u32 = 3;
 /// A head marker patch needs this many points, and a tenth of the largest
 /// marker's in its object: flying pixels keep the colour of the edge they
-/// fly from, a few of them in a cluster of their own.
-const MIN_MARKER_POINTS: usize = 15;
+/// fly from, a few of them in a cluster of their own, while the head of a
+/// 300 mm humanoid far from every camera shows barely more.
+const MIN_MARKER_POINTS: usize = 6;
 /// Team-coloured points in floor cells this size that touch are one marker:
 /// it bridges gaps in a partly hidden marker, and the heads of robots whose
 /// bodies touch are further apart (shoulders are wider than heads).
@@ -387,7 +390,7 @@ impl Perception {
         join_markers(&mut markers, (0.3 * c.robot_min_height_mm).max(60.0) as f32);
         if markers.is_empty() {
             // No marker seen (head hidden): one robot of unknown team.
-            if let Some(r) = robot(points, None) {
+            if let Some(r) = robot(points, None, f64::INFINITY) {
                 out.robots.push(r);
             }
             return;
@@ -405,8 +408,17 @@ impl Perception {
                 .map_or(0, |(i, _)| i);
             parts[nearest].push(*pt);
         }
-        for (marker, part) in markers.iter().zip(&parts) {
-            if let Some(r) = robot(part, Some(marker)) {
+        for (i, (marker, part)) in markers.iter().zip(&parts).enumerate() {
+            // A touching neighbour's arm reaches across the line between
+            // the heads: the heading looks at the body within half the
+            // distance to the nearest other head only.
+            let reach = markers
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, m)| f64::from((m.centre - marker.centre).norm()) / 2.0)
+                .fold(f64::INFINITY, f64::min);
+            if let Some(r) = robot(part, Some(marker), reach) {
                 out.robots.push(r);
             }
         }
@@ -423,36 +435,35 @@ struct Marker {
 
 /// Patches of team colour in an object, of at least `MIN_MARKER_POINTS`.
 fn markers(points: &[Point]) -> Vec<Marker> {
-    let coloured: Vec<(Team, Vector3<f32>)> = points
-        .iter()
-        .filter_map(|pt| match pt.class {
-            ColourClass::Yellow => Some((Team::Yellow, pt.p)),
-            ColourClass::Blue => Some((Team::Blue, pt.p)),
-            _ => None,
-        })
-        .collect();
-    let positions: Vec<Vector3<f32>> = coloured.iter().map(|(_, p)| *p).collect();
-    clusters(&positions, MARKER_JOIN_MM)
-        .into_iter()
-        .filter(|members| members.len() >= MIN_MARKER_POINTS)
-        .map(|members| {
-            let yellow = members
-                .iter()
-                .filter(|&&i| coloured[i].0 == Team::Yellow)
-                .count();
-            let points: Vec<Vector3<f32>> = members.iter().map(|&i| positions[i]).collect();
-            let centre = points.iter().map(|p| p.xy()).sum::<Vector2<f32>>() / points.len() as f32;
-            Marker {
-                team: if 2 * yellow >= members.len() {
-                    Team::Yellow
-                } else {
-                    Team::Blue
-                },
-                centre,
-                points,
-            }
-        })
-        .collect()
+    // Each team apart: the heads of two robots of either team side by side
+    // stay two markers however close.
+    let mut out = Vec::new();
+    for (team, class) in [
+        (Team::Yellow, ColourClass::Yellow),
+        (Team::Blue, ColourClass::Blue),
+    ] {
+        let positions: Vec<Vector3<f32>> = points
+            .iter()
+            .filter(|pt| pt.class == class)
+            .map(|pt| pt.p)
+            .collect();
+        out.extend(
+            clusters(&positions, MARKER_JOIN_MM)
+                .into_iter()
+                .filter(|members| members.len() >= MIN_MARKER_POINTS)
+                .map(|members| {
+                    let points: Vec<Vector3<f32>> = members.iter().map(|&i| positions[i]).collect();
+                    let centre =
+                        points.iter().map(|p| p.xy()).sum::<Vector2<f32>>() / points.len() as f32;
+                    Marker {
+                        team,
+                        centre,
+                        points,
+                    }
+                }),
+        );
+    }
+    out
 }
 
 /// Joins markers of one team closer than `within_mm`: one head seen by two
@@ -520,7 +531,9 @@ fn clusters(points: &[Vector3<f32>], cell_mm: f32) -> Vec<Vec<usize>> {
 }
 
 /// One robot from its points and head marker.
-fn robot(points: &[Point], marker: Option<&Marker>) -> Option<RobotDetection> {
+/// `reach_mm`: how far from the axis the body's points are its own for the
+/// heading (infinite when no other robot touches it).
+fn robot(points: &[Point], marker: Option<&Marker>, reach_mm: f64) -> Option<RobotDetection> {
     if points.len() < MIN_OBJECT_POINTS {
         return None;
     }
@@ -531,7 +544,19 @@ fn robot(points: &[Point], marker: Option<&Marker>) -> Option<RobotDetection> {
         .filter(|p| p.class == ColourClass::Chest)
         .map(|p| p.p.cast())
         .collect();
-    let tilt = marker.and_then(|m| marker_tilt(&m.points));
+    // A lying robot's marker is halfway up its lying body; standing or
+    // tipping, the head is its top. That holds where the plane through a
+    // small marker seen from one side is unsure.
+    let low_marker = marker.is_some_and(|m| f64::from(mean_z(&m.points)) < 0.7 * top);
+    let tilt = marker
+        .and_then(|m| marker_tilt(&m.points))
+        .map(|(t, facing)| {
+            if low_marker {
+                (t.max(LYING_TILT_RAD), facing)
+            } else {
+                (t, facing)
+            }
+        });
     let standing = tilt.is_none_or(|(t, _)| t < STANDING_TILT_RAD);
     if let Some((t, facing)) = tilt
         && (STANDING_TILT_RAD..LYING_TILT_RAD).contains(&t)
@@ -579,19 +604,39 @@ fn robot(points: &[Point], marker: Option<&Marker>) -> Option<RobotDetection> {
                 z > 0.42 * height && z < 1.01 * height
             })
             .map(|p| p.p.xy().cast())
+            .filter(|p: &Vector2<f64>| (p - axis).norm() <= reach_mm)
             .collect();
         let shoulders = major_axis(if band.len() >= 10 { &band } else { &xy })?;
         let rough = shoulders.y.atan2(shoulders.x);
-        let across = align_to_faces(&band, rough);
-        let mut heading = Vector2::new(-across.sin(), across.cos());
-        let mut sure = false;
-        if chest.len() >= 3 {
+        // The faces' direction, a quarter turn either way (a robot almost
+        // as deep as it is wide has no telling long axis): one of the four
+        // directions square to the faces is the heading.
+        let faces = align_to_faces(&band, rough, FACE_SEARCH_RAD);
+        let square = |k: i32| faces + f64::from(k) * std::f64::consts::FRAC_PI_2;
+        let (heading_rad, sure) = if chest.len() >= 3 {
+            // The chest mark says which of the four it is.
             let to_chest = mean(chest.iter().map(|p| p.xy())) - axis;
-            if to_chest.dot(&heading) < 0.0 {
-                heading = -heading;
-            }
-            sure = true;
-        }
+            let towards = to_chest.y.atan2(to_chest.x);
+            let best = (0..4)
+                .map(square)
+                .min_by(|a, b| {
+                    crate::track::angle_between(*a, towards)
+                        .abs()
+                        .total_cmp(&crate::track::angle_between(*b, towards).abs())
+                })
+                .unwrap_or(faces);
+            (best, true)
+        } else {
+            // Across the shoulders (the long axis), the side unknown.
+            let across =
+                if crate::track::angle_between(faces, rough).abs() < std::f64::consts::FRAC_PI_4 {
+                    faces
+                } else {
+                    square(1)
+                };
+            (across + std::f64::consts::FRAC_PI_2, false)
+        };
+        let heading = Vector2::new(heading_rad.cos(), heading_rad.sin());
         Some(RobotDetection {
             team: marker.map(|m| m.team),
             position_mm: axis,
@@ -610,7 +655,7 @@ fn robot(points: &[Point], marker: Option<&Marker>) -> Option<RobotDetection> {
         let centre = mean(xy.iter().copied());
         let head: Vector2<f64> = mean(marker.points.iter().map(|p| p.xy().cast()));
         let to_head = (head - centre).try_normalize(1e-6)?;
-        let theta = align_to_faces(&xy, to_head.y.atan2(to_head.x));
+        let theta = align_to_faces(&xy, to_head.y.atan2(to_head.x), LYING_FACE_SEARCH_RAD);
         let along = Vector2::new(theta.cos(), theta.sin());
         // From the head along the body to its feet (the head marker is
         // across the body's middle, whichever side the cameras see more of).
@@ -654,100 +699,140 @@ fn robot(points: &[Point], marker: Option<&Marker>) -> Option<RobotDetection> {
     }
 }
 
-/// The body's parts are boxes square to its heading, and a box's faces seen
-/// from above are lines: the direction, within 25° of `rough` (rad), along
-/// which the points' profiles across and along are sharpest (sum of squared
-/// 4 mm bin counts). Unlike the long axis of the points, it does not turn
-/// with arms swinging forward and back.
+/// A standing robot's faces are looked for a quarter turn either way of the
+/// long axis; a lying one's within 26° of the line from its middle to its
+/// head.
+const FACE_SEARCH_RAD: f64 = std::f64::consts::FRAC_PI_4;
+const LYING_FACE_SEARCH_RAD: f64 = 0.454;
+/// The profiles' bins: finer blurs less of a face, coarser is noise.
 const FACE_BIN_MM: f64 = 2.0;
 
-fn align_to_faces(points: &[Vector2<f64>], rough: f64) -> f64 {
+/// The body's parts are boxes square to its heading, and a box's faces seen
+/// from above are lines: the direction, within `search_rad` of `rough`
+/// (rad), along which the points' top-view profiles along and across are
+/// sharpest (the sum of squared 2 mm bin counts), found by a sweep of 3°
+/// steps and then one of 0.5° steps. Unlike the long
+/// axis of the points, it does not turn with arms swinging forward and
+/// back.
+fn align_to_faces(points: &[Vector2<f64>], rough: f64, search_rad: f64) -> f64 {
     if points.len() < 10 {
         return rough;
     }
     let centre = mean(points.iter().copied());
-    // Points stacked on one vertical face share their floor position: one
-    // weighted point per 2 mm cell (the bins' width) makes the sweep
-    // several times cheaper.
-    let mut cells: Vec<(i32, i32)> = points
-        .iter()
-        .map(|p| {
-            let d = (p - centre) / FACE_BIN_MM;
-            (d.x.round() as i32, d.y.round() as i32)
-        })
-        .collect();
-    cells.sort_unstable();
-    let cell_of = |w: &(f64, f64, u32)| {
-        (
-            (w.0 / FACE_BIN_MM).round() as i32,
-            (w.1 / FACE_BIN_MM).round() as i32,
-        )
-    };
-    let mut weighted: Vec<(f64, f64, u32)> = Vec::with_capacity(cells.len());
-    for c in cells {
-        match weighted.last_mut() {
-            Some(last) if cell_of(last) == c => last.2 += 1,
-            _ => weighted.push((
-                f64::from(c.0) * FACE_BIN_MM,
-                f64::from(c.1) * FACE_BIN_MM,
-                1,
-            )),
+    let coarse_step = 3f64.to_radians();
+    let mut profile = FaceProfile::new(points, centre, FACE_BIN_MM);
+    let coarse = profile.best(rough, coarse_step, (search_rad / coarse_step).ceil() as i32);
+    profile.best(coarse, 0.5f64.to_radians(), 6)
+}
+
+/// Points as weighted cells of the bins' width about a centre: points
+/// stacked on one vertical face share their floor position, so a sweep over
+/// cells costs a fraction of one over points.
+struct FaceProfile {
+    cells: Vec<(f64, f64, u32)>,
+    bin_mm: f64,
+    bins: Vec<u32>,
+    half: f64,
+}
+
+impl FaceProfile {
+    fn new(points: &[Vector2<f64>], centre: Vector2<f64>, bin_mm: f64) -> FaceProfile {
+        let mut keys: Vec<(i32, i32)> = points
+            .iter()
+            .map(|p| {
+                let d = (p - centre) / bin_mm;
+                (d.x.round() as i32, d.y.round() as i32)
+            })
+            .collect();
+        keys.sort_unstable();
+        let mut cells: Vec<((i32, i32), u32)> = Vec::with_capacity(keys.len());
+        for k in keys {
+            match cells.last_mut() {
+                Some((last, n)) if *last == k => *n += 1,
+                _ => cells.push((k, 1)),
+            }
+        }
+        let cells: Vec<(f64, f64, u32)> = cells
+            .into_iter()
+            .map(|((x, y), n)| (f64::from(x) * bin_mm, f64::from(y) * bin_mm, n))
+            .collect();
+        let reach = cells
+            .iter()
+            .map(|&(x, y, _)| x.abs().max(y.abs()))
+            .fold(0.0, f64::max);
+        // Offsets lie within ±reach·√2 whatever the angle: one dense row of
+        // bins per direction, indices kept positive so `as` truncation
+        // floors.
+        let half = (reach * std::f64::consts::SQRT_2 / bin_mm).ceil() + 1.0;
+        FaceProfile {
+            cells,
+            bin_mm,
+            bins: vec![0; 4 * half as usize + 2],
+            half,
         }
     }
-    let reach = weighted
-        .iter()
-        .map(|&(x, y, _)| x.abs().max(y.abs()))
-        .fold(0.0, f64::max);
-    // Offsets lie within ±reach·√2 whatever the angle: one dense row of
-    // bins per direction, indices kept positive so `as` truncation floors.
-    let half = (reach * std::f64::consts::SQRT_2 / FACE_BIN_MM).ceil() + 1.0;
-    let mut bins = vec![0u32; 4 * half as usize + 2];
-    let row = 2 * half as usize + 1;
-    // The coarse sweep looks at every fourth cell: enough to land within a
-    // degree, a quarter of the cost.
-    let mut score = |theta: f64, stride: usize| {
-        bins.fill(0);
-        let (c, s) = (theta.cos() / FACE_BIN_MM, theta.sin() / FACE_BIN_MM);
-        for &(x, y, w) in weighted.iter().step_by(stride) {
-            let along = (x * c + y * s + half) as usize;
-            let across = (-x * s + y * c + half) as usize;
-            bins[along] += w;
-            bins[row + across] += w;
+
+    fn sharpness(&mut self, theta: f64) -> u64 {
+        self.bins.fill(0);
+        let row = 2 * self.half as usize + 1;
+        let (c, s) = (theta.cos() / self.bin_mm, theta.sin() / self.bin_mm);
+        for &(x, y, w) in &self.cells {
+            let along = (x * c + y * s + self.half) as usize;
+            let across = (-x * s + y * c + self.half) as usize;
+            self.bins[along] += w;
+            self.bins[row + across] += w;
         }
-        bins.iter()
-            .map(|&n| u64::from(n) * u64::from(n))
-            .sum::<u64>()
-    };
-    let mut best = |from: f64, step: f64, steps: i32, stride: usize| {
+        self.bins.iter().map(|&n| u64::from(n) * u64::from(n)).sum()
+    }
+
+    /// The sharpest of `from ± k·step`, k up to `steps`.
+    fn best(&mut self, from: f64, step: f64, steps: i32) -> f64 {
         (-steps..=steps)
             .map(|k| from + f64::from(k) * step)
-            .max_by_key(|&t| score(t, stride))
+            .max_by_key(|&t| self.sharpness(t))
             .unwrap_or(from)
-    };
-    let coarse = best(rough, 2f64.to_radians(), 13, 4);
-    best(coarse, 0.25f64.to_radians(), 12, 1)
+    }
 }
 
 /// How far a marker (on top of the head) is tipped from lying flat, in
 /// radians, and the floor direction its top faces: the normal of the plane
 /// through its points (the direction they spread least in).
 fn marker_tilt(points: &[Vector3<f32>]) -> Option<(f64, Vector2<f64>)> {
-    if points.len() < 3 {
-        return None;
-    }
-    let n = points.len() as f64;
-    let m = points.iter().map(|p| p.cast::<f64>()).sum::<Vector3<f64>>() / n;
-    let c = points.iter().fold(Matrix3::zeros(), |acc, p| {
-        let d = p.cast::<f64>() - m;
-        acc + d * d.transpose()
-    }) / n;
-    let eig = SymmetricEigen::new(c);
-    let mut normal: Vector3<f64> = eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned();
+    let all: Vec<Vector3<f64>> = points.iter().map(|p| p.cast()).collect();
+    let (centre, normal) = plane(&all)?;
+    // Again without the points far off the plane: flying pixels keep the
+    // marker's colour at depths between the head and what is behind it.
+    let near: Vec<Vector3<f64>> = all
+        .iter()
+        .copied()
+        .filter(|p| (p - centre).dot(&normal).abs() <= MARKER_PLANE_MM)
+        .collect();
+    let (_, mut normal) = if near.len() >= 3 && near.len() < all.len() {
+        plane(&near)?
+    } else {
+        (centre, normal)
+    };
     if normal.z < 0.0 {
         normal = -normal;
     }
     let facing = normal.xy().try_normalize(1e-9).unwrap_or_else(Vector2::x);
     Some((normal.z.clamp(-1.0, 1.0).acos(), facing))
+}
+
+/// The least-squares plane through points: centroid and unit normal.
+fn plane(points: &[Vector3<f64>]) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    if points.len() < 3 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let m = points.iter().sum::<Vector3<f64>>() / n;
+    let c = points.iter().fold(Matrix3::zeros(), |acc, p| {
+        let d = p - m;
+        acc + d * d.transpose()
+    }) / n;
+    let eig = SymmetricEigen::new(c);
+    let normal: Vector3<f64> = eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned();
+    Some((m, normal))
 }
 
 fn mean<I: Iterator<Item = Vector2<f64>>>(it: I) -> Vector2<f64> {

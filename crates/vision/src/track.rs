@@ -24,6 +24,8 @@ const ROBOT_GATE_MM: f64 = 150.0;
 const ROBOT_SPEED_MM_S: f64 = 1500.0;
 const BALL_GATE_MM: f64 = 150.0;
 const BALL_SPEED_MM_S: f64 = 8000.0;
+/// Faster than this, a robot's track's velocity says which way it faces.
+const WALKING_MM_S: f64 = 80.0;
 /// Filter gains: detections are precise (millimetres), so the position
 /// follows them closely and the velocity is smoothed.
 const ALPHA: f64 = 0.85;
@@ -202,11 +204,21 @@ impl Tracker {
                 Some(t) => {
                     let track = &mut self.robots[t];
                     det.team = Some(track.team);
-                    if !det.heading_sure
-                        && angle_between(det.heading_rad, track.heading_rad).abs()
+                    if !det.heading_sure {
+                        // Robots walk forwards: a walking track's velocity
+                        // tells front from back; a standing one keeps its
+                        // side.
+                        let speed = track.velocity_mm_s.norm();
+                        let reference = if speed > WALKING_MM_S {
+                            track.velocity_mm_s.y.atan2(track.velocity_mm_s.x)
+                        } else {
+                            track.heading_rad
+                        };
+                        if angle_between(det.heading_rad, reference).abs()
                             > std::f64::consts::FRAC_PI_2
-                    {
-                        det.heading_rad = wrap(det.heading_rad + std::f64::consts::PI);
+                        {
+                            det.heading_rad = wrap(det.heading_rad + std::f64::consts::PI);
+                        }
                     }
                     let residual = det.position_mm - predicted[t];
                     track.position_mm = predicted[t] + residual * ALPHA;
