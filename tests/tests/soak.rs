@@ -3,12 +3,12 @@
 //! one of camera 1's stages is SIGKILLed (in turn acquire, transform,
 //! filter, publish); every datagram passes a relay on loopback that drops
 //! 5 % of them before an in-process client. Every minute, 15 s after a
-//! kill, it samples each process's RSS and open file descriptors and the
-//! instance's `/dev/shm` entries. At the end it prints, per camera, the
+//! kill, it samples each process's RSS (private and shared-memory parts)
+//! and open file descriptors and the instance's `/dev/shm` entries. At the end it prints, per camera, the
 //! continuity of the merged stream (frames, partial frames, missed,
-//! incomplete, points delivered, longest gap), per process the RSS at start
-//! and end with its slope after warm-up (least squares over the samples)
-//! and the range of its descriptors, the range of `/dev/shm` entries, the
+//! incomplete, points delivered, longest gap), per process the RSS, its
+//! private part with its slope after warm-up (least squares over the
+//! samples) and its shared-memory part, the range of its descriptors, the range of `/dev/shm` entries, the
 //! restarts, and the stale resources.
 //!
 //! `PCS_SOAK_SECONDS=3600 cargo test --release -p pcs-tests --test soak -- --ignored --nocapture`
@@ -118,10 +118,24 @@ fn shm_entries(instance: &str) -> usize {
         .count()
 }
 
-/// One minute's figures.
+/// A `/proc/PID/status` memory line (`RssAnon`, `RssShmem`) in MiB.
+fn status_mb(pid: i32, key: &str) -> Option<f64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with(key))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+/// One minute's figures. Of the resident memory, `private_mb` (RssAnon) is
+/// the process's own heap and stacks, where a leak shows; the shared-memory
+/// pools' pages (RssShmem) count once touched, and a pool sample a stage
+/// loans only now and then is touched late, so that part creeps up to the
+/// pools' size without being a leak.
 struct Sample {
     at: Duration,
     rss_mb: BTreeMap<String, f64>,
+    private_mb: BTreeMap<String, f64>,
+    shared_mb: BTreeMap<String, f64>,
     fds: BTreeMap<String, usize>,
     shm: usize,
 }
@@ -133,6 +147,14 @@ fn sample(up: &Watched, instance: &str, at: Duration) -> Sample {
         rss_mb: processes
             .iter()
             .filter_map(|(n, p)| Some((n.clone(), rss_mb(*p)?)))
+            .collect(),
+        private_mb: processes
+            .iter()
+            .filter_map(|(n, p)| Some((n.clone(), status_mb(*p, "RssAnon:")?)))
+            .collect(),
+        shared_mb: processes
+            .iter()
+            .filter_map(|(n, p)| Some((n.clone(), status_mb(*p, "RssShmem:")?)))
             .collect(),
         fds: processes
             .iter()
@@ -292,15 +314,17 @@ fn soak_with_stage_kills_and_packet_loss() {
     let warm: Vec<&Sample> = samples.iter().filter(|s| s.at >= WARM_UP).collect();
     let mut slopes = BTreeMap::new();
     println!(
-        "  per process: RSS MiB start → end, slope after {} s warm-up; open descriptors min–max ({} samples):",
+        "  per process, MiB first → last sample: RSS; private (RssAnon) and its slope after {} s warm-up; \
+         shared memory (RssShmem); open descriptors min–max ({} samples):",
         WARM_UP.as_secs(),
         samples.len()
     );
-    for (name, start) in &rss_start {
-        let end = rss_end.get(name).copied().unwrap_or(f64::NAN);
+    let (first, last) = (&samples[0], &samples[samples.len() - 1]);
+    for name in rss_start.keys() {
+        let of = |m: &BTreeMap<String, f64>| m.get(name).copied().unwrap_or(f64::NAN);
         let points: Vec<(f64, f64)> = warm
             .iter()
-            .filter_map(|s| Some((s.at.as_secs_f64(), *s.rss_mb.get(name)?)))
+            .filter_map(|s| Some((s.at.as_secs_f64(), *s.private_mb.get(name)?)))
             .collect();
         let slope = slope_per_hour(&points);
         if let Some(m) = slope {
@@ -311,8 +335,14 @@ fn soak_with_stage_kills_and_packet_loss() {
             .filter_map(|s| s.fds.get(name).copied())
             .collect();
         println!(
-            "    {name:<20} {start:7.1} → {end:7.1}, slope {} MiB/h; fds {}–{}",
+            "    {name:<20} RSS {:5.1} → {:5.1}; private {:5.1} → {:5.1}, slope {} MiB/h; shared {:5.1} → {:5.1}; fds {}–{}",
+            of(&first.rss_mb),
+            of(&last.rss_mb),
+            of(&first.private_mb),
+            of(&last.private_mb),
             slope.map_or("n/a".to_string(), |m| format!("{m:+.2}")),
+            of(&first.shared_mb),
+            of(&last.shared_mb),
             fds.iter().min().unwrap_or(&0),
             fds.iter().max().unwrap_or(&0),
         );
@@ -353,7 +383,7 @@ fn soak_with_stage_kills_and_packet_loss() {
             if seconds >= 1800
                 && let Some(m) = slopes.get(name)
             {
-                assert!(m.abs() < 1.0, "{name}: RSS grows {m:+.2} MiB/h");
+                assert!(m.abs() < 1.0, "{name}: private memory grows {m:+.2} MiB/h");
             }
             let fds: Vec<usize> = samples
                 .iter()
