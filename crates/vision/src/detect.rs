@@ -85,6 +85,10 @@ pub struct RobotDetection {
     pub posture: Posture,
     pub confidence: f64,
     pub points: usize,
+    /// A lying body whose head marker no camera sees: where it stood and
+    /// its heading if one end or the other is its feet. A tracker that knows
+    /// where the robot stood picks the end.
+    pub ends: Option<[(Vector2<f64>, f64); 2]>,
 }
 
 /// One ball in one merged cloud.
@@ -582,11 +586,27 @@ fn robot(points: &[Point], marker: Option<&Marker>, reach_mm: f64) -> Option<Rob
                 },
                 confidence: (points.len() as f64 / 150.0).min(1.0) * 0.5,
                 points: points.len(),
+                ends: None,
             });
         }
     }
     let confidence =
         (points.len() as f64 / 150.0).min(1.0) * if marker.is_some() { 1.0 } else { 0.5 };
+    if marker.is_none()
+        && let Some(ends) = lying_ends(&xy, top)
+    {
+        return Some(RobotDetection {
+            team: None,
+            position_mm: ends[0].0,
+            heading_rad: ends[0].1,
+            heading_sure: false,
+            height_mm: top,
+            posture: Posture::LyingFront,
+            confidence: confidence * 0.5,
+            points: points.len(),
+            ends: Some(ends),
+        });
+    }
     if standing {
         let axis: Vector2<f64> = match marker {
             Some(m) => mean(m.points.iter().map(|p| p.xy().cast())),
@@ -646,6 +666,7 @@ fn robot(points: &[Point], marker: Option<&Marker>, reach_mm: f64) -> Option<Rob
             posture: Posture::Standing,
             confidence,
             points: points.len(),
+            ends: None,
         })
     } else {
         let marker = marker?;
@@ -695,6 +716,7 @@ fn robot(points: &[Point], marker: Option<&Marker>, reach_mm: f64) -> Option<Rob
             posture,
             confidence,
             points: points.len(),
+            ends: None,
         })
     }
 }
@@ -792,6 +814,29 @@ impl FaceProfile {
             .max_by_key(|&t| self.sharpness(t))
             .unwrap_or(from)
     }
+}
+
+/// A body lying flat (at least 1.5 times as long as it is high): for each
+/// end, where the robot stood if that end is its feet (half the lying
+/// height beyond it, as it tipped over its feet's edge) and its heading
+/// (from there along the body).
+fn lying_ends(xy: &[Vector2<f64>], top: f64) -> Option<[(Vector2<f64>, f64); 2]> {
+    let along = major_axis(xy)?;
+    let centre = mean(xy.iter().copied());
+    let mut projections: Vec<f64> = xy.iter().map(|p| (p - centre).dot(&along)).collect();
+    projections.sort_by(f64::total_cmp);
+    let (lo, hi) = (
+        projections[projections.len() / 50],
+        projections[projections.len() - 1 - projections.len() / 50],
+    );
+    if hi - lo < 1.5 * top {
+        return None;
+    }
+    let angle = |v: Vector2<f64>| v.y.atan2(v.x);
+    Some([
+        (centre + along * (lo - top / 2.0), angle(along)),
+        (centre + along * (hi + top / 2.0), angle(-along)),
+    ])
 }
 
 /// How far a marker (on top of the head) is tipped from lying flat, in

@@ -296,6 +296,7 @@ mod tests {
                     posture: Posture::Standing,
                     confidence: 1.0,
                     points: 100,
+                    ends: None,
                 }],
                 ..Detections::default()
             };

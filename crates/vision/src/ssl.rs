@@ -240,6 +240,7 @@ mod tests {
                     posture: Posture::Standing,
                     confidence: 0.9,
                     points: 300,
+                    ends: None,
                 },
                 RobotDetection {
                     team: None,
@@ -250,6 +251,7 @@ mod tests {
                     posture: Posture::Standing,
                     confidence: 0.4,
                     points: 60,
+                    ends: None,
                 },
             ],
             balls: vec![BallDetection {

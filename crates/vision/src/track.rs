@@ -195,7 +195,9 @@ impl Tracker {
             } else {
                 ROBOT_GATE_MM
             };
-            let distance = (det.position_mm - predicted[t]).norm();
+            let distance = candidates(det)
+                .map(|(p, _)| (p - predicted[t]).norm())
+                .fold(f64::INFINITY, f64::min);
             (distance <= gate).then_some(distance)
         });
         let mut fed = vec![None; detections.len()];
@@ -204,6 +206,19 @@ impl Tracker {
                 Some(t) => {
                     let track = &mut self.robots[t];
                     det.team = Some(track.team);
+                    // A lying body without its marker: the end whose feet
+                    // stand where the track stood.
+                    if det.ends.is_some()
+                        && let Some((p, h)) = candidates(det).min_by(|a, b| {
+                            (a.0 - predicted[t])
+                                .norm()
+                                .total_cmp(&(b.0 - predicted[t]).norm())
+                        })
+                    {
+                        det.position_mm = p;
+                        det.heading_rad = h;
+                        det.heading_sure = true;
+                    }
                     if !det.heading_sure {
                         // Robots walk forwards: a walking track's velocity
                         // tells front from back; a standing one keeps its
@@ -332,6 +347,15 @@ impl Tracker {
     }
 }
 
+/// Where a detection may be: its position, or either end's of a lying body
+/// without a marker.
+fn candidates(det: &RobotDetection) -> impl Iterator<Item = (Vector2<f64>, f64)> + '_ {
+    let lying = det.ends.is_some();
+    std::iter::once((det.position_mm, det.heading_rad))
+        .filter(move |_| !lying)
+        .chain(det.ends.into_iter().flatten())
+}
+
 /// Pairs detections with tracks, nearest first, each used once, where
 /// `distance(d, t)` allows it. Returns each detection's track and which
 /// tracks were taken.
@@ -389,6 +413,7 @@ mod tests {
             posture: Posture::Standing,
             confidence: 1.0,
             points: 200,
+            ends: None,
         }
     }
 
