@@ -488,7 +488,7 @@ fn a_silent_websocket_is_closed_and_one_answering_pings_is_kept() {
 }
 
 #[test]
-fn detections_reach_the_browser_as_a_text_message_latest_only() {
+fn detections_reach_the_browser_as_text_messages_in_order_ending_on_the_newest() {
     let viewer = start_viewer(30.0);
     let mut ws = browser(viewer.local_addr());
     assert!(wait_until(Duration::from_secs(2), || viewer.browsers() == 1));
@@ -510,16 +510,26 @@ fn detections_reach_the_browser_as_a_text_message_latest_only() {
             z_mm: 30.0,
         }],
     };
-    // Three before the browser reads: it gets the newest only.
+    // Three in a row: the browser's outbox keeps only the newest waiting,
+    // so it gets some of them (which, depends on when its thread runs), in
+    // order, and always the newest last.
     for n in 1..=3 {
         viewer.publish_detections(&marks(n));
     }
+    let mut seen = Vec::new();
     let text = loop {
         match ws.read().expect("the stream goes on") {
-            Message::Text(t) if t.contains("\"detections\"") => break t,
+            Message::Text(t) if t.contains("\"detections\"") => {
+                let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                seen.push(v["frame_number"].as_u64().unwrap());
+                if seen.last() == Some(&3) {
+                    break t;
+                }
+            }
             _ => {}
         }
     };
+    assert!(seen.windows(2).all(|w| w[0] < w[1]), "{seen:?}");
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     assert_eq!(v["type"], "detections");
     assert_eq!(v["frame_number"], 3);
