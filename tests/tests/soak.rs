@@ -95,14 +95,6 @@ fn processes_of(up: &Watched) -> BTreeMap<String, i32> {
     out
 }
 
-/// RSS (MiB) of pcs up and each of its stages, by name.
-fn rss_of(up: &Watched) -> BTreeMap<String, f64> {
-    processes_of(up)
-        .into_iter()
-        .filter_map(|(name, pid)| Some((name, rss_mb(pid)?)))
-        .collect()
-}
-
 fn open_fds(pid: i32) -> Option<usize> {
     Some(std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count())
 }
@@ -236,7 +228,6 @@ fn soak_with_stage_kills_and_packet_loss() {
         Instant::now() + Duration::from_secs(10),
         &mut BTreeMap::new(),
     );
-    let rss_start = rss_of(&up);
     let stats_start = client.stats();
     let started = Instant::now();
     let end = started + Duration::from_secs(seconds);
@@ -264,7 +255,8 @@ fn soak_with_stage_kills_and_packet_loss() {
             kills += 1;
         }
     }
-    let rss_end = rss_of(&up);
+    // Not one of the minute samples: it may fall just after a kill.
+    let at_end = sample(&up, &instance, started.elapsed());
     let stats_end = client.stats();
     let restarts: Vec<String> = up
         .stderr_lines()
@@ -320,7 +312,7 @@ fn soak_with_stage_kills_and_packet_loss() {
         samples.len()
     );
     let (first, last) = (&samples[0], &samples[samples.len() - 1]);
-    for name in rss_start.keys() {
+    for name in first.rss_mb.keys() {
         let of = |m: &BTreeMap<String, f64>| m.get(name).copied().unwrap_or(f64::NAN);
         let points: Vec<(f64, f64)> = warm
             .iter()
@@ -374,9 +366,9 @@ fn soak_with_stage_kills_and_packet_loss() {
         restarts.iter().all(|l| l.contains(": camera 1 ")),
         "only camera 1 was killed: {restarts:?}"
     );
-    for (name, start) in &rss_start {
+    for (name, start) in &first.rss_mb {
         // Camera 1's stages are new processes by now; the others must be flat.
-        if let Some(end) = rss_end.get(name)
+        if let Some(end) = at_end.rss_mb.get(name)
             && !name.starts_with("camera 1 ")
         {
             assert!(end - start < 20.0, "{name}: RSS {start:.1} → {end:.1} MiB");

@@ -70,16 +70,18 @@ fn an_unprivileged_user_runs_pcs_after_root_on_the_same_instance() {
     std::fs::copy(pcs_bin(), &bin).expect("copying pcs");
     std::fs::set_permissions(&bin, std::fs::Permissions::from_mode(0o755)).expect("chmod pcs");
 
-    let mut as_nobody = Command::new("setpriv");
-    as_nobody
-        .args([
+    let as_nobody = || {
+        let mut c = Command::new("setpriv");
+        c.args([
             "--reuid=nobody",
             "--regid=nogroup",
             "--clear-groups",
             "--reset-env",
         ])
         .arg(&bin);
-    let (status, stdout, stderr) = run_up(as_nobody, &instance);
+        c
+    };
+    let (status, stdout, stderr) = run_up(as_nobody(), &instance);
 
     let nobody_prefix = format!("pcs_{NOBODY_UID}_{instance}_");
     let nobody_root = format!("/tmp/pcs-iceoryx2-{NOBODY_UID}/");
@@ -105,16 +107,7 @@ fn an_unprivileged_user_runs_pcs_after_root_on_the_same_instance() {
     let locked_out = {
         let _restore = ChownBack(nodes.clone());
         std::os::unix::fs::chown(&nodes, Some(0), Some(0)).expect("chown nodes to root");
-        let mut as_nobody = Command::new("setpriv");
-        as_nobody
-            .args([
-                "--reuid=nobody",
-                "--regid=nogroup",
-                "--clear-groups",
-                "--reset-env",
-            ])
-            .arg(&bin);
-        run_up(as_nobody, &instance)
+        run_up(as_nobody(), &instance)
     };
     let nobody_files = nobody_left(&nobody_prefix);
     for f in &nobody_files {

@@ -7,12 +7,8 @@
 use pcs_geometry::CropBox;
 use pcs_sim::SimulatedKinect;
 use pcs_tests::reference_points_in;
-use pcs_vision::eval::{EvalSummary, Evaluation, TruthFrame};
+use pcs_vision::eval::{EvalSummary, Evaluation, TruthFrame, scored_at};
 use pcs_vision::{Perception, Tracker, VisionConfig};
-
-fn truth(camera: &SimulatedKinect, seq: u64) -> TruthFrame {
-    TruthFrame::parse(&serde_json::to_string(&camera.ground_truth(seq)).unwrap()).unwrap()
-}
 
 fn evaluate(
     scene: &pcs_sim::SimConfig,
@@ -31,12 +27,8 @@ fn evaluate(
         let mut detections =
             perception.detect_frames(frames.iter().map(|f| (seq as f64 / 30.0, f)));
         let fed = tracker.update(seq as f64 / 30.0, &mut detections);
-        let around = [
-            truth(&camera, seq.saturating_sub(15)),
-            truth(&camera, seq + 15),
-        ];
-        let (robots, balls) = truth(&camera, seq)
-            .scored(&[&around[0], &around[1]])
+        let (robots, balls) = scored_at(seq, |s| TruthFrame::of(&camera.ground_truth(s)).ok())
+            .unwrap()
             .unwrap();
         eval.add(&robots, &balls, &detections, &fed, &tracker);
     }

@@ -12,7 +12,7 @@ use hdrhistogram::Histogram;
 use pcs_client::MergedCloud;
 use pcs_metrics::{Percentiles, TimeUnit, latency_histogram, now_ns};
 use pcs_ssl::Message;
-use pcs_vision::eval::{EvalSummary, Evaluation, TrueBall, TrueRobot, TruthFrame};
+use pcs_vision::eval::{EvalSummary, Evaluation, Scored, TruthFrame};
 use pcs_vision::{Perception, Tracker, VisionConfig};
 use serde::Serialize;
 
@@ -105,15 +105,15 @@ impl TruthSource {
     }
 
     /// The truth to score a cloud of frame `seq` by, if there is any.
-    fn at(&self, seq: u64) -> Option<(Vec<TrueRobot>, Vec<TrueBall>)> {
+    fn at(&self, seq: u64) -> Option<Scored> {
         match self {
-            TruthSource::Simulator(camera) => Some(simulator_truth(camera, seq)),
+            TruthSource::Simulator(camera) => Some(
+                pcs_vision::eval::scored_at(seq, |s| TruthFrame::of(&camera.ground_truth(s)).ok())
+                    .expect("the simulator has truth for every frame")
+                    .expect("the simulator's robots have teams"),
+            ),
             TruthSource::Recorded(frames) => {
-                let around: Vec<&TruthFrame> = [seq.saturating_sub(15), seq + 15]
-                    .iter()
-                    .filter_map(|s| frames.get(s))
-                    .collect();
-                frames.get(&seq)?.scored(&around).ok()
+                pcs_vision::eval::scored_at(seq, |s| frames.get(&s).cloned())?.ok()
             }
         }
     }
@@ -126,7 +126,7 @@ impl VisionOptions {
             None => VisionConfig::default(),
         };
         if self.simulated_field {
-            simulator_field(&mut c);
+            c = simulator_field(c);
         }
         Ok(c)
     }
@@ -163,10 +163,12 @@ impl VisionOptions {
 }
 
 /// The simulator's paper field, ball and robots (170–190 mm tall).
-fn simulator_field(c: &mut VisionConfig) {
-    *c = c.clone().with_field(&pcs_sim::FIELD);
-    c.ball_diameter_mm = 2.0 * pcs_sim::BALL_RADIUS_MM;
-    c.robot_min_height_mm = 150.0;
+fn simulator_field(c: VisionConfig) -> VisionConfig {
+    VisionConfig {
+        ball_diameter_mm: 2.0 * pcs_sim::BALL_RADIUS_MM,
+        robot_min_height_mm: 150.0,
+        ..c.with_field(&pcs_sim::FIELD)
+    }
 }
 
 /// Perception, tracker and senders: fed one merged cloud at a time.
@@ -429,23 +431,6 @@ fn newest_seq(cloud: &MergedCloud) -> u64 {
         .iter()
         .max_by_key(|f| f.capture_time_ns)
         .map_or(0, |f| u64::from(f.frame_seq))
-}
-
-/// The simulator's match at a frame index, through the truth JSON that
-/// recordings hold (one reader of truth for both); posture is not scored
-/// within half a second (15 frames) of a change.
-pub fn simulator_truth(
-    camera: &pcs_sim::SimulatedKinect,
-    seq: u64,
-) -> (Vec<TrueRobot>, Vec<TrueBall>) {
-    let frame = |s: u64| {
-        let json = serde_json::to_string(&camera.ground_truth(s)).expect("truth serialises");
-        TruthFrame::parse(&json).expect("the simulator's truth parses")
-    };
-    let around = [frame(seq.saturating_sub(15)), frame(seq + 15)];
-    frame(seq)
-        .scored(&[&around[0], &around[1]])
-        .expect("the simulator's robots have teams")
 }
 
 pub fn run(args: VisionArgs) -> anyhow::Result<()> {

@@ -130,6 +130,8 @@ const MIN_MARKER_POINTS: usize = 6;
 /// bodies touch are further apart (shoulders are wider than heads).
 const MARKER_JOIN_MM: f32 = 25.0;
 const MIN_OBJECT_POINTS: usize = 20;
+/// A robot with this many points is well seen: its confidence is 1.
+const WELL_SEEN_ROBOT_POINTS: f64 = 150.0;
 /// A camera's sight of a ball moves with the tracked ball this close.
 const BALL_MOTION_REACH_MM: f64 = 300.0;
 /// A head marker tipped less than this lies flat on a standing robot;
@@ -562,6 +564,8 @@ fn robot(points: &[Point], marker: Option<&Marker>, reach_mm: f64) -> Option<Rob
             }
         });
     let standing = tilt.is_none_or(|(t, _)| t < STANDING_TILT_RAD);
+    let confidence = (points.len() as f64 / WELL_SEEN_ROBOT_POINTS).min(1.0)
+        * if marker.is_some() { 1.0 } else { 0.5 };
     if let Some((t, facing)) = tilt
         && (STANDING_TILT_RAD..LYING_TILT_RAD).contains(&t)
     {
@@ -584,14 +588,12 @@ fn robot(points: &[Point], marker: Option<&Marker>, reach_mm: f64) -> Option<Rob
                 } else {
                     Posture::LyingFront
                 },
-                confidence: (points.len() as f64 / 150.0).min(1.0) * 0.5,
+                confidence: confidence * 0.5,
                 points: points.len(),
                 ends: None,
             });
         }
     }
-    let confidence =
-        (points.len() as f64 / 150.0).min(1.0) * if marker.is_some() { 1.0 } else { 0.5 };
     if marker.is_none()
         && let Some(ends) = lying_ends(&xy, top)
     {

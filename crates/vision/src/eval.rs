@@ -55,18 +55,49 @@ pub struct TruthObject {
     pub posture: String,
 }
 
+/// The robots and balls one frame is scored by.
+pub type Scored = (Vec<TrueRobot>, Vec<TrueBall>);
+
+/// Posture is not scored this many frames (half a second at 30 fps) or
+/// nearer before or after it changes.
+pub const POSTURE_MARGIN_FRAMES: u64 = 15;
+
+/// What to score the cloud of frame `seq` by: the robots and balls of
+/// `truth(seq)`, their posture judged against the frames
+/// [`POSTURE_MARGIN_FRAMES`] before and after (those `truth` has).
+/// `None` when there is no truth for `seq`.
+pub fn scored_at(
+    seq: u64,
+    truth: impl Fn(u64) -> Option<TruthFrame>,
+) -> Option<Result<Scored, String>> {
+    let frame = truth(seq)?;
+    let around: Vec<TruthFrame> = [
+        seq.saturating_sub(POSTURE_MARGIN_FRAMES),
+        seq + POSTURE_MARGIN_FRAMES,
+    ]
+    .into_iter()
+    .filter_map(&truth)
+    .collect();
+    Some(frame.scored(&around.iter().collect::<Vec<_>>()))
+}
+
 impl TruthFrame {
     pub fn parse(json: &str) -> Result<TruthFrame, String> {
         serde_json::from_str(json).map_err(|e| e.to_string())
     }
 
+    /// Truth from the simulator's own type, through the JSON recordings
+    /// hold: one reader of truth for both.
+    pub fn of(truth: &impl serde::Serialize) -> Result<TruthFrame, String> {
+        serde_json::to_value(truth)
+            .and_then(serde_json::from_value)
+            .map_err(|e| e.to_string())
+    }
+
     /// The robots and balls to score, posture not scored where it differs
     /// in `around` (the truth half a second before and after) or is
     /// changing.
-    pub fn scored(
-        &self,
-        around: &[&TruthFrame],
-    ) -> Result<(Vec<TrueRobot>, Vec<TrueBall>), String> {
+    pub fn scored(&self, around: &[&TruthFrame]) -> Result<Scored, String> {
         let mut robots = Vec::new();
         let mut balls = Vec::new();
         for o in &self.objects {
@@ -272,6 +303,28 @@ fn spread(values: &[f64]) -> Spread {
 mod tests {
     use super::*;
     use crate::detect::{Posture, RobotDetection};
+
+    #[test]
+    fn posture_is_not_scored_half_a_second_before_a_fall() {
+        let frame = |i: u64, posture: &str| TruthFrame {
+            frame_index: i,
+            objects: vec![TruthObject {
+                label: 16,
+                kind: "robot".into(),
+                team: Some("blue".into()),
+                position_mm: [0.0; 3],
+                centre_mm: [0.0; 3],
+                heading_rad: 0.0,
+                posture: posture.into(),
+            }],
+        };
+        // Falls at frame 40: frame 25 is 15 frames before, frame 24 is not.
+        let truth = |i: u64| Some(frame(i, if i >= 40 { "fallen" } else { "standing" }));
+        let near = |seq| scored_at(seq, truth).unwrap().unwrap().0[0].near_transition;
+        assert!(near(25));
+        assert!(!near(24));
+        assert!(scored_at(3, |i| (i != 3).then(|| frame(i, "standing"))).is_none());
+    }
 
     #[test]
     fn a_robot_found_twice_off_and_once_missing_is_scored_so() {

@@ -417,6 +417,13 @@ mod tests {
         }
     }
 
+    /// The robot number of each detection's track.
+    fn numbers(tracker: &Tracker, fed: &[Option<usize>]) -> Vec<u32> {
+        fed.iter()
+            .map(|f| tracker.robots()[f.unwrap()].robot_id)
+            .collect()
+    }
+
     fn frame(robots: Vec<RobotDetection>) -> Detections {
         Detections {
             robots,
@@ -464,10 +471,7 @@ mod tests {
             robot(505.0, 0.0, Some(Team::Blue)),
         ]);
         let fed = tracker.update(0.5, &mut back);
-        let ids: Vec<u32> = fed
-            .iter()
-            .map(|f| tracker.robots()[f.unwrap()].robot_id)
-            .collect();
+        let ids = numbers(&tracker, &fed);
         assert_eq!(ids, [0, 1]);
     }
 
@@ -503,10 +507,7 @@ mod tests {
             robot(-900.0, 800.0, Some(Team::Blue)),
         ]);
         let fed = tracker.update(1.0 / 30.0, &mut back);
-        let ids: Vec<u32> = fed
-            .iter()
-            .map(|f| tracker.robots()[f.unwrap()].robot_id)
-            .collect();
+        let ids = numbers(&tracker, &fed);
         assert_eq!(ids, [0, 1, 2]);
     }
 
@@ -524,10 +525,7 @@ mod tests {
             robot(0.0, 900.0, Some(Team::Yellow)),
         ]);
         let fed = tracker.update(0.0, &mut d);
-        let ids: Vec<u32> = fed
-            .iter()
-            .map(|f| tracker.robots()[f.unwrap()].robot_id)
-            .collect();
+        let ids = numbers(&tracker, &fed);
         // The third stands on no listed spot: the smallest unlisted number.
         assert_eq!(ids, [3, 7, 0]);
     }
