@@ -22,6 +22,7 @@ impl AcquireArgs {
             noise: NoiseArg::On,
             sim_camera: None,
             fps: None,
+            start_at_ns: None,
             frames: None,
             recording: None,
             looping: false,
@@ -54,6 +55,7 @@ impl AcquireArgs {
             noise,
             sim_camera,
             fps,
+            start_at_ns,
             frames,
             recording,
             looping,
@@ -79,6 +81,7 @@ impl AcquireArgs {
             .option("--noise", value_name(noise))
             .optional("--sim-camera", shown(sim_camera))
             .optional("--fps", shown(fps))
+            .optional("--start-at-ns", shown(start_at_ns))
             .optional("--frames", shown(frames))
             .optional("--recording", recording.as_ref())
             .flag("--loop", *looping)

@@ -161,9 +161,16 @@ pub struct AcquireArgs {
     /// Frames per second of a paced source (default: its own, 30 for the
     /// simulator); 0 = as fast as the slowest stage takes them (at most
     /// 2 frames not yet published). Scene time stays
-    /// frame index / 30 s.
+    /// (frame index + the camera's shutter phase) / 30 s.
     #[arg(long)]
     pub fps: Option<f64>,
+    /// `--source sim`: the realtime instant (ns since the Unix epoch) of
+    /// frame 0, shared by every camera of one `pcs up`: a camera started
+    /// later (or restarted) begins at the frame due now, so simulated
+    /// cameras show one world at each instant, as real cameras do. Without
+    /// it frame 0 is this stage's start.
+    #[arg(long, value_name = "NS")]
+    pub start_at_ns: Option<u64>,
     /// Stop after this many frames (default: run until SIGINT/SIGTERM).
     #[arg(long)]
     pub frames: Option<u64>,
@@ -252,6 +259,7 @@ impl AcquireArgs {
         };
         given(self.sim_camera.is_some(), "--sim-camera", &["sim"])?;
         given(self.clutter, "--clutter", &["sim"])?;
+        given(self.start_at_ns.is_some(), "--start-at-ns", &["sim"])?;
         given(self.recording.is_some(), "--recording", &["replay"])?;
         given(self.looping, "--loop", &["replay", "images"])?;
         given(self.depth_dir.is_some(), "--depth-dir", &["images"])?;
@@ -284,7 +292,10 @@ impl AcquireArgs {
             .map(CalibrationFile::load)
             .transpose()?;
         match self.source {
-            SourceKind::Sim => open_source_with(SourceKind::Sim, position, &self.sim_config()?),
+            SourceKind::Sim => Ok(Box::new(
+                sim_camera_at(position, &self.sim_config()?)?
+                    .with_shutter_phase(sim::shutter_phase(self.camera)),
+            )),
             SourceKind::Replay => {
                 let path = self.recording.as_deref().ok_or_else(|| {
                     anyhow::anyhow!("--source replay: needs --recording FILE (made by pcs record)")
@@ -368,11 +379,18 @@ pub fn simulated_camera(camera: u16) -> anyhow::Result<sim::SimulatedKinect> {
     simulated_camera_with(camera, &sim::SimConfig::DEFAULT)
 }
 
-/// The simulated camera for an id and configuration.
+/// The simulated camera for an id and configuration, at its shutter phase
+/// ([`sim::shutter_phase`]): what `pcs acquire --camera ID` renders.
 pub fn simulated_camera_with(
     camera: u16,
     config: &sim::SimConfig,
 ) -> anyhow::Result<sim::SimulatedKinect> {
+    Ok(sim_camera_at(camera, config)?.with_shutter_phase(sim::shutter_phase(camera)))
+}
+
+/// The simulator at paper position `position`, shutter phase 0.
+fn sim_camera_at(position: u16, config: &sim::SimConfig) -> anyhow::Result<sim::SimulatedKinect> {
+    let camera = position;
     sim::SimulatedKinect::paper_camera_with(camera, config).ok_or_else(|| {
         anyhow::anyhow!(
             "--camera {camera}: the simulator has cameras 1–4 (the paper's four positions)"
@@ -477,10 +495,12 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         )),
         _ => None,
     };
-    let mut pacer = interval.map(|i| Pacer::new(i, args.camera, Instant::now()));
+    let start = frame_zero_instant(args.start_at_ns);
+    let mut pacer = interval.map(|i| Pacer::new(i, args.camera, start));
     let mut health = SourceMonitor::new(Instant::now());
     let mut skipped = 0u64;
-    let mut index = 0u64;
+    // A shared start already past: begin at the frame due now.
+    let mut index = pacer.as_mut().map_or(0, |p| p.resume(Instant::now()));
     let mut frames_read = 0u64;
 
     let mut truth_out = shm.sender::<TruthRecord>(&service::truth_of(args.camera))?;
@@ -629,6 +649,22 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// The instant of frame 0: `--start-at-ns` (a realtime instant, shared by
+/// processes) on this process's monotonic clock, or now.
+fn frame_zero_instant(start_at_ns: Option<u64>) -> Instant {
+    let now = Instant::now();
+    let Some(start_ns) = start_at_ns else {
+        return now;
+    };
+    let realtime_ns = now_ns();
+    if start_ns <= realtime_ns {
+        now.checked_sub(Duration::from_nanos(realtime_ns - start_ns))
+            .unwrap_or(now)
+    } else {
+        now + Duration::from_nanos(start_ns - realtime_ns)
+    }
 }
 
 /// Sends a frame's ground truth as JSON on the camera's truth hop. Truth too

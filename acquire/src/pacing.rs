@@ -13,11 +13,11 @@ use std::time::{Duration, Instant};
 
 use pcs_frame::status::{SourceHealth, StageStatus};
 
-/// Where in the frame interval camera `id` takes its frames: spread by the
-/// golden ratio, so any set of ids lands well apart.
+/// Where in the frame interval camera `id` takes its frames: the
+/// simulator's shutter phase ([`pcs_sim::shutter_phase`], spread by the
+/// golden ratio), so a simulated frame shows the instant it is taken at.
 pub fn camera_phase(id: u16, interval: Duration) -> Duration {
-    const GOLDEN: f64 = 0.618_033_988_749_895;
-    interval.mul_f64((f64::from(id) * GOLDEN).fract())
+    interval.mul_f64(pcs_sim::shutter_phase(id))
 }
 
 /// Frames at a fixed interval from a start, offset by the camera's phase.

@@ -506,11 +506,13 @@ fn remove_stale_run_dirs(instance: &str) {
 
 /// Every camera's stage options: acquire reads the camera's source and
 /// reconnects (and fails as `--source-fault` says), filter crops as the
-/// camera's crop says, publish sends to the camera's endpoint.
+/// camera's crop says, publish sends to the camera's endpoint. Simulated
+/// cameras count frames from `start_at_ns`, one instant for all.
 fn stage_plans(
     args: &UpArgs,
     deployment: &Deployment,
     calibrations: &BTreeMap<u16, PathBuf>,
+    start_at_ns: u64,
 ) -> BTreeMap<u16, StagePlan> {
     let mut plans = BTreeMap::new();
     for c in &deployment.cameras {
@@ -524,6 +526,10 @@ fn stage_plans(
             if let Some(seed) = args.seed {
                 plan.acquire.seed = seed;
             }
+            // And one clock: frame k of every camera (and of a restarted
+            // one) is taken at the same instant of the match, so a client
+            // merging them sees one world, as with real cameras.
+            plan.acquire.start_at_ns = Some(start_at_ns);
         }
         // A camera that goes away is reported offline and reopened, never
         // a reason for acquire to exit.
@@ -599,7 +605,7 @@ fn supervise(
     };
 
     let statuses: Statuses = Arc::default();
-    let plans = stage_plans(args, deployment, &calibrations);
+    let plans = stage_plans(args, deployment, &calibrations, pcs_metrics::now_ns());
     let cameras: Vec<u16> = plans.keys().copied().collect();
     let mut supervisor = Supervisor::new(&cameras, &args.stages);
     let mut tally = Tally::default();
@@ -782,13 +788,15 @@ mod tests {
                 .into_iter()
                 .map(|id| (id, PathBuf::from(format!("camera{id}.toml"))))
                 .collect();
-            stage_plans(&args, &deployment, &calibrations)
+            stage_plans(&args, &deployment, &calibrations, 77)
         };
         let humanoid = plans(&["--scene", "humanoid-match", "--seed", "9"]);
         assert_eq!(humanoid.len(), 4);
         for plan in humanoid.values() {
             assert_eq!(plan.acquire.scene, pcs_acquire::SceneArg::HumanoidMatch);
             assert_eq!(plan.acquire.seed, 9);
+            // One clock for the cameras of one `pcs up`.
+            assert_eq!(plan.acquire.start_at_ns, Some(77));
         }
         for plan in plans(&[]).values() {
             assert_eq!(plan.acquire.scene, pcs_acquire::SceneArg::Match);

@@ -74,9 +74,13 @@ pub struct VisionArgs {
 
 /// Where the evaluation's truth comes from.
 pub enum TruthSource {
-    /// A simulated camera of the scene the cameras show: the truth is the
-    /// same for all of them.
-    Simulator(Box<pcs_sim::SimulatedKinect>),
+    /// The scene the simulated cameras show. The truth of a frame is the
+    /// scene at the instant its camera took it, so per camera id a
+    /// simulated camera at that camera's shutter phase.
+    Simulator {
+        config: pcs_sim::SimConfig,
+        cameras: std::collections::HashMap<u16, pcs_sim::SimulatedKinect>,
+    },
     /// A recording's truth, by frame index.
     Recorded(std::collections::HashMap<u64, TruthFrame>),
 }
@@ -104,14 +108,27 @@ impl TruthSource {
         Ok(TruthSource::Recorded(frames))
     }
 
-    /// The truth to score a cloud of frame `seq` by, if there is any.
-    fn at(&self, seq: u64) -> Option<Scored> {
+    /// The truth to score a cloud by whose newest frame is camera
+    /// `camera`'s frame `seq`, if there is any.
+    fn at(&mut self, camera: u16, seq: u64) -> Option<Scored> {
         match self {
-            TruthSource::Simulator(camera) => Some(
-                pcs_vision::eval::scored_at(seq, |s| TruthFrame::of(&camera.ground_truth(s)).ok())
+            TruthSource::Simulator { config, cameras } => {
+                let camera = match cameras.entry(camera) {
+                    std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+                    std::collections::hash_map::Entry::Vacant(e) => {
+                        // The truth is the same from every position.
+                        let position = pcs_sim::SimulatedKinect::paper_camera_with(1, config)?;
+                        e.insert(position.with_shutter_phase(pcs_sim::shutter_phase(camera)))
+                    }
+                };
+                Some(
+                    pcs_vision::eval::scored_at(seq, |s| {
+                        TruthFrame::of(&camera.ground_truth(s)).ok()
+                    })
                     .expect("the simulator has truth for every frame")
                     .expect("the simulator's robots have teams"),
-            ),
+                )
+            }
             TruthSource::Recorded(frames) => {
                 pcs_vision::eval::scored_at(seq, |s| frames.get(&s).cloned())?.ok()
             }
@@ -321,7 +338,8 @@ impl VisionRun {
             self.balls += d.balls.len() as u64;
         }
         if let Some((eval, truth)) = self.eval.as_mut()
-            && let Some((robots, balls)) = truth.at(newest_seq(cloud))
+            && let Some((camera, seq)) = newest_frame(cloud)
+            && let Some((robots, balls)) = truth.at(camera, seq)
         {
             eval.add(&robots, &balls, &detections, &fed, &self.tracker);
         }
@@ -423,14 +441,14 @@ enum Destination {
     Tracker,
 }
 
-/// The frame index of the cloud's newest camera frame (simulated cameras
-/// started together count frames alike): the instant its packet is for.
-fn newest_seq(cloud: &MergedCloud) -> u64 {
+/// The camera and frame index of the cloud's newest camera frame: the
+/// instant its packet is for.
+fn newest_frame(cloud: &MergedCloud) -> Option<(u16, u64)> {
     cloud
         .frames
         .iter()
         .max_by_key(|f| f.capture_time_ns)
-        .map_or(0, |f| u64::from(f.frame_seq))
+        .map(|f| (f.camera_id, u64::from(f.frame_seq)))
 }
 
 pub fn run(args: VisionArgs) -> anyhow::Result<()> {
@@ -448,9 +466,10 @@ pub fn run(args: VisionArgs) -> anyhow::Result<()> {
                 seed: args.seed,
                 ..pcs_acquire::AcquireArgs::new(1, "eval")
             };
-            let camera = pcs_sim::SimulatedKinect::paper_camera_with(1, &acquire.sim_config()?)
-                .expect("camera 1 is simulated");
-            Some(TruthSource::Simulator(Box::new(camera)))
+            Some(TruthSource::Simulator {
+                config: acquire.sim_config()?,
+                cameras: std::collections::HashMap::new(),
+            })
         }
         (None, false) => None,
     };

@@ -35,8 +35,10 @@
 //! parameters and the measured cost.
 //!
 //! Determinism: a frame is a pure function of (configuration, camera,
-//! frame index): scene time is `frame_index / 30` s and every random draw
-//! is a hash of (seed, camera, frame index, pixel). Any frame renders to
+//! frame index): scene time is `(frame_index + phase) / 30` s, `phase` the
+//! camera's shutter phase ([`SimulatedKinect::with_shutter_phase`], 0
+//! unless set), and every random draw is a hash of (seed, camera, frame
+//! index, pixel). Any frame renders to
 //! the same bytes in any order, in any process.
 //!
 //! Cost: [`SimulatedKinect::new`] precomputes every pixel's ray and the
@@ -168,6 +170,17 @@ pub struct SimulatedKinect {
     parts: Vec<Part>,
     rects: [Option<Rect>; scene::MAX_MOVING_OBJECTS],
     stream_key: u64,
+    /// Where in each frame interval the shutter opens, as a fraction of it.
+    shutter_phase: f64,
+}
+
+/// Where in the frame interval camera `camera_id`'s shutter opens, as a
+/// fraction of the interval: spread by the golden ratio, so any set of ids
+/// lands well apart, as free-running cameras do. The acquire stage paces a
+/// simulated camera by it, so a frame's capture time and scene time agree.
+pub fn shutter_phase(camera_id: u16) -> f64 {
+    const GOLDEN: f64 = 0.618_033_988_749_895;
+    (f64::from(camera_id) * GOLDEN).fract()
 }
 
 impl SimulatedKinect {
@@ -324,7 +337,26 @@ impl SimulatedKinect {
             parts: Vec::with_capacity(scene::ROBOT_PARTS),
             rects: [None; scene::MAX_MOVING_OBJECTS],
             stream_key: noise::stream_key(config.seed, camera_key(&intrinsics, &pose)),
+            shutter_phase: 0.0,
         }
+    }
+
+    /// The same camera with its shutter `phase` (a fraction of the frame
+    /// interval, 0..1) into each interval: frame `k` shows the scene at
+    /// `(k + phase) / 30` s. Cameras paced at their phases from one start
+    /// then show one world at every instant.
+    ///
+    /// # Panics
+    /// If `phase` is not in 0..1.
+    pub fn with_shutter_phase(mut self, phase: f64) -> SimulatedKinect {
+        assert!((0.0..1.0).contains(&phase), "shutter phase {phase} not in 0..1");
+        self.shutter_phase = phase;
+        self
+    }
+
+    /// The scene time frame `frame_index` shows, in seconds.
+    pub fn scene_time_s(&self, frame_index: u64) -> f64 {
+        (frame_index as f64 + self.shutter_phase) / Self::FPS
     }
 
     pub fn intrinsics(&self) -> Intrinsics {
@@ -340,7 +372,7 @@ impl SimulatedKinect {
         &self.config
     }
 
-    /// Renders frame `frame_index` (scene time `frame_index / FPS` s) into
+    /// Renders frame `frame_index` (scene time [`Self::scene_time_s`]) into
     /// row-major buffers: `depth_mm[v·width + u]` is the camera-z reading in
     /// mm of the first surface on the ray through pixel (u, v) (true depth
     /// plus noise, rounded), or 0 for no reading (nothing hit, outside
@@ -389,7 +421,11 @@ impl SimulatedKinect {
 
         // Moving parts into the scratch surfaces.
         self.rects = [None; scene::MAX_MOVING_OBJECTS];
-        let moving = scene::moving_objects_at(self.config.scene, self.config.seed, frame_index);
+        let moving = scene::moving_objects_at_s(
+            self.config.scene,
+            self.config.seed,
+            self.scene_time_s(frame_index),
+        );
         if !moving.as_slice().is_empty() {
             let view = View {
                 width: self.width,
@@ -517,8 +553,12 @@ impl SimulatedKinect {
     pub fn scene_objects(&self, frame_index: u64) -> Vec<SceneObject> {
         match self.config.scene {
             SceneKind::Match | SceneKind::HumanoidMatch => {
-                scene::moving_objects_at(self.config.scene, self.config.seed, frame_index)
-                    .as_slice()
+                scene::moving_objects_at_s(
+                    self.config.scene,
+                    self.config.seed,
+                    self.scene_time_s(frame_index),
+                )
+                .as_slice()
                     .to_vec()
             }
             SceneKind::Calibration { .. } => self.static_objects.clone(),
@@ -544,7 +584,7 @@ impl SimulatedKinect {
         };
         GroundTruth {
             frame_index,
-            time_s: frame_index as f64 / Self::FPS,
+            time_s: self.scene_time_s(frame_index),
             scene: self.config.scene,
             seed: self.config.seed,
             noise: self.config.sensor.is_noisy(),

@@ -1,5 +1,5 @@
-//! What the simulated cameras look at, as pure functions of time
-//! (`t = frame_index / 30` s).
+//! What the simulated cameras look at, as pure functions of scene time
+//! (`t = (frame_index + shutter phase) / 30` s).
 //!
 //! Field coordinates throughout: mm, origin at the field centre on the
 //! floor, z up, x along the goal-to-goal line.
@@ -586,18 +586,23 @@ impl MovingObjects {
 /// The moving objects of `scene` (seeded by `seed`) at a frame; none in
 /// the calibration scene.
 pub(crate) fn moving_objects_at(scene: SceneKind, seed: u64, frame_index: u64) -> MovingObjects {
+    moving_objects_at_s(scene, seed, frame_index as f64 / super::SimulatedKinect::FPS)
+}
+
+/// The moving objects at scene time `t_s`.
+pub(crate) fn moving_objects_at_s(scene: SceneKind, seed: u64, t_s: f64) -> MovingObjects {
     let mut moving = MovingObjects {
         objects: [UNUSED_OBJECT; MAX_MOVING_OBJECTS],
         len: 0,
     };
     match scene {
         SceneKind::Match => {
-            let objects = match_objects_at(frame_index);
+            let objects = match_objects_at_s(t_s);
             moving.objects[..objects.len()].copy_from_slice(&objects);
             moving.len = objects.len();
         }
         SceneKind::HumanoidMatch => {
-            let objects = humanoid::objects_at(seed, frame_index);
+            let objects = humanoid::objects_at_s(seed, t_s);
             moving.objects[..objects.len()].copy_from_slice(&objects);
             moving.len = objects.len();
         }
@@ -636,7 +641,10 @@ fn robot_at(k: usize, spec: &RobotSpec, t_s: f64) -> SceneObject {
 /// The match scene's objects at a frame: robots (yellow, yellow, yellow,
 /// blue, blue, blue), then the ball.
 pub(crate) fn match_objects_at(frame_index: u64) -> [SceneObject; MATCH_OBJECTS] {
-    let t_s = frame_index as f64 / super::SimulatedKinect::FPS;
+    match_objects_at_s(frame_index as f64 / super::SimulatedKinect::FPS)
+}
+
+pub(crate) fn match_objects_at_s(t_s: f64) -> [SceneObject; MATCH_OBJECTS] {
     let ([x, y], heading_rad) = BALL_PATH.at(t_s);
     let ball = SceneObject {
         label: label::object(ROBOTS.len()),

@@ -11,7 +11,7 @@ use super::scene::{Board, ObjectKind, Posture, SceneKind, SceneObject, Team};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GroundTruth {
     pub frame_index: u64,
-    /// `frame_index / 30`.
+    /// The scene time the frame shows: `(frame_index + shutter phase) / 30`.
     pub time_s: f64,
     pub scene: SceneKind,
     pub seed: u64,

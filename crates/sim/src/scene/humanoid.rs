@@ -500,11 +500,10 @@ fn ball_at(seed: u64, layout: &Layout, robots: &[SceneObject; ROBOTS], t_s: f64)
     Point3::new(p.x, p.y, z)
 }
 
-/// The match at frame `frame_index`: robots (yellow ×3, blue ×3), the
-/// ball, the referee.
-pub(crate) fn objects_at(seed: u64, frame_index: u64) -> [SceneObject; OBJECTS] {
+/// The match at scene time `t_s`: robots (yellow ×3, blue ×3), the ball,
+/// the referee.
+pub(crate) fn objects_at_s(seed: u64, t_s: f64) -> [SceneObject; OBJECTS] {
     let layout = layout(seed);
-    let t_s = frame_index as f64 / super::super::SimulatedKinect::FPS;
     let robots = robots_at(&layout, t_s);
     let centre = ball_at(seed, &layout, &robots, t_s);
     // Rolling direction: toward where the ball is a frame later.
