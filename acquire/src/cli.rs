@@ -155,6 +155,7 @@ mod tests {
             noise: NoiseArg::Off,
             sim_camera: Some(3),
             fps: Some(29.97),
+            start_at_ns: Some(1_797_000_000_123_456_789),
             frames: Some(1800),
             recording: Some(PathBuf::from("/data/match one.pcsrec")),
             looping: true,

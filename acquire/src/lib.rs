@@ -781,6 +781,35 @@ mod tests {
     }
 
     #[test]
+    fn a_simulated_camera_shows_the_instant_of_its_shutter_phase() {
+        // Pacing takes camera c's frame k at (k + φ_c) intervals from frame
+        // 0's instant; the scene it shows is that instant's.
+        let source = parse(&["--camera", "2"]).open_source(2).unwrap();
+        let truth = source.ground_truth(30).unwrap();
+        assert_eq!(truth.time_s, (30.0 + sim::shutter_phase(2)) / 30.0);
+        let paced = pacing::camera_phase(2, Duration::from_secs(1)).as_secs_f64();
+        assert!((paced - sim::shutter_phase(2)).abs() < 1e-9, "{paced}");
+        // Another position renders at this camera id's phase: its pacing's.
+        let moved = parse(&["--camera", "7", "--sim-camera", "3"]).open_source(3).unwrap();
+        assert_eq!(
+            moved.ground_truth(0).unwrap().time_s,
+            sim::shutter_phase(7) / 30.0
+        );
+    }
+
+    #[test]
+    fn a_shared_start_in_the_past_is_that_long_ago_on_this_clock() {
+        let ago = Duration::from_secs(3600);
+        let start_ns = now_ns() - ago.as_nanos() as u64;
+        let measured = frame_zero_instant(Some(start_ns)).elapsed();
+        // Two clocks read a moment apart: equal to well within a frame.
+        assert!(measured.abs_diff(ago) < Duration::from_millis(30), "{measured:?}");
+        assert!(frame_zero_instant(None).elapsed() < Duration::from_secs(1));
+        let ahead = frame_zero_instant(Some(now_ns() + 10_000_000_000));
+        assert!(ahead > Instant::now() + Duration::from_secs(9));
+    }
+
+    #[test]
     fn source_options_belong_to_their_source() {
         let e = |a: &[&str]| {
             parse(a)
@@ -793,6 +822,8 @@ mod tests {
             e(&["--camera", "1", "--loop"]).contains("--loop: only with --source replay|images")
         );
         assert!(e(&["--camera", "1", "--recording", "x"]).contains("--source replay"));
+        let replay_start = ["--camera", "1", "--source", "replay", "--start-at-ns", "5"];
+        assert!(e(&replay_start).contains("--start-at-ns: only with --source sim"));
         assert!(e(&["--camera", "1", "--source", "replay"]).contains("needs --recording"));
         assert!(e(&["--camera", "1", "--source", "images"]).contains("needs --depth-dir"));
         let missing = e(&[

@@ -5,7 +5,7 @@
 //! checks a second of frames spread over ten, a fall included.
 
 use pcs_geometry::CropBox;
-use pcs_sim::SimulatedKinect;
+use pcs_sim::{SimulatedKinect, shutter_phase};
 use pcs_tests::reference_points_in;
 use pcs_vision::eval::{EvalSummary, Evaluation, TruthFrame, scored_at};
 use pcs_vision::{Perception, Tracker, VisionConfig};
@@ -16,17 +16,29 @@ fn evaluate(
     config: VisionConfig,
 ) -> EvalSummary {
     let crop = CropBox::default();
-    let camera = SimulatedKinect::paper_camera_with(1, scene).unwrap();
+    // Each camera shows the instant of its shutter phase; the cloud is
+    // scored at its newest frame's, as `pcs vision --eval` does.
+    let scene_time_s = |camera: u16, seq: u64| (seq as f64 + shutter_phase(camera)) / 30.0;
+    let newest = (1..=4u16)
+        .max_by(|a, b| shutter_phase(*a).total_cmp(&shutter_phase(*b)))
+        .unwrap();
+    let camera = SimulatedKinect::paper_camera_with(1, scene)
+        .unwrap()
+        .with_shutter_phase(shutter_phase(newest));
     let mut perception = Perception::new(config);
     let mut tracker = Tracker::default();
     let mut eval = Evaluation::new();
     for seq in frames {
         let frames: Vec<_> = (1..=4)
-            .map(|camera| reference_points_in(scene, camera, seq, &crop))
+            .map(|camera| {
+                (
+                    scene_time_s(camera, seq),
+                    reference_points_in(scene, camera, seq, &crop),
+                )
+            })
             .collect();
-        let mut detections =
-            perception.detect_frames(frames.iter().map(|f| (seq as f64 / 30.0, f)));
-        let fed = tracker.update(seq as f64 / 30.0, &mut detections);
+        let mut detections = perception.detect_frames(frames.iter().map(|(t, f)| (*t, f)));
+        let fed = tracker.update(scene_time_s(newest, seq), &mut detections);
         let (robots, balls) = scored_at(seq, |s| TruthFrame::of(&camera.ground_truth(s)).ok())
             .unwrap()
             .unwrap();
