@@ -10,9 +10,10 @@ use pcs_tests::reference_points_in;
 use pcs_vision::eval::{EvalSummary, Evaluation, TruthFrame, scored_at};
 use pcs_vision::{Perception, Tracker, VisionConfig};
 
+/// Detects and tracks `frames` in order, scoring those marked `true`.
 fn evaluate(
     scene: &pcs_sim::SimConfig,
-    frames: impl Iterator<Item = u64>,
+    frames: impl Iterator<Item = (u64, bool)>,
     config: VisionConfig,
 ) -> EvalSummary {
     let crop = CropBox::default();
@@ -25,10 +26,10 @@ fn evaluate(
     let camera = SimulatedKinect::paper_camera_with(1, scene)
         .unwrap()
         .with_shutter_phase(shutter_phase(newest));
+    let mut tracker = Tracker::default().with_ball_radius(config.ball_radius_mm());
     let mut perception = Perception::new(config);
-    let mut tracker = Tracker::default();
     let mut eval = Evaluation::new();
-    for seq in frames {
+    for (seq, scored) in frames {
         let frames: Vec<_> = (1..=4)
             .map(|camera| {
                 (
@@ -37,8 +38,20 @@ fn evaluate(
                 )
             })
             .collect();
+        // As `pcs vision` does: the tracked balls' motion moves each
+        // camera's sight to the newest frame's instant.
+        perception.set_ball_motion(
+            tracker.time_s(),
+            tracker
+                .balls()
+                .iter()
+                .map(|b| (b.centre_mm, b.velocity_mm_s)),
+        );
         let mut detections = perception.detect_frames(frames.iter().map(|(t, f)| (*t, f)));
         let fed = tracker.update(scene_time_s(newest, seq), &mut detections);
+        if !scored {
+            continue;
+        }
         let (robots, balls) = scored_at(seq, |s| TruthFrame::of(&camera.ground_truth(s)).ok())
             .unwrap()
             .unwrap();
@@ -60,7 +73,7 @@ fn robots_and_ball_of_the_simulated_match_are_found_where_they_are() {
     // Every 10th frame of 10 s: robot 0 falls at 2 s and lies until 5.8 s.
     let s = evaluate(
         &pcs_sim::SimConfig::DEFAULT,
-        (0..300).step_by(10),
+        (0..300).step_by(10).map(|seq| (seq, true)),
         simulator_config(),
     );
     println!("{}", serde_json::to_string_pretty(&s).unwrap());
@@ -79,18 +92,21 @@ fn robots_and_ball_of_the_simulated_match_are_found_where_they_are() {
 
 #[test]
 fn the_humanoid_match_is_found_where_it_is() {
-    // Every 10th frame of 20 s of seed 1: 3 v 3 humanoids of 250–450 mm,
-    // two of them touching, a fall, the ball kicked and under a robot.
+    // Fifteen frames in a row at the start of every 2 s of 20 s of seed 1,
+    // the last ten scored (the first five let the tracks' velocities and
+    // headings settle, as at 30 Hz): 3 v 3 humanoids of 250–450 mm, two of
+    // them touching, a fall, the ball kicked and under a robot.
     let scene = pcs_sim::SimConfig::new(pcs_sim::SceneKind::HumanoidMatch, 1);
     let config =
         VisionConfig::default().with_field(&pcs_geometry::field::FieldDimensions::SSL_HUMANOID);
-    let s = evaluate(&scene, (0..600).step_by(10), config);
+    let frames = (0..10u64).flat_map(|k| (0..15).map(move |i| (k * 60 + i, i >= 5)));
+    let s = evaluate(&scene, frames, config);
     println!("{}", serde_json::to_string_pretty(&s).unwrap());
-    assert_eq!(s.frames, 60);
+    assert_eq!(s.frames, 100);
     assert!(s.robot_recall >= 0.97, "{s:?}");
     assert!(s.robot_precision >= 0.97, "{s:?}");
     assert!(s.position_error_mm.p95 <= 20.0, "{s:?}");
-    assert!(s.heading_error_deg.p95 <= 6.0, "{s:?}");
+    assert!(s.heading_error_deg.p95 <= 5.0, "{s:?}");
     assert_eq!(s.team_accuracy, 1.0, "{s:?}");
     assert!(s.fallen_accuracy >= 0.99, "{s:?}");
     assert!(s.ball_recall >= 0.95, "{s:?}");

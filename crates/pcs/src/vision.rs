@@ -232,7 +232,8 @@ impl VisionRun {
         let geometry = pcs_vision::ssl::geometry_packet(&config).encode_to_vec();
         VisionRun {
             tracker: Tracker::new(config.robots_per_team)
-                .with_numbers(config.robot_numbers.clone()),
+                .with_numbers(config.robot_numbers.clone())
+                .with_ball_radius(config.ball_radius_mm()),
             perception: Perception::new(config),
             vision,
             tracker_out,
@@ -286,6 +287,7 @@ impl VisionRun {
         }
         let started = now_ns();
         self.perception.set_ball_motion(
+            self.tracker.time_s(),
             self.tracker
                 .balls()
                 .iter()

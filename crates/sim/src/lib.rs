@@ -349,7 +349,10 @@ impl SimulatedKinect {
     /// # Panics
     /// If `phase` is not in 0..1.
     pub fn with_shutter_phase(mut self, phase: f64) -> SimulatedKinect {
-        assert!((0.0..1.0).contains(&phase), "shutter phase {phase} not in 0..1");
+        assert!(
+            (0.0..1.0).contains(&phase),
+            "shutter phase {phase} not in 0..1"
+        );
         self.shutter_phase = phase;
         self
     }
@@ -552,15 +555,13 @@ impl SimulatedKinect {
     /// (none without clutter).
     pub fn scene_objects(&self, frame_index: u64) -> Vec<SceneObject> {
         match self.config.scene {
-            SceneKind::Match | SceneKind::HumanoidMatch => {
-                scene::moving_objects_at_s(
-                    self.config.scene,
-                    self.config.seed,
-                    self.scene_time_s(frame_index),
-                )
-                .as_slice()
-                    .to_vec()
-            }
+            SceneKind::Match | SceneKind::HumanoidMatch => scene::moving_objects_at_s(
+                self.config.scene,
+                self.config.seed,
+                self.scene_time_s(frame_index),
+            )
+            .as_slice()
+            .to_vec(),
             SceneKind::Calibration { .. } => self.static_objects.clone(),
         }
     }

@@ -586,7 +586,11 @@ impl MovingObjects {
 /// The moving objects of `scene` (seeded by `seed`) at a frame; none in
 /// the calibration scene.
 pub(crate) fn moving_objects_at(scene: SceneKind, seed: u64, frame_index: u64) -> MovingObjects {
-    moving_objects_at_s(scene, seed, frame_index as f64 / super::SimulatedKinect::FPS)
+    moving_objects_at_s(
+        scene,
+        seed,
+        frame_index as f64 / super::SimulatedKinect::FPS,
+    )
 }
 
 /// The moving objects at scene time `t_s`.

@@ -30,6 +30,7 @@ use nalgebra::{Matrix2, Matrix3, Point3, SymmetricEigen, Vector2, Vector3};
 use pcs_wire::WirePoint;
 
 use crate::config::{Colour, VisionConfig, hsv, hue_distance};
+use crate::track::ball_flight;
 
 /// What a point's colour says it may belong to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -122,9 +123,11 @@ const MARKER_PLANE_MM: f64 = 10.0;
 const MIN_CELL_POINTS: u32 = 3;
 /// A head marker patch needs this many points, and a tenth of the largest
 /// marker's in its object: flying pixels keep the colour of the edge they
-/// fly from, a few of them in a cluster of their own, while the head of a
-/// 300 mm humanoid far from every camera shows barely more.
-const MIN_MARKER_POINTS: usize = 6;
+/// fly from, a few of them in a cluster of their own (the tenth rule drops
+/// those beside a real marker), while the head of a 300 mm humanoid seen at
+/// a grazing angle, its neighbour hiding half of it, shows barely more
+/// (with 6, two touching robots were found as one in 1 % of frames).
+const MIN_MARKER_POINTS: usize = 3;
 /// Team-coloured points in floor cells this size that touch are one marker:
 /// it bridges gaps in a partly hidden marker, and the heads of robots whose
 /// bodies touch are further apart (shoulders are wider than heads).
@@ -166,6 +169,8 @@ pub struct Perception {
     stamp: u32,
     stack: Vec<u32>,
     ball_motion: Vec<(Point3<f64>, Vector3<f64>)>,
+    /// The instant of `ball_motion`.
+    ball_motion_s: Option<f64>,
 }
 
 impl Perception {
@@ -198,6 +203,7 @@ impl Perception {
             stamp: 0,
             stack: Vec::new(),
             ball_motion: Vec::new(),
+            ball_motion_s: None,
         }
     }
 
@@ -216,13 +222,16 @@ impl Perception {
     }
 
     /// How the balls a tracker follows move (centre, velocity, mm and
-    /// mm/s): [`Perception::detect_frames`] moves each camera's sight of a
-    /// ball to the newest frame's instant with the velocity of the ball
-    /// nearest it.
+    /// mm/s) at instant `at_s` (s, the tracker's [`crate::Tracker::time_s`]):
+    /// [`Perception::detect_frames`] moves each camera's sight of a ball to
+    /// the newest frame's instant along the flight ([`crate::track::ball_flight`])
+    /// of the ball nearest it.
     pub fn set_ball_motion(
         &mut self,
+        at_s: Option<f64>,
         balls: impl IntoIterator<Item = (Point3<f64>, Vector3<f64>)>,
     ) {
+        self.ball_motion_s = at_s;
         self.ball_motion.clear();
         self.ball_motion.extend(balls);
     }
@@ -266,13 +275,23 @@ impl Perception {
         }
         for (time_s, sight) in &mut fits {
             let at = Point3::from(sight.centre);
+            // The nearest track's velocity at the sight's instant, then
+            // its flight to the newest frame's.
             let velocity = self
                 .ball_motion
                 .iter()
                 .filter(|(c, _)| (c - at).norm() < BALL_MOTION_REACH_MM)
                 .min_by(|a, b| (a.0 - at).norm().total_cmp(&(b.0 - at).norm()))
-                .map_or(Vector3::zeros(), |(_, v)| *v);
-            let shift = velocity * (newest_s - *time_s);
+                .map_or(Vector3::zeros(), |(c, v)| {
+                    let since_s = self.ball_motion_s.map_or(0.0, |t| *time_s - t);
+                    if since_s > 0.0 {
+                        ball_flight(*c, *v, since_s, radius).1
+                    } else {
+                        *v
+                    }
+                });
+            let (moved, _) = ball_flight(at, velocity, newest_s - *time_s, radius);
+            let shift = moved - at;
             sight.centre += shift;
             for p in &mut sight.points {
                 *p += shift;

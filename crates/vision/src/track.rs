@@ -24,12 +24,28 @@ const ROBOT_GATE_MM: f64 = 150.0;
 const ROBOT_SPEED_MM_S: f64 = 1500.0;
 const BALL_GATE_MM: f64 = 150.0;
 const BALL_SPEED_MM_S: f64 = 8000.0;
+/// Standard gravity: a ball in the air falls.
+const GRAVITY_MM_S2: f64 = 9806.65;
+/// A ball's centre this far above its radius is in the air (the fit's
+/// height error is a few mm)...
+const BALL_AIRBORNE_MM: f64 = 15.0;
+/// ...or it is, whatever its height, when it rises or falls this fast (the
+/// frame it is kicked up or lands).
+const BALL_RISING_MM_S: f64 = 300.0;
+const DEFAULT_BALL_RADIUS_MM: f64 = 35.0;
 /// Faster than this, a robot's track's velocity says which way it faces.
 const WALKING_MM_S: f64 = 80.0;
 /// Filter gains: detections are precise (millimetres), so the position
 /// follows them closely and the velocity is smoothed.
 const ALPHA: f64 = 0.85;
 const BETA: f64 = 0.3;
+/// The heading's filter gains (see [`RobotTrack::follow_heading`]).
+const HEADING_ALPHA: f64 = 0.4;
+const HEADING_BETA: f64 = 0.08;
+/// The update rate the heading gains are for (the cameras').
+const HEADING_RATE_HZ: f64 = 30.0;
+/// A heading this far from the predicted one is a new start, not noise.
+const HEADING_JUMP_RAD: f64 = 0.5;
 
 /// A robot being followed.
 #[derive(Clone, Debug, PartialEq)]
@@ -58,6 +74,34 @@ pub struct BallTrack {
 }
 
 impl RobotTrack {
+    /// Feeds a detection's heading to the track's alpha–beta filter on the
+    /// angle, and gives the detection the filtered heading: a standing
+    /// robot's faces give its heading to a few degrees a frame, and it
+    /// turns smoothly, so the filter halves the error without lag at a
+    /// steady turn. A jump (a fall, getting up, a flip) starts it afresh.
+    fn follow_heading(&mut self, det: &mut RobotDetection, dt: f64) {
+        let predicted = wrap(self.heading_rad + self.angular_velocity_rad_s * dt);
+        let turn = angle_between(det.heading_rad, predicted);
+        let steady = dt > 0.0
+            && turn.abs() <= HEADING_JUMP_RAD
+            && !det.posture.is_fallen()
+            && !self.posture.is_fallen();
+        if steady {
+            // The gains are per frame at 30 Hz; updates further apart
+            // trust the detection more, as the prediction has had longer
+            // to drift.
+            let frames = dt * HEADING_RATE_HZ;
+            let alpha = 1.0 - (1.0 - HEADING_ALPHA).powf(frames);
+            let beta = HEADING_BETA * frames.min(1.0);
+            self.heading_rad = wrap(predicted + alpha * turn);
+            self.angular_velocity_rad_s += beta * turn / dt;
+            det.heading_rad = self.heading_rad;
+        } else {
+            self.heading_rad = det.heading_rad;
+            self.angular_velocity_rad_s = 0.0;
+        }
+    }
+
     /// 1 when seen in the latest cloud, falling to 0 over the coasting time.
     pub fn visibility(&self, now_s: f64) -> f64 {
         (1.0 - (now_s - self.last_seen_s) / COAST_S).clamp(0.0, 1.0)
@@ -79,6 +123,32 @@ pub struct Tracker {
     next_ball: u32,
     robots_per_team: usize,
     numbers: Vec<RobotNumber>,
+    ball_radius_mm: f64,
+}
+
+/// Where a ball at `centre_mm` moving at `velocity_mm_s` is `dt_s` later,
+/// and how fast: in the air it falls (a kicked ball's height changes by
+/// centimetres a frame, and a straight-line prediction lags it), on the
+/// floor (its centre within a few mm of `radius_mm`) it rolls straight; it
+/// never goes through the floor.
+pub fn ball_flight(
+    centre_mm: Point3<f64>,
+    velocity_mm_s: Vector3<f64>,
+    dt_s: f64,
+    radius_mm: f64,
+) -> (Point3<f64>, Vector3<f64>) {
+    let airborne =
+        centre_mm.z > radius_mm + BALL_AIRBORNE_MM || velocity_mm_s.z.abs() > BALL_RISING_MM_S;
+    let fall = if airborne { GRAVITY_MM_S2 } else { 0.0 };
+    let mut centre = centre_mm + velocity_mm_s * dt_s;
+    centre.z -= 0.5 * fall * dt_s * dt_s;
+    let mut velocity = velocity_mm_s;
+    velocity.z -= fall * dt_s;
+    if centre.z < radius_mm {
+        centre.z = radius_mm;
+        velocity.z = velocity.z.max(0.0);
+    }
+    (centre, velocity)
 }
 
 impl Default for Tracker {
@@ -99,7 +169,24 @@ impl Tracker {
             next_ball: 0,
             robots_per_team,
             numbers: Vec::new(),
+            ball_radius_mm: DEFAULT_BALL_RADIUS_MM,
         }
+    }
+
+    /// The ball's radius, the height of its centre when on the floor
+    /// (default: SSL Humanoid's 70 mm ball).
+    pub fn with_ball_radius(mut self, radius_mm: f64) -> Tracker {
+        self.ball_radius_mm = radius_mm;
+        self
+    }
+
+    /// The instant the tracks are at (the last update's), if any.
+    pub fn time_s(&self) -> Option<f64> {
+        self.last_s
+    }
+
+    pub fn ball_radius_mm(&self) -> f64 {
+        self.ball_radius_mm
     }
 
     /// Numbers by start spot: a track that starts within
@@ -239,11 +326,8 @@ impl Tracker {
                     track.position_mm = predicted[t] + residual * ALPHA;
                     if dt > 0.0 {
                         track.velocity_mm_s += residual * (BETA / dt);
-                        let turn = angle_between(det.heading_rad, track.heading_rad);
-                        track.angular_velocity_rad_s =
-                            0.7 * track.angular_velocity_rad_s + 0.3 * turn / dt;
                     }
-                    track.heading_rad = det.heading_rad;
+                    track.follow_heading(det, dt);
                     track.height_mm = det.height_mm;
                     track.posture = det.posture;
                     track.last_seen_s = now_s;
@@ -305,22 +389,25 @@ impl Tracker {
     }
 
     fn update_balls(&mut self, now_s: f64, dt: f64, detections: &[BallDetection]) {
-        let predicted: Vec<Point3<f64>> = self
+        let radius = self.ball_radius_mm;
+        let predicted: Vec<(Point3<f64>, Vector3<f64>)> = self
             .balls
             .iter()
-            .map(|t| t.centre_mm + t.velocity_mm_s * dt)
+            .map(|t| ball_flight(t.centre_mm, t.velocity_mm_s, dt, radius))
             .collect();
         let gate = BALL_GATE_MM + BALL_SPEED_MM_S * dt;
         let (track_of, taken) = nearest_pairs(detections.len(), self.balls.len(), |d, t| {
-            let distance = (detections[d].centre_mm - predicted[t]).norm();
+            let distance = (detections[d].centre_mm - predicted[t].0).norm();
             (distance <= gate).then_some(distance)
         });
         let used: Vec<bool> = track_of.iter().map(Option::is_some).collect();
         for (d, t) in track_of.iter().enumerate() {
             let Some(t) = *t else { continue };
             let track = &mut self.balls[t];
-            let residual = detections[d].centre_mm - predicted[t];
-            track.centre_mm = predicted[t] + residual * ALPHA;
+            let (centre, velocity) = predicted[t];
+            let residual = detections[d].centre_mm - centre;
+            track.centre_mm = centre + residual * ALPHA;
+            track.velocity_mm_s = velocity;
             if dt > 0.0 {
                 track.velocity_mm_s += residual * (BETA / dt);
             }
@@ -329,7 +416,7 @@ impl Tracker {
         }
         for (t, track) in self.balls.iter_mut().enumerate() {
             if !taken[t] {
-                track.centre_mm = predicted[t];
+                (track.centre_mm, track.velocity_mm_s) = predicted[t];
             }
         }
         for (d, det) in detections.iter().enumerate() {
@@ -536,5 +623,82 @@ mod tests {
         tracker.update(0.0, &mut frame(vec![robot(0.0, 0.0, Some(Team::Yellow))]));
         tracker.update(COAST_S + 0.1, &mut frame(Vec::new()));
         assert!(tracker.robots().is_empty());
+    }
+
+    #[test]
+    fn a_ball_in_the_air_falls_and_one_on_the_floor_rolls() {
+        let still = Vector3::zeros();
+        let (c, v) = ball_flight(Point3::new(0.0, 0.0, 500.0), still, 0.1, 35.0);
+        // ½ g t² = 49 mm after 0.1 s; 981 mm/s down.
+        assert!(
+            (c.z - (500.0 - 0.5 * GRAVITY_MM_S2 * 0.01)).abs() < 1e-9,
+            "{c}"
+        );
+        assert!((v.z + GRAVITY_MM_S2 * 0.1).abs() < 1e-9, "{v}");
+        let rolling = Vector3::new(2000.0, 0.0, 0.0);
+        let (c, v) = ball_flight(Point3::new(0.0, 0.0, 37.0), rolling, 0.1, 35.0);
+        assert_eq!((c, v), (Point3::new(200.0, 0.0, 37.0), rolling));
+        // Never through the floor: it lands.
+        let falling = Vector3::new(0.0, 0.0, -3000.0);
+        let (c, v) = ball_flight(Point3::new(0.0, 0.0, 60.0), falling, 0.1, 35.0);
+        assert_eq!((c.z, v.z), (35.0, 0.0));
+    }
+
+    #[test]
+    fn a_kicked_balls_track_follows_its_arc() {
+        // Up at 3 m/s and along x at 2 m/s, 30 detections a second: a
+        // straight-line filter lags the arc by centimetres.
+        let at = |t: f64| {
+            Point3::new(
+                2000.0 * t,
+                0.0,
+                35.0 + 3000.0 * t - 0.5 * GRAVITY_MM_S2 * t * t,
+            )
+        };
+        let mut tracker = Tracker::default();
+        let mut worst: f64 = 0.0;
+        for k in 0..18 {
+            let t = f64::from(k) / 30.0;
+            let mut d = Detections {
+                balls: vec![BallDetection {
+                    centre_mm: at(t),
+                    confidence: 1.0,
+                    points: 40,
+                }],
+                ..Detections::default()
+            };
+            tracker.update(t, &mut d);
+            if k >= 8 {
+                let b = &tracker.balls()[0];
+                let (next, _) = ball_flight(b.centre_mm, b.velocity_mm_s, 1.0 / 30.0, 35.0);
+                worst = worst.max((next - at(t + 1.0 / 30.0)).norm());
+            }
+        }
+        assert!(worst < 5.0, "the next frame's prediction is {worst} mm off");
+    }
+
+    #[test]
+    fn a_turning_robots_heading_is_smoothed_without_lag_and_a_flip_is_followed() {
+        // Turning at 1 rad/s, each detection off by ±3°, alternating.
+        let noise = 3f64.to_radians();
+        let mut tracker = Tracker::default();
+        let (mut raw, mut sent) = (0.0, 0.0);
+        for k in 0..60 {
+            let t = f64::from(k) / 30.0;
+            let truth = wrap(t);
+            let mut d = frame(vec![robot(0.0, 0.0, Some(Team::Blue))]);
+            d.robots[0].heading_rad = wrap(truth + if k % 2 == 0 { noise } else { -noise });
+            tracker.update(t, &mut d);
+            if k >= 15 {
+                raw += noise.powi(2);
+                sent += angle_between(d.robots[0].heading_rad, truth).powi(2);
+            }
+        }
+        assert!(sent < raw / 4.0, "sent heading error² {sent} against {raw}");
+        // Turned round at once (a detection after a fall, say): taken as is.
+        let mut d = frame(vec![robot(0.0, 0.0, Some(Team::Blue))]);
+        d.robots[0].heading_rad = wrap(2.0 + 1.5);
+        tracker.update(2.0, &mut d);
+        assert!((d.robots[0].heading_rad - wrap(3.5)).abs() < 1e-9);
     }
 }
