@@ -790,7 +790,9 @@ mod tests {
         let paced = pacing::camera_phase(2, Duration::from_secs(1)).as_secs_f64();
         assert!((paced - sim::shutter_phase(2)).abs() < 1e-9, "{paced}");
         // Another position renders at this camera id's phase: its pacing's.
-        let moved = parse(&["--camera", "7", "--sim-camera", "3"]).open_source(3).unwrap();
+        let moved = parse(&["--camera", "7", "--sim-camera", "3"])
+            .open_source(3)
+            .unwrap();
         assert_eq!(
             moved.ground_truth(0).unwrap().time_s,
             sim::shutter_phase(7) / 30.0
@@ -803,7 +805,10 @@ mod tests {
         let start_ns = now_ns() - ago.as_nanos() as u64;
         let measured = frame_zero_instant(Some(start_ns)).elapsed();
         // Two clocks read a moment apart: equal to well within a frame.
-        assert!(measured.abs_diff(ago) < Duration::from_millis(30), "{measured:?}");
+        assert!(
+            measured.abs_diff(ago) < Duration::from_millis(30),
+            "{measured:?}"
+        );
         assert!(frame_zero_instant(None).elapsed() < Duration::from_secs(1));
         let ahead = frame_zero_instant(Some(now_ns() + 10_000_000_000));
         assert!(ahead > Instant::now() + Duration::from_secs(9));
