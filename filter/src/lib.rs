@@ -2,7 +2,9 @@
 //!
 //! A point survives when it lies inside the [`CropBox`] (default the
 //! paper's 5000 × 3600 mm rectangle centred on the field) and above the
-//! floor (default z > 5 mm), optionally below a maximum height.
+//! floor (default z > 5 mm), optionally below a maximum height, and is not
+//! an outlier: a flying pixel or an isolated point ([`outliers`], on unless
+//! `--no-outlier-filter`).
 //!
 //! What it is not: no clustering or recognition; clients do that.
 
@@ -15,10 +17,70 @@ use pcs_frame::{FieldCloud, Stage, service};
 use pcs_geometry::CropBox;
 use pcs_metrics::now_ns;
 
+pub mod outliers;
+
+pub use outliers::{OutlierRule, drop_outliers};
+
+/// What the stage keeps of each organized cloud, with its scratch space.
+#[derive(Debug)]
+pub struct Filter {
+    crop: CropBox,
+    outliers: Option<OutlierRule>,
+    /// Per kept point, its pixel: the first `kept`.
+    pixels: Vec<u32>,
+    kept: usize,
+}
+
+impl Filter {
+    pub fn new(crop: CropBox, outliers: Option<OutlierRule>) -> Filter {
+        Filter {
+            crop,
+            outliers,
+            pixels: Vec::new(),
+            kept: 0,
+        }
+    }
+
+    /// Copies the points of the organized cloud `input` (pixel `i` is
+    /// point `i` of a `width`-wide image) that the crop and the outlier
+    /// rule keep to `output`, in order; returns how many.
+    pub fn apply(&mut self, input: &FieldCloud, width: usize, output: &mut FieldCloud) -> usize {
+        let Some(rule) = self.outliers else {
+            self.kept = 0;
+            return crop(input, &self.crop, output);
+        };
+        // Grown once: clearing 217,088 entries a frame would cost more
+        // than the rule itself.
+        if self.pixels.len() < input.len() {
+            self.pixels.resize(input.len(), 0);
+        }
+        crop_into(input, &self.crop, output, Some(&mut self.pixels));
+        self.kept = drop_outliers(input, width, &mut self.pixels, output, rule);
+        self.kept
+    }
+
+    /// With the outlier rule on: the pixel of each point the last
+    /// [`Filter::apply`] kept.
+    pub fn kept_pixels(&self) -> &[u32] {
+        &self.pixels[..self.kept]
+    }
+}
+
 /// Copies the points of `input` inside `crop` to `output`, in order;
 /// returns how many. Missing points (pixels without a reading) are never
 /// kept.
 pub fn crop(input: &FieldCloud, crop: &CropBox, output: &mut FieldCloud) -> usize {
+    crop_into(input, crop, output, None)
+}
+
+/// [`crop`], and the index in `input` of each kept point into `pixels`
+/// (at least `input.len()` long) when given.
+fn crop_into(
+    input: &FieldCloud,
+    crop: &CropBox,
+    output: &mut FieldCloud,
+    pixels: Option<&mut [u32]>,
+) -> usize {
     let n = input.len();
     // Whole millimetres: x ≥ x_min ⟺ x ≥ ⌈x_min⌉, x ≤ x_max ⟺ x ≤ ⌊x_max⌋,
     // so the integer bounds keep exactly what the box contains. Heights are
@@ -43,6 +105,7 @@ pub fn crop(input: &FieldCloud, crop: &CropBox, output: &mut FieldCloud) -> usiz
             &mut output.z_half_mm[..],
         ),
         &mut output.rgb555[..],
+        pixels,
     );
     output.len = k as u32;
     k
@@ -59,6 +122,7 @@ fn crop_kernel(
     [x0, x1, y0, y1, floor, top]: [i16; 6],
     (xo, yo, zo): (&mut [i16], &mut [i16], &mut [i16]),
     colour_out: &mut [u16],
+    mut pixels: Option<&mut [u32]>,
 ) -> usize {
     let mut k = 0;
     let blocks = xs
@@ -86,6 +150,9 @@ fn crop_kernel(
             yo[k] = ys[i];
             zo[k] = zs[i];
             colour_out[k] = colour[i];
+            if let Some(p) = pixels.as_deref_mut() {
+                p[k] = i as u32;
+            }
             k += 1;
             mask &= mask - 1;
         }
@@ -148,6 +215,58 @@ impl CropArgs {
     }
 }
 
+/// The outlier rule as command-line options (the filter stage's, and
+/// `pcs up`'s for all its cameras).
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct OutlierArgs {
+    /// Keep flying pixels and isolated points (the outlier rule off).
+    #[arg(long)]
+    pub no_outlier_filter: bool,
+    /// A point is kept when a neighbouring pixel's point is this close (mm).
+    #[arg(long, default_value_t = OutlierRule::default().radius_mm)]
+    pub outlier_radius_mm: u16,
+    /// ...and at least this many of its eight neighbours are (1–8).
+    #[arg(long, default_value_t = OutlierRule::default().min_neighbours,
+          value_parser = clap::value_parser!(u8).range(1..=8))]
+    pub outlier_min_neighbours: u8,
+}
+
+impl Default for OutlierArgs {
+    fn default() -> OutlierArgs {
+        let rule = OutlierRule::default();
+        OutlierArgs {
+            no_outlier_filter: false,
+            outlier_radius_mm: rule.radius_mm,
+            outlier_min_neighbours: rule.min_neighbours,
+        }
+    }
+}
+
+impl OutlierArgs {
+    /// The rule, or none when off.
+    pub fn rule(&self) -> Option<OutlierRule> {
+        (!self.no_outlier_filter).then_some(OutlierRule {
+            radius_mm: self.outlier_radius_mm,
+            min_neighbours: self.outlier_min_neighbours,
+        })
+    }
+
+    /// The options written out (after a subcommand).
+    pub fn write(&self, line: &mut CommandLine) {
+        let OutlierArgs {
+            no_outlier_filter,
+            outlier_radius_mm,
+            outlier_min_neighbours,
+        } = self;
+        line.flag("--no-outlier-filter", *no_outlier_filter)
+            .option("--outlier-radius-mm", outlier_radius_mm.to_string())
+            .option(
+                "--outlier-min-neighbours",
+                outlier_min_neighbours.to_string(),
+            );
+    }
+}
+
 /// Options of the filter stage.
 #[derive(Debug, PartialEq, clap::Args)]
 pub struct FilterArgs {
@@ -156,6 +275,8 @@ pub struct FilterArgs {
     pub camera: u16,
     #[command(flatten)]
     pub crop: CropArgs,
+    #[command(flatten)]
+    pub outliers: OutlierArgs,
     /// Shared-memory instance (keeps separate pcs runs apart).
     #[arg(long, default_value = "default")]
     pub instance: String,
@@ -167,6 +288,7 @@ impl FilterArgs {
         FilterArgs {
             camera,
             crop: CropArgs::default(),
+            outliers: OutlierArgs::default(),
             instance: instance.to_owned(),
         }
     }
@@ -183,6 +305,7 @@ impl FilterArgs {
                     floor_mm,
                     max_height_mm,
                 },
+            outliers,
             instance,
         } = self;
         let mut line = CommandLine::new();
@@ -190,15 +313,16 @@ impl FilterArgs {
             .option("--crop-length-mm", crop_length_mm.to_string())
             .option("--crop-width-mm", crop_width_mm.to_string())
             .option("--floor-mm", floor_mm.to_string())
-            .optional("--max-height-mm", max_height_mm.map(|h| h.to_string()))
-            .option("--instance", instance);
+            .optional("--max-height-mm", max_height_mm.map(|h| h.to_string()));
+        outliers.write(&mut line);
+        line.option("--instance", instance);
         line.into_args()
     }
 }
 
 /// Runs the stage until SIGINT/SIGTERM.
 pub fn run(args: &FilterArgs) -> anyhow::Result<()> {
-    let crop_box = args.crop.crop_box()?;
+    let mut filter = Filter::new(args.crop.crop_box()?, args.outliers.rule());
     let shm = Shm::open(&args.instance, &format!("filter-{}", args.camera))?;
     let input_name = service::input_of(Stage::Filter, args.camera).expect("filter has an input");
     let output_name = service::output_of(Stage::Filter, args.camera).expect("filter has an output");
@@ -215,7 +339,19 @@ pub fn run(args: &FilterArgs) -> anyhow::Result<()> {
             let mut loan = output.loan()?;
             let out = loan.frame_mut();
             out.header = cloud.header;
-            let points = crop(cloud, &crop_box, out);
+            // Transform's clouds are organized: a point per pixel.
+            let width = usize::from(cloud.header.width);
+            if width == 0 || cloud.header.pixels() != cloud.len() {
+                anyhow::bail!(
+                    "camera {}: frame {} is not organized ({} points for {}×{} pixels)",
+                    args.camera,
+                    cloud.header.seq,
+                    cloud.len(),
+                    cloud.header.width,
+                    cloud.header.height
+                );
+            }
+            let points = filter.apply(cloud, width, out);
             times.filtered.done_ns = now_ns();
             out.header.times = times;
             loan.send()?;
@@ -385,6 +521,11 @@ mod tests {
             crop_width_mm: 0.1,
             floor_mm: -2.5,
             max_height_mm: Some(1234.25),
+        };
+        args.outliers = OutlierArgs {
+            no_outlier_filter: true,
+            outlier_radius_mm: 35,
+            outlier_min_neighbours: 3,
         };
         assert_eq!(parse(&args.to_args()), args);
         // Without a height limit too.

@@ -93,6 +93,14 @@ fn kernels(c: &mut Criterion) {
     group.bench_function("filter_crop", |b| {
         b.iter(|| pcs_filter::crop(black_box(&f.field), &CropBox::default(), &mut f.filtered))
     });
+    // What the stage runs by default: the crop, then the outlier rule on
+    // the points it kept; its cost is the difference from filter_crop.
+    let mut filter =
+        pcs_filter::Filter::new(CropBox::default(), Some(pcs_filter::OutlierRule::default()));
+    let width = usize::from(f.depth.header.width);
+    group.bench_function("filter_crop_outliers", |b| {
+        b.iter(|| filter.apply(black_box(&f.field), width, &mut f.filtered))
+    });
     group.finish();
 
     let points = f.wire_points.len() as u64;

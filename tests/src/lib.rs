@@ -273,15 +273,22 @@ pub fn reference_points_in(
     let (depth, colour) = frame.pixels();
     deprojector.deproject(depth, colour, &mut field);
     let mut kept = FieldCloud::boxed_zeroed();
-    pcs_filter::crop(&field, crop, &mut kept);
+    // What the filter stage keeps by default: the crop, without outliers.
+    pcs_filter::Filter::new(*crop, Some(pcs_filter::OutlierRule::default())).apply(
+        &field,
+        intrinsics.width as usize,
+        &mut kept,
+    );
     let mut points = Vec::new();
     pcs_publish::pack_points(&kept, &mut points);
     points
 }
 
 /// An independent check of the same frame: every pixel deprojected in f64
-/// with nalgebra, kept by `CropBox::contains`. Counts may differ from the
-/// stages' f32 arithmetic only for points within rounding of a boundary.
+/// with nalgebra, kept by `CropBox::contains` and the default outlier rule
+/// (a pixel neighbour within its radius). Counts may differ from the
+/// stages' f32 and whole-millimetre arithmetic only for points within
+/// rounding of a boundary.
 pub fn independent_points(camera: u16, seq: u64, crop: &CropBox) -> Vec<([f64; 3], [u8; 3])> {
     let mut sim = pcs_acquire::simulated_camera(camera).expect("simulated camera");
     let intr = sim.intrinsics();
@@ -290,13 +297,13 @@ pub fn independent_points(camera: u16, seq: u64, crop: &CropBox) -> Vec<([f64; 3
     let mut colour = vec![pcs_geometry::Rgb8::default(); intr.pixels()];
     sim.render(seq, &mut depth, &mut colour);
     let range = DepthRange::default();
-    let mut out = Vec::new();
-    for v in 0..intr.height as usize {
-        for u in 0..intr.width as usize {
-            let i = v * intr.width as usize + u;
+    let (w, h) = (intr.width as usize, intr.height as usize);
+    let field: Vec<Option<nalgebra::Point3<f64>>> = (0..w * h)
+        .map(|i| {
+            let (u, v) = (i % w, i / w);
             let d = depth[i];
             if d < range.min_mm || d > range.max_mm {
-                continue;
+                return None;
             }
             let z = f64::from(d);
             let p_cam = nalgebra::Point3::new(
@@ -304,11 +311,28 @@ pub fn independent_points(camera: u16, seq: u64, crop: &CropBox) -> Vec<([f64; 3
                 (v as f64 - intr.cy) * z / intr.fy,
                 z,
             );
-            let p = pose.field_from_camera * p_cam;
-            if crop.contains(p.x as f32, p.y as f32, p.z as f32) {
-                let c = colour[i];
-                out.push(([p.x, p.y, p.z], [c.r, c.g, c.b]));
-            }
+            Some(pose.field_from_camera * p_cam)
+        })
+        .collect();
+    let rule = pcs_filter::OutlierRule::default();
+    let supported = |i: usize, p: &nalgebra::Point3<f64>| {
+        let (u, v) = ((i % w) as i64, (i / w) as i64);
+        let near = (-1..=1)
+            .flat_map(|dv| (-1..=1).map(move |du| (u + du, v + dv)))
+            .filter(|&(uu, vv)| {
+                (uu, vv) != (u, v) && uu >= 0 && vv >= 0 && uu < w as i64 && vv < h as i64
+            })
+            .filter_map(|(uu, vv)| field[vv as usize * w + uu as usize])
+            .filter(|q| (q - p).norm() <= f64::from(rule.radius_mm))
+            .count();
+        near >= usize::from(rule.min_neighbours)
+    };
+    let mut out = Vec::new();
+    for (i, p) in field.iter().enumerate() {
+        let Some(p) = p else { continue };
+        if crop.contains(p.x as f32, p.y as f32, p.z as f32) && supported(i, p) {
+            let c = colour[i];
+            out.push(([p.x, p.y, p.z], [c.r, c.g, c.b]));
         }
     }
     out

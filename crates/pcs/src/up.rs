@@ -63,6 +63,9 @@ pub struct UpArgs {
     pub endpoints: Vec<pcs_client::CameraEndpoint>,
     #[command(flatten)]
     pub crop: pcs_filter::CropArgs,
+    /// Every camera's outlier rule.
+    #[command(flatten)]
+    pub outliers: pcs_filter::OutlierArgs,
     /// Scene every simulated camera renders (`docs/SIMULATOR.md`).
     #[arg(long, value_enum, default_value_t = pcs_acquire::SceneArg::Match)]
     pub scene: pcs_acquire::SceneArg,
@@ -539,6 +542,7 @@ fn stage_plans(
             plan.acquire.fail_for_ms = Some(f.for_ms);
         }
         plan.filter.crop = c.crop.clone();
+        plan.filter.outliers = args.outliers.clone();
         plan.publish.interface = deployment.interface;
         plan.publish.ttl = deployment.ttl;
         plan.publish.group = Some(c.endpoint.group);

@@ -288,6 +288,18 @@ fn every_bad_input_case_fails_with_its_documented_message() {
             ]),
         ),
         (
+            "outlier-neighbours-out-of-range",
+            args(&[
+                "filter",
+                "--camera",
+                "1",
+                "--outlier-min-neighbours",
+                "9",
+                "--instance",
+                "bad_input_f",
+            ]),
+        ),
+        (
             "crop-out-of-range",
             args(&[
                 "filter",
