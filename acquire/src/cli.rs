@@ -18,6 +18,7 @@ impl AcquireArgs {
             source: SourceKind::Sim,
             scene: SceneArg::Match,
             clutter: false,
+            empty_field: false,
             seed: sim::SimConfig::DEFAULT_SEED,
             noise: NoiseArg::On,
             sim_camera: None,
@@ -51,6 +52,7 @@ impl AcquireArgs {
             source,
             scene,
             clutter,
+            empty_field,
             seed,
             noise,
             sim_camera,
@@ -77,6 +79,7 @@ impl AcquireArgs {
             .option("--source", value_name(source))
             .option("--scene", value_name(scene))
             .flag("--clutter", *clutter)
+            .flag("--empty-field", *empty_field)
             .option("--seed", seed.to_string())
             .option("--noise", value_name(noise))
             .optional("--sim-camera", shown(sim_camera))
@@ -151,6 +154,7 @@ mod tests {
             source: SourceKind::Images,
             scene: SceneArg::Calibration,
             clutter: true,
+            empty_field: true,
             seed: 987_654_321_012,
             noise: NoiseArg::Off,
             sim_camera: Some(3),

@@ -148,6 +148,10 @@ pub struct AcquireArgs {
     /// With `--scene calibration`: boxes, two robots and a wall around the boards.
     #[arg(long)]
     pub clutter: bool,
+    /// The scene's field and goals without robots, ball or referee: the
+    /// empty field `pcs background` learns from.
+    #[arg(long)]
+    pub empty_field: bool,
     /// Seed of the simulated sensor noise (and of the humanoid match).
     #[arg(long, default_value_t = sim::SimConfig::DEFAULT_SEED)]
     pub seed: u64,
@@ -238,7 +242,12 @@ impl AcquireArgs {
             (SceneArg::HumanoidMatch, false) => sim::SceneKind::HumanoidMatch,
             (SceneArg::Calibration, clutter) => sim::SceneKind::Calibration { clutter },
         };
-        Ok(sim::SimConfig::new(scene, self.seed).with_noise(self.noise == NoiseArg::On))
+        let config = sim::SimConfig::new(scene, self.seed).with_noise(self.noise == NoiseArg::On);
+        Ok(if self.empty_field {
+            config.emptied()
+        } else {
+            config
+        })
     }
 
     /// Checks that only the chosen source's options are given.
@@ -259,6 +268,7 @@ impl AcquireArgs {
         };
         given(self.sim_camera.is_some(), "--sim-camera", &["sim"])?;
         given(self.clutter, "--clutter", &["sim"])?;
+        given(self.empty_field, "--empty-field", &["sim"])?;
         given(self.start_at_ns.is_some(), "--start-at-ns", &["sim"])?;
         given(self.recording.is_some(), "--recording", &["replay"])?;
         given(self.looping, "--loop", &["replay", "images"])?;

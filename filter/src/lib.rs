@@ -17,8 +17,10 @@ use pcs_frame::{FieldCloud, Stage, service};
 use pcs_geometry::CropBox;
 use pcs_metrics::now_ns;
 
+pub mod background;
 pub mod outliers;
 
+pub use background::{Background, BackgroundError, BackgroundLearner};
 pub use outliers::{OutlierRule, drop_outliers};
 
 /// What the stage keeps of each organized cloud, with its scratch space.
@@ -26,6 +28,7 @@ pub use outliers::{OutlierRule, drop_outliers};
 pub struct Filter {
     crop: CropBox,
     outliers: Option<OutlierRule>,
+    background: Option<Background>,
     /// Per kept point, its pixel: the first `kept`.
     pixels: Vec<u32>,
     kept: usize,
@@ -36,31 +39,49 @@ impl Filter {
         Filter {
             crop,
             outliers,
+            background: None,
             pixels: Vec::new(),
             kept: 0,
         }
     }
 
+    /// The same filter, also dropping what `background` says is the empty
+    /// field's.
+    pub fn with_background(self, background: Background) -> Filter {
+        Filter {
+            background: Some(background),
+            ..self
+        }
+    }
+
     /// Copies the points of the organized cloud `input` (pixel `i` is
-    /// point `i` of a `width`-wide image) that the crop and the outlier
-    /// rule keep to `output`, in order; returns how many.
+    /// point `i` of a `width`-wide image) that the crop, the outlier rule
+    /// and the background keep to `output`, in order; returns how many.
+    ///
+    /// # Panics
+    /// With a background, if `input` has more points than it has pixels.
     pub fn apply(&mut self, input: &FieldCloud, width: usize, output: &mut FieldCloud) -> usize {
-        let Some(rule) = self.outliers else {
+        if self.outliers.is_none() && self.background.is_none() {
             self.kept = 0;
             return crop(input, &self.crop, output);
-        };
+        }
         // Grown once: clearing 217,088 entries a frame would cost more
         // than the rule itself.
         if self.pixels.len() < input.len() {
             self.pixels.resize(input.len(), 0);
         }
-        crop_into(input, &self.crop, output, Some(&mut self.pixels));
-        self.kept = drop_outliers(input, width, &mut self.pixels, output, rule);
+        self.kept = crop_into(input, &self.crop, output, Some(&mut self.pixels));
+        if let Some(rule) = self.outliers {
+            self.kept = drop_outliers(input, width, &mut self.pixels, output, rule);
+        }
+        if let Some(background) = &self.background {
+            self.kept = background.drop_background(&mut self.pixels, output);
+        }
         self.kept
     }
 
-    /// With the outlier rule on: the pixel of each point the last
-    /// [`Filter::apply`] kept.
+    /// With the outlier rule or a background on: the pixel of each point
+    /// the last [`Filter::apply`] kept.
     pub fn kept_pixels(&self) -> &[u32] {
         &self.pixels[..self.kept]
     }

@@ -66,6 +66,10 @@ pub struct UpArgs {
     /// Every camera's outlier rule.
     #[command(flatten)]
     pub outliers: pcs_filter::OutlierArgs,
+    /// Simulated cameras show the field without robots, ball or referee:
+    /// what `pcs background` learns from.
+    #[arg(long)]
+    pub empty_field: bool,
     /// Scene every simulated camera renders (`docs/SIMULATOR.md`).
     #[arg(long, value_enum, default_value_t = pcs_acquire::SceneArg::Match)]
     pub scene: pcs_acquire::SceneArg,
@@ -533,6 +537,7 @@ fn stage_plans(
             // one) is taken at the same instant of the match, so a client
             // merging them sees one world, as with real cameras.
             plan.acquire.start_at_ns = Some(start_at_ns);
+            plan.acquire.empty_field = args.empty_field;
         }
         // A camera that goes away is reported offline and reopened, never
         // a reason for acquire to exit.

@@ -87,6 +87,10 @@ pub struct SimConfig {
     /// The calibration scene's boards (other scenes have none).
     #[serde(default)]
     pub boards: BoardLayout,
+    /// The scene's field and goals without its robots, ball and referee:
+    /// what a background is learned from.
+    #[serde(default)]
+    pub empty_field: bool,
 }
 
 impl SimConfig {
@@ -99,6 +103,7 @@ impl SimConfig {
         seed: SimConfig::DEFAULT_SEED,
         sensor: SensorModel::KINECT_V2,
         boards: BoardLayout::Documented,
+        empty_field: false,
     };
 
     pub fn new(scene: SceneKind, seed: u64) -> SimConfig {
@@ -124,6 +129,14 @@ impl SimConfig {
     /// The calibration scene's boards laid out as `boards` says.
     pub fn with_boards(self, boards: BoardLayout) -> SimConfig {
         SimConfig { boards, ..self }
+    }
+
+    /// The scene emptied of what moves ([`SimConfig::empty_field`]).
+    pub fn emptied(self) -> SimConfig {
+        SimConfig {
+            empty_field: true,
+            ..self
+        }
     }
 }
 
@@ -424,11 +437,7 @@ impl SimulatedKinect {
 
         // Moving parts into the scratch surfaces.
         self.rects = [None; scene::MAX_MOVING_OBJECTS];
-        let moving = scene::moving_objects_at_s(
-            self.config.scene,
-            self.config.seed,
-            self.scene_time_s(frame_index),
-        );
+        let moving = self.moving_objects(frame_index);
         if !moving.as_slice().is_empty() {
             let view = View {
                 width: self.width,
@@ -555,15 +564,23 @@ impl SimulatedKinect {
     /// (none without clutter).
     pub fn scene_objects(&self, frame_index: u64) -> Vec<SceneObject> {
         match self.config.scene {
-            SceneKind::Match | SceneKind::HumanoidMatch => scene::moving_objects_at_s(
-                self.config.scene,
-                self.config.seed,
-                self.scene_time_s(frame_index),
-            )
-            .as_slice()
-            .to_vec(),
+            SceneKind::Match | SceneKind::HumanoidMatch => {
+                self.moving_objects(frame_index).as_slice().to_vec()
+            }
             SceneKind::Calibration { .. } => self.static_objects.clone(),
         }
+    }
+
+    /// What moves at a frame: none in an emptied scene.
+    fn moving_objects(&self, frame_index: u64) -> scene::MovingObjects {
+        if self.config.empty_field {
+            return scene::MovingObjects::default();
+        }
+        scene::moving_objects_at_s(
+            self.config.scene,
+            self.config.seed,
+            self.scene_time_s(frame_index),
+        )
     }
 
     /// The match scene's objects at a frame index: the six robots (yellow,

@@ -577,6 +577,16 @@ pub(crate) struct MovingObjects {
     len: usize,
 }
 
+impl Default for MovingObjects {
+    /// None.
+    fn default() -> MovingObjects {
+        MovingObjects {
+            objects: [UNUSED_OBJECT; MAX_MOVING_OBJECTS],
+            len: 0,
+        }
+    }
+}
+
 impl MovingObjects {
     pub fn as_slice(&self) -> &[SceneObject] {
         &self.objects[..self.len]
