@@ -33,6 +33,9 @@ impl AcquireArgs {
             fy: None,
             cx: None,
             cy: None,
+            serial: None,
+            pipeline: None,
+            index: None,
             instance: instance.to_owned(),
             reconnect: false,
             fail_after_frames: None,
@@ -65,6 +68,9 @@ impl AcquireArgs {
             fy,
             cx,
             cy,
+            serial,
+            pipeline,
+            index,
             instance,
             reconnect,
             fail_after_frames,
@@ -90,6 +96,9 @@ impl AcquireArgs {
             .optional("--fy", shown(fy))
             .optional("--cx", shown(cx))
             .optional("--cy", shown(cy))
+            .optional("--serial", serial.as_ref())
+            .optional("--pipeline", pipeline.as_ref().map(value_name))
+            .optional("--index", shown(index))
             .option("--instance", instance)
             .flag("--reconnect", *reconnect)
             .optional("--fail-after-frames", shown(fail_after_frames))
@@ -114,6 +123,8 @@ fn value_name(value: &impl clap::ValueEnum) -> String {
 #[cfg(test)]
 mod tests {
     use std::path::PathBuf;
+
+    use crate::PipelineArg;
 
     use super::*;
 
@@ -163,13 +174,21 @@ mod tests {
             fy: Some(365.5),
             cx: Some(-0.25),
             cy: Some(212.0),
+            serial: Some("-011054343347".into()),
+            pipeline: Some(PipelineArg::Cuda),
+            index: Some(3),
             instance: "run-2".into(),
             reconnect: true,
             fail_after_frames: Some(90),
             fail_for_ms: Some(2000),
         };
         assert_eq!(parse(&every.to_args()), every);
-        for source in [SourceKind::Sim, SourceKind::Replay] {
+        for source in [
+            SourceKind::Sim,
+            SourceKind::Replay,
+            SourceKind::Kinect2,
+            SourceKind::Kinect1,
+        ] {
             let args = AcquireArgs {
                 source,
                 ..AcquireArgs::new(2, "x")

@@ -10,13 +10,21 @@
 //! `pcs record` recording played with its recorded sequence numbers
 //! (`--source replay --recording FILE`); [`images::ImageFolderSource`], a
 //! folder of depth images (`--source images --depth-dir DIR`).
-//! `docs/RECORDING.md` describes the last two.
+//! `docs/RECORDING.md` describes the last two. Device sources, each behind
+//! a cargo feature (off by default) so a build needs no device library:
+//! a Kinect v2 through libfreenect2 (`--source kinect2`, [`kinect2`],
+//! feature `kinect2`) and a Kinect v1 through libfreenect (`--source
+//! kinect1`, [`kinect1`], feature `kinect1`); [`devices`] lists the
+//! cameras the built-in libraries see (`pcs devices`).
 //!
 //! What it is not: no geometry beyond what a source needs to produce depth;
 //! deprojection is the transform stage's job.
 
 mod cli;
+pub mod devices;
 pub mod images;
+pub mod kinect1;
+pub mod kinect2;
 mod pacing;
 pub mod replay;
 
@@ -111,6 +119,70 @@ pub enum SourceKind {
     Replay,
     /// A folder of 16-bit depth PNG/TIFF images (`--depth-dir DIR`), in name order.
     Images,
+    /// A Kinect v2 through libfreenect2 (`--serial S`, `--pipeline`); needs
+    /// the `kinect2` feature.
+    Kinect2,
+    /// A Kinect v1 through libfreenect (`--index N`); needs the `kinect1`
+    /// feature.
+    Kinect1,
+}
+
+impl SourceKind {
+    /// The name `--source` and the deployment file's `source` take.
+    pub fn name(self) -> &'static str {
+        match self {
+            SourceKind::Sim => "sim",
+            SourceKind::Replay => "replay",
+            SourceKind::Images => "images",
+            SourceKind::Kinect2 => "kinect2",
+            SourceKind::Kinect1 => "kinect1",
+        }
+    }
+
+    /// The cargo feature a device source needs (`None`: always built).
+    pub fn feature(self) -> Option<&'static str> {
+        match self {
+            SourceKind::Sim | SourceKind::Replay | SourceKind::Images => None,
+            SourceKind::Kinect2 => Some("kinect2"),
+            SourceKind::Kinect1 => Some("kinect1"),
+        }
+    }
+
+    /// Whether this build can open the source (a device source only with
+    /// its feature).
+    pub fn is_built(self) -> bool {
+        match self {
+            SourceKind::Sim | SourceKind::Replay | SourceKind::Images => true,
+            SourceKind::Kinect2 => cfg!(feature = "kinect2"),
+            SourceKind::Kinect1 => cfg!(feature = "kinect1"),
+        }
+    }
+
+    /// `Err` naming `what` (the option or key that asked for the source),
+    /// the missing feature and how to build with it, when this build lacks
+    /// the source.
+    pub fn check_built(self, what: &str) -> anyhow::Result<()> {
+        match self.feature() {
+            Some(feature) if !self.is_built() => anyhow::bail!(
+                "{what}: this pcs was built without the `{feature}` feature \
+                 (no device support); build it with `cargo build --release --features {feature}`"
+            ),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// libfreenect2's depth processing of a Kinect v2 (`--pipeline`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PipelineArg {
+    /// On the CPU (slowest; needs nothing else).
+    Cpu,
+    /// OpenGL.
+    Gl,
+    /// OpenCL.
+    Cl,
+    /// CUDA.
+    Cuda,
 }
 
 /// What the simulated camera looks at.
@@ -202,6 +274,18 @@ pub struct AcquireArgs {
     /// Principal point y in pixels (with `--fx`).
     #[arg(long)]
     pub cy: Option<f64>,
+    /// `--source kinect2`: the device's serial number (`pcs devices` lists
+    /// them; default: the first device).
+    #[arg(long, value_name = "S")]
+    pub serial: Option<String>,
+    /// `--source kinect2`: libfreenect2's depth processing pipeline
+    /// (default: the fastest this PC has).
+    #[arg(long, value_enum)]
+    pub pipeline: Option<PipelineArg>,
+    /// `--source kinect1`: the device's index in libfreenect's list
+    /// (`pcs devices`; default 0, the first).
+    #[arg(long, value_name = "N")]
+    pub index: Option<u32>,
     /// Shared-memory instance (keeps separate pcs runs apart).
     #[arg(long, default_value = "default")]
     pub instance: String,
@@ -236,11 +320,7 @@ impl AcquireArgs {
 
     /// Checks that only the chosen source's options are given.
     pub fn check_source_options(&self) -> anyhow::Result<()> {
-        let source = match self.source {
-            SourceKind::Sim => "sim",
-            SourceKind::Replay => "replay",
-            SourceKind::Images => "images",
-        };
+        let source = self.source.name();
         let given = |on: bool, option: &str, sources: &[&str]| {
             if on && !sources.contains(&source) {
                 anyhow::bail!(
@@ -272,12 +352,17 @@ impl AcquireArgs {
             "--fx/--fy/--cx/--cy",
             &["images"],
         )?;
+        given(self.serial.is_some(), "--serial", &["kinect2"])?;
+        given(self.pipeline.is_some(), "--pipeline", &["kinect2"])?;
+        given(self.index.is_some(), "--index", &["kinect1"])?;
         Ok(())
     }
 
     /// The source the options ask for (`position`: the simulator's camera).
     pub fn open_source(&self, position: u16) -> anyhow::Result<Box<dyn Source>> {
         self.check_source_options()?;
+        self.source
+            .check_built(&format!("--source {}", self.source.name()))?;
         let calibration = self
             .calibration
             .as_deref()
@@ -345,6 +430,8 @@ impl AcquireArgs {
                     self.looping,
                 )?))
             }
+            SourceKind::Kinect2 => kinect2::open(self),
+            SourceKind::Kinect1 => kinect1::open(self),
         }
     }
 
@@ -403,7 +490,7 @@ pub fn open_source_with(
 ) -> anyhow::Result<Box<dyn Source>> {
     match kind {
         SourceKind::Sim => Ok(Box::new(simulated_camera_with(camera, config)?)),
-        SourceKind::Replay | SourceKind::Images => {
+        SourceKind::Replay | SourceKind::Images | SourceKind::Kinect2 | SourceKind::Kinect1 => {
             anyhow::bail!("--source {kind:?}: opened from its options (AcquireArgs::open_source)")
         }
     }
@@ -796,6 +883,31 @@ mod tests {
             "/nonexistent.rec",
         ]);
         assert!(norec.contains("/nonexistent.rec"), "{norec}");
+
+        let serial = e(&["--camera", "1", "--serial", "003"]);
+        assert!(
+            serial.contains("--serial: only with --source kinect2 (this is --source sim)"),
+            "{serial}"
+        );
+        let pipeline = e(&["--camera", "1", "--source", "kinect1", "--pipeline", "gl"]);
+        assert!(
+            pipeline.contains("--pipeline: only with --source kinect2"),
+            "{pipeline}"
+        );
+        let index = e(&["--camera", "1", "--source", "kinect2", "--index", "0"]);
+        assert!(
+            index.contains("--index: only with --source kinect1 (this is --source kinect2)"),
+            "{index}"
+        );
+        for kind in [SourceKind::Kinect2, SourceKind::Kinect1] {
+            let name = kind.name();
+            let m = e(&["--camera", "1", "--source", name]);
+            let refused = format!(
+                "--source {name}: this pcs was built without the `{name}` feature (no device \
+                 support); build it with `cargo build --release --features {name}`"
+            );
+            assert_eq!(m.contains(&refused), !kind.is_built(), "{m}");
+        }
     }
 
     fn temp(tag: &str) -> std::path::PathBuf {

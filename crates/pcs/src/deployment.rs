@@ -7,8 +7,9 @@
 //! starts; an error names the file, the camera and the key. Without
 //! `--config`, [`Deployment::from_command_line`] builds the same value
 //! from `pcs up`'s options. What it is not: no process handling (that is
-//! `up.rs`), and no device code — `kinect2` and `kinect1` are named by
-//! the format so a file can be written now, and are refused by this build.
+//! `up.rs`), and no device code: a `kinect2` or `kinect1` camera is
+//! started as acquire `--source kinect2 [--serial S]` / `--source kinect1
+//! [--index N]`, and refused when pcs was built without that feature.
 
 use std::collections::BTreeMap;
 use std::net::{Ipv4Addr, SocketAddrV4};
@@ -70,6 +71,14 @@ pub enum Source {
         depth_scale: Option<f64>,
         looping: bool,
     },
+    /// A Kinect v2 (`serial`, default: the first libfreenect2 sees).
+    Kinect2 {
+        serial: Option<String>,
+    },
+    /// A Kinect v1 (`index` in libfreenect's list, default 0).
+    Kinect1 {
+        index: Option<u32>,
+    },
 }
 
 impl Camera {
@@ -113,6 +122,15 @@ impl Camera {
                 if let Calibration::File(path) = &self.calibration {
                     acquire.calibration = Some(path.clone());
                 }
+            }
+            // A device reports its own intrinsics.
+            Source::Kinect2 { serial } => {
+                acquire.source = SourceKind::Kinect2;
+                acquire.serial = serial.clone();
+            }
+            Source::Kinect1 { index } => {
+                acquire.source = SourceKind::Kinect1;
+                acquire.index = *index;
             }
         }
     }
@@ -322,20 +340,19 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
         }
         Ok(())
     };
-    match source {
-        "sim" | "replay" | "images" => {}
-        "kinect2" | "kinect1" => {
-            only(t.serial.is_some(), "serial", &["kinect2"])?;
-            only(t.index.is_some(), "index", &["kinect1"])?;
-            bail!(
-                "source = {source:?}: this pcs was built without the `{source}` feature \
-                 (no device support); build it with `cargo build --release --features {source}`"
-            );
-        }
+    let kind = match source {
+        "sim" => SourceKind::Sim,
+        "replay" => SourceKind::Replay,
+        "images" => SourceKind::Images,
+        "kinect2" => SourceKind::Kinect2,
+        "kinect1" => SourceKind::Kinect1,
         other => bail!("source = {other:?}: unknown source; expected {SOURCES}"),
-    }
+    };
     only(t.serial.is_some(), "serial", &["kinect2"])?;
     only(t.index.is_some(), "index", &["kinect1"])?;
+    // Before the other keys: for a build without the device, how to get
+    // one is the message that matters.
+    kind.check_built(&format!("source = {source:?}"))?;
     only(t.sim_camera.is_some(), "sim_camera", &["sim"])?;
     only(t.seed.is_some(), "seed", &["sim"])?;
     only(t.recording.is_some(), "recording", &["replay"])?;
@@ -367,8 +384,8 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
         bail!("fps = {fps}: frames per second, ≥ 0 (0 = as fast as the stages go)");
     }
     let looping = t.looping.unwrap_or(false);
-    let source = match source {
-        "sim" => {
+    let source = match kind {
+        SourceKind::Sim => {
             let position = t.sim_camera.unwrap_or(t.id);
             if pcs_sim::SimulatedKinect::paper_pose(position).is_none() {
                 bail!(
@@ -381,7 +398,7 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
                 seed: t.seed,
             }
         }
-        "replay" => {
+        SourceKind::Replay => {
             let recording = resolve(
                 t.recording
                     .as_deref()
@@ -389,7 +406,9 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
             );
             Source::Replay { recording, looping }
         }
-        _ => {
+        SourceKind::Kinect2 => Source::Kinect2 { serial: t.serial },
+        SourceKind::Kinect1 => Source::Kinect1 { index: t.index },
+        SourceKind::Images => {
             let depth_dir = resolve(
                 t.depth_dir
                     .as_deref()
@@ -425,10 +444,12 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
         source,
         fps: t.fps,
     };
-    if !matches!(camera.source, Source::Sim { .. }) {
+    if matches!(camera.source, Source::Replay { .. } | Source::Images { .. }) {
         // Opened here as acquire will open it (its first open must
         // succeed), so a bad recording or image folder stops `pcs up`
-        // before anything starts.
+        // before anything starts. A device is not: opening a camera takes
+        // seconds and holds it, and acquire's own first open failing
+        // stops `pcs up` naming the camera anyway.
         let mut acquire = AcquireArgs::new(camera.id, "deployment-check");
         camera.apply_source(&mut acquire);
         acquire.open_source(camera.id)?;
@@ -588,18 +609,42 @@ mod tests {
     }
 
     #[test]
-    fn a_kinect_source_names_the_missing_feature_and_how_to_build_it() {
-        let e = error(
-            "[[camera]]\nid = 1\nsource = \"kinect2\"\nserial = \"003\"\ncalibration = \"camera1.toml\"",
-        );
-        assert!(e.contains("without the `kinect2` feature"), "{e}");
-        assert!(
-            e.contains("cargo build --release --features kinect2"),
-            "{e}"
-        );
+    fn a_kinect_source_names_the_missing_feature_or_starts_acquire_with_its_device() {
+        for (kind, key, option) in [
+            (SourceKind::Kinect2, "serial = \"003\"", ["--serial", "003"]),
+            (SourceKind::Kinect1, "index = 2", ["--index", "2"]),
+        ] {
+            let name = kind.name();
+            let text = format!(
+                "[[camera]]\nid = 1\nsource = \"{name}\"\n{key}\ncalibration = \"camera1.toml\""
+            );
+            if kind.is_built() {
+                let d = parse(&text, &sim_calibration_dir()).unwrap();
+                let mut acquire = AcquireArgs::new(1, "x");
+                d.cameras[0].apply_source(&mut acquire);
+                let args: Vec<String> = acquire
+                    .to_args()
+                    .into_iter()
+                    .map(|a| a.into_string().unwrap())
+                    .collect();
+                let source = ["--source".to_string(), name.to_string()];
+                assert!(args.windows(2).any(|w| w == source), "{args:?}");
+                assert!(args.windows(2).any(|w| w == option), "{args:?}");
+                let e = error(&format!("[[camera]]\nid = 1\nsource = \"{name}\""));
+                assert!(e.contains("calibration: missing"), "{e}");
+            } else {
+                let e = error(&text);
+                assert!(e.contains(&format!("source = \"{name}\"")), "{e}");
+                assert!(e.contains(&format!("without the `{name}` feature")), "{e}");
+                assert!(
+                    e.contains(&format!("cargo build --release --features {name}")),
+                    "{e}"
+                );
+            }
+        }
         let e = error("[[camera]]\nid = 1\nsource = \"kinect1\"\nserial = \"003\"");
         assert!(e.contains("serial: only with source = \"kinect2\""), "{e}");
-        let e = error("[[camera]]\nid = 1\nsource = \"kinect1\"\nindex = 0");
-        assert!(e.contains("--features kinect1"), "{e}");
+        let e = error("[[camera]]\nid = 1\nsource = \"kinect2\"\nindex = 0");
+        assert!(e.contains("index: only with source = \"kinect1\""), "{e}");
     }
 }

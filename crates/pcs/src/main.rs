@@ -10,6 +10,7 @@ mod children;
 mod client_cmd;
 mod cpu_latency;
 mod deployment;
+mod devices;
 mod export;
 mod record;
 mod save;
@@ -64,6 +65,8 @@ enum Command {
     Record(record::RecordArgs),
     /// Write a depth image or a recorded frame as a PCD/PLY cloud (metres).
     Export(export::ExportArgs),
+    /// The device libraries this build has and the cameras each sees.
+    Devices,
     /// Write the true calibration of a simulated camera (1–4) as TOML.
     SimCalibration {
         /// Camera id.
@@ -99,6 +102,7 @@ fn main() -> ExitCode {
         Command::Publish(args) => pcs_publish::run(&args),
         Command::Record(args) => record::run(args),
         Command::Export(args) => export::run(args),
+        Command::Devices => devices::run(),
         Command::SimCalibration { camera } => {
             pcs_acquire::simulated_calibration(camera).map(|c| print!("{}", c.to_toml()))
         }

@@ -574,6 +574,11 @@ fn every_bad_input_case_fails_with_its_documented_message() {
     }
     let mut failures = Vec::new();
     for (name, run) in &cases {
+        // The row is about a build without the device feature.
+        if *name == "deploy-kinect2-no-feature" && pcs_acquire::SourceKind::Kinect2.is_built() {
+            eprintln!("SKIPPED {name}: this pcs is built with the kinect2 feature");
+            continue;
+        }
         let fragments = rows
             .get(*name)
             .unwrap_or_else(|| panic!("case {name} has no row in BAD-INPUT.md"));

@@ -179,3 +179,32 @@ fn scale_first_rotation_entry(calibration: &str) -> String {
     let end = start + calibration[start..].find(',').expect("first entry");
     format!("{}1.5{}", &calibration[..start], &calibration[end..])
 }
+
+#[test]
+fn devices_names_the_libraries_built_in_or_how_to_build_with_one() {
+    use pcs_acquire::SourceKind;
+    let out = pcs(&["devices"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let built: Vec<String> = [
+        (SourceKind::Kinect2, "libfreenect2"),
+        (SourceKind::Kinect1, "libfreenect"),
+    ]
+    .into_iter()
+    .filter(|(kind, _)| kind.is_built())
+    .map(|(kind, library)| format!("{library} (--source {})", kind.name()))
+    .collect();
+    if built.is_empty() {
+        assert!(out.status.success(), "{stderr}");
+        assert!(
+            stdout.starts_with("device libraries: none: build with --features kinect1/kinect2"),
+            "{stdout}"
+        );
+    } else {
+        // Whether each library loads depends on the machine; which ones
+        // are named does not.
+        let first = format!("device libraries: {}\n", built.join(", "));
+        assert!(stdout.starts_with(&first), "{stdout}");
+    }
+}
