@@ -72,6 +72,11 @@ pub trait Source {
     fn recorded_seq(&self) -> Option<u64> {
         None
     }
+    /// The device's own clock for the frame just read, in its ticks
+    /// (`FrameHeader::device_ticks`); 0: the source has none.
+    fn device_ticks(&self) -> u64 {
+        0
+    }
     /// Writes frame `index` into `depth_mm` and `colour`, both exactly
     /// `width × height` long. May block until a device delivers.
     fn read_frame(
@@ -655,6 +660,7 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         frame.header.height = intrinsics.height as u16;
         frame.header.seq = index;
         frame.header.capture_time_ns = received_ns;
+        frame.header.device_ticks = 0;
         frame.header.times = Default::default();
         frame.header.times.acquired.received_ns = received_ns;
         let (depth, colour) = frame.pixels_mut();
@@ -668,6 +674,7 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
                 // (a device delivers it whole; the simulator has rendered
                 // it); what follows is the pipeline's latency.
                 frame.header.capture_time_ns = now_ns();
+                frame.header.device_ticks = source.device_ticks();
                 frames_read += 1;
             }
             Err(SourceError::End) if !args.reconnect => break,

@@ -101,6 +101,11 @@ pub struct FrameHeader {
     pub seq: u64,
     /// Realtime clock at capture, ns since the Unix epoch.
     pub capture_time_ns: u64,
+    /// The device's own clock at capture, in its own ticks (a Kinect v1's
+    /// 32-bit frame timestamp), kept beside the host's time so a device's
+    /// frame spacing can be checked; 0 = the source has no clock of its
+    /// own. Not comparable between cameras.
+    pub device_ticks: u64,
     /// How many samples the publisher of this hop had sent before this one:
     /// a gap at the receiver is the number of frames dropped on this hop.
     pub hop_index: u64,
@@ -132,7 +137,7 @@ pub struct DepthFrame {
 #[allow(unsafe_code)]
 unsafe impl ZeroCopySend for DepthFrame {
     unsafe fn type_name() -> &'static str {
-        "pcs::DepthFrame/1"
+        "pcs::DepthFrame/2"
     }
 }
 
@@ -181,7 +186,7 @@ impl DepthFrame {
 /// A point without a reading has x = y = z = [`FieldCloud::MISSING`].
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable, ZeroCopySend)]
-#[type_name("pcs::FieldCloud/3")]
+#[type_name("pcs::FieldCloud/4")]
 pub struct FieldCloud {
     pub header: FrameHeader,
     pub len: u32,
@@ -245,7 +250,7 @@ impl FieldCloud {
 /// flow control in acquire) can follow every frame.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
-#[type_name("pcs::PublishedRecord/1")]
+#[type_name("pcs::PublishedRecord/2")]
 pub struct PublishedRecord {
     pub header: FrameHeader,
     pub points: u32,
@@ -260,7 +265,7 @@ pub const TRUTH_CAPACITY: usize = 16 * 1024;
 /// recorders and tests can keep it with the frame it belongs to.
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable, ZeroCopySend)]
-#[type_name("pcs::TruthRecord/1")]
+#[type_name("pcs::TruthRecord/2")]
 pub struct TruthRecord {
     /// The header of the frame this is the truth of (same `seq`).
     pub header: FrameHeader,
@@ -293,7 +298,7 @@ mod tests {
     #[test]
     fn frames_are_plain_data_with_the_expected_size() {
         // Stable layout: both ends of a hop must agree byte for byte.
-        assert_eq!(std::mem::size_of::<FrameHeader>(), 8 + 24 + 64);
+        assert_eq!(std::mem::size_of::<FrameHeader>(), 8 + 32 + 64);
         assert_eq!(
             std::mem::size_of::<DepthFrame>(),
             std::mem::size_of::<FrameHeader>() + MAX_PIXELS * 5
