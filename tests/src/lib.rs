@@ -9,6 +9,7 @@
 mod architecture;
 #[cfg(test)]
 mod documented_numbers;
+pub mod fakenect;
 
 use std::net::Ipv4Addr;
 use std::path::PathBuf;
@@ -269,6 +270,27 @@ pub fn reference_points_in(
     sim.render(seq, depth, colour);
 
     let deprojector = pcs_transform::Deprojector::new(&intrinsics, &pose, DepthRange::default());
+    let mut field = FieldCloud::boxed_zeroed();
+    let (depth, colour) = frame.pixels();
+    deprojector.deproject(depth, colour, &mut field);
+    let mut kept = FieldCloud::boxed_zeroed();
+    pcs_filter::crop(&field, crop, &mut kept);
+    let mut points = Vec::new();
+    pcs_publish::pack_points(&kept, &mut points);
+    points
+}
+
+/// What the pipeline sends for a depth frame of a camera with calibration
+/// `calibration`: the same transform, filter and packing code the stages
+/// run, in-process.
+pub fn reference_points_of(
+    frame: &DepthFrame,
+    calibration: &pcs_geometry::CalibrationFile,
+    crop: &CropBox,
+) -> Vec<WirePoint> {
+    let pose = calibration.pose().expect("valid pose");
+    let deprojector =
+        pcs_transform::Deprojector::new(&calibration.intrinsics, &pose, DepthRange::default());
     let mut field = FieldCloud::boxed_zeroed();
     let (depth, colour) = frame.pixels();
     deprojector.deproject(depth, colour, &mut field);
