@@ -100,6 +100,28 @@ fn frame_of(dump: &Dump, i: usize) -> Box<DepthFrame> {
     frame
 }
 
+/// Device timestamps as a Kinect's counter would run, wrapping past 2³².
+fn ticks(i: u32) -> u32 {
+    4_294_000_000u32.wrapping_add(i * 2_000_000)
+}
+
+/// Renders the frames and writes them as a dump in `dump_dir`, 30 fps.
+fn render_and_write(dump_dir: &Path) -> Dump {
+    let dump = render(FRAMES);
+    write_dump(
+        dump_dir,
+        1_700_000_000.0,
+        1.0 / 30.0,
+        (0..FRAMES as usize).map(|i| DumpFrame {
+            raw_depth: &dump.raw[i],
+            rgb: &dump.rgb[i],
+            timestamp: ticks(i as u32),
+        }),
+    )
+    .unwrap();
+    dump
+}
+
 fn temp_dir(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("pcs-kinect1-{}-{tag}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -119,20 +141,7 @@ fn a_fakenect_replay_arrives_exactly_as_computed_in_process_then_goes_offline() 
     };
     let dir = temp_dir("e2e");
     let dump_dir = dir.join("dump");
-    let dump = render(FRAMES);
-    // Device timestamps as a Kinect's counter would run, wrapping past 2³².
-    let ticks = |i: u32| 4_294_000_000u32.wrapping_add(i * 2_000_000);
-    write_dump(
-        &dump_dir,
-        1_700_000_000.0,
-        1.0 / 30.0,
-        (0..FRAMES as usize).map(|i| DumpFrame {
-            raw_depth: &dump.raw[i],
-            rgb: &dump.rgb[i],
-            timestamp: ticks(i as u32),
-        }),
-    )
-    .unwrap();
+    let dump = render_and_write(&dump_dir);
 
     // What raw depth costs: the simulator's mm against the dump's.
     let (mut worst_mm, mut sum_mm, mut n) = (0u16, 0u64, 0u64);
@@ -239,5 +248,85 @@ fn a_fakenect_replay_arrives_exactly_as_computed_in_process_then_goes_offline() 
     let (_, lost) = lost.expect("acquire reports the camera lost when the replay ends");
     assert!(lost.contains("camera offline"), "{lost}");
     assert!(lost.contains("end of a replay"), "{lost}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn acquire_sends_the_dumps_depth_colour_and_device_timestamps_then_fails_at_its_end() {
+    use pcs_frame::{Stage, channel::Shm, service};
+    let Some(library) = fakenect_library() else {
+        return;
+    };
+    let dir = temp_dir("acquire");
+    let dump_dir = dir.join("dump");
+    let dump = render_and_write(&dump_dir);
+    let instance = unique_instance("k1acq");
+    // The tap first, so it sees the first frame.
+    let shm = Shm::open(&instance, "kinect1-tap").expect("shared memory");
+    let hop = service::output_of(Stage::Acquire, CAMERA).unwrap();
+    let mut tap = shm.receiver::<DepthFrame>(&hop).expect("depth hop");
+    let mut acquire = Command::new(pcs_bin());
+    acquire.args([
+        "acquire",
+        "--camera",
+        &CAMERA.to_string(),
+        "--source",
+        "kinect1",
+        "--index",
+        "0",
+        "--instance",
+        &instance,
+    ]);
+    with_fakenect(&mut acquire, &library, &dump_dir);
+    let mut acquire = Watched::spawn_command(acquire);
+
+    let mut seen = Vec::new();
+    let mut last_capture_ns = 0;
+    let deadline = Instant::now() + Duration::from_secs(20) + FIRST_FRAME_PATIENCE;
+    while Instant::now() < deadline && seen.last() != Some(&u64::from(FRAMES - 1)) {
+        let Some(sample) = tap.receive().expect("receiving") else {
+            tap.wait(Duration::from_millis(50)).expect("waiting");
+            continue;
+        };
+        let frame = sample.payload();
+        let h = frame.header;
+        let i = h.seq as usize;
+        assert!(i < FRAMES as usize, "seq {i}: not in the dump");
+        assert_eq!((h.camera_id, h.width, h.height), (CAMERA, 640, 480));
+        assert_eq!(h.device_ticks, u64::from(ticks(i as u32)), "frame {i}");
+        assert!(h.capture_time_ns > last_capture_ns, "frame {i}");
+        last_capture_ns = h.capture_time_ns;
+        let expected = frame_of(&dump, i);
+        let (depth, colour) = frame.pixels();
+        let (want_depth, want_colour) = expected.pixels();
+        assert!(
+            depth == want_depth,
+            "frame {i}: depth differs from the dump's"
+        );
+        assert!(
+            colour == want_colour,
+            "frame {i}: colour differs from the dump's"
+        );
+        seen.push(h.seq);
+    }
+    eprintln!("{} of {FRAMES} frames seen on the depth hop", seen.len());
+    assert!(
+        seen.len() as u32 >= FRAMES * 3 / 4,
+        "only frames {seen:?} of 0..{FRAMES} seen"
+    );
+    // Without --reconnect the end of the replay ends the stage, naming it.
+    let status = acquire
+        .wait_exit(Duration::from_secs(10))
+        .expect("acquire exits when the replay ends");
+    assert!(!status.success());
+    let said: Vec<String> = acquire.stderr_lines().into_iter().map(|(_, l)| l).collect();
+    assert!(
+        said.iter()
+            .any(|l| l.contains("camera 1 source:") && l.contains("end of a replay")),
+        "{said:?}"
+    );
+    drop(tap);
+    drop(shm);
+    remove_instance_domain(&instance);
     let _ = std::fs::remove_dir_all(&dir);
 }
