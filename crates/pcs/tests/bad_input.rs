@@ -15,6 +15,8 @@ const PROTECTED: &[u8] = b"an earlier result that must survive\n";
 /// One case: how to run it and which output must stay untouched.
 enum Run {
     Pcs(Vec<String>),
+    /// `pcs` with these environment variables set.
+    PcsWithEnv(Vec<String>, Vec<(&'static str, String)>),
     /// A library call for files no command reads yet; returns the error.
     Library(Box<dyn Fn() -> String>),
 }
@@ -77,11 +79,32 @@ impl Drop for Fixtures {
 }
 
 fn pcs(args: &[&str]) -> std::process::Output {
+    pcs_with_env(args, &[])
+}
+
+fn pcs_with_env(args: &[&str], env: &[(&str, String)]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_pcs"))
         .args(args)
+        .envs(env.iter().map(|(k, v)| (k, v)))
         .output()
         .expect("running pcs")
 }
+
+/// Cases that describe a build with (`true`) or without (`false`) a
+/// device feature, skipped in the other build.
+const FEATURE_CASES: &[(&str, pcs_acquire::SourceKind, bool)] = &[
+    (
+        "deploy-kinect2-no-feature",
+        pcs_acquire::SourceKind::Kinect2,
+        false,
+    ),
+    (
+        "deploy-kinect1-no-feature",
+        pcs_acquire::SourceKind::Kinect1,
+        false,
+    ),
+    ("kinect1-no-library", pcs_acquire::SourceKind::Kinect1, true),
+];
 
 fn args(a: &[&str]) -> Run {
     Run::Pcs(a.iter().map(|s| s.to_string()).collect())
@@ -501,6 +524,42 @@ fn every_bad_input_case_fails_with_its_documented_message() {
             ),
         ),
         (
+            "deploy-kinect1-no-feature",
+            up_config(
+                "deploy-kinect1.toml",
+                &format!(
+                    "[[camera]]\nid = 1\nsource = \"kinect1\"\nindex = 0\n\
+                     calibration = \"{cal_good}\"\n"
+                ),
+            ),
+        ),
+        (
+            "deploy-index-not-kinect1",
+            up_config(
+                "deploy-index-not-kinect1.toml",
+                &format!("{sim_camera}[[camera]]\nid = 2\nsource = \"kinect2\"\nindex = 0\n"),
+            ),
+        ),
+        (
+            "acquire-index-not-kinect1",
+            args(&["acquire", "--camera", "1", "--index", "0"]),
+        ),
+        (
+            "acquire-serial-not-kinect2",
+            args(&[
+                "acquire", "--camera", "1", "--source", "kinect1", "--serial", "003",
+            ]),
+        ),
+        (
+            "kinect1-no-library",
+            Run::PcsWithEnv(
+                ["acquire", "--camera", "1", "--source", "kinect1"]
+                    .map(String::from)
+                    .to_vec(),
+                vec![("PCS_LIBFREENECT", f.path("no-libfreenect.so"))],
+            ),
+        ),
+        (
             "deploy-replay-no-calibration",
             up_config(
                 "deploy-replay-no-calibration.toml",
@@ -574,18 +633,25 @@ fn every_bad_input_case_fails_with_its_documented_message() {
     }
     let mut failures = Vec::new();
     for (name, run) in &cases {
-        // The row is about a build without the device feature.
-        if *name == "deploy-kinect2-no-feature" && pcs_acquire::SourceKind::Kinect2.is_built() {
-            eprintln!("SKIPPED {name}: this pcs is built with the kinect2 feature");
+        if let Some((_, kind, with)) = FEATURE_CASES.iter().find(|(n, _, _)| n == name)
+            && kind.is_built() != *with
+        {
+            let feature = kind.feature().unwrap_or_default();
+            let this = if kind.is_built() { "with" } else { "without" };
+            eprintln!("SKIPPED {name}: this pcs is built {this} the {feature} feature");
             continue;
         }
         let fragments = rows
             .get(*name)
             .unwrap_or_else(|| panic!("case {name} has no row in BAD-INPUT.md"));
         let message = match run {
-            Run::Pcs(a) => {
+            Run::Pcs(a) | Run::PcsWithEnv(a, _) => {
                 let a: Vec<&str> = a.iter().map(String::as_str).collect();
-                let out = pcs(&a);
+                let env = match run {
+                    Run::PcsWithEnv(_, env) => env.as_slice(),
+                    _ => &[],
+                };
+                let out = pcs_with_env(&a, env);
                 let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
                 assert!(
                     !out.status.success(),
