@@ -68,12 +68,14 @@ const DEVICE_CAMERA: c_int = 0x02;
 const LOG_ERROR: c_int = 1;
 
 type FrameCallback = extern "C" fn(*mut RawDevice, *mut c_void, u32);
+type LogCallback = extern "C" fn(*mut Context, c_int, *const c_char);
 
 /// The functions, copied out of the library (which is never unloaded).
 struct Api {
     init: unsafe extern "C" fn(*mut *mut Context, *mut c_void) -> c_int,
     shutdown: unsafe extern "C" fn(*mut Context) -> c_int,
     set_log_level: unsafe extern "C" fn(*mut Context, c_int),
+    set_log_callback: unsafe extern "C" fn(*mut Context, Option<LogCallback>),
     select_subdevices: unsafe extern "C" fn(*mut Context, c_int),
     num_devices: unsafe extern "C" fn(*mut Context) -> c_int,
     open_device: unsafe extern "C" fn(*mut Context, *mut *mut RawDevice, c_int) -> c_int,
@@ -150,6 +152,7 @@ fn load(name: &str) -> Result<Library, String> {
         init: required!("freenect_init"),
         shutdown: required!("freenect_shutdown"),
         set_log_level: required!("freenect_set_log_level"),
+        set_log_callback: required!("freenect_set_log_callback"),
         select_subdevices: required!("freenect_select_subdevices"),
         num_devices: required!("freenect_num_devices"),
         open_device: required!("freenect_open_device"),
@@ -192,9 +195,11 @@ impl Session {
         if rc < 0 || ctx.is_null() {
             return Err(format!("{}: freenect_init failed ({rc})", lib.name));
         }
-        // SAFETY: `ctx` is the live context just made.
+        // SAFETY: `ctx` is the live context just made; the callback is an
+        // `extern "C"` function of the declared type, alive for the program.
         unsafe {
             (lib.api.set_log_level)(ctx, LOG_ERROR);
+            (lib.api.set_log_callback)(ctx, Some(on_log));
             (lib.api.select_subdevices)(ctx, DEVICE_CAMERA);
         }
         Ok(Session { lib, ctx })
@@ -320,6 +325,23 @@ fn receive(device: *mut RawDevice, data: *mut c_void, timestamp: u32, depth: boo
             frames.rgb_count += 1;
         }
     });
+}
+
+/// libfreenect's messages as lines of their own on stderr (it writes
+/// them without a newline by default).
+extern "C" fn on_log(_ctx: *mut Context, _level: c_int, message: *const c_char) {
+    if message.is_null() {
+        return;
+    }
+    // SAFETY: libfreenect passes a C string valid for the call.
+    let text = unsafe { CStr::from_ptr(message) }.to_string_lossy();
+    let text = text.trim_end();
+    if !text.is_empty() {
+        // Not eprintln!: it panics when stderr is gone, and a panic
+        // cannot unwind through libfreenect.
+        use std::io::Write;
+        let _ = writeln!(std::io::stderr(), "pcs: libfreenect: {text}");
+    }
 }
 
 extern "C" fn on_depth(device: *mut RawDevice, data: *mut c_void, timestamp: u32) {
