@@ -168,12 +168,27 @@ impl SourceKind {
     /// the source.
     pub fn check_built(self, what: &str) -> anyhow::Result<()> {
         match self.feature() {
-            Some(feature) if !self.is_built() => anyhow::bail!(
-                "{what}: this pcs was built without the `{feature}` feature \
-                 (no device support); build it with `cargo build --release --features {feature}`"
-            ),
+            Some(feature) if !self.is_built() => Err(not_built(what, feature)),
             _ => Ok(()),
         }
+    }
+}
+
+/// The error of a device source this build lacks: `what` (the option or
+/// key) asked for it, `feature` is how to get it.
+fn not_built(what: &str, feature: &str) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{what}: this pcs was built without the `{feature}` feature \
+         (no device support); build it with `cargo build --release --features {feature}`"
+    )
+}
+
+impl SourceKind {
+    /// [`check_built`](Self::check_built)'s error, for the code a build
+    /// without the feature keeps.
+    #[cfg(not(feature = "kinect1"))]
+    fn not_built(self, what: &str) -> anyhow::Error {
+        not_built(what, self.feature().unwrap_or(self.name()))
     }
 }
 

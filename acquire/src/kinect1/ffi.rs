@@ -366,7 +366,7 @@ impl Device {
     pub fn open(index: u32) -> Result<Device, String> {
         let session = Session::new()?;
         let (lib, api) = (session.lib, &session.lib.api);
-        let index_c = c_int::try_from(index).map_err(|_| format!("--index {index}: too large"))?;
+        let index_c = c_int::try_from(index).map_err(|_| "too large for libfreenect".to_owned())?;
         let mut device = std::ptr::null_mut();
         // SAFETY: the context is live; `device` is a valid place for the
         // opened device's pointer.

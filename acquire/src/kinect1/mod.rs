@@ -49,7 +49,6 @@ pub const FIRST_FRAME_PATIENCE: Duration = Duration::from_secs(5);
 
 /// The camera `--index` names (default 0), streaming.
 pub fn open(args: &AcquireArgs) -> anyhow::Result<Box<dyn Source>> {
-    args.source.check_built("--source kinect1")?;
     #[cfg(feature = "kinect1")]
     {
         let index = args.index.unwrap_or(0);
@@ -58,7 +57,7 @@ pub fn open(args: &AcquireArgs) -> anyhow::Result<Box<dyn Source>> {
         Ok(Box::new(source))
     }
     #[cfg(not(feature = "kinect1"))]
-    unreachable!("check_built refuses kinect1 without the feature")
+    Err(args.source.not_built("--source kinect1"))
 }
 
 /// The Kinect v1 cameras libfreenect sees.
@@ -91,7 +90,9 @@ mod device {
     const EVENTS_TIMEOUT: Duration = Duration::from_millis(100);
 
     pub struct Kinect1Source {
-        device: ffi::Device,
+        /// `None` once a read failed: closed at once, so acquire's reopen
+        /// finds the camera free (its old context no longer claims it).
+        device: Option<ffi::Device>,
         intrinsics: Intrinsics,
         /// Raw depth's conversion (fakenect); `None`: registered mm.
         raw: Option<RawToMm>,
@@ -113,7 +114,7 @@ mod device {
                 )
             })?;
             Ok(Kinect1Source {
-                device,
+                device: Some(device),
                 intrinsics,
                 raw,
                 last_depth: 0,
@@ -185,8 +186,15 @@ mod device {
             depth_mm: &mut [u16],
             colour: &mut [Rgb8],
         ) -> Result<(), SourceError> {
-            wait_for_frames(&mut self.device, self.last_depth, STALL)
-                .map_err(SourceError::Failed)?;
+            let Some(device) = self.device.as_mut() else {
+                return Err(SourceError::Failed(
+                    "the Kinect v1 was closed after an error".into(),
+                ));
+            };
+            if let Err(e) = wait_for_frames(device, self.last_depth, STALL) {
+                self.device = None;
+                return Err(SourceError::Failed(e));
+            }
             ffi::with_frames(|f| {
                 match &self.raw {
                     Some(table) => convert::depth_from_raw(&f.depth, table, depth_mm),
