@@ -22,6 +22,7 @@ impl AcquireArgs {
             noise: NoiseArg::On,
             sim_camera: None,
             fps: None,
+            start_at_ns: None,
             frames: None,
             recording: None,
             looping: false,
@@ -57,6 +58,7 @@ impl AcquireArgs {
             noise,
             sim_camera,
             fps,
+            start_at_ns,
             frames,
             recording,
             looping,
@@ -85,6 +87,7 @@ impl AcquireArgs {
             .option("--noise", value_name(noise))
             .optional("--sim-camera", shown(sim_camera))
             .optional("--fps", shown(fps))
+            .optional("--start-at-ns", shown(start_at_ns))
             .optional("--frames", shown(frames))
             .optional("--recording", recording.as_ref())
             .flag("--loop", *looping)
@@ -163,6 +166,7 @@ mod tests {
             noise: NoiseArg::Off,
             sim_camera: Some(3),
             fps: Some(29.97),
+            start_at_ns: Some(1_797_000_000_123_456_789),
             frames: Some(1800),
             recording: Some(PathBuf::from("/data/match one.pcsrec")),
             looping: true,

@@ -253,9 +253,16 @@ pub struct AcquireArgs {
     /// Frames per second of a paced source (default: its own, 30 for the
     /// simulator); 0 = as fast as the slowest stage takes them (at most
     /// 2 frames not yet published). Scene time stays
-    /// frame index / 30 s.
+    /// (frame index + the camera's shutter phase) / 30 s.
     #[arg(long)]
     pub fps: Option<f64>,
+    /// `--source sim`: the realtime instant (ns since the Unix epoch) of
+    /// frame 0, shared by every camera of one `pcs up`: a camera started
+    /// later (or restarted) begins at the frame due now, so simulated
+    /// cameras show one world at each instant, as real cameras do. Without
+    /// it frame 0 is this stage's start.
+    #[arg(long, value_name = "NS")]
+    pub start_at_ns: Option<u64>,
     /// Stop after this many frames (default: run until SIGINT/SIGTERM).
     #[arg(long)]
     pub frames: Option<u64>,
@@ -352,6 +359,7 @@ impl AcquireArgs {
         };
         given(self.sim_camera.is_some(), "--sim-camera", &["sim"])?;
         given(self.clutter, "--clutter", &["sim"])?;
+        given(self.start_at_ns.is_some(), "--start-at-ns", &["sim"])?;
         given(self.recording.is_some(), "--recording", &["replay"])?;
         given(self.looping, "--loop", &["replay", "images"])?;
         given(self.depth_dir.is_some(), "--depth-dir", &["images"])?;
@@ -389,7 +397,10 @@ impl AcquireArgs {
             .map(CalibrationFile::load)
             .transpose()?;
         match self.source {
-            SourceKind::Sim => open_source_with(SourceKind::Sim, position, &self.sim_config()?),
+            SourceKind::Sim => Ok(Box::new(
+                sim_camera_at(position, &self.sim_config()?)?
+                    .with_shutter_phase(sim::shutter_phase(self.camera)),
+            )),
             SourceKind::Replay => {
                 let path = self.recording.as_deref().ok_or_else(|| {
                     anyhow::anyhow!("--source replay: needs --recording FILE (made by pcs record)")
@@ -475,11 +486,18 @@ pub fn simulated_camera(camera: u16) -> anyhow::Result<sim::SimulatedKinect> {
     simulated_camera_with(camera, &sim::SimConfig::DEFAULT)
 }
 
-/// The simulated camera for an id and configuration.
+/// The simulated camera for an id and configuration, at its shutter phase
+/// ([`sim::shutter_phase`]): what `pcs acquire --camera ID` renders.
 pub fn simulated_camera_with(
     camera: u16,
     config: &sim::SimConfig,
 ) -> anyhow::Result<sim::SimulatedKinect> {
+    Ok(sim_camera_at(camera, config)?.with_shutter_phase(sim::shutter_phase(camera)))
+}
+
+/// The simulator at paper position `position`, shutter phase 0.
+fn sim_camera_at(position: u16, config: &sim::SimConfig) -> anyhow::Result<sim::SimulatedKinect> {
+    let camera = position;
     sim::SimulatedKinect::paper_camera_with(camera, config).ok_or_else(|| {
         anyhow::anyhow!(
             "--camera {camera}: the simulator has cameras 1–4 (the paper's four positions)"
@@ -584,10 +602,12 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         )),
         _ => None,
     };
-    let mut pacer = interval.map(|i| Pacer::new(i, args.camera, Instant::now()));
+    let start = frame_zero_instant(args.start_at_ns);
+    let mut pacer = interval.map(|i| Pacer::new(i, args.camera, start));
     let mut health = SourceMonitor::new(Instant::now());
     let mut skipped = 0u64;
-    let mut index = 0u64;
+    // A shared start already past: begin at the frame due now.
+    let mut index = pacer.as_mut().map_or(0, |p| p.resume(Instant::now()));
     let mut frames_read = 0u64;
 
     let mut truth_out = shm.sender::<TruthRecord>(&service::truth_of(args.camera))?;
@@ -740,6 +760,22 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The instant of frame 0: `--start-at-ns` (a realtime instant, shared by
+/// processes) on this process's monotonic clock, or now.
+fn frame_zero_instant(start_at_ns: Option<u64>) -> Instant {
+    let now = Instant::now();
+    let Some(start_ns) = start_at_ns else {
+        return now;
+    };
+    let realtime_ns = now_ns();
+    if start_ns <= realtime_ns {
+        now.checked_sub(Duration::from_nanos(realtime_ns - start_ns))
+            .unwrap_or(now)
+    } else {
+        now + Duration::from_nanos(start_ns - realtime_ns)
+    }
+}
+
 /// Sends a frame's ground truth as JSON on the camera's truth hop. Truth too
 /// large for a record is an error: it would silently go missing otherwise.
 fn send_truth(
@@ -854,6 +890,40 @@ mod tests {
     }
 
     #[test]
+    fn a_simulated_camera_shows_the_instant_of_its_shutter_phase() {
+        // Pacing takes camera c's frame k at (k + φ_c) intervals from frame
+        // 0's instant; the scene it shows is that instant's.
+        let source = parse(&["--camera", "2"]).open_source(2).unwrap();
+        let truth = source.ground_truth(30).unwrap();
+        assert_eq!(truth.time_s, (30.0 + sim::shutter_phase(2)) / 30.0);
+        let paced = pacing::camera_phase(2, Duration::from_secs(1)).as_secs_f64();
+        assert!((paced - sim::shutter_phase(2)).abs() < 1e-9, "{paced}");
+        // Another position renders at this camera id's phase: its pacing's.
+        let moved = parse(&["--camera", "7", "--sim-camera", "3"])
+            .open_source(3)
+            .unwrap();
+        assert_eq!(
+            moved.ground_truth(0).unwrap().time_s,
+            sim::shutter_phase(7) / 30.0
+        );
+    }
+
+    #[test]
+    fn a_shared_start_in_the_past_is_that_long_ago_on_this_clock() {
+        let ago = Duration::from_secs(3600);
+        let start_ns = now_ns() - ago.as_nanos() as u64;
+        let measured = frame_zero_instant(Some(start_ns)).elapsed();
+        // Two clocks read a moment apart: equal to well within a frame.
+        assert!(
+            measured.abs_diff(ago) < Duration::from_millis(30),
+            "{measured:?}"
+        );
+        assert!(frame_zero_instant(None).elapsed() < Duration::from_secs(1));
+        let ahead = frame_zero_instant(Some(now_ns() + 10_000_000_000));
+        assert!(ahead > Instant::now() + Duration::from_secs(9));
+    }
+
+    #[test]
     fn source_options_belong_to_their_source() {
         let e = |a: &[&str]| {
             parse(a)
@@ -866,6 +936,8 @@ mod tests {
             e(&["--camera", "1", "--loop"]).contains("--loop: only with --source replay|images")
         );
         assert!(e(&["--camera", "1", "--recording", "x"]).contains("--source replay"));
+        let replay_start = ["--camera", "1", "--source", "replay", "--start-at-ns", "5"];
+        assert!(e(&replay_start).contains("--start-at-ns: only with --source sim"));
         assert!(e(&["--camera", "1", "--source", "replay"]).contains("needs --recording"));
         assert!(e(&["--camera", "1", "--source", "images"]).contains("needs --depth-dir"));
         let missing = e(&[
