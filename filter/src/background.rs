@@ -7,22 +7,26 @@
 //! furniture that never move; they are sent 30 times a second and every
 //! client must find and drop them again.
 //!
-//! The model is per pixel of the transform's organized cloud, in field
-//! coordinates: the mean point over the learning frames and a tolerance,
-//! 3 × the spread of its readings + 10 mm (15–100 mm). A point of pixel
-//! `i` is background when it lies within pixel `i`'s tolerance of its
-//! mean. Anything in front of the background (a robot standing still
-//! before a goal) is further from it than that, and kept. A pixel that had
-//! a reading in fewer than 80 % of the frames has no background.
+//! The model is per pixel of the transform's organized cloud: the range
+//! from the camera beyond which a point is background, the nearest
+//! reading the pixel gave in the learning frames less 10 mm. A point of
+//! pixel `i` at that range or further is background; anything in front of
+//! it (a robot standing still before a goal) is kept. The nearest reading,
+//! not the mean, because a pixel on a goal's edge sees the goal in some
+//! frames and the floor far behind it in others: its background starts at
+//! the goal. A pixel that had a reading in fewer than 80 % of the frames,
+//! or whose background is the floor (mean height below 10 mm: the crop
+//! drops the floor, and as background it would take the soles of robots
+//! and the bottom of the ball, within its noise) has none.
 //!
 //! The file records the calibration it was learned with (intrinsics and
-//! pose): the points are field points, so a background is only valid for
-//! the calibration that made them ([`Background::check_calibration`]).
-//! Its format ([`Background::to_bytes`]) is little-endian: the ASCII magic
+//! pose): ranges are from the calibrated camera position, and the points
+//! are field points, so a background is only valid for the calibration
+//! that made them ([`Background::check_calibration`]). Its format
+//! ([`Background::to_bytes`]) is little-endian: the ASCII magic
 //! `PCSBKGD1`; u16 width and height; u32 frames learned; f64 fx, fy, cx,
 //! cy; f64 × 9 rotation (row-major) and f64 × 3 translation (mm) of
-//! field_from_camera; then per pixel i16 x_mm, i16 y_mm, i16 z_half_mm
-//! (half millimetres, as the organized cloud) and u16 tolerance_mm (0: no
+//! field_from_camera; then per pixel (row-major) a u16 range in mm (0: no
 //! background); then the CRC-32 (IEEE) of everything before it.
 //!
 //! What it is not: no moving-object tracking; an object that stood still
@@ -33,11 +37,13 @@ use pcs_geometry::{CameraPose, Intrinsics};
 
 const MAGIC: &[u8; 8] = b"PCSBKGD1";
 const HEADER_LEN: usize = 8 + 2 + 2 + 4 + 8 * 4 + 8 * 12;
-const PIXEL_LEN: usize = 8;
+const PIXEL_LEN: usize = 2;
 /// Readings in at least this share of the learning frames, or no background.
 const MIN_SEEN: f64 = 0.8;
-const MIN_TOLERANCE_MM: f64 = 15.0;
-const MAX_TOLERANCE_MM: f64 = 100.0;
+/// Pixels whose background is lower than this have none (the floor).
+const MIN_HEIGHT_MM: f64 = 10.0;
+/// The background starts this much nearer than the nearest reading.
+const MARGIN_MM: f64 = 10.0;
 
 /// One camera's learned background.
 #[derive(Clone, Debug, PartialEq)]
@@ -47,12 +53,11 @@ pub struct Background {
     pub frames: u32,
     pub intrinsics: Intrinsics,
     pub pose: CameraPose,
-    /// Per pixel the mean field point (x, y mm; z half mm, as
-    /// [`FieldCloud`]) and its tolerance in mm; 0 = no background.
-    pub x_mm: Vec<i16>,
-    pub y_mm: Vec<i16>,
-    pub z_half_mm: Vec<i16>,
-    pub tolerance_mm: Vec<u16>,
+    /// Per pixel, the range from the camera (mm) at and beyond which a
+    /// point is background; 0 = no background.
+    pub range_mm: Vec<u16>,
+    /// The camera's position, from `pose`.
+    camera_mm: [f32; 3],
 }
 
 /// Why a background file cannot be used.
@@ -92,14 +97,35 @@ impl Background {
     /// Whether the point `(x, y, z_half)` seen at pixel `i` is background.
     #[inline]
     pub fn is_background(&self, i: usize, x_mm: i16, y_mm: i16, z_half_mm: i16) -> bool {
-        let t = i32::from(self.tolerance_mm[i]);
-        if t == 0 {
+        let r = f32::from(self.range_mm[i]);
+        if r == 0.0 {
             return false;
         }
-        let dx = i32::from(x_mm) - i32::from(self.x_mm[i]);
-        let dy = i32::from(y_mm) - i32::from(self.y_mm[i]);
-        let dz = i32::from(z_half_mm) - i32::from(self.z_half_mm[i]);
-        dx.abs() <= t && dy.abs() <= t && 4 * (dx * dx + dy * dy) + dz * dz <= 4 * t * t
+        let [cx, cy, cz] = self.camera_mm;
+        let dx = f32::from(x_mm) - cx;
+        let dy = f32::from(y_mm) - cy;
+        let dz = 0.5 * f32::from(z_half_mm) - cz;
+        dx * dx + dy * dy + dz * dz >= r * r
+    }
+
+    fn new(
+        width: u16,
+        height: u16,
+        frames: u32,
+        intrinsics: Intrinsics,
+        pose: CameraPose,
+        range_mm: Vec<u16>,
+    ) -> Background {
+        let c = pose.field_from_camera.translation.vector;
+        Background {
+            width,
+            height,
+            frames,
+            intrinsics,
+            pose,
+            range_mm,
+            camera_mm: [c.x as f32, c.y as f32, c.z as f32],
+        }
     }
 
     /// Keeps, in place and in order, the points of `cloud` whose pixel
@@ -189,11 +215,8 @@ impl Background {
         for v in self.pose.field_from_camera.translation.vector.iter() {
             b.extend_from_slice(&v.to_le_bytes());
         }
-        for p in 0..self.pixels() {
-            b.extend_from_slice(&self.x_mm[p].to_le_bytes());
-            b.extend_from_slice(&self.y_mm[p].to_le_bytes());
-            b.extend_from_slice(&self.z_half_mm[p].to_le_bytes());
-            b.extend_from_slice(&self.tolerance_mm[p].to_le_bytes());
+        for r in &self.range_mm {
+            b.extend_from_slice(&r.to_le_bytes());
         }
         let crc = crc32fast::hash(&b);
         b.extend_from_slice(&crc.to_le_bytes());
@@ -267,49 +290,39 @@ impl Background {
         let pose = CameraPose {
             field_from_camera: nalgebra::Isometry3::from_parts(translation, rotation),
         };
-        let mut bg = Background {
-            width,
-            height,
-            frames,
-            intrinsics,
-            pose,
-            x_mm: Vec::with_capacity(pixels),
-            y_mm: Vec::with_capacity(pixels),
-            z_half_mm: Vec::with_capacity(pixels),
-            tolerance_mm: Vec::with_capacity(pixels),
-        };
-        for p in bytes[HEADER_LEN..expected - 4].chunks_exact(PIXEL_LEN) {
-            bg.x_mm.push(i16::from_le_bytes([p[0], p[1]]));
-            bg.y_mm.push(i16::from_le_bytes([p[2], p[3]]));
-            bg.z_half_mm.push(i16::from_le_bytes([p[4], p[5]]));
-            bg.tolerance_mm.push(u16::from_le_bytes([p[6], p[7]]));
-        }
-        Ok(bg)
+        let range_mm = bytes[HEADER_LEN..expected - 4]
+            .chunks_exact(PIXEL_LEN)
+            .map(|p| u16::from_le_bytes([p[0], p[1]]))
+            .collect();
+        Ok(Background::new(
+            width, height, frames, intrinsics, pose, range_mm,
+        ))
     }
 }
 
 /// Accumulates organized clouds of the empty field into a [`Background`].
 #[derive(Debug)]
 pub struct BackgroundLearner {
-    width: u16,
-    height: u16,
+    intrinsics: Intrinsics,
+    pose: CameraPose,
     frames: u32,
     seen: Vec<u32>,
-    /// Per pixel sums of x, y, z (mm) and of their squares.
-    sum: Vec<[f64; 3]>,
-    sum_sq: Vec<f64>,
+    /// Per pixel the nearest range (mm) and the sum of heights (mm).
+    nearest_mm: Vec<f32>,
+    height_sum_mm: Vec<f64>,
 }
 
 impl BackgroundLearner {
-    pub fn new(width: u16, height: u16) -> BackgroundLearner {
-        let n = usize::from(width) * usize::from(height);
+    /// For clouds made with this calibration (the transform stage's).
+    pub fn new(intrinsics: Intrinsics, pose: CameraPose) -> BackgroundLearner {
+        let n = intrinsics.pixels();
         BackgroundLearner {
-            width,
-            height,
+            intrinsics,
+            pose,
             frames: 0,
             seen: vec![0; n],
-            sum: vec![[0.0; 3]; n],
-            sum_sq: vec![0.0; n],
+            nearest_mm: vec![f32::INFINITY; n],
+            height_sum_mm: vec![0.0; n],
         }
     }
 
@@ -326,53 +339,38 @@ impl BackgroundLearner {
         let n = self.seen.len();
         assert!(cloud.len() >= n, "an organized cloud of {n} pixels");
         self.frames += 1;
+        let c = self.pose.field_from_camera.translation.vector.cast::<f32>();
         for i in 0..n {
             if cloud.x_mm[i] == FieldCloud::MISSING {
                 continue;
             }
-            let p = [
-                f64::from(cloud.x_mm[i]),
-                f64::from(cloud.y_mm[i]),
-                f64::from(cloud.z_half_mm[i]) / 2.0,
+            let z_mm = 0.5 * f32::from(cloud.z_half_mm[i]);
+            let d = [
+                f32::from(cloud.x_mm[i]) - c.x,
+                f32::from(cloud.y_mm[i]) - c.y,
+                z_mm - c.z,
             ];
+            let range = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             self.seen[i] += 1;
-            for (s, v) in self.sum[i].iter_mut().zip(p) {
-                *s += v;
-            }
-            self.sum_sq[i] += p.iter().map(|v| v * v).sum::<f64>();
+            self.nearest_mm[i] = self.nearest_mm[i].min(range);
+            self.height_sum_mm[i] += f64::from(z_mm);
         }
     }
 
-    /// The background so far, recorded as learned with `intrinsics` and
-    /// `pose` (the calibration the transform stage used).
-    pub fn background(&self, intrinsics: Intrinsics, pose: CameraPose) -> Background {
-        let n = self.seen.len();
-        let mut bg = Background {
-            width: self.width,
-            height: self.height,
-            frames: self.frames,
-            intrinsics,
-            pose,
-            x_mm: vec![0; n],
-            y_mm: vec![0; n],
-            z_half_mm: vec![0; n],
-            tolerance_mm: vec![0; n],
-        };
-        for i in 0..n {
-            let seen = f64::from(self.seen[i]);
-            if self.frames == 0 || seen < MIN_SEEN * f64::from(self.frames) {
-                continue;
-            }
-            let mean = self.sum[i].map(|s| s / seen);
-            let mean_sq = mean.iter().map(|m| m * m).sum::<f64>();
-            let spread_mm = (self.sum_sq[i] / seen - mean_sq).max(0.0).sqrt();
-            bg.x_mm[i] = mean[0].round() as i16;
-            bg.y_mm[i] = mean[1].round() as i16;
-            bg.z_half_mm[i] = (2.0 * mean[2]).round() as i16;
-            bg.tolerance_mm[i] =
-                (3.0 * spread_mm + 10.0).clamp(MIN_TOLERANCE_MM, MAX_TOLERANCE_MM) as u16;
-        }
-        bg
+    /// The background so far.
+    pub fn background(&self) -> Background {
+        let range_mm = (0..self.seen.len())
+            .map(|i| {
+                let seen = f64::from(self.seen[i]);
+                let floor = self.height_sum_mm[i] / seen.max(1.0) < MIN_HEIGHT_MM;
+                if self.frames == 0 || seen < MIN_SEEN * f64::from(self.frames) || floor {
+                    return 0;
+                }
+                (f64::from(self.nearest_mm[i]) - MARGIN_MM).clamp(1.0, f64::from(u16::MAX)) as u16
+            })
+            .collect();
+        let (w, h) = (self.intrinsics.width as u16, self.intrinsics.height as u16);
+        Background::new(w, h, self.frames, self.intrinsics, self.pose, range_mm)
     }
 }
 
@@ -392,28 +390,35 @@ mod tests {
         c
     }
 
-    /// A 2 × 2 image: a goal post at pixels 0 and 1 (noisy by ±4 mm),
-    /// pixel 2 seen in one frame of five, pixel 3 never.
+    /// A 2 × 2 image from a camera 500 mm above the field origin looking
+    /// along x: a goal post 2 m away at pixel 0 (noisy by ±4 mm), pixel 1
+    /// a goal's edge (the post, or the floor 3 m away), pixel 2 seen in
+    /// one frame of five, pixel 3 the floor.
     fn learned() -> Background {
-        let mut learner = BackgroundLearner::new(2, 2);
+        let mut learner = BackgroundLearner::new(tiny(), pose());
         let m = FieldCloud::MISSING;
         for k in 0..5i16 {
             let wobble = if k % 2 == 0 { 4 } else { -4 };
-            let p2 = if k == 0 { (0, 0, 600) } else { (m, m, m) };
+            let p1 = if k < 2 {
+                (2000, 0, 1000)
+            } else {
+                (3000, 0, 160)
+            };
+            let p2 = if k == 0 { (0, 1000, 1200) } else { (m, m, m) };
             learner.add(&cloud_of(&[
-                (2000 + wobble, 500, 1000),
-                (2000, 520, 1000 + 2 * wobble),
+                (2000 + wobble, 0, 1000),
+                p1,
                 p2,
-                (m, m, m),
+                (2000, 1000, 0),
             ]));
         }
-        learner.background(tiny(), pose())
+        learner.background()
     }
 
     fn pose() -> CameraPose {
         CameraPose::looking_at(
-            nalgebra::Point3::new(2800.0, 2000.0, 1000.0),
-            nalgebra::Point3::origin(),
+            nalgebra::Point3::new(0.0, 0.0, 500.0),
+            nalgebra::Point3::new(1.0, 0.0, 500.0),
         )
     }
 
@@ -426,31 +431,33 @@ mod tests {
     }
 
     #[test]
-    fn the_background_is_the_mean_with_a_tolerance_from_the_spread() {
+    fn the_background_starts_at_the_nearest_reading() {
         let bg = learned();
         assert_eq!(bg.frames, 5);
-        assert_eq!((bg.x_mm[0], bg.y_mm[0], bg.z_half_mm[0]), (2001, 500, 1000));
-        // Spread ±4 mm: 3 × 4 + 10 = 22 mm (within rounding of the mean).
-        assert!(
-            (21..=23).contains(&bg.tolerance_mm[0]),
-            "{}",
-            bg.tolerance_mm[0]
-        );
-        // Seen in 1 of 5 frames, or never: no background there.
-        assert_eq!(bg.tolerance_mm[2], 0);
-        assert_eq!(bg.tolerance_mm[3], 0);
+        // The post's nearest reading (1996 mm) less 10 mm.
+        assert_eq!(bg.range_mm[0], 1986);
+        // The edge: the post, not the floor behind it.
+        assert_eq!(bg.range_mm[1], 1990);
+        // Seen in 1 of 5 frames; the floor: none.
+        assert_eq!(bg.range_mm[2], 0);
+        assert_eq!(bg.range_mm[3], 0);
     }
 
     #[test]
     fn the_background_is_dropped_and_what_stands_in_front_of_it_kept() {
         let bg = learned();
-        // Pixel 0: the post again (10 mm off), and a robot 150 mm in front
-        // of it; pixel 2: whatever is there (no background).
-        let mut cloud = cloud_of(&[(2010, 500, 1000), (1850, 500, 1000), (0, 0, 600)]);
-        let mut pixels = vec![0u32, 0, 2];
+        // Pixel 0: the post again, a robot 150 mm in front of it, and
+        // something behind it; pixel 2: whatever is there (no background).
+        let mut cloud = cloud_of(&[
+            (2004, 0, 1000),
+            (1850, 0, 1000),
+            (2600, 0, 1000),
+            (0, 1000, 1200),
+        ]);
+        let mut pixels = vec![0u32, 0, 0, 2];
         let kept = bg.drop_background(&mut pixels, &mut cloud);
         assert_eq!(kept, 2);
-        assert_eq!(&cloud.rgb555[..2], &[1, 2]);
+        assert_eq!(&cloud.rgb555[..2], &[1, 3]);
         assert_eq!(&pixels[..2], &[0, 2]);
     }
 

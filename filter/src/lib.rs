@@ -298,6 +298,10 @@ pub struct FilterArgs {
     pub crop: CropArgs,
     #[command(flatten)]
     pub outliers: OutlierArgs,
+    /// The camera's background (made by `pcs background`): points it sees
+    /// as the empty field's are dropped.
+    #[arg(long, value_name = "FILE")]
+    pub background: Option<std::path::PathBuf>,
     /// Shared-memory instance (keeps separate pcs runs apart).
     #[arg(long, default_value = "default")]
     pub instance: String,
@@ -310,6 +314,7 @@ impl FilterArgs {
             camera,
             crop: CropArgs::default(),
             outliers: OutlierArgs::default(),
+            background: None,
             instance: instance.to_owned(),
         }
     }
@@ -327,6 +332,7 @@ impl FilterArgs {
                     max_height_mm,
                 },
             outliers,
+            background,
             instance,
         } = self;
         let mut line = CommandLine::new();
@@ -336,14 +342,32 @@ impl FilterArgs {
             .option("--floor-mm", floor_mm.to_string())
             .optional("--max-height-mm", max_height_mm.map(|h| h.to_string()));
         outliers.write(&mut line);
-        line.option("--instance", instance);
+        line.optional("--background", background.as_ref())
+            .option("--instance", instance);
         line.into_args()
     }
+}
+
+/// Reads a background file; the error names it.
+pub fn load_background(path: &std::path::Path) -> anyhow::Result<Background> {
+    let bytes = std::fs::read(path)
+        .map_err(|e| anyhow::anyhow!("--background {}: cannot read: {e}", path.display()))?;
+    Background::from_bytes(&bytes)
+        .map_err(|e| anyhow::anyhow!("--background {}: {e}", path.display()))
 }
 
 /// Runs the stage until SIGINT/SIGTERM.
 pub fn run(args: &FilterArgs) -> anyhow::Result<()> {
     let mut filter = Filter::new(args.crop.crop_box()?, args.outliers.rule());
+    let background = args
+        .background
+        .as_deref()
+        .map(load_background)
+        .transpose()?;
+    let image = background.as_ref().map(|b| (b.width, b.height));
+    if let Some(b) = background {
+        filter = filter.with_background(b);
+    }
     let shm = Shm::open(&args.instance, &format!("filter-{}", args.camera))?;
     let input_name = service::input_of(Stage::Filter, args.camera).expect("filter has an input");
     let output_name = service::output_of(Stage::Filter, args.camera).expect("filter has an output");
@@ -368,6 +392,16 @@ pub fn run(args: &FilterArgs) -> anyhow::Result<()> {
                     args.camera,
                     cloud.header.seq,
                     cloud.len(),
+                    cloud.header.width,
+                    cloud.header.height
+                );
+            }
+            if let Some((w, h)) = image
+                && (w, h) != (cloud.header.width, cloud.header.height)
+            {
+                anyhow::bail!(
+                    "camera {}: frames are {}×{} but the background is {w}×{h}: learned for another camera",
+                    args.camera,
                     cloud.header.width,
                     cloud.header.height
                 );
@@ -548,6 +582,7 @@ mod tests {
             outlier_radius_mm: 35,
             outlier_min_neighbours: 3,
         };
+        args.background = Some("cal/camera 12.pcsbg".into());
         assert_eq!(parse(&args.to_args()), args);
         // Without a height limit too.
         args.crop.max_height_mm = None;

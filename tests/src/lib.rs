@@ -253,6 +253,19 @@ pub fn reference_points_in(
     seq: u64,
     crop: &CropBox,
 ) -> Vec<WirePoint> {
+    // What the filter stage keeps by default: the crop, without outliers.
+    let mut filter = pcs_filter::Filter::new(*crop, Some(pcs_filter::OutlierRule::default()));
+    reference_points_filtered(config, camera, seq, &mut filter)
+}
+
+/// [`reference_points_in`] through the filter `filter` (a background, other
+/// rules).
+pub fn reference_points_filtered(
+    config: &pcs_sim::SimConfig,
+    camera: u16,
+    seq: u64,
+    filter: &mut pcs_filter::Filter,
+) -> Vec<WirePoint> {
     let mut sim = pcs_acquire::simulated_camera_with(camera, config).expect("simulated camera");
     let calibration = pcs_geometry::CalibrationFile::parse(
         &pcs_acquire::simulated_calibration(camera)
@@ -274,12 +287,7 @@ pub fn reference_points_in(
     let (depth, colour) = frame.pixels();
     deprojector.deproject(depth, colour, &mut field);
     let mut kept = FieldCloud::boxed_zeroed();
-    // What the filter stage keeps by default: the crop, without outliers.
-    pcs_filter::Filter::new(*crop, Some(pcs_filter::OutlierRule::default())).apply(
-        &field,
-        intrinsics.width as usize,
-        &mut kept,
-    );
+    filter.apply(&field, intrinsics.width as usize, &mut kept);
     let mut points = Vec::new();
     pcs_publish::pack_points(&kept, &mut points);
     points

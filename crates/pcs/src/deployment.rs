@@ -38,6 +38,8 @@ pub struct Camera {
     pub endpoint: CameraEndpoint,
     pub calibration: Calibration,
     pub crop: CropArgs,
+    /// Its background (`pcs background`), checked against its calibration.
+    pub background: Option<PathBuf>,
     pub source: Source,
     /// Frames per second of a paced source (simulator, replay, images);
     /// `None`: the source's own.
@@ -161,6 +163,7 @@ impl Deployment {
                     None => Calibration::Simulated(endpoint.camera_id),
                 },
                 crop: crop.clone(),
+                background: None,
                 source: Source::Sim {
                     position: endpoint.camera_id,
                     seed: None,
@@ -233,6 +236,7 @@ struct CameraTable {
     calibration: Option<PathBuf>,
     endpoint: Option<String>,
     crop: Option<CropTable>,
+    background: Option<PathBuf>,
     fps: Option<f64>,
     sim_camera: Option<u16>,
     seed: Option<u64>,
@@ -378,6 +382,28 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
     };
     let crop = t.crop.unwrap_or_default().over(global_crop);
     check_crop(&crop).context("crop")?;
+    let background = match &t.background {
+        Some(p) => {
+            let path = resolve(p);
+            let b = pcs_filter::load_background(&path).context("background")?;
+            let (intrinsics, pose) = match &calibration {
+                Calibration::File(c) => {
+                    let c = pcs_geometry::CalibrationFile::load(c).context("calibration")?;
+                    let pose = c.pose().map_err(|e| anyhow::anyhow!("calibration: {e}"))?;
+                    (c.intrinsics, pose)
+                }
+                Calibration::Simulated(position) => {
+                    let c = pcs_acquire::simulated_calibration(*position)?;
+                    let pose = c.pose().map_err(|e| anyhow::anyhow!("calibration: {e}"))?;
+                    (c.intrinsics, pose)
+                }
+            };
+            b.check_calibration(&intrinsics, &pose)
+                .map_err(|e| anyhow::anyhow!("background = {:?}: {e}", path.display()))?;
+            Some(path)
+        }
+        None => None,
+    };
     if let Some(fps) = t.fps
         && !(fps.is_finite() && fps >= 0.0)
     {
@@ -441,6 +467,7 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
         endpoint,
         calibration,
         crop,
+        background,
         source,
         fps: t.fps,
     };

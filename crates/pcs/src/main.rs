@@ -4,6 +4,7 @@
 //! The stage subcommands are what `pcs up` starts as child processes; a
 //! field PC can also run any of them alone.
 
+mod background;
 mod bench;
 mod calibrate;
 mod children;
@@ -63,6 +64,8 @@ enum Command {
     Publish(pcs_publish::PublishArgs),
     /// Record one camera's depth frames (a tap on its depth hop) to a file.
     Record(record::RecordArgs),
+    /// Learn a camera's background (goals, furniture) from the empty field.
+    Background(background::BackgroundArgs),
     /// Write a depth image or a recorded frame as a PCD/PLY cloud (metres).
     Export(export::ExportArgs),
     /// The device libraries this build has and the cameras each sees.
@@ -101,6 +104,7 @@ fn main() -> ExitCode {
         Command::Filter(args) => pcs_filter::run(&args),
         Command::Publish(args) => pcs_publish::run(&args),
         Command::Record(args) => record::run(args),
+        Command::Background(args) => background::run(args),
         Command::Export(args) => export::run(args),
         Command::Devices => devices::run(),
         Command::SimCalibration { camera } => {

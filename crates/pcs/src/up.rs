@@ -548,6 +548,7 @@ fn stage_plans(
         }
         plan.filter.crop = c.crop.clone();
         plan.filter.outliers = args.outliers.clone();
+        plan.filter.background = c.background.clone();
         plan.publish.interface = deployment.interface;
         plan.publish.ttl = deployment.ttl;
         plan.publish.group = Some(c.endpoint.group);

@@ -311,6 +311,18 @@ fn every_bad_input_case_fails_with_its_documented_message() {
             ]),
         ),
         (
+            "background-not-a-background",
+            args(&[
+                "filter",
+                "--camera",
+                "1",
+                "--background",
+                &f.write("bg-text.pcsbg", "hello, not a background"),
+                "--instance",
+                "bad_input_f",
+            ]),
+        ),
+        (
             "outlier-neighbours-out-of-range",
             args(&[
                 "filter",
