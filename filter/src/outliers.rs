@@ -51,7 +51,8 @@ impl Default for OutlierRule {
 
 /// Keeps, in place and in order, the points `0..cloud.len` of `cloud`
 /// whose pixel (`pixels[k]` for point `k`, an index into `organized`, a
-/// `width`-wide organized cloud) has enough close neighbours in
+/// `width`-wide organized cloud; fastest in increasing order, as the crop
+/// leaves them) has enough close neighbours in
 /// `organized`; returns how many are kept, and leaves their pixels first
 /// in `pixels`.
 ///
@@ -102,9 +103,19 @@ pub fn drop_outliers(
     ];
     let (w, h) = (width as isize, height as isize);
     let mut kept = 0;
+    // Pixels come in image order (the crop keeps it): the row is followed
+    // rather than divided for, a division costing as much as the test.
+    let (mut row, mut row_start) = (0usize, 0usize);
     for k in 0..n {
         let i = pixels[k] as usize;
-        let (u, v) = ((i % width) as isize, (i / width) as isize);
+        if i < row_start {
+            (row, row_start) = (i / width, i / width * width);
+        }
+        while i >= row_start + width {
+            row += 1;
+            row_start += width;
+        }
+        let (u, v) = ((i - row_start) as isize, row as isize);
         let mut support = 0u8;
         for (du, dv) in AROUND {
             let (uu, vv) = (u + du, v + dv);
