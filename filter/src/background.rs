@@ -136,21 +136,9 @@ impl Background {
     /// If `pixels` is shorter than `cloud.len`, or a pixel is beyond the
     /// background's image.
     pub fn drop_background(&self, pixels: &mut [u32], cloud: &mut FieldCloud) -> usize {
-        let n = cloud.len();
-        let mut kept = 0;
-        for k in 0..n {
-            let i = pixels[k] as usize;
-            if !self.is_background(i, cloud.x_mm[k], cloud.y_mm[k], cloud.z_half_mm[k]) {
-                cloud.x_mm[kept] = cloud.x_mm[k];
-                cloud.y_mm[kept] = cloud.y_mm[k];
-                cloud.z_half_mm[kept] = cloud.z_half_mm[k];
-                cloud.rgb555[kept] = cloud.rgb555[k];
-                pixels[kept] = pixels[k];
-                kept += 1;
-            }
-        }
-        cloud.len = kept as u32;
-        kept
+        crate::retain(cloud, pixels, |i, [x, y, z]| {
+            !self.is_background(i, x, y, z)
+        })
     }
 
     /// An error when `intrinsics` and `pose` (a camera's calibration) are

@@ -87,6 +87,31 @@ impl Filter {
     }
 }
 
+/// Keeps, in place and in order, the points of `cloud` for which
+/// `keep(pixel, [x_mm, y_mm, z_half_mm])` holds (point `k`'s pixel is
+/// `pixels[k]`); returns how many, their pixels first in `pixels`.
+pub(crate) fn retain(
+    cloud: &mut FieldCloud,
+    pixels: &mut [u32],
+    mut keep: impl FnMut(usize, [i16; 3]) -> bool,
+) -> usize {
+    let n = cloud.len();
+    let mut kept = 0;
+    for k in 0..n {
+        let point = [cloud.x_mm[k], cloud.y_mm[k], cloud.z_half_mm[k]];
+        if keep(pixels[k] as usize, point) {
+            cloud.x_mm[kept] = cloud.x_mm[k];
+            cloud.y_mm[kept] = cloud.y_mm[k];
+            cloud.z_half_mm[kept] = cloud.z_half_mm[k];
+            cloud.rgb555[kept] = cloud.rgb555[k];
+            pixels[kept] = pixels[k];
+            kept += 1;
+        }
+    }
+    cloud.len = kept as u32;
+    kept
+}
+
 /// Copies the points of `input` inside `crop` to `output`, in order;
 /// returns how many. Missing points (pixels without a reading) are never
 /// kept.

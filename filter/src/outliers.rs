@@ -102,12 +102,13 @@ pub fn drop_outliers(
         (1, 1),
     ];
     let (w, h) = (width as isize, height as isize);
-    let mut kept = 0;
     // Pixels come in image order (the crop keeps it): the row is followed
     // rather than divided for, a division costing as much as the test.
     let (mut row, mut row_start) = (0usize, 0usize);
-    for k in 0..n {
-        let i = pixels[k] as usize;
+    crate::retain(cloud, pixels, |i, _| {
+        if rule.min_neighbours == 0 {
+            return true;
+        }
         if i < row_start {
             (row, row_start) = (i / width, i / width * width);
         }
@@ -124,20 +125,11 @@ pub fn drop_outliers(
             }
             support += u8::from(supports(i, (vv * w + uu) as usize));
             if support >= rule.min_neighbours {
-                break;
+                return true;
             }
         }
-        if support >= rule.min_neighbours {
-            cloud.x_mm[kept] = cloud.x_mm[k];
-            cloud.y_mm[kept] = cloud.y_mm[k];
-            cloud.z_half_mm[kept] = cloud.z_half_mm[k];
-            cloud.rgb555[kept] = cloud.rgb555[k];
-            pixels[kept] = pixels[k];
-            kept += 1;
-        }
-    }
-    cloud.len = kept as u32;
-    kept
+        false
+    })
 }
 
 #[cfg(test)]
