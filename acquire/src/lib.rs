@@ -661,6 +661,9 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         frame.header.seq = index;
         frame.header.capture_time_ns = received_ns;
         frame.header.device_ticks = 0;
+        // Every source knows its intrinsics; a tap (pcs record) takes them
+        // from here, a device's own included.
+        frame.header.set_intrinsics(Some(&intrinsics));
         frame.header.times = Default::default();
         frame.header.times.acquired.received_ns = received_ns;
         let (depth, colour) = frame.pixels_mut();

@@ -1,7 +1,8 @@
 //! The deployment files in `examples/`: every one is tested here. The test
 //! bench (a simulated and a replayed camera) runs through `pcs up --config`
 //! and its built-in client receives both; the Kinect v2 field PC is refused
-//! by this build, which has no device support, naming the feature.
+//! by a build without device support, naming the feature, and run by one
+//! with it until acquire finds no Kinect v2.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -32,7 +33,10 @@ fn every_example_has_a_test_here() {
 }
 
 #[test]
-fn the_kinect2_field_pc_parses_and_this_build_names_the_missing_feature() {
+fn the_kinect2_field_pc_parses_and_a_build_without_the_feature_names_it() {
+    if pcs_acquire::SourceKind::Kinect2.is_built() {
+        return; // the next test covers a build with the feature
+    }
     let file = examples_dir().join("field-pc-kinect2.toml");
     let out = Command::new(pcs_bin())
         .arg("up")
@@ -53,6 +57,59 @@ fn the_kinect2_field_pc_parses_and_this_build_names_the_missing_feature() {
     ] {
         assert!(stderr.contains(fragment), "{fragment:?} not in: {stderr}");
     }
+}
+
+/// With the feature, the field PC's file is accepted as it is, but for
+/// what only the field PC has: here its LAN address becomes loopback, its
+/// group one away from the defaults, and its calibration a simulated
+/// camera's. Without a Kinect v2 plugged in (CI, this machine), acquire's
+/// first open fails and `pcs up` stops naming the camera and the serial.
+#[test]
+fn the_kinect2_field_pc_runs_with_the_feature_until_acquire_finds_no_device() {
+    if !pcs_acquire::SourceKind::Kinect2.is_built() {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("pcs-field-pc-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("cal")).unwrap();
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../crates/sim/calibration/camera1.toml"),
+        dir.join("cal/camera1.toml"),
+    )
+    .unwrap();
+    let shipped = std::fs::read_to_string(examples_dir().join("field-pc-kinect2.toml")).unwrap();
+    let endpoint = test_endpoints(231, &[1])[0];
+    let text = shipped
+        .replace("\"192.168.76.11\"", "\"127.0.0.1\"")
+        .replace(
+            "\"239.255.76.1:47601\"",
+            &format!("\"{}:{}\"", endpoint.group, endpoint.port),
+        );
+    assert!(
+        text.contains("127.0.0.1") && !text.contains("47601"),
+        "the shipped file changed: {shipped}"
+    );
+    let file = dir.join("field.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = Command::new(pcs_bin())
+        .arg("up")
+        .arg("--config")
+        .arg(&file)
+        .args(["--no-client", "--no-view", "--seconds", "30"])
+        .args(["--instance", &unique_instance("depk2dev")])
+        .output()
+        .expect("running pcs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "ran without a Kinect v2: {stderr}");
+    for fragment in [
+        "camera 1",
+        "acquire",
+        "--source kinect2 --serial 011054343347",
+        "no Kinect v2 connected",
+    ] {
+        assert!(stderr.contains(fragment), "{fragment:?} not in: {stderr}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Records `frames` frames of simulated camera `camera` to `out`.

@@ -6,7 +6,7 @@
 
 use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::ZeroCopySend;
-use pcs_geometry::{MAX_PIXELS, Rgb8};
+use pcs_geometry::{Intrinsics, MAX_PIXELS, Rgb8};
 
 /// The stages of a camera's pipeline, in order. Serialised by
 /// [`name`](Stage::name), as status lines carry it.
@@ -106,6 +106,12 @@ pub struct FrameHeader {
     /// frame spacing can be checked; 0 = the source has no clock of its
     /// own. Not comparable between cameras.
     pub device_ticks: u64,
+    /// The pinhole of the source's frames, `fx fy cx cy` in pixels as
+    /// `f64` bit patterns ([`FrameHeader::intrinsics`]); all 0 = not
+    /// known. Set by acquire from its source (a Kinect v2's factory
+    /// values, a calibration's, the simulator's), so a tap on the depth
+    /// hop (`pcs record`, `pcs calibrate --live`) has a device's own.
+    pub intrinsics_f64_bits: [u64; 4],
     /// How many samples the publisher of this hop had sent before this one:
     /// a gap at the receiver is the number of frames dropped on this hop.
     pub hop_index: u64,
@@ -115,6 +121,28 @@ pub struct FrameHeader {
 impl FrameHeader {
     pub fn pixels(&self) -> usize {
         usize::from(self.width) * usize::from(self.height)
+    }
+
+    /// The frame's intrinsics (its width and height, the source's
+    /// `fx fy cx cy`), if the source gave them.
+    pub fn intrinsics(&self) -> Option<Intrinsics> {
+        if self.intrinsics_f64_bits == [0; 4] {
+            return None;
+        }
+        let [fx, fy, cx, cy] = self.intrinsics_f64_bits.map(f64::from_bits);
+        Some(Intrinsics {
+            width: u32::from(self.width),
+            height: u32::from(self.height),
+            fx,
+            fy,
+            cx,
+            cy,
+        })
+    }
+
+    /// Carries `k`'s `fx fy cx cy` (`None`: not known).
+    pub fn set_intrinsics(&mut self, k: Option<&Intrinsics>) {
+        self.intrinsics_f64_bits = k.map_or([0; 4], |k| [k.fx, k.fy, k.cx, k.cy].map(f64::to_bits));
     }
 }
 
@@ -137,7 +165,7 @@ pub struct DepthFrame {
 #[allow(unsafe_code)]
 unsafe impl ZeroCopySend for DepthFrame {
     unsafe fn type_name() -> &'static str {
-        "pcs::DepthFrame/2"
+        "pcs::DepthFrame/3"
     }
 }
 
@@ -186,7 +214,7 @@ impl DepthFrame {
 /// A point without a reading has x = y = z = [`FieldCloud::MISSING`].
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable, ZeroCopySend)]
-#[type_name("pcs::FieldCloud/4")]
+#[type_name("pcs::FieldCloud/5")]
 pub struct FieldCloud {
     pub header: FrameHeader,
     pub len: u32,
@@ -250,7 +278,7 @@ impl FieldCloud {
 /// flow control in acquire) can follow every frame.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable, ZeroCopySend)]
-#[type_name("pcs::PublishedRecord/2")]
+#[type_name("pcs::PublishedRecord/3")]
 pub struct PublishedRecord {
     pub header: FrameHeader,
     pub points: u32,
@@ -265,7 +293,7 @@ pub const TRUTH_CAPACITY: usize = 16 * 1024;
 /// recorders and tests can keep it with the frame it belongs to.
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable, ZeroCopySend)]
-#[type_name("pcs::TruthRecord/2")]
+#[type_name("pcs::TruthRecord/3")]
 pub struct TruthRecord {
     /// The header of the frame this is the truth of (same `seq`).
     pub header: FrameHeader,
@@ -298,7 +326,7 @@ mod tests {
     #[test]
     fn frames_are_plain_data_with_the_expected_size() {
         // Stable layout: both ends of a hop must agree byte for byte.
-        assert_eq!(std::mem::size_of::<FrameHeader>(), 8 + 32 + 64);
+        assert_eq!(std::mem::size_of::<FrameHeader>(), 8 + 32 + 32 + 64);
         assert_eq!(
             std::mem::size_of::<DepthFrame>(),
             std::mem::size_of::<FrameHeader>() + MAX_PIXELS * 5
@@ -310,5 +338,23 @@ mod tests {
         );
         let f = DepthFrame::boxed_zeroed();
         assert_eq!(f.pixels().0.len(), 0);
+    }
+
+    #[test]
+    fn intrinsics_travel_in_the_header_exactly_or_not_at_all() {
+        let mut h = FrameHeader {
+            width: 512,
+            height: 424,
+            ..Default::default()
+        };
+        assert_eq!(h.intrinsics(), None);
+        let k = Intrinsics {
+            cx: 254.878_123_456_789,
+            ..Intrinsics::KINECT_V2
+        };
+        h.set_intrinsics(Some(&k));
+        assert_eq!(h.intrinsics(), Some(k));
+        h.set_intrinsics(None);
+        assert_eq!(h.intrinsics(), None);
     }
 }

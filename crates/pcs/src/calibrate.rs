@@ -56,8 +56,9 @@ pub struct ViewArgs {
     #[arg(long, default_value = "m", value_parser = ["m", "mm"])]
     pub cloud_unit: String,
     /// Intrinsics: the `[intrinsics]` of this calibration file. Default for
-    /// depth images and live frames: Kinect v2; a recording's own otherwise
-    /// (as its replay takes them).
+    /// live frames: those the frames carry (a device's own); for depth
+    /// images: Kinect v2; a recording's own otherwise (as its replay takes
+    /// them).
     #[arg(long, value_name = "CAL.toml")]
     pub intrinsics: Option<PathBuf>,
     /// Simulator: clutter (boxes, robots, a wall) around the boards.
@@ -220,8 +221,12 @@ pub fn read_view(camera: u16, args: &ViewArgs) -> anyhow::Result<View> {
         return average(&mut sim, frames, "--sim");
     }
     if s.live {
-        let k = intrinsics_from(&args.intrinsics)?;
-        return live_view(camera, &args.instance, frames, k);
+        let given = args
+            .intrinsics
+            .as_ref()
+            .map(|p| CalibrationFile::load(p).map(|f| f.intrinsics))
+            .transpose()?;
+        return live_view(camera, &args.instance, frames, given);
     }
     if let Some(path) = &s.recording {
         let given = args
@@ -295,10 +300,19 @@ fn average(source: &mut dyn Source, frames: usize, what: &str) -> anyhow::Result
     })
 }
 
-fn live_view(camera: u16, instance: &str, frames: usize, k: Intrinsics) -> anyhow::Result<View> {
+/// Live frames of `camera`, deprojected with `given` (`--intrinsics`) or
+/// else the intrinsics the frames carry (a device's own), or else the
+/// Kinect v2 defaults.
+fn live_view(
+    camera: u16,
+    instance: &str,
+    frames: usize,
+    given: Option<Intrinsics>,
+) -> anyhow::Result<View> {
     let shm = Shm::open(instance, &format!("calibrate-{camera}"))?;
     let hop = service::output_of(Stage::Acquire, camera).context("acquire has an output")?;
     let mut input = shm.receiver::<DepthFrame>(&hop)?;
+    let mut k = given.unwrap_or(Intrinsics::KINECT_V2);
     let mut avg = DepthAverage::new(k.width as usize, k.height as usize);
     let deadline_quiet = Duration::from_secs(5);
     let mut last = Instant::now();
@@ -319,6 +333,13 @@ fn live_view(camera: u16, instance: &str, frames: usize, k: Intrinsics) -> anyho
         };
         last = Instant::now();
         let frame: &DepthFrame = &sample;
+        if given.is_none()
+            && avg.frames() == 0
+            && let Some(carried) = frame.header.intrinsics()
+        {
+            k = carried;
+            avg = DepthAverage::new(k.width as usize, k.height as usize);
+        }
         let (w, h) = (frame.header.width, frame.header.height);
         if u32::from(w) != k.width || u32::from(h) != k.height {
             bail!(

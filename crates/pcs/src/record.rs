@@ -35,8 +35,8 @@ pub struct RecordArgs {
     #[arg(long)]
     pub seconds: Option<f64>,
     /// The camera's calibration TOML, stored in the recording with its
-    /// intrinsics; without it fx fy cx cy are recorded as 0 and replay needs
-    /// `--calibration`.
+    /// intrinsics; without it the intrinsics the source sends with its
+    /// frames are recorded (a device's own, or those acquire was given).
     #[arg(long, value_name = "FILE")]
     pub calibration: Option<PathBuf>,
     /// LZF-compress each frame's payload where that makes it smaller
@@ -449,6 +449,11 @@ fn open_writer(
         }),
         ..Default::default()
     };
+    // The source's own intrinsics (a Kinect v2's factory values) unless a
+    // calibration file is given; a calibration's replace them.
+    if let Some(k) = h.intrinsics() {
+        (header.fx, header.fy, header.cx, header.cy) = (k.fx, k.fy, k.cx, k.cy);
+    }
     if let Some((file, text)) = calibration {
         let k = file.intrinsics;
         if (k.width, k.height) != (u32::from(h.width), u32::from(h.height)) {

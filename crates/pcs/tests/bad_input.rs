@@ -104,6 +104,14 @@ const FEATURE_CASES: &[(&str, pcs_acquire::SourceKind, bool)] = &[
         false,
     ),
     ("kinect1-no-library", pcs_acquire::SourceKind::Kinect1, true),
+    // Both assume no Kinect v2 is plugged in and libfreenect2 has no CUDA
+    // (true of CI and of the machines the tests run on).
+    ("kinect2-no-device", pcs_acquire::SourceKind::Kinect2, true),
+    (
+        "kinect2-pipeline-not-built",
+        pcs_acquire::SourceKind::Kinect2,
+        true,
+    ),
 ];
 
 fn args(a: &[&str]) -> Run {
@@ -558,6 +566,30 @@ fn every_bad_input_case_fails_with_its_documented_message() {
                     .to_vec(),
                 vec![("PCS_LIBFREENECT", f.path("no-libfreenect.so"))],
             ),
+        ),
+        (
+            "kinect2-no-device",
+            args(&[
+                "acquire",
+                "--camera",
+                "1",
+                "--source",
+                "kinect2",
+                "--serial",
+                "011054343347",
+            ]),
+        ),
+        (
+            "kinect2-pipeline-not-built",
+            args(&[
+                "acquire",
+                "--camera",
+                "1",
+                "--source",
+                "kinect2",
+                "--pipeline",
+                "cuda",
+            ]),
         ),
         (
             "deploy-replay-no-calibration",

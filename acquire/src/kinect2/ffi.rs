@@ -1,0 +1,307 @@
+//! The C functions of pcs's own Kinect v2 shim (`acquire/kinect2-shim/`,
+//! `shim.h`: keep the two in step), linked by `build.rs` against the
+//! libfreenect2 pkg-config finds, and the one safe type over them,
+//! [`Device`]. The only `unsafe` of the Kinect v2 source, each block with
+//! its `// SAFETY:` argument.
+//!
+//! What it is not: no conversion (`convert.rs`) and no retry policy
+//! (acquire's `--reconnect` reopens). The shim catches every C++
+//! exception, so none unwinds into Rust.
+
+#![allow(unsafe_code)]
+
+use std::ffi::{CString, c_char, c_int};
+use std::time::Duration;
+
+use super::convert::PIXELS;
+
+/// `PCS_K2_TEXT`: capacity of a device description's strings.
+const TEXT: usize = 64;
+/// Room for the shim's error messages.
+const ERROR_CAPACITY: usize = 512;
+
+/// `pcs_k2_device_info`.
+#[repr(C)]
+struct RawInfo {
+    serial: [c_char; TEXT],
+    firmware: [c_char; TEXT],
+}
+
+/// `pcs_k2_intrinsics`: the IR camera's, in pixels.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct IrIntrinsics {
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+}
+
+/// `pcs_k2_device`: opaque.
+#[repr(C)]
+struct RawDevice {
+    _opaque: [u8; 0],
+}
+
+unsafe extern "C" {
+    fn pcs_k2_pipelines_built() -> u32;
+    fn pcs_k2_list(
+        out: *mut RawInfo,
+        capacity: c_int,
+        firmware: c_int,
+        err: *mut c_char,
+        err_len: usize,
+    ) -> c_int;
+    fn pcs_k2_open(
+        serial: *const c_char,
+        pipeline: c_int,
+        max_depth_m: f32,
+        err: *mut c_char,
+        err_len: usize,
+    ) -> *mut RawDevice;
+    fn pcs_k2_describe(device: *const RawDevice, info: *mut RawInfo, intrinsics: *mut IrIntrinsics);
+    fn pcs_k2_read(
+        device: *mut RawDevice,
+        timeout_ms: c_int,
+        depth_mm: *mut f32,
+        bgrx: *mut u32,
+        device_timestamp: *mut u32,
+        sequence: *mut u32,
+        err: *mut c_char,
+        err_len: usize,
+    ) -> c_int;
+    fn pcs_k2_last_log(out: *mut c_char, out_len: usize);
+    fn pcs_k2_close(device: *mut RawDevice);
+}
+
+/// libfreenect2's packet pipelines, in the shim's numbering
+/// (`PCS_K2_PIPELINE_*`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pipeline {
+    Cpu = 0,
+    Gl = 1,
+    Cl = 2,
+    Cuda = 3,
+}
+
+impl Pipeline {
+    /// Whether the libfreenect2 linked was built with it.
+    pub fn is_built(self) -> bool {
+        // SAFETY: takes nothing, reads compile-time constants of the shim.
+        let bits = unsafe { pcs_k2_pipelines_built() };
+        bits & (1 << self as u32) != 0
+    }
+}
+
+/// A string the shim wrote into a fixed array (NUL-terminated, or the
+/// whole array if it filled it).
+fn text(chars: &[c_char]) -> String {
+    let bytes: Vec<u8> = chars
+        .iter()
+        .take_while(|&&c| c != 0)
+        .map(|&c| c as u8)
+        .collect();
+    String::from_utf8_lossy(&bytes).into_owned()
+}
+
+/// Serial and firmware version ("" where not known) of a device.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Described {
+    pub serial: String,
+    pub firmware: String,
+}
+
+/// The devices connected; `firmware`: open each briefly to read it.
+pub fn list(firmware: bool) -> Result<Vec<Described>, String> {
+    const CAPACITY: usize = 16;
+    let mut out: Vec<RawInfo> = (0..CAPACITY)
+        .map(|_| RawInfo {
+            serial: [0; TEXT],
+            firmware: [0; TEXT],
+        })
+        .collect();
+    let mut err = [0 as c_char; ERROR_CAPACITY];
+    // SAFETY: `out` holds CAPACITY writable `RawInfo` (the C layout of
+    // `pcs_k2_device_info`), `err` ERROR_CAPACITY bytes; the shim writes
+    // within both and keeps neither pointer.
+    let count = unsafe {
+        pcs_k2_list(
+            out.as_mut_ptr(),
+            CAPACITY as c_int,
+            c_int::from(firmware),
+            err.as_mut_ptr(),
+            err.len(),
+        )
+    };
+    if count < 0 {
+        return Err(text(&err));
+    }
+    Ok(out
+        .iter()
+        .take(count as usize)
+        .map(|i| Described {
+            serial: text(&i.serial),
+            firmware: text(&i.firmware),
+        })
+        .collect())
+}
+
+/// What one read gave.
+pub enum Read {
+    /// A frame: the buffers hold it; its device time in 0.125 ms ticks.
+    Frame { device_timestamp: u32 },
+    /// None within the timeout.
+    Timeout,
+}
+
+/// An open, streaming Kinect v2 (stopped and closed on drop).
+pub struct Device {
+    raw: *mut RawDevice,
+}
+
+impl Device {
+    /// Opens `serial` (`None`: the first device) on `pipeline`, depth up
+    /// to `max_depth_m`, and starts its streams.
+    pub fn open(
+        serial: Option<&str>,
+        pipeline: Pipeline,
+        max_depth_m: f32,
+    ) -> Result<Device, String> {
+        let serial = serial
+            .map(|s| CString::new(s).map_err(|_| format!("--serial {s:?}: contains a NUL byte")))
+            .transpose()?;
+        let mut err = [0 as c_char; ERROR_CAPACITY];
+        // SAFETY: `serial` is null or a NUL-terminated string alive for the
+        // call; `err` is ERROR_CAPACITY writable bytes. The shim keeps
+        // neither pointer.
+        let raw = unsafe {
+            pcs_k2_open(
+                serial.as_ref().map_or(std::ptr::null(), |s| s.as_ptr()),
+                pipeline as c_int,
+                max_depth_m,
+                err.as_mut_ptr(),
+                err.len(),
+            )
+        };
+        if raw.is_null() {
+            return Err(text(&err));
+        }
+        Ok(Device { raw })
+    }
+
+    /// Serial, firmware and the IR camera's intrinsics.
+    pub fn describe(&self) -> (Described, IrIntrinsics) {
+        let mut info = RawInfo {
+            serial: [0; TEXT],
+            firmware: [0; TEXT],
+        };
+        let mut intrinsics = IrIntrinsics::default();
+        // SAFETY: `self.raw` is an open device (non-null from `open`, not
+        // yet closed); both out-pointers are to live values of the C layout.
+        unsafe { pcs_k2_describe(self.raw, &mut info, &mut intrinsics) };
+        (
+            Described {
+                serial: text(&info.serial),
+                firmware: text(&info.firmware),
+            },
+            intrinsics,
+        )
+    }
+
+    /// Waits up to `timeout` for a frame into `depth_mm` and `bgrx`, both
+    /// exactly 512 × 424 long.
+    pub fn read(
+        &mut self,
+        timeout: Duration,
+        depth_mm: &mut [f32],
+        bgrx: &mut [u32],
+    ) -> Result<Read, String> {
+        if depth_mm.len() != PIXELS || bgrx.len() != PIXELS {
+            return Err(format!(
+                "read buffers of {} and {} pixels, expected {PIXELS}",
+                depth_mm.len(),
+                bgrx.len()
+            ));
+        }
+        let (mut timestamp, mut sequence) = (0u32, 0u32);
+        let mut err = [0 as c_char; ERROR_CAPACITY];
+        let timeout_ms = c_int::try_from(timeout.as_millis()).unwrap_or(c_int::MAX);
+        // SAFETY: `self.raw` is open; both buffers hold PIXELS elements
+        // (checked above), as the shim writes, and are aligned for their
+        // types; the other pointers are to live locals. The shim keeps none.
+        let got = unsafe {
+            pcs_k2_read(
+                self.raw,
+                timeout_ms,
+                depth_mm.as_mut_ptr(),
+                bgrx.as_mut_ptr(),
+                &mut timestamp,
+                &mut sequence,
+                err.as_mut_ptr(),
+                err.len(),
+            )
+        };
+        match got {
+            // The device's sequence number is not needed: acquire numbers
+            // frames, and gaps show in the device ticks.
+            0 => Ok(Read::Frame {
+                device_timestamp: timestamp,
+            }),
+            1 => Ok(Read::Timeout),
+            _ => Err(text(&err)),
+        }
+    }
+}
+
+impl Drop for Device {
+    fn drop(&mut self) {
+        // SAFETY: `self.raw` came from `pcs_k2_open` and is closed once,
+        // here; nothing uses it after.
+        unsafe { pcs_k2_close(self.raw) };
+    }
+}
+
+/// The last warning or error libfreenect2 logged ("" if none).
+pub fn last_log() -> String {
+    let mut out = [0 as c_char; ERROR_CAPACITY];
+    // SAFETY: `out` is ERROR_CAPACITY writable bytes; the shim writes a
+    // NUL-terminated string within them.
+    unsafe { pcs_k2_last_log(out.as_mut_ptr(), out.len()) };
+    text(&out)
+}
+
+// `pcs_k2_device_info` and `pcs_k2_intrinsics` as shim.h has them.
+const _: () = assert!(std::mem::size_of::<RawInfo>() == 2 * TEXT);
+const _: () = assert!(std::mem::size_of::<IrIntrinsics>() == 16);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::ffi::CStr;
+
+    fn from_cstr(s: &CStr) -> Vec<c_char> {
+        s.to_bytes_with_nul().iter().map(|&b| b as c_char).collect()
+    }
+
+    #[test]
+    fn shim_strings_stop_at_nul_or_fill_the_array() {
+        assert_eq!(text(&from_cstr(c"011054343347")), "011054343347");
+        assert_eq!(text(&[b'a' as c_char; 4]), "aaaa");
+        assert_eq!(text(&[0; 4]), "");
+    }
+
+    #[test]
+    fn the_linked_library_has_the_cpu_pipeline_and_sees_no_device_here() {
+        assert!(Pipeline::Cpu.is_built());
+        // CI and this machine have no Kinect v2: a listing that works
+        // lists none, and opening names what is missing.
+        if let Ok(devices) = list(false)
+            && devices.is_empty()
+        {
+            let e = Device::open(Some("000000000042"), Pipeline::Cpu, 8.0)
+                .err()
+                .expect("no device to open");
+            assert!(e.contains("no Kinect v2 connected"), "{e}");
+        }
+    }
+}

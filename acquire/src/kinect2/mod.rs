@@ -1,0 +1,256 @@
+//! The Kinect v2 source (`--source kinect2 [--serial S] [--pipeline
+//! cpu|gl|cl|cuda]`): a device read through libfreenect2, behind the
+//! `kinect2` feature. Each frame is 512 × 424: libfreenect2's undistorted
+//! depth in mm with the colour registered to it (`Registration::apply`),
+//! un-mirrored; the intrinsics are the device's own IR camera's
+//! (`getIrCameraParams`), carried with every frame (`FrameHeader`'s
+//! intrinsics, so `pcs record` stores them); the device's timestamp is
+//! kept as `FrameHeader::device_ticks` (0.125 ms ticks) beside the host's
+//! capture time.
+//!
+//! Parts: [`convert`], libfreenect2's buffers into a frame, plain Rust and
+//! built without the feature; `ffi` (with the feature), pcs's C++ shim
+//! (`acquire/kinect2-shim/`, built by `build.rs`) and the only `unsafe`;
+//! this module, the source on top of them. A device that stalls or is
+//! unplugged (no frame for [`STALL`]) or that libfreenect2 reports failing
+//! is `SourceError::Failed`, so acquire `--reconnect` reports the camera
+//! offline and reopens it. What it is not: no IR stream, LED or exposure
+//! settings; the geometry of depth is the transform stage's.
+
+pub mod convert;
+#[cfg(feature = "kinect2")]
+mod ffi;
+
+use std::time::Duration;
+
+use crate::{AcquireArgs, Source};
+
+/// No frame for this long is a stalled or unplugged device (30 fps
+/// normally; libfreenect2 drops frames its pipeline cannot keep up with,
+/// so a slow PC still delivers several a second).
+pub const STALL: Duration = Duration::from_secs(1);
+
+/// How long a newly started device may take for its first frame (a
+/// Kinect v2 takes 1–2 s after its streams start; OpenCL builds its
+/// kernels first).
+pub const FIRST_FRAME_PATIENCE: Duration = Duration::from_secs(10);
+
+/// The farthest depth asked of libfreenect2, in m (`Config::MaxDepth`).
+pub const MAX_DEPTH_M: f32 = convert::MAX_DEPTH_MM as f32 / 1000.0;
+
+/// The camera `--serial` names (or the first), on `--pipeline`.
+pub fn open(args: &AcquireArgs) -> anyhow::Result<Box<dyn Source>> {
+    args.source.check_built("--source kinect2")?;
+    #[cfg(feature = "kinect2")]
+    {
+        let what = match &args.serial {
+            Some(serial) => format!("--source kinect2 --serial {serial}"),
+            None => "--source kinect2".to_owned(),
+        };
+        let source = device::Kinect2Source::open(args.serial.as_deref(), args.pipeline)
+            .map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
+        Ok(Box::new(source))
+    }
+    #[cfg(not(feature = "kinect2"))]
+    unreachable!("check_built refuses kinect2 without the feature")
+}
+
+/// The Kinect v2 cameras libfreenect2 sees, each opened briefly for its
+/// firmware version (left unknown for one another process streams from).
+#[cfg(feature = "kinect2")]
+pub fn list_devices() -> anyhow::Result<Vec<crate::devices::DeviceInfo>> {
+    let devices = ffi::list(true).map_err(|e| anyhow::anyhow!(e))?;
+    Ok(devices
+        .into_iter()
+        .enumerate()
+        .map(|(index, d)| crate::devices::DeviceInfo {
+            index: index as u32,
+            serial: d.serial,
+            model: "Kinect v2".into(),
+            firmware: (!d.firmware.is_empty()).then_some(d.firmware),
+        })
+        .collect())
+}
+
+#[cfg(feature = "kinect2")]
+mod device {
+    use std::time::Duration;
+
+    use pcs_geometry::{Intrinsics, Rgb8};
+
+    use super::convert::{self, DeviceClock, PIXELS};
+    use super::ffi::{self, Pipeline};
+    use super::{FIRST_FRAME_PATIENCE, MAX_DEPTH_M, STALL};
+    use crate::{PipelineArg, Source, SourceError};
+
+    pub struct Kinect2Source {
+        device: ffi::Device,
+        serial: String,
+        intrinsics: Intrinsics,
+        /// The library's float depth and BGRX colour, before conversion.
+        depth: Vec<f32>,
+        bgrx: Vec<u32>,
+        clock: DeviceClock,
+        ticks: u64,
+        /// The first frame, read at open (so a device that opens but sends
+        /// nothing is not open), handed out by the first `read_frame`.
+        first_frame_pending: bool,
+    }
+
+    fn pipeline_of(arg: PipelineArg) -> Pipeline {
+        match arg {
+            PipelineArg::Cpu => Pipeline::Cpu,
+            PipelineArg::Gl => Pipeline::Gl,
+            PipelineArg::Cl => Pipeline::Cl,
+            PipelineArg::Cuda => Pipeline::Cuda,
+        }
+    }
+
+    fn name(p: Pipeline) -> &'static str {
+        match p {
+            Pipeline::Cpu => "cpu",
+            Pipeline::Gl => "gl",
+            Pipeline::Cl => "cl",
+            Pipeline::Cuda => "cuda",
+        }
+    }
+
+    /// Without `--pipeline`: the pipelines built, fastest first. A GPU
+    /// pipeline that does not work on this PC (no OpenCL device, no
+    /// display for OpenGL) delivers nothing; the next is tried then.
+    fn candidates(given: Option<PipelineArg>) -> Vec<Pipeline> {
+        match given {
+            Some(p) => vec![pipeline_of(p)],
+            None => [Pipeline::Cuda, Pipeline::Cl, Pipeline::Gl, Pipeline::Cpu]
+                .into_iter()
+                .filter(|p| p.is_built())
+                .collect(),
+        }
+    }
+
+    impl Kinect2Source {
+        pub fn open(
+            serial: Option<&str>,
+            pipeline: Option<PipelineArg>,
+        ) -> Result<Kinect2Source, String> {
+            let mut failures = Vec::new();
+            for p in candidates(pipeline) {
+                match Kinect2Source::open_on(serial, p) {
+                    Ok(source) => {
+                        if !failures.is_empty() {
+                            eprintln!(
+                                "pcs acquire: Kinect v2 {}: on the {} pipeline ({})",
+                                source.serial,
+                                name(p),
+                                failures.join("; ")
+                            );
+                        }
+                        return Ok(source);
+                    }
+                    // No device, or the one named missing: no pipeline helps.
+                    Err((e, false)) => return Err(e),
+                    Err((e, true)) => failures.push(format!("{}: {e}", name(p))),
+                }
+            }
+            Err(failures.join("; "))
+        }
+
+        /// `Err((message, whether another pipeline might work))`.
+        fn open_on(
+            serial: Option<&str>,
+            pipeline: Pipeline,
+        ) -> Result<Kinect2Source, (String, bool)> {
+            let device =
+                ffi::Device::open(serial, pipeline, MAX_DEPTH_M).map_err(|e| (e, false))?;
+            let (described, ir) = device.describe();
+            let intrinsics =
+                convert::intrinsics(ir.fx, ir.fy, ir.cx, ir.cy).map_err(|e| (e, false))?;
+            let mut source = Kinect2Source {
+                device,
+                serial: described.serial,
+                intrinsics,
+                depth: vec![0.0; PIXELS],
+                bgrx: vec![0; PIXELS],
+                clock: DeviceClock::default(),
+                ticks: 0,
+                first_frame_pending: false,
+            };
+            source.wait(FIRST_FRAME_PATIENCE).map_err(|e| {
+                (
+                    format!(
+                        "{e} (no first frame within {} s on the {} pipeline)",
+                        FIRST_FRAME_PATIENCE.as_secs(),
+                        name(pipeline)
+                    ),
+                    true,
+                )
+            })?;
+            source.first_frame_pending = true;
+            eprintln!(
+                "pcs acquire: Kinect v2 {} (firmware {}) on the {} pipeline, fx {:.3} fy {:.3} cx {:.3} cy {:.3}",
+                source.serial,
+                described.firmware,
+                name(pipeline),
+                intrinsics.fx,
+                intrinsics.fy,
+                intrinsics.cx,
+                intrinsics.cy
+            );
+            Ok(source)
+        }
+
+        /// The next frame into the library-side buffers.
+        fn wait(&mut self, patience: Duration) -> Result<(), String> {
+            match self
+                .device
+                .read(patience, &mut self.depth, &mut self.bgrx)?
+            {
+                ffi::Read::Frame { device_timestamp } => {
+                    self.ticks = self.clock.extend(device_timestamp);
+                    Ok(())
+                }
+                ffi::Read::Timeout => {
+                    let said = ffi::last_log();
+                    Err(format!(
+                        "the Kinect v2 {} sent no frame for {:.1} s (stalled or unplugged){}",
+                        self.serial,
+                        patience.as_secs_f64(),
+                        if said.is_empty() {
+                            String::new()
+                        } else {
+                            format!("; libfreenect2 last said: {said}")
+                        }
+                    ))
+                }
+            }
+        }
+    }
+
+    impl Source for Kinect2Source {
+        fn intrinsics(&self) -> Intrinsics {
+            self.intrinsics
+        }
+
+        fn frame_interval(&self) -> Option<Duration> {
+            None
+        }
+
+        fn device_ticks(&self) -> u64 {
+            self.ticks
+        }
+
+        fn read_frame(
+            &mut self,
+            _index: u64,
+            depth_mm: &mut [u16],
+            colour: &mut [Rgb8],
+        ) -> Result<(), SourceError> {
+            if !std::mem::take(&mut self.first_frame_pending) {
+                self.wait(STALL).map_err(SourceError::Failed)?;
+            }
+            convert::depth_from_float(&self.depth, depth_mm)
+                .and_then(|()| convert::colour_from_bgrx(&self.bgrx, colour))
+                .map_err(|e| SourceError::Failed(e.to_string()))
+        }
+    }
+}
