@@ -314,7 +314,13 @@ fn a_folder_of_tum_depth_images_plays_in_millimetres() {
     let (header, frames, error) = recording::read_all(&file).unwrap();
     assert!(error.is_none(), "{error:?}");
     assert_eq!((header.width, header.height), (640, 480));
-    assert!(!header.has_intrinsics(), "recorded without --calibration");
+    // Without --calibration the recording keeps the intrinsics acquire
+    // sent with the frames: here the ones it was given.
+    assert!(header.has_intrinsics(), "the frames' intrinsics recorded");
+    assert_eq!(
+        (header.fx, header.fy, header.cx, header.cy),
+        (525.0, 525.0, 319.5, 239.5)
+    );
     assert_eq!(frames.len(), 1);
     let expected = pcs_formats::image::read_depth(data.join("tum_depth.png"), 5000.0).unwrap();
     assert_eq!(frames[0].depth_mm, expected.depth);
@@ -395,7 +401,12 @@ fn sigint_stops_a_compressed_pcs_record_keeping_every_frame_and_export_reads_one
     let (header, frames, error) = recording::read_all(&file).unwrap();
     assert!(error.is_none(), "{error:?}");
     assert!(frames.len() >= 10, "only {} frames in 1.5 s", frames.len());
-    assert!(!header.has_intrinsics());
+    // The simulator's own intrinsics, sent with its frames.
+    let k = pcs_geometry::Intrinsics::KINECT_V2;
+    assert_eq!(
+        (header.fx, header.fy, header.cx, header.cy),
+        (k.fx, k.fy, k.cx, k.cy)
+    );
     assert!(header.compressed);
     // LZF shrinks the simulator's frames several times.
     let len = std::fs::metadata(&file).unwrap().len() as usize;
