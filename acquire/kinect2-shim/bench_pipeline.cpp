@@ -29,7 +29,8 @@
 //   /tmp/k2-bench            # every pipeline built, 100 depth frames each
 //   /tmp/k2-bench cpu 200    # one pipeline, 200 frames
 //
-// Output: one line per measurement, median / p90 / max ms per frame.
+// Output: one line per measurement: median / p90 / max wall ms per frame,
+// and the process's CPU time per frame (all threads).
 
 #include <libfreenect2/config.h>
 #include <libfreenect2/frame_listener.hpp>
@@ -45,6 +46,7 @@
 #include <turbojpeg.h>
 
 #include <algorithm>
+#include <ctime>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -93,8 +95,18 @@ libfreenect2::Freenect2Device::ColorCameraParams colour_params() {
     return p;
 }
 
+// CPU time of the whole process (every thread: libfreenect2's and pocl's
+// too), in ms: less disturbed than wall time on a machine shared with
+// other work.
+double process_cpu_ms() {
+    timespec t{};
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+    return double(t.tv_sec) * 1e3 + double(t.tv_nsec) / 1e6;
+}
+
 struct Stats {
     std::vector<double> ms;
+    double cpu_ms = 0; // process CPU time over all frames measured
     void print(const std::string &what) const {
         if (ms.empty()) {
             std::printf("%-28s no frames\n", what.c_str());
@@ -103,8 +115,9 @@ struct Stats {
         std::vector<double> s = ms;
         std::sort(s.begin(), s.end());
         auto at = [&](double q) { return s[std::min(s.size() - 1, size_t(q * (s.size() - 1) + 0.5))]; };
-        std::printf("%-28s %4zu frames  median %6.2f  p90 %6.2f  max %6.2f ms/frame\n",
-                    what.c_str(), s.size(), at(0.5), at(0.9), s.back());
+        std::printf("%-28s %4zu frames  median %6.2f  p90 %6.2f  max %6.2f ms/frame,"
+                    "  CPU %6.2f ms/frame\n",
+                    what.c_str(), s.size(), at(0.5), at(0.9), s.back(), cpu_ms / double(s.size()));
     }
 };
 
@@ -187,6 +200,7 @@ void bench_depth(const std::string &name, int frames) {
         b = seed >> 24;
     }
     Stats stats;
+    double cpu_start = 0;
     // Frame 0 carries start-up (OpenCL builds its kernels): not counted.
     for (int i = 0; i <= frames; ++i) {
         // ready(): the pipeline's thread waits for a packet (it has
@@ -208,7 +222,9 @@ void bench_depth(const std::string &name, int frames) {
             break;
         }
         if (i > 0) stats.ms.push_back(std::chrono::duration<double, std::milli>(delivered - fed).count());
+        if (i == 0) cpu_start = process_cpu_ms();
     }
+    stats.cpu_ms = process_cpu_ms() - cpu_start;
     stats.print("depth " + name);
     device->setIrAndDepthFrameListener(nullptr);
     device->close();
@@ -242,11 +258,13 @@ void bench_colour(int frames) {
     tjDestroy(encoder);
     tjhandle decoder = tjInitDecompress();
     Stats stats;
+    const double cpu_start = process_cpu_ms();
     for (int i = 0; i < frames; ++i) {
         auto t0 = Clock::now();
         tjDecompress2(decoder, jpeg, jpeg_size, bgrx.data(), w, w * 4, h, TJPF_BGRX, TJFLAG_FASTDCT);
         stats.ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
     }
+    stats.cpu_ms = process_cpu_ms() - cpu_start;
     tjDestroy(decoder);
     tjFree(jpeg);
     char what[64];
@@ -264,11 +282,13 @@ void bench_registration(int frames) {
     float *d = reinterpret_cast<float *>(depth.data);
     for (int i = 0; i < 512 * 424; ++i) d[i] = 1000.0f + float(i % 512) * 8.0f;
     Stats stats;
+    const double cpu_start = process_cpu_ms();
     for (int i = 0; i < frames; ++i) {
         auto t0 = Clock::now();
         registration.apply(&colour, &depth, &undistorted, &registered);
         stats.ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
     }
+    stats.cpu_ms = process_cpu_ms() - cpu_start;
     stats.print("registration apply");
 }
 

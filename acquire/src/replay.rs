@@ -150,7 +150,7 @@ pub fn recording_intrinsics(
             .intrinsics
     } else {
         anyhow::bail!(
-            "--recording {}: has no intrinsics (recorded without --calibration); \
+            "--recording {}: has no intrinsics (recorded by an older pcs without --calibration); \
              pass {option} FILE",
             path.display()
         )
