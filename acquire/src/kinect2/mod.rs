@@ -84,7 +84,10 @@ mod device {
     use crate::{PipelineArg, Source, SourceError};
 
     pub struct Kinect2Source {
-        device: ffi::Device,
+        /// `None` once released (`Source::release`): a stalled device's USB
+        /// interface stays claimed until it is closed, and the reopen
+        /// needs it.
+        device: Option<ffi::Device>,
         serial: String,
         intrinsics: Intrinsics,
         /// The library's float depth and BGRX colour, before conversion.
@@ -166,7 +169,7 @@ mod device {
             let intrinsics =
                 convert::intrinsics(ir.fx, ir.fy, ir.cx, ir.cy).map_err(|e| (e, false))?;
             let mut source = Kinect2Source {
-                device,
+                device: Some(device),
                 serial: described.serial,
                 intrinsics,
                 depth: vec![0.0; PIXELS],
@@ -201,10 +204,13 @@ mod device {
 
         /// The next frame into the library-side buffers.
         fn wait(&mut self, patience: Duration) -> Result<(), String> {
-            match self
-                .device
-                .read(patience, &mut self.depth, &mut self.bgrx)?
-            {
+            let Some(device) = self.device.as_mut() else {
+                return Err(format!(
+                    "the Kinect v2 {} was closed after a failure",
+                    self.serial
+                ));
+            };
+            match device.read(patience, &mut self.depth, &mut self.bgrx)? {
                 ffi::Read::Frame { device_timestamp } => {
                     self.ticks = self.clock.extend(device_timestamp);
                     Ok(())
@@ -239,6 +245,12 @@ mod device {
             self.ticks
         }
 
+        fn release(&mut self) {
+            // Dropping stops and closes it (the shim's pcs_k2_close).
+            self.device = None;
+            self.first_frame_pending = false;
+        }
+
         fn read_frame(
             &mut self,
             _index: u64,
@@ -251,6 +263,25 @@ mod device {
             convert::depth_from_float(&self.depth, depth_mm)
                 .and_then(|()| convert::colour_from_bgrx(&self.bgrx, colour))
                 .map_err(|e| SourceError::Failed(e.to_string()))
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn without_pipeline_the_built_ones_are_tried_fastest_first_ending_on_cpu() {
+            let all = candidates(None);
+            assert_eq!(all.last(), Some(&Pipeline::Cpu));
+            assert!(all.iter().all(|p| p.is_built()), "{all:?}");
+            let order = [Pipeline::Cuda, Pipeline::Cl, Pipeline::Gl, Pipeline::Cpu];
+            let rank = |p: &Pipeline| order.iter().position(|o| o == p).unwrap();
+            assert!(all.windows(2).all(|w| rank(&w[0]) < rank(&w[1])), "{all:?}");
+            // Given, it is the only one, built or not (the shim refuses it
+            // naming the pipelines built).
+            assert_eq!(candidates(Some(PipelineArg::Cuda)), [Pipeline::Cuda]);
+            assert_eq!(candidates(Some(PipelineArg::Cpu)), [Pipeline::Cpu]);
         }
     }
 }
