@@ -77,10 +77,6 @@ pub trait Source {
     fn device_ticks(&self) -> u64 {
         0
     }
-    /// The source was lost (a read failed) and will be reopened: a device
-    /// source lets go of its device here, so the reopen can claim it while
-    /// this value still exists. Reads after it fail.
-    fn release(&mut self) {}
     /// Writes frame `index` into `depth_mm` and `colour`, both exactly
     /// `width × height` long. May block until a device delivers.
     fn read_frame(
@@ -691,7 +687,6 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
             Err(e) => {
                 // The loan goes back to the pool unsent.
                 drop(loan);
-                source.release();
                 let wait = health.lost(Instant::now(), e.to_string());
                 eprintln!(
                     "pcs acquire: camera {}: source lost ({e}); camera offline, reopening in {:.1} s",

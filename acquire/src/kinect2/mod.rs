@@ -84,9 +84,9 @@ mod device {
     use crate::{PipelineArg, Source, SourceError};
 
     pub struct Kinect2Source {
-        /// `None` once released (`Source::release`): a stalled device's USB
-        /// interface stays claimed until it is closed, and the reopen
-        /// needs it.
+        /// `None` once a read failed: a stalled device's USB interface
+        /// stays claimed until it is closed, and acquire's reopen (while
+        /// this source still exists) needs it.
         device: Option<ffi::Device>,
         serial: String,
         intrinsics: Intrinsics,
@@ -245,20 +245,19 @@ mod device {
             self.ticks
         }
 
-        fn release(&mut self) {
-            // Dropping stops and closes it (the shim's pcs_k2_close).
-            self.device = None;
-            self.first_frame_pending = false;
-        }
-
         fn read_frame(
             &mut self,
             _index: u64,
             depth_mm: &mut [u16],
             colour: &mut [Rgb8],
         ) -> Result<(), SourceError> {
-            if !std::mem::take(&mut self.first_frame_pending) {
-                self.wait(STALL).map_err(SourceError::Failed)?;
+            if !std::mem::take(&mut self.first_frame_pending)
+                && let Err(e) = self.wait(STALL)
+            {
+                // Closed at once (stopped and closed by the shim), so the
+                // reopen finds the device free.
+                self.device = None;
+                return Err(SourceError::Failed(e));
             }
             convert::depth_from_float(&self.depth, depth_mm)
                 .and_then(|()| convert::colour_from_bgrx(&self.bgrx, colour))
