@@ -95,9 +95,6 @@ mod device {
         bgrx: Vec<u32>,
         clock: DeviceClock,
         ticks: u64,
-        /// The first frame, read at open (so a device that opens but sends
-        /// nothing is not open), handed out by the first `read_frame`.
-        first_frame_pending: bool,
     }
 
     fn pipeline_of(arg: PipelineArg) -> Pipeline {
@@ -176,8 +173,9 @@ mod device {
                 bgrx: vec![0; PIXELS],
                 clock: DeviceClock::default(),
                 ticks: 0,
-                first_frame_pending: false,
             };
+            // A device that opens but sends nothing is not open. The frame
+            // is dropped: handed out later, its capture time would be late.
             source.wait(FIRST_FRAME_PATIENCE).map_err(|e| {
                 (
                     format!(
@@ -188,7 +186,6 @@ mod device {
                     true,
                 )
             })?;
-            source.first_frame_pending = true;
             eprintln!(
                 "pcs acquire: Kinect v2 {} (firmware {}) on the {} pipeline, fx {:.3} fy {:.3} cx {:.3} cy {:.3}",
                 source.serial,
@@ -251,9 +248,7 @@ mod device {
             depth_mm: &mut [u16],
             colour: &mut [Rgb8],
         ) -> Result<(), SourceError> {
-            if !std::mem::take(&mut self.first_frame_pending)
-                && let Err(e) = self.wait(STALL)
-            {
+            if let Err(e) = self.wait(STALL) {
                 // Closed at once (stopped and closed by the shim), so the
                 // reopen finds the device free.
                 self.device = None;
