@@ -152,8 +152,7 @@ extern "C" uint32_t pcs_k2_pipelines_built(void) {
     return bits;
 }
 
-extern "C" int pcs_k2_list(pcs_k2_device_info *out, int capacity, int firmware, char *err,
-                           size_t err_len) {
+extern "C" int pcs_k2_list(pcs_k2_device_info *out, int capacity, char *err, size_t err_len) {
     try {
         logger();
         libfreenect2::Freenect2 context;
@@ -162,17 +161,6 @@ extern "C" int pcs_k2_list(pcs_k2_device_info *out, int capacity, int firmware, 
             pcs_k2_device_info &info = out[i];
             std::memset(&info, 0, sizeof info);
             put(info.serial, sizeof info.serial, context.getDeviceSerialNumber(i));
-            if (firmware != 0) {
-                // The CPU pipeline: opening needs one, and it costs nothing
-                // until the device is started (it is not).
-                libfreenect2::Freenect2Device *device =
-                    context.openDevice(i, new libfreenect2::CpuPacketPipeline());
-                if (device != nullptr) {
-                    put(info.firmware, sizeof info.firmware, device->getFirmwareVersion());
-                    device->close();
-                    delete device;
-                }
-            }
         }
         return count;
     } catch (const std::exception &e) {

@@ -53,11 +53,11 @@ typedef struct pcs_k2_device pcs_k2_device;
 uint32_t pcs_k2_pipelines_built(void);
 
 /* Writes up to `capacity` devices to `out`; returns how many are
- * connected (may exceed capacity), or -1 on error. With `firmware` != 0
- * each device is opened briefly to read its firmware version (left ""
- * when that fails, e.g. while another process streams from it). */
-int pcs_k2_list(pcs_k2_device_info *out, int capacity, int firmware, char *err,
-                size_t err_len);
+ * connected (may exceed capacity), or -1 on error. Serials only
+ * (`firmware` left ""): reading the firmware needs libfreenect2's
+ * openDevice, which resets the device's USB connection, and would break
+ * the stream of another process using it. */
+int pcs_k2_list(pcs_k2_device_info *out, int capacity, char *err, size_t err_len);
 
 /* Opens the device with serial `serial` (NULL or "": the first one) on
  * `pipeline`, sets the depth range to [0.5 m, max_depth_m], starts colour

@@ -45,13 +45,7 @@ struct RawDevice {
 
 unsafe extern "C" {
     fn pcs_k2_pipelines_built() -> u32;
-    fn pcs_k2_list(
-        out: *mut RawInfo,
-        capacity: c_int,
-        firmware: c_int,
-        err: *mut c_char,
-        err_len: usize,
-    ) -> c_int;
+    fn pcs_k2_list(out: *mut RawInfo, capacity: c_int, err: *mut c_char, err_len: usize) -> c_int;
     fn pcs_k2_open(
         serial: *const c_char,
         pipeline: c_int,
@@ -111,8 +105,8 @@ pub struct Described {
     pub firmware: String,
 }
 
-/// The devices connected; `firmware`: open each briefly to read it.
-pub fn list(firmware: bool) -> Result<Vec<Described>, String> {
+/// The serials of the devices connected (firmware ""): none is opened.
+pub fn list() -> Result<Vec<Described>, String> {
     const CAPACITY: usize = 16;
     let mut out: Vec<RawInfo> = (0..CAPACITY)
         .map(|_| RawInfo {
@@ -128,7 +122,6 @@ pub fn list(firmware: bool) -> Result<Vec<Described>, String> {
         pcs_k2_list(
             out.as_mut_ptr(),
             CAPACITY as c_int,
-            c_int::from(firmware),
             err.as_mut_ptr(),
             err.len(),
         )
@@ -295,7 +288,7 @@ mod tests {
         assert!(Pipeline::Cpu.is_built());
         // CI and this machine have no Kinect v2: a listing that works
         // lists none, and opening names what is missing.
-        if let Ok(devices) = list(false)
+        if let Ok(devices) = list()
             && devices.is_empty()
         {
             let e = Device::open(Some("000000000042"), Pipeline::Cpu, 8.0)

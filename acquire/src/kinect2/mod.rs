@@ -55,11 +55,13 @@ pub fn open(args: &AcquireArgs) -> anyhow::Result<Box<dyn Source>> {
     unreachable!("check_built refuses kinect2 without the feature")
 }
 
-/// The Kinect v2 cameras libfreenect2 sees, each opened briefly for its
-/// firmware version (left unknown for one another process streams from).
+/// The Kinect v2 cameras libfreenect2 sees, by serial. Their firmware is
+/// not read: that needs libfreenect2's `openDevice`, which resets the
+/// device's USB connection and would break a running `pcs up`'s stream
+/// (acquire logs it when it opens the device).
 #[cfg(feature = "kinect2")]
 pub fn list_devices() -> anyhow::Result<Vec<crate::devices::DeviceInfo>> {
-    let devices = ffi::list(true).map_err(|e| anyhow::anyhow!(e))?;
+    let devices = ffi::list().map_err(|e| anyhow::anyhow!(e))?;
     Ok(devices
         .into_iter()
         .enumerate()
@@ -67,7 +69,7 @@ pub fn list_devices() -> anyhow::Result<Vec<crate::devices::DeviceInfo>> {
             index: index as u32,
             serial: d.serial,
             model: "Kinect v2".into(),
-            firmware: (!d.firmware.is_empty()).then_some(d.firmware),
+            firmware: None,
         })
         .collect())
 }
