@@ -26,6 +26,9 @@ impl AcquireArgs {
             start_at_ns: None,
             frames: None,
             recording: None,
+            file: None,
+            depth_topic: None,
+            colour_topic: None,
             looping: false,
             depth_dir: None,
             colour_dir: None,
@@ -63,6 +66,9 @@ impl AcquireArgs {
             start_at_ns,
             frames,
             recording,
+            file,
+            depth_topic,
+            colour_topic,
             looping,
             depth_dir,
             colour_dir,
@@ -93,6 +99,9 @@ impl AcquireArgs {
             .optional("--start-at-ns", shown(start_at_ns))
             .optional("--frames", shown(frames))
             .optional("--recording", recording.as_ref())
+            .optional("--file", file.as_ref())
+            .optional("--depth-topic", depth_topic.as_ref())
+            .optional("--colour-topic", colour_topic.as_ref())
             .flag("--loop", *looping)
             .optional("--depth-dir", depth_dir.as_ref())
             .optional("--colour-dir", colour_dir.as_ref())
@@ -173,6 +182,9 @@ mod tests {
             start_at_ns: Some(1_797_000_000_123_456_789),
             frames: Some(1800),
             recording: Some(PathBuf::from("/data/match one.pcsrec")),
+            file: Some(PathBuf::from("bag one.mcap")),
+            depth_topic: Some("/kinect2/sd/image_depth_rect".into()),
+            colour_topic: Some("-colour".into()),
             looping: true,
             depth_dir: Some(PathBuf::from("-depth")),
             colour_dir: Some(PathBuf::from("colour")),
@@ -194,6 +206,7 @@ mod tests {
         for source in [
             SourceKind::Sim,
             SourceKind::Replay,
+            SourceKind::Mcap,
             SourceKind::Kinect2,
             SourceKind::Kinect1,
         ] {

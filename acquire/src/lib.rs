@@ -25,6 +25,7 @@ pub mod devices;
 pub mod images;
 pub mod kinect1;
 pub mod kinect2;
+pub mod mcap;
 mod pacing;
 pub mod replay;
 
@@ -124,6 +125,10 @@ pub enum SourceKind {
     Replay,
     /// A folder of 16-bit depth PNG/TIFF images (`--depth-dir DIR`), in name order.
     Images,
+    /// Depth (and colour) images of an MCAP file (`--file BAG.mcap
+    /// --depth-topic T`): ROS 2 `sensor_msgs/msg/Image` or pcs's own
+    /// `foxglove.RawImage`.
+    Mcap,
     /// A Kinect v2 through libfreenect2 (`--serial S`, `--pipeline`); needs
     /// the `kinect2` feature.
     Kinect2,
@@ -139,6 +144,7 @@ impl SourceKind {
             SourceKind::Sim => "sim",
             SourceKind::Replay => "replay",
             SourceKind::Images => "images",
+            SourceKind::Mcap => "mcap",
             SourceKind::Kinect2 => "kinect2",
             SourceKind::Kinect1 => "kinect1",
         }
@@ -147,7 +153,7 @@ impl SourceKind {
     /// The cargo feature a device source needs (`None`: always built).
     pub fn feature(self) -> Option<&'static str> {
         match self {
-            SourceKind::Sim | SourceKind::Replay | SourceKind::Images => None,
+            SourceKind::Sim | SourceKind::Replay | SourceKind::Images | SourceKind::Mcap => None,
             SourceKind::Kinect2 => Some("kinect2"),
             SourceKind::Kinect1 => Some("kinect1"),
         }
@@ -157,7 +163,7 @@ impl SourceKind {
     /// its feature).
     pub fn is_built(self) -> bool {
         match self {
-            SourceKind::Sim | SourceKind::Replay | SourceKind::Images => true,
+            SourceKind::Sim | SourceKind::Replay | SourceKind::Images | SourceKind::Mcap => true,
             SourceKind::Kinect2 => cfg!(feature = "kinect2"),
             SourceKind::Kinect1 => cfg!(feature = "kinect1"),
         }
@@ -273,7 +279,17 @@ pub struct AcquireArgs {
     /// `--source replay`: the recording to play (made by `pcs record`).
     #[arg(long, value_name = "FILE")]
     pub recording: Option<PathBuf>,
-    /// `--source replay|images`: start again at the end instead of ending
+    /// `--source mcap`: the MCAP file to play.
+    #[arg(long, value_name = "BAG.mcap")]
+    pub file: Option<PathBuf>,
+    /// `--source mcap`: the topic of the depth images (16UC1 mm or 32FC1 m).
+    #[arg(long, value_name = "TOPIC")]
+    pub depth_topic: Option<String>,
+    /// `--source mcap`: the topic of the colour images registered to the
+    /// depth (rgb8, bgr8, rgba8, bgra8); grey without.
+    #[arg(long, value_name = "TOPIC", alias = "color-topic")]
+    pub colour_topic: Option<String>,
+    /// `--source replay|images|mcap`: start again at the end instead of ending
     /// the stage.
     #[arg(long = "loop")]
     pub looping: bool,
@@ -371,7 +387,10 @@ impl AcquireArgs {
         given(self.empty_field, "--empty-field", &["sim"])?;
         given(self.start_at_ns.is_some(), "--start-at-ns", &["sim"])?;
         given(self.recording.is_some(), "--recording", &["replay"])?;
-        given(self.looping, "--loop", &["replay", "images"])?;
+        given(self.looping, "--loop", &["replay", "images", "mcap"])?;
+        given(self.file.is_some(), "--file", &["mcap"])?;
+        given(self.depth_topic.is_some(), "--depth-topic", &["mcap"])?;
+        given(self.colour_topic.is_some(), "--colour-topic", &["mcap"])?;
         given(self.depth_dir.is_some(), "--depth-dir", &["images"])?;
         given(self.colour_dir.is_some(), "--colour-dir", &["images"])?;
         given(
@@ -382,7 +401,7 @@ impl AcquireArgs {
         given(
             self.calibration.is_some(),
             "--calibration",
-            &["images", "replay"],
+            &["images", "replay", "mcap"],
         )?;
         let flags = [self.fx, self.fy, self.cx, self.cy];
         given(
@@ -471,6 +490,22 @@ impl AcquireArgs {
                     self.looping,
                 )?))
             }
+            SourceKind::Mcap => {
+                let path = self
+                    .file
+                    .as_deref()
+                    .ok_or_else(|| anyhow::anyhow!("--source mcap: needs --file BAG.mcap"))?;
+                let topic = self.depth_topic.as_deref().ok_or_else(|| {
+                    anyhow::anyhow!("--source mcap: needs --depth-topic TOPIC (the depth images)")
+                })?;
+                Ok(Box::new(mcap::McapSource::open(
+                    path,
+                    topic,
+                    self.colour_topic.as_deref(),
+                    self.looping,
+                    calibration.as_ref(),
+                )?))
+            }
             SourceKind::Kinect2 => kinect2::open(self),
             SourceKind::Kinect1 => kinect1::open(self),
         }
@@ -538,7 +573,11 @@ pub fn open_source_with(
 ) -> anyhow::Result<Box<dyn Source>> {
     match kind {
         SourceKind::Sim => Ok(Box::new(simulated_camera_with(camera, config)?)),
-        SourceKind::Replay | SourceKind::Images | SourceKind::Kinect2 | SourceKind::Kinect1 => {
+        SourceKind::Replay
+        | SourceKind::Images
+        | SourceKind::Mcap
+        | SourceKind::Kinect2
+        | SourceKind::Kinect1 => {
             anyhow::bail!("--source {kind:?}: opened from its options (AcquireArgs::open_source)")
         }
     }

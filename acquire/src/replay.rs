@@ -26,7 +26,7 @@ const PACE_GAPS: usize = 8;
 
 /// The median gap between consecutive capture times (ns), if it is a
 /// plausible frame interval (1 ms to 1 s); else [`FALLBACK_INTERVAL`].
-fn pace_of(capture_times_ns: &[u64]) -> Duration {
+pub(crate) fn pace_of(capture_times_ns: &[u64]) -> Duration {
     let mut gaps: Vec<u64> = capture_times_ns
         .windows(2)
         .map(|w| w[1].saturating_sub(w[0]))

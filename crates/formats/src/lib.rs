@@ -52,11 +52,13 @@
     )
 )]
 
+pub mod cdr;
 mod cloud;
 pub mod deproject;
 mod error;
 pub mod image;
 pub mod lzf;
+pub mod mcap;
 pub mod pcd;
 pub mod ply;
 pub mod recording;

@@ -182,6 +182,9 @@ impl Running {
                         v.publish_stats(&client.stats());
                     }
                 }
+                if let Some(s) = saver.as_mut() {
+                    s.finish();
+                }
             })
         };
         Ok(Running {

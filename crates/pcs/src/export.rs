@@ -43,8 +43,9 @@ pub struct ExportArgs {
     /// Registered colour image (PNG, JPEG, TIFF), same size as the depth.
     #[arg(long, value_name = "FILE", alias = "colour", requires = "depth")]
     pub color: Option<PathBuf>,
-    /// A pcs recording to take the frame from (depth and colour).
-    #[arg(long, value_name = "FILE", requires = "frame")]
+    /// A pcs recording to take the frame from (depth and colour); with an
+    /// `--out` ending .mcap, every frame of it.
+    #[arg(long, value_name = "FILE")]
     pub recording: Option<PathBuf>,
     /// With --recording: the frame index in the file (from 0).
     #[arg(long, requires = "recording")]
@@ -68,8 +69,9 @@ pub struct ExportArgs {
     /// coordinates (output still in metres).
     #[arg(long, value_name = "CAL.toml")]
     pub pose: Option<PathBuf>,
-    /// The cloud to write: .pcd or .ply.
-    #[arg(long, value_name = "OUT.pcd|OUT.ply")]
+    /// The cloud to write: .pcd or .ply; or .mcap with --recording (every
+    /// frame as foxglove.RawImage depth and colour).
+    #[arg(long, value_name = "OUT.pcd|OUT.ply|OUT.mcap")]
     pub out: PathBuf,
     /// Replace `--out` if it exists (without it an existing file is kept).
     #[arg(long)]
@@ -175,8 +177,12 @@ pub fn run(args: ExportArgs) -> anyhow::Result<()> {
     let is_pcd = match ext.as_deref() {
         Some("pcd") => true,
         Some("ply") => false,
-        _ => anyhow::bail!("--out {}: name it .pcd or .ply", args.out.display()),
+        Some("mcap") => return export_mcap(&args),
+        _ => anyhow::bail!("--out {}: name it .pcd, .ply or .mcap", args.out.display()),
     };
+    if args.recording.is_some() && args.frame.is_none() {
+        anyhow::bail!("--recording: needs --frame N (or an --out ending .mcap for every frame)");
+    }
     if !is_pcd && args.encoding == EncodingArg::BinaryCompressed {
         anyhow::bail!("--encoding binary_compressed: PCD only; PLY is ascii or binary");
     }
@@ -255,6 +261,75 @@ pub fn run(args: ExportArgs) -> anyhow::Result<()> {
         cloud.points.len(),
         cloud.valid_points().count(),
         args.out.display()
+    );
+    Ok(())
+}
+
+/// `--recording X.pcsrec --out X.mcap`: every frame as MCAP
+/// (`crate::mcap_out`), progress on stderr.
+fn export_mcap(args: &ExportArgs) -> anyhow::Result<()> {
+    let Some(path) = &args.recording else {
+        anyhow::bail!("--out {}: MCAP is exported from a --recording", args.out.display());
+    };
+    if args.depth.is_some() || args.frame.is_some() || args.pose.is_some() || args.organized {
+        anyhow::bail!(
+            "--out {}: an MCAP export takes every frame of --recording as images; \
+             --frame, --pose, --organized and --depth do not apply",
+            args.out.display()
+        );
+    }
+    let mut reader = RecordingReader::open(path)?;
+    let header = reader.header().clone();
+    let calibration = if let Some(p) = &args.intrinsics {
+        Some(load_calibration(p)?)
+    } else if !header.calibration_toml.is_empty() {
+        CalibrationFile::parse(&header.calibration_toml).ok()
+    } else {
+        None
+    };
+    let intrinsics = if let (Some(fx), Some(fy), Some(cx), Some(cy)) = (args.fx, args.fy, args.cx, args.cy) {
+        Some([fx, fy, cx, cy])
+    } else if args.intrinsics.is_none() && header.has_intrinsics() {
+        Some([header.fx, header.fy, header.cx, header.cy])
+    } else {
+        None
+    };
+    if args.out.exists() && !args.force {
+        anyhow::bail!(
+            "--out {} exists: give --force to replace it (it is left as it is)",
+            args.out.display()
+        );
+    }
+    let writer = pcs_formats::mcap::McapWriter::create(&args.out, args.force)?;
+    let mut out = crate::mcap_out::CameraMcap::new(writer, header.camera_id);
+    let mut last_print = std::time::Instant::now();
+    while let Some(frame) = reader.next_frame()? {
+        out.append(
+            frame.capture_time_ns,
+            header.width,
+            header.height,
+            &frame.depth_mm,
+            &frame.colour,
+            intrinsics,
+            calibration.as_ref(),
+        )?;
+        if last_print.elapsed().as_secs_f64() >= 1.0 {
+            last_print = std::time::Instant::now();
+            eprintln!(
+                "pcs export: {} frames, {:.1} MB written to {}",
+                out.frames(),
+                out.writer.bytes() as f64 / 1e6,
+                args.out.display()
+            );
+        }
+    }
+    let frames = out.frames();
+    let bytes = out.writer.finish()?;
+    eprintln!(
+        "pcs export: {frames} frames of {} written to {} ({:.1} MB)",
+        path.display(),
+        args.out.display(),
+        bytes as f64 / 1e6
     );
     Ok(())
 }

@@ -49,6 +49,16 @@ pub struct RecordArgs {
     /// Shared-memory instance of the pipeline to tap.
     #[arg(long, default_value = "default")]
     pub instance: String,
+    /// pcsrec (pcs's own, docs/RECORDING.md) or mcap (foxglove.RawImage
+    /// depth 16UC1 and colour rgb8, with the camera's calibration and pose).
+    #[arg(long, value_enum, default_value_t = RecordFormat::Pcsrec)]
+    pub format: RecordFormat,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum RecordFormat {
+    Pcsrec,
+    Mcap,
 }
 
 pub fn run(args: RecordArgs) -> anyhow::Result<()> {
@@ -82,6 +92,9 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         None => None,
     };
 
+    if args.format == RecordFormat::Mcap {
+        return run_mcap(&args, calibration.map(|(file, _)| file));
+    }
     let shm = Shm::open(&args.instance, &format!("record-{}", args.camera))?;
     let hop = service::output_of(Stage::Acquire, args.camera).context("acquire has an output")?;
     let mut input = shm.receiver::<DepthFrame>(&hop)?;
@@ -465,4 +478,96 @@ fn open_writer(
         header.calibration_toml = text.clone();
     }
     Ok(RecordingWriter::create(&args.out, header, args.force)?)
+}
+
+/// `--format mcap`: the frames as MCAP (`crate::mcap_out`). Ground truth is
+/// not written; a failed write ends it with the file closed as far as it
+/// got.
+fn run_mcap(args: &RecordArgs, calibration: Option<CalibrationFile>) -> anyhow::Result<()> {
+    if args.compress {
+        anyhow::bail!("--compress: pcsrec only (MCAP chunks are always zstd-compressed)");
+    }
+    let shm = Shm::open(&args.instance, &format!("record-{}", args.camera))?;
+    let hop = service::output_of(Stage::Acquire, args.camera).context("acquire has an output")?;
+    let mut input = shm.receiver::<DepthFrame>(&hop)?;
+    let writer = pcs_formats::mcap::McapWriter::create(&args.out, args.force)?;
+    let mut out = crate::mcap_out::CameraMcap::new(writer, args.camera);
+    let interactive = std::io::stderr().is_terminal();
+    let dropped_before = input.dropped();
+    let mut first_at: Option<Instant> = None;
+    let mut last_print = Instant::now();
+    let progress = |out: &crate::mcap_out::CameraMcap, dropped: u64, end: &str| {
+        let line = format!(
+            "pcs record: {} frames, {:.1} MB, {dropped} dropped",
+            out.frames(),
+            out.writer.bytes() as f64 / 1e6
+        );
+        if interactive {
+            eprint!("\r{line}\x1b[K{end}");
+        } else {
+            eprintln!("{line}");
+        }
+    };
+    let result = (|| -> anyhow::Result<()> {
+        while !(shm.terminated()
+            || args.frames.is_some_and(|n| out.frames() >= n)
+            || args
+                .seconds
+                .is_some_and(|s| first_at.is_some_and(|t| t.elapsed().as_secs_f64() >= s)))
+        {
+            let Some(sample) = input.receive()? else {
+                input.wait(Duration::from_millis(100))?;
+                continue;
+            };
+            let frame = sample.payload();
+            let h = frame.header;
+            let (depth, colour) = frame.pixels();
+            if let Some(c) = &calibration {
+                let k = c.intrinsics;
+                if (k.width, k.height) != (u32::from(h.width), u32::from(h.height)) {
+                    anyhow::bail!(
+                        "--calibration: intrinsics are {}×{} but camera {}'s frames are {}×{}",
+                        k.width,
+                        k.height,
+                        args.camera,
+                        h.width,
+                        h.height
+                    );
+                }
+            }
+            first_at.get_or_insert_with(Instant::now);
+            out.append(
+                h.capture_time_ns,
+                h.width,
+                h.height,
+                depth,
+                bytemuck_rgb(colour),
+                None,
+                calibration.as_ref(),
+            )?;
+            drop(sample);
+            let every = if interactive { 0.25 } else { 5.0 };
+            if last_print.elapsed().as_secs_f64() >= every {
+                last_print = Instant::now();
+                progress(&out, input.dropped() - dropped_before, "");
+            }
+        }
+        Ok(())
+    })();
+    let dropped = input.dropped() - dropped_before;
+    let frames = out.frames();
+    let bytes = out.writer.finish();
+    if interactive {
+        eprintln!();
+    }
+    match (&result, bytes) {
+        (_, Ok(bytes)) => eprintln!(
+            "pcs record: {frames} frames, {:.1} MB written to {} ({dropped} dropped by the hop)",
+            bytes as f64 / 1e6,
+            args.out.display()
+        ),
+        (Ok(()), Err(e)) => return Err(e.into()),
+        (Err(_), Err(e)) => eprintln!("pcs record: closing {}: {e}", args.out.display()),
+    }
+    result
 }

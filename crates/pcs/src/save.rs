@@ -1,5 +1,8 @@
 //! `pcs client --save DIR`: merged clouds written as PCD or PLY files named
-//! by their merge time, for teams that process offline.
+//! by their merge time, for teams that process offline; `pcs client --save
+//! run.mcap`: every camera's frames as `foxglove.PointCloud` messages in one
+//! MCAP file (topic `/pcs/camera<ID>/points`, field frame, metres, log
+//! time the capture time), for Foxglove and `mcap` readers.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -12,8 +15,9 @@ use pcs_formats::{PointCloud, pcd, ply};
 #[derive(Debug, clap::Args)]
 pub struct SaveArgs {
     /// Write merged clouds into DIR (created if missing), one file per
-    /// cloud named by its merge time in UTC, coordinates in metres.
-    #[arg(long, value_name = "DIR")]
+    /// cloud named by its merge time in UTC, coordinates in metres; or, a
+    /// name ending .mcap, every camera's frames into that MCAP file.
+    #[arg(long, value_name = "DIR|FILE.mcap")]
     pub save: Option<PathBuf>,
     /// With --save: write every N-th merged cloud.
     #[arg(long, value_name = "N", default_value_t = 1, requires = "save")]
@@ -34,6 +38,34 @@ impl SaveArgs {
         if self.save_every == 0 {
             bail!("--save-every 0: must be at least 1");
         }
+        if dir.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap")) {
+            if self.save_every != 1 {
+                bail!("--save-every: not with an MCAP --save (every camera frame is written once)");
+            }
+            if dir.exists() {
+                bail!(
+                    "--save {}: exists; remove it or choose another name",
+                    dir.display()
+                );
+            }
+            let writer = pcs_formats::mcap::McapWriter::create(dir, false)
+                .with_context(|| format!("--save {}", dir.display()))?;
+            return Ok(Some(Saver {
+                dir: dir.clone(),
+                every: 1,
+                format: Format::Pcd,
+                to_skip: 0,
+                mcap: Some(McapSink {
+                    writer,
+                    last: std::collections::BTreeMap::new(),
+                }),
+                progress: Arc::new(Progress {
+                    dir: dir.clone(),
+                    mcap: true,
+                    ..Progress::default()
+                }),
+            }));
+        }
         std::fs::create_dir_all(dir)
             .with_context(|| format!("--save {}: cannot create the folder", dir.display()))?;
         if !dir.is_dir() {
@@ -49,6 +81,7 @@ impl SaveArgs {
             every: self.save_every,
             format,
             to_skip: 0,
+            mcap: None,
             progress: Arc::new(Progress {
                 dir: dir.clone(),
                 ..Progress::default()
@@ -80,6 +113,9 @@ pub struct Progress {
     points: AtomicU64,
     last_file: Mutex<Option<String>>,
     error: Mutex<Option<String>>,
+    /// Saving to one MCAP file: `files` counts its point clouds.
+    mcap: bool,
+    bytes: AtomicU64,
 }
 
 impl Progress {
@@ -96,6 +132,15 @@ impl Progress {
     }
 
     pub fn line(&self) -> String {
+        if self.mcap {
+            return format!(
+                "saved {} point clouds ({} points, {:.1} MB so far) to {}",
+                self.files(),
+                self.points.load(Ordering::Relaxed),
+                self.bytes.load(Ordering::Relaxed) as f64 / 1e6,
+                self.dir.display()
+            );
+        }
         let last = self
             .last_file
             .lock()
@@ -117,10 +162,69 @@ pub struct Saver {
     format: Format,
     /// Clouds still to skip before the next one written.
     to_skip: u64,
+    mcap: Option<McapSink>,
     progress: Arc<Progress>,
 }
 
+/// The MCAP file and, per camera, the last frame written (a camera's frame
+/// is in every merged cloud until its next arrives).
+struct McapSink {
+    writer: pcs_formats::mcap::McapWriter,
+    last: std::collections::BTreeMap<u16, u32>,
+}
+
+impl McapSink {
+    fn on_cloud(&mut self, cloud: &MergedCloud, progress: &Progress) -> anyhow::Result<()> {
+        for frame in &cloud.frames {
+            if self.last.get(&frame.camera_id) == Some(&frame.frame_seq) {
+                continue;
+            }
+            self.last.insert(frame.camera_id, frame.frame_seq);
+            let points = frame.points.iter().map(|p| {
+                let [r, g, b] = p.rgb();
+                (
+                    [
+                        f32::from(p.x_mm) / 1000.0,
+                        f32::from(p.y_mm) / 1000.0,
+                        f32::from(p.z_mm) / 1000.0,
+                    ],
+                    [r, g, b, 255],
+                )
+            });
+            self.writer.point_cloud(
+                &format!("/pcs/camera{}/points", frame.camera_id),
+                "field",
+                frame.capture_time_ns,
+                points,
+            )?;
+            progress.files.fetch_add(1, Ordering::Relaxed);
+            progress
+                .points
+                .fetch_add(frame.points.len() as u64, Ordering::Relaxed);
+            progress
+                .bytes
+                .store(self.writer.bytes(), Ordering::Relaxed);
+        }
+        Ok(())
+    }
+}
+
 impl Saver {
+    /// Closes an MCAP file (its last chunk and summary); nothing for
+    /// PCD/PLY files, which are whole as they are written.
+    pub fn finish(&mut self) {
+        let Some(sink) = self.mcap.take() else {
+            return;
+        };
+        match sink.writer.finish() {
+            Ok(bytes) => self.progress.bytes.store(bytes, Ordering::Relaxed),
+            Err(e) => {
+                let mut error = self.progress.error.lock().unwrap_or_else(PoisonError::into_inner);
+                error.get_or_insert(format!("--save: {e}"));
+            }
+        }
+    }
+
     pub fn progress(&self) -> Arc<Progress> {
         Arc::clone(&self.progress)
     }
@@ -134,6 +238,16 @@ impl Saver {
             self.every - 1
         };
         if skip || self.progress.error().is_some() {
+            return;
+        }
+        if let Some(sink) = self.mcap.as_mut() {
+            if let Err(e) = sink.on_cloud(cloud, &self.progress) {
+                *self
+                    .progress
+                    .error
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner) = Some(format!("--save: {e:#}"));
+            }
             return;
         }
         let name = format!(

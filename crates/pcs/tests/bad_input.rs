@@ -72,6 +72,19 @@ impl Fixtures {
     }
 }
 
+/// An MCAP file with one depth image and its calibration, as `pcs record
+/// --format mcap` writes them.
+fn good_mcap(f: &Fixtures) -> String {
+    let path = f.path("mcap-good.mcap");
+    let mut w = pcs_formats::mcap::McapWriter::create(&path, true).unwrap();
+    w.raw_image("/pcs/camera1/depth", "camera1", 1, 4, 2, "16UC1", 8, &[0; 16])
+        .unwrap();
+    w.camera_calibration("/pcs/camera1/camera_info", "camera1", 1, 4, 2, [2.0, 2.0, 2.0, 1.0])
+        .unwrap();
+    w.finish().unwrap();
+    path
+}
+
 impl Drop for Fixtures {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.dir);
@@ -344,6 +357,38 @@ fn every_bad_input_case_fails_with_its_documented_message() {
                 "70000",
                 "--instance",
                 "bad_input_f",
+            ]),
+        ),
+        (
+            "mcap-missing-topic",
+            args(&[
+                "acquire",
+                "--camera",
+                "1",
+                "--source",
+                "mcap",
+                "--file",
+                &good_mcap(&f),
+                "--depth-topic",
+                "/nope",
+                "--instance",
+                "bad_input_a",
+            ]),
+        ),
+        (
+            "mcap-not-mcap",
+            args(&[
+                "acquire",
+                "--camera",
+                "1",
+                "--source",
+                "mcap",
+                "--file",
+                &f.write("mcap-text.mcap", "hello, not an MCAP file"),
+                "--depth-topic",
+                "/pcs/camera1/depth",
+                "--instance",
+                "bad_input_a",
             ]),
         ),
         (
