@@ -1,9 +1,11 @@
 //! The `publish` stage: a camera's filtered cloud onto the network.
 //!
-//! Each point is packed into 8 bytes (x, y, z as i16 mm; RGB555), the frame
-//! is split into datagrams that never need IP fragmentation on a 1500-byte
-//! MTU, and the datagrams go by UDP multicast to the camera's own group and
-//! port (format: `pcs-wire`, `docs/PROTOCOL.md`). The outgoing interface is
+//! Each point is packed at the wire's resolution (x, y, z as i16 mm;
+//! RGB555), the frame is split into datagrams that never need IP
+//! fragmentation on a 1500-byte MTU — 8 bytes a point in wire version 1,
+//! about 3 in the compact version 2 (`--wire 2`, with a field id and an
+//! optional authentication tag) — and the datagrams go by UDP multicast to
+//! the camera's own group and port (format: `pcs-wire`, `docs/PROTOCOL.md`). The outgoing interface is
 //! always set explicitly: `127.0.0.1` unless an option names another, so
 //! nothing leaves the host by accident.
 //!
@@ -12,6 +14,7 @@
 
 use std::ffi::OsString;
 use std::net::{Ipv4Addr, SocketAddrV4};
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use pcs_frame::channel::Shm;
@@ -19,7 +22,7 @@ use pcs_frame::command_line::CommandLine;
 use pcs_frame::stage::{Handled, serve};
 use pcs_frame::{FieldCloud, MAX_PIXELS, PublishedRecord, Stage, service};
 use pcs_metrics::now_ns;
-use pcs_wire::{FrameEncoder, FrameHeader, WirePoint};
+use pcs_wire::{AuthKey, FrameEncoder, FrameHeader, V2Options, WirePoint};
 use socket2::{Domain, Protocol, SockAddr, Socket, Type};
 
 /// Packs the cloud's points for the wire into `out` (cleared first). The
@@ -118,6 +121,76 @@ pub struct PublishArgs {
     /// Shared-memory instance (keeps separate pcs runs apart).
     #[arg(long, default_value = "default")]
     pub instance: String,
+    #[command(flatten)]
+    pub wire: WireArgs,
+}
+
+/// Which wire version a sender writes, and version 2's field identity:
+/// shared by `pcs publish` and `pcs up`.
+#[derive(Clone, Debug, PartialEq, Eq, clap::Args)]
+pub struct WireArgs {
+    /// Wire format: 1 (8 bytes a point) or 2 (compact, with a field id and
+    /// an optional tag; docs/PROTOCOL.md). Receivers take both.
+    #[arg(long = "wire", value_name = "1|2", default_value_t = 1,
+          value_parser = clap::value_parser!(u8).range(1..=2))]
+    pub version: u8,
+    /// This installation's field id (version 2): receivers of another field
+    /// drop its datagrams.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub field_id: u16,
+    /// Tag every datagram with the key in this file (version 2): its bytes
+    /// exactly, at least 16. Receivers holding the key drop datagrams
+    /// without a valid tag.
+    #[arg(long, value_name = "FILE")]
+    pub key_file: Option<PathBuf>,
+}
+
+impl Default for WireArgs {
+    fn default() -> Self {
+        WireArgs {
+            version: 1,
+            field_id: 0,
+            key_file: None,
+        }
+    }
+}
+
+impl WireArgs {
+    /// The encoder these options ask for; a key file that cannot be read,
+    /// or version-2 options with `--wire 1`, is an error naming the option.
+    pub fn encoder(&self) -> anyhow::Result<FrameEncoder> {
+        if self.version == 1 {
+            if self.field_id != 0 {
+                anyhow::bail!(
+                    "--field-id {}: needs --wire 2 (version 1 has no field id)",
+                    self.field_id
+                );
+            }
+            if let Some(path) = &self.key_file {
+                anyhow::bail!(
+                    "--key-file {}: needs --wire 2 (version 1 has no tag)",
+                    path.display()
+                );
+            }
+            return Ok(FrameEncoder::new());
+        }
+        Ok(FrameEncoder::v2(V2Options {
+            field_id: self.field_id,
+            key: self.key_file.as_deref().map(load_key).transpose()?,
+        }))
+    }
+
+    /// The options written back out, for a child stage's command line.
+    pub fn write_args(&self, line: &mut CommandLine) {
+        line.option("--wire", self.version.to_string())
+            .option("--field-id", self.field_id.to_string())
+            .optional("--key-file", self.key_file.as_ref());
+    }
+}
+
+/// Reads a key file, the error naming `--key-file` and the file.
+pub fn load_key(path: &Path) -> anyhow::Result<AuthKey> {
+    AuthKey::from_file(path).with_context(|| format!("--key-file {}", path.display()))
 }
 
 impl PublishArgs {
@@ -131,6 +204,7 @@ impl PublishArgs {
             interface: pcs_wire::DEFAULT_INTERFACE,
             ttl: pcs_wire::DEFAULT_TTL,
             instance: instance.to_owned(),
+            wire: WireArgs::default(),
         }
     }
 
@@ -144,6 +218,7 @@ impl PublishArgs {
             interface,
             ttl,
             instance,
+            wire,
         } = self;
         let mut line = CommandLine::new();
         line.option("--camera", camera.to_string())
@@ -152,6 +227,7 @@ impl PublishArgs {
             .option("--interface", interface.to_string())
             .option("--ttl", ttl.to_string())
             .option("--instance", instance);
+        wire.write_args(&mut line);
         line.into_args()
     }
 
@@ -175,12 +251,12 @@ impl PublishArgs {
 /// Runs the stage until SIGINT/SIGTERM.
 pub fn run(args: &PublishArgs) -> anyhow::Result<()> {
     let (group, port) = args.destination()?;
+    let mut encoder = args.wire.encoder()?;
     let sender = MulticastSender::new(group, port, args.interface, args.ttl)?;
     let shm = Shm::open(&args.instance, &format!("publish-{}", args.camera))?;
     let input_name = service::input_of(Stage::Publish, args.camera).expect("publish has an input");
     let mut input = shm.receiver::<FieldCloud>(&input_name)?;
     let mut report = shm.sender::<PublishedRecord>(&service::published_of(args.camera))?;
-    let mut encoder = FrameEncoder::new();
     let mut points = Vec::with_capacity(MAX_PIXELS);
     let mut send_errors = 0u64;
 
@@ -308,6 +384,98 @@ mod tests {
     }
 
     #[test]
+    fn version_2_frames_arrive_compact_with_their_field_and_tag() {
+        let group = Ipv4Addr::new(239, 255, 204, 3);
+        let receiver =
+            socket2::Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP)).unwrap();
+        receiver.set_reuse_address(true).unwrap();
+        receiver
+            .bind(&SockAddr::from(SocketAddrV4::new(group, 0)))
+            .unwrap();
+        receiver
+            .join_multicast_v4(&group, &Ipv4Addr::LOCALHOST)
+            .unwrap();
+        let receiver: UdpSocket = receiver.into();
+        receiver
+            .set_read_timeout(Some(std::time::Duration::from_secs(2)))
+            .unwrap();
+        let port = receiver.local_addr().unwrap().port();
+        let key_path = std::env::temp_dir().join(format!("pcs-publish-{}.key", std::process::id()));
+        std::fs::write(&key_path, b"sixteen byte key").unwrap();
+        let wire = WireArgs {
+            version: 2,
+            field_id: 5,
+            key_file: Some(key_path.clone()),
+        };
+        let mut encoder = wire.encoder().unwrap();
+        let key = load_key(&key_path).unwrap();
+        std::fs::remove_file(&key_path).unwrap();
+
+        let sender = MulticastSender::new(group, port, Ipv4Addr::LOCALHOST, 1).unwrap();
+        let points: Vec<WirePoint> = (0..1000)
+            .map(|i| WirePoint::new(i as i16, -(i as i16) / 2, 100, 0x1234))
+            .collect();
+        let header = FrameHeader {
+            camera_id: 1,
+            frame_seq: 7,
+            capture_time_ns: 1,
+            sent_time_ns: 2,
+            points_in_frame: points.len() as u32,
+        };
+        let count = encoder
+            .encode(&header, &points, |d| sender.send(d))
+            .unwrap();
+        assert!(count < 1000usize.div_ceil(pcs_wire::MAX_POINTS_PER_DATAGRAM));
+        let mut received = Vec::new();
+        let mut buf = [0u8; 2048];
+        for _ in 0..count {
+            let n = receiver.recv(&mut buf).unwrap();
+            let d = pcs_wire::decode_with(&buf[..n], Some(&key)).unwrap();
+            assert_eq!(d.header().field_id, 5);
+            assert!(d.is_authenticated());
+            received.extend(d.points());
+        }
+        assert_eq!(received, points);
+    }
+
+    #[test]
+    fn version_2_options_need_version_2_and_a_readable_key() {
+        let e = WireArgs {
+            field_id: 3,
+            ..WireArgs::default()
+        }
+        .encoder()
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("--field-id 3") && e.contains("--wire 2"), "{e}");
+        let e = WireArgs {
+            key_file: Some("k.key".into()),
+            ..WireArgs::default()
+        }
+        .encoder()
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("--key-file k.key") && e.contains("--wire 2"),
+            "{e}"
+        );
+        let e = format!(
+            "{:#}",
+            WireArgs {
+                version: 2,
+                field_id: 0,
+                key_file: Some("/nonexistent/field.key".into()),
+            }
+            .encoder()
+            .unwrap_err()
+        );
+        assert!(
+            e.contains("/nonexistent/field.key") && e.contains("cannot read"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn bad_destinations_are_named() {
         let e = MulticastSender::new(Ipv4Addr::new(192, 168, 1, 1), 5000, Ipv4Addr::LOCALHOST, 1)
             .err()
@@ -361,6 +529,11 @@ mod tests {
             interface: Ipv4Addr::new(10, 0, 0, 7),
             ttl: 4,
             instance: "-dashed".into(),
+            wire: WireArgs {
+                version: 2,
+                field_id: 7,
+                key_file: Some("/keys/field a.key".into()),
+            },
         };
         assert_eq!(parse(&args.to_args()), args);
     }

@@ -3,7 +3,9 @@
 use std::net::Ipv4Addr;
 use std::time::Duration;
 
-use pcs_wire::{DEFAULT_INCOMPLETE_TIMEOUT, DEFAULT_INTERFACE, DEFAULT_MAX_POINTS_IN_FRAME};
+use pcs_wire::{
+    AuthKey, DEFAULT_INCOMPLETE_TIMEOUT, DEFAULT_INTERFACE, DEFAULT_MAX_POINTS_IN_FRAME,
+};
 
 use crate::ClientError;
 
@@ -55,6 +57,13 @@ pub struct ClientConfig {
     /// `incomplete_timeout` passes ([`crate::CameraFrame::is_partial`] tells
     /// them apart). Off: only complete frames, as version-1 receivers do.
     pub accept_partial: bool,
+    /// The field (installation) to receive: datagrams of other fields are
+    /// dropped and counted (`foreign_field`). Version-1 streams are field 0.
+    pub field_id: u16,
+    /// The installation's shared key: with it, only version-2 datagrams
+    /// with a valid tag are taken; the others are dropped and counted
+    /// (`unauthenticated`).
+    pub key: Option<AuthKey>,
 }
 
 impl Default for ClientConfig {
@@ -69,6 +78,8 @@ impl Default for ClientConfig {
             merge_tick: DEFAULT_MERGE_TICK,
             merged_queue_len: DEFAULT_MERGED_QUEUE_LEN,
             accept_partial: true,
+            field_id: 0,
+            key: None,
         }
     }
 }

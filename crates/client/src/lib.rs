@@ -186,6 +186,8 @@ impl Client {
                 incomplete_timeout: config.incomplete_timeout,
                 max_points_in_frame: config.max_points_in_frame,
                 deliver_partial: config.accept_partial,
+                field_id: config.field_id,
+                key: config.key.clone(),
                 ..ReassemblerConfig::new(ep.camera_id)
             });
             let receiver = threads::CameraReceiver {

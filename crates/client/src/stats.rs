@@ -76,6 +76,14 @@ pub struct CameraStats {
     pub stale: u64,
     pub inconsistent: u64,
     pub foreign_camera: u64,
+    /// Datagrams of another field's stream (version 2's field id; version 1
+    /// is field 0), dropped.
+    #[serde(default)]
+    pub foreign_field: u64,
+    /// Datagrams dropped for want of a valid tag under the client's key
+    /// (`missing_tag` + `bad_tag`; also in `decode_errors_by_kind`).
+    #[serde(default)]
+    pub unauthenticated: u64,
     pub too_large: u64,
     pub stream_restarts: u64,
     pub decode_errors: u64,
@@ -228,6 +236,8 @@ impl CameraCounters {
             stale: r.stale,
             inconsistent: r.inconsistent,
             foreign_camera: r.foreign_camera,
+            foreign_field: r.foreign_field,
+            unauthenticated: r.decode_errors.missing_tag + r.decode_errors.bad_tag,
             too_large: r.too_large,
             stream_restarts: r.stream_restarts,
             decode_errors: r.decode_errors.total(),

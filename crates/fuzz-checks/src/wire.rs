@@ -3,21 +3,48 @@
 use std::time::{Duration, Instant};
 
 use pcs_wire::{
-    CompletedFrame, HEADER_LEN, MAX_POINTS_PER_DATAGRAM, POINT_LEN, Reassembler, ReassemblerConfig,
-    ReassemblyStats, decode, seq_is_newer,
+    AuthKey, CompletedFrame, DecodeError, HEADER_LEN, MAX_POINTS_PER_DATAGRAM, POINT_LEN,
+    Reassembler, ReassemblerConfig, ReassemblyStats, WirePoint, decode, decode_into, decode_with,
+    seq_is_newer,
 };
 
+/// The key the checks hold: inputs tagged with it (by the seeds) take the
+/// authenticated path too.
+pub const FUZZ_KEY: &[u8] = b"pcs fuzz key 0123456789";
+
 /// One buffer as a received datagram: never a panic, accepted exactly when
-/// it obeys the rules of docs/PROTOCOL.md section 7 (read here independently
-/// of the decoder), and what is accepted is consistent.
+/// it obeys the rules of docs/PROTOCOL.md sections 7 (version 1) and 17
+/// (version 2), read here independently of the decoder, with the points
+/// the document's decoding gives; the same with the fuzz key, and in the
+/// receivers' one-pass decoder.
 pub fn wire_decode(data: &[u8]) {
+    if data.get(4) == Some(&2) {
+        return wire_decode_v2(data);
+    }
     let result = decode(data);
     assert_eq!(
         result.is_ok(),
         follows_the_rules(data),
         "{data:02x?}: {result:?}"
     );
+    let key = AuthKey::new(FUZZ_KEY).expect("a valid key");
+    let with_key = decode_with(data, Some(&key));
+    // A receiver with a key refuses version 1 as soon as it reads the
+    // version: it cannot carry a tag.
+    let is_v1 = data.len() >= 5 && data[..4] == *b"PCSD" && data[4] == 1;
+    if is_v1 {
+        assert_eq!(with_key.err(), Some(DecodeError::MissingTag));
+    } else {
+        assert_eq!(with_key.err(), result.as_ref().err().copied());
+    }
+    let mut out = vec![WirePoint::default(); 3];
+    let one_pass = decode_into(data, None, &mut out);
+    assert_eq!(
+        one_pass.as_ref().ok(),
+        result.as_ref().ok().map(|d| d.header())
+    );
     if let Ok(d) = result {
+        assert_eq!(out, d.points().collect::<Vec<_>>());
         let h = d.header();
         let n = usize::from(h.points_in_datagram);
         assert!(n <= MAX_POINTS_PER_DATAGRAM);
@@ -27,6 +54,161 @@ pub fn wire_decode(data: &[u8]) {
         assert_eq!(d.points().count(), n);
         assert!(u64::from(h.first_point) + n as u64 <= u64::from(h.frame.points_in_frame));
     }
+}
+
+/// Version 2: without a key, with the fuzz key and in one pass, each
+/// decoder agrees with [`v2_by_the_rules`].
+fn wire_decode_v2(data: &[u8]) {
+    let key = AuthKey::new(FUZZ_KEY).expect("a valid key");
+    for key in [None, Some(&key)] {
+        let result = decode_with(data, key);
+        let expected = v2_by_the_rules(data, key);
+        assert_eq!(
+            result.as_ref().err().map(|e| e.kind().name()),
+            expected.as_ref().err().copied(),
+            "{data:02x?} (key: {})",
+            key.is_some()
+        );
+        let mut out = vec![WirePoint::default(); 3];
+        let one_pass = decode_into(data, key, &mut out);
+        assert_eq!(one_pass.as_ref().err(), result.as_ref().err());
+        if let (Ok(d), Ok(points)) = (&result, &expected) {
+            let h = d.header();
+            assert_eq!(d.points().collect::<Vec<_>>(), *points);
+            assert_eq!(out, *points);
+            assert_eq!(one_pass.ok().as_ref(), Some(h));
+            assert_eq!(d.points().len(), points.len());
+            assert_eq!(usize::from(h.points_in_datagram), points.len());
+            assert!(data.len() <= 1472);
+            assert!(h.datagram_index < h.datagram_count);
+            assert_eq!(d.is_authenticated(), key.is_some());
+        } else {
+            assert!(out.is_empty(), "no point of a rejected datagram is kept");
+        }
+    }
+}
+
+/// Section 17 of docs/PROTOCOL.md, from the document's numbers and steps
+/// rather than the crate's code: the points, or the name of the first rule
+/// broken.
+fn v2_by_the_rules(b: &[u8], key: Option<&AuthKey>) -> Result<Vec<WirePoint>, &'static str> {
+    if b.get(..4) != Some(b"PCSD") {
+        return Err("bad_magic");
+    }
+    let tagged = b.get(5).is_some_and(|f| f & 1 == 1);
+    if b.len() < 44 || (tagged && b.len() < 60) {
+        return Err("too_short");
+    }
+    if b.len() > 1472 {
+        return Err("too_long");
+    }
+    let body = if tagged { &b[..b.len() - 16] } else { b };
+    if let Some(key) = key {
+        if !tagged {
+            return Err("missing_tag");
+        }
+        if key.tag(body)[..] != b[b.len() - 16..] {
+            return Err("bad_tag");
+        }
+    }
+    let index = le(b, 10, 2);
+    let count = le(b, 12, 2);
+    let n = le(b, 14, 2);
+    let points_in_frame = le(b, 36, 4);
+    let first = le(b, 40, 4);
+    let checks = [
+        (count == 0, "zero_datagram_count"),
+        (index >= count, "bad_index"),
+        (n > 2048, "too_many_points"),
+        (first + n > points_in_frame, "points_beyond_frame"),
+        (
+            (index == 0 && first != 0) || first < index,
+            "bad_first_point",
+        ),
+        // (index < count here: bad_index is checked first.)
+        (
+            first + n + count.saturating_sub(1 + index) > points_in_frame,
+            "too_many_datagrams",
+        ),
+        (n == 0 && points_in_frame > 0, "empty_datagram"),
+        (
+            index + 1 == count && first + n != points_in_frame,
+            "bad_point_count",
+        ),
+    ];
+    if let Some((_, name)) = checks.iter().find(|(broken, _)| *broken) {
+        return Err(name);
+    }
+    let block = &body[44..];
+    if n == 0 {
+        return if block.is_empty() {
+            Ok(Vec::new())
+        } else {
+            Err("trailing_bytes")
+        };
+    }
+    if block.len() < 11 {
+        return Err("truncated_points");
+    }
+    let mut p = [
+        le(block, 0, 2) as u16,
+        le(block, 2, 2) as u16,
+        le(block, 4, 2) as u16,
+        le(block, 6, 2) as u16 & 0x7fff,
+    ];
+    let ks: Vec<u32> = block[8..11]
+        .iter()
+        .flat_map(|&b| [u32::from(b & 15), u32::from(b >> 4)])
+        .collect();
+    let mut bits = block[11..]
+        .iter()
+        .flat_map(|&byte| (0..8).map(move |i| (byte >> i) & 1));
+    let mut take = |n: u32| -> Result<u64, &'static str> {
+        (0..n).try_fold(0u64, |acc, i| {
+            let bit = bits.next().ok_or("truncated_points")?;
+            Ok(acc | (u64::from(bit) << i))
+        })
+    };
+    fn code(
+        take: &mut dyn FnMut(u32) -> Result<u64, &'static str>,
+        k: u32,
+        max: u64,
+    ) -> Result<u64, &'static str> {
+        let mut zeros = 0;
+        while take(1)? == 0 {
+            zeros += 1;
+            if zeros > 16 {
+                return Err("bad_code");
+            }
+        }
+        let w = (1u64 << (zeros + k)) | take(zeros + k)?;
+        let v = w - (1u64 << k);
+        if v > max { Err("bad_code") } else { Ok(v) }
+    }
+    let unzigzag = |v: u64| ((v >> 1) as i64) ^ -((v & 1) as i64);
+    let point = |p: &[u16; 4]| WirePoint::new(p[0] as i16, p[1] as i16, p[2] as i16, p[3]);
+    let mut out = vec![point(&p)];
+    for _ in 1..n {
+        for (c, &k) in p.iter_mut().zip(&ks).take(3) {
+            *c = (i64::from(*c) + unzigzag(code(&mut take, k, 0xffff)?)) as u16;
+        }
+        if take(1)? == 1 {
+            let mut rgb = [(p[3] >> 10) & 31, (p[3] >> 5) & 31, p[3] & 31];
+            for (c, &k) in rgb.iter_mut().zip(&ks[3..]) {
+                *c = (i64::from(*c) + unzigzag(code(&mut take, k, 31)?)).rem_euclid(32) as u16;
+            }
+            p[3] = (rgb[0] << 10) | (rgb[1] << 5) | rgb[2];
+        }
+        out.push(point(&p));
+    }
+    let rest: Vec<u64> = std::iter::from_fn(|| take(1).ok()).collect();
+    if rest.len() >= 8 {
+        return Err("trailing_bytes");
+    }
+    if rest.contains(&1) {
+        return Err("bad_padding");
+    }
+    Ok(out)
 }
 
 fn le(b: &[u8], at: usize, n: usize) -> u64 {
@@ -83,6 +265,10 @@ pub fn reassembler(data: &[u8]) -> ReassemblyStats {
     config.max_points_in_frame = 2000;
     config.incomplete_timeout = REASSEMBLER_INCOMPLETE_TIMEOUT;
     let mut r = Reassembler::with_config(config.clone());
+    let mut keyed = Reassembler::with_config(ReassemblerConfig {
+        key: Some(AuthKey::new(FUZZ_KEY).expect("a valid key")),
+        ..config.clone()
+    });
     let mut partial = PartialCheck::new(ReassemblerConfig {
         deliver_partial: true,
         ..config
@@ -98,12 +284,20 @@ pub fn reassembler(data: &[u8]) -> ReassemblyStats {
             r.recycle(f.points);
         }
         assert!(r.buffered_points() <= r.max_buffered_points());
+        if let Some(f) = keyed.push(datagram, now) {
+            assert_eq!(f.points.len() as u64, u64::from(f.header.points_in_frame));
+            keyed.recycle(f.points);
+        }
         partial.push(datagram, now);
         rest = next;
     }
     partial.expire(now + REASSEMBLER_INCOMPLETE_TIMEOUT);
     let s = *r.stats();
     assert_counted_once(&s);
+    let k = *keyed.stats();
+    assert_counted_once(&k);
+    // With the key, no version-1 datagram gets past decoding.
+    assert!(k.decode_errors.unsupported_version <= s.decode_errors.unsupported_version);
     let p = *partial.r.stats();
     assert_counted_once(&p);
     assert!(p.points_delivered <= p.points_announced, "{p:?}");
@@ -113,6 +307,7 @@ pub fn reassembler(data: &[u8]) -> ReassemblyStats {
 
 fn assert_counted_once(s: &ReassemblyStats) {
     let counted = s.decode_errors.total()
+        + s.foreign_field
         + s.foreign_camera
         + s.too_large
         + s.stale

@@ -30,6 +30,15 @@ pub struct ReceiveArgs {
     /// of using the points that arrived (docs/PROTOCOL.md, "Partial frames").
     #[arg(long)]
     pub complete_only: bool,
+    /// The field id to receive (wire version 2): other fields' datagrams
+    /// are dropped and counted. Version-1 streams are field 0.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub field_id: u16,
+    /// The installation's key file (the sender's `--key-file`): only
+    /// datagrams with a valid tag are taken; the others are dropped and
+    /// counted as unauthenticated.
+    #[arg(long, value_name = "FILE")]
+    pub key_file: Option<std::path::PathBuf>,
 }
 
 impl ReceiveArgs {
@@ -41,6 +50,12 @@ impl ReceiveArgs {
         config.interface = self.interface;
         config.max_age = Duration::from_millis(self.max_age_ms);
         config.accept_partial = !self.complete_only;
+        config.field_id = self.field_id;
+        config.key = self
+            .key_file
+            .as_deref()
+            .map(pcs_publish::load_key)
+            .transpose()?;
         Ok(config)
     }
 }
@@ -121,16 +136,6 @@ pub struct Running {
 }
 
 impl Running {
-    pub fn start(
-        endpoints: &[CameraEndpoint],
-        interface: Ipv4Addr,
-        sinks: Sinks,
-    ) -> anyhow::Result<Running> {
-        let mut config = ClientConfig::new(endpoints.to_vec());
-        config.interface = interface;
-        Self::start_with(config, sinks)
-    }
-
     pub fn start_with(config: ClientConfig, sinks: Sinks) -> anyhow::Result<Running> {
         let client = Arc::new(Client::start(config).map_err(|e| {
             // Say which option to change.

@@ -102,6 +102,10 @@ pub struct UpArgs {
     /// reopens it), as ID:AFTER_FRAMES:FOR_MS (repeatable, once per camera).
     #[arg(long = "source-fault", value_name = "ID:AFTER_FRAMES:FOR_MS", value_parser = parse_source_fault)]
     pub source_faults: Vec<SourceFault>,
+    /// Wire version, field id and key of every camera's publish; the
+    /// built-in client receives that field with that key.
+    #[command(flatten)]
+    pub wire: pcs_publish::WireArgs,
 }
 
 /// `--source-fault`: an injected outage of one camera's source.
@@ -470,6 +474,9 @@ fn status_lines(
 
 pub fn run(args: UpArgs) -> anyhow::Result<()> {
     let deployment = deployment(&args)?;
+    // A bad key file or version-2 option with --wire 1 stops here, before
+    // any process starts.
+    args.wire.encoder()?;
     validate(&args, &deployment)?;
     let _latency = args.cpu_latency.hold()?;
     if let Some(us) = args.cpu_latency.cpu_latency_us {
@@ -543,6 +550,7 @@ fn stage_plans(
         plan.publish.ttl = deployment.ttl;
         plan.publish.group = Some(c.endpoint.group);
         plan.publish.port = Some(c.endpoint.port);
+        plan.publish.wire = args.wire.clone();
         plans.insert(camera, plan);
     }
     plans
@@ -597,11 +605,16 @@ fn supervise(
             saver: None,
             vision,
         };
-        Some(client_cmd::Running::start(
-            &endpoints,
-            deployment.interface,
-            sinks,
-        )?)
+        let mut config = pcs_client::ClientConfig::new(endpoints.clone());
+        config.interface = deployment.interface;
+        config.field_id = args.wire.field_id;
+        config.key = args
+            .wire
+            .key_file
+            .as_deref()
+            .map(pcs_publish::load_key)
+            .transpose()?;
+        Some(client_cmd::Running::start_with(config, sinks)?)
     };
 
     let statuses: Statuses = Arc::default();

@@ -5,11 +5,14 @@ use std::slice::ChunksExact;
 
 use thiserror::Error;
 
+use crate::auth::AuthKey;
+use crate::compact::{BlockError, BlockPoints};
 use crate::point::{POINT_LEN, WirePoint};
+use crate::v2::{self, CompactEncoder, MAX_POINTS_PER_DATAGRAM_V2, PROTOCOL_VERSION_2, V2Options};
 
 /// First four bytes of every datagram.
 pub const MAGIC: [u8; 4] = *b"PCSD";
-/// The only version this crate speaks. Header length is fixed per version.
+/// Version 1, the 8-byte point format. Header length is fixed per version.
 pub const PROTOCOL_VERSION: u8 = 1;
 /// Header length of version 1, in bytes.
 pub const HEADER_LEN: usize = 44;
@@ -49,6 +52,10 @@ pub struct DatagramHeader {
     pub datagram_index: u16,
     pub datagram_count: u16,
     pub points_in_datagram: u16,
+    /// The format of the datagram: 1 or 2.
+    pub version: u8,
+    /// Which field's stream this is: version 2's header field; 0 in version 1.
+    pub field_id: u16,
 }
 
 /// Why a buffer is not a valid version-1 datagram. One variant per rule so
@@ -59,18 +66,22 @@ pub enum DecodeError {
     TooShort { len: usize },
     #[error("bad magic (not a PCSD datagram)")]
     BadMagic,
-    #[error("unsupported protocol version {0}")]
+    #[error("unsupported protocol version {0} (this receiver knows 1 and 2)")]
     UnsupportedVersion(u8),
     #[error("datagram_count is 0")]
     ZeroDatagramCount,
     #[error("datagram_index {index} is not below datagram_count {count}")]
     BadIndex { index: u16, count: u16 },
-    #[error("points_in_datagram {points} exceeds {MAX_POINTS_PER_DATAGRAM}")]
+    #[error(
+        "points_in_datagram {points} exceeds {MAX_POINTS_PER_DATAGRAM} (version 1) or {MAX_POINTS_PER_DATAGRAM_V2} (version 2)"
+    )]
     TooManyPoints { points: u16 },
     #[error("datagram is {len} bytes but its header implies {expected}")]
     LengthMismatch { len: usize, expected: usize },
     #[error(
-        "first_point {first_point} is not datagram_index * {MAX_POINTS_PER_DATAGRAM} = {expected}"
+        "first_point {first_point} does not fit datagram_index: {expected} expected (version 1: \
+         datagram_index × {MAX_POINTS_PER_DATAGRAM}; version 2: 0 for the first datagram, \
+         at least datagram_index after it)"
     )]
     BadFirstPoint { first_point: u32, expected: u64 },
     #[error("points {first_point}..{end} lie beyond points_in_frame {points_in_frame}")]
@@ -83,6 +94,36 @@ pub enum DecodeError {
     BadDatagramCount { count: u16, expected: u64 },
     #[error("points_in_datagram {points} does not match {expected} implied for this index")]
     BadPointCount { points: u16, expected: u64 },
+    // ---- version 2 only ----
+    #[error("datagram is {len} bytes, more than {MAX_DATAGRAM_LEN}")]
+    TooLong { len: usize },
+    #[error("the receiver has a key but the datagram has no tag")]
+    MissingTag,
+    #[error("the datagram's tag is not its tag under the receiver's key")]
+    BadTag,
+    #[error("datagram_count {count} leaves no point for each datagram after this one")]
+    TooManyDatagrams { count: u16 },
+    #[error("a datagram of a frame with points carries none")]
+    EmptyDatagram,
+    #[error("the point block ends before its last point")]
+    TruncatedPoints,
+    #[error("a point code's value is out of its channel's range")]
+    BadCode,
+    #[error("bytes left after the last point")]
+    TrailingBytes,
+    #[error("the unused bits after the last point are not zero")]
+    BadPadding,
+}
+
+impl From<BlockError> for DecodeError {
+    fn from(e: BlockError) -> DecodeError {
+        match e {
+            BlockError::Truncated => DecodeError::TruncatedPoints,
+            BlockError::BadCode => DecodeError::BadCode,
+            BlockError::TrailingBytes => DecodeError::TrailingBytes,
+            BlockError::BadPadding => DecodeError::BadPadding,
+        }
+    }
 }
 
 /// Field-less mirror of [`DecodeError`], for counting.
@@ -99,10 +140,19 @@ pub enum DecodeErrorKind {
     PointsBeyondFrame,
     BadDatagramCount,
     BadPointCount,
+    TooLong,
+    MissingTag,
+    BadTag,
+    TooManyDatagrams,
+    EmptyDatagram,
+    TruncatedPoints,
+    BadCode,
+    TrailingBytes,
+    BadPadding,
 }
 
 impl DecodeErrorKind {
-    pub const ALL: [DecodeErrorKind; 11] = [
+    pub const ALL: [DecodeErrorKind; 20] = [
         Self::TooShort,
         Self::BadMagic,
         Self::UnsupportedVersion,
@@ -114,6 +164,15 @@ impl DecodeErrorKind {
         Self::PointsBeyondFrame,
         Self::BadDatagramCount,
         Self::BadPointCount,
+        Self::TooLong,
+        Self::MissingTag,
+        Self::BadTag,
+        Self::TooManyDatagrams,
+        Self::EmptyDatagram,
+        Self::TruncatedPoints,
+        Self::BadCode,
+        Self::TrailingBytes,
+        Self::BadPadding,
     ];
 
     /// Stable snake_case name, for logs and JSON.
@@ -130,6 +189,15 @@ impl DecodeErrorKind {
             Self::PointsBeyondFrame => "points_beyond_frame",
             Self::BadDatagramCount => "bad_datagram_count",
             Self::BadPointCount => "bad_point_count",
+            Self::TooLong => "too_long",
+            Self::MissingTag => "missing_tag",
+            Self::BadTag => "bad_tag",
+            Self::TooManyDatagrams => "too_many_datagrams",
+            Self::EmptyDatagram => "empty_datagram",
+            Self::TruncatedPoints => "truncated_points",
+            Self::BadCode => "bad_code",
+            Self::TrailingBytes => "trailing_bytes",
+            Self::BadPadding => "bad_padding",
         }
     }
 }
@@ -148,6 +216,15 @@ impl DecodeError {
             Self::PointsBeyondFrame { .. } => DecodeErrorKind::PointsBeyondFrame,
             Self::BadDatagramCount { .. } => DecodeErrorKind::BadDatagramCount,
             Self::BadPointCount { .. } => DecodeErrorKind::BadPointCount,
+            Self::TooLong { .. } => DecodeErrorKind::TooLong,
+            Self::MissingTag => DecodeErrorKind::MissingTag,
+            Self::BadTag => DecodeErrorKind::BadTag,
+            Self::TooManyDatagrams { .. } => DecodeErrorKind::TooManyDatagrams,
+            Self::EmptyDatagram => DecodeErrorKind::EmptyDatagram,
+            Self::TruncatedPoints => DecodeErrorKind::TruncatedPoints,
+            Self::BadCode => DecodeErrorKind::BadCode,
+            Self::TrailingBytes => DecodeErrorKind::TrailingBytes,
+            Self::BadPadding => DecodeErrorKind::BadPadding,
         }
     }
 }
@@ -165,8 +242,17 @@ pub fn datagram_count_for(points: u32) -> u16 {
 pub struct Datagram<'a> {
     header: DatagramHeader,
     flags: u8,
-    /// Exactly `points_in_datagram * POINT_LEN` bytes.
-    point_bytes: &'a [u8],
+    points: PointBytes<'a>,
+    authenticated: bool,
+}
+
+/// The points of a datagram, as the version carries them.
+#[derive(Clone, Copy, Debug)]
+enum PointBytes<'a> {
+    /// Version 1: exactly `points_in_datagram * POINT_LEN` bytes.
+    Raw(&'a [u8]),
+    /// Version 2: the point block, already checked to decode.
+    Compact(BlockPoints<'a>),
 }
 
 impl<'a> Datagram<'a> {
@@ -174,31 +260,38 @@ impl<'a> Datagram<'a> {
         &self.header
     }
 
-    /// Reserved flag bits as sent; version 1 defines none.
+    /// Flag bits as sent: version 1 defines none; version 2's bit 0 says
+    /// the datagram is tagged.
     pub fn flags(&self) -> u8 {
         self.flags
     }
 
+    /// Its tag was checked against the receiver's key (and matched).
+    pub fn is_authenticated(&self) -> bool {
+        self.authenticated
+    }
+
     /// Number of points in this datagram.
     pub fn len(&self) -> usize {
-        self.point_bytes.len() / POINT_LEN
+        usize::from(self.header.points_in_datagram)
     }
 
     pub fn is_empty(&self) -> bool {
-        self.point_bytes.is_empty()
+        self.len() == 0
     }
 
-    /// The `i`-th point of this datagram (not of the frame).
+    /// The `i`-th point of this datagram (not of the frame). In version 2
+    /// this decodes the points before it too.
     pub fn point(&self, i: usize) -> Option<WirePoint> {
-        let start = i.checked_mul(POINT_LEN)?;
-        let end = start.checked_add(POINT_LEN)?;
-        let bytes: [u8; POINT_LEN] = self.point_bytes.get(start..end)?.try_into().ok()?;
-        Some(WirePoint::from_le_bytes(bytes))
+        self.points().nth(i)
     }
 
     pub fn points(&self) -> Points<'a> {
         Points {
-            chunks: self.point_bytes.chunks_exact(POINT_LEN),
+            inner: match self.points {
+                PointBytes::Raw(bytes) => PointsInner::Raw(bytes.chunks_exact(POINT_LEN)),
+                PointBytes::Compact(block) => PointsInner::Compact(block),
+            },
         }
     }
 }
@@ -206,21 +299,36 @@ impl<'a> Datagram<'a> {
 /// Iterator over the points of one datagram.
 #[derive(Clone, Debug)]
 pub struct Points<'a> {
-    chunks: ChunksExact<'a, u8>,
+    inner: PointsInner<'a>,
+}
+
+#[derive(Clone, Debug)]
+enum PointsInner<'a> {
+    Raw(ChunksExact<'a, u8>),
+    Compact(BlockPoints<'a>),
 }
 
 impl Iterator for Points<'_> {
     type Item = WirePoint;
 
     fn next(&mut self) -> Option<WirePoint> {
-        let chunk = self.chunks.next()?;
-        // chunks_exact yields POINT_LEN-byte slices only, so this never fails.
-        let bytes: [u8; POINT_LEN] = chunk.try_into().ok()?;
-        Some(WirePoint::from_le_bytes(bytes))
+        match &mut self.inner {
+            PointsInner::Raw(chunks) => {
+                let chunk = chunks.next()?;
+                // chunks_exact yields POINT_LEN-byte slices only, so this never fails.
+                let bytes: [u8; POINT_LEN] = chunk.try_into().ok()?;
+                Some(WirePoint::from_le_bytes(bytes))
+            }
+            // decode() ran this block to its end without error.
+            PointsInner::Compact(block) => block.next_point().ok().flatten(),
+        }
     }
 
     fn size_hint(&self) -> (usize, Option<usize>) {
-        self.chunks.size_hint()
+        match &self.inner {
+            PointsInner::Raw(chunks) => chunks.size_hint(),
+            PointsInner::Compact(block) => (block.len(), Some(block.len())),
+        }
     }
 }
 
@@ -267,20 +375,87 @@ mod off {
     pub const RESERVED: usize = 42;
 }
 
-/// Validates `buf` as one version-1 datagram. Never panics; checks run in the
-/// order of the [`DecodeError`] variants and the first failure is returned.
+/// Validates `buf` as one datagram of version 1 or 2 (no key: a version-2
+/// tag is not checked). Never panics; checks run in the order of
+/// docs/PROTOCOL.md (sections 7 and 17) and the first failure is returned.
 pub fn decode(buf: &[u8]) -> Result<Datagram<'_>, DecodeError> {
-    // Magic and version are checked before the full header length so that a
-    // future version with another header length is reported as such.
+    decode_with(buf, None)
+}
+
+/// [`decode`] for a receiver that may hold the installation's key: with
+/// one, only version-2 datagrams with a valid tag pass.
+pub fn decode_with<'a>(buf: &'a [u8], key: Option<&AuthKey>) -> Result<Datagram<'a>, DecodeError> {
+    match check_version(buf)? {
+        PROTOCOL_VERSION => {
+            if key.is_some() {
+                return Err(DecodeError::MissingTag);
+            }
+            decode_v1(buf)
+        }
+        _ => {
+            let parsed = v2::parse(buf, key)?;
+            let block = v2::block_points(parsed.block, parsed.header.points_in_datagram)?;
+            // The whole block is checked here, so iterating it cannot fail.
+            let mut check = block;
+            while check.next_point()?.is_some() {}
+            check.finish()?;
+            Ok(Datagram {
+                header: parsed.header,
+                flags: parsed.flags,
+                points: PointBytes::Compact(block),
+                authenticated: parsed.authenticated,
+            })
+        }
+    }
+}
+
+/// [`decode_with`] in one pass for receivers: the points go into `out`
+/// (cleared first; at most [`MAX_POINTS_PER_DATAGRAM_V2`] of them), the
+/// header is returned. On an error `out` holds no point of the datagram.
+pub fn decode_into(
+    buf: &[u8],
+    key: Option<&AuthKey>,
+    out: &mut Vec<WirePoint>,
+) -> Result<DatagramHeader, DecodeError> {
+    out.clear();
+    if check_version(buf)? == PROTOCOL_VERSION {
+        let d = decode_with(buf, key)?;
+        out.extend(d.points());
+        return Ok(d.header);
+    }
+    let parsed = v2::parse(buf, key)?;
+    let n = parsed.header.points_in_datagram;
+    let mut block = v2::block_points(parsed.block, n)?;
+    out.reserve(usize::from(n));
+    let result = (|| {
+        while let Some(p) = block.next_point()? {
+            out.push(p);
+        }
+        block.finish()
+    })();
+    if let Err(e) = result {
+        out.clear();
+        return Err(e.into());
+    }
+    Ok(parsed.header)
+}
+
+/// Magic and version: checked before the full header length so that a
+/// future version with another header length is reported as such.
+fn check_version(buf: &[u8]) -> Result<u8, DecodeError> {
     let (Some(magic), Some(&version)) = (buf.first_chunk::<4>(), buf.get(off::VERSION)) else {
         return Err(DecodeError::TooShort { len: buf.len() });
     };
     if *magic != MAGIC {
         return Err(DecodeError::BadMagic);
     }
-    if version != PROTOCOL_VERSION {
+    if version != PROTOCOL_VERSION && version != PROTOCOL_VERSION_2 {
         return Err(DecodeError::UnsupportedVersion(version));
     }
+    Ok(version)
+}
+
+fn decode_v1(buf: &[u8]) -> Result<Datagram<'_>, DecodeError> {
     let Some((h, point_bytes)) = buf.split_first_chunk::<HEADER_LEN>() else {
         return Err(DecodeError::TooShort { len: buf.len() });
     };
@@ -298,13 +473,16 @@ pub fn decode(buf: &[u8]) -> Result<Datagram<'_>, DecodeError> {
         datagram_index: u16_at(h, off::DATAGRAM_INDEX),
         datagram_count: u16_at(h, off::DATAGRAM_COUNT),
         points_in_datagram: u16_at(h, off::POINTS_IN_DATAGRAM),
+        version: PROTOCOL_VERSION,
+        field_id: 0,
     };
     let flags = h.get(off::FLAGS).copied().unwrap_or(0);
     validate(&header, buf.len())?;
     Ok(Datagram {
         header,
         flags,
-        point_bytes,
+        points: PointBytes::Raw(point_bytes),
+        authenticated: false,
     })
 }
 
@@ -389,10 +567,13 @@ impl From<EncodeError<std::io::Error>> for std::io::Error {
 }
 
 /// Splits frames into datagrams in one reusable buffer: no heap allocation
-/// per frame or per datagram.
-#[derive(Clone, Debug)]
+/// per frame or per datagram in version 1; version 2 keeps the frame's
+/// datagrams in buffers that grow to the largest frame and are reused.
+#[derive(Debug)]
 pub struct FrameEncoder {
     buf: [u8; MAX_DATAGRAM_LEN],
+    /// Version 2's state; `None` for version 1.
+    compact: Option<Box<CompactEncoder>>,
 }
 
 impl Default for FrameEncoder {
@@ -402,10 +583,34 @@ impl Default for FrameEncoder {
 }
 
 impl FrameEncoder {
+    /// A version-1 encoder.
     pub const fn new() -> Self {
         Self {
             buf: [0; MAX_DATAGRAM_LEN],
+            compact: None,
         }
+    }
+
+    /// A version-2 (compact) encoder for one field, tagging datagrams if
+    /// given a key.
+    pub fn v2(options: V2Options) -> Self {
+        Self {
+            buf: [0; MAX_DATAGRAM_LEN],
+            compact: Some(Box::new(CompactEncoder::new(options))),
+        }
+    }
+
+    /// The version this encoder writes.
+    pub fn version(&self) -> u8 {
+        match self.compact {
+            None => PROTOCOL_VERSION,
+            Some(_) => PROTOCOL_VERSION_2,
+        }
+    }
+
+    /// Version 2's options, `None` for a version-1 encoder.
+    pub fn v2_options(&self) -> Option<&V2Options> {
+        self.compact.as_deref().map(CompactEncoder::options)
     }
 
     /// Encodes one frame and calls `emit` once per datagram, in index order,
@@ -419,6 +624,9 @@ impl FrameEncoder {
         points: &[WirePoint],
         mut emit: impl FnMut(&[u8]) -> Result<(), E>,
     ) -> Result<usize, EncodeError<E>> {
+        if let Some(compact) = &mut self.compact {
+            return compact.encode(header, points, emit);
+        }
         let points_in_frame = u32::try_from(points.len())
             .ok()
             .filter(|&n| n <= MAX_POINTS_PER_FRAME)
@@ -712,8 +920,8 @@ mod tests {
     #[test]
     fn rule_version() {
         let mut d = valid(0);
-        d[4] = 2;
-        assert_eq!(err(&d), DecodeError::UnsupportedVersion(2));
+        d[4] = 3;
+        assert_eq!(err(&d), DecodeError::UnsupportedVersion(3));
         // Reported as a version problem even if the header is short.
         assert_eq!(err(b"PCSD\x00"), DecodeError::UnsupportedVersion(0));
     }

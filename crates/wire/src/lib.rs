@@ -26,17 +26,23 @@
     )
 )]
 
+mod auth;
+mod compact;
 mod datagram;
 mod endpoint;
 mod point;
 mod reassembly;
 #[cfg(test)]
 mod reassembly_tests;
+mod v2;
+#[cfg(test)]
+mod v2_tests;
 
+pub use auth::{AuthKey, KeyError, MAX_KEY_LEN, MIN_KEY_LEN, TAG_LEN};
 pub use datagram::{
     Datagram, DatagramHeader, DecodeError, DecodeErrorKind, EncodeError, FrameEncoder, FrameHeader,
     HEADER_LEN, MAGIC, MAX_DATAGRAM_LEN, MAX_POINTS_PER_DATAGRAM, MAX_POINTS_PER_FRAME,
-    PROTOCOL_VERSION, Points, datagram_count_for, decode, encode_frame,
+    PROTOCOL_VERSION, Points, datagram_count_for, decode, decode_into, decode_with, encode_frame,
 };
 pub use endpoint::{
     DEFAULT_CAMERA_IDS, DEFAULT_GROUP_PREFIX, DEFAULT_INTERFACE, DEFAULT_PORT_BASE, DEFAULT_TTL,
@@ -47,4 +53,7 @@ pub use reassembly::{
     ABANDONED_MEMORY, CompletedFrame, DEFAULT_INCOMPLETE_TIMEOUT, DEFAULT_MAX_FRAMES_IN_PROGRESS,
     DEFAULT_MAX_POINTS_IN_FRAME, DEFAULT_RESTART_SEQ_GAP, DecodeErrorCounts, RESTART_AFTER_SILENCE,
     Reassembler, ReassemblerConfig, ReassemblyStats, seq_is_newer,
+};
+pub use v2::{
+    FLAG_TAGGED, HEADER_LEN_V2, MAX_POINTS_PER_DATAGRAM_V2, PROTOCOL_VERSION_2, V2Options,
 };

@@ -6,10 +6,10 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use crate::datagram::{
-    DatagramHeader, DecodeErrorKind, FrameHeader, MAX_POINTS_PER_DATAGRAM, decode,
-};
+use crate::auth::AuthKey;
+use crate::datagram::{DatagramHeader, DecodeErrorKind, FrameHeader, decode_into};
 use crate::point::WirePoint;
+use crate::v2::MAX_POINTS_PER_DATAGRAM_V2;
 
 /// 640 × 480: the largest depth image the project's cameras produce.
 pub const DEFAULT_MAX_POINTS_IN_FRAME: u32 = 640 * 480;
@@ -44,6 +44,12 @@ pub struct ReassemblerConfig {
     /// frame completes, when they time out, or when their slot is needed.
     /// Off by default: version-1 receivers deliver complete frames only.
     pub deliver_partial: bool,
+    /// The field (installation) received: datagrams of another field are
+    /// rejected (counted as foreign field). Version 1 datagrams are field 0.
+    pub field_id: u16,
+    /// With a key, only version-2 datagrams carrying its valid tag are
+    /// accepted; the others count as `missing_tag` or `bad_tag`.
+    pub key: Option<AuthKey>,
 }
 
 impl ReassemblerConfig {
@@ -55,6 +61,8 @@ impl ReassemblerConfig {
             max_frames_in_progress: DEFAULT_MAX_FRAMES_IN_PROGRESS,
             restart_seq_gap: DEFAULT_RESTART_SEQ_GAP,
             deliver_partial: false,
+            field_id: 0,
+            key: None,
         }
     }
 }
@@ -73,6 +81,15 @@ pub struct DecodeErrorCounts {
     pub points_beyond_frame: u64,
     pub bad_datagram_count: u64,
     pub bad_point_count: u64,
+    pub too_long: u64,
+    pub missing_tag: u64,
+    pub bad_tag: u64,
+    pub too_many_datagrams: u64,
+    pub empty_datagram: u64,
+    pub truncated_points: u64,
+    pub bad_code: u64,
+    pub trailing_bytes: u64,
+    pub bad_padding: u64,
 }
 
 impl DecodeErrorCounts {
@@ -89,6 +106,15 @@ impl DecodeErrorCounts {
             DecodeErrorKind::PointsBeyondFrame => &mut self.points_beyond_frame,
             DecodeErrorKind::BadDatagramCount => &mut self.bad_datagram_count,
             DecodeErrorKind::BadPointCount => &mut self.bad_point_count,
+            DecodeErrorKind::TooLong => &mut self.too_long,
+            DecodeErrorKind::MissingTag => &mut self.missing_tag,
+            DecodeErrorKind::BadTag => &mut self.bad_tag,
+            DecodeErrorKind::TooManyDatagrams => &mut self.too_many_datagrams,
+            DecodeErrorKind::EmptyDatagram => &mut self.empty_datagram,
+            DecodeErrorKind::TruncatedPoints => &mut self.truncated_points,
+            DecodeErrorKind::BadCode => &mut self.bad_code,
+            DecodeErrorKind::TrailingBytes => &mut self.trailing_bytes,
+            DecodeErrorKind::BadPadding => &mut self.bad_padding,
         }
     }
 
@@ -106,7 +132,7 @@ impl DecodeErrorCounts {
 }
 
 /// Counters of one [`Reassembler`]. Every pushed buffer ends in exactly one
-/// of: `decode_errors`, `foreign_camera`, `too_large`, `stale`,
+/// of: `decode_errors`, `foreign_field`, `foreign_camera`, `too_large`, `stale`,
 /// `inconsistent`, `duplicates` or `accepted`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct ReassemblyStats {
@@ -137,6 +163,8 @@ pub struct ReassemblyStats {
     pub stale: u64,
     /// Per-frame fields disagree with the frame's first-seen datagram.
     pub inconsistent: u64,
+    /// Valid datagrams of another field's stream (field id).
+    pub foreign_field: u64,
     pub foreign_camera: u64,
     /// `points_in_frame` above the configured maximum.
     pub too_large: u64,
@@ -178,6 +206,7 @@ impl CompletedFrame {
 #[derive(Clone, Copy, Debug)]
 struct InProgress {
     frame: FrameHeader,
+    version: u8,
     datagram_count: u16,
     received: u16,
     started: Instant,
@@ -189,6 +218,9 @@ struct Slot {
     state: Option<InProgress>,
     /// One bit per datagram index.
     received: Vec<u64>,
+    /// Per datagram index, the points it carried (`first..end` of the
+    /// frame); meaningful where `received` has its bit.
+    ranges: Vec<(u32, u32)>,
     points: Vec<WirePoint>,
 }
 
@@ -232,6 +264,9 @@ pub struct Reassembler {
     /// Partial frames not yet taken by [`Self::pop_partial`], oldest first.
     /// With `spare` at most one buffer per slot, so the memory bound holds.
     partial: VecDeque<CompletedFrame>,
+    /// The points of the datagram being pushed, decoded before it is
+    /// matched to a frame (at most one datagram's).
+    scratch: Vec<WirePoint>,
     stats: ReassemblyStats,
 }
 
@@ -254,6 +289,7 @@ impl Reassembler {
             abandoned_next: 0,
             spare: Vec::new(),
             partial: VecDeque::new(),
+            scratch: Vec::with_capacity(MAX_POINTS_PER_DATAGRAM_V2),
             stats: ReassemblyStats::default(),
         }
     }
@@ -364,15 +400,30 @@ impl Reassembler {
         self.stats.bytes += buf.len() as u64;
         self.expire(now);
 
-        let datagram = match decode(buf) {
-            Ok(d) => d,
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let completed = self.push_decoded(buf, &mut scratch, now);
+        self.scratch = scratch;
+        completed
+    }
+
+    fn push_decoded(
+        &mut self,
+        buf: &[u8],
+        points: &mut Vec<WirePoint>,
+        now: Instant,
+    ) -> Option<CompletedFrame> {
+        let header = match decode_into(buf, self.config.key.as_ref(), points) {
+            Ok(h) => h,
             Err(e) => {
                 self.stats.decode_errors.record(e.kind());
                 return None;
             }
         };
-        let header = *datagram.header();
         let frame = header.frame;
+        if header.field_id != self.config.field_id {
+            self.stats.foreign_field += 1;
+            return None;
+        }
         if frame.camera_id != self.config.camera_id {
             self.stats.foreign_camera += 1;
             return None;
@@ -393,7 +444,7 @@ impl Reassembler {
                 return None;
             }
         };
-        match self.store(slot, &header, datagram.points()) {
+        match self.store(slot, &header, points) {
             Ok(true) => self.complete(slot, now),
             Ok(false) => None,
             Err(reject) => {
@@ -490,8 +541,13 @@ impl Reassembler {
         slot.received.clear();
         slot.received
             .resize(usize::from(h.datagram_count).div_ceil(64), 0);
+        // At most one range per point of the frame (decode checks that
+        // every datagram of a frame with points carries one).
+        slot.ranges.clear();
+        slot.ranges.resize(usize::from(h.datagram_count), (0, 0));
         slot.state = Some(InProgress {
             frame: h.frame,
+            version: h.version,
             datagram_count: h.datagram_count,
             received: 0,
             started: now,
@@ -504,7 +560,7 @@ impl Reassembler {
         &mut self,
         i: usize,
         h: &DatagramHeader,
-        points: impl ExactSizeIterator<Item = WirePoint>,
+        points: &[WirePoint],
     ) -> Result<bool, Reject> {
         let slot = self.slots.get_mut(i).ok_or(Reject::Inconsistent)?;
         let state = slot.state.as_mut().ok_or(Reject::Inconsistent)?;
@@ -513,31 +569,53 @@ impl Reassembler {
             || f.sent_time_ns != g.sent_time_ns
             || f.points_in_frame != g.points_in_frame
             || state.datagram_count != h.datagram_count
+            || state.version != h.version
         {
             return Err(Reject::Inconsistent);
         }
         let index = usize::from(h.datagram_index);
         let bit = 1u64 << (index % 64);
+        let word = slot.received.get(index / 64).ok_or(Reject::Inconsistent)?;
+        if *word & bit != 0 {
+            return Err(Reject::Duplicate);
+        }
+        // Datagrams tile the frame in index order: this one must begin
+        // where the one before it ended and end where the next begins,
+        // where those arrived (version 1's fixed split always does).
+        let first = h.first_point;
+        let end = first.saturating_add(u32::from(h.points_in_datagram));
+        let has = |k: usize| {
+            slot.received
+                .get(k / 64)
+                .is_some_and(|w| w & (1u64 << (k % 64)) != 0)
+        };
+        let before = index
+            .checked_sub(1)
+            .filter(|&k| has(k))
+            .and_then(|k| slot.ranges.get(k));
+        let after = Some(index + 1)
+            .filter(|&k| has(k))
+            .and_then(|k| slot.ranges.get(k));
+        if before.is_some_and(|&(_, e)| e != first) || after.is_some_and(|&(f, _)| f != end) {
+            return Err(Reject::Inconsistent);
+        }
+        // decode() guarantees first + n <= points_in_frame == slot length;
+        // get_mut keeps that a checked fact rather than an assumption.
+        let dst = slot
+            .points
+            .get_mut(first as usize..end as usize)
+            .ok_or(Reject::Inconsistent)?;
+        if dst.len() != points.len() {
+            return Err(Reject::Inconsistent);
+        }
+        dst.copy_from_slice(points);
+        if let Some(r) = slot.ranges.get_mut(index) {
+            *r = (first, end);
+        }
         let word = slot
             .received
             .get_mut(index / 64)
             .ok_or(Reject::Inconsistent)?;
-        if *word & bit != 0 {
-            return Err(Reject::Duplicate);
-        }
-        // decode() guarantees first + n <= points_in_frame == slot length;
-        // get_mut keeps that a checked fact rather than an assumption.
-        let first = h.first_point as usize;
-        let end = first
-            .checked_add(points.len())
-            .ok_or(Reject::Inconsistent)?;
-        let dst = slot
-            .points
-            .get_mut(first..end)
-            .ok_or(Reject::Inconsistent)?;
-        for (d, p) in dst.iter_mut().zip(points) {
-            *d = p;
-        }
         *word |= bit;
         state.received = state.received.saturating_add(1);
         self.stats.accepted += 1;
@@ -633,7 +711,7 @@ impl Reassembler {
         let Some(now) = deliver_at.filter(|_| state.received > 0) else {
             return;
         };
-        compact_received(&mut slot.points, &slot.received, state.datagram_count);
+        compact_received(&mut slot.points, &slot.received, &slot.ranges);
         let replacement = self.spare.pop().unwrap_or_default();
         let points = std::mem::replace(&mut slot.points, replacement);
         self.stats.partial_frames += 1;
@@ -658,28 +736,30 @@ impl Reassembler {
     }
 }
 
-/// Moves the points of the received datagrams (bits in `received`) to the
-/// front of `points`, in frame order, and drops the rest. Datagram `k` holds
-/// points `k·MAX_POINTS_PER_DATAGRAM..` (decode enforces it), so ranges never
-/// overlap and the write position never passes the read position.
-fn compact_received(points: &mut Vec<WirePoint>, received: &[u64], datagram_count: u16) {
+/// Moves the points of the received datagrams (bits in `received`, their
+/// points at `ranges`) to the front of `points`, in frame order, and drops
+/// the rest. A received range is kept only if it starts at least one point
+/// per missing datagram after the last range kept (decode's and `store`'s
+/// checks make that so for genuine datagrams), so the write position never
+/// passes the read position and a frame missing a datagram always has
+/// fewer points than it announced.
+fn compact_received(points: &mut Vec<WirePoint>, received: &[u64], ranges: &[(u32, u32)]) {
     let mut kept = 0usize;
-    for k in 0..usize::from(datagram_count) {
+    let mut read_from = 0usize;
+    let mut missing_since = 0usize;
+    for (k, &(first, end)) in ranges.iter().enumerate() {
         let has = received
             .get(k / 64)
             .is_some_and(|w| w & (1u64 << (k % 64)) != 0);
-        if !has {
-            continue;
-        }
-        let start = k.saturating_mul(MAX_POINTS_PER_DATAGRAM);
-        let end = start
-            .saturating_add(MAX_POINTS_PER_DATAGRAM)
-            .min(points.len());
-        if start >= end {
+        let (start, end) = (first as usize, (end as usize).min(points.len()));
+        if !has || start < read_from.saturating_add(missing_since) || start > end {
+            missing_since += 1;
             continue;
         }
         points.copy_within(start..end, kept);
         kept += end - start;
+        read_from = end;
+        missing_since = 0;
     }
     points.truncate(kept);
 }

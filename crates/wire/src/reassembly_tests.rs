@@ -282,9 +282,9 @@ fn decode_errors_are_counted_by_kind() {
     let mut r = Reassembler::new(CAM);
     r.push(b"", t0);
     r.push(b"XXXXXXXX", t0);
-    let mut v2 = frame(1, 1).datagrams.remove(0);
-    v2[4] = 2;
-    r.push(&v2, t0);
+    let mut v3 = frame(1, 1).datagrams.remove(0);
+    v3[4] = 3;
+    r.push(&v3, t0);
     let mut short = frame(1, 1).datagrams.remove(0);
     short.pop();
     r.push(&short, t0);

@@ -1,7 +1,8 @@
-//! Property tests with many inputs (about 600 000 datagrams in all), for
+//! Property tests with many inputs (about 700 000 datagrams in all), for
 //! machines where `cargo fuzz` cannot run, plus a replay of the fuzz corpus
 //! and regressions (`fuzz/corpus/{wire_decode,reassembler}`,
-//! `fuzz/regressions/...`).
+//! `fuzz/regressions/...`), in both wire versions (version 2 also tagged
+//! with the checks' key, `pcs_fuzz_checks::FUZZ_KEY`).
 //!
 //! The checks are the fuzz targets' own (`pcs_fuzz_checks::wire_decode`,
 //! which holds the decoder to an independent reading of the rules of
@@ -12,7 +13,7 @@
 
 use std::convert::Infallible;
 
-use pcs_fuzz_checks::{check_seed_corpus, reassembler, replay_corpus, wire_decode};
+use pcs_fuzz_checks::{FUZZ_KEY, check_seed_corpus, reassembler, replay_corpus, wire_decode};
 use pcs_wire::*;
 use proptest::prelude::*;
 
@@ -40,6 +41,46 @@ fn frame(seq: u32, n: usize) -> (FrameHeader, Vec<WirePoint>) {
         .map(|i| WirePoint::new(seq as i16, i as i16, 0, (i as u16) & 0x7fff))
         .collect();
     (header, points)
+}
+
+/// Points as transform sends them (neighbours close, colour mostly the
+/// same), so version 2's codes take their usual short forms.
+fn smooth(seq: u32, n: usize) -> (FrameHeader, Vec<WirePoint>) {
+    let (header, _) = frame(seq, n);
+    let points = (0..n)
+        .map(|i| {
+            let (row, col) = ((i / 64) as i16, (i % 64) as i16);
+            let colour = if col % 9 == 0 { 0x1234 } else { 0x7c1f };
+            WirePoint::new(col * 13 - row, row * 11 + col % 5, 200 - col % 7, colour)
+        })
+        .collect();
+    (header, points)
+}
+
+fn encode_v2(h: &FrameHeader, pts: &[WirePoint], tagged: bool) -> Vec<Vec<u8>> {
+    let key = tagged.then(|| AuthKey::new(FUZZ_KEY).unwrap());
+    let mut encoder = FrameEncoder::v2(V2Options { field_id: 0, key });
+    let mut out = Vec::new();
+    encoder
+        .encode(h, pts, |d| {
+            out.push(d.to_vec());
+            Ok::<(), Infallible>(())
+        })
+        .unwrap();
+    out
+}
+
+/// Version-2 datagrams of frames of 0, 1, 2, 700 and 2000 points, half of
+/// them tagged.
+fn valid_v2_datagrams() -> Vec<Vec<u8>> {
+    [0usize, 1, 2, 700, 2000]
+        .iter()
+        .enumerate()
+        .flat_map(|(k, &n)| {
+            let (h, p) = smooth(k as u32, n);
+            encode_v2(&h, &p, k % 2 == 1)
+        })
+        .collect()
 }
 
 fn encode(h: &FrameHeader, pts: &[WirePoint]) -> Vec<Vec<u8>> {
@@ -88,6 +129,30 @@ const FIELDS: [(usize, usize); 13] = [
     (42, 2),
 ];
 
+/// Every valid datagram of both versions, made once for all cases.
+fn all_valid() -> &'static [Vec<u8>] {
+    static VALID: std::sync::LazyLock<Vec<Vec<u8>>> =
+        std::sync::LazyLock::new(|| [valid_datagrams(), valid_v2_datagrams()].concat());
+    &VALID
+}
+
+/// Version 2's header fields (offset, width).
+const FIELDS_V2: [(usize, usize); 13] = [
+    (0, 4),
+    (4, 1),
+    (5, 1),
+    (6, 2),
+    (8, 2),
+    (10, 2),
+    (12, 2),
+    (14, 2),
+    (16, 8),
+    (24, 8),
+    (32, 4),
+    (36, 4),
+    (40, 4),
+];
+
 #[derive(Clone, Debug)]
 enum Damage {
     FlipBit(usize),
@@ -122,6 +187,15 @@ fn damage() -> impl Strategy<Value = Damage> {
     ]
 }
 
+/// The header fields of the datagram's version.
+fn fields(d: &[u8]) -> &'static [(usize, usize); 13] {
+    if d.get(4) == Some(&2) {
+        &FIELDS_V2
+    } else {
+        &FIELDS
+    }
+}
+
 fn apply(d: &mut Vec<u8>, damage: &Damage) {
     match damage {
         Damage::FlipBit(i) => {
@@ -132,13 +206,14 @@ fn apply(d: &mut Vec<u8>, damage: &Damage) {
         }
         Damage::Truncate(i) => d.truncate(i % (d.len() + 1)),
         Damage::Extend(more) => d.extend_from_slice(more),
-        Damage::Field(f, _) | Damage::Nudge(f, _) if d.len() < FIELDS[*f].0 + FIELDS[*f].1 => {}
+        Damage::Field(f, _) | Damage::Nudge(f, _)
+            if d.len() < fields(d)[*f].0 + fields(d)[*f].1 => {}
         Damage::Field(f, v) => {
-            let (at, n) = FIELDS[*f];
+            let (at, n) = fields(d)[*f];
             d[at..at + n].copy_from_slice(&v.to_le_bytes()[..n]);
         }
         Damage::Nudge(f, delta) => {
-            let (at, n) = FIELDS[*f];
+            let (at, n) = fields(d)[*f];
             let v = le(d, at, n).wrapping_add_signed(i64::from(*delta));
             d[at..at + n].copy_from_slice(&v.to_le_bytes()[..n]);
         }
@@ -159,7 +234,7 @@ proptest! {
         which in any::<usize>(),
         damages in proptest::collection::vec(damage(), 1..4),
     ) {
-        let valid = valid_datagrams();
+        let valid = all_valid();
         let mut d = valid[which % valid.len()].clone();
         for x in &damages {
             apply(&mut d, x);
@@ -174,10 +249,12 @@ proptest! {
     #[test]
     fn random_bytes_are_judged_by_the_rules(
         header_ok in any::<bool>(),
+        version in 1u8..=2,
         mut bytes in proptest::collection::vec(any::<u8>(), 0..300),
     ) {
         if header_ok && bytes.len() >= 5 {
-            bytes[..5].copy_from_slice(b"PCSD\x01");
+            bytes[..4].copy_from_slice(b"PCSD");
+            bytes[4] = version;
         }
         wire_decode(&bytes);
     }
@@ -195,9 +272,13 @@ proptest! {
     ) {
         let mut frames = Vec::new();
         for (k, &n) in sizes.iter().enumerate() {
-            let (mut h, p) = frame(k as u32, n);
+            let (mut h, p) = smooth(k as u32, n);
             h.camera_id = 1;
-            frames.extend(encode(&h, &p));
+            // Versions 1 and 2, tagged or not, mixed in one stream.
+            frames.extend(match k % 3 {
+                0 => encode(&h, &p),
+                v => encode_v2(&h, &p, v == 2),
+            });
         }
         let mut data = Vec::new();
         for (i, damage, delay) in &picks {
@@ -235,6 +316,31 @@ fn seeds() -> Vec<(&'static str, String, Vec<u8>)> {
         data.extend_from_slice(d);
     }
     out.push(("reassembler", "stream".to_string(), data));
+    for (i, d) in valid_v2_datagrams().into_iter().enumerate() {
+        out.push(("wire_decode", format!("valid-v2-{i:02}"), d));
+    }
+    // Version 2, tagged: a frame in order, one reversed, one missing its
+    // second datagram, one repeated.
+    let mut stream = Vec::new();
+    for k in 0..4u32 {
+        let (mut h, p) = smooth(k, [900, 1500, 1200, 10][k as usize]);
+        h.camera_id = 1;
+        let mut d = encode_v2(&h, &p, true);
+        match k {
+            1 => d.reverse(),
+            2 => drop(d.remove(1)),
+            _ => {}
+        }
+        stream.extend(d);
+    }
+    stream.push(stream[0].clone());
+    let mut data = Vec::new();
+    for d in &stream {
+        data.push(3);
+        data.extend_from_slice(&(d.len() as u16).to_le_bytes());
+        data.extend_from_slice(d);
+    }
+    out.push(("reassembler", "stream-v2".to_string(), data));
     out
 }
 
