@@ -14,9 +14,6 @@ use crate::point::WirePoint;
 pub(crate) const CHANNELS: usize = 6;
 /// First point (8 bytes, as in version 1) and six 4-bit parameters.
 pub(crate) const BLOCK_PREFIX_LEN: usize = 8 + 3;
-/// Largest value a channel's code may carry: a coordinate delta is a
-/// zigzag-mapped `i16`, a colour delta a zigzag-mapped 5-bit difference.
-const MAX_VALUE: [u32; CHANNELS] = [0xffff, 0xffff, 0xffff, 31, 31, 31];
 /// Largest parameter the encoder picks for each channel (a decoder accepts
 /// any 4-bit value: the code stays well defined).
 const MAX_K: [u32; CHANNELS] = [15, 15, 15, 4, 4, 4];
@@ -84,7 +81,7 @@ pub(crate) fn colour_changed(r: &[u32; CHANNELS]) -> bool {
 }
 
 /// Bits of the order-`k` exponential-Golomb code of `v`.
-#[inline]
+#[cfg(test)]
 pub(crate) fn code_len(v: u32, k: u32) -> u32 {
     let w = v + (1 << k);
     let significant = 32 - w.leading_zeros();
@@ -130,11 +127,13 @@ pub(crate) fn choose_parameters(window: &[[u32; CHANNELS]]) -> [u32; CHANNELS] {
     ks
 }
 
-/// Writes bits least significant first into a byte slice.
+/// Writes bits least significant first into a byte slice, four bytes at a
+/// time.
 pub(crate) struct BitWriter<'a> {
     out: &'a mut [u8],
     /// Bytes completely written.
     pos: usize,
+    /// Bits not yet written, fewer than 32 between calls.
     acc: u64,
     bits: u32,
 }
@@ -154,41 +153,57 @@ impl<'a> BitWriter<'a> {
         self.pos * 8 + self.bits as usize
     }
 
-    /// Appends the low `n` bits of `v` (`n <= 32`).
+    /// Appends the low `n` bits of `v` (`n <= 33`, nothing above them set).
+    /// Writes past the end of the slice are dropped: the caller checks the
+    /// room first.
     #[inline]
-    pub(crate) fn put(&mut self, v: u32, n: u32) {
-        self.acc |= u64::from(v) << self.bits;
+    pub(crate) fn put(&mut self, v: u64, n: u32) {
+        // bits < 32 and n <= 33: the sum fits the accumulator.
+        self.acc |= v << self.bits;
         self.bits += n;
-        while self.bits >= 8 {
-            if let Some(b) = self.out.get_mut(self.pos) {
-                *b = self.acc as u8;
+        if self.bits >= 32 {
+            if let Some(dst) = self.out.get_mut(self.pos..self.pos + 4) {
+                dst.copy_from_slice(&(self.acc as u32).to_le_bytes());
             }
-            self.pos += 1;
-            self.acc >>= 8;
-            self.bits -= 8;
+            self.pos += 4;
+            self.acc >>= 32;
+            self.bits -= 32;
         }
     }
 
     /// The order-`k` exponential-Golomb code of `v`: as many zeros as
     /// `v + 2^k` has significant bits beyond `k + 1`, a one, then the low
     /// bits of `v + 2^k` below its top bit.
-    #[inline]
+    #[cfg(test)]
     pub(crate) fn code(&mut self, v: u32, k: u32) {
-        let w = v + (1 << k);
-        let top = 31 - w.leading_zeros();
-        let zeros = top - k;
-        // zeros then a one: the one is bit `zeros` of the run.
-        self.put(1 << zeros, zeros + 1);
-        self.put(w & ((1 << top) - 1), top);
+        let (bits, len) = code_bits(v, k);
+        self.put(bits, len);
     }
 
     /// Pads the last byte with zeros; returns the bytes written.
     pub(crate) fn finish(mut self) -> usize {
-        if self.bits > 0 {
-            self.put(0, 8 - self.bits);
+        while self.bits > 0 {
+            if let Some(b) = self.out.get_mut(self.pos) {
+                *b = self.acc as u8;
+            }
+            self.pos += 1;
+            self.acc >>= 8;
+            self.bits = self.bits.saturating_sub(8);
         }
         self.pos
     }
+}
+
+/// The code of `v` with parameter `k` as the bits to write (first bit
+/// lowest) and their number.
+#[inline]
+fn code_bits(v: u32, k: u32) -> (u64, u32) {
+    let w = u64::from(v) + (1 << k);
+    let top = 63 - w.leading_zeros();
+    let zeros = top - k;
+    // `zeros` zeros, a one, then w below its top bit.
+    let low = w & ((1u64 << top) - 1);
+    ((1u64 << zeros) | (low << (zeros + 1)), zeros + 1 + top)
 }
 
 /// Reads what [`BitWriter`] wrote.
@@ -265,18 +280,16 @@ impl<'a> BitReader<'a> {
         if self.bits < 40 {
             self.refill();
         }
-        if self.acc == 0 {
-            // No one among the bits loaded: refill loaded every byte left
-            // or more bits than a valid zero run has.
+        // 64 when no one is loaded.
+        let zeros = self.acc.trailing_zeros();
+        if zeros > MAX_ZEROS {
+            // A run longer than any valid code, unless the bytes ran out
+            // first (refill loaded all that was left, or at least 40 bits).
             return Err(if self.bits > MAX_ZEROS {
                 BlockError::BadCode
             } else {
                 BlockError::Truncated
             });
-        }
-        let zeros = self.acc.trailing_zeros();
-        if zeros > MAX_ZEROS {
-            return Err(BlockError::BadCode);
         }
         let top = zeros + k;
         let needed = zeros + 1 + top;
@@ -286,8 +299,7 @@ impl<'a> BitReader<'a> {
         let low = (self.acc >> (zeros + 1)) & ((1u64 << top) - 1);
         self.acc >>= needed;
         self.bits -= needed;
-        let w = (1u64 << top) | low;
-        let v = w - (1u64 << k);
+        let v = ((1u64 << top) | low) - (1u64 << k);
         if v > u64::from(max) {
             return Err(BlockError::BadCode);
         }
@@ -376,23 +388,29 @@ impl<'a> BlockPoints<'a> {
         if self.remaining == 0 {
             return Ok(None);
         }
-        // Colour deltas stay 0 (the colour is kept) when the flag is 0.
-        let mut v = [0u32; CHANNELS];
-        for (i, (v, (&k, &max))) in v.iter_mut().zip(self.ks.iter().zip(&MAX_VALUE)).enumerate() {
-            if i == 3 && self.reader.bit()? == 0 {
-                break;
-            }
-            *v = self.reader.code(k, max)?;
-        }
+        let [kx, ky, kz, kr, kg, kb] = self.ks;
+        let r = &mut self.reader;
         let prev = self.prev;
-        let pc = prev.rgb555;
+        // A coordinate delta is a zigzag-mapped i16, a colour delta a
+        // zigzag-mapped 5-bit difference.
+        let x = r.code(kx, 0xffff)?;
+        let y = r.code(ky, 0xffff)?;
+        let z = r.code(kz, 0xffff)?;
+        let mut rgb555 = prev.rgb555;
+        // The colour is kept unless the flag says it changed.
+        if r.bit()? == 1 {
+            let dr = r.code(kr, 31)?;
+            let dg = r.code(kg, 31)?;
+            let db = r.code(kb, 31)?;
+            rgb555 = apply_colour_delta(prev.rgb555, 10, dr)
+                | apply_colour_delta(prev.rgb555, 5, dg)
+                | apply_colour_delta(prev.rgb555, 0, db);
+        }
         let p = WirePoint {
-            x_mm: prev.x_mm.wrapping_add(unzigzag16(v[0])),
-            y_mm: prev.y_mm.wrapping_add(unzigzag16(v[1])),
-            z_mm: prev.z_mm.wrapping_add(unzigzag16(v[2])),
-            rgb555: apply_colour_delta(pc, 10, v[3])
-                | apply_colour_delta(pc, 5, v[4])
-                | apply_colour_delta(pc, 0, v[5]),
+            x_mm: prev.x_mm.wrapping_add(unzigzag16(x)),
+            y_mm: prev.y_mm.wrapping_add(unzigzag16(y)),
+            z_mm: prev.z_mm.wrapping_add(unzigzag16(z)),
+            rgb555,
         };
         self.prev = p;
         self.remaining -= 1;
@@ -402,34 +420,6 @@ impl<'a> BlockPoints<'a> {
     /// After the last point: the block must end here.
     pub(crate) fn finish(self) -> Result<(), BlockError> {
         self.reader.finish()
-    }
-}
-
-/// Bits the codes of one point take with parameters `ks`: three
-/// coordinate codes, the colour flag, and the colour codes if it changed.
-#[inline]
-pub(crate) fn point_bits(r: &[u32; CHANNELS], ks: &[u32; CHANNELS]) -> u32 {
-    let channels = if colour_changed(r) { CHANNELS } else { 3 };
-    1 + r
-        .iter()
-        .zip(ks)
-        .take(channels)
-        .map(|(&v, &k)| code_len(v, k))
-        .sum::<u32>()
-}
-
-/// Writes one point's codes (see [`point_bits`]).
-#[inline]
-fn write_point(w: &mut BitWriter<'_>, r: &[u32; CHANNELS], ks: &[u32; CHANNELS]) {
-    let changed = colour_changed(r);
-    for (i, (&v, &k)) in r.iter().zip(ks).enumerate() {
-        if i == 3 {
-            w.put(u32::from(changed), 1);
-            if !changed {
-                break;
-            }
-        }
-        w.code(v, k);
     }
 }
 
@@ -457,13 +447,30 @@ pub(crate) fn encode_block(
     let mut w = BitWriter::new(stream);
     let mut n = 1;
     let limit = points.len().min(max_points).min(residuals.len());
+    let [kx, ky, kz, kr, kg, kb] = ks;
     while n < limit {
-        let Some(r) = residuals.get(n) else { break };
-        let bits = point_bits(r, &ks) as usize;
-        if w.bit_len() + bits > capacity_bits {
+        let Some(&[x, y, z, r, g, b]) = residuals.get(n) else {
+            break;
+        };
+        let cx = code_bits(x, kx);
+        let cy = code_bits(y, ky);
+        let cz = code_bits(z, kz);
+        let changed = r | g | b != 0;
+        let colour = changed.then(|| [code_bits(r, kr), code_bits(g, kg), code_bits(b, kb)]);
+        let bits =
+            cx.1 + cy.1 + cz.1 + 1 + colour.map_or(0, |c| c.iter().map(|&(_, len)| len).sum());
+        if w.bit_len() + bits as usize > capacity_bits {
             break;
         }
-        write_point(&mut w, r, &ks);
+        w.put(cx.0, cx.1);
+        w.put(cy.0, cy.1);
+        w.put(cz.0, cz.1);
+        w.put(u64::from(changed), 1);
+        if let Some(c) = colour {
+            for (code, len) in c {
+                w.put(code, len);
+            }
+        }
         n += 1;
     }
     (n, BLOCK_PREFIX_LEN + w.finish())

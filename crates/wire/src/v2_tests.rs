@@ -325,7 +325,7 @@ impl Craft {
                 for (i, &v) in point.iter().enumerate() {
                     if i == 3 {
                         // The colour-changed flag.
-                        w.put(u32::from(point[3..].iter().any(|&c| c != 0)), 1);
+                        w.put(u64::from(point[3..].iter().any(|&c| c != 0)), 1);
                         if point[3..].iter().all(|&c| c == 0) {
                             break;
                         }
