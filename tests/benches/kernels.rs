@@ -13,7 +13,10 @@ use std::time::Instant;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use pcs_frame::{DepthFrame, FieldCloud};
 use pcs_geometry::{CropBox, DepthRange, Rgb8};
-use pcs_wire::{FrameEncoder, FrameHeader, MAX_DATAGRAM_LEN, Reassembler, WirePoint};
+use pcs_wire::{
+    AuthKey, FrameEncoder, FrameHeader, MAX_DATAGRAM_LEN, Reassembler, ReassemblerConfig, TAG_LEN,
+    V2Options, WirePoint,
+};
 
 struct Fixture {
     depth: Box<DepthFrame>,
@@ -149,6 +152,7 @@ fn kernels(c: &mut Criterion) {
         })
     });
     group.finish();
+    wire_versions(c, &f);
 
     // Four cameras' frames reassembled and merged into one cloud, as a
     // client does per merged frame.
@@ -194,6 +198,90 @@ fn kernels(c: &mut Criterion) {
     group.bench_function("detect_robots_and_ball_4_cameras", |b| {
         b.iter(|| black_box(perception.detect(black_box(&merged))))
     });
+    group.finish();
+}
+
+/// Wire versions 1 and 2 on camera 1's frame: encoding, reassembling
+/// (decoding included) and the tag's cost, per frame. The bytes a point of
+/// the whole simulated match are `tests/tests/wire_v2.rs`'s.
+fn wire_versions(c: &mut Criterion, f: &Fixture) {
+    let key = AuthKey::new(b"a 32-byte key for the benchmark!").expect("key");
+    let h = header(1, &f.wire_points);
+    let encoders = || {
+        [
+            ("v1", FrameEncoder::new()),
+            ("v2", FrameEncoder::v2(V2Options::default())),
+            (
+                "v2_tagged",
+                FrameEncoder::v2(V2Options {
+                    field_id: 1,
+                    key: Some(key.clone()),
+                }),
+            ),
+        ]
+    };
+    let mut group = c.benchmark_group("wire");
+    group.throughput(Throughput::Elements(f.wire_points.len() as u64));
+    let mut sink = [0u8; MAX_DATAGRAM_LEN];
+    for (name, mut encoder) in encoders() {
+        let mut datagrams = Vec::new();
+        encoder
+            .encode(&h, &f.wire_points, |d| {
+                datagrams.push(d.to_vec());
+                Ok::<(), ()>(())
+            })
+            .expect("encodes");
+        let bytes: usize = datagrams.iter().map(Vec::len).sum();
+        eprintln!(
+            "wire {name}: {} points in {} datagrams, {bytes} bytes, {:.2} bytes a point",
+            f.wire_points.len(),
+            datagrams.len(),
+            bytes as f64 / f.wire_points.len() as f64
+        );
+        group.bench_function(format!("{name}_encode"), |b| {
+            b.iter(|| {
+                encoder
+                    .encode(&h, black_box(&f.wire_points), |d| {
+                        sink[..d.len()].copy_from_slice(d);
+                        Ok::<(), ()>(())
+                    })
+                    .expect("encodes")
+            })
+        });
+        let mut reassembler = Reassembler::with_config(ReassemblerConfig {
+            key: (name == "v2_tagged").then(|| key.clone()),
+            field_id: if name == "v2_tagged" { 1 } else { 0 },
+            ..ReassemblerConfig::new(1)
+        });
+        group.bench_function(format!("{name}_reassemble"), |b| {
+            b.iter(|| {
+                // The same frame again: forget that it was emitted.
+                reassembler.reset();
+                let now = Instant::now();
+                let mut done = None;
+                for d in &datagrams {
+                    if let Some(frame) = reassembler.push(black_box(d), now) {
+                        done = Some(frame);
+                    }
+                }
+                let frame = done.expect("frame completes");
+                let len = frame.points.len();
+                reassembler.recycle(frame.points);
+                len
+            })
+        });
+        if name == "v2_tagged" {
+            // The MAC alone: what tagging adds to each end, per frame.
+            group.bench_function("v2_tag_frame", |b| {
+                b.iter(|| {
+                    datagrams
+                        .iter()
+                        .map(|d| key.tag(black_box(&d[..d.len() - TAG_LEN]))[0])
+                        .fold(0u8, |a, t| a ^ t)
+                })
+            });
+        }
+    }
     group.finish();
 }
 

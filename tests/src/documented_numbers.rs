@@ -8,7 +8,10 @@ use pcs_client::{
     DEFAULT_MERGED_QUEUE_LEN, FRAMES_QUEUED_PER_CAMERA, MERGER_SEND_TIMEOUT, READ_TIMEOUT,
 };
 use pcs_viewer::ViewerConfig;
-use pcs_wire::{ABANDONED_MEMORY, DEFAULT_INCOMPLETE_TIMEOUT, DEFAULT_MAX_FRAMES_IN_PROGRESS};
+use pcs_wire::{
+    ABANDONED_MEMORY, DEFAULT_INCOMPLETE_TIMEOUT, DEFAULT_MAX_FRAMES_IN_PROGRESS,
+    MAX_POINTS_PER_DATAGRAM_V2, MIN_KEY_LEN, TAG_LEN,
+};
 
 /// The bold number right after `phrase` in `text` (whitespace and line
 /// breaks count as one space); the phrase must occur once with a number.
@@ -48,6 +51,28 @@ fn protocol_md_states_the_receivers_numbers() {
         number("(the Rust receiver:"),
         DEFAULT_MAX_FRAMES_IN_PROGRESS as u64,
         "frames in progress"
+    );
+}
+
+#[test]
+fn protocol_md_states_version_2s_numbers() {
+    let doc = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/PROTOCOL.md");
+    let text = std::fs::read_to_string(doc).unwrap();
+    let number = |phrase| documented_number("docs/PROTOCOL.md", &text, phrase);
+    assert_eq!(
+        number("a datagram carries at most"),
+        MAX_POINTS_PER_DATAGRAM_V2 as u64,
+        "points in a version-2 datagram"
+    );
+    assert_eq!(
+        number("if `flags` bit 0 is set, a"),
+        TAG_LEN as u64,
+        "tag length"
+    );
+    assert_eq!(
+        number("a trailing newline included, at least"),
+        MIN_KEY_LEN as u64,
+        "shortest key"
     );
 }
 

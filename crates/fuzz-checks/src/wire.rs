@@ -13,7 +13,7 @@ use pcs_wire::{
 pub const FUZZ_KEY: &[u8] = b"pcs fuzz key 0123456789";
 
 /// One buffer as a received datagram: never a panic, accepted exactly when
-/// it obeys the rules of docs/PROTOCOL.md sections 7 (version 1) and 17
+/// it obeys the rules of docs/PROTOCOL.md sections 7 (version 1) and 18
 /// (version 2), read here independently of the decoder, with the points
 /// the document's decoding gives; the same with the fuzz key, and in the
 /// receivers' one-pass decoder.
@@ -88,7 +88,7 @@ fn wire_decode_v2(data: &[u8]) {
     }
 }
 
-/// Section 17 of docs/PROTOCOL.md, from the document's numbers and steps
+/// Section 18 of docs/PROTOCOL.md, from the document's numbers and steps
 /// rather than the crate's code: the points, or the name of the first rule
 /// broken.
 fn v2_by_the_rules(b: &[u8], key: Option<&AuthKey>) -> Result<Vec<WirePoint>, &'static str> {

@@ -172,6 +172,7 @@ fn every_bad_input_case_fails_with_its_documented_message() {
             out,
         ])
     };
+    let key_short = f.write("key-short.key", b"too short");
     let publish = |more: &[&str]| -> Run {
         let mut a = vec!["publish", "--camera", "1", "--instance", "bad_input_pub"];
         a.extend_from_slice(more);
@@ -440,6 +441,30 @@ fn every_bad_input_case_fails_with_its_documented_message() {
         ),
         ("record-zero-frames", record(&["--force", "--frames", "0"])),
         ("record-bad-seconds", record(&["--force", "--seconds=-1"])),
+        ("wire-bad-version", publish(&["--wire", "3"])),
+        ("field-id-needs-v2", publish(&["--field-id", "3"])),
+        ("key-file-needs-v2", publish(&["--key-file", &key_short])),
+        (
+            "key-file-missing",
+            publish(&["--wire", "2", "--key-file", &f.path("key-missing.key")]),
+        ),
+        (
+            "key-file-short",
+            args(&["client", "--key-file", &key_short, "--seconds", "1"]),
+        ),
+        (
+            "key-file-short-up",
+            args(&[
+                "up",
+                "--no-client",
+                "--instance",
+                "bad_input_up_key",
+                "--wire",
+                "2",
+                "--key-file",
+                &key_short,
+            ]),
+        ),
         (
             "deploy-missing",
             args(&["up", "--config", &f.path("deploy-missing.toml")]),

@@ -1,16 +1,23 @@
 //! The pcs wire protocol: how one camera's point cloud frame travels as UDP
 //! multicast datagrams, shared by the publisher and every client.
 //!
-//! This crate is for: the 8-byte [`WirePoint`] and its RGB555 colour, the
-//! 44-byte datagram header, strict validation of received datagrams
-//! ([`decode`]), splitting a frame into datagrams without allocating
-//! ([`FrameEncoder`], [`encode_frame`]), reassembling one camera's datagrams
-//! into frames with bounded memory ([`Reassembler`]), and the default
+//! This crate is for: the 8-byte [`WirePoint`] and its RGB555 colour; both
+//! datagram formats — version 1 (44-byte header, 8-byte points) and version
+//! 2 (44-byte header with a field id, points as exponential-Golomb coded
+//! differences, about 3 bytes a point, every datagram decodable alone, an
+//! optional HMAC-SHA-256 tag under an [`AuthKey`]); strict validation of
+//! received datagrams of either version ([`decode`], [`decode_with`],
+//! [`decode_into`]), a named error per rule; splitting a frame into
+//! datagrams ([`FrameEncoder`], [`encode_frame`]); reassembling one
+//! camera's datagrams into frames with bounded memory ([`Reassembler`]),
+//! dropping other fields' and unauthenticated datagrams; and the default
 //! multicast groups and ports ([`default_group`], [`default_port`]).
 //!
 //! It is not for: sockets, threads, merging several cameras (see the
-//! `pcs-client` crate), or anything about how points are produced. It depends
-//! on nothing but `thiserror` and std, so a team can take it alone.
+//! `pcs-client` crate), or anything about how points are produced; nor
+//! encryption (the tag authenticates, it does not hide). It depends on
+//! nothing of pcs, only on `thiserror`, `hmac` and `sha2` and std, so a
+//! team can take it alone.
 //!
 //! The normative description is `docs/PROTOCOL.md`; this crate implements it.
 //! All decoding is panic-free on arbitrary input and uses no `unsafe`.

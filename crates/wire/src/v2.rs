@@ -75,7 +75,7 @@ pub(crate) struct Parsed<'a> {
 }
 
 /// Checks a buffer whose magic and version (2) were read: the rules of
-/// docs/PROTOCOL.md section 17 up to, not including, the point block.
+/// docs/PROTOCOL.md section 18 up to, not including, the point block.
 pub(crate) fn parse<'a>(buf: &'a [u8], key: Option<&AuthKey>) -> Result<Parsed<'a>, DecodeError> {
     let flags = buf.get(off::FLAGS).copied().unwrap_or(0);
     let tagged = flags & FLAG_TAGGED != 0;

@@ -235,7 +235,7 @@ const EXAMPLE_BLOCK: &str = "\
     00 ff 1d 40 ae 86 f7 f5 9d c6 04";
 const EXAMPLE_TAG: &str = "9db6d2d3 f8f3382a 62a49d30 4582ae52";
 
-/// The worked example in docs/PROTOCOL.md section 18, byte for byte.
+/// The worked example in docs/PROTOCOL.md section 22, byte for byte.
 #[test]
 fn worked_example_v2_matches_protocol_doc() {
     let (h, pts) = example();
