@@ -114,6 +114,15 @@ impl ClientStats {
         self.cameras
             .iter()
             .map(|(id, c)| {
+                // Shown only when they happen: another field's stream on
+                // our groups, or datagrams failing the key.
+                let mut dropped = String::new();
+                if c.foreign_field > 0 {
+                    dropped.push_str(&format!(", foreign field {}", c.foreign_field));
+                }
+                if c.unauthenticated > 0 {
+                    dropped.push_str(&format!(", unauthenticated {}", c.unauthenticated));
+                }
                 let state = match (c.online, c.last_frame_age_ms) {
                     (true, Some(age)) => format!("age {age:.0} ms"),
                     (false, Some(age)) => format!("OFFLINE (last frame {:.1} s ago)", age / 1e3),
@@ -121,7 +130,7 @@ impl ClientStats {
                 };
                 format!(
                     "camera {id}: {:5.1} fps, {:6.0} points, {:8.1} kB/s, lost {}, incomplete {}, \
-                     partial {}, points delivered {:.1} %, latency p50 {:.1} ms p99 {:.1} ms, {state}",
+                     partial {}, points delivered {:.1} %, latency p50 {:.1} ms p99 {:.1} ms{dropped}, {state}",
                     c.fps,
                     c.points_mean,
                     c.bytes_per_s / 1e3,
@@ -396,5 +405,22 @@ mod tests {
         assert!(line.contains("lost 4"), "{line}");
         assert!(line.contains("points delivered 90.0 %"), "{line}");
         assert!(line.contains("age "), "{line}");
+        assert!(!line.contains("foreign field"), "{line}");
+        shared.with_camera(1, |c| {
+            c.reassembly.foreign_field = 3;
+            c.reassembly.decode_errors.bad_tag = 2;
+            c.reassembly.decode_errors.missing_tag = 5;
+        });
+        let s = shared.snapshot();
+        let c = &s.cameras[&1];
+        assert_eq!((c.foreign_field, c.unauthenticated), (3, 7));
+        let line = &s.status_lines()[0];
+        assert!(
+            line.contains("foreign field 3, unauthenticated 7, age"),
+            "{line}"
+        );
+        let json = serde_json::to_value(&s).unwrap();
+        assert_eq!(json["cameras"]["1"]["foreign_field"], 3);
+        assert_eq!(json["cameras"]["1"]["unauthenticated"], 7);
     }
 }

@@ -388,39 +388,65 @@ impl<'a> BlockPoints<'a> {
         if self.remaining == 0 {
             return Ok(None);
         }
-        let [kx, ky, kz, kr, kg, kb] = self.ks;
-        let r = &mut self.reader;
-        let prev = self.prev;
-        // A coordinate delta is a zigzag-mapped i16, a colour delta a
-        // zigzag-mapped 5-bit difference.
-        let x = r.code(kx, 0xffff)?;
-        let y = r.code(ky, 0xffff)?;
-        let z = r.code(kz, 0xffff)?;
-        let mut rgb555 = prev.rgb555;
-        // The colour is kept unless the flag says it changed.
-        if r.bit()? == 1 {
-            let dr = r.code(kr, 31)?;
-            let dg = r.code(kg, 31)?;
-            let db = r.code(kb, 31)?;
-            rgb555 = apply_colour_delta(prev.rgb555, 10, dr)
-                | apply_colour_delta(prev.rgb555, 5, dg)
-                | apply_colour_delta(prev.rgb555, 0, db);
-        }
-        let p = WirePoint {
-            x_mm: prev.x_mm.wrapping_add(unzigzag16(x)),
-            y_mm: prev.y_mm.wrapping_add(unzigzag16(y)),
-            z_mm: prev.z_mm.wrapping_add(unzigzag16(z)),
-            rgb555,
-        };
+        let p = point_after(&mut self.reader, &self.prev, &self.ks)?;
         self.prev = p;
         self.remaining -= 1;
         Ok(Some(p))
+    }
+
+    /// Decodes every point left into `out` (cleared first) and checks that
+    /// the block ends after them: the receivers' one pass.
+    pub(crate) fn decode_all(mut self, out: &mut Vec<WirePoint>) -> Result<(), BlockError> {
+        out.clear();
+        let Some(first) = self.first.take() else {
+            return self.finish();
+        };
+        out.resize(self.remaining + 1, first);
+        let mut prev = first;
+        for slot in out.iter_mut().skip(1) {
+            prev = point_after(&mut self.reader, &prev, &self.ks)?;
+            *slot = prev;
+        }
+        self.remaining = 0;
+        self.finish()
     }
 
     /// After the last point: the block must end here.
     pub(crate) fn finish(self) -> Result<(), BlockError> {
         self.reader.finish()
     }
+}
+
+/// The point after `prev`: three coordinate codes, the colour flag and, if
+/// it is 1, three colour codes (docs/PROTOCOL.md section 19).
+#[inline]
+fn point_after(
+    r: &mut BitReader<'_>,
+    prev: &WirePoint,
+    ks: &[u32; CHANNELS],
+) -> Result<WirePoint, BlockError> {
+    let [kx, ky, kz, kr, kg, kb] = *ks;
+    // A coordinate delta is a zigzag-mapped i16, a colour delta a
+    // zigzag-mapped 5-bit difference.
+    let x = r.code(kx, 0xffff)?;
+    let y = r.code(ky, 0xffff)?;
+    let z = r.code(kz, 0xffff)?;
+    let mut rgb555 = prev.rgb555;
+    // The colour is kept unless the flag says it changed.
+    if r.bit()? == 1 {
+        let dr = r.code(kr, 31)?;
+        let dg = r.code(kg, 31)?;
+        let db = r.code(kb, 31)?;
+        rgb555 = apply_colour_delta(prev.rgb555, 10, dr)
+            | apply_colour_delta(prev.rgb555, 5, dg)
+            | apply_colour_delta(prev.rgb555, 0, db);
+    }
+    Ok(WirePoint {
+        x_mm: prev.x_mm.wrapping_add(unzigzag16(x)),
+        y_mm: prev.y_mm.wrapping_add(unzigzag16(y)),
+        z_mm: prev.z_mm.wrapping_add(unzigzag16(z)),
+        rgb555,
+    })
 }
 
 /// Encodes as many of `points` as fit into `out` (at most `max_points`),

@@ -424,16 +424,8 @@ pub fn decode_into(
         return Ok(d.header);
     }
     let parsed = v2::parse(buf, key)?;
-    let n = parsed.header.points_in_datagram;
-    let mut block = v2::block_points(parsed.block, n)?;
-    out.reserve(usize::from(n));
-    let result = (|| {
-        while let Some(p) = block.next_point()? {
-            out.push(p);
-        }
-        block.finish()
-    })();
-    if let Err(e) = result {
+    let block = v2::block_points(parsed.block, parsed.header.points_in_datagram)?;
+    if let Err(e) = block.decode_all(out) {
         out.clear();
         return Err(e.into());
     }

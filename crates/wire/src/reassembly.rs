@@ -496,6 +496,16 @@ impl Reassembler {
         if let Some(i) = existing {
             return Ok(i);
         }
+        // A frame exactly half the sequence space from one in progress is
+        // neither newer nor older than it: no delivery order would hold.
+        let incomparable = |p: &InProgress| seq.wrapping_sub(p.frame.frame_seq) == 1 << 31;
+        if self
+            .slots
+            .iter()
+            .any(|s| s.state.as_ref().is_some_and(incomparable))
+        {
+            return Err(Reject::Stale);
+        }
         let i = match self.slots.iter().position(|s| s.state.is_none()) {
             Some(free) => free,
             None => {

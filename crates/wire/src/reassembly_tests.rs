@@ -695,3 +695,26 @@ fn without_deliver_partial_incomplete_frames_are_dropped() {
     assert_eq!((s.partial_frames, s.incomplete_frames), (0, 1));
     assert_eq!((s.points_announced, s.points_delivered), (1010, 10));
 }
+
+/// Two frames exactly 2^31 apart are neither newer nor older than each
+/// other (section 10), so no delivery order holds between them: the second
+/// to arrive is dropped as stale instead of being assembled beside the
+/// first.
+#[test]
+fn a_frame_half_the_sequence_space_from_one_in_progress_is_stale() {
+    let t0 = Instant::now();
+    let mut r = Reassembler::with_config(ReassemblerConfig {
+        deliver_partial: true,
+        ..ReassemblerConfig::new(CAM)
+    });
+    let a = frame(1, 400);
+    let b = frame(1 + (1 << 31), 400);
+    assert!(r.push(&a.datagrams[0], t0).is_none());
+    assert!(r.push(&b.datagrams[0], t0).is_none());
+    assert_eq!(r.stats().stale, 1);
+    assert_eq!(r.frames_in_progress(), 1);
+    r.expire(ms(t0, 100));
+    let partial = r.pop_partial().expect("frame 1, partially");
+    assert_eq!(partial.header.frame_seq, 1);
+    assert!(r.pop_partial().is_none());
+}

@@ -16,8 +16,8 @@ use std::net::{Ipv4Addr, SocketAddrV4, UdpSocket};
 use std::time::{Duration, Instant};
 
 use pcs_client::wire::{
-    DecodeErrorKind, FrameHeader, HEADER_LEN, MAX_POINTS_PER_DATAGRAM, MAX_POINTS_PER_FRAME,
-    WirePoint, decode, encode_frame,
+    DecodeErrorKind, FrameEncoder, FrameHeader, HEADER_LEN, MAX_DATAGRAM_LEN,
+    MAX_POINTS_PER_DATAGRAM, MAX_POINTS_PER_FRAME, V2Options, WirePoint, decode, encode_frame,
 };
 use pcs_client::{CameraEndpoint, CameraStats, Client, ClientConfig};
 use socket2::{Domain, Protocol, Socket, Type};
@@ -120,6 +120,62 @@ impl Expected {
     }
 }
 
+/// Version-2 datagrams of a frame of `n` points of camera CAM, at a
+/// sequence number no real frame has.
+fn v2_datagrams(n: u32) -> Vec<Vec<u8>> {
+    let pts: Vec<WirePoint> = (0..n as i16)
+        .map(|i| WirePoint::new(i * 7, 100 - i * 3, 50 + i % 5, 0x1234 + (i % 3) as u16))
+        .collect();
+    let mut out = Vec::new();
+    FrameEncoder::v2(V2Options::default())
+        .encode(&header(CAM, 1, n), &pts, |d| {
+            out.push(d.to_vec());
+            Ok::<(), Infallible>(())
+        })
+        .unwrap();
+    out
+}
+
+/// One forgery per version-2 rule that needs no key (tags are tested
+/// where a key is held: tests/tests/wire_v2.rs, pcs-wire's v2 tests).
+fn hostile_v2(bad: &mut impl FnMut(Vec<u8>, DecodeErrorKind)) {
+    let one = v2_datagrams(40).remove(0);
+    let mut d = one.clone();
+    d.resize(MAX_DATAGRAM_LEN + 1, 0);
+    bad(d, DecodeErrorKind::TooLong);
+    // Datagram 0 of 2 carrying all 40 points leaves none for datagram 1.
+    let mut d = one.clone();
+    set_u16(&mut d, 12, 2);
+    bad(d, DecodeErrorKind::TooManyDatagrams);
+    // Datagram 1 of 2, no point, of a frame of 40.
+    let mut d = one[..44].to_vec();
+    set_u16(&mut d, 10, 1);
+    set_u16(&mut d, 12, 2);
+    set_u16(&mut d, 14, 0);
+    set_u32(&mut d, 40, 1);
+    bad(d, DecodeErrorKind::EmptyDatagram);
+    // Not even the first point and the parameters.
+    bad(one[..44 + 10].to_vec(), DecodeErrorKind::TruncatedPoints);
+    // The codes replaced by zeros: a run longer than any code.
+    let mut d = one.clone();
+    d[44 + 11..].fill(0);
+    bad(d, DecodeErrorKind::BadCode);
+    let mut d = one.clone();
+    d.push(0);
+    bad(d, DecodeErrorKind::TrailingBytes);
+    // A set bit after the last code, in some datagram whose codes do not
+    // end on a byte boundary.
+    let padded = (1..60)
+        .map(|n| {
+            let mut d = v2_datagrams(n).remove(0);
+            *d.last_mut().unwrap() |= 0x80;
+            d
+        })
+        .find(|d| decode(d).is_err_and(|e| e.kind() == DecodeErrorKind::BadPadding))
+        .expect("a datagram with padding bits");
+    bad(padded, DecodeErrorKind::BadPadding);
+}
+
 /// The hostile datagrams injected after the first datagram of real frame
 /// `seq`, each with the counter it must land in.
 fn hostile(seq: u32, rng: &mut Rng, expected: &mut Expected) -> Vec<Vec<u8>> {
@@ -145,8 +201,9 @@ fn hostile(seq: u32, rng: &mut Rng, expected: &mut Expected) -> Vec<Vec<u8>> {
     let mut d = real[1].clone();
     d[..4].copy_from_slice(b"XCSD");
     bad(d, DecodeErrorKind::BadMagic, expected);
+    // Version 3 does not exist (2 does: its own rules apply).
     let mut d = real[1].clone();
-    d[4] = 2;
+    d[4] = 3;
     bad(d, DecodeErrorKind::UnsupportedVersion, expected);
     bad(
         forged(400, 0, 0, 0, 178, 178),
@@ -189,6 +246,8 @@ fn hostile(seq: u32, rng: &mut Rng, expected: &mut Expected) -> Vec<Vec<u8>> {
         DecodeErrorKind::BadPointCount,
         expected,
     );
+
+    hostile_v2(&mut |d, kind| bad(d, kind, expected));
 
     // Valid datagrams the receiver must still refuse.
     let foreign = datagrams(&header(FOREIGN_CAM, seq, 300), &points(seq, 300));
@@ -295,7 +354,12 @@ fn hostile_datagrams_are_counted_by_kind_and_the_real_stream_is_untouched() {
     assert_eq!(s.stream_restarts, 0, "a replay must not pass for a restart");
     assert_eq!(s.decode_errors_by_kind, expected.decode);
     assert_eq!(s.decode_errors, expected.decode.values().sum::<u64>());
-    for kind in DecodeErrorKind::ALL {
+    // Tags are checked only by a client with a key.
+    let keyed = [DecodeErrorKind::MissingTag, DecodeErrorKind::BadTag];
+    for kind in DecodeErrorKind::ALL
+        .into_iter()
+        .filter(|k| !keyed.contains(k))
+    {
         assert!(
             expected.decode.contains_key(kind.name()),
             "{} not exercised",
