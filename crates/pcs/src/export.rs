@@ -308,15 +308,14 @@ fn export_mcap(args: &ExportArgs) -> anyhow::Result<()> {
     let mut out = crate::mcap_out::CameraMcap::new(writer, header.camera_id);
     let mut last_print = std::time::Instant::now();
     while let Some(frame) = reader.next_frame()? {
-        out.append(
-            frame.capture_time_ns,
-            header.width,
-            header.height,
-            &frame.depth_mm,
-            &frame.colour,
-            intrinsics,
-            calibration.as_ref(),
-        )?;
+        let image = crate::mcap_out::DepthImage {
+            time_ns: frame.capture_time_ns,
+            width: header.width,
+            height: header.height,
+            depth_mm: &frame.depth_mm,
+            colour: &frame.colour,
+        };
+        out.append(&image, intrinsics, calibration.as_ref())?;
         if last_print.elapsed().as_secs_f64() >= 1.0 {
             last_print = std::time::Instant::now();
             eprintln!(

@@ -11,6 +11,15 @@
 use pcs_formats::mcap::{McapError, McapWriter};
 use pcs_geometry::CalibrationFile;
 
+/// One depth frame with its registered colour, row-major.
+pub struct DepthImage<'a> {
+    pub time_ns: u64,
+    pub width: u16,
+    pub height: u16,
+    pub depth_mm: &'a [u16],
+    pub colour: &'a [[u8; 3]],
+}
+
 /// Writes one camera's frames.
 pub struct CameraMcap {
     pub writer: McapWriter,
@@ -41,14 +50,17 @@ impl CameraMcap {
     /// (intrinsics: `intrinsics` [fx, fy, cx, cy], or `calibration`'s).
     pub fn append(
         &mut self,
-        time_ns: u64,
-        width: u16,
-        height: u16,
-        depth_mm: &[u16],
-        colour: &[[u8; 3]],
+        frame: &DepthImage,
         intrinsics: Option<[f64; 4]>,
         calibration: Option<&CalibrationFile>,
     ) -> Result<(), McapError> {
+        let DepthImage {
+            time_ns,
+            width,
+            height,
+            depth_mm,
+            colour,
+        } = *frame;
         let (w, h) = (u32::from(width), u32::from(height));
         let id = self.camera;
         if !self.started {

@@ -541,15 +541,14 @@ fn run_mcap(args: &RecordArgs, calibration: Option<CalibrationFile>) -> anyhow::
                 }
             }
             first_at.get_or_insert_with(Instant::now);
-            out.append(
-                h.capture_time_ns,
-                h.width,
-                h.height,
-                depth,
-                bytemuck_rgb(colour),
-                None,
-                calibration.as_ref(),
-            )?;
+            let image = crate::mcap_out::DepthImage {
+                time_ns: h.capture_time_ns,
+                width: h.width,
+                height: h.height,
+                depth_mm: depth,
+                colour: bytemuck_rgb(colour),
+            };
+            out.append(&image, None, calibration.as_ref())?;
             drop(sample);
             let every = if interactive { 0.25 } else { 5.0 };
             if last_print.elapsed().as_secs_f64() >= every {
