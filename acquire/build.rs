@@ -25,9 +25,9 @@ mod kinect2 {
                 // message buried; this is the one line that matters.
                 eprintln!(
                     "error: the `kinect2` feature needs libfreenect2 ≥ 0.2, found by pkg-config as \
-                     `freenect2`, and it was not found: {e}\n\
-                     Build and install it (docs/FIELD-PC.md, \"Building libfreenect2\"), or point \
-                     PKG_CONFIG_PATH at its lib/pkgconfig folder."
+                     `freenect2`, and it was not found. Build and install it (docs/FIELD-PC.md, \
+                     \"Building libfreenect2\"), or point PKG_CONFIG_PATH at its lib/pkgconfig \
+                     folder.\npkg-config said: {e}"
                 );
                 std::process::exit(1);
             }
