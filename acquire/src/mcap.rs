@@ -16,8 +16,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use pcs_formats::mcap::{
-    self as bag, CAMERA_INFO_KINDS, ChannelInfo, DecodedImage, IMAGE_KINDS, McapReader,
-    ReadMessage,
+    self as bag, CAMERA_INFO_KINDS, ChannelInfo, DecodedImage, IMAGE_KINDS, McapReader, ReadMessage,
 };
 use pcs_geometry::{CalibrationFile, Intrinsics, Rgb8};
 
@@ -29,11 +28,19 @@ const PACE_FRAMES: usize = 9;
 /// The topic that gives intrinsics: among the camera-info channels, the one
 /// beside the depth topic (same parent path), else the only one.
 fn pick_camera_info<'a>(depth_topic: &str, infos: &'a [ChannelInfo]) -> Option<&'a ChannelInfo> {
-    let parent = |t: &str| t.rsplit_once('/').map(|(p, _)| p.to_owned()).unwrap_or_default();
+    let parent = |t: &str| {
+        t.rsplit_once('/')
+            .map(|(p, _)| p.to_owned())
+            .unwrap_or_default()
+    };
     infos
         .iter()
         .find(|c| parent(&c.topic) == parent(depth_topic))
-        .or(if infos.len() == 1 { infos.first() } else { None })
+        .or(if infos.len() == 1 {
+            infos.first()
+        } else {
+            None
+        })
 }
 
 fn listing(channels: &[ChannelInfo]) -> String {
@@ -126,7 +133,11 @@ impl McapSource {
             }
             anyhow::bail!(
                 "{file}: --depth-topic {depth_topic}: no such topic{}; the file has: {}",
-                if complete { "" } else { " among the first messages" },
+                if complete {
+                    ""
+                } else {
+                    " among the first messages"
+                },
                 listing(&channels)
             );
         };
@@ -159,8 +170,7 @@ impl McapSource {
             anyhow::anyhow!("{file}: --depth-topic {depth_topic}, message 0 on it: {why}")
         })?;
         let (w, h) = (first.width, first.height);
-        if w == 0 || h == 0 || w > pcs_frame::MAX_WIDTH as u32 || h > pcs_frame::MAX_HEIGHT as u32
-        {
+        if w == 0 || h == 0 || w > pcs_frame::MAX_WIDTH as u32 || h > pcs_frame::MAX_HEIGHT as u32 {
             anyhow::bail!(
                 "{file}: --depth-topic {depth_topic}: images are {w}×{h}; pcs takes 1×1 to {}×{}",
                 pcs_frame::MAX_WIDTH,
@@ -170,7 +180,8 @@ impl McapSource {
         let intrinsics = match calibration {
             Some(c) => c.intrinsics,
             None => {
-                let infos: Vec<ChannelInfo> = info_messages.iter().map(|(c, _)| c.clone()).collect();
+                let infos: Vec<ChannelInfo> =
+                    info_messages.iter().map(|(c, _)| c.clone()).collect();
                 let Some(info) = pick_camera_info(depth_topic, &infos) else {
                     anyhow::bail!(
                         "{file}: no camera info for --depth-topic {depth_topic} ({CAMERA_INFO_KINDS}); \
@@ -231,7 +242,10 @@ impl McapSource {
 
     fn read(&mut self) -> Result<Option<ReadMessage>, SourceError> {
         self.reader.next_message().map_err(|e| {
-            SourceError::Failed(format!("{e:#} (playing --depth-topic {})", self.depth_topic))
+            SourceError::Failed(format!(
+                "{e:#} (playing --depth-topic {})",
+                self.depth_topic
+            ))
         })
     }
 
@@ -272,7 +286,8 @@ impl McapSource {
                 },
             };
             if m.channel.topic == self.depth_topic {
-                let img = bag::decode_image(&m.channel, &m.data).map_err(|why| self.fail(&m, why))?;
+                let img =
+                    bag::decode_image(&m.channel, &m.data).map_err(|why| self.fail(&m, why))?;
                 return Ok(Some((m, img)));
             }
             if Some(&m.channel.topic) == self.colour_topic.as_ref() {
@@ -316,7 +331,8 @@ impl Source for McapSource {
         depth_mm.copy_from_slice(&self.depth_buf);
         // The colour of this stamp may follow the depth: look ahead to the
         // next depth message for it.
-        if self.colour_topic.is_some() && self.colour.as_ref().is_none_or(|(s, _)| *s != img.stamp_ns)
+        if self.colour_topic.is_some()
+            && self.colour.as_ref().is_none_or(|(s, _)| *s != img.stamp_ns)
         {
             while let Some(next) = self.read()? {
                 if next.channel.topic == self.depth_topic {

@@ -129,7 +129,11 @@ fn a_ros2_bag_plays_through_the_pipeline_and_the_saved_mcap_reads_in_python() {
         .arg(WRITER)
         .arg(&bag)
         .arg(&dir)
-        .args([FRAMES.to_string(), k.width.to_string(), k.height.to_string()])
+        .args([
+            FRAMES.to_string(),
+            k.width.to_string(),
+            k.height.to_string(),
+        ])
         .args([k.fx, k.fy, k.cx, k.cy].map(|v| v.to_string()))
         .output()
         .expect("running the Python writer");
@@ -142,8 +146,15 @@ fn a_ros2_bag_plays_through_the_pipeline_and_the_saved_mcap_reads_in_python() {
     // A missing topic lists what the file has.
     let bag_s = bag.to_string_lossy().into_owned();
     let out = Command::new(pcs_tests::pcs_bin())
-        .args(["acquire", "--camera", "1", "--source", "mcap", "--file", &bag_s])
-        .args(["--depth-topic", "/nope", "--instance", &unique_instance("mcapno")])
+        .args([
+            "acquire", "--camera", "1", "--source", "mcap", "--file", &bag_s,
+        ])
+        .args([
+            "--depth-topic",
+            "/nope",
+            "--instance",
+            &unique_instance("mcapno"),
+        ])
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -247,7 +258,10 @@ fn a_ros2_bag_plays_through_the_pipeline_and_the_saved_mcap_reads_in_python() {
         assert!(seq < FRAMES, "seq {seq}");
         let expected = reference_points(1, seq, &crop);
         assert!(expected.len() > 500);
-        assert_eq!(f.points, expected, "bag frame {seq}: points differ from the reference");
+        assert_eq!(
+            f.points, expected,
+            "bag frame {seq}: points differ from the reference"
+        );
     }
     eprintln!(
         "{} of {FRAMES} bag frames received, points equal to the reference",
@@ -278,7 +292,10 @@ fn a_ros2_bag_plays_through_the_pipeline_and_the_saved_mcap_reads_in_python() {
         v["schemas"],
         serde_json::json!([["foxglove.PointCloud", "jsonschema"]])
     );
-    assert_eq!(v["channels"], serde_json::json!([["/pcs/camera1/points", "json"]]));
+    assert_eq!(
+        v["channels"],
+        serde_json::json!([["/pcs/camera1/points", "json"]])
+    );
     let clouds = v["clouds"].as_array().unwrap();
     assert_eq!(v["counts"]["/pcs/camera1/points"], clouds.len());
     assert!(clouds.len() >= 9, "{} clouds saved", clouds.len());

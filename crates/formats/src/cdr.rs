@@ -34,9 +34,12 @@ impl<'a> Cursor<'a> {
             field: "encapsulation header",
             why,
         };
-        let (header, body) = data
-            .split_at_checked(4)
-            .ok_or_else(|| err(format!("{} bytes, a CDR message has at least 4", data.len())))?;
+        let (header, body) = data.split_at_checked(4).ok_or_else(|| {
+            err(format!(
+                "{} bytes, a CDR message has at least 4",
+                data.len()
+            ))
+        })?;
         let little = match header.get(..2) {
             Some([0, 1]) => true,
             Some([0, 0]) => false,
@@ -284,7 +287,12 @@ pub(crate) mod tests {
     fn camera_info_aligns_its_doubles_to_eight() {
         let mut m = Writer::new();
         // An odd-length frame id makes the doubles need padding.
-        m.u32(1).u32(2).string("ab").u32(424).u32(512).string("plumb_bob");
+        m.u32(1)
+            .u32(2)
+            .string("ab")
+            .u32(424)
+            .u32(512)
+            .string("plumb_bob");
         m.u32(5);
         for v in [0.1, 0.2, 0.0, 0.0, 0.3] {
             m.f64(v);

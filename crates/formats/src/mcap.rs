@@ -224,7 +224,13 @@ impl McapWriter {
         }
     }
 
-    fn write(&mut self, topic: &str, schema: &'static str, time_ns: u64, json: &[u8]) -> Result<(), McapError> {
+    fn write(
+        &mut self,
+        topic: &str,
+        schema: &'static str,
+        time_ns: u64,
+        json: &[u8],
+    ) -> Result<(), McapError> {
         let (channel, sequence) = match self.channels.get_mut(topic) {
             Some((id, seq)) => {
                 *seq += 1;
@@ -575,10 +581,11 @@ pub fn decode_image(c: &ChannelInfo, data: &[u8]) -> Result<DecodedImage, String
             })
         }
         (RAW_IMAGE, "json") => {
-            let v: serde_json::Value = serde_json::from_slice(data)
-                .map_err(|e| format!("{RAW_IMAGE} JSON: {e}"))?;
+            let v: serde_json::Value =
+                serde_json::from_slice(data).map_err(|e| format!("{RAW_IMAGE} JSON: {e}"))?;
             let dim = |k: &str| {
-                json_u64(&v, k).and_then(|n| u32::try_from(n).map_err(|_| format!("{k} = {n}: too large")))
+                json_u64(&v, k)
+                    .and_then(|n| u32::try_from(n).map_err(|_| format!("{k} = {n}: too large")))
             };
             let encoded = v
                 .get("data")
@@ -676,7 +683,10 @@ impl DecodedImage {
             "16UC1" | "mono16" => {
                 for row in self.rows(2)? {
                     out.extend(row.chunks_exact(2).map(|b| {
-                        let b = [b.first().copied().unwrap_or(0), b.get(1).copied().unwrap_or(0)];
+                        let b = [
+                            b.first().copied().unwrap_or(0),
+                            b.get(1).copied().unwrap_or(0),
+                        ];
                         if self.big_endian {
                             u16::from_be_bytes(b)
                         } else {
@@ -727,9 +737,10 @@ impl DecodedImage {
             }
         };
         for row in self.rows(n)? {
-            out.extend(row.chunks_exact(n).map(|p| {
-                order.map(|i| p.get(i).copied().unwrap_or(0))
-            }));
+            out.extend(
+                row.chunks_exact(n)
+                    .map(|p| order.map(|i| p.get(i).copied().unwrap_or(0))),
+            );
         }
         Ok(())
     }
@@ -756,11 +767,17 @@ mod tests {
         let mut w = McapWriter::create(&path, true).unwrap();
         let depth: Vec<u16> = (0..12).map(|i| i * 100).collect();
         let bytes: Vec<u8> = depth.iter().flat_map(|d| d.to_le_bytes()).collect();
-        w.raw_image("/d", "cam", 5, 4, 3, "16UC1", 8, &bytes).unwrap();
+        w.raw_image("/d", "cam", 5, 4, 3, "16UC1", 8, &bytes)
+            .unwrap();
         w.camera_calibration("/info", "cam", 5, 4, 3, [1.0, 2.0, 3.0, 4.0])
             .unwrap();
-        w.point_cloud("/p", "field", 6, [([1.0f32, 2.0, 3.0], [1u8, 2, 3, 255])].into_iter())
-            .unwrap();
+        w.point_cloud(
+            "/p",
+            "field",
+            6,
+            [([1.0f32, 2.0, 3.0], [1u8, 2, 3, 255])].into_iter(),
+        )
+        .unwrap();
         let size = w.finish().unwrap();
         assert_eq!(size, std::fs::metadata(&path).unwrap().len());
         let mut r = McapReader::open(&path).unwrap();
@@ -821,7 +838,10 @@ mod tests {
         decode_image(&c, &msg).unwrap().rgb(&mut rgb).unwrap();
         assert_eq!(rgb, vec![[3, 2, 1], [7, 6, 5]]);
         let msg = cdr::tests::image_message(2, 2, "16UC1", 4, &[0; 6]);
-        let e = decode_image(&c, &msg).unwrap().depth_mm(&mut mm).unwrap_err();
+        let e = decode_image(&c, &msg)
+            .unwrap()
+            .depth_mm(&mut mm)
+            .unwrap_err();
         assert!(e.contains("needs 8"), "{e}");
     }
 }

@@ -435,7 +435,9 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
         SourceKind::Kinect2 => Source::Kinect2 { serial: t.serial },
         SourceKind::Kinect1 => Source::Kinect1 { index: t.index },
         // Not a deployment source (yet): `pcs acquire --source mcap`.
-        SourceKind::Mcap => bail!("source = \"mcap\": not in deployment files; run pcs acquire --source mcap"),
+        SourceKind::Mcap => {
+            bail!("source = \"mcap\": not in deployment files; run pcs acquire --source mcap")
+        }
         SourceKind::Images => {
             let depth_dir = resolve(
                 t.depth_dir

@@ -269,7 +269,10 @@ pub fn run(args: ExportArgs) -> anyhow::Result<()> {
 /// (`crate::mcap_out`), progress on stderr.
 fn export_mcap(args: &ExportArgs) -> anyhow::Result<()> {
     let Some(path) = &args.recording else {
-        anyhow::bail!("--out {}: MCAP is exported from a --recording", args.out.display());
+        anyhow::bail!(
+            "--out {}: MCAP is exported from a --recording",
+            args.out.display()
+        );
     };
     if args.depth.is_some() || args.frame.is_some() || args.pose.is_some() || args.organized {
         anyhow::bail!(
@@ -287,13 +290,14 @@ fn export_mcap(args: &ExportArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let intrinsics = if let (Some(fx), Some(fy), Some(cx), Some(cy)) = (args.fx, args.fy, args.cx, args.cy) {
-        Some([fx, fy, cx, cy])
-    } else if args.intrinsics.is_none() && header.has_intrinsics() {
-        Some([header.fx, header.fy, header.cx, header.cy])
-    } else {
-        None
-    };
+    let intrinsics =
+        if let (Some(fx), Some(fy), Some(cx), Some(cy)) = (args.fx, args.fy, args.cx, args.cy) {
+            Some([fx, fy, cx, cy])
+        } else if args.intrinsics.is_none() && header.has_intrinsics() {
+            Some([header.fx, header.fy, header.cx, header.cy])
+        } else {
+            None
+        };
     if args.out.exists() && !args.force {
         anyhow::bail!(
             "--out {} exists: give --force to replace it (it is left as it is)",

@@ -39,6 +39,7 @@ impl CameraMcap {
 
     /// Appends one frame; the first also writes the calibration and pose
     /// (intrinsics: `intrinsics` [fx, fy, cx, cy], or `calibration`'s).
+    #[allow(clippy::too_many_arguments)] // one frame's parts, as the native writer takes them
     pub fn append(
         &mut self,
         time_ns: u64,

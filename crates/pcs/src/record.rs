@@ -541,13 +541,19 @@ fn run_mcap(args: &RecordArgs, calibration: Option<CalibrationFile>) -> anyhow::
                 }
             }
             first_at.get_or_insert_with(Instant::now);
+            // Without --calibration, the intrinsics acquire sends with the
+            // frames (a Kinect v2's own), as the native format keeps them.
+            let carried = h
+                .intrinsics()
+                .filter(|_| calibration.is_none())
+                .map(|k| [k.fx, k.fy, k.cx, k.cy]);
             out.append(
                 h.capture_time_ns,
                 h.width,
                 h.height,
                 depth,
                 bytemuck_rgb(colour),
-                None,
+                carried,
                 calibration.as_ref(),
             )?;
             drop(sample);

@@ -38,7 +38,10 @@ impl SaveArgs {
         if self.save_every == 0 {
             bail!("--save-every 0: must be at least 1");
         }
-        if dir.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap")) {
+        if dir
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+        {
             if self.save_every != 1 {
                 bail!("--save-every: not with an MCAP --save (every camera frame is written once)");
             }
@@ -201,9 +204,7 @@ impl McapSink {
             progress
                 .points
                 .fetch_add(frame.points.len() as u64, Ordering::Relaxed);
-            progress
-                .bytes
-                .store(self.writer.bytes(), Ordering::Relaxed);
+            progress.bytes.store(self.writer.bytes(), Ordering::Relaxed);
         }
         Ok(())
     }
@@ -219,7 +220,11 @@ impl Saver {
         match sink.writer.finish() {
             Ok(bytes) => self.progress.bytes.store(bytes, Ordering::Relaxed),
             Err(e) => {
-                let mut error = self.progress.error.lock().unwrap_or_else(PoisonError::into_inner);
+                let mut error = self
+                    .progress
+                    .error
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner);
                 error.get_or_insert(format!("--save: {e}"));
             }
         }

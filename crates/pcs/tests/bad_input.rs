@@ -77,10 +77,26 @@ impl Fixtures {
 fn good_mcap(f: &Fixtures) -> String {
     let path = f.path("mcap-good.mcap");
     let mut w = pcs_formats::mcap::McapWriter::create(&path, true).unwrap();
-    w.raw_image("/pcs/camera1/depth", "camera1", 1, 4, 2, "16UC1", 8, &[0; 16])
-        .unwrap();
-    w.camera_calibration("/pcs/camera1/camera_info", "camera1", 1, 4, 2, [2.0, 2.0, 2.0, 1.0])
-        .unwrap();
+    w.raw_image(
+        "/pcs/camera1/depth",
+        "camera1",
+        1,
+        4,
+        2,
+        "16UC1",
+        8,
+        &[0; 16],
+    )
+    .unwrap();
+    w.camera_calibration(
+        "/pcs/camera1/camera_info",
+        "camera1",
+        1,
+        4,
+        2,
+        [2.0, 2.0, 2.0, 1.0],
+    )
+    .unwrap();
     w.finish().unwrap();
     path
 }
