@@ -541,6 +541,12 @@ fn run_mcap(args: &RecordArgs, calibration: Option<CalibrationFile>) -> anyhow::
                 }
             }
             first_at.get_or_insert_with(Instant::now);
+            // Without --calibration, the intrinsics acquire sends with the
+            // frames (a Kinect v2's own), as the native format keeps them.
+            let carried = h
+                .intrinsics()
+                .filter(|_| calibration.is_none())
+                .map(|k| [k.fx, k.fy, k.cx, k.cy]);
             let image = crate::mcap_out::DepthImage {
                 time_ns: h.capture_time_ns,
                 width: h.width,
@@ -548,7 +554,7 @@ fn run_mcap(args: &RecordArgs, calibration: Option<CalibrationFile>) -> anyhow::
                 depth_mm: depth,
                 colour: bytemuck_rgb(colour),
             };
-            out.append(&image, None, calibration.as_ref())?;
+            out.append(&image, carried, calibration.as_ref())?;
             drop(sample);
             let every = if interactive { 0.25 } else { 5.0 };
             if last_print.elapsed().as_secs_f64() >= every {
