@@ -308,7 +308,12 @@ pub fn reference_points_of(
     let (depth, colour) = frame.pixels();
     deprojector.deproject(depth, colour, &mut field);
     let mut kept = FieldCloud::boxed_zeroed();
-    pcs_filter::crop(&field, crop, &mut kept);
+    // What the filter stage keeps by default: the crop, without outliers.
+    pcs_filter::Filter::new(*crop, Some(pcs_filter::OutlierRule::default())).apply(
+        &field,
+        calibration.intrinsics.width as usize,
+        &mut kept,
+    );
     let mut points = Vec::new();
     pcs_publish::pack_points(&kept, &mut points);
     points
