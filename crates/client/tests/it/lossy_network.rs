@@ -19,7 +19,8 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use pcs_client::wire::{
-    DEFAULT_MAX_FRAMES_IN_PROGRESS, FrameHeader, WirePoint, decode, encode_frame, seq_is_newer,
+    DEFAULT_MAX_FRAMES_IN_PROGRESS, FrameEncoder, FrameHeader, V2Options, WirePoint, decode,
+    encode_frame, seq_is_newer,
 };
 use pcs_client::{CameraEndpoint, CameraStats, Client, ClientConfig, MergedCloud};
 use socket2::{Domain, Protocol, Socket, Type};
@@ -365,10 +366,12 @@ struct InlineRelay {
     in_burst: bool,
     sent_datagrams: u64,
     dropped_datagrams: u64,
+    /// Wire version 1 or 2 (compact: fewer, fuller datagrams).
+    encoder: FrameEncoder,
 }
 
 impl InlineRelay {
-    fn new(to: CameraEndpoint, loss: Loss, seed: u64) -> Self {
+    fn new(to: CameraEndpoint, loss: Loss, seed: u64, version: u8) -> Self {
         let out = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP)).unwrap();
         out.set_multicast_if_v4(&LOOPBACK).unwrap();
         out.set_multicast_loop_v4(true).unwrap();
@@ -382,6 +385,10 @@ impl InlineRelay {
             in_burst: false,
             sent_datagrams: 0,
             dropped_datagrams: 0,
+            encoder: match version {
+                1 => FrameEncoder::new(),
+                _ => FrameEncoder::v2(V2Options::default()),
+            },
         }
     }
 
@@ -405,11 +412,12 @@ impl InlineRelay {
 
     fn relay_frame(&mut self, seq: u32) {
         let mut datagrams = Vec::new();
-        encode_frame(&header(seq), &frame_points(seq), |d| {
-            datagrams.push(d.to_vec());
-            Ok::<(), Infallible>(())
-        })
-        .unwrap();
+        self.encoder
+            .encode(&header(seq), &frame_points(seq), |d| {
+                datagrams.push(d.to_vec());
+                Ok::<(), Infallible>(())
+            })
+            .unwrap();
         for i in (1..datagrams.len()).rev() {
             let j = self.rng.below(i as u64 + 1) as usize;
             datagrams.swap(i, j);
@@ -437,7 +445,13 @@ struct Delivery {
 /// Sends `frames` frames through an [`InlineRelay`] and returns the fraction
 /// of the sent points the client delivered. Every delivered frame is checked
 /// to hold only points it was sent with, in order, and no frame twice.
-fn delivered_fraction(port: u16, loss: Loss, seed: u64, accept_partial: bool) -> Delivery {
+fn delivered_fraction(
+    port: u16,
+    loss: Loss,
+    seed: u64,
+    accept_partial: bool,
+    version: u8,
+) -> Delivery {
     let ep = CameraEndpoint {
         camera_id: CAM,
         group: Ipv4Addr::new(239, 255, 198, 2),
@@ -452,7 +466,7 @@ fn delivered_fraction(port: u16, loss: Loss, seed: u64, accept_partial: bool) ->
         ..ClientConfig::new(vec![ep])
     })
     .unwrap();
-    let mut relay = InlineRelay::new(ep, loss, seed);
+    let mut relay = InlineRelay::new(ep, loss, seed, version);
     let frames = 400u32;
     let mut sent_points = 0u64;
     for seq in 1..=frames {
@@ -526,17 +540,23 @@ fn partial_frames_deliver_most_points_under_loss() {
         ),
     ];
     println!(
-        "{:<12} {:>6} | {:>22} | {:>30}",
-        "loss", "lost", "complete only: points", "partial frames: points (partial)"
+        "{:<3} {:<12} {:>6} | {:>22} | {:>30}",
+        "v", "loss", "lost", "complete only: points", "partial frames: points (partial)"
     );
-    for (k, (name, loss)) in cases.into_iter().enumerate() {
-        let port = 52010 + 2 * k as u16;
+    // Version 2 sends a frame in about a third as many datagrams, each
+    // holding about three times the points (the same seeds, another
+    // datagram count: not the same datagrams lost).
+    let runs = [1u8, 2]
+        .into_iter()
+        .flat_map(|v| cases.into_iter().enumerate().map(move |(k, c)| (v, k, c)));
+    for (version, k, (name, loss)) in runs {
+        let port = 52010 + 20 * u16::from(version - 1) + 2 * k as u16;
         // The same seed: both modes see the same datagrams lost.
         let seed = 0x2545_f491_4f6c_dd1d ^ k as u64;
-        let complete = delivered_fraction(port, loss, seed, false);
-        let partial = delivered_fraction(port + 1, loss, seed, true);
+        let complete = delivered_fraction(port, loss, seed, false, version);
+        let partial = delivered_fraction(port + 1, loss, seed, true, version);
         println!(
-            "{name:<12} {:>5.1}% | {:>8.1}% ({:>3} frames) | {:>8.1}% ({:>3} frames, {:>3} partial) \
+            "v{version}  {name:<12} {:>5.1}% | {:>8.1}% ({:>3} frames) | {:>8.1}% ({:>3} frames, {:>3} partial) \
              client says {:.3}",
             100.0 * partial.loss_fraction,
             100.0 * complete.points_fraction,
