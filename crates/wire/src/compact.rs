@@ -90,10 +90,10 @@ pub(crate) fn code_len(v: u32, k: u32) -> u32 {
 
 /// Chooses each channel's parameter for the residuals of a window of points:
 /// the k with the fewest bits in all. Costs are counted from a histogram of
-/// the values' bit lengths (exact: for `bitlen(v) = b`, the code has
-/// `k + 1 + 2·max(0, b - k)` bits, or one bit less when `v + 2^k` does not
-/// carry into bit `b`; the histogram takes the longer, close enough to
-/// choose k).
+/// the values' bit lengths, not the values: for `bitlen(v) = b` the code
+/// has `k + 1 + 2·max(0, b − k)` bits, or two fewer when `b > k` and
+/// `v + 2^k` does not carry into bit `b`; counting the longer is close
+/// enough to choose k, and 18 buckets are cheaper than every value.
 pub(crate) fn choose_parameters(window: &[[u32; CHANNELS]]) -> [u32; CHANNELS] {
     let mut hist = [[0u32; 18]; CHANNELS];
     for r in window {
