@@ -157,6 +157,7 @@ fn kernels(c: &mut Criterion) {
     // Four cameras' frames reassembled and merged into one cloud, as a
     // client does per merged frame.
     let cameras: Vec<Fixture> = (1..=4).map(fixture).collect();
+    wire_bytes_per_camera(&cameras);
     let total: usize = cameras.iter().map(|c| c.wire_points.len()).sum();
     let mut group = c.benchmark_group("merge");
     group.throughput(Throughput::Elements(total as u64));
@@ -283,6 +284,43 @@ fn wire_versions(c: &mut Criterion, f: &Fixture) {
         }
     }
     group.finish();
+}
+
+/// Bytes a point and bytes a second (30 fps) of each camera's frame in
+/// both wire versions, printed beside the timings.
+fn wire_bytes_per_camera(cameras: &[Fixture]) {
+    let key = AuthKey::new(b"a 32-byte key for the benchmark!").expect("key");
+    eprintln!(
+        "wire bytes, frame 0: camera | points | v1 B/pt | v2 B/pt | v2 tagged B/pt | v1 MB/s | v2 MB/s at 30 fps"
+    );
+    for (camera, f) in (1u16..).zip(cameras) {
+        let h = header(camera, &f.wire_points);
+        let bytes = |mut encoder: FrameEncoder| {
+            let mut n = 0usize;
+            encoder
+                .encode(&h, &f.wire_points, |d| {
+                    n += d.len();
+                    Ok::<(), ()>(())
+                })
+                .expect("encodes");
+            n as f64
+        };
+        let points = f.wire_points.len() as f64;
+        let v1 = bytes(FrameEncoder::new());
+        let v2 = bytes(FrameEncoder::v2(V2Options::default()));
+        let tagged = bytes(FrameEncoder::v2(V2Options {
+            field_id: 1,
+            key: Some(key.clone()),
+        }));
+        eprintln!(
+            "wire bytes, frame 0: {camera} | {points} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2}",
+            v1 / points,
+            v2 / points,
+            tagged / points,
+            v1 * 30.0 / 1e6,
+            v2 * 30.0 / 1e6
+        );
+    }
 }
 
 criterion_group!(benches, kernels);
