@@ -18,6 +18,7 @@ impl AcquireArgs {
             source: SourceKind::Sim,
             scene: SceneArg::Match,
             clutter: false,
+            empty_field: false,
             seed: sim::SimConfig::DEFAULT_SEED,
             noise: NoiseArg::On,
             sim_camera: None,
@@ -25,6 +26,9 @@ impl AcquireArgs {
             start_at_ns: None,
             frames: None,
             recording: None,
+            file: None,
+            depth_topic: None,
+            colour_topic: None,
             looping: false,
             depth_dir: None,
             colour_dir: None,
@@ -34,6 +38,9 @@ impl AcquireArgs {
             fy: None,
             cx: None,
             cy: None,
+            serial: None,
+            pipeline: None,
+            index: None,
             instance: instance.to_owned(),
             reconnect: false,
             fail_after_frames: None,
@@ -51,6 +58,7 @@ impl AcquireArgs {
             source,
             scene,
             clutter,
+            empty_field,
             seed,
             noise,
             sim_camera,
@@ -58,6 +66,9 @@ impl AcquireArgs {
             start_at_ns,
             frames,
             recording,
+            file,
+            depth_topic,
+            colour_topic,
             looping,
             depth_dir,
             colour_dir,
@@ -67,6 +78,9 @@ impl AcquireArgs {
             fy,
             cx,
             cy,
+            serial,
+            pipeline,
+            index,
             instance,
             reconnect,
             fail_after_frames,
@@ -77,6 +91,7 @@ impl AcquireArgs {
             .option("--source", value_name(source))
             .option("--scene", value_name(scene))
             .flag("--clutter", *clutter)
+            .flag("--empty-field", *empty_field)
             .option("--seed", seed.to_string())
             .option("--noise", value_name(noise))
             .optional("--sim-camera", shown(sim_camera))
@@ -84,6 +99,9 @@ impl AcquireArgs {
             .optional("--start-at-ns", shown(start_at_ns))
             .optional("--frames", shown(frames))
             .optional("--recording", recording.as_ref())
+            .optional("--file", file.as_ref())
+            .optional("--depth-topic", depth_topic.as_ref())
+            .optional("--colour-topic", colour_topic.as_ref())
             .flag("--loop", *looping)
             .optional("--depth-dir", depth_dir.as_ref())
             .optional("--colour-dir", colour_dir.as_ref())
@@ -93,6 +111,9 @@ impl AcquireArgs {
             .optional("--fy", shown(fy))
             .optional("--cx", shown(cx))
             .optional("--cy", shown(cy))
+            .optional("--serial", serial.as_ref())
+            .optional("--pipeline", pipeline.as_ref().map(value_name))
+            .optional("--index", shown(index))
             .option("--instance", instance)
             .flag("--reconnect", *reconnect)
             .optional("--fail-after-frames", shown(fail_after_frames))
@@ -117,6 +138,8 @@ fn value_name(value: &impl clap::ValueEnum) -> String {
 #[cfg(test)]
 mod tests {
     use std::path::PathBuf;
+
+    use crate::PipelineArg;
 
     use super::*;
 
@@ -151,6 +174,7 @@ mod tests {
             source: SourceKind::Images,
             scene: SceneArg::Calibration,
             clutter: true,
+            empty_field: true,
             seed: 987_654_321_012,
             noise: NoiseArg::Off,
             sim_camera: Some(3),
@@ -158,6 +182,9 @@ mod tests {
             start_at_ns: Some(1_797_000_000_123_456_789),
             frames: Some(1800),
             recording: Some(PathBuf::from("/data/match one.pcsrec")),
+            file: Some(PathBuf::from("bag one.mcap")),
+            depth_topic: Some("/kinect2/sd/image_depth_rect".into()),
+            colour_topic: Some("-colour".into()),
             looping: true,
             depth_dir: Some(PathBuf::from("-depth")),
             colour_dir: Some(PathBuf::from("colour")),
@@ -167,13 +194,22 @@ mod tests {
             fy: Some(365.5),
             cx: Some(-0.25),
             cy: Some(212.0),
+            serial: Some("-011054343347".into()),
+            pipeline: Some(PipelineArg::Cuda),
+            index: Some(3),
             instance: "run-2".into(),
             reconnect: true,
             fail_after_frames: Some(90),
             fail_for_ms: Some(2000),
         };
         assert_eq!(parse(&every.to_args()), every);
-        for source in [SourceKind::Sim, SourceKind::Replay] {
+        for source in [
+            SourceKind::Sim,
+            SourceKind::Replay,
+            SourceKind::Mcap,
+            SourceKind::Kinect2,
+            SourceKind::Kinect1,
+        ] {
             let args = AcquireArgs {
                 source,
                 ..AcquireArgs::new(2, "x")

@@ -10,13 +10,22 @@
 //! `pcs record` recording played with its recorded sequence numbers
 //! (`--source replay --recording FILE`); [`images::ImageFolderSource`], a
 //! folder of depth images (`--source images --depth-dir DIR`).
-//! `docs/RECORDING.md` describes the last two.
+//! `docs/RECORDING.md` describes the last two. Device sources, each behind
+//! a cargo feature (off by default) so a build needs no device library:
+//! a Kinect v2 through libfreenect2 (`--source kinect2`, [`kinect2`],
+//! feature `kinect2`) and a Kinect v1 through libfreenect (`--source
+//! kinect1`, [`kinect1`], feature `kinect1`); [`devices`] lists the
+//! cameras the built-in libraries see (`pcs devices`).
 //!
 //! What it is not: no geometry beyond what a source needs to produce depth;
 //! deprojection is the transform stage's job.
 
 mod cli;
+pub mod devices;
 pub mod images;
+pub mod kinect1;
+pub mod kinect2;
+pub mod mcap;
 mod pacing;
 pub mod replay;
 
@@ -63,6 +72,11 @@ pub trait Source {
     /// the stage numbers frames by index.
     fn recorded_seq(&self) -> Option<u64> {
         None
+    }
+    /// The device's own clock for the frame just read, in its ticks
+    /// (`FrameHeader::device_ticks`); 0: the source has none.
+    fn device_ticks(&self) -> u64 {
+        0
     }
     /// Writes frame `index` into `depth_mm` and `colour`, both exactly
     /// `width × height` long. May block until a device delivers.
@@ -111,6 +125,90 @@ pub enum SourceKind {
     Replay,
     /// A folder of 16-bit depth PNG/TIFF images (`--depth-dir DIR`), in name order.
     Images,
+    /// Depth (and colour) images of an MCAP file (`--file BAG.mcap
+    /// --depth-topic T`): ROS 2 `sensor_msgs/msg/Image` or pcs's own
+    /// `foxglove.RawImage`.
+    Mcap,
+    /// A Kinect v2 through libfreenect2 (`--serial S`, `--pipeline`); needs
+    /// the `kinect2` feature.
+    Kinect2,
+    /// A Kinect v1 through libfreenect (`--index N`); needs the `kinect1`
+    /// feature.
+    Kinect1,
+}
+
+impl SourceKind {
+    /// The name `--source` and the deployment file's `source` take.
+    pub fn name(self) -> &'static str {
+        match self {
+            SourceKind::Sim => "sim",
+            SourceKind::Replay => "replay",
+            SourceKind::Images => "images",
+            SourceKind::Mcap => "mcap",
+            SourceKind::Kinect2 => "kinect2",
+            SourceKind::Kinect1 => "kinect1",
+        }
+    }
+
+    /// The cargo feature a device source needs (`None`: always built).
+    pub fn feature(self) -> Option<&'static str> {
+        match self {
+            SourceKind::Sim | SourceKind::Replay | SourceKind::Images | SourceKind::Mcap => None,
+            SourceKind::Kinect2 => Some("kinect2"),
+            SourceKind::Kinect1 => Some("kinect1"),
+        }
+    }
+
+    /// Whether this build can open the source (a device source only with
+    /// its feature).
+    pub fn is_built(self) -> bool {
+        match self {
+            SourceKind::Sim | SourceKind::Replay | SourceKind::Images | SourceKind::Mcap => true,
+            SourceKind::Kinect2 => cfg!(feature = "kinect2"),
+            SourceKind::Kinect1 => cfg!(feature = "kinect1"),
+        }
+    }
+
+    /// `Err` naming `what` (the option or key that asked for the source),
+    /// the missing feature and how to build with it, when this build lacks
+    /// the source.
+    pub fn check_built(self, what: &str) -> anyhow::Result<()> {
+        match self.feature() {
+            Some(feature) if !self.is_built() => Err(not_built(what, feature)),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The error of a device source this build lacks: `what` (the option or
+/// key) asked for it, `feature` is how to get it.
+fn not_built(what: &str, feature: &str) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{what}: this pcs was built without the `{feature}` feature \
+         (no device support); build it with `cargo build --release --features {feature}`"
+    )
+}
+
+impl SourceKind {
+    /// [`check_built`](Self::check_built)'s error, for the code a build
+    /// without the feature keeps.
+    #[cfg(not(feature = "kinect1"))]
+    fn not_built(self, what: &str) -> anyhow::Error {
+        not_built(what, self.feature().unwrap_or(self.name()))
+    }
+}
+
+/// libfreenect2's depth processing of a Kinect v2 (`--pipeline`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PipelineArg {
+    /// On the CPU (slowest; needs nothing else).
+    Cpu,
+    /// OpenGL.
+    Gl,
+    /// OpenCL.
+    Cl,
+    /// CUDA.
+    Cuda,
 }
 
 /// What the simulated camera looks at.
@@ -148,6 +246,10 @@ pub struct AcquireArgs {
     /// With `--scene calibration`: boxes, two robots and a wall around the boards.
     #[arg(long)]
     pub clutter: bool,
+    /// The scene's field and goals without robots, ball or referee: the
+    /// empty field `pcs background` learns from.
+    #[arg(long)]
+    pub empty_field: bool,
     /// Seed of the simulated sensor noise (and of the humanoid match).
     #[arg(long, default_value_t = sim::SimConfig::DEFAULT_SEED)]
     pub seed: u64,
@@ -177,7 +279,17 @@ pub struct AcquireArgs {
     /// `--source replay`: the recording to play (made by `pcs record`).
     #[arg(long, value_name = "FILE")]
     pub recording: Option<PathBuf>,
-    /// `--source replay|images`: start again at the end instead of ending
+    /// `--source mcap`: the MCAP file to play.
+    #[arg(long, value_name = "BAG.mcap")]
+    pub file: Option<PathBuf>,
+    /// `--source mcap`: the topic of the depth images (16UC1 mm or 32FC1 m).
+    #[arg(long, value_name = "TOPIC")]
+    pub depth_topic: Option<String>,
+    /// `--source mcap`: the topic of the colour images registered to the
+    /// depth (rgb8, bgr8, rgba8, bgra8); grey without.
+    #[arg(long, value_name = "TOPIC", alias = "color-topic")]
+    pub colour_topic: Option<String>,
+    /// `--source replay|images|mcap`: start again at the end instead of ending
     /// the stage.
     #[arg(long = "loop")]
     pub looping: bool,
@@ -209,6 +321,18 @@ pub struct AcquireArgs {
     /// Principal point y in pixels (with `--fx`).
     #[arg(long)]
     pub cy: Option<f64>,
+    /// `--source kinect2`: the device's serial number (`pcs devices` lists
+    /// them; default: the first device).
+    #[arg(long, value_name = "S")]
+    pub serial: Option<String>,
+    /// `--source kinect2`: libfreenect2's depth processing pipeline
+    /// (default: the fastest this PC has).
+    #[arg(long, value_enum)]
+    pub pipeline: Option<PipelineArg>,
+    /// `--source kinect1`: the device's index in libfreenect's list
+    /// (`pcs devices`; default 0, the first).
+    #[arg(long, value_name = "N")]
+    pub index: Option<u32>,
     /// Shared-memory instance (keeps separate pcs runs apart).
     #[arg(long, default_value = "default")]
     pub instance: String,
@@ -238,16 +362,17 @@ impl AcquireArgs {
             (SceneArg::HumanoidMatch, false) => sim::SceneKind::HumanoidMatch,
             (SceneArg::Calibration, clutter) => sim::SceneKind::Calibration { clutter },
         };
-        Ok(sim::SimConfig::new(scene, self.seed).with_noise(self.noise == NoiseArg::On))
+        let config = sim::SimConfig::new(scene, self.seed).with_noise(self.noise == NoiseArg::On);
+        Ok(if self.empty_field {
+            config.emptied()
+        } else {
+            config
+        })
     }
 
     /// Checks that only the chosen source's options are given.
     pub fn check_source_options(&self) -> anyhow::Result<()> {
-        let source = match self.source {
-            SourceKind::Sim => "sim",
-            SourceKind::Replay => "replay",
-            SourceKind::Images => "images",
-        };
+        let source = self.source.name();
         let given = |on: bool, option: &str, sources: &[&str]| {
             if on && !sources.contains(&source) {
                 anyhow::bail!(
@@ -259,9 +384,13 @@ impl AcquireArgs {
         };
         given(self.sim_camera.is_some(), "--sim-camera", &["sim"])?;
         given(self.clutter, "--clutter", &["sim"])?;
+        given(self.empty_field, "--empty-field", &["sim"])?;
         given(self.start_at_ns.is_some(), "--start-at-ns", &["sim"])?;
         given(self.recording.is_some(), "--recording", &["replay"])?;
-        given(self.looping, "--loop", &["replay", "images"])?;
+        given(self.looping, "--loop", &["replay", "images", "mcap"])?;
+        given(self.file.is_some(), "--file", &["mcap"])?;
+        given(self.depth_topic.is_some(), "--depth-topic", &["mcap"])?;
+        given(self.colour_topic.is_some(), "--colour-topic", &["mcap"])?;
         given(self.depth_dir.is_some(), "--depth-dir", &["images"])?;
         given(self.colour_dir.is_some(), "--colour-dir", &["images"])?;
         given(
@@ -272,7 +401,7 @@ impl AcquireArgs {
         given(
             self.calibration.is_some(),
             "--calibration",
-            &["images", "replay"],
+            &["images", "replay", "mcap"],
         )?;
         let flags = [self.fx, self.fy, self.cx, self.cy];
         given(
@@ -280,12 +409,17 @@ impl AcquireArgs {
             "--fx/--fy/--cx/--cy",
             &["images"],
         )?;
+        given(self.serial.is_some(), "--serial", &["kinect2"])?;
+        given(self.pipeline.is_some(), "--pipeline", &["kinect2"])?;
+        given(self.index.is_some(), "--index", &["kinect1"])?;
         Ok(())
     }
 
     /// The source the options ask for (`position`: the simulator's camera).
     pub fn open_source(&self, position: u16) -> anyhow::Result<Box<dyn Source>> {
         self.check_source_options()?;
+        self.source
+            .check_built(&format!("--source {}", self.source.name()))?;
         let calibration = self
             .calibration
             .as_deref()
@@ -356,6 +490,24 @@ impl AcquireArgs {
                     self.looping,
                 )?))
             }
+            SourceKind::Mcap => {
+                let path = self
+                    .file
+                    .as_deref()
+                    .ok_or_else(|| anyhow::anyhow!("--source mcap: needs --file BAG.mcap"))?;
+                let topic = self.depth_topic.as_deref().ok_or_else(|| {
+                    anyhow::anyhow!("--source mcap: needs --depth-topic TOPIC (the depth images)")
+                })?;
+                Ok(Box::new(mcap::McapSource::open(
+                    path,
+                    topic,
+                    self.colour_topic.as_deref(),
+                    self.looping,
+                    calibration.as_ref(),
+                )?))
+            }
+            SourceKind::Kinect2 => kinect2::open(self),
+            SourceKind::Kinect1 => kinect1::open(self),
         }
     }
 
@@ -421,7 +573,11 @@ pub fn open_source_with(
 ) -> anyhow::Result<Box<dyn Source>> {
     match kind {
         SourceKind::Sim => Ok(Box::new(simulated_camera_with(camera, config)?)),
-        SourceKind::Replay | SourceKind::Images => {
+        SourceKind::Replay
+        | SourceKind::Images
+        | SourceKind::Mcap
+        | SourceKind::Kinect2
+        | SourceKind::Kinect1 => {
             anyhow::bail!("--source {kind:?}: opened from its options (AcquireArgs::open_source)")
         }
     }
@@ -588,6 +744,10 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
         frame.header.height = intrinsics.height as u16;
         frame.header.seq = index;
         frame.header.capture_time_ns = received_ns;
+        frame.header.device_ticks = 0;
+        // Every source knows its intrinsics; a tap (pcs record) takes them
+        // from here, a device's own included.
+        frame.header.set_intrinsics(Some(&intrinsics));
         frame.header.times = Default::default();
         frame.header.times.acquired.received_ns = received_ns;
         let (depth, colour) = frame.pixels_mut();
@@ -601,6 +761,7 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
                 // (a device delivers it whole; the simulator has rendered
                 // it); what follows is the pipeline's latency.
                 frame.header.capture_time_ns = now_ns();
+                frame.header.device_ticks = source.device_ticks();
                 frames_read += 1;
             }
             Err(SourceError::End) if !args.reconnect => break,
@@ -868,6 +1029,31 @@ mod tests {
             "/nonexistent.rec",
         ]);
         assert!(norec.contains("/nonexistent.rec"), "{norec}");
+
+        let serial = e(&["--camera", "1", "--serial", "003"]);
+        assert!(
+            serial.contains("--serial: only with --source kinect2 (this is --source sim)"),
+            "{serial}"
+        );
+        let pipeline = e(&["--camera", "1", "--source", "kinect1", "--pipeline", "gl"]);
+        assert!(
+            pipeline.contains("--pipeline: only with --source kinect2"),
+            "{pipeline}"
+        );
+        let index = e(&["--camera", "1", "--source", "kinect2", "--index", "0"]);
+        assert!(
+            index.contains("--index: only with --source kinect1 (this is --source kinect2)"),
+            "{index}"
+        );
+        for kind in [SourceKind::Kinect2, SourceKind::Kinect1] {
+            let name = kind.name();
+            let m = e(&["--camera", "1", "--source", name]);
+            let refused = format!(
+                "--source {name}: this pcs was built without the `{name}` feature (no device \
+                 support); build it with `cargo build --release --features {name}`"
+            );
+            assert_eq!(m.contains(&refused), !kind.is_built(), "{m}");
+        }
     }
 
     fn temp(tag: &str) -> std::path::PathBuf {

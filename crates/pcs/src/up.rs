@@ -63,6 +63,13 @@ pub struct UpArgs {
     pub endpoints: Vec<pcs_client::CameraEndpoint>,
     #[command(flatten)]
     pub crop: pcs_filter::CropArgs,
+    /// Every camera's outlier rule.
+    #[command(flatten)]
+    pub outliers: pcs_filter::OutlierArgs,
+    /// Simulated cameras show the field without robots, ball or referee:
+    /// what `pcs background` learns from.
+    #[arg(long)]
+    pub empty_field: bool,
     /// Scene every simulated camera renders (`docs/SIMULATOR.md`).
     #[arg(long, value_enum, default_value_t = pcs_acquire::SceneArg::Match)]
     pub scene: pcs_acquire::SceneArg,
@@ -537,6 +544,7 @@ fn stage_plans(
             // one) is taken at the same instant of the match, so a client
             // merging them sees one world, as with real cameras.
             plan.acquire.start_at_ns = Some(start_at_ns);
+            plan.acquire.empty_field = args.empty_field;
         }
         // A camera that goes away is reported offline and reopened, never
         // a reason for acquire to exit.
@@ -546,6 +554,8 @@ fn stage_plans(
             plan.acquire.fail_for_ms = Some(f.for_ms);
         }
         plan.filter.crop = c.crop.clone();
+        plan.filter.outliers = args.outliers.clone();
+        plan.filter.background = c.background.clone();
         plan.publish.interface = deployment.interface;
         plan.publish.ttl = deployment.ttl;
         plan.publish.group = Some(c.endpoint.group);
