@@ -269,7 +269,10 @@ pub fn run(args: ExportArgs) -> anyhow::Result<()> {
 /// (`crate::mcap_out`), progress on stderr.
 fn export_mcap(args: &ExportArgs) -> anyhow::Result<()> {
     let Some(path) = &args.recording else {
-        anyhow::bail!("--out {}: MCAP is exported from a --recording", args.out.display());
+        anyhow::bail!(
+            "--out {}: MCAP is exported from a --recording",
+            args.out.display()
+        );
     };
     if args.depth.is_some() || args.frame.is_some() || args.pose.is_some() || args.organized {
         anyhow::bail!(
@@ -287,13 +290,14 @@ fn export_mcap(args: &ExportArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let intrinsics = if let (Some(fx), Some(fy), Some(cx), Some(cy)) = (args.fx, args.fy, args.cx, args.cy) {
-        Some([fx, fy, cx, cy])
-    } else if args.intrinsics.is_none() && header.has_intrinsics() {
-        Some([header.fx, header.fy, header.cx, header.cy])
-    } else {
-        None
-    };
+    let intrinsics =
+        if let (Some(fx), Some(fy), Some(cx), Some(cy)) = (args.fx, args.fy, args.cx, args.cy) {
+            Some([fx, fy, cx, cy])
+        } else if args.intrinsics.is_none() && header.has_intrinsics() {
+            Some([header.fx, header.fy, header.cx, header.cy])
+        } else {
+            None
+        };
     if args.out.exists() && !args.force {
         anyhow::bail!(
             "--out {} exists: give --force to replace it (it is left as it is)",
@@ -304,15 +308,14 @@ fn export_mcap(args: &ExportArgs) -> anyhow::Result<()> {
     let mut out = crate::mcap_out::CameraMcap::new(writer, header.camera_id);
     let mut last_print = std::time::Instant::now();
     while let Some(frame) = reader.next_frame()? {
-        out.append(
-            frame.capture_time_ns,
-            header.width,
-            header.height,
-            &frame.depth_mm,
-            &frame.colour,
-            intrinsics,
-            calibration.as_ref(),
-        )?;
+        let image = crate::mcap_out::DepthImage {
+            time_ns: frame.capture_time_ns,
+            width: header.width,
+            height: header.height,
+            depth_mm: &frame.depth_mm,
+            colour: &frame.colour,
+        };
+        out.append(&image, intrinsics, calibration.as_ref())?;
         if last_print.elapsed().as_secs_f64() >= 1.0 {
             last_print = std::time::Instant::now();
             eprintln!(
