@@ -171,6 +171,14 @@ pub struct Perception {
     ball_motion: Vec<(Point3<f64>, Vector3<f64>)>,
     /// The instant of `ball_motion`.
     ball_motion_s: Option<f64>,
+    /// The standing robots of the previous cloud (head position, faces'
+    /// direction): where a robot's faces were is where the sweep looks
+    /// first.
+    previous_faces: Vec<(Vector2<f64>, f64)>,
+    /// The newest frame's instant of the previous cloud (s).
+    previous_s: Option<f64>,
+    /// Counts clouds, to take turns at a full sweep.
+    clouds: usize,
 }
 
 impl Perception {
@@ -204,6 +212,9 @@ impl Perception {
             stack: Vec::new(),
             ball_motion: Vec::new(),
             ball_motion_s: None,
+            previous_faces: Vec::new(),
+            previous_s: None,
+            clouds: 0,
         }
     }
 
@@ -303,11 +314,41 @@ impl Perception {
         };
         self.bin();
         let objects = self.objects();
+        // A robot turns little in a frame or two, not across a gap.
+        if self
+            .previous_s
+            .is_none_or(|s| (newest_s - s).abs() > HINT_MAX_AGE_S)
+        {
+            self.previous_faces.clear();
+        }
+        let mut faces = Vec::new();
         for object in objects {
             let points: Vec<Point> = object.iter().map(|&i| self.body[i as usize]).collect();
-            self.robots_in(&points, &mut out);
+            self.robots_in(&points, &mut out, &mut faces);
         }
+        self.clouds = self.clouds.wrapping_add(1);
+        self.previous_faces = faces;
+        self.previous_s = Some(newest_s);
         out
+    }
+
+    /// Where to look for the faces of the robot whose head is at `head`:
+    /// its faces' direction in the previous cloud, unless it is this robot's
+    /// turn at a full sweep (every `FULL_SWEEP_EVERY` clouds, taken in
+    /// turn), which frees a sweep stuck on the wrong peak.
+    fn faces_hint(&self, head: Vector2<f32>) -> Option<f64> {
+        let head: Vector2<f64> = head.cast();
+        let (index, (_, faces)) = self
+            .previous_faces
+            .iter()
+            .enumerate()
+            .filter(|(_, (p, _))| (p - head).norm_squared() < HINT_REACH_MM * HINT_REACH_MM)
+            .min_by(|a, b| {
+                (a.1.0 - head)
+                    .norm_squared()
+                    .total_cmp(&(b.1.0 - head).norm_squared())
+            })?;
+        (!(self.clouds + index).is_multiple_of(FULL_SWEEP_EVERY)).then_some(*faces)
     }
 
     /// Counting sort of the body points by floor cell.
@@ -315,13 +356,15 @@ impl Perception {
         let (nx, ny) = (self.cells_x, self.cells_y);
         self.cell_of.clear();
         self.cell_start.fill(0);
+        let per_mm = 1.0 / CELL_MM;
+        let (width, depth) = (nx as f32, ny as f32);
         for pt in &self.body {
-            let cx = ((pt.p.x - self.origin.x) / CELL_MM) as i32;
-            let cy = ((pt.p.y - self.origin.y) / CELL_MM) as i32;
-            let cell = if pt.p.x < self.origin.x || pt.p.y < self.origin.y || cx >= nx || cy >= ny {
-                u32::MAX
+            let fx = (pt.p.x - self.origin.x) * per_mm;
+            let fy = (pt.p.y - self.origin.y) * per_mm;
+            let cell = if (0.0..width).contains(&fx) && (0.0..depth).contains(&fy) {
+                (fy as i32 * nx + fx as i32) as u32
             } else {
-                (cy * nx + cx) as u32
+                u32::MAX
             };
             self.cell_of.push(cell);
             if cell != u32::MAX {
@@ -393,8 +436,14 @@ impl Perception {
         objects
     }
 
-    /// The robots of one object (none, one, or several touching).
-    fn robots_in(&self, points: &[Point], out: &mut Detections) {
+    /// The robots of one object (none, one, or several touching); the
+    /// faces' direction of each standing one with a marker into `faces`.
+    fn robots_in(
+        &self,
+        points: &[Point],
+        out: &mut Detections,
+        faces: &mut Vec<(Vector2<f64>, f64)>,
+    ) {
         let c = &self.config;
         if points.len() < MIN_OBJECT_POINTS {
             return;
@@ -415,7 +464,7 @@ impl Perception {
         join_markers(&mut markers, (0.3 * c.robot_min_height_mm).max(60.0) as f32);
         if markers.is_empty() {
             // No marker seen (head hidden): one robot of unknown team.
-            if let Some(r) = robot(points, None, f64::INFINITY) {
+            if let Some((r, _)) = robot(points, None, f64::INFINITY, None) {
                 out.robots.push(r);
             }
             return;
@@ -443,7 +492,12 @@ impl Perception {
                 .filter(|(j, _)| *j != i)
                 .map(|(_, m)| f64::from((m.centre - marker.centre).norm()) / 2.0)
                 .fold(f64::INFINITY, f64::min);
-            if let Some(r) = robot(part, Some(marker), reach) {
+            if let Some((r, found)) =
+                robot(part, Some(marker), reach, self.faces_hint(marker.centre))
+            {
+                if let Some(f) = found {
+                    faces.push((marker.centre.cast(), f));
+                }
                 out.robots.push(r);
             }
         }
@@ -557,8 +611,15 @@ fn clusters(points: &[Vector3<f32>], cell_mm: f32) -> Vec<Vec<usize>> {
 
 /// One robot from its points and head marker.
 /// `reach_mm`: how far from the axis the body's points are its own for the
-/// heading (infinite when no other robot touches it).
-fn robot(points: &[Point], marker: Option<&Marker>, reach_mm: f64) -> Option<RobotDetection> {
+/// heading (infinite when no other robot touches it). `faces_hint`: its
+/// faces' direction a cloud ago, if known; a standing robot's is returned
+/// beside it.
+fn robot(
+    points: &[Point],
+    marker: Option<&Marker>,
+    reach_mm: f64,
+    faces_hint: Option<f64>,
+) -> Option<(RobotDetection, Option<f64>)> {
     if points.len() < MIN_OBJECT_POINTS {
         return None;
     }
@@ -596,37 +657,43 @@ fn robot(points: &[Point], marker: Option<&Marker>, reach_mm: f64) -> Option<Rob
             .collect();
         if feet.len() >= 5 {
             let marker = marker?;
-            return Some(RobotDetection {
-                team: Some(marker.team),
-                position_mm: mean(feet.iter().copied()),
-                heading_rad: facing.y.atan2(facing.x),
-                heading_sure: false,
-                height_mm: top,
-                posture: if t < std::f64::consts::FRAC_PI_4 {
-                    Posture::Standing
-                } else {
-                    Posture::LyingFront
+            return Some((
+                RobotDetection {
+                    team: Some(marker.team),
+                    position_mm: mean(feet.iter().copied()),
+                    heading_rad: facing.y.atan2(facing.x),
+                    heading_sure: false,
+                    height_mm: top,
+                    posture: if t < std::f64::consts::FRAC_PI_4 {
+                        Posture::Standing
+                    } else {
+                        Posture::LyingFront
+                    },
+                    confidence: confidence * 0.5,
+                    points: points.len(),
+                    ends: None,
                 },
-                confidence: confidence * 0.5,
-                points: points.len(),
-                ends: None,
-            });
+                None,
+            ));
         }
     }
     if marker.is_none()
         && let Some(ends) = lying_ends(&xy, top)
     {
-        return Some(RobotDetection {
-            team: None,
-            position_mm: ends[0].0,
-            heading_rad: ends[0].1,
-            heading_sure: false,
-            height_mm: top,
-            posture: Posture::LyingFront,
-            confidence: confidence * 0.5,
-            points: points.len(),
-            ends: Some(ends),
-        });
+        return Some((
+            RobotDetection {
+                team: None,
+                position_mm: ends[0].0,
+                heading_rad: ends[0].1,
+                heading_sure: false,
+                height_mm: top,
+                posture: Posture::LyingFront,
+                confidence: confidence * 0.5,
+                points: points.len(),
+                ends: Some(ends),
+            },
+            None,
+        ));
     }
     if standing {
         let axis: Vector2<f64> = match marker {
@@ -645,14 +712,14 @@ fn robot(points: &[Point], marker: Option<&Marker>, reach_mm: f64) -> Option<Rob
                 z > 0.42 * height && z < 1.01 * height
             })
             .map(|p| p.p.xy().cast())
-            .filter(|p: &Vector2<f64>| (p - axis).norm() <= reach_mm)
+            .filter(|p: &Vector2<f64>| (p - axis).norm_squared() <= reach_mm * reach_mm)
             .collect();
         let shoulders = major_axis(if band.len() >= 10 { &band } else { &xy })?;
         let rough = shoulders.y.atan2(shoulders.x);
         // The faces' direction, a quarter turn either way (a robot almost
         // as deep as it is wide has no telling long axis): one of the four
         // directions square to the faces is the heading.
-        let faces = align_to_faces(&band, rough, FACE_SEARCH_RAD);
+        let faces = align_to_faces(&band, rough, FACE_SEARCH_RAD, faces_hint);
         let square = |k: i32| faces + f64::from(k) * std::f64::consts::FRAC_PI_2;
         let (heading_rad, sure) = if chest.len() >= 3 {
             // The chest mark says which of the four it is.
@@ -678,17 +745,20 @@ fn robot(points: &[Point], marker: Option<&Marker>, reach_mm: f64) -> Option<Rob
             (across + std::f64::consts::FRAC_PI_2, false)
         };
         let heading = Vector2::new(heading_rad.cos(), heading_rad.sin());
-        Some(RobotDetection {
-            team: marker.map(|m| m.team),
-            position_mm: axis,
-            heading_rad: heading.y.atan2(heading.x),
-            heading_sure: sure,
-            height_mm: height,
-            posture: Posture::Standing,
-            confidence,
-            points: points.len(),
-            ends: None,
-        })
+        Some((
+            RobotDetection {
+                team: marker.map(|m| m.team),
+                position_mm: axis,
+                heading_rad: heading.y.atan2(heading.x),
+                heading_sure: sure,
+                height_mm: height,
+                posture: Posture::Standing,
+                confidence,
+                points: points.len(),
+                ends: None,
+            },
+            Some(faces),
+        ))
     } else {
         let marker = marker?;
         // Lying: feet to head along the body's long axis.
@@ -697,7 +767,7 @@ fn robot(points: &[Point], marker: Option<&Marker>, reach_mm: f64) -> Option<Rob
         let centre = mean(xy.iter().copied());
         let head: Vector2<f64> = mean(marker.points.iter().map(|p| p.xy().cast()));
         let to_head = (head - centre).try_normalize(1e-6)?;
-        let theta = align_to_faces(&xy, to_head.y.atan2(to_head.x), LYING_FACE_SEARCH_RAD);
+        let theta = align_to_faces(&xy, to_head.y.atan2(to_head.x), LYING_FACE_SEARCH_RAD, None);
         let along = Vector2::new(theta.cos(), theta.sin());
         // From the head along the body to its feet (the head marker is
         // across the body's middle, whichever side the cameras see more of).
@@ -728,17 +798,20 @@ fn robot(points: &[Point], marker: Option<&Marker>, reach_mm: f64) -> Option<Rob
         } else {
             (Posture::LyingFront, along)
         };
-        Some(RobotDetection {
-            team: Some(marker.team),
-            position_mm: position,
-            heading_rad: heading.y.atan2(heading.x),
-            heading_sure: true,
-            height_mm: top,
-            posture,
-            confidence,
-            points: points.len(),
-            ends: None,
-        })
+        Some((
+            RobotDetection {
+                team: Some(marker.team),
+                position_mm: position,
+                heading_rad: heading.y.atan2(heading.x),
+                heading_sure: true,
+                height_mm: top,
+                posture,
+                confidence,
+                points: points.len(),
+                ends: None,
+            },
+            None,
+        ))
     }
 }
 
@@ -756,85 +829,196 @@ const FACE_BIN_MM: f64 = 2.0;
 /// sharpest (the sum of squared 2 mm bin counts), found by a sweep of 3°
 /// steps and then one of 0.5° steps. Unlike the long
 /// axis of the points, it does not turn with arms swinging forward and
-/// back.
-fn align_to_faces(points: &[Vector2<f64>], rough: f64, search_rad: f64) -> f64 {
+/// back. With a `hint` (the faces a cloud ago, rad: the profiles repeat
+/// every quarter turn, so any of the four headings square to them) the
+/// 3° sweep covers `HINT_SEARCH_STEPS` either side of it, a fifth of the
+/// full sweep's cost, and falls back to the full sweep when the sharpest
+/// is at the window's edge (the robot turned further).
+fn align_to_faces(points: &[Vector2<f64>], rough: f64, search_rad: f64, hint: Option<f64>) -> f64 {
     if points.len() < 10 {
         return rough;
     }
     let centre = mean(points.iter().copied());
     let coarse_step = 3f64.to_radians();
-    let mut profile = FaceProfile::new(points, centre, FACE_BIN_MM);
-    let coarse = profile.best(rough, coarse_step, (search_rad / coarse_step).ceil() as i32);
-    profile.best(coarse, 0.5f64.to_radians(), 6)
+    let Some(mut profile) = FaceProfile::new(points, centre, FACE_BIN_MM) else {
+        return rough;
+    };
+    let steps = (search_rad / coarse_step).ceil() as i32;
+    // The hinted sweep keeps the full sweep's steps (from `rough`), so it
+    // finds what the full sweep would whenever the sharpest lies inside its
+    // window; steps from the hint itself would favour the hint and lag a
+    // turning robot.
+    let hinted = hint.and_then(|hint| {
+        let quarter = std::f64::consts::FRAC_PI_2;
+        let offset = (hint - rough + quarter / 2.0).rem_euclid(quarter) - quarter / 2.0;
+        let centre = (offset / coarse_step).round() as i32;
+        let (lo, hi) = (
+            (centre - HINT_SEARCH_STEPS).max(-steps),
+            (centre + HINT_SEARCH_STEPS).min(steps),
+        );
+        let k = profile.sharpest(rough, coarse_step, lo..=hi);
+        (lo < k && k < hi).then_some(k)
+    });
+    let k = hinted.unwrap_or_else(|| profile.sharpest(rough, coarse_step, -steps..=steps));
+    let coarse = rough + f64::from(k) * coarse_step;
+    let fine_step = 0.5f64.to_radians();
+    coarse + f64::from(profile.sharpest(coarse, fine_step, -6..=6)) * fine_step
 }
+
+/// A robot's head within this of where one was a cloud ago is that robot,
+/// for the heading sweep's hint.
+const HINT_REACH_MM: f64 = 100.0;
+/// Hints from a cloud further back than this (s) are not used.
+const HINT_MAX_AGE_S: f64 = 0.1;
+/// The hinted sweep: 3° steps either side of the hint.
+const HINT_SEARCH_STEPS: i32 = 3;
+/// Each robot has a full sweep once in this many clouds.
+const FULL_SWEEP_EVERY: usize = 8;
 
 /// Points as weighted cells of the bins' width about a centre: points
 /// stacked on one vertical face share their floor position, so a sweep over
-/// cells costs a fraction of one over points.
+/// cells costs a fraction of one over points. The sweep is most of a
+/// robot's detection cost, so a step is two passes: the cells' bins
+/// (multiply-adds over arrays, which vectorise), then the counts, into a
+/// table of `FACE_TABLE` bins that a masked index needs no bounds check on.
 struct FaceProfile {
-    cells: Vec<(f64, f64, u32)>,
-    bin_mm: f64,
-    bins: Vec<u32>,
-    half: f64,
+    /// Cell positions in bins from the centre, and points in each.
+    xs: Vec<f32>,
+    ys: Vec<f32>,
+    weights: Vec<u32>,
+    /// Scratch: each cell's bin along and across.
+    along: Vec<u32>,
+    across: Vec<u32>,
+    /// The profile along, then the one across.
+    bins: Box<[u32; FACE_TABLE]>,
+    /// Bins either side of the centre in one profile.
+    half: f32,
 }
 
+/// Room for both profiles of an object up to 2·1447 bins (5.8 m at 2 mm)
+/// across; a larger one is no robot, and keeps its rough direction.
+const FACE_TABLE: usize = 1 << 13;
+
 impl FaceProfile {
-    fn new(points: &[Vector2<f64>], centre: Vector2<f64>, bin_mm: f64) -> FaceProfile {
-        let mut keys: Vec<(i32, i32)> = points
+    fn new(points: &[Vector2<f64>], centre: Vector2<f64>, bin_mm: f64) -> Option<FaceProfile> {
+        // The nearest bin, by truncating a positive offset (`round` is a
+        // library call here, and this runs for every point).
+        const OFFSET: f64 = 1_048_576.5;
+        let nearest = |v: f64| (v + OFFSET) as i32 - OFFSET as i32;
+        let keys: Vec<(i32, i32)> = points
             .iter()
             .map(|p| {
                 let d = (p - centre) / bin_mm;
-                (d.x.round() as i32, d.y.round() as i32)
+                (nearest(d.x), nearest(d.y))
             })
             .collect();
-        keys.sort_unstable();
-        let mut cells: Vec<((i32, i32), u32)> = Vec::with_capacity(keys.len());
-        for k in keys {
-            match cells.last_mut() {
-                Some((last, n)) if *last == k => *n += 1,
-                _ => cells.push((k, 1)),
-            }
-        }
-        let cells: Vec<(f64, f64, u32)> = cells
-            .into_iter()
-            .map(|((x, y), n)| (f64::from(x) * bin_mm, f64::from(y) * bin_mm, n))
-            .collect();
+        let cells = cells_of(&keys);
         let reach = cells
             .iter()
             .map(|&(x, y, _)| x.abs().max(y.abs()))
-            .fold(0.0, f64::max);
-        // Offsets lie within ±reach·√2 whatever the angle: one dense row of
-        // bins per direction, indices kept positive so `as` truncation
-        // floors.
-        let half = (reach * std::f64::consts::SQRT_2 / bin_mm).ceil() + 1.0;
-        FaceProfile {
-            cells,
-            bin_mm,
-            bins: vec![0; 4 * half as usize + 2],
-            half,
+            .max()
+            .unwrap_or(0);
+        // Offsets lie within ±reach·√2 whatever the angle: one row of bins
+        // per direction, indices kept positive.
+        let half = (f64::from(reach) * std::f64::consts::SQRT_2).ceil() + 1.0;
+        if 4.0 * half + 2.0 > FACE_TABLE as f64 {
+            return None;
         }
+        let bins: Box<[u32; FACE_TABLE]> = vec![0; FACE_TABLE]
+            .into_boxed_slice()
+            .try_into()
+            .unwrap_or_else(|_| unreachable!("the table is FACE_TABLE long"));
+        Some(FaceProfile {
+            xs: cells.iter().map(|c| c.0 as f32).collect(),
+            ys: cells.iter().map(|c| c.1 as f32).collect(),
+            weights: cells.iter().map(|c| c.2).collect(),
+            along: vec![0; cells.len()],
+            across: vec![0; cells.len()],
+            bins,
+            half: half as f32,
+        })
     }
 
+    /// The sum of squared bin counts of the profiles along and across
+    /// `theta` (rad): largest when the faces line up with the bins.
     fn sharpness(&mut self, theta: f64) -> u64 {
-        self.bins.fill(0);
-        let row = 2 * self.half as usize + 1;
-        let (c, s) = (theta.cos() / self.bin_mm, theta.sin() / self.bin_mm);
-        for &(x, y, w) in &self.cells {
-            let along = (x * c + y * s + self.half) as usize;
-            let across = (-x * s + y * c + self.half) as usize;
-            self.bins[along] += w;
-            self.bins[row + across] += w;
+        let (c, s) = (theta.cos() as f32, theta.sin() as f32);
+        let (half, row) = (self.half, 2.0 * self.half + 1.0);
+        for (((along, across), &x), &y) in self
+            .along
+            .iter_mut()
+            .zip(&mut self.across)
+            .zip(&self.xs)
+            .zip(&self.ys)
+        {
+            *along = nearest_of_positive(x * c + y * s + half);
+            *across = nearest_of_positive(y * c - x * s + half + row);
         }
-        self.bins.iter().map(|&n| u64::from(n) * u64::from(n)).sum()
+        let used = &mut self.bins[..2 * row as usize];
+        used.fill(0);
+        let mask = FACE_TABLE as u32 - 1;
+        for ((&along, &across), &w) in self.along.iter().zip(&self.across).zip(&self.weights) {
+            self.bins[(along & mask) as usize] += w;
+            self.bins[(across & mask) as usize] += w;
+        }
+        self.bins[..2 * row as usize]
+            .iter()
+            .map(|&n| u64::from(n) * u64::from(n))
+            .sum()
     }
 
-    /// The sharpest of `from ± k·step`, k up to `steps`.
-    fn best(&mut self, from: f64, step: f64, steps: i32) -> f64 {
-        (-steps..=steps)
-            .map(|k| from + f64::from(k) * step)
-            .max_by_key(|&t| self.sharpness(t))
-            .unwrap_or(from)
+    /// The `k` in `ks` whose `from + k·step` is sharpest.
+    fn sharpest(&mut self, from: f64, step: f64, ks: std::ops::RangeInclusive<i32>) -> i32 {
+        let start = *ks.start();
+        ks.max_by_key(|&k| self.sharpness(from + f64::from(k) * step))
+            .unwrap_or(start)
     }
+}
+
+/// `v` to the nearest whole number (ties to even) for 0 ≤ v < 2²³, without
+/// `as`'s range checks, so the loop around it vectorises: adding 2²³ leaves
+/// whole units in the low bits of the mantissa.
+fn nearest_of_positive(v: f32) -> u32 {
+    const TWO_POW_23: f32 = 8_388_608.0;
+    (v + TWO_POW_23).to_bits() - TWO_POW_23.to_bits()
+}
+
+/// Equal keys counted, in order of (x, y). A dense count over the keys'
+/// box is linear in the points (a robot's box of 2 mm bins is a few tens
+/// of thousands); a sort is the fallback for a sprawling object.
+fn cells_of(keys: &[(i32, i32)]) -> Vec<(i32, i32, u32)> {
+    let Some((x0, x1, y0, y1)) = keys.iter().fold(None, |b, &(x, y)| {
+        let (x0, x1, y0, y1) = b.unwrap_or((x, x, y, y));
+        Some((x0.min(x), x1.max(x), y0.min(y), y1.max(y)))
+    }) else {
+        return Vec::new();
+    };
+    let (w, h) = ((x1 - x0) as usize + 1, (y1 - y0) as usize + 1);
+    if w * h > 16 * keys.len() + (1 << 16) {
+        let mut sorted = keys.to_vec();
+        sorted.sort_unstable();
+        let mut cells: Vec<(i32, i32, u32)> = Vec::with_capacity(sorted.len());
+        for (x, y) in sorted {
+            match cells.last_mut() {
+                Some((lx, ly, n)) if (*lx, *ly) == (x, y) => *n += 1,
+                _ => cells.push((x, y, 1)),
+            }
+        }
+        return cells;
+    }
+    let mut counts = vec![0u32; w * h];
+    for &(x, y) in keys {
+        counts[(x - x0) as usize * h + (y - y0) as usize] += 1;
+    }
+    let mut cells = Vec::with_capacity(keys.len());
+    for (x, column) in (x0..).zip(counts.chunks_exact(h)) {
+        for (y, &n) in (y0..).zip(column) {
+            if n > 0 {
+                cells.push((x, y, n));
+            }
+        }
+    }
+    cells
 }
 
 /// A body lying flat (at least 1.5 times as long as it is high): for each
@@ -1220,5 +1404,70 @@ mod tests {
             ));
         }
         assert_eq!(p.detect(&points), Detections::default());
+    }
+    #[test]
+    fn nearest_of_positive_rounds() {
+        for i in 0..200_000u32 {
+            let v = i as f32 * 0.013;
+            assert_eq!(nearest_of_positive(v), v.round_ties_even() as u32, "{v}");
+        }
+        assert_eq!(nearest_of_positive(7.0), 7);
+        assert_eq!(nearest_of_positive(6.5), 6);
+        assert_eq!(nearest_of_positive(3_999_999.7), 4_000_000);
+    }
+
+    /// The outline of a box `w` × `d` mm turned by `angle` (rad), as the
+    /// faces of a standing robot's body are seen from above.
+    fn box_outline(w: f64, d: f64, angle: f64) -> Vec<Vector2<f64>> {
+        let (c, s) = (angle.cos(), angle.sin());
+        let mut out = Vec::new();
+        for k in 0..200 {
+            let t = f64::from(k) / 200.0;
+            for (x, y) in [
+                (w * (t - 0.5), d / 2.0),
+                (w * (t - 0.5), -d / 2.0),
+                (w / 2.0, d * (t - 0.5)),
+                (-w / 2.0, d * (t - 0.5)),
+            ] {
+                out.push(Vector2::new(c * x - s * y + 700.0, s * x + c * y - 300.0));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_faces_are_found_with_or_without_a_hint() {
+        let angle = 0.3;
+        let outline = box_outline(180.0, 90.0, angle);
+        let full = align_to_faces(&outline, 0.1, FACE_SEARCH_RAD, None);
+        let hinted = align_to_faces(&outline, 0.1, FACE_SEARCH_RAD, Some(angle - 0.05));
+        for found in [full, hinted] {
+            assert!((found - angle).abs() < 0.5f64.to_radians(), "{found}");
+        }
+        // A hint from a robot that has turned since (20° off) is left for
+        // the full sweep, which finds the faces all the same.
+        let stale = align_to_faces(&outline, 0.1, FACE_SEARCH_RAD, Some(angle - 0.35));
+        assert!((stale - angle).abs() < 0.5f64.to_radians(), "{stale}");
+    }
+
+    #[test]
+    fn each_robot_takes_its_turn_at_a_full_sweep() {
+        let mut p = Perception::new(VisionConfig::default());
+        p.previous_faces = vec![
+            (Vector2::new(0.0, 0.0), 0.2),
+            (Vector2::new(900.0, 0.0), 1.0),
+        ];
+        let head = Vector2::new(30.0f32, -20.0);
+        let hints: Vec<Option<f64>> = (0..FULL_SWEEP_EVERY)
+            .map(|k| {
+                p.clouds = k;
+                p.faces_hint(head)
+            })
+            .collect();
+        assert_eq!(hints.iter().filter(|h| h.is_none()).count(), 1);
+        assert!(hints.iter().flatten().all(|&h| h == 0.2));
+        // No robot was near: no hint.
+        p.clouds = 1;
+        assert_eq!(p.faces_hint(Vector2::new(400.0, 400.0)), None);
     }
 }
