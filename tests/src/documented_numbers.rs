@@ -136,3 +136,29 @@ fn viewer_md_states_the_viewers_numbers() {
         defaults.websocket_idle_timeout.as_secs()
     );
 }
+
+#[test]
+fn viewer_md_states_the_foxglove_endpoints_numbers() {
+    let doc = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/VIEWER.md");
+    let text = std::fs::read_to_string(doc).unwrap();
+    let number = |phrase| documented_number("docs/VIEWER.md", &text, phrase);
+    let defaults = pcs_viewer::foxglove::FoxgloveConfig::default();
+    assert_eq!(
+        number("takes longer than"),
+        defaults.write_timeout.as_secs()
+    );
+    assert_eq!(number("at most `--display-hz` (") as f64, defaults.max_hz);
+    assert_eq!(
+        number("viewer's (below):") as usize,
+        defaults.max_connections
+    );
+    assert_eq!(
+        number("connections,") as usize,
+        defaults.max_connections_per_peer
+    );
+    assert_eq!(number("per peer,"), defaults.idle_timeout.as_secs());
+    assert!(text.contains(&format!(
+        "`ws://127.0.0.1:{}`",
+        pcs_viewer::foxglove::DEFAULT_PORT
+    )));
+}

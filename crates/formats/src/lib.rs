@@ -56,6 +56,7 @@ pub mod cdr;
 mod cloud;
 pub mod deproject;
 mod error;
+pub mod foxglove;
 pub mod image;
 pub mod lzf;
 pub mod mcap;

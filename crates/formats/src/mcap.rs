@@ -5,14 +5,14 @@
 //!
 //! Written messages are JSON with a JSON Schema (`foxglove.PointCloud`,
 //! `foxglove.RawImage`, `foxglove.CameraCalibration`,
-//! `foxglove.FrameTransform`; the schema texts below are written from the
-//! fields Foxglove documents), in zstd-compressed chunks with a summary, so
+//! `foxglove.FrameTransform`; schemas and encoders in [`crate::foxglove`],
+//! shared with the live Foxglove server), in zstd-compressed chunks with a summary, so
 //! Foxglove and `mcap` readers in any language open them without a
 //! protobuf descriptor. Read images are ROS 2 `sensor_msgs/msg/Image` +
 //! `sensor_msgs/msg/CameraInfo` in CDR ([`crate::cdr`]) or pcs's own
 //! `foxglove.RawImage` / `foxglove.CameraCalibration` JSON.
 //!
-//! Not for: Foxglove live streaming, protobuf or ROS 1 messages, seeking
+//! Not for: Foxglove live streaming (`pcs-viewer`), protobuf or ROS 1 messages, seeking
 //! (files are read front to back, so a truncated file still plays every
 //! message before the cut).
 
@@ -24,53 +24,15 @@ use std::sync::Arc;
 
 use base64::Engine as _;
 
-use crate::cdr;
+use crate::{cdr, foxglove};
 
-/// Schema names and their JSON Schema text (`jsonschema` encoding).
-pub const POINT_CLOUD: &str = "foxglove.PointCloud";
-pub const RAW_IMAGE: &str = "foxglove.RawImage";
-pub const CAMERA_CALIBRATION: &str = "foxglove.CameraCalibration";
-pub const FRAME_TRANSFORM: &str = "foxglove.FrameTransform";
+pub use crate::foxglove::{
+    CAMERA_CALIBRATION, FRAME_TRANSFORM, POINT_CLOUD, POINT_STRIDE, RAW_IMAGE, SCENE_UPDATE,
+    schema_text,
+};
 /// ROS 2 message types read (CDR).
 pub const ROS_IMAGE: &str = "sensor_msgs/msg/Image";
 pub const ROS_CAMERA_INFO: &str = "sensor_msgs/msg/CameraInfo";
-
-const TIME: &str = r#"{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0,"maximum":999999999}}}"#;
-const VECTOR3: &str = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}}}"#;
-const QUATERNION: &str = r#"{"type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}}}"#;
-
-/// The JSON Schema text of one of the four schemas pcs writes.
-pub fn schema_text(name: &str) -> Option<String> {
-    let bytes = r#"{"type":"string","contentEncoding":"base64"}"#;
-    let numbers = |n: usize| {
-        format!(r#"{{"type":"array","items":{{"type":"number"}},"minItems":{n},"maxItems":{n}}}"#)
-    };
-    let props = match name {
-        POINT_CLOUD => format!(
-            r#""timestamp":{TIME},"frame_id":{{"type":"string"}},"pose":{{"type":"object","properties":{{"position":{VECTOR3},"orientation":{QUATERNION}}}}},"point_stride":{{"type":"integer","minimum":0}},"fields":{{"type":"array","items":{{"type":"object","properties":{{"name":{{"type":"string"}},"offset":{{"type":"integer","minimum":0}},"type":{{"type":"integer","description":"foxglove.NumericType: 1 UINT8, 2 INT8, 3 UINT16, 4 INT16, 5 UINT32, 6 INT32, 7 FLOAT32, 8 FLOAT64"}}}}}}}},"data":{bytes}"#
-        ),
-        RAW_IMAGE => format!(
-            r#""timestamp":{TIME},"frame_id":{{"type":"string"}},"width":{{"type":"integer","minimum":0}},"height":{{"type":"integer","minimum":0}},"encoding":{{"type":"string"}},"step":{{"type":"integer","minimum":0}},"data":{bytes}"#
-        ),
-        CAMERA_CALIBRATION => format!(
-            r#""timestamp":{TIME},"frame_id":{{"type":"string"}},"width":{{"type":"integer","minimum":0}},"height":{{"type":"integer","minimum":0}},"distortion_model":{{"type":"string"}},"D":{{"type":"array","items":{{"type":"number"}}}},"K":{},"R":{},"P":{}"#,
-            numbers(9),
-            numbers(9),
-            numbers(12)
-        ),
-        FRAME_TRANSFORM => format!(
-            r#""timestamp":{TIME},"parent_frame_id":{{"type":"string"}},"child_frame_id":{{"type":"string"}},"translation":{VECTOR3},"rotation":{QUATERNION}"#
-        ),
-        _ => return None,
-    };
-    Some(format!(
-        r#"{{"title":"{name}","type":"object","properties":{{{props}}}}}"#
-    ))
-}
-
-/// Bytes per point of the clouds written: x, y, z `f32` metres, then red,
-/// green, blue, alpha `u8`.
-pub const POINT_STRIDE: usize = 16;
 
 /// An MCAP problem, naming the file and where in it.
 #[derive(Debug, thiserror::Error)]
@@ -131,19 +93,6 @@ impl<W: Seek> Seek for Counting<W> {
     }
 }
 
-/// A stamp as Foxglove's `{sec, nsec}`.
-fn time_json(ns: u64) -> String {
-    format!(
-        r#"{{"sec":{},"nsec":{}}}"#,
-        ns / 1_000_000_000,
-        ns % 1_000_000_000
-    )
-}
-
-fn json_string(s: &str) -> String {
-    serde_json::Value::String(s.to_owned()).to_string()
-}
-
 /// Writes Foxglove messages to a chunked, zstd-compressed MCAP file.
 pub struct McapWriter {
     path: PathBuf,
@@ -152,6 +101,7 @@ pub struct McapWriter {
     channels: BTreeMap<String, (u16, u32)>,
     messages: u64,
     encoded: String,
+    data: Vec<u8>,
     bytes: Arc<std::sync::atomic::AtomicU64>,
 }
 
@@ -197,6 +147,7 @@ impl McapWriter {
             channels: BTreeMap::new(),
             messages: 0,
             encoded: String::new(),
+            data: Vec::new(),
             bytes,
         })
     }
@@ -272,6 +223,18 @@ impl McapWriter {
         Ok(())
     }
 
+    /// One message of `schema` (a name [`schema_text`] knows) as JSON on
+    /// `topic`, its log and publish time `time_ns`.
+    pub fn json(
+        &mut self,
+        topic: &str,
+        schema: &'static str,
+        time_ns: u64,
+        json: &str,
+    ) -> Result<(), McapError> {
+        self.write(topic, schema, time_ns, json.as_bytes())
+    }
+
     /// One `foxglove.PointCloud`: `points` are (x, y, z) metres in
     /// `frame_id` and RGBA.
     pub fn point_cloud(
@@ -281,50 +244,25 @@ impl McapWriter {
         time_ns: u64,
         points: impl ExactSizeIterator<Item = ([f32; 3], [u8; 4])>,
     ) -> Result<(), McapError> {
-        let mut data = Vec::with_capacity(points.len() * POINT_STRIDE);
-        for ([x, y, z], rgba) in points {
-            data.extend_from_slice(&x.to_le_bytes());
-            data.extend_from_slice(&y.to_le_bytes());
-            data.extend_from_slice(&z.to_le_bytes());
-            data.extend_from_slice(&rgba);
-        }
+        foxglove::point_data(points, &mut self.data);
         let mut s = std::mem::take(&mut self.encoded);
-        s.clear();
-        s.push_str(&format!(
-            r#"{{"timestamp":{},"frame_id":{},"pose":{{"position":{{"x":0,"y":0,"z":0}},"orientation":{{"x":0,"y":0,"z":0,"w":1}}}},"point_stride":{POINT_STRIDE},"fields":[{{"name":"x","offset":0,"type":7}},{{"name":"y","offset":4,"type":7}},{{"name":"z","offset":8,"type":7}},{{"name":"red","offset":12,"type":1}},{{"name":"green","offset":13,"type":1}},{{"name":"blue","offset":14,"type":1}},{{"name":"alpha","offset":15,"type":1}}],"data":""#,
-            time_json(time_ns),
-            json_string(frame_id)
-        ));
-        base64::engine::general_purpose::STANDARD.encode_string(&data, &mut s);
-        s.push_str("\"}");
+        foxglove::point_cloud(&mut s, frame_id, time_ns, &self.data);
         let written = self.write(topic, POINT_CLOUD, time_ns, s.as_bytes());
         self.encoded = s;
         written
     }
 
-    /// One `foxglove.RawImage` (`encoding` e.g. `16UC1`, `rgb8`).
-    #[allow(clippy::too_many_arguments)]
+    /// One `foxglove.RawImage`.
     pub fn raw_image(
         &mut self,
         topic: &str,
         frame_id: &str,
         time_ns: u64,
-        width: u32,
-        height: u32,
-        encoding: &str,
-        step: u32,
+        layout: foxglove::ImageLayout,
         data: &[u8],
     ) -> Result<(), McapError> {
         let mut s = std::mem::take(&mut self.encoded);
-        s.clear();
-        s.push_str(&format!(
-            r#"{{"timestamp":{},"frame_id":{},"width":{width},"height":{height},"encoding":{},"step":{step},"data":""#,
-            time_json(time_ns),
-            json_string(frame_id),
-            json_string(encoding)
-        ));
-        base64::engine::general_purpose::STANDARD.encode_string(data, &mut s);
-        s.push_str("\"}");
+        foxglove::raw_image(&mut s, frame_id, time_ns, layout, data);
         let written = self.write(topic, RAW_IMAGE, time_ns, s.as_bytes());
         self.encoded = s;
         written
@@ -332,7 +270,6 @@ impl McapWriter {
 
     /// One `foxglove.CameraCalibration` of a pinhole camera without
     /// distortion.
-    #[allow(clippy::too_many_arguments)]
     pub fn camera_calibration(
         &mut self,
         topic: &str,
@@ -340,20 +277,10 @@ impl McapWriter {
         time_ns: u64,
         width: u32,
         height: u32,
-        [fx, fy, cx, cy]: [f64; 4],
+        intrinsics: [f64; 4],
     ) -> Result<(), McapError> {
-        let v = serde_json::json!({
-            "timestamp": {"sec": time_ns / 1_000_000_000, "nsec": time_ns % 1_000_000_000},
-            "frame_id": frame_id,
-            "width": width,
-            "height": height,
-            "distortion_model": "plumb_bob",
-            "D": [0.0, 0.0, 0.0, 0.0, 0.0],
-            "K": [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
-            "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            "P": [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
-        });
-        self.write(topic, CAMERA_CALIBRATION, time_ns, v.to_string().as_bytes())
+        let json = foxglove::camera_calibration(frame_id, time_ns, width, height, intrinsics);
+        self.write(topic, CAMERA_CALIBRATION, time_ns, json.as_bytes())
     }
 
     /// One `foxglove.FrameTransform`: `child` in `parent`, translation in
@@ -364,17 +291,11 @@ impl McapWriter {
         time_ns: u64,
         parent: &str,
         child: &str,
-        [tx, ty, tz]: [f64; 3],
-        [qx, qy, qz, qw]: [f64; 4],
+        translation: [f64; 3],
+        rotation: [f64; 4],
     ) -> Result<(), McapError> {
-        let v = serde_json::json!({
-            "timestamp": {"sec": time_ns / 1_000_000_000, "nsec": time_ns % 1_000_000_000},
-            "parent_frame_id": parent,
-            "child_frame_id": child,
-            "translation": {"x": tx, "y": ty, "z": tz},
-            "rotation": {"x": qx, "y": qy, "z": qz, "w": qw},
-        });
-        self.write(topic, FRAME_TRANSFORM, time_ns, v.to_string().as_bytes())
+        let json = foxglove::frame_transform(time_ns, parent, child, translation, rotation);
+        self.write(topic, FRAME_TRANSFORM, time_ns, json.as_bytes())
     }
 
     /// Writes the last chunk and the summary; returns the file's size.
@@ -751,15 +672,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn schemas_are_json() {
-        for name in [POINT_CLOUD, RAW_IMAGE, CAMERA_CALIBRATION, FRAME_TRANSFORM] {
-            let text = schema_text(name).unwrap();
-            let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-            assert_eq!(v["title"], name);
-        }
-    }
-
-    #[test]
     fn written_messages_read_back() {
         let dir = std::env::temp_dir().join(format!("pcs-mcap-unit-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -767,8 +679,19 @@ mod tests {
         let mut w = McapWriter::create(&path, true).unwrap();
         let depth: Vec<u16> = (0..12).map(|i| i * 100).collect();
         let bytes: Vec<u8> = depth.iter().flat_map(|d| d.to_le_bytes()).collect();
-        w.raw_image("/d", "cam", 5, 4, 3, "16UC1", 8, &bytes)
-            .unwrap();
+        w.raw_image(
+            "/d",
+            "cam",
+            5,
+            foxglove::ImageLayout {
+                width: 4,
+                height: 3,
+                encoding: "16UC1",
+                step: 8,
+            },
+            &bytes,
+        )
+        .unwrap();
         w.camera_calibration("/info", "cam", 5, 4, 3, [1.0, 2.0, 3.0, 4.0])
             .unwrap();
         w.point_cloud(

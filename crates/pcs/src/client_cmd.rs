@@ -118,6 +118,8 @@ pub fn endpoints(
 #[derive(Default)]
 pub struct Sinks {
     pub viewer: Option<pcs_viewer::Viewer>,
+    /// The live Foxglove endpoint.
+    pub foxglove: Option<pcs_viewer::foxglove::FoxgloveServer>,
     pub saver: Option<crate::save::Saver>,
     /// Perception and the league's packets (`pcs vision`).
     pub vision: Option<Arc<std::sync::Mutex<crate::vision::VisionRun>>>,
@@ -131,6 +133,7 @@ pub struct Running {
     stop: Arc<AtomicBool>,
     drain: Option<std::thread::JoinHandle<()>>,
     viewer: Option<Arc<pcs_viewer::Viewer>>,
+    foxglove: Option<Arc<pcs_viewer::foxglove::FoxgloveServer>>,
     save_progress: Option<Arc<crate::save::Progress>>,
     vision: Option<Arc<std::sync::Mutex<crate::vision::VisionRun>>>,
 }
@@ -154,12 +157,14 @@ impl Running {
         let merges = Arc::new(std::sync::atomic::AtomicU64::new(0));
         let stop = Arc::new(AtomicBool::new(false));
         let viewer = sinks.viewer.map(Arc::new);
+        let foxglove = sinks.foxglove.map(Arc::new);
         let save_progress = sinks.saver.as_ref().map(|s| s.progress());
         let drain = {
             let client = Arc::clone(&client);
             let merges = Arc::clone(&merges);
             let stop = Arc::clone(&stop);
             let viewer = viewer.clone();
+            let foxglove = foxglove.clone();
             let mut saver = sinks.saver;
             let vision = sinks.vision.clone();
             std::thread::spawn(move || {
@@ -170,13 +175,21 @@ impl Running {
                         if let Some(v) = &viewer {
                             v.publish_cloud(&cloud);
                         }
+                        if let Some(f) = &foxglove {
+                            f.publish_cloud(&cloud);
+                        }
                         if let Some(s) = saver.as_mut() {
                             s.on_cloud(&cloud);
                         }
                         if let Some(v) = &vision {
                             let marks = v.lock().expect("not poisoned").on_cloud(&cloud);
-                            if let (Some(viewer), Some(marks)) = (&viewer, marks) {
-                                viewer.publish_detections(&marks);
+                            if let Some(marks) = marks {
+                                if let Some(viewer) = &viewer {
+                                    viewer.publish_detections(&marks);
+                                }
+                                if let Some(f) = &foxglove {
+                                    f.publish_detections(&marks);
+                                }
                             }
                         }
                     }
@@ -198,6 +211,7 @@ impl Running {
             stop,
             drain: Some(drain),
             viewer,
+            foxglove,
             save_progress,
             vision: sinks.vision,
         })
@@ -212,6 +226,9 @@ impl Running {
         );
         if let Some(v) = &self.viewer {
             line.push_str(&format!("; viewer {} ({} browsers)", v.url(), v.browsers()));
+        }
+        if let Some(f) = &self.foxglove {
+            line.push_str(&format!("; Foxglove {} ({} clients)", f.url(), f.clients()));
         }
         if let Some(v) = &self.vision {
             line.push_str(&format!(
@@ -239,6 +256,9 @@ impl Running {
         if let Some(v) = self.viewer.take().and_then(Arc::into_inner) {
             v.stop();
         }
+        if let Some(f) = self.foxglove.take().and_then(Arc::into_inner) {
+            f.stop();
+        }
         let stats = self.client.stats();
         if let Some(c) = Arc::into_inner(self.client) {
             c.stop();
@@ -259,9 +279,8 @@ pub fn run(args: ClientArgs) -> anyhow::Result<()> {
     let running = Running::start_with(
         config,
         Sinks {
-            viewer: None,
             saver,
-            vision: None,
+            ..Sinks::default()
         },
     )?;
 

@@ -13,6 +13,7 @@ mod cpu_latency;
 mod deployment;
 mod devices;
 mod export;
+mod foxglove;
 mod mcap_out;
 mod record;
 mod save;

@@ -8,6 +8,7 @@
 //! is). `pcs acquire --source mcap --depth-topic /pcs/camera<ID>/depth
 //! --colour-topic /pcs/camera<ID>/colour` plays it back.
 
+use pcs_formats::foxglove::ImageLayout;
 use pcs_formats::mcap::{McapError, McapWriter};
 use pcs_geometry::CalibrationFile;
 
@@ -100,10 +101,12 @@ impl CameraMcap {
             &format!("/pcs/camera{id}/depth"),
             &self.frame_id,
             time_ns,
-            w,
-            h,
-            "16UC1",
-            w * 2,
+            ImageLayout {
+                width: w,
+                height: h,
+                encoding: "16UC1",
+                step: w * 2,
+            },
             &self.bytes,
         )?;
         self.bytes.clear();
@@ -112,10 +115,12 @@ impl CameraMcap {
             &format!("/pcs/camera{id}/colour"),
             &self.frame_id,
             time_ns,
-            w,
-            h,
-            "rgb8",
-            w * 3,
+            ImageLayout {
+                width: w,
+                height: h,
+                encoding: "rgb8",
+                step: w * 3,
+            },
             &self.bytes,
         )?;
         self.frames += 1;

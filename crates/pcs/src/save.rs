@@ -183,22 +183,11 @@ impl McapSink {
                 continue;
             }
             self.last.insert(frame.camera_id, frame.frame_seq);
-            let points = frame.points.iter().map(|p| {
-                let [r, g, b] = p.rgb();
-                (
-                    [
-                        f32::from(p.x_mm) / 1000.0,
-                        f32::from(p.y_mm) / 1000.0,
-                        f32::from(p.z_mm) / 1000.0,
-                    ],
-                    [r, g, b, 255],
-                )
-            });
             self.writer.point_cloud(
-                &format!("/pcs/camera{}/points", frame.camera_id),
-                "field",
+                &pcs_viewer::foxglove::camera_topic(frame.camera_id),
+                pcs_viewer::foxglove::FIELD_FRAME,
                 frame.capture_time_ns,
-                points,
+                pcs_viewer::foxglove::field_points(&frame.points),
             )?;
             progress.files.fetch_add(1, Ordering::Relaxed);
             progress

@@ -96,6 +96,8 @@ pub struct UpArgs {
     pub view_port: u16,
     #[command(flatten)]
     pub display: crate::view::DisplayArgs,
+    #[command(flatten)]
+    pub foxglove: crate::foxglove::FoxgloveArgs,
     /// Stop by itself after this many seconds.
     #[arg(long)]
     pub seconds: Option<f64>,
@@ -610,8 +612,22 @@ fn supervise(
                 options.start(deployment.interface, None)?,
             )))
         };
+        let cameras: Vec<u16> = endpoints.iter().map(|e| e.camera_id).collect();
+        let poses = if args.foxglove.no_foxglove {
+            BTreeMap::new()
+        } else {
+            crate::foxglove::poses(&calibrations)?
+        };
+        let foxglove = crate::foxglove::start(
+            &args.foxglove,
+            &cameras,
+            poses,
+            vision.is_some(),
+            args.display.display_hz,
+        )?;
         let sinks = client_cmd::Sinks {
             viewer,
+            foxglove,
             saver: None,
             vision,
         };

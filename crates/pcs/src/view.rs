@@ -28,6 +28,12 @@ pub struct ViewArgs {
     pub http: SocketAddr,
     #[command(flatten)]
     pub display: DisplayArgs,
+    #[command(flatten)]
+    pub foxglove: crate::foxglove::FoxgloveArgs,
+    /// Folder with the cameras' `camera<ID>.toml` calibrations: their poses
+    /// go to Foxglove on `/tf`.
+    #[arg(long, value_name = "DIR")]
+    pub calibration_dir: Option<std::path::PathBuf>,
     /// Stop by itself after this many seconds.
     #[arg(long)]
     pub seconds: Option<f64>,
@@ -63,14 +69,26 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         bail!("--seconds {s}: must be a positive number");
     }
     let config = args.receive.client_config()?;
+    let cameras: Vec<u16> = config.cameras.iter().map(|c| c.camera_id).collect();
+    let poses = match &args.calibration_dir {
+        Some(dir) => crate::foxglove::poses(&crate::foxglove::calibrations_in(dir, &cameras)?)?,
+        None => Default::default(),
+    };
     let viewer = start_viewer(args.http, &args.display, &format!("--http {}", args.http))?;
+    let foxglove = crate::foxglove::start(
+        &args.foxglove,
+        &cameras,
+        poses,
+        false,
+        args.display.display_hz,
+    )?;
     let stop = crate::stop_on_signals()?;
     let running = Running::start_with(
         config,
         Sinks {
             viewer: Some(viewer),
-            saver: None,
-            vision: None,
+            foxglove,
+            ..Sinks::default()
         },
     )?;
     let started = Instant::now();

@@ -81,10 +81,12 @@ fn good_mcap(f: &Fixtures) -> String {
         "/pcs/camera1/depth",
         "camera1",
         1,
-        4,
-        2,
-        "16UC1",
-        8,
+        pcs_formats::foxglove::ImageLayout {
+            width: 4,
+            height: 2,
+            encoding: "16UC1",
+            step: 8,
+        },
         &[0; 16],
     )
     .unwrap();

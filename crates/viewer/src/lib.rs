@@ -31,18 +31,20 @@
 )]
 
 mod assets;
+mod connection;
 pub mod field;
+pub mod foxglove;
 mod http;
 pub mod message;
 mod server;
 pub mod snapshot;
 pub mod status;
 
-pub use server::HEAD_DEADLINE;
+pub use connection::HEAD_DEADLINE;
 
 use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, PoisonError};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -205,11 +207,16 @@ impl Viewer {
         let shared = Arc::new(server::Shared::new(config));
         let workers = Arc::new(Mutex::new(Vec::new()));
         let acceptor = {
-            let shared = Arc::clone(&shared);
+            let gate = Arc::clone(&shared.gate);
             let workers = Arc::clone(&workers);
+            let conn_shared = Arc::clone(&shared);
+            let handle: Arc<dyn Fn(u64, TcpStream) + Send + Sync> =
+                Arc::new(move |id, stream| server::handle(&conn_shared, id, stream));
             std::thread::Builder::new()
                 .name("pcs-view-accept".into())
-                .spawn(move || server::accept_loop(shared, listener, workers))
+                .spawn(move || {
+                    connection::accept_loop(gate, listener, workers, "pcs-view-conn", handle)
+                })
                 .map_err(ViewerError::Thread)?
         };
         Ok(Viewer {
@@ -263,24 +270,7 @@ impl Viewer {
 
     fn shutdown(&mut self) {
         self.shared.shut_down();
-        if let Some(acceptor) = self.acceptor.take() {
-            // Wakes the blocking accept so it sees the stop flag.
-            let mut wake = self.local_addr;
-            if wake.ip().is_unspecified() {
-                wake.set_ip(Ipv4Addr::LOCALHOST.into());
-            }
-            let _ = TcpStream::connect_timeout(&wake, Duration::from_secs(1));
-            let _ = acceptor.join();
-        }
-        let workers: Vec<_> = self
-            .workers
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .drain(..)
-            .collect();
-        for w in workers {
-            let _ = w.join();
-        }
+        connection::join_all(self.local_addr, self.acceptor.take(), &self.workers);
     }
 }
 
