@@ -468,21 +468,31 @@ fn open_writer(
         (header.fx, header.fy, header.cx, header.cy) = (k.fx, k.fy, k.cx, k.cy);
     }
     if let Some((file, text)) = calibration {
+        check_calibration_size(file, args.camera, h)?;
         let k = file.intrinsics;
-        if (k.width, k.height) != (u32::from(h.width), u32::from(h.height)) {
-            anyhow::bail!(
-                "--calibration: intrinsics are {}×{} but camera {}'s frames are {}×{}",
-                k.width,
-                k.height,
-                args.camera,
-                h.width,
-                h.height
-            );
-        }
         (header.fx, header.fy, header.cx, header.cy) = (k.fx, k.fy, k.cx, k.cy);
         header.calibration_toml = text.clone();
     }
     Ok(RecordingWriter::create(&args.out, header, args.force)?)
+}
+
+/// `--calibration`'s image size must be the frames'.
+fn check_calibration_size(
+    calibration: &CalibrationFile,
+    camera: u16,
+    h: &pcs_frame::FrameHeader,
+) -> anyhow::Result<()> {
+    let k = calibration.intrinsics;
+    if (k.width, k.height) != (u32::from(h.width), u32::from(h.height)) {
+        anyhow::bail!(
+            "--calibration: intrinsics are {}×{} but camera {camera}'s frames are {}×{}",
+            k.width,
+            k.height,
+            h.width,
+            h.height
+        );
+    }
+    Ok(())
 }
 
 /// `--format mcap`: the frames as MCAP (`crate::mcap_out`). Ground truth is
@@ -528,17 +538,7 @@ fn run_mcap(args: &RecordArgs, calibration: Option<CalibrationFile>) -> anyhow::
             let h = frame.header;
             let (depth, colour) = frame.pixels();
             if let Some(c) = &calibration {
-                let k = c.intrinsics;
-                if (k.width, k.height) != (u32::from(h.width), u32::from(h.height)) {
-                    anyhow::bail!(
-                        "--calibration: intrinsics are {}×{} but camera {}'s frames are {}×{}",
-                        k.width,
-                        k.height,
-                        args.camera,
-                        h.width,
-                        h.height
-                    );
-                }
+                check_calibration_size(c, args.camera, &h)?;
             }
             first_at.get_or_insert_with(Instant::now);
             // Without --calibration, the intrinsics acquire sends with the
