@@ -4,7 +4,7 @@
 //! there; without it the test says loudly that it skipped).
 //!
 //! In: Python writes a ROS 2 bag (CDR `sensor_msgs/msg/Image` depth 16UC1
-//! and colour bgr8, `sensor_msgs/msg/CameraInfo`) of the simulator's frames
+//! mm on even frames and 32FC1 metres on odd ones, colour bgr8, `sensor_msgs/msg/CameraInfo`) of the simulator's frames
 //! rendered here; `pcs acquire --source mcap` plays it through transform,
 //! filter and publish to a loopback client, and every frame received equals
 //! the in-process reference for that depth. Out: `pcs client --save
@@ -22,7 +22,7 @@ use pcs_tests::{PcsProcess, StageChild, reference_points, test_endpoints, unique
 const FRAMES: u64 = 12;
 
 const WRITER: &str = r#"
-import sys
+import struct, sys
 from mcap_ros2.writer import Writer
 TIME = "================================================================================\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
 HEADER = "================================================================================\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
@@ -54,8 +54,13 @@ with open(out, "wb") as f:
         # Colour before depth on even frames, after on odd ones.
         if i % 2 == 0:
             writer.write_message("/kinect2/sd/image_color_rect", image, colour, t, t)
+        # Odd frames as 32FC1 metres (no reading: NaN), even ones 16UC1 mm:
+        # both of the drivers' depth encodings through the same pipeline.
+        if i % 2 == 1:
+            mm = struct.unpack(f"<{w * h}H", depth)
+            depth = struct.pack(f"<{w * h}f", *[d / 1000.0 if d else float("nan") for d in mm])
         writer.write_message("/kinect2/sd/image_depth_rect", image, {"header": header, "height": h, "width": w,
-            "encoding": "16UC1", "is_bigendian": 0, "step": w * 2, "data": depth}, t, t)
+            "encoding": "32FC1" if i % 2 else "16UC1", "is_bigendian": 0, "step": w * (4 if i % 2 else 2), "data": depth}, t, t)
         if i % 2 == 1:
             writer.write_message("/kinect2/sd/image_color_rect", image, colour, t, t)
     writer.finish()
@@ -326,5 +331,384 @@ fn a_ros2_bag_plays_through_the_pipeline_and_the_saved_mcap_reads_in_python() {
         }
     }
     assert!(times.windows(2).all(|w| w[0] < w[1]), "log times in order");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Every message of an MCAP file as Python's reader sees it, bytes fields
+/// replaced by their CRC32.
+const IMAGE_READER: &str = r#"
+import base64, json, sys, zlib
+from mcap.reader import make_reader
+with open(sys.argv[1], "rb") as f:
+    reader = make_reader(f)
+    summary = reader.get_summary()
+    channels = sorted({(c.topic, summary.schemas[c.schema_id].name, summary.schemas[c.schema_id].encoding,
+                        c.message_encoding) for c in summary.channels.values()})
+    counts = {summary.channels[k].topic: v for k, v in summary.statistics.channel_message_counts.items()}
+    messages = []
+    for schema, channel, message in reader.iter_messages():
+        m = json.loads(message.data)
+        if "data" in m:
+            m["crc"] = zlib.crc32(base64.b64decode(m.pop("data")))
+        messages.append({"topic": channel.topic, "log_time": message.log_time, "m": m})
+print(json.dumps({"channels": channels, "counts": counts, "messages": messages}))
+"#;
+
+fn python_read(python: &std::ffi::OsStr, file: &Path) -> serde_json::Value {
+    let out = Command::new(python)
+        .arg("-c")
+        .arg(IMAGE_READER)
+        .arg(file)
+        .output()
+        .expect("running the Python reader");
+    assert!(
+        out.status.success(),
+        "Python reader of {}: {}",
+        file.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn depth_crc(depth: &[u16]) -> u32 {
+    let bytes: Vec<u8> = depth.iter().flat_map(|d| d.to_le_bytes()).collect();
+    crc32fast::hash(&bytes)
+}
+
+fn colour_crc(colour: &[pcs_geometry::Rgb8]) -> u32 {
+    let bytes: Vec<u8> = colour.iter().flat_map(|c| [c.r, c.g, c.b]).collect();
+    crc32fast::hash(&bytes)
+}
+
+/// The messages of `topic`, in file order.
+fn on_topic<'a>(v: &'a serde_json::Value, topic: &str) -> Vec<&'a serde_json::Value> {
+    v["messages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|m| m["topic"] == topic)
+        .collect()
+}
+
+/// A camera's MCAP as `pcs record --format mcap` and `pcs export` write it:
+/// the channels, one calibration and pose, and per frame depth and colour.
+fn assert_camera_mcap(v: &serde_json::Value, frames: usize) {
+    assert_eq!(
+        v["channels"],
+        serde_json::json!([
+            [
+                "/pcs/camera1/camera_info",
+                "foxglove.CameraCalibration",
+                "jsonschema",
+                "json"
+            ],
+            [
+                "/pcs/camera1/colour",
+                "foxglove.RawImage",
+                "jsonschema",
+                "json"
+            ],
+            [
+                "/pcs/camera1/depth",
+                "foxglove.RawImage",
+                "jsonschema",
+                "json"
+            ],
+            ["/tf", "foxglove.FrameTransform", "jsonschema", "json"],
+        ])
+    );
+    for (topic, n) in [
+        ("/pcs/camera1/depth", frames),
+        ("/pcs/camera1/colour", frames),
+        ("/pcs/camera1/camera_info", 1),
+        ("/tf", 1),
+    ] {
+        assert_eq!(v["counts"][topic], n, "{topic}");
+    }
+    let calibration = pcs_geometry::CalibrationFile::load(Path::new(&sim_calibration(1))).unwrap();
+    let k = calibration.intrinsics;
+    let info = &on_topic(v, "/pcs/camera1/camera_info")[0]["m"];
+    assert_eq!(
+        info["K"],
+        serde_json::json!([k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0])
+    );
+    let tf = &on_topic(v, "/tf")[0]["m"];
+    assert_eq!(
+        (&tf["parent_frame_id"], &tf["child_frame_id"]),
+        (&serde_json::json!("field"), &serde_json::json!("camera1"))
+    );
+    let t = calibration
+        .pose()
+        .unwrap()
+        .field_from_camera
+        .translation
+        .vector
+        / 1000.0;
+    for (axis, want) in [("x", t.x), ("y", t.y), ("z", t.z)] {
+        assert!((tf["translation"][axis].as_f64().unwrap() - want).abs() < 1e-12);
+    }
+    for (topic, encoding, step) in [
+        ("/pcs/camera1/depth", "16UC1", 1024),
+        ("/pcs/camera1/colour", "rgb8", 1536),
+    ] {
+        for m in on_topic(v, topic) {
+            let s = &m["m"];
+            assert_eq!(
+                (&s["encoding"], &s["width"], &s["height"], &s["step"]),
+                (
+                    &serde_json::json!(encoding),
+                    &serde_json::json!(512),
+                    &serde_json::json!(424),
+                    &serde_json::json!(step)
+                )
+            );
+            let stamp = s["timestamp"]["sec"].as_u64().unwrap() * 1_000_000_000
+                + s["timestamp"]["nsec"].as_u64().unwrap();
+            assert_eq!(
+                m["log_time"], stamp,
+                "{topic}: log time is the capture time"
+            );
+        }
+    }
+}
+
+/// Writes `frames` simulated frames of camera 1 as a pcs recording with its
+/// calibration; returns each frame's (capture time, depth CRC, colour CRC).
+fn sim_recording(path: &Path, frames: u64) -> Vec<(u64, u32, u32)> {
+    let calibration = sim_calibration(1);
+    let text = std::fs::read_to_string(&calibration).unwrap();
+    let k = pcs_geometry::CalibrationFile::parse(&text)
+        .unwrap()
+        .intrinsics;
+    let header = pcs_formats::recording::RecordingHeader {
+        camera_id: 1,
+        width: 512,
+        height: 424,
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx,
+        cy: k.cy,
+        frame_rate: 30.0,
+        calibration_toml: text,
+        ..Default::default()
+    };
+    let mut w = pcs_formats::recording::RecordingWriter::create(path, header, true).unwrap();
+    let mut sim = pcs_acquire::simulated_camera(1).unwrap();
+    let n = 512 * 424;
+    let (mut depth, mut colour) = (vec![0u16; n], vec![pcs_geometry::Rgb8::default(); n]);
+    let mut sent = Vec::new();
+    for i in 0..frames {
+        sim.render(i, &mut depth, &mut colour);
+        let time = 1_700_000_000_000_000_000 + i * 33_333_333;
+        let rgb: Vec<[u8; 3]> = colour.iter().map(|c| [c.r, c.g, c.b]).collect();
+        w.append(i, time, &depth, &rgb).unwrap();
+        sent.push((time, depth_crc(&depth), colour_crc(&colour)));
+    }
+    w.finish().unwrap();
+    sent
+}
+
+#[test]
+fn record_and_export_write_mcap_the_python_reader_reads() {
+    let Some(python) = std::env::var_os("PCS_MCAP_PYTHON") else {
+        eprintln!(
+            "SKIPPED: PCS_MCAP_PYTHON not set (a Python with mcap and mcap-ros2-support; .ci/run sets it)"
+        );
+        return;
+    };
+    let dir = temp_dir("mcapout");
+
+    // pcs export of a recording: every frame, bit for bit, at its time.
+    let rec = dir.join("cam1.pcsrec");
+    let sent = sim_recording(&rec, 4);
+    let exported = dir.join("cam1.mcap");
+    let out = Command::new(pcs_tests::pcs_bin())
+        .arg("export")
+        .arg("--recording")
+        .arg(&rec)
+        .arg("--out")
+        .arg(&exported)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "pcs export: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v = python_read(&python, &exported);
+    assert_camera_mcap(&v, sent.len());
+    let depth = on_topic(&v, "/pcs/camera1/depth");
+    let colour = on_topic(&v, "/pcs/camera1/colour");
+    for (i, &(time, d, c)) in sent.iter().enumerate() {
+        assert_eq!(depth[i]["log_time"], time, "frame {i}");
+        assert_eq!(depth[i]["m"]["crc"], d, "frame {i}: depth");
+        assert_eq!(colour[i]["log_time"], time, "frame {i}");
+        assert_eq!(colour[i]["m"]["crc"], c, "frame {i}: colour");
+    }
+
+    // pcs record --format mcap of a running simulated camera.
+    let instance = unique_instance("mcaprec");
+    let recorded = dir.join("live.mcap");
+    let recorded_s = recorded.to_string_lossy().into_owned();
+    let calibration = sim_calibration(1);
+    let mut rec = PcsProcess::spawn(&args(&[
+        "record",
+        "--camera",
+        "1",
+        "--format",
+        "mcap",
+        "--calibration",
+        &calibration,
+        "--frames",
+        "5",
+        "--out",
+        &recorded_s,
+        "--instance",
+        &instance,
+    ]));
+    // The tap's receiver must exist before the first frame is sent.
+    std::thread::sleep(Duration::from_millis(800));
+    let mut acquire = PcsProcess::spawn(&args(&[
+        "acquire",
+        "--camera",
+        "1",
+        "--instance",
+        &instance,
+    ]));
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Ok(Some(s)) = rec.child.try_wait() {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "pcs record did not end");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(
+        status.success(),
+        "pcs record --format mcap exited with {status}"
+    );
+    let _ = acquire.terminate(Duration::from_secs(10));
+    pcs_tests::remove_instance_domain(&instance);
+    let v = python_read(&python, &recorded);
+    assert_camera_mcap(&v, 5);
+    // Consecutive simulator frames, depth and colour bit for bit.
+    let mut sim = pcs_acquire::simulated_camera(1).unwrap();
+    let n = 512 * 424;
+    let (mut d, mut c) = (vec![0u16; n], vec![pcs_geometry::Rgb8::default(); n]);
+    let depth = on_topic(&v, "/pcs/camera1/depth");
+    let colour = on_topic(&v, "/pcs/camera1/colour");
+    let first = (0..60)
+        .find(|&seq| {
+            sim.render(seq, &mut d, &mut c);
+            depth[0]["m"]["crc"] == depth_crc(&d)
+        })
+        .expect("the first recorded depth is one of the simulator's first frames");
+    for (i, (dm, cm)) in depth.iter().zip(&colour).enumerate() {
+        sim.render(first + i as u64, &mut d, &mut c);
+        assert_eq!(dm["m"]["crc"], depth_crc(&d), "recorded depth {i}");
+        assert_eq!(cm["m"]["crc"], colour_crc(&c), "recorded colour {i}");
+        assert_eq!(dm["log_time"], cm["log_time"]);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A bag cut short plays every frame before the cut and then fails naming
+/// the file, the message and the topic; what it played stays delivered (a
+/// `pcs record` beside it has those frames).
+#[test]
+fn a_cut_bag_plays_to_the_cut_then_fails_clearly() {
+    let dir = temp_dir("mcapcut");
+    let rec = dir.join("cam1.pcsrec");
+    let sent = sim_recording(&rec, 10);
+    let whole = dir.join("whole.mcap");
+    let out = Command::new(pcs_tests::pcs_bin())
+        .arg("export")
+        .arg("--recording")
+        .arg(&rec)
+        .arg("--out")
+        .arg(&whole)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // 4 MiB chunks of about three frames: the cut loses the last ones.
+    let bytes = std::fs::read(&whole).unwrap();
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 3 / 4]).unwrap();
+
+    let instance = unique_instance("mcapcut");
+    let delivered = dir.join("delivered.pcsrec");
+    let delivered_s = delivered.to_string_lossy().into_owned();
+    let mut tap = PcsProcess::spawn(&args(&[
+        "record",
+        "--camera",
+        "1",
+        "--out",
+        &delivered_s,
+        "--instance",
+        &instance,
+    ]));
+    std::thread::sleep(Duration::from_millis(800));
+    let cut_s = cut.to_string_lossy().into_owned();
+    let out = Command::new(pcs_tests::pcs_bin())
+        .args(args(&[
+            "acquire",
+            "--camera",
+            "1",
+            "--instance",
+            &instance,
+            "--source",
+            "mcap",
+            "--file",
+            &cut_s,
+            "--depth-topic",
+            "/pcs/camera1/depth",
+            "--colour-topic",
+            "/pcs/camera1/colour",
+        ]))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "a cut bag is an error: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    for part in [
+        cut_s.as_str(),
+        "message ",
+        "topic /pcs/camera1/",
+        "--depth-topic /pcs/camera1/depth",
+    ] {
+        assert!(err.contains(part), "{part:?} not in {err}");
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(
+        tap.terminate(Duration::from_secs(10))
+            .is_some_and(|s| s.success())
+    );
+    pcs_tests::remove_instance_domain(&instance);
+    let (_, frames, error) = pcs_formats::recording::read_all(&delivered).unwrap();
+    assert!(error.is_none(), "{error:?}");
+    assert!(
+        (1..sent.len()).contains(&frames.len()),
+        "{} of {} frames before the cut delivered",
+        frames.len(),
+        sent.len()
+    );
+    for (f, &(_, d, _)) in frames.iter().zip(&sent) {
+        assert_eq!(
+            depth_crc(&f.depth_mm),
+            d,
+            "delivered frame {}",
+            f.frame_number
+        );
+    }
+    eprintln!(
+        "{} of {} frames played before the cut; error: {}",
+        frames.len(),
+        sent.len(),
+        err.trim()
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

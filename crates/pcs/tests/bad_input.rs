@@ -163,6 +163,43 @@ fn recording() -> Vec<u8> {
     w.finish().unwrap()
 }
 
+/// An MCAP file of 12 depth images of 512 × 424 (three 4 MiB chunks) and
+/// their calibration, cut in its last chunk: the first frames play.
+fn cut_mcap(f: &Fixtures) -> String {
+    let whole = f.path("mcap-whole.mcap");
+    let mut w = pcs_formats::mcap::McapWriter::create(&whole, true).unwrap();
+    w.camera_calibration(
+        "/pcs/camera1/camera_info",
+        "camera1",
+        1,
+        512,
+        424,
+        [365.0, 365.0, 256.0, 212.0],
+    )
+    .unwrap();
+    let depth: Vec<u8> = (0..512 * 424u32)
+        .flat_map(|i| (1000 + (i % 997) as u16).to_le_bytes())
+        .collect();
+    for i in 0..12 {
+        w.raw_image(
+            "/pcs/camera1/depth",
+            "camera1",
+            1 + i * 33_333_333,
+            pcs_formats::foxglove::ImageLayout {
+                width: 512,
+                height: 424,
+                encoding: "16UC1",
+                step: 1024,
+            },
+            &depth,
+        )
+        .unwrap();
+    }
+    w.finish().unwrap();
+    let bytes = std::fs::read(&whole).unwrap();
+    f.write("mcap-cut.mcap", &bytes[..bytes.len() * 9 / 10])
+}
+
 /// An 8-bit greyscale 2 × 2 PNG (written with Python's zlib; pcs has no
 /// PNG encoder of its own to make it with).
 const PNG_8_BIT: &[u8] = &[
@@ -414,6 +451,38 @@ fn every_bad_input_case_fails_with_its_documented_message() {
                 &f.write("mcap-text.mcap", "hello, not an MCAP file"),
                 "--depth-topic",
                 "/pcs/camera1/depth",
+                "--instance",
+                "bad_input_a",
+            ]),
+        ),
+        (
+            "mcap-cut",
+            args(&[
+                "acquire",
+                "--camera",
+                "1",
+                "--source",
+                "mcap",
+                "--file",
+                &cut_mcap(&f),
+                "--depth-topic",
+                "/pcs/camera1/depth",
+                "--instance",
+                "bad_input_a",
+            ]),
+        ),
+        (
+            "mcap-wrong-type",
+            args(&[
+                "acquire",
+                "--camera",
+                "1",
+                "--source",
+                "mcap",
+                "--file",
+                &good_mcap(&f),
+                "--depth-topic",
+                "/pcs/camera1/camera_info",
                 "--instance",
                 "bad_input_a",
             ]),
