@@ -147,7 +147,7 @@ fn viewer_md_states_the_foxglove_endpoints_numbers() {
         number("takes longer than"),
         defaults.write_timeout.as_secs()
     );
-    assert_eq!(number("at most `--display-hz` (") as f64, defaults.max_hz);
+    assert_eq!(number("that channel, and at most") as f64, defaults.max_hz);
     assert_eq!(
         number("viewer's (below):") as usize,
         defaults.max_connections

@@ -8,7 +8,10 @@
 //! them, decimated to a cap and to the display rate; `docs/VIEWER.md`), once-a-second status
 //! messages ([`status`]), each browser's "latest only" outbox so a slow
 //! browser skips frames instead of growing a queue, and top-down snapshots
-//! ([`snapshot`]).
+//! ([`snapshot`]); and the live Foxglove endpoint ([`foxglove`]: the
+//! Foxglove WebSocket protocol with the clouds, poses, field and detections
+//! as Foxglove's JSON schemas, which `pcs-formats` holds), sharing the
+//! connection handling with the viewer.
 //!
 //! It is not for: receiving from the cameras (that is `pcs-client`, which it
 //! takes clouds and statistics from), writing cloud files, or serving
