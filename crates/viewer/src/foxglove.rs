@@ -1016,4 +1016,128 @@ mod tests {
         o.close();
         assert!(o.take(Duration::ZERO).is_none());
     }
+
+    fn merged(seq: u32, points: usize) -> MergedCloud {
+        MergedCloud {
+            merged_at_ns: u64::from(seq),
+            frames: vec![pcs_client::CameraFrame {
+                camera_id: 1,
+                frame_seq: seq,
+                capture_time_ns: 1_000 + u64::from(seq),
+                sent_time_ns: 0,
+                completed_ns: 0,
+                points_in_frame: points as u32,
+                points: (0..points)
+                    .map(|i| WirePoint::new(i as i16, seq as i16, 100, 0x7fff))
+                    .collect(),
+            }],
+        }
+    }
+
+    fn server(max_hz: f64) -> FoxgloveServer {
+        FoxgloveServer::start(FoxgloveConfig {
+            addr: "127.0.0.1:0".parse().expect("address"),
+            cameras: vec![1],
+            max_hz,
+            ..FoxgloveConfig::default()
+        })
+        .expect("starts on a free port")
+    }
+
+    type Client = WebSocket<tungstenite::stream::MaybeTlsStream<TcpStream>>;
+
+    fn connect(server: &FoxgloveServer) -> Client {
+        use tungstenite::client::IntoClientRequest;
+        let mut request = server.url().into_client_request().expect("request");
+        request.headers_mut().insert(
+            "Sec-WebSocket-Protocol",
+            SUBPROTOCOL.parse().expect("header"),
+        );
+        let (mut ws, _) = tungstenite::connect(request).expect("connects");
+        if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_mut() {
+            s.set_read_timeout(Some(Duration::from_millis(500)))
+                .expect("timeout");
+        }
+        for op in ["serverInfo", "advertise"] {
+            match ws.read().expect("a message") {
+                Message::Text(t) => assert!(t.as_str().contains(&format!("\"op\":\"{op}\""))),
+                other => panic!("{other:?}"),
+            }
+        }
+        ws
+    }
+
+    /// Message data frames until nothing comes for the read timeout:
+    /// (subscription, log time).
+    fn drain(ws: &mut Client) -> Vec<(u32, u64)> {
+        let mut got = Vec::new();
+        while let Ok(m) = ws.read() {
+            if let Message::Binary(b) = m {
+                let sub = u32::from_le_bytes(b[1..5].try_into().expect("4 bytes"));
+                let t = u64::from_le_bytes(b[5..13].try_into().expect("8 bytes"));
+                got.push((sub, t));
+            }
+        }
+        got
+    }
+
+    fn subscribe(ws: &mut Client, id: u32, channel: u32) {
+        ws.send(Message::Text(Utf8Bytes::from(format!(
+            r#"{{"op":"subscribe","subscriptions":[{{"id":{id},"channelId":{channel}}}]}}"#
+        ))))
+        .expect("sent");
+    }
+
+    #[test]
+    fn a_handshake_without_the_subprotocol_is_refused() {
+        use std::io::{Read, Write};
+        let server = server(30.0);
+        let mut s = TcpStream::connect(server.local_addr()).expect("connects");
+        s.write_all(
+            b"GET / HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+              Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n",
+        )
+        .expect("written");
+        let mut answer = String::new();
+        let _ = s.read_to_string(&mut answer);
+        assert!(answer.starts_with("HTTP/1.1 400"), "{answer}");
+        assert!(answer.contains(SUBPROTOCOL), "{answer}");
+    }
+
+    #[test]
+    fn only_subscribed_channels_are_sent_until_unsubscribed() {
+        let server = server(240.0);
+        let mut ws = connect(&server);
+        server.publish_cloud(&merged(1, 10));
+        assert!(drain(&mut ws).is_empty(), "nothing before a subscription");
+        subscribe(&mut ws, 42, 1);
+        // The subscription is seen within the outbox wait.
+        std::thread::sleep(Duration::from_millis(300));
+        server.publish_cloud(&merged(2, 10));
+        assert_eq!(drain(&mut ws), [(42, 1_002)]);
+        ws.send(Message::Text(Utf8Bytes::from(
+            r#"{"op":"unsubscribe","subscriptionIds":[42]}"#,
+        )))
+        .expect("sent");
+        std::thread::sleep(Duration::from_millis(300));
+        server.publish_cloud(&merged(3, 10));
+        assert!(drain(&mut ws).is_empty(), "nothing after unsubscribing");
+    }
+
+    #[test]
+    fn a_client_that_reads_nothing_gets_the_newest_cloud_not_a_queue() {
+        let server = server(240.0);
+        let mut ws = connect(&server);
+        subscribe(&mut ws, 1, 1);
+        std::thread::sleep(Duration::from_millis(300));
+        // 300 clouds of 20 000 points (about 430 kB of JSON each) while the
+        // client reads nothing: far more than the socket buffers hold.
+        for seq in 0..300 {
+            server.publish_cloud(&merged(seq, 20_000));
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let got = drain(&mut ws);
+        assert!(got.len() < 100, "{} of 300 clouds queued", got.len());
+        assert_eq!(got.last(), Some(&(1, 1_299)), "the newest cloud arrives");
+    }
 }
