@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use anyhow::{Context, bail};
-use pcs_client::MergedCloud;
+use pcs_client::{CameraFrame, MergedCloud};
 use pcs_formats::{PointCloud, pcd, ply};
 
 #[derive(Debug, clap::Args)]
@@ -53,20 +53,18 @@ impl SaveArgs {
             }
             let writer = pcs_formats::mcap::McapWriter::create(dir, false)
                 .with_context(|| format!("--save {}", dir.display()))?;
+            let progress = Arc::new(Progress {
+                dir: dir.clone(),
+                mcap: true,
+                ..Progress::default()
+            });
             return Ok(Some(Saver {
                 dir: dir.clone(),
                 every: 1,
                 format: Format::Pcd,
                 to_skip: 0,
-                mcap: Some(McapSink {
-                    writer,
-                    last: std::collections::BTreeMap::new(),
-                }),
-                progress: Arc::new(Progress {
-                    dir: dir.clone(),
-                    mcap: true,
-                    ..Progress::default()
-                }),
+                mcap: Some(McapSink::start(writer, Arc::clone(&progress))?),
+                progress,
             }));
         }
         std::fs::create_dir_all(dir)
@@ -169,33 +167,91 @@ pub struct Saver {
     progress: Arc<Progress>,
 }
 
-/// The MCAP file and, per camera, the last frame written (a camera's frame
-/// is in every merged cloud until its next arrives).
+/// Camera frames waiting for the MCAP writer's thread: about 4 s of four
+/// cameras at 30 fps, so a chunk's compression or a slow disk does not hold
+/// the client's merging (whose queue is short).
+const MCAP_QUEUE_FRAMES: usize = 512;
+
+/// The MCAP file's writer thread and, per camera, the last frame handed to
+/// it (a camera's frame is in every merged cloud until its next arrives).
 struct McapSink {
-    writer: pcs_formats::mcap::McapWriter,
+    frames: Option<std::sync::mpsc::SyncSender<CameraFrame>>,
+    writer: Option<std::thread::JoinHandle<anyhow::Result<u64>>>,
     last: std::collections::BTreeMap<u16, u32>,
 }
 
 impl McapSink {
-    fn on_cloud(&mut self, cloud: &MergedCloud, progress: &Progress) -> anyhow::Result<()> {
+    fn start(
+        mut writer: pcs_formats::mcap::McapWriter,
+        progress: Arc<Progress>,
+    ) -> anyhow::Result<McapSink> {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<CameraFrame>(MCAP_QUEUE_FRAMES);
+        let thread = std::thread::Builder::new()
+            .name("pcs-save-mcap".into())
+            .spawn(move || -> anyhow::Result<u64> {
+                for frame in rx {
+                    let written = writer.point_cloud(
+                        &pcs_viewer::foxglove::camera_topic(frame.camera_id),
+                        pcs_viewer::foxglove::FIELD_FRAME,
+                        frame.capture_time_ns,
+                        pcs_viewer::foxglove::field_points(&frame.points),
+                    );
+                    if let Err(e) = written {
+                        // Seen by the command's loop, which stops the run.
+                        progress
+                            .error
+                            .lock()
+                            .unwrap_or_else(PoisonError::into_inner)
+                            .get_or_insert(format!("--save: {e}"));
+                        return Err(e.into());
+                    }
+                    progress.files.fetch_add(1, Ordering::Relaxed);
+                    progress
+                        .points
+                        .fetch_add(frame.points.len() as u64, Ordering::Relaxed);
+                    progress.bytes.store(writer.bytes(), Ordering::Relaxed);
+                }
+                Ok(writer.finish()?)
+            })
+            .context("--save: starting the MCAP writer's thread")?;
+        Ok(McapSink {
+            frames: Some(tx),
+            writer: Some(thread),
+            last: std::collections::BTreeMap::new(),
+        })
+    }
+
+    /// Hands each camera's new frame to the writer; a full queue (the disk
+    /// or CPU cannot keep up) is an error rather than a stalled client.
+    fn on_cloud(&mut self, cloud: &MergedCloud) -> anyhow::Result<()> {
+        let Some(tx) = &self.frames else {
+            return Ok(());
+        };
         for frame in &cloud.frames {
-            if self.last.get(&frame.camera_id) == Some(&frame.frame_seq) {
+            if self.last.insert(frame.camera_id, frame.frame_seq) == Some(frame.frame_seq) {
                 continue;
             }
-            self.last.insert(frame.camera_id, frame.frame_seq);
-            self.writer.point_cloud(
-                &pcs_viewer::foxglove::camera_topic(frame.camera_id),
-                pcs_viewer::foxglove::FIELD_FRAME,
-                frame.capture_time_ns,
-                pcs_viewer::foxglove::field_points(&frame.points),
-            )?;
-            progress.files.fetch_add(1, Ordering::Relaxed);
-            progress
-                .points
-                .fetch_add(frame.points.len() as u64, Ordering::Relaxed);
-            progress.bytes.store(self.writer.bytes(), Ordering::Relaxed);
+            match tx.try_send(frame.clone()) {
+                Ok(()) => {}
+                Err(std::sync::mpsc::TrySendError::Full(_)) => bail!(
+                    "the MCAP writer fell {MCAP_QUEUE_FRAMES} frames behind (disk or CPU too slow); \
+                     the file is closed with the frames before"
+                ),
+                // The writer stopped on an error; finish() reports it.
+                Err(std::sync::mpsc::TrySendError::Disconnected(_)) => return Ok(()),
+            }
         }
         Ok(())
+    }
+
+    /// Closes the queue, waits for the writer; the file's size.
+    fn finish(mut self) -> anyhow::Result<u64> {
+        self.frames = None;
+        match self.writer.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) => bail!("the MCAP writer's thread panicked"),
+            None => Ok(0),
+        }
     }
 }
 
@@ -206,7 +262,7 @@ impl Saver {
         let Some(sink) = self.mcap.take() else {
             return;
         };
-        match sink.writer.finish() {
+        match sink.finish() {
             Ok(bytes) => self.progress.bytes.store(bytes, Ordering::Relaxed),
             Err(e) => {
                 let mut error = self
@@ -235,7 +291,7 @@ impl Saver {
             return;
         }
         if let Some(sink) = self.mcap.as_mut() {
-            if let Err(e) = sink.on_cloud(cloud, &self.progress) {
+            if let Err(e) = sink.on_cloud(cloud) {
                 *self
                     .progress
                     .error
