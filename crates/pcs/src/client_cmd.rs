@@ -273,8 +273,13 @@ pub fn run(args: ClientArgs) -> anyhow::Result<()> {
     {
         bail!("--seconds {s}: must be a positive number");
     }
-    let config = args.receive.client_config()?;
+    let mut config = args.receive.client_config()?;
     let saver = args.save.saver()?;
+    if saver.as_ref().is_some_and(crate::save::Saver::is_mcap) {
+        // Every camera frame goes to the file: a drain thread descheduled
+        // for a moment on a loaded PC must not cost merged clouds.
+        config.merged_queue_len = config.merged_queue_len.max(crate::save::MCAP_MERGED_QUEUE);
+    }
     let stop = crate::stop_on_signals()?;
     let running = Running::start_with(
         config,

@@ -255,7 +255,16 @@ impl McapSink {
     }
 }
 
+/// The client's merged-cloud queue while saving MCAP (default 4): about
+/// half a second of four cameras' merges.
+pub const MCAP_MERGED_QUEUE: usize = 64;
+
 impl Saver {
+    /// Saving every camera frame to one MCAP file.
+    pub fn is_mcap(&self) -> bool {
+        self.mcap.is_some()
+    }
+
     /// Closes an MCAP file (its last chunk and summary); nothing for
     /// PCD/PLY files, which are whole as they are written.
     pub fn finish(&mut self) {
