@@ -22,6 +22,8 @@ const CAMERAS: [u16; 4] = [1, 2, 3, 4];
 const CLOUDS: usize = 3;
 
 type Socket = WebSocket<MaybeTlsStream<TcpStream>>;
+/// A cloud as decoded: (x, y, z) metres and RGBA per point.
+type Points = Vec<([f32; 3], [u8; 4])>;
 
 fn connect(url: &str) -> Socket {
     let mut request = url.into_client_request().expect("a ws:// url");
@@ -136,7 +138,7 @@ fn foxglove_clients_receive_every_cameras_cloud_and_pose() {
     .unwrap();
 
     // Clouds per camera: (log time, frame's JSON, points); poses by camera.
-    let mut clouds: BTreeMap<u16, Vec<(u64, Vec<([f32; 3], [u8; 4])>)>> = BTreeMap::new();
+    let mut clouds: BTreeMap<u16, Vec<(u64, Points)>> = BTreeMap::new();
     let mut poses: BTreeMap<u16, serde_json::Value> = BTreeMap::new();
     // What the client beside it received: (camera, capture time) → frame.
     let mut received: BTreeMap<(u16, u64), pcs_client::CameraFrame> = BTreeMap::new();

@@ -304,6 +304,9 @@ fn every_bad_input_case_fails_with_its_documented_message() {
     let holder = UdpSocket::bind("0.0.0.0:0").unwrap();
     let port = holder.local_addr().unwrap().port().to_string();
     let endpoint = format!("1=239.255.203.2:{port}");
+    // And a listener the Foxglove endpoint's port.
+    let tcp_holder = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let tcp_port = tcp_holder.local_addr().unwrap().port().to_string();
 
     let cal_bad_value = f.write(
         "cal-bad-value.toml",
@@ -621,6 +624,22 @@ fn every_bad_input_case_fails_with_its_documented_message() {
                 "1",
             ]),
         ),
+        (
+            "foxglove-port-in-use",
+            args(&[
+                "view",
+                "--cameras",
+                "1",
+                "--endpoint",
+                "1=239.255.203.3:47001",
+                "--http",
+                "127.0.0.1:0",
+                "--foxglove-port",
+                &tcp_port,
+                "--seconds",
+                "1",
+            ]),
+        ),
         ("record-exists", record(&[])),
         (
             "record-bad-calibration",
@@ -876,7 +895,9 @@ fn every_bad_input_case_fails_with_its_documented_message() {
             Run::Library(read) => read(),
         };
         for fragment in fragments {
-            let fragment = fragment.replace("{port}", &port);
+            let fragment = fragment
+                .replace("{port}", &port)
+                .replace("{tcp_port}", &tcp_port);
             if !message.contains(&fragment) {
                 failures.push(format!("{name}: {fragment:?} not in: {message}"));
             }
@@ -892,4 +913,5 @@ fn every_bad_input_case_fails_with_its_documented_message() {
     assert!(!Path::new(&f.path("cloud.xyz")).exists());
     assert!(failures.is_empty(), "{}", failures.join("\n"));
     drop(holder);
+    drop(tcp_holder);
 }
