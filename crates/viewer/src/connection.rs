@@ -10,7 +10,7 @@
 //! connection actually being served.
 
 use std::io::{self, Read, Write};
-use std::net::{IpAddr, Shutdown, TcpListener, TcpStream};
+use std::net::{IpAddr, Shutdown, SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
@@ -24,6 +24,10 @@ use crate::http::{self, HeadError, Request};
 /// Time a client gets from connecting to the end of its request head, in
 /// all (not per read: a byte every few seconds does not keep it open).
 pub const HEAD_DEADLINE: Duration = Duration::from_secs(3);
+
+/// A WebSocket is pinged after this part of the idle timeout without a
+/// message from the peer.
+const PINGS_PER_IDLE_TIMEOUT: u32 = 3;
 
 pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     // A panicking connection thread must not take the others down.
@@ -194,7 +198,7 @@ impl Read for HeadReader<'_> {
 /// Accepts until the gate stops; one thread per connection (named
 /// `{name}{id}`), at most the gate's caps at once (see [`Gate::admit`];
 /// others get 503). `handle` serves one connection to its end.
-pub(crate) fn accept_loop(
+fn accept_loop(
     gate: Arc<Gate>,
     listener: TcpListener,
     workers: Arc<Mutex<Vec<JoinHandle<()>>>>,
@@ -231,27 +235,6 @@ pub(crate) fn accept_loop(
             Ok(h) => lock(&workers).push(h),
             Err(_) => gate.forget(id),
         }
-    }
-}
-
-/// Wakes a blocking accept on `addr` so its loop sees the stop flag, then
-/// joins the acceptor and every connection thread.
-pub(crate) fn join_all(
-    addr: std::net::SocketAddr,
-    acceptor: Option<JoinHandle<()>>,
-    workers: &Mutex<Vec<JoinHandle<()>>>,
-) {
-    if let Some(acceptor) = acceptor {
-        let mut wake = addr;
-        if wake.ip().is_unspecified() {
-            wake.set_ip(std::net::Ipv4Addr::LOCALHOST.into());
-        }
-        let _ = TcpStream::connect_timeout(&wake, Duration::from_secs(1));
-        let _ = acceptor.join();
-    }
-    let workers: Vec<_> = lock(workers).drain(..).collect();
-    for w in workers {
-        let _ = w.join();
     }
 }
 
@@ -376,4 +359,95 @@ pub(crate) fn drain_incoming(
         return Incoming::Broken;
     }
     found
+}
+
+/// A listening server: its acceptor and connection threads.
+pub(crate) struct Listening {
+    pub local_addr: SocketAddr,
+    acceptor: Option<JoinHandle<()>>,
+    workers: Arc<Mutex<Vec<JoinHandle<()>>>>,
+}
+
+impl Listening {
+    /// Binds `addr` and accepts on a thread `{name}-accept`, each
+    /// connection served by `handle` on a thread `{name}{id}`.
+    pub fn start(
+        addr: SocketAddr,
+        gate: Arc<Gate>,
+        name: &'static str,
+        handle: Arc<dyn Fn(u64, TcpStream) + Send + Sync>,
+    ) -> Result<Listening, crate::ViewerError> {
+        let bind = |source| crate::ViewerError::Bind { addr, source };
+        let listener = TcpListener::bind(addr).map_err(bind)?;
+        let local_addr = listener.local_addr().map_err(bind)?;
+        let workers = Arc::new(Mutex::new(Vec::new()));
+        let acceptor = {
+            let workers = Arc::clone(&workers);
+            std::thread::Builder::new()
+                .name(format!("{name}-accept"))
+                .spawn(move || accept_loop(gate, listener, workers, name, handle))
+                .map_err(crate::ViewerError::Thread)?
+        };
+        Ok(Listening {
+            local_addr,
+            acceptor: Some(acceptor),
+            workers,
+        })
+    }
+
+    /// After the gate is shut: wakes the blocking accept so its loop sees
+    /// the stop flag, then joins the acceptor and every connection thread.
+    pub fn join(&mut self) {
+        if let Some(acceptor) = self.acceptor.take() {
+            let mut wake = self.local_addr;
+            if wake.ip().is_unspecified() {
+                wake.set_ip(std::net::Ipv4Addr::LOCALHOST.into());
+            }
+            let _ = TcpStream::connect_timeout(&wake, Duration::from_secs(1));
+            let _ = acceptor.join();
+        }
+        let workers: Vec<_> = lock(&self.workers).drain(..).collect();
+        for w in workers {
+            let _ = w.join();
+        }
+    }
+}
+
+/// A WebSocket's liveness: pinged after a third of the idle timeout without
+/// a message from the peer, given up after the whole of it.
+pub(crate) struct Keepalive {
+    idle_timeout: Duration,
+    last_heard: Instant,
+    last_ping: Instant,
+}
+
+impl Keepalive {
+    pub fn new(idle_timeout: Duration) -> Keepalive {
+        Keepalive {
+            idle_timeout,
+            last_heard: Instant::now(),
+            last_ping: Instant::now(),
+        }
+    }
+
+    pub fn heard(&mut self) {
+        self.last_heard = Instant::now();
+    }
+
+    /// Closes a peer silent for the idle timeout, pings one silent for a
+    /// third of it; false when the connection is over.
+    pub fn check(&mut self, ws: &mut WebSocket<TcpStream>) -> bool {
+        if self.last_heard.elapsed() >= self.idle_timeout {
+            let _ = ws.close(None);
+            let _ = ws.flush();
+            return false;
+        }
+        // Two more pings before the peer is given up.
+        let ping_interval = self.idle_timeout / PINGS_PER_IDLE_TIMEOUT;
+        if self.last_heard.elapsed() >= ping_interval && self.last_ping.elapsed() >= ping_interval {
+            self.last_ping = Instant::now();
+            return ws.send(Message::Ping(tungstenite::Bytes::new())).is_ok();
+        }
+        true
+    }
 }

@@ -21,10 +21,9 @@
 //! messages (none is advertised in `serverInfo`), protobuf encodings.
 
 use std::collections::BTreeMap;
-use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
+use std::net::{Ipv4Addr, SocketAddr, TcpStream};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, PoisonError};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use pcs_client::MergedCloud;
@@ -36,7 +35,7 @@ use pcs_wire::WirePoint;
 use serde::Deserialize;
 use tungstenite::{Bytes, Message, Utf8Bytes, WebSocket};
 
-use crate::connection::{self, Gate, Head, Incoming, drain_incoming, lock};
+use crate::connection::{self, Gate, Head, Incoming, Keepalive, drain_incoming, lock};
 use crate::server::Pacing;
 use crate::{DetectionsMessage, ViewerError, http};
 
@@ -752,26 +751,15 @@ fn serve_client(
     {
         return;
     }
-    let idle_timeout = hub.config.idle_timeout;
-    let ping_interval = idle_timeout / 3;
-    let mut last_heard = Instant::now();
-    let mut last_ping = Instant::now();
+    let mut keepalive = Keepalive::new(hub.config.idle_timeout);
     loop {
         let Some(waiting) = outbox.take(OUTBOX_WAIT) else {
             let _ = ws.close(None);
             let _ = ws.flush();
             return;
         };
-        if last_heard.elapsed() >= idle_timeout {
-            let _ = ws.close(None);
-            let _ = ws.flush();
+        if !keepalive.check(ws) {
             return;
-        }
-        if last_heard.elapsed() >= ping_interval && last_ping.elapsed() >= ping_interval {
-            last_ping = Instant::now();
-            if ws.send(Message::Ping(Bytes::new())).is_err() {
-                return;
-            }
         }
         for (stream, msg) in waiting {
             let Some(&channel) = hub.streams.channel_of.get(stream) else {
@@ -809,7 +797,7 @@ fn serve_client(
         }
         match incoming {
             Incoming::Nothing => {}
-            Incoming::Heard => last_heard = Instant::now(),
+            Incoming::Heard => keepalive.heard(),
             Incoming::Closing => {
                 let _ = ws.flush();
                 return;
@@ -822,52 +810,31 @@ fn serve_client(
 /// A running Foxglove server. Dropping it stops it.
 pub struct FoxgloveServer {
     hub: Arc<Hub>,
-    local_addr: SocketAddr,
-    acceptor: Option<JoinHandle<()>>,
-    workers: Arc<Mutex<Vec<JoinHandle<()>>>>,
+    listening: connection::Listening,
 }
 
 impl FoxgloveServer {
     pub fn start(config: FoxgloveConfig) -> Result<FoxgloveServer, ViewerError> {
         config.validate()?;
-        let listener = TcpListener::bind(config.addr).map_err(|source| ViewerError::Bind {
-            addr: config.addr,
-            source,
-        })?;
-        let local_addr = listener.local_addr().map_err(|source| ViewerError::Bind {
-            addr: config.addr,
-            source,
-        })?;
+        let addr = config.addr;
         let hub = Arc::new(Hub::new(config));
-        let workers = Arc::new(Mutex::new(Vec::new()));
-        let acceptor = {
-            let gate = Arc::clone(&hub.gate);
-            let workers = Arc::clone(&workers);
-            let conn_hub = Arc::clone(&hub);
-            let handle: Arc<dyn Fn(u64, TcpStream) + Send + Sync> =
-                Arc::new(move |id, stream| handle(&conn_hub, id, stream));
-            std::thread::Builder::new()
-                .name("pcs-foxglove-accept".into())
-                .spawn(move || {
-                    connection::accept_loop(gate, listener, workers, "pcs-foxglove", handle)
-                })
-                .map_err(ViewerError::Thread)?
-        };
-        Ok(FoxgloveServer {
-            hub,
-            local_addr,
-            acceptor: Some(acceptor),
-            workers,
-        })
+        let conn_hub = Arc::clone(&hub);
+        let listening = connection::Listening::start(
+            addr,
+            Arc::clone(&hub.gate),
+            "pcs-foxglove",
+            Arc::new(move |id, stream| handle(&conn_hub, id, stream)),
+        )?;
+        Ok(FoxgloveServer { hub, listening })
     }
 
     pub fn local_addr(&self) -> SocketAddr {
-        self.local_addr
+        self.listening.local_addr
     }
 
     /// What Foxglove connects to, e.g. `ws://127.0.0.1:8765`.
     pub fn url(&self) -> String {
-        format!("ws://{}", self.local_addr)
+        format!("ws://{}", self.listening.local_addr)
     }
 
     pub fn channels(&self) -> &[Channel] {
@@ -902,7 +869,7 @@ impl FoxgloveServer {
 
     fn shutdown(&mut self) {
         self.hub.shut_down();
-        connection::join_all(self.local_addr, self.acceptor.take(), &self.workers);
+        self.listening.join();
     }
 }
 
@@ -915,7 +882,7 @@ impl Drop for FoxgloveServer {
 impl std::fmt::Debug for FoxgloveServer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("FoxgloveServer")
-            .field("local_addr", &self.local_addr)
+            .field("local_addr", &self.listening.local_addr)
             .field("clients", &self.clients())
             .finish()
     }

@@ -45,10 +45,9 @@ pub mod status;
 
 pub use connection::HEAD_DEADLINE;
 
-use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
+use std::net::{Ipv4Addr, SocketAddr};
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use pcs_client::{Client, ClientStats, MergedCloud};
@@ -189,9 +188,7 @@ pub enum ViewerError {
 /// A running viewer. Dropping it stops it.
 pub struct Viewer {
     shared: Arc<server::Shared>,
-    local_addr: SocketAddr,
-    acceptor: Option<JoinHandle<()>>,
-    workers: Arc<Mutex<Vec<JoinHandle<()>>>>,
+    listening: connection::Listening,
 }
 
 impl Viewer {
@@ -199,44 +196,25 @@ impl Viewer {
     /// [`Viewer::publish_cloud`] and [`Viewer::publish_stats`] (or [`feed`]).
     pub fn start(config: ViewerConfig) -> Result<Viewer, ViewerError> {
         config.validate()?;
-        let listener = TcpListener::bind(config.http_addr).map_err(|source| ViewerError::Bind {
-            addr: config.http_addr,
-            source,
-        })?;
-        let local_addr = listener.local_addr().map_err(|source| ViewerError::Bind {
-            addr: config.http_addr,
-            source,
-        })?;
+        let addr = config.http_addr;
         let shared = Arc::new(server::Shared::new(config));
-        let workers = Arc::new(Mutex::new(Vec::new()));
-        let acceptor = {
-            let gate = Arc::clone(&shared.gate);
-            let workers = Arc::clone(&workers);
-            let conn_shared = Arc::clone(&shared);
-            let handle: Arc<dyn Fn(u64, TcpStream) + Send + Sync> =
-                Arc::new(move |id, stream| server::handle(&conn_shared, id, stream));
-            std::thread::Builder::new()
-                .name("pcs-view-accept".into())
-                .spawn(move || {
-                    connection::accept_loop(gate, listener, workers, "pcs-view-conn", handle)
-                })
-                .map_err(ViewerError::Thread)?
-        };
-        Ok(Viewer {
-            shared,
-            local_addr,
-            acceptor: Some(acceptor),
-            workers,
-        })
+        let conn_shared = Arc::clone(&shared);
+        let listening = connection::Listening::start(
+            addr,
+            Arc::clone(&shared.gate),
+            "pcs-view",
+            Arc::new(move |id, stream| server::handle(&conn_shared, id, stream)),
+        )?;
+        Ok(Viewer { shared, listening })
     }
 
     pub fn local_addr(&self) -> SocketAddr {
-        self.local_addr
+        self.listening.local_addr
     }
 
     /// The page's address, e.g. `http://127.0.0.1:8080/`.
     pub fn url(&self) -> String {
-        format!("http://{}/", self.local_addr)
+        format!("http://{}/", self.listening.local_addr)
     }
 
     /// Call with every merged cloud: it is sent to the browsers if due by
@@ -273,7 +251,7 @@ impl Viewer {
 
     fn shutdown(&mut self) {
         self.shared.shut_down();
-        connection::join_all(self.local_addr, self.acceptor.take(), &self.workers);
+        self.listening.join();
     }
 }
 
@@ -286,7 +264,7 @@ impl Drop for Viewer {
 impl std::fmt::Debug for Viewer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Viewer")
-            .field("local_addr", &self.local_addr)
+            .field("local_addr", &self.listening.local_addr)
             .field("browsers", &self.browsers())
             .finish()
     }

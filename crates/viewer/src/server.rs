@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use pcs_client::{ClientStats, MergedCloud};
 use tungstenite::{Bytes, Message, Utf8Bytes, WebSocket};
 
-use crate::connection::{Gate, Head, Incoming, drain_incoming, lock};
+use crate::connection::{Gate, Head, Incoming, Keepalive, drain_incoming, lock};
 use crate::http::{self, Request};
 use crate::status::StatusTracker;
 use crate::{ViewerConfig, assets, field, message, snapshot};
@@ -21,9 +21,6 @@ use crate::{ViewerConfig, assets, field, message, snapshot};
 /// How long a connection waits for its outbox before checking the browser
 /// for messages (and whether the viewer stops).
 const OUTBOX_WAIT: Duration = Duration::from_millis(200);
-/// A WebSocket is pinged after this part of the idle timeout without a
-/// message from the browser: two more pings before it is given up.
-const PINGS_PER_IDLE_TIMEOUT: u32 = 3;
 /// Browsers send only control frames; anything larger is refused.
 const MAX_INCOMING_MESSAGE_BYTES: usize = 64 * 1024;
 
@@ -297,21 +294,16 @@ fn websocket(shared: &Shared, stream: TcpStream, request: Request) {
 /// Sends until the browser goes away, closes, falls silent or the viewer
 /// stops.
 fn serve_browser(ws: &mut WebSocket<TcpStream>, outbox: &Outbox, idle_timeout: Duration) {
-    let ping_interval = idle_timeout / PINGS_PER_IDLE_TIMEOUT;
-    let mut last_heard = Instant::now();
-    let mut last_ping = Instant::now();
+    let mut keepalive = Keepalive::new(idle_timeout);
     loop {
         let slot = outbox.take(OUTBOX_WAIT);
-        if slot.closed || last_heard.elapsed() >= idle_timeout {
+        if slot.closed {
             let _ = ws.close(None);
             let _ = ws.flush();
             return;
         }
-        if last_heard.elapsed() >= ping_interval && last_ping.elapsed() >= ping_interval {
-            last_ping = Instant::now();
-            if ws.send(Message::Ping(Bytes::new())).is_err() {
-                return;
-            }
+        if !keepalive.check(ws) {
+            return;
         }
         if let Some(status) = slot.status
             && ws.send(Message::Text(status)).is_err()
@@ -330,7 +322,7 @@ fn serve_browser(ws: &mut WebSocket<TcpStream>, outbox: &Outbox, idle_timeout: D
         }
         match drain_incoming(ws, |_| {}) {
             Incoming::Nothing => {}
-            Incoming::Heard => last_heard = Instant::now(),
+            Incoming::Heard => keepalive.heard(),
             Incoming::Closing => {
                 // tungstenite queued the answering close frame; send it
                 // (RFC 6455 §5.5.1) before the connection ends.
