@@ -273,6 +273,7 @@ fn foxglove_clients_receive_every_cameras_cloud_and_pose() {
         }
     }
 
+    // Still connected and no longer reading: pcs up stops all the same.
     let _ = ws.close(None);
     client.stop();
     assert!(up.process.terminate(Duration::from_secs(10)).is_some());

@@ -508,6 +508,23 @@ fn sim_recording(path: &Path, frames: u64) -> Vec<(u64, u32, u32)> {
     sent
 }
 
+/// `pcs export --recording REC --out OUT`.
+fn export(rec: &Path, out: &Path) {
+    let run = Command::new(pcs_tests::pcs_bin())
+        .arg("export")
+        .arg("--recording")
+        .arg(rec)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "pcs export: {}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+}
+
 #[test]
 fn record_and_export_write_mcap_the_python_reader_reads() {
     let Some(python) = std::env::var_os("PCS_MCAP_PYTHON") else {
@@ -522,19 +539,7 @@ fn record_and_export_write_mcap_the_python_reader_reads() {
     let rec = dir.join("cam1.pcsrec");
     let sent = sim_recording(&rec, 4);
     let exported = dir.join("cam1.mcap");
-    let out = Command::new(pcs_tests::pcs_bin())
-        .arg("export")
-        .arg("--recording")
-        .arg(&rec)
-        .arg("--out")
-        .arg(&exported)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "pcs export: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    export(&rec, &exported);
     let v = python_read(&python, &exported);
     assert_camera_mcap(&v, sent.len());
     let depth = on_topic(&v, "/pcs/camera1/depth");
@@ -621,19 +626,7 @@ fn a_cut_bag_plays_to_the_cut_then_fails_clearly() {
     let rec = dir.join("cam1.pcsrec");
     let sent = sim_recording(&rec, 10);
     let whole = dir.join("whole.mcap");
-    let out = Command::new(pcs_tests::pcs_bin())
-        .arg("export")
-        .arg("--recording")
-        .arg(&rec)
-        .arg("--out")
-        .arg(&whole)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    export(&rec, &whole);
     // 4 MiB chunks of about three frames: the cut loses the last ones.
     let bytes = std::fs::read(&whole).unwrap();
     let cut = dir.join("cut.mcap");

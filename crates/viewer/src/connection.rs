@@ -364,6 +364,7 @@ pub(crate) fn drain_incoming(
 /// A listening server: its acceptor and connection threads.
 pub(crate) struct Listening {
     pub local_addr: SocketAddr,
+    gate: Arc<Gate>,
     acceptor: Option<JoinHandle<()>>,
     workers: Arc<Mutex<Vec<JoinHandle<()>>>>,
 }
@@ -385,11 +386,15 @@ impl Listening {
             let workers = Arc::clone(&workers);
             std::thread::Builder::new()
                 .name(format!("{name}-accept"))
-                .spawn(move || accept_loop(gate, listener, workers, name, handle))
+                .spawn({
+                    let gate = Arc::clone(&gate);
+                    move || accept_loop(gate, listener, workers, name, handle)
+                })
                 .map_err(crate::ViewerError::Thread)?
         };
         Ok(Listening {
             local_addr,
+            gate,
             acceptor: Some(acceptor),
             workers,
         })
@@ -406,12 +411,24 @@ impl Listening {
             let _ = TcpStream::connect_timeout(&wake, Duration::from_secs(1));
             let _ = acceptor.join();
         }
+        // A peer that stopped reading holds its thread in a send until the
+        // write timeout: after a grace for the close frames, cut it off.
+        let grace = Instant::now() + STOP_GRACE;
+        while Instant::now() < grace && lock(&self.workers).iter().any(|w| !w.is_finished()) {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        for c in lock(&self.gate.connections).iter() {
+            let _ = c.stream.shutdown(Shutdown::Both);
+        }
         let workers: Vec<_> = lock(&self.workers).drain(..).collect();
         for w in workers {
             let _ = w.join();
         }
     }
 }
+
+/// How long stopping waits for connections to close by themselves.
+const STOP_GRACE: Duration = Duration::from_millis(500);
 
 /// A WebSocket's liveness: pinged after a third of the idle timeout without
 /// a message from the peer, given up after the whole of it.
