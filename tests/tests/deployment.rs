@@ -202,7 +202,14 @@ fn the_test_bench_runs_a_simulated_and_a_replayed_camera_and_the_client_sees_bot
         .arg("up")
         .arg("--config")
         .arg(&config)
-        .args(["--seconds", "8", "--no-view", "--instance", &instance])
+        .args([
+            "--seconds",
+            "8",
+            "--no-view",
+            "--no-foxglove",
+            "--instance",
+            &instance,
+        ])
         .stdin(Stdio::null())
         .output()
         .expect("running pcs up");

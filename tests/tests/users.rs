@@ -21,7 +21,15 @@ const NOBODY_UID: u32 = 65534;
 fn run_up(mut command: Command, instance: &str) -> (std::process::ExitStatus, String, String) {
     let endpoints = test_endpoints(220, &[1]);
     command
-        .args(["up", "--no-view", "--seconds", "3", "--instance", instance])
+        .args([
+            "up",
+            "--no-view",
+            "--no-foxglove",
+            "--seconds",
+            "3",
+            "--instance",
+            instance,
+        ])
         .args(endpoint_args(&endpoints))
         .current_dir("/");
     let out = command.output().expect("running pcs up");

@@ -109,6 +109,7 @@ fn the_viewer_in_chromium_shows_four_live_cameras_points_and_an_offline_camera()
         instance.clone(),
         "--view-port".into(),
         "0".into(),
+        "--no-foxglove".into(),
     ];
     args.extend(endpoint_args(&endpoints));
     let child = Command::new(pcs_bin())

@@ -93,6 +93,7 @@ fn pcs_up_sends_detections_geometry_and_tracks_a_league_consumer_decodes() {
         .filter(|a| a != "--no-client")
         .collect();
     args.push("--no-view".into());
+    args.push("--no-foxglove".into());
     args.extend(vision_args(vision_port, tracker_port));
     // Camera 2's source goes away after 150 frames (5 s) for 3 s.
     args.extend(["--source-fault".into(), "2:150:3000".into()]);
