@@ -12,7 +12,7 @@ mod documented_numbers;
 pub mod fakenect;
 
 use std::net::Ipv4Addr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
@@ -579,4 +579,53 @@ pub fn rss_mb(pid: i32) -> Option<f64> {
     let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb / 1024.0)
+}
+
+/// Waits for a process to exit by itself.
+pub fn wait_exit(p: &mut PcsProcess, timeout: Duration, what: &str) -> ExitStatus {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Ok(Some(s)) = p.child.try_wait() {
+            return s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{what} did not finish in {timeout:?}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// `pcs record --camera 1 --frames FRAMES --out OUT EXTRA…` of camera 1's
+/// acquire (`pcs acquire SOURCE_ARGS…`, the simulator when empty) on a
+/// fresh instance; the recording must end by itself, cleanly.
+pub fn record(tag: &str, out: &Path, frames: u64, source_args: &[&str], extra: &[&str]) {
+    let instance = unique_instance(tag);
+    let strings = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let out_s = out.to_string_lossy().into_owned();
+    let frames_s = frames.to_string();
+    let mut rec_args = strings(&[
+        "record",
+        "--camera",
+        "1",
+        "--out",
+        &out_s,
+        "--frames",
+        &frames_s,
+        "--instance",
+        &instance,
+    ]);
+    rec_args.extend(strings(extra));
+    let mut rec = PcsProcess::spawn(&rec_args);
+    // The tap's receiver must exist before the first frame is sent.
+    std::thread::sleep(Duration::from_millis(800));
+    let mut acq_args = strings(&["acquire", "--camera", "1", "--instance", &instance]);
+    acq_args.extend(strings(source_args));
+    let mut acquire = PcsProcess::spawn(&acq_args);
+    let status = wait_exit(&mut rec, Duration::from_secs(60), "pcs record");
+    assert!(status.success(), "pcs record exited with {status}");
+    let _ = acquire.terminate(Duration::from_secs(10));
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(stale_resources(&instance).is_empty());
+    remove_instance_domain(&instance);
 }

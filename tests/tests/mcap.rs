@@ -89,6 +89,18 @@ print(json.dumps({"schemas": schemas, "channels": channels, "counts": counts, "c
                   "compression": sorted({c.compression for c in reader.iter_chunks()}) if hasattr(reader, "iter_chunks") else []}))
 "#;
 
+/// The Python with `mcap` and `mcap-ros2-support`, or `None` after saying
+/// loudly that the test skips.
+fn mcap_python() -> Option<std::ffi::OsString> {
+    let python = std::env::var_os("PCS_MCAP_PYTHON");
+    if python.is_none() {
+        eprintln!(
+            "SKIPPED: PCS_MCAP_PYTHON not set (a Python with mcap and mcap-ros2-support; .ci/run sets it)"
+        );
+    }
+    python
+}
+
 fn temp_dir(tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("pcs_{}_{tag}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -109,10 +121,7 @@ fn sim_calibration(camera: u16) -> String {
 
 #[test]
 fn a_ros2_bag_plays_through_the_pipeline_and_the_saved_mcap_reads_in_python() {
-    let Some(python) = std::env::var_os("PCS_MCAP_PYTHON") else {
-        eprintln!(
-            "SKIPPED: PCS_MCAP_PYTHON not set (a Python with mcap and mcap-ros2-support; .ci/run sets it)"
-        );
+    let Some(python) = mcap_python() else {
         return;
     };
     let dir = temp_dir("mcap");
@@ -527,10 +536,7 @@ fn export(rec: &Path, out: &Path) {
 
 #[test]
 fn record_and_export_write_mcap_the_python_reader_reads() {
-    let Some(python) = std::env::var_os("PCS_MCAP_PYTHON") else {
-        eprintln!(
-            "SKIPPED: PCS_MCAP_PYTHON not set (a Python with mcap and mcap-ros2-support; .ci/run sets it)"
-        );
+    let Some(python) = mcap_python() else {
         return;
     };
     let dir = temp_dir("mcapout");
@@ -552,67 +558,39 @@ fn record_and_export_write_mcap_the_python_reader_reads() {
     }
 
     // pcs record --format mcap of a running simulated camera.
-    let instance = unique_instance("mcaprec");
     let recorded = dir.join("live.mcap");
-    let recorded_s = recorded.to_string_lossy().into_owned();
     let calibration = sim_calibration(1);
-    let mut rec = PcsProcess::spawn(&args(&[
-        "record",
-        "--camera",
-        "1",
-        "--format",
-        "mcap",
-        "--calibration",
-        &calibration,
-        "--frames",
-        "5",
-        "--out",
-        &recorded_s,
-        "--instance",
-        &instance,
-    ]));
-    // The tap's receiver must exist before the first frame is sent.
-    std::thread::sleep(Duration::from_millis(800));
-    let mut acquire = PcsProcess::spawn(&args(&[
-        "acquire",
-        "--camera",
-        "1",
-        "--instance",
-        &instance,
-    ]));
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let status = loop {
-        if let Ok(Some(s)) = rec.child.try_wait() {
-            break s;
-        }
-        assert!(Instant::now() < deadline, "pcs record did not end");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    assert!(
-        status.success(),
-        "pcs record --format mcap exited with {status}"
+    pcs_tests::record(
+        "mcaprec",
+        &recorded,
+        5,
+        &[],
+        &["--format", "mcap", "--calibration", &calibration],
     );
-    let _ = acquire.terminate(Duration::from_secs(10));
-    pcs_tests::remove_instance_domain(&instance);
     let v = python_read(&python, &recorded);
     assert_camera_mcap(&v, 5);
-    // Consecutive simulator frames, depth and colour bit for bit.
+    // Simulator frames in order (a loaded machine may drop one at the
+    // hop, which record counts), depth and colour bit for bit.
     let mut sim = pcs_acquire::simulated_camera(1).unwrap();
     let n = 512 * 424;
     let (mut d, mut c) = (vec![0u16; n], vec![pcs_geometry::Rgb8::default(); n]);
     let depth = on_topic(&v, "/pcs/camera1/depth");
     let colour = on_topic(&v, "/pcs/camera1/colour");
-    let first = (0..60)
-        .find(|&seq| {
-            sim.render(seq, &mut d, &mut c);
-            depth[0]["m"]["crc"] == depth_crc(&d)
-        })
-        .expect("the first recorded depth is one of the simulator's first frames");
+    let mut next = 0;
     for (i, (dm, cm)) in depth.iter().zip(&colour).enumerate() {
-        sim.render(first + i as u64, &mut d, &mut c);
-        assert_eq!(dm["m"]["crc"], depth_crc(&d), "recorded depth {i}");
-        assert_eq!(cm["m"]["crc"], colour_crc(&c), "recorded colour {i}");
+        let seq = (next..next + 60)
+            .find(|&seq| {
+                sim.render(seq, &mut d, &mut c);
+                dm["m"]["crc"] == depth_crc(&d)
+            })
+            .unwrap_or_else(|| panic!("recorded depth {i} is no simulator frame from {next} on"));
+        assert_eq!(
+            cm["m"]["crc"],
+            colour_crc(&c),
+            "recorded colour {i} (seq {seq})"
+        );
         assert_eq!(dm["log_time"], cm["log_time"]);
+        next = seq + 1;
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -12,8 +12,8 @@ use pcs_client::{Client, ClientConfig};
 use pcs_formats::recording::{self, RecordingHeader};
 use pcs_geometry::CropBox;
 use pcs_tests::{
-    PcsProcess, StageChild, pcs_bin, reference_points, remove_instance_domain, stale_resources,
-    test_endpoints, unique_instance,
+    PcsProcess, StageChild, pcs_bin, record, reference_points, remove_instance_domain,
+    stale_resources, test_endpoints, unique_instance, wait_exit,
 };
 
 fn temp_dir(tag: &str) -> PathBuf {
@@ -32,53 +32,6 @@ fn sim_calibration(camera: u16) -> String {
 
 fn args(list: &[&str]) -> Vec<String> {
     list.iter().map(|s| s.to_string()).collect()
-}
-
-/// Waits for a process to exit by itself.
-fn wait_exit(p: &mut PcsProcess, timeout: Duration, what: &str) -> std::process::ExitStatus {
-    let deadline = Instant::now() + timeout;
-    loop {
-        if let Ok(Some(s)) = p.child.try_wait() {
-            return s;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "{what} did not finish in {timeout:?}"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-/// Records `frames` frames of `source_args` (an acquire command line) on a
-/// fresh instance.
-fn record(tag: &str, out: &Path, frames: u64, source_args: &[&str], extra: &[&str]) {
-    let instance = unique_instance(tag);
-    let out_s = out.to_string_lossy().into_owned();
-    let frames_s = frames.to_string();
-    let mut rec_args = args(&[
-        "record",
-        "--camera",
-        "1",
-        "--out",
-        &out_s,
-        "--frames",
-        &frames_s,
-        "--instance",
-        &instance,
-    ]);
-    rec_args.extend(args(extra));
-    let mut rec = PcsProcess::spawn(&rec_args);
-    // The tap's receiver must exist before the first frame is sent.
-    std::thread::sleep(Duration::from_millis(800));
-    let mut acq_args = args(&["acquire", "--camera", "1", "--instance", &instance]);
-    acq_args.extend(args(source_args));
-    let mut acquire = PcsProcess::spawn(&acq_args);
-    let status = wait_exit(&mut rec, Duration::from_secs(60), "pcs record");
-    assert!(status.success(), "pcs record exited with {status}");
-    let _ = acquire.terminate(Duration::from_secs(10));
-    std::thread::sleep(Duration::from_millis(200));
-    assert!(stale_resources(&instance).is_empty());
-    remove_instance_domain(&instance);
 }
 
 #[test]
