@@ -81,10 +81,12 @@ fn good_mcap(f: &Fixtures) -> String {
         "/pcs/camera1/depth",
         "camera1",
         1,
-        4,
-        2,
-        "16UC1",
-        8,
+        pcs_formats::foxglove::ImageLayout {
+            width: 4,
+            height: 2,
+            encoding: "16UC1",
+            step: 8,
+        },
         &[0; 16],
     )
     .unwrap();
@@ -159,6 +161,43 @@ fn recording() -> Vec<u8> {
     w.append(7, 1_000, &[1500, 0], &[[1, 2, 3], [4, 5, 6]])
         .unwrap();
     w.finish().unwrap()
+}
+
+/// An MCAP file of 12 depth images of 512 × 424 (three 4 MiB chunks) and
+/// their calibration, cut in its last chunk: the first frames play.
+fn cut_mcap(f: &Fixtures) -> String {
+    let whole = f.path("mcap-whole.mcap");
+    let mut w = pcs_formats::mcap::McapWriter::create(&whole, true).unwrap();
+    w.camera_calibration(
+        "/pcs/camera1/camera_info",
+        "camera1",
+        1,
+        512,
+        424,
+        [365.0, 365.0, 256.0, 212.0],
+    )
+    .unwrap();
+    let depth: Vec<u8> = (0..512 * 424u32)
+        .flat_map(|i| (1000 + (i % 997) as u16).to_le_bytes())
+        .collect();
+    for i in 0..12 {
+        w.raw_image(
+            "/pcs/camera1/depth",
+            "camera1",
+            1 + i * 33_333_333,
+            pcs_formats::foxglove::ImageLayout {
+                width: 512,
+                height: 424,
+                encoding: "16UC1",
+                step: 1024,
+            },
+            &depth,
+        )
+        .unwrap();
+    }
+    w.finish().unwrap();
+    let bytes = std::fs::read(&whole).unwrap();
+    f.write("mcap-cut.mcap", &bytes[..bytes.len() * 9 / 10])
 }
 
 /// An 8-bit greyscale 2 × 2 PNG (written with Python's zlib; pcs has no
@@ -265,6 +304,9 @@ fn every_bad_input_case_fails_with_its_documented_message() {
     let holder = UdpSocket::bind("0.0.0.0:0").unwrap();
     let port = holder.local_addr().unwrap().port().to_string();
     let endpoint = format!("1=239.255.203.2:{port}");
+    // And a listener the Foxglove endpoint's port.
+    let tcp_holder = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let tcp_port = tcp_holder.local_addr().unwrap().port().to_string();
 
     let cal_bad_value = f.write(
         "cal-bad-value.toml",
@@ -417,6 +459,38 @@ fn every_bad_input_case_fails_with_its_documented_message() {
             ]),
         ),
         (
+            "mcap-cut",
+            args(&[
+                "acquire",
+                "--camera",
+                "1",
+                "--source",
+                "mcap",
+                "--file",
+                &cut_mcap(&f),
+                "--depth-topic",
+                "/pcs/camera1/depth",
+                "--instance",
+                "bad_input_a",
+            ]),
+        ),
+        (
+            "mcap-wrong-type",
+            args(&[
+                "acquire",
+                "--camera",
+                "1",
+                "--source",
+                "mcap",
+                "--file",
+                &good_mcap(&f),
+                "--depth-topic",
+                "/pcs/camera1/camera_info",
+                "--instance",
+                "bad_input_a",
+            ]),
+        ),
+        (
             "rec-missing",
             export_rec(&f.path("rec-missing.pcsrec"), "0"),
         ),
@@ -546,6 +620,22 @@ fn every_bad_input_case_fails_with_its_documented_message() {
                 "1",
                 "--endpoint",
                 &endpoint,
+                "--seconds",
+                "1",
+            ]),
+        ),
+        (
+            "foxglove-port-in-use",
+            args(&[
+                "view",
+                "--cameras",
+                "1",
+                "--endpoint",
+                "1=239.255.203.3:47001",
+                "--http",
+                "127.0.0.1:0",
+                "--foxglove-port",
+                &tcp_port,
                 "--seconds",
                 "1",
             ]),
@@ -805,7 +895,9 @@ fn every_bad_input_case_fails_with_its_documented_message() {
             Run::Library(read) => read(),
         };
         for fragment in fragments {
-            let fragment = fragment.replace("{port}", &port);
+            let fragment = fragment
+                .replace("{port}", &port)
+                .replace("{tcp_port}", &tcp_port);
             if !message.contains(&fragment) {
                 failures.push(format!("{name}: {fragment:?} not in: {message}"));
             }
@@ -821,4 +913,5 @@ fn every_bad_input_case_fails_with_its_documented_message() {
     assert!(!Path::new(&f.path("cloud.xyz")).exists());
     assert!(failures.is_empty(), "{}", failures.join("\n"));
     drop(holder);
+    drop(tcp_holder);
 }

@@ -8,7 +8,10 @@
 //! them, decimated to a cap and to the display rate; `docs/VIEWER.md`), once-a-second status
 //! messages ([`status`]), each browser's "latest only" outbox so a slow
 //! browser skips frames instead of growing a queue, and top-down snapshots
-//! ([`snapshot`]).
+//! ([`snapshot`]); and the live Foxglove endpoint ([`foxglove`]: the
+//! Foxglove WebSocket protocol with the clouds, poses, field and detections
+//! as Foxglove's JSON schemas, which `pcs-formats` holds), sharing the
+//! connection handling with the viewer.
 //!
 //! It is not for: receiving from the cameras (that is `pcs-client`, which it
 //! takes clouds and statistics from), writing cloud files, or serving
@@ -31,19 +34,20 @@
 )]
 
 mod assets;
+mod connection;
 pub mod field;
+pub mod foxglove;
 mod http;
 pub mod message;
 mod server;
 pub mod snapshot;
 pub mod status;
 
-pub use server::HEAD_DEADLINE;
+pub use connection::HEAD_DEADLINE;
 
-use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
+use std::net::{Ipv4Addr, SocketAddr};
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, PoisonError};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use pcs_client::{Client, ClientStats, MergedCloud};
@@ -184,9 +188,7 @@ pub enum ViewerError {
 /// A running viewer. Dropping it stops it.
 pub struct Viewer {
     shared: Arc<server::Shared>,
-    local_addr: SocketAddr,
-    acceptor: Option<JoinHandle<()>>,
-    workers: Arc<Mutex<Vec<JoinHandle<()>>>>,
+    listening: connection::Listening,
 }
 
 impl Viewer {
@@ -194,39 +196,25 @@ impl Viewer {
     /// [`Viewer::publish_cloud`] and [`Viewer::publish_stats`] (or [`feed`]).
     pub fn start(config: ViewerConfig) -> Result<Viewer, ViewerError> {
         config.validate()?;
-        let listener = TcpListener::bind(config.http_addr).map_err(|source| ViewerError::Bind {
-            addr: config.http_addr,
-            source,
-        })?;
-        let local_addr = listener.local_addr().map_err(|source| ViewerError::Bind {
-            addr: config.http_addr,
-            source,
-        })?;
+        let addr = config.http_addr;
         let shared = Arc::new(server::Shared::new(config));
-        let workers = Arc::new(Mutex::new(Vec::new()));
-        let acceptor = {
-            let shared = Arc::clone(&shared);
-            let workers = Arc::clone(&workers);
-            std::thread::Builder::new()
-                .name("pcs-view-accept".into())
-                .spawn(move || server::accept_loop(shared, listener, workers))
-                .map_err(ViewerError::Thread)?
-        };
-        Ok(Viewer {
-            shared,
-            local_addr,
-            acceptor: Some(acceptor),
-            workers,
-        })
+        let conn_shared = Arc::clone(&shared);
+        let listening = connection::Listening::start(
+            addr,
+            Arc::clone(&shared.gate),
+            "pcs-view",
+            Arc::new(move |id, stream| server::handle(&conn_shared, id, stream)),
+        )?;
+        Ok(Viewer { shared, listening })
     }
 
     pub fn local_addr(&self) -> SocketAddr {
-        self.local_addr
+        self.listening.local_addr
     }
 
     /// The page's address, e.g. `http://127.0.0.1:8080/`.
     pub fn url(&self) -> String {
-        format!("http://{}/", self.local_addr)
+        format!("http://{}/", self.listening.local_addr)
     }
 
     /// Call with every merged cloud: it is sent to the browsers if due by
@@ -263,24 +251,7 @@ impl Viewer {
 
     fn shutdown(&mut self) {
         self.shared.shut_down();
-        if let Some(acceptor) = self.acceptor.take() {
-            // Wakes the blocking accept so it sees the stop flag.
-            let mut wake = self.local_addr;
-            if wake.ip().is_unspecified() {
-                wake.set_ip(Ipv4Addr::LOCALHOST.into());
-            }
-            let _ = TcpStream::connect_timeout(&wake, Duration::from_secs(1));
-            let _ = acceptor.join();
-        }
-        let workers: Vec<_> = self
-            .workers
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .drain(..)
-            .collect();
-        for w in workers {
-            let _ = w.join();
-        }
+        self.listening.join();
     }
 }
 
@@ -293,7 +264,7 @@ impl Drop for Viewer {
 impl std::fmt::Debug for Viewer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Viewer")
-            .field("local_addr", &self.local_addr)
+            .field("local_addr", &self.listening.local_addr)
             .field("browsers", &self.browsers())
             .finish()
     }
