@@ -1,0 +1,156 @@
+//! `atan2`, `exp` and `ln` in f32 without a libm call or a branch, so the
+//! kernels that use them vectorise.
+//!
+//! Polynomials and range reductions of Cephes' `atanf`, `expf`, `logf`
+//! (Moshier), accurate to about 2 ulp: the decoder's results differ from
+//! libfreenect2's (glibc's functions) in the last bits of a phase or a
+//! filter weight, far below the 1 mm the tests allow; a pixel flips only
+//! when an unwrapping or threshold decision sits on a tie to within that.
+//! NaN in gives NaN out, as libfreenect2's filter relies on.
+
+use std::f32::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+
+/// `a` if `c`, else `b`: a select the compiler turns into a blend.
+#[inline(always)]
+pub fn pick(c: bool, a: f32, b: f32) -> f32 {
+    if c { a } else { b }
+}
+
+/// `std::min(a, b)` of C++: `b < a ? b : a` (which NaN survives, unlike
+/// `f32::min`).
+#[inline(always)]
+pub fn cmin(a: f32, b: f32) -> f32 {
+    pick(b < a, b, a)
+}
+
+/// `std::max(a, b)` of C++: `a < b ? b : a`.
+#[inline(always)]
+pub fn cmax(a: f32, b: f32) -> f32 {
+    pick(a < b, b, a)
+}
+
+/// atan2(y, x) in (−π, π], signed zeros as glibc: atan2(±0, −0) = ±π.
+#[inline(always)]
+pub fn atan2(y: f32, x: f32) -> f32 {
+    let (ax, ay) = (x.abs(), y.abs());
+    let y_steeper = ay > ax;
+    let big = pick(y_steeper, ay, ax);
+    let small = pick(y_steeper, ax, ay);
+    // 0/0 (both zero) is NaN: the angle of the origin is 0.
+    let t = pick(big == 0.0, 0.0, small / big);
+    // Past tan(π/8), reduce by π/4: atan t = π/4 + atan((t − 1)/(t + 1)).
+    let far = t > 0.414_213_57;
+    let u = pick(far, (t - 1.0) / (t + 1.0), t);
+    let z = u * u;
+    let p =
+        (((8.053_744_5e-2 * z - 1.387_768_6e-1) * z + 1.997_771_1e-1) * z - 3.333_295e-1) * z * u
+            + u;
+    let mut a = pick(far, FRAC_PI_4 + p, p);
+    a = pick(y_steeper, FRAC_PI_2 - a, a);
+    a = pick(x.is_sign_negative(), PI - a, a);
+    pick(y.is_sign_negative(), -a, a)
+}
+
+/// e^x for x in [−87, 88] (the filter's weights use [−7.3, 0]).
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    // n = round(x / ln 2) by the 1.5·2²³ trick (plain adds that vectorise).
+    const SHIFT: f32 = 12_582_912.0;
+    let shifted = x * std::f32::consts::LOG2_E + SHIFT;
+    let n = shifted - SHIFT;
+    // x − n·ln 2 in two parts (Cody–Waite): exact to f32.
+    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    let p = (((((1.987_569_1e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
+        + 1.666_666_5e-1)
+        * r
+        + 5.000_000_1e-1)
+        * r
+        * r
+        + r
+        + 1.0;
+    // 2^n from n's low bits in `shifted` (mantissa integer, wraps for NaN).
+    let n_bits = shifted.to_bits().wrapping_sub(SHIFT.to_bits());
+    p * f32::from_bits(n_bits.wrapping_add(127) << 23)
+}
+
+/// Natural log for finite x > 0 (other inputs give garbage the caller
+/// discards).
+#[inline(always)]
+pub fn ln(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let e = ((bits >> 23) & 0xff) as i32 - 126;
+    // Mantissa in [0.5, 1), moved to [√½, √2) with the exponent adjusted.
+    let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f00_0000);
+    let low = m < std::f32::consts::FRAC_1_SQRT_2;
+    let e = (e - i32::from(low)) as f32;
+    let m = pick(low, m + m - 1.0, m - 1.0);
+    let z = m * m;
+    let mut y = ((((((((7.037_683_6e-2 * m - 1.151_461e-1) * m + 1.167_699_9e-1) * m
+        - 1.242_014_1e-1)
+        * m
+        + 1.424_932_3e-1)
+        * m
+        - 1.666_805_8e-1)
+        * m
+        + 2.000_071_4e-1)
+        * m
+        - 2.499_999_4e-1)
+        * m
+        + 3.333_333_1e-1)
+        * m
+        * z;
+    y += -2.121_944_4e-4 * e;
+    y += -0.5 * z;
+    m + y + 0.693_359_4 * e
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ulps(a: f32, b: f32) -> u32 {
+        (a.to_bits() as i32)
+            .wrapping_sub(b.to_bits() as i32)
+            .unsigned_abs()
+    }
+
+    #[test]
+    fn atan2_is_within_3_ulp_of_libm_around_the_circle() {
+        let mut worst = 0;
+        for i in 0..20_000 {
+            let angle = i as f32 * 0.000_314_159_27 - PI;
+            for r in [1e-3f32, 1.0, 7.5, 3000.0] {
+                let (y, x) = (r * angle.sin(), r * angle.cos());
+                worst = worst.max(ulps(atan2(y, x), y.atan2(x)));
+            }
+        }
+        assert!(worst <= 3, "worst {worst} ulp");
+        for (y, x) in [
+            (0.0f32, 0.0f32),
+            (-0.0, 0.0),
+            (0.0, -0.0),
+            (-0.0, -0.0),
+            (0.0, -1.0),
+        ] {
+            assert_eq!(
+                atan2(y, x).to_bits(),
+                y.atan2(x).to_bits(),
+                "atan2({y}, {x})"
+            );
+        }
+    }
+
+    #[test]
+    fn exp_and_ln_are_within_2_ulp_of_libm_and_nan_stays_nan() {
+        let mut worst = (0, 0);
+        for i in 0..100_000 {
+            let x = -8.0 + i as f32 * 0.000_09;
+            worst.0 = worst.0.max(ulps(exp(x), x.exp()));
+            let v = 0.5 + i as f32 * 0.37;
+            worst.1 = worst.1.max(ulps(ln(v), v.ln()));
+        }
+        assert!(worst.0 <= 2 && worst.1 <= 2, "worst exp, ln: {worst:?} ulp");
+        assert!(exp(f32::NAN).is_nan());
+        assert!(exp(-0.0 * f32::NAN).is_nan());
+    }
+}
