@@ -14,7 +14,9 @@ mod kinect2 {
     pub fn build() {
         println!("cargo::rerun-if-changed=kinect2-shim/shim.cpp");
         println!("cargo::rerun-if-changed=kinect2-shim/shim.h");
+        println!("cargo::rerun-if-changed=kinect2-shim/cpu_depth.cpp");
         println!("cargo::rerun-if-env-changed=PKG_CONFIG_PATH");
+        println!("cargo::rerun-if-env-changed=LIBFREENECT2_SRC");
         let library = match pkg_config::Config::new()
             .atleast_version("0.2")
             .probe("freenect2")
@@ -37,8 +39,17 @@ mod kinect2 {
             .cpp(true)
             .std("c++14")
             .file("kinect2-shim/shim.cpp")
+            .file("kinect2-shim/cpu_depth.cpp")
             .warnings(true)
             .extra_warnings(true);
+        // libfreenect2's CPU depth processor, for `pcs bench
+        // --kinect2-decode`, is declared only in the internal headers of
+        // its source tree: built in when that tree is given.
+        if let Some(src) = std::env::var_os("LIBFREENECT2_SRC") {
+            build
+                .include(std::path::Path::new(&src).join("include/internal"))
+                .define("PCS_K2_INTERNAL_HEADERS", None);
+        }
         for path in &library.include_paths {
             build.include(path);
         }

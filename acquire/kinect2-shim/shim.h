@@ -86,6 +86,28 @@ void pcs_k2_last_log(char *out, size_t out_len);
 /* Stops and closes the device; NULL is allowed. */
 void pcs_k2_close(pcs_k2_device *device);
 
+/* libfreenect2's CPU depth processor alone (cpu_depth.cpp), for timing
+ * pcs's own decoder against it on the same packets. Needs libfreenect2's
+ * source tree when acquire is built (LIBFREENECT2_SRC); without it
+ * pcs_k2_cpu_depth_new fails saying so. */
+typedef struct pcs_k2_cpu_depth pcs_k2_cpu_depth;
+
+/* A processor with these tables (getDepthP0Tables' response, 512×424 x
+ * and z tables, the 2048-entry lookup table) and depth up to
+ * max_depth_m, both filters on. NULL on failure, the reason in `err`. */
+pcs_k2_cpu_depth *pcs_k2_cpu_depth_new(const uint8_t *p0_response, size_t p0_len,
+                                       const float *x_table, const float *z_table,
+                                       const int16_t *lut, float max_depth_m, char *err,
+                                       size_t err_len);
+
+/* Decodes one raw depth packet; returns the ns it took, or -1 with the
+ * reason in `err`. */
+int64_t pcs_k2_cpu_depth_process(pcs_k2_cpu_depth *processor, const uint8_t *packet,
+                                 size_t packet_len, char *err, size_t err_len);
+
+/* Frees a processor; NULL is allowed. */
+void pcs_k2_cpu_depth_free(pcs_k2_cpu_depth *processor);
+
 #ifdef __cplusplus
 }
 #endif

@@ -132,6 +132,24 @@ fn geometry_simulator_calibration_and_formats_link_no_shared_memory_and_no_stage
     ws.assert_never(&light, &STAGES, "they are used without the pipeline");
 }
 
+/// The Kinect v2 decoder is plain computation on buffers: a future
+/// acquire source and any offline tool take it without the rest of pcs.
+#[test]
+fn the_kinect2_decoder_depends_on_nothing_of_pcs() {
+    let ws = workspace();
+    let decoder = "pcs-kinect2-decode";
+    assert!(
+        ws.deps.contains_key(decoder),
+        "{decoder} is not a workspace member"
+    );
+    let of_pcs: Vec<String> = ws
+        .closure(decoder)
+        .into_iter()
+        .filter(|d| ws.deps.contains_key(d))
+        .collect();
+    assert!(of_pcs.is_empty(), "{decoder} depends on {of_pcs:?}");
+}
+
 #[test]
 fn the_code_map_names_every_crate_folder_and_the_stages_stand_at_the_top() {
     let ws = workspace();

@@ -66,6 +66,117 @@ unsafe extern "C" {
     ) -> c_int;
     fn pcs_k2_last_log(out: *mut c_char, out_len: usize);
     fn pcs_k2_close(device: *mut RawDevice);
+    fn pcs_k2_cpu_depth_new(
+        p0_response: *const u8,
+        p0_len: usize,
+        x_table: *const f32,
+        z_table: *const f32,
+        lut: *const i16,
+        max_depth_m: f32,
+        err: *mut c_char,
+        err_len: usize,
+    ) -> *mut RawCpuDepth;
+    fn pcs_k2_cpu_depth_process(
+        processor: *mut RawCpuDepth,
+        packet: *const u8,
+        packet_len: usize,
+        err: *mut c_char,
+        err_len: usize,
+    ) -> i64;
+    fn pcs_k2_cpu_depth_free(processor: *mut RawCpuDepth);
+}
+
+/// `pcs_k2_cpu_depth`: opaque.
+#[repr(C)]
+struct RawCpuDepth {
+    _opaque: [u8; 0],
+}
+
+/// Bytes of a raw depth packet (ten 512×424 sub-images of 11 bits), what
+/// libfreenect2's depth processor reads.
+const DEPTH_PACKET_BYTES: usize = 10 * PIXELS * 11 / 8;
+/// Entries of the depth lookup table.
+const LUT_ENTRIES: usize = 2048;
+
+/// libfreenect2's CPU depth processor loaded with given tables, to time it
+/// (`pcs bench --kinect2-decode`); freed on drop.
+pub struct CpuDepthTiming {
+    raw: *mut RawCpuDepth,
+}
+
+impl CpuDepthTiming {
+    /// A processor with these tables (as libfreenect2's
+    /// `DumpPacketPipeline` hands them out), depth up to `max_depth_m`.
+    pub fn new(
+        p0_response: &[u8],
+        x_table: &[f32],
+        z_table: &[f32],
+        lut: &[i16],
+        max_depth_m: f32,
+    ) -> Result<CpuDepthTiming, String> {
+        for (name, len, need) in [
+            ("x table", x_table.len(), PIXELS),
+            ("z table", z_table.len(), PIXELS),
+            ("lookup table", lut.len(), LUT_ENTRIES),
+        ] {
+            if len != need {
+                return Err(format!("{name}: {len} entries, need {need}"));
+            }
+        }
+        let mut err = [0 as c_char; ERROR_CAPACITY];
+        // SAFETY: every pointer is to a live slice of the length given or
+        // checked above (the shim reads PIXELS floats of each table and
+        // LUT_ENTRIES of the lookup table; libfreenect2 checks the P0
+        // response's length itself); the shim copies what it keeps.
+        let raw = unsafe {
+            pcs_k2_cpu_depth_new(
+                p0_response.as_ptr(),
+                p0_response.len(),
+                x_table.as_ptr(),
+                z_table.as_ptr(),
+                lut.as_ptr(),
+                max_depth_m,
+                err.as_mut_ptr(),
+                err.len(),
+            )
+        };
+        if raw.is_null() {
+            return Err(text(&err));
+        }
+        Ok(CpuDepthTiming { raw })
+    }
+
+    /// Decodes one raw depth packet; the ns it took.
+    pub fn process_ns(&mut self, packet: &[u8]) -> Result<u64, String> {
+        if packet.len() < DEPTH_PACKET_BYTES {
+            return Err(format!(
+                "raw depth packet: {} bytes, need {DEPTH_PACKET_BYTES}",
+                packet.len()
+            ));
+        }
+        let mut err = [0 as c_char; ERROR_CAPACITY];
+        // SAFETY: `self.raw` is a live processor (non-null from `new`, not
+        // yet freed); `packet` holds at least the bytes libfreenect2 reads
+        // (checked above) and is only read; `err` is ERROR_CAPACITY bytes.
+        let ns = unsafe {
+            pcs_k2_cpu_depth_process(
+                self.raw,
+                packet.as_ptr(),
+                packet.len(),
+                err.as_mut_ptr(),
+                err.len(),
+            )
+        };
+        u64::try_from(ns).map_err(|_| text(&err))
+    }
+}
+
+impl Drop for CpuDepthTiming {
+    fn drop(&mut self) {
+        // SAFETY: `self.raw` came from `pcs_k2_cpu_depth_new` and is freed
+        // only here, once.
+        unsafe { pcs_k2_cpu_depth_free(self.raw) };
+    }
 }
 
 /// libfreenect2's packet pipelines, in the shim's numbering

@@ -21,6 +21,10 @@ pub mod convert;
 #[cfg(feature = "kinect2")]
 mod ffi;
 
+/// libfreenect2's CPU depth processor alone, to time pcs's decoder against.
+#[cfg(feature = "kinect2")]
+pub use ffi::CpuDepthTiming;
+
 use std::time::Duration;
 
 use crate::{AcquireArgs, Source};

@@ -14,6 +14,8 @@
 //! [`crate::fastmath`] approximates glibc's `atan2f`, `expf` and `logf`.
 //! No fused multiply-add: the compiler never fuses unasked.
 
+use std::ops::Range;
+
 use crate::fastmath::{atan2, cmax, cmin, exp, ln, pick};
 use crate::{
     Config, DecodeError, DeviceTables, HEIGHT, LUT_SIZE, PACKET_BYTES, PIXELS, SUB_IMAGE_BYTES,
@@ -83,11 +85,24 @@ impl Default for DepthIrFrame {
     }
 }
 
-/// A plane of one value per pixel, in decoding order.
+/// Rows a band of the decoder's passes holds (module docs of [`Decoder::decode`]).
+const BAND_ROWS: usize = 8;
+
+/// Rows of the scratch planes, a ring: a band and the rows around it
+/// (power of two, so `y % RING` is a mask).
+const RING: usize = 16;
+const _: () = assert!(BAND_ROWS + 3 <= RING);
+
+/// A plane of one value per pixel in decoding order, all rows (tables)
+/// or the last [`RING`] (scratch: row y at `y % RING`).
 type Plane = Vec<Row>;
 
 fn plane() -> Plane {
     vec![[0.0; WIDTH]; HEIGHT]
+}
+
+fn ring() -> Plane {
+    vec![[0.0; WIDTH]; RING]
 }
 
 /// Per-pixel constants of one table set, and scratch planes for a frame.
@@ -155,7 +170,7 @@ impl Decoder {
                 .map(|r| r.try_into().expect("rows of WIDTH"))
                 .collect()
         };
-        let planes3 = || [plane(), plane(), plane()];
+        let planes3 = || [ring(), ring(), ring()];
         Self {
             config,
             lut,
@@ -171,10 +186,10 @@ impl Decoder {
                 norm2: planes3(),
                 filtered_a: planes3(),
                 filtered_b: planes3(),
-                edge_ok: plane(),
-                raw: plane(),
-                raw_ok: plane(),
-                ir_sum: plane(),
+                edge_ok: ring(),
+                raw: ring(),
+                raw_ok: ring(),
+                ir_sum: ring(),
             },
         }
     }
@@ -192,66 +207,94 @@ impl Decoder {
         out.depth_mm.resize(PIXELS, 0.0);
         out.ir.resize(PIXELS, 0.0);
         let s = &mut self.scratch;
-        let bilateral_on = self.config.bilateral_filter;
-        measure(
-            packet,
-            &self.lut,
-            &self.cos,
-            &self.sin,
-            &self.z,
-            s,
-            bilateral_on,
-            &mut out.ir,
-        );
-        if bilateral_on {
-            for k in 0..3 {
-                bilateral(
-                    &s.a[k],
-                    &s.b[k],
-                    &s.unit_a[k],
-                    &s.unit_b[k],
-                    &s.norm2[k],
-                    &mut s.filtered_a[k],
-                    &mut s.filtered_b[k],
-                    &mut s.edge_ok,
-                    k == 0,
-                );
-            }
-        } else {
-            // libfreenect2 reads its edge test uninitialised then; here
-            // every pixel passes it.
-            s.edge_ok.iter_mut().for_each(|r| r.fill(1.0));
-        }
-        let (a, b) = if bilateral_on {
-            (&s.filtered_a, &s.filtered_b)
-        } else {
-            (&s.a, &s.b)
-        };
-        unwrap(
-            a,
-            b,
-            &self.x,
-            &self.z,
-            &s.edge_ok,
-            &mut s.raw,
-            &mut s.raw_ok,
-            &mut s.ir_sum,
-        );
-        if self.config.edge_aware_filter {
-            edge_aware(
-                &s.raw,
-                &s.raw_ok,
-                &s.ir_sum,
-                &s.edge_ok,
-                self.config.min_depth_mm,
-                self.config.max_depth_mm,
-                &mut out.depth_mm,
+        let config = self.config;
+        // Band by band, each pass a few rows behind the one before (a
+        // pass needs the rows above and below): the planes of a band stay
+        // in cache between passes, instead of each pass streaming whole
+        // planes through memory.
+        let (mut measured, mut filtered, mut edged) = (0, 0, 0);
+        while edged < HEIGHT {
+            let next = (measured + BAND_ROWS).min(HEIGHT);
+            measure(
+                packet,
+                &self.lut,
+                &self.cos,
+                &self.sin,
+                &self.z,
+                s,
+                config.bilateral_filter,
+                &mut out.ir,
+                measured..next,
             );
-        } else {
-            // No range check either then, as in libfreenect2.
-            for (y, r) in s.raw.iter().enumerate() {
-                out_row(&mut out.depth_mm, y).copy_from_slice(r);
+            measured = next;
+            // Row y can be filtered once row y + 1 is measured.
+            let next = if measured == HEIGHT {
+                HEIGHT
+            } else {
+                measured - 1
+            };
+            if config.bilateral_filter {
+                for k in 0..3 {
+                    bilateral(
+                        &s.a[k],
+                        &s.b[k],
+                        &s.unit_a[k],
+                        &s.unit_b[k],
+                        &s.norm2[k],
+                        &mut s.filtered_a[k],
+                        &mut s.filtered_b[k],
+                        &mut s.edge_ok,
+                        k == 0,
+                        filtered..next,
+                    );
+                }
+            } else {
+                // libfreenect2 reads its edge test uninitialised then; here
+                // every pixel passes it.
+                for y in filtered..next {
+                    s.edge_ok[y % RING].fill(1.0);
+                }
             }
+            let (a, b) = if config.bilateral_filter {
+                (&s.filtered_a, &s.filtered_b)
+            } else {
+                (&s.a, &s.b)
+            };
+            unwrap(
+                a,
+                b,
+                &self.x,
+                &self.z,
+                &s.edge_ok,
+                &mut s.raw,
+                &mut s.raw_ok,
+                &mut s.ir_sum,
+                filtered..next,
+            );
+            filtered = next;
+            let next = if filtered == HEIGHT {
+                HEIGHT
+            } else {
+                filtered - 1
+            };
+            if config.edge_aware_filter {
+                edge_aware(
+                    &s.raw,
+                    &s.raw_ok,
+                    &s.ir_sum,
+                    &s.edge_ok,
+                    config.min_depth_mm,
+                    config.max_depth_mm,
+                    &mut out.depth_mm,
+                    edged..next,
+                );
+            } else {
+                // No range check either then, as in libfreenect2.
+                for y in edged..next {
+                    out_row(&mut out.depth_mm, y).copy_from_slice(&s.raw[y % RING]);
+                }
+            }
+            edged = next;
         }
         Ok(())
     }
@@ -276,14 +319,23 @@ fn unpack_row(packet: &[u8], lut: &[f32; LUT_SIZE], sub: usize, y: usize, out: &
     };
     let bytes = &packet[sub * SUB_IMAGE_BYTES + row * 704..][..704];
     for (group, chunk) in bytes.chunks_exact(11).enumerate() {
-        // Eight 11-bit codes in 11 bytes: positions 8g..8g+8.
-        let mut buf = [0u8; 16];
-        buf[..11].copy_from_slice(chunk);
-        let bits = u128::from_le_bytes(buf);
-        for i in 0..8 {
-            let code = ((bits >> (11 * i)) & 0x7ff) as usize;
+        // Eight 11-bit codes in 11 bytes: codes 0–4 in the first eight
+        // bytes, 5–7 in the last eight (bits 24..88).
+        let low = u64::from_le_bytes(chunk[..8].try_into().expect("8 bytes"));
+        let high = u64::from_le_bytes(chunk[3..].try_into().expect("8 bytes"));
+        let codes = [
+            low,
+            low >> 11,
+            low >> 22,
+            low >> 33,
+            low >> 44,
+            high >> 31,
+            high >> 42,
+            high >> 53,
+        ];
+        for (i, code) in codes.into_iter().enumerate() {
             let position = 8 * group + i;
-            out[4 * (position & 127) + (position >> 7)] = lut[code];
+            out[4 * (position & 127) + (position >> 7)] = lut[(code & 0x7ff) as usize];
         }
     }
     out[0] = lut[0];
@@ -314,10 +366,11 @@ fn measure(
     s: &mut Scratch,
     bilateral_on: bool,
     ir: &mut [f32],
+    rows: Range<usize>,
 ) {
     let mut m = [[0.0f32; WIDTH]; 9];
     let mut amplitude = [[0.0f32; WIDTH]; 3];
-    for y in 0..HEIGHT {
+    for y in rows {
         for (sub, row) in m.iter_mut().enumerate() {
             unpack_row(packet, lut, sub, y, row);
         }
@@ -326,7 +379,7 @@ fn measure(
             let [m0, m1, m2] = [&m[3 * k], &m[3 * k + 1], &m[3 * k + 2]];
             let [c0, c1, c2] = [&cos[k][0][y], &cos[k][1][y], &cos[k][2][y]];
             let [s0, s1, s2] = [&sin[k][0][y], &sin[k][1][y], &sin[k][2][y]];
-            let (a, b) = (&mut s.a[k][y], &mut s.b[k][y]);
+            let (a, b) = (&mut s.a[k][y % RING], &mut s.b[k][y % RING]);
             let amp = &mut amplitude[k];
             let ab = AB_MULTIPLIER_PER_FRQ[k];
             for x in 0..WIDTH {
@@ -341,7 +394,11 @@ fn measure(
                 amp[x] = pick(valid, pick(saturated, 65535.0, va_amp), 0.0);
             }
             if bilateral_on {
-                let (ua, ub, n2) = (&mut s.unit_a[k][y], &mut s.unit_b[k][y], &mut s.norm2[k][y]);
+                let (ua, ub, n2) = (
+                    &mut s.unit_a[k][y % RING],
+                    &mut s.unit_b[k][y % RING],
+                    &mut s.norm2[k][y % RING],
+                );
                 for x in 0..WIDTH {
                     let norm2 = a[x] * a[x] + b[x] * b[x];
                     let inv = 1.0 / norm2.sqrt();
@@ -358,6 +415,33 @@ fn measure(
             ir[x] = cmin(mean * AB_OUTPUT_MULTIPLIER, 65535.0);
         }
     }
+}
+
+/// Pixels of a row that have all eight neighbours (x = 1..511).
+const INNER: usize = WIDTH - 2;
+
+/// The 3 × 3 neighbourhoods of row `y`'s inner pixels (in a ring): element i of
+/// slice j = 3·dy + dx is neighbour (dx − 1, dy − 1) of pixel x = 1 + i.
+/// Fixed-length arrays, so the kernels index them without bounds checks.
+#[inline(always)]
+fn neighbours(p: &Plane, y: usize) -> [&[f32; INNER]; 9] {
+    std::array::from_fn(|j| {
+        (&p[(y + j / 3 - 1) % RING][j % 3..j % 3 + INNER])
+            .try_into()
+            .expect("INNER long")
+    })
+}
+
+/// The inner pixels of a row.
+#[inline(always)]
+fn inner(row: &Row) -> &[f32; INNER] {
+    (&row[1..WIDTH - 1]).try_into().expect("INNER long")
+}
+
+/// The inner pixels of a row, to write.
+#[inline(always)]
+fn inner_mut(row: &mut Row) -> &mut [f32; INNER] {
+    (&mut row[1..WIDTH - 1]).try_into().expect("INNER long")
 }
 
 /// Pass 2, one frequency: the joint bilateral filter of (a, b) over 3 × 3
@@ -385,58 +469,73 @@ fn bilateral(
     filtered_b: &mut Plane,
     edge_ok: &mut Plane,
     first: bool,
+    rows: Range<usize>,
 ) {
     let base_threshold = (JOINT_BILATERAL_AB_THRESHOLD * JOINT_BILATERAL_AB_THRESHOLD)
         / (AB_MULTIPLIER * AB_MULTIPLIER);
-    for y in 0..HEIGHT {
-        let (fa, fb, ok) = (&mut filtered_a[y], &mut filtered_b[y], &mut edge_ok[y]);
+    for y in rows {
+        let r = y % RING;
+        let (fa, fb, ok) = (&mut filtered_a[r], &mut filtered_b[r], &mut edge_ok[r]);
         if y == 0 || y == HEIGHT - 1 {
-            fa.copy_from_slice(&a[y]);
-            fb.copy_from_slice(&b[y]);
+            fa.copy_from_slice(&a[r]);
+            fb.copy_from_slice(&b[r]);
             if first {
                 ok.fill(1.0);
             }
             continue;
         }
-        let rows = [y - 1, y, y + 1];
-        let (ra, rb) = (rows.map(|r| &a[r]), rows.map(|r| &b[r]));
-        let (rua, rub, rn) = (
-            rows.map(|r| &unit_a[r]),
-            rows.map(|r| &unit_b[r]),
-            rows.map(|r| &norm2[r]),
-        );
-        for x in 1..WIDTH - 1 {
-            let (ca, cb, cua, cub, cn) = (ra[1][x], rb[1][x], rua[1][x], rub[1][x], rn[1][x]);
-            let weak = cn < base_threshold;
-            let threshold = pick(weak, 0.0, base_threshold);
-            let c = -1.442_695 * pick(weak, 0.0, JOINT_BILATERAL_EXP);
-            let (mut w_acc, mut a_acc, mut b_acc, mut dist_acc) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
-            for j in 0..9 {
-                let (dy, dx) = (j / 3, x + j % 3 - 1);
-                let g = GAUSSIAN_KERNEL[j];
-                if j == 4 {
-                    w_acc += g;
-                    a_acc += g * ca;
-                    b_acc += g * cb;
-                    continue;
+        // The nine neighbours of inner pixels x = 1..511 as slices that
+        // start at x − 1 + dx: neighbour j of pixel 1 + i is element i.
+        let [na, nb, nua, nub, nn] = [a, b, unit_a, unit_b, norm2].map(|p| neighbours(p, y));
+        let (fa_inner, fb_inner, ok_inner) = (inner_mut(fa), inner_mut(fb), inner_mut(ok));
+        // Neighbour by neighbour over the row (the sums in libfreenect2's
+        // order per pixel): each step is one simple loop that vectorises
+        // (a loop over the neighbours inside the pixel loop is not
+        // unrolled, and the pixel loop then not vectorised).
+        let mut threshold = [0.0f32; INNER];
+        let mut c = [0.0f32; INNER];
+        for i in 0..INNER {
+            let weak = nn[4][i] < base_threshold;
+            threshold[i] = pick(weak, 0.0, base_threshold);
+            c[i] = -1.442_695 * pick(weak, 0.0, JOINT_BILATERAL_EXP);
+        }
+        let mut w_acc = [0.0f32; INNER];
+        let mut a_acc = [0.0f32; INNER];
+        let mut b_acc = [0.0f32; INNER];
+        let mut dist_acc = [0.0f32; INNER];
+        let (cua, cub) = (nua[4], nub[4]);
+        for j in 0..9 {
+            let g = GAUSSIAN_KERNEL[j];
+            let (va, vb) = (na[j], nb[j]);
+            if j == 4 {
+                for i in 0..INNER {
+                    w_acc[i] += g;
+                    a_acc[i] += g * va[i];
+                    b_acc[i] += g * vb[i];
                 }
-                let dist = (-(rua[dy][dx] * cua + rub[dy][dx] * cub) + 1.0) * 0.5;
-                let counted = rn[dy][dx] >= threshold;
-                let w = pick(counted, g * exp(c * dist), 0.0);
-                dist_acc += pick(counted, dist, 0.0);
-                a_acc += w * ra[dy][dx];
-                b_acc += w * rb[dy][dx];
-                w_acc += w;
+                continue;
             }
-            let has = 0.0 < w_acc;
-            fa[x] = pick(has, a_acc / w_acc, 0.0);
-            fb[x] = pick(has, b_acc / w_acc, 0.0);
-            let pass = dist_acc < JOINT_BILATERAL_MAX_EDGE;
-            ok[x] = pick(pass && (first || ok[x] == 1.0), 1.0, 0.0);
+            let (ua, ub, n2) = (nua[j], nub[j], nn[j]);
+            for i in 0..INNER {
+                let dist = (-(ua[i] * cua[i] + ub[i] * cub[i]) + 1.0) * 0.5;
+                let counted = n2[i] >= threshold[i];
+                let w = pick(counted, g * exp(c[i] * dist), 0.0);
+                dist_acc[i] += pick(counted, dist, 0.0);
+                a_acc[i] += w * va[i];
+                b_acc[i] += w * vb[i];
+                w_acc[i] += w;
+            }
+        }
+        for i in 0..INNER {
+            let has = 0.0 < w_acc[i];
+            fa_inner[i] = pick(has, a_acc[i] / w_acc[i], 0.0);
+            fb_inner[i] = pick(has, b_acc[i] / w_acc[i], 0.0);
+            let pass = dist_acc[i] < JOINT_BILATERAL_MAX_EDGE;
+            ok_inner[i] = pick(pass && (first || ok_inner[i] == 1.0), 1.0, 0.0);
         }
         for x in [0, WIDTH - 1] {
-            fa[x] = a[y][x];
-            fb[x] = b[y][x];
+            fa[x] = a[r][x];
+            fb[x] = b[r][x];
             if first {
                 ok[x] = 1.0;
             }
@@ -469,12 +568,14 @@ fn unwrap(
     raw: &mut Plane,
     raw_ok: &mut Plane,
     ir_sum: &mut Plane,
+    rows: Range<usize>,
 ) {
-    for y in 0..HEIGHT {
-        let [a0, a1, a2] = [&a[0][y], &a[1][y], &a[2][y]];
-        let [b0, b1, b2] = [&b[0][y], &b[1][y], &b[2][y]];
-        let (xt, zt, ok) = (&x_table[y], &z_table[y], &edge_ok[y]);
-        let (raw, raw_ok, ir_sum) = (&mut raw[y], &mut raw_ok[y], &mut ir_sum[y]);
+    for y in rows {
+        let r = y % RING;
+        let [a0, a1, a2] = [&a[0][r], &a[1][r], &a[2][r]];
+        let [b0, b1, b2] = [&b[0][r], &b[1][r], &b[2][r]];
+        let (xt, zt, ok) = (&x_table[y], &z_table[y], &edge_ok[r]);
+        let (raw, raw_ok, ir_sum) = (&mut raw[r], &mut raw_ok[r], &mut ir_sum[r]);
         for x in 0..WIDTH {
             let (p0, i0) = phase_amplitude(a0[x], b0[x]);
             let (p1, i1) = phase_amplitude(a1[x], b1[x]);
@@ -589,10 +690,11 @@ fn edge_aware(
     min_depth_mm: f32,
     max_depth_mm: f32,
     depth: &mut [f32],
+    rows: Range<usize>,
 ) {
-    for y in 0..HEIGHT {
+    for y in rows {
         let out = out_row(depth, y);
-        let r = &raw[y];
+        let r = &raw[y % RING];
         if y == 0 || y == HEIGHT - 1 {
             for x in 0..WIDTH {
                 let in_range = r[x] >= min_depth_mm && r[x] <= max_depth_mm;
@@ -600,31 +702,32 @@ fn edge_aware(
             }
             continue;
         }
-        let rows = [y - 1, y, y + 1];
-        let (ok_rows, sum_rows) = (rows.map(|i| &raw_ok[i]), rows.map(|i| &ir_sum[i]));
-        let ok = &edge_ok[y];
-        for x in 1..WIDTH - 1 {
-            let d = r[x];
-            let centre_sum = sum_rows[1][x];
-            let (mut acc, mut sq) = (centre_sum, centre_sum * centre_sum);
-            let (mut lo, mut hi) = (d, d);
-            for j in 0..9 {
-                if j == 4 {
-                    continue;
-                }
-                let (dy, dx) = (j / 3, x + j % 3 - 1);
-                let s = sum_rows[dy][dx];
-                acc += s;
-                sq += s * s;
-                let o = ok_rows[dy][dx];
-                let has = 0.0 < o;
-                lo = pick(has, cmin(lo, o), lo);
-                hi = pick(has, cmax(hi, o), hi);
+        let [ok_n, sum_n, raw_n] = [raw_ok, ir_sum, raw].map(|p| neighbours(p, y));
+        let ok = inner(&edge_ok[y % RING]);
+        let out_inner = inner_mut(out);
+        let d = raw_n[4];
+        let mut acc = *sum_n[4];
+        let mut sq = [0.0f32; INNER];
+        for i in 0..INNER {
+            sq[i] = acc[i] * acc[i];
+        }
+        let (mut lo, mut hi) = (*d, *d);
+        for j in (0..9).filter(|&j| j != 4) {
+            let (s, o) = (sum_n[j], ok_n[j]);
+            for i in 0..INNER {
+                acc[i] += s[i];
+                sq[i] += s[i] * s[i];
+                let has = 0.0 < o[i];
+                lo[i] = pick(has, cmin(lo[i], o[i]), lo[i]);
+                hi[i] = pick(has, cmax(hi[i], o[i]), hi[i]);
             }
-            let spread = (sq * 9.0 - acc * acc).sqrt() / 9.0;
-            let spread = spread / cmax(acc / 9.0, EDGE_AB_AVG_MIN_VALUE);
-            let to_lo = (d - lo).abs();
-            let to_hi = (d - hi).abs();
+        }
+        for i in 0..INNER {
+            let d = d[i];
+            let spread = (sq[i] * 9.0 - acc[i] * acc[i]).sqrt() / 9.0;
+            let spread = spread / cmax(acc[i] / 9.0, EDGE_AB_AVG_MIN_VALUE);
+            let to_lo = (d - lo[i]).abs();
+            let to_hi = (d - hi[i]).abs();
             let avg = (to_lo + to_hi) * 0.5;
             let most = cmax(to_lo, to_hi);
             let flying = 0.0 < d
@@ -634,7 +737,7 @@ fn edge_aware(
                 && EDGE_MAX_DELTA_THRESHOLD < most
                 && EDGE_AVG_DELTA_THRESHOLD < avg;
             let in_range = d >= min_depth_mm && d <= max_depth_mm;
-            out[x] = pick(in_range && !flying && ok[x] == 1.0, d, 0.0);
+            out_inner[i] = pick(in_range && !flying && ok[i] == 1.0, d, 0.0);
         }
         for x in [0, WIDTH - 1] {
             let in_range = r[x] >= min_depth_mm && r[x] <= max_depth_mm;

@@ -51,6 +51,11 @@ pub struct BenchArgs {
     /// Shared-memory instance of the benchmark's processes.
     #[arg(long, default_value = "bench")]
     pub instance: String,
+    /// Instead of the pipeline, time the Kinect v2 depth decoder on
+    /// synthetic raw packets (and, built with `kinect2`, libfreenect2's CPU
+    /// depth processor on the same packets): `depth_ms` per frame.
+    #[arg(long)]
+    pub kinect2_decode: bool,
 }
 
 /// Bench times every hop in nanoseconds and reports microseconds.
@@ -165,6 +170,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     pcs_frame::channel::instance_config(&args.instance).context("--instance")?;
     if let Some(c) = args.cores {
         pin_to_cores(c)?;
+    }
+    if args.kinect2_decode {
+        return crate::bench_kinect2::run(&args);
     }
     let _latency = args.cpu_latency.hold()?;
     let stop = crate::stop_on_signals()?;

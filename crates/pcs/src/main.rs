@@ -6,6 +6,7 @@
 
 mod background;
 mod bench;
+mod bench_kinect2;
 mod calibrate;
 mod children;
 mod client_cmd;
