@@ -126,6 +126,9 @@ struct Scratch {
     unit_a: [Plane; 3],
     unit_b: [Plane; 3],
     norm2: [Plane; 3],
+    /// The bilateral filter's exponentials of pixel pairs
+    /// ([`pair_weights`]), per frequency.
+    pairs: [[Plane; 4]; 3],
     /// The bilateral filter's output.
     filtered_a: [Plane; 3],
     filtered_b: [Plane; 3],
@@ -184,6 +187,7 @@ impl Decoder {
                 unit_a: planes3(),
                 unit_b: planes3(),
                 norm2: planes3(),
+                pairs: std::array::from_fn(|_| std::array::from_fn(|_| ring())),
                 filtered_a: planes3(),
                 filtered_b: planes3(),
                 edge_ok: ring(),
@@ -241,6 +245,7 @@ impl Decoder {
                         &s.unit_a[k],
                         &s.unit_b[k],
                         &s.norm2[k],
+                        &mut s.pairs[k],
                         &mut s.filtered_a[k],
                         &mut s.filtered_b[k],
                         &mut s.edge_ok,
@@ -318,24 +323,29 @@ fn unpack_row(packet: &[u8], lut: &[f32; LUT_SIZE], sub: usize, y: usize, out: &
         HEIGHT - 1 - y
     };
     let bytes = &packet[sub * SUB_IMAGE_BYTES + row * 704..][..704];
-    for (group, chunk) in bytes.chunks_exact(11).enumerate() {
-        // Eight 11-bit codes in 11 bytes: codes 0–4 in the first eight
-        // bytes, 5–7 in the last eight (bits 24..88).
-        let low = u64::from_le_bytes(chunk[..8].try_into().expect("8 bytes"));
-        let high = u64::from_le_bytes(chunk[3..].try_into().expect("8 bytes"));
-        let codes = [
-            low,
-            low >> 11,
-            low >> 22,
-            low >> 33,
-            low >> 44,
-            high >> 31,
-            high >> 42,
-            high >> 53,
-        ];
-        for (i, code) in codes.into_iter().enumerate() {
-            let position = 8 * group + i;
-            out[4 * (position & 127) + (position >> 7)] = lut[(code & 0x7ff) as usize];
+    // Position p = 128·q + i of the packed row holds column 4·i + q: for
+    // each q, 16 groups of eight codes (11 bytes) fill every fourth
+    // column of 16 blocks of 32.
+    for q in 0..4 {
+        let packed = &bytes[176 * q..176 * (q + 1)];
+        for (chunk, block) in packed.chunks_exact(11).zip(out.chunks_exact_mut(32)) {
+            // Codes 0–4 in the first eight bytes, 5–7 in the last eight
+            // (bits 24..88).
+            let low = u64::from_le_bytes(chunk[..8].try_into().expect("8 bytes"));
+            let high = u64::from_le_bytes(chunk[3..].try_into().expect("8 bytes"));
+            let codes = [
+                low,
+                low >> 11,
+                low >> 22,
+                low >> 33,
+                low >> 44,
+                high >> 31,
+                high >> 42,
+                high >> 53,
+            ];
+            for (k, code) in codes.into_iter().enumerate() {
+                block[4 * k + q] = lut[(code & 0x7ff) as usize];
+            }
         }
     }
     out[0] = lut[0];
@@ -444,6 +454,46 @@ fn inner_mut(row: &mut Row) -> &mut [f32; INNER] {
     (&mut row[1..WIDTH - 1]).try_into().expect("INNER long")
 }
 
+/// The bilateral weight's exponential exp(−5·log₂e·d) of row y's pixel
+/// pairs, d = (1 − cos of the angle between their directions)/2: with
+/// its right neighbour (`pairs[0]`, at the left pixel's column), and with
+/// the row below: down-left (`[1]`), down (`[2]`), down-right (`[3]`), at
+/// this row's column. d is the same both ways round (bit for bit: the
+/// products commute, the sum's order is fixed), so each exponential
+/// serves both pixels of a pair: half of the filter's exponentials.
+#[inline(always)]
+fn pair_weights(unit_a: &Plane, unit_b: &Plane, pairs: &mut [Plane; 4], y: usize) {
+    let c = -1.442_695 * JOINT_BILATERAL_EXP;
+    let weight = |(ua, ub): (f32, f32), (oa, ob): (f32, f32)| {
+        let dist = (-(oa * ua + ob * ub) + 1.0) * 0.5;
+        exp(c * dist)
+    };
+    let (ua, ub) = (&unit_a[y % RING], &unit_b[y % RING]);
+    let [right, down_left, down, down_right] = pairs;
+    let right = &mut right[y % RING];
+    for x in 0..WIDTH - 1 {
+        right[x] = weight((ua[x], ub[x]), (ua[x + 1], ub[x + 1]));
+    }
+    if y + 1 == HEIGHT {
+        return;
+    }
+    let (da, db) = (&unit_a[(y + 1) % RING], &unit_b[(y + 1) % RING]);
+    let (down_left, down, down_right) = (
+        &mut down_left[y % RING],
+        &mut down[y % RING],
+        &mut down_right[y % RING],
+    );
+    for x in 1..WIDTH {
+        down_left[x] = weight((ua[x], ub[x]), (da[x - 1], db[x - 1]));
+    }
+    for x in 0..WIDTH {
+        down[x] = weight((ua[x], ub[x]), (da[x], db[x]));
+    }
+    for x in 0..WIDTH - 1 {
+        down_right[x] = weight((ua[x], ub[x]), (da[x + 1], db[x + 1]));
+    }
+}
+
 /// Pass 2, one frequency: the joint bilateral filter of (a, b) over 3 × 3
 /// pixels, each neighbour weighted by the Gaussian kernel times
 /// exp(−5·log₂e·d), d = (1 − cos of the angle between the two
@@ -465,6 +515,7 @@ fn bilateral(
     unit_a: &Plane,
     unit_b: &Plane,
     norm2: &Plane,
+    pairs: &mut [Plane; 4],
     filtered_a: &mut Plane,
     filtered_b: &mut Plane,
     edge_ok: &mut Plane,
@@ -473,6 +524,9 @@ fn bilateral(
 ) {
     let base_threshold = (JOINT_BILATERAL_AB_THRESHOLD * JOINT_BILATERAL_AB_THRESHOLD)
         / (AB_MULTIPLIER * AB_MULTIPLIER);
+    for y in rows.clone() {
+        pair_weights(unit_a, unit_b, pairs, y);
+    }
     for y in rows {
         let r = y % RING;
         let (fa, fb, ok) = (&mut filtered_a[r], &mut filtered_b[r], &mut edge_ok[r]);
@@ -488,51 +542,71 @@ fn bilateral(
         // start at x − 1 + dx: neighbour j of pixel 1 + i is element i.
         let [na, nb, nua, nub, nn] = [a, b, unit_a, unit_b, norm2].map(|p| neighbours(p, y));
         let (fa_inner, fb_inner, ok_inner) = (inner_mut(fa), inner_mut(fb), inner_mut(ok));
-        // Neighbour by neighbour over the row (the sums in libfreenect2's
-        // order per pixel): each step is one simple loop that vectorises
-        // (a loop over the neighbours inside the pixel loop is not
-        // unrolled, and the pixel loop then not vectorised).
-        let mut threshold = [0.0f32; INNER];
-        let mut c = [0.0f32; INNER];
+        // Each neighbour's exponential, from its pair's (`pair_weights`):
+        // neighbour j of pixel x = 1 + i is element i of e[j].
+        let pair = |which: usize, row: usize, column: usize| -> &[f32; INNER] {
+            (&pairs[which][(y + row - 1) % RING][column..column + INNER])
+                .try_into()
+                .expect("INNER long")
+        };
+        let e = [
+            pair(3, 0, 0),
+            pair(2, 0, 1),
+            pair(1, 0, 2),
+            pair(0, 1, 0),
+            pair(0, 1, 0),
+            pair(0, 1, 1),
+            pair(1, 1, 1),
+            pair(2, 1, 1),
+            pair(3, 1, 1),
+        ];
+        // Results into local arrays first: the compiler can prove those
+        // alias none of the ~50 rows read, and vectorises.
+        let mut out_a = [0.0f32; INNER];
+        let mut out_b = [0.0f32; INNER];
+        let mut out_ok = *ok_inner;
         for i in 0..INNER {
+            let (cua, cub) = (nua[4][i], nub[4][i]);
             let weak = nn[4][i] < base_threshold;
-            threshold[i] = pick(weak, 0.0, base_threshold);
-            c[i] = -1.442_695 * pick(weak, 0.0, JOINT_BILATERAL_EXP);
-        }
-        let mut w_acc = [0.0f32; INNER];
-        let mut a_acc = [0.0f32; INNER];
-        let mut b_acc = [0.0f32; INNER];
-        let mut dist_acc = [0.0f32; INNER];
-        let (cua, cub) = (nua[4], nub[4]);
-        for j in 0..9 {
-            let g = GAUSSIAN_KERNEL[j];
-            let (va, vb) = (na[j], nb[j]);
-            if j == 4 {
-                for i in 0..INNER {
-                    w_acc[i] += g;
-                    a_acc[i] += g * va[i];
-                    b_acc[i] += g * vb[i];
-                }
-                continue;
+            let threshold = pick(weak, 0.0, base_threshold);
+            let (mut w_acc, mut a_acc, mut b_acc, mut dist_acc) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+            // Written out neighbour by neighbour, in libfreenect2's order
+            // (a loop over them is not unrolled, and the pixel loop then
+            // not vectorised).
+            macro_rules! neighbour {
+                ($j:literal) => {{
+                    let dist = (-(nua[$j][i] * cua + nub[$j][i] * cub) + 1.0) * 0.5;
+                    let counted = nn[$j][i] >= threshold;
+                    // A weak centre weighs by exp(−0·d): 1, or NaN when d is.
+                    let e = pick(weak, (dist - dist) + 1.0, e[$j][i]);
+                    let w = pick(counted, GAUSSIAN_KERNEL[$j] * e, 0.0);
+                    dist_acc += pick(counted, dist, 0.0);
+                    a_acc += w * na[$j][i];
+                    b_acc += w * nb[$j][i];
+                    w_acc += w;
+                }};
             }
-            let (ua, ub, n2) = (nua[j], nub[j], nn[j]);
-            for i in 0..INNER {
-                let dist = (-(ua[i] * cua[i] + ub[i] * cub[i]) + 1.0) * 0.5;
-                let counted = n2[i] >= threshold[i];
-                let w = pick(counted, g * exp(c[i] * dist), 0.0);
-                dist_acc[i] += pick(counted, dist, 0.0);
-                a_acc[i] += w * va[i];
-                b_acc[i] += w * vb[i];
-                w_acc[i] += w;
-            }
+            neighbour!(0);
+            neighbour!(1);
+            neighbour!(2);
+            neighbour!(3);
+            let g = GAUSSIAN_KERNEL[4];
+            w_acc += g;
+            a_acc += g * na[4][i];
+            b_acc += g * nb[4][i];
+            neighbour!(5);
+            neighbour!(6);
+            neighbour!(7);
+            neighbour!(8);
+            let has = 0.0 < w_acc;
+            out_a[i] = pick(has, a_acc / w_acc, 0.0);
+            out_b[i] = pick(has, b_acc / w_acc, 0.0);
+            let pass = dist_acc < JOINT_BILATERAL_MAX_EDGE;
+            out_ok[i] = pick(pass && (first || out_ok[i] == 1.0), 1.0, 0.0);
         }
-        for i in 0..INNER {
-            let has = 0.0 < w_acc[i];
-            fa_inner[i] = pick(has, a_acc[i] / w_acc[i], 0.0);
-            fb_inner[i] = pick(has, b_acc[i] / w_acc[i], 0.0);
-            let pass = dist_acc[i] < JOINT_BILATERAL_MAX_EDGE;
-            ok_inner[i] = pick(pass && (first || ok_inner[i] == 1.0), 1.0, 0.0);
-        }
+        *fa_inner = out_a;
+        *fb_inner = out_b;
+        *ok_inner = out_ok;
         for x in [0, WIDTH - 1] {
             fa[x] = a[r][x];
             fb[x] = b[r][x];
