@@ -25,7 +25,7 @@ use crate::{
 type Row = [f32; WIDTH];
 
 /// libfreenect2's `DepthPacketProcessor::Parameters` (defaults; pcs
-/// changes none).
+/// changes none), and the literals of its computation.
 mod param {
     pub const AB_MULTIPLIER: f32 = 0.666_666_7;
     pub const AB_MULTIPLIER_PER_FRQ: [f32; 3] = [1.322_581, 1.0, 1.612_903];
@@ -58,6 +58,14 @@ mod param {
     pub const EDGE_FAR_DELTA_THRESHOLD: f32 = 30.0;
     pub const EDGE_MAX_DELTA_THRESHOLD: f32 = 100.0;
     pub const EDGE_AVG_DELTA_THRESHOLD: f32 = 0.0;
+    // libfreenect2's literals, which only approximate log₂e, log₁₀2 and
+    // log₂10: the exact constants would round differently.
+    #[allow(clippy::approx_constant)]
+    pub const LOG2_E_APPROX: f32 = 1.442_695;
+    #[allow(clippy::approx_constant)]
+    pub const LOG10_2_APPROX: f32 = 0.301_03;
+    #[allow(clippy::approx_constant)]
+    pub const LOG2_10_APPROX: f32 = 3.321_928;
 }
 use param::*;
 
@@ -463,7 +471,7 @@ fn inner_mut(row: &mut Row) -> &mut [f32; INNER] {
 /// serves both pixels of a pair: half of the filter's exponentials.
 #[inline(always)]
 fn pair_weights(unit_a: &Plane, unit_b: &Plane, pairs: &mut [Plane; 4], y: usize) {
-    let c = -1.442_695 * JOINT_BILATERAL_EXP;
+    let c = -LOG2_E_APPROX * JOINT_BILATERAL_EXP;
     let weight = |(ua, ub): (f32, f32), (oa, ob): (f32, f32)| {
         let dist = (-(oa * ua + ob * ub) + 1.0) * 0.5;
         exp(c * dist)
@@ -722,7 +730,9 @@ fn unwrapped_phase(p0: f32, p1: f32, p2: f32, i0: f32, i1: f32, i2: f32, sum: f3
     } else {
         ir_max
     };
-    let ir_x = exp((ln(ir_x) * AB_CONFIDENCE_SLOPE * 0.301_03 + AB_CONFIDENCE_OFFSET) * 3.321_928);
+    let ir_x = exp(
+        (ln(ir_x) * AB_CONFIDENCE_SLOPE * LOG10_2_APPROX + AB_CONFIDENCE_OFFSET) * LOG2_10_APPROX,
+    );
     let ir_x = cmin(MAX_DEALIAS_CONFIDENCE, cmax(MIN_DEALIAS_CONFIDENCE, ir_x));
     let ir_x = ir_x * ir_x;
     let phase = t10 * pick(ir_x >= norm, 1.0, 0.0);

@@ -145,3 +145,43 @@ impl DeviceTables {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::synthetic_tables;
+
+    #[test]
+    fn bad_tables_and_packets_are_errors_naming_what_and_how_long() {
+        let raw = synthetic_tables(1);
+        let (p0, x, z, lut) = (&raw.p0_response, &raw.x_table, &raw.z_table, &raw.lut);
+        let message = |r: Result<DeviceTables, DecodeError>| r.unwrap_err().to_string();
+        assert_eq!(
+            message(DeviceTables::new(&p0[..1000], x, z, lut)),
+            format!("P0 tables response: 1000 bytes, need at least {P0_TABLES_BYTES}")
+        );
+        assert_eq!(
+            message(DeviceTables::new(p0, &x[1..], z, lut)),
+            format!("x table: {} entries, need {PIXELS}", PIXELS - 1)
+        );
+        assert_eq!(
+            message(DeviceTables::new(p0, x, &[], lut)),
+            format!("z table: 0 entries, need {PIXELS}")
+        );
+        assert_eq!(
+            message(DeviceTables::new(p0, x, z, &lut[..2047])),
+            "lookup table: 2047 entries, need 2048"
+        );
+        let tables = DeviceTables::new(p0, x, z, lut).expect("whole tables");
+        let mut decoder = Decoder::new(&tables, Config::default());
+        let mut out = DepthIrFrame::default();
+        let short = vec![0u8; PACKET_BYTES - 1];
+        assert_eq!(
+            decoder.decode(&short, &mut out).unwrap_err().to_string(),
+            format!(
+                "raw depth packet: {} bytes, need at least {PACKET_BYTES} (10 sub-images)",
+                PACKET_BYTES - 1
+            )
+        );
+    }
+}

@@ -32,22 +32,23 @@
 //!    (saturated).
 //!
 //! Packet ([`synthetic_packet`], a stream seeded with `seed ^
-//! 0x5EED_0F_DE97_4DA7A`): for each pixel in decoding order (row y from 0,
-//! column x from 0; row y of a sub-image is stored at packed row `y + 212`
-//! for y < 212, else `423 − y`), `kind = below(1000)`:
+//! 0x05EE_D0FD_E974_DA7A`): for each pixel in decoding order (row y from
+//! 0, column x from 0; row y of a sub-image is stored at packed row `y +
+//! 212` for y < 212, else `423 − y`), `kind = below(1000)`:
 //! - `< 5`: zero, all nine codes 0;
 //! - `< 30`: noise, nine `below(2048)` codes;
 //! - otherwise a scene reading (with `kind < 10` saturated: one of its
-//!   nine codes, `below(9)`, becomes 1024 after they are made): depth
-//!   `d` from [`scene_depth_mm`] plus `2·(uniform() − 0.5)` mm, amplitude
-//!   `A` = [`scene_amplitude`] times `1 + 0.01·(uniform() − 0.5)` (or `2 +
-//!   10·uniform()` when `below(20) == 0`: too weak to unwrap), offset `B = 100 + 200·uniform()`; the three
-//!   frequencies see `s = d/9375` as 5s, s and 7.5s cycles (80, 16 and 120
-//!   MHz), phase `φ = 2π·frac(cycles)`; measurement j of frequency k is `B
-//!   + A·cos(p0 + θⱼ + φ)` with `p0 = −P0ₖ(x, y)·0.000031·π` (P0 read from
-//!   the vertically flipped table, as the processor reads it) and θ = 0,
-//!   2.094395, 4.18879 (f32 values widened), rounded half up, then coded
-//!   as the nearest lookup-table value (lower code on a tie).
+//!   nine codes, `below(9)`, becomes 1024 after they are made): depth `d`
+//!   from [`scene_depth_mm`] plus `2·(uniform() − 0.5)` mm; amplitude `A`
+//!   from [`scene_amplitude`] times `1 + 0.01·(uniform() − 0.5)`, or `2 +
+//!   10·uniform()` when `below(20) == 0` (too weak to unwrap); offset `B =
+//!   100 + 200·uniform()`. The three frequencies see `s = d/9375` as 5s,
+//!   s and 7.5s cycles (80, 16 and 120 MHz), phase `φ = 2π·frac(cycles)`;
+//!   measurement j of frequency k is `B + A·cos(p0 + θⱼ + φ)` with `p0 =
+//!   −P0ₖ(x, y)·0.000031·π` (P0 read from the vertically flipped table, as
+//!   the processor reads it) and θ = 0, 2.094395, 4.18879 (f32 values
+//!   widened), rounded half up, then coded as the nearest lookup-table
+//!   value (lower code on a tie).
 //! - Sub-image 9 (not used for depth) gets `below(2048)` per pixel after
 //!   the other nine.
 //!
@@ -106,7 +107,7 @@ pub struct RawTables {
 }
 
 /// Seed of the packet stream, apart from the tables' stream.
-const PACKET_SEED_MIX: u64 = 0x5EED_0FDE_974D_A7A;
+const PACKET_SEED_MIX: u64 = 0x05EE_D0FD_E974_DA7A;
 
 /// Where the three P0 tables start in the command response, their first
 /// row values.
