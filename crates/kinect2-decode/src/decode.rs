@@ -239,12 +239,7 @@ impl Decoder {
                 measured..next,
             );
             measured = next;
-            // Row y can be filtered once row y + 1 is measured.
-            let next = if measured == HEIGHT {
-                HEIGHT
-            } else {
-                measured - 1
-            };
+            let next = one_behind(measured);
             if config.bilateral_filter {
                 for k in 0..3 {
                     bilateral(
@@ -285,11 +280,7 @@ impl Decoder {
                 filtered..next,
             );
             filtered = next;
-            let next = if filtered == HEIGHT {
-                HEIGHT
-            } else {
-                filtered - 1
-            };
+            let next = one_behind(filtered);
             if config.edge_aware_filter {
                 edge_aware(
                     &s.raw,
@@ -311,6 +302,13 @@ impl Decoder {
         }
         Ok(())
     }
+}
+
+/// How far a pass that reads the rows around each of its rows can go
+/// when the pass before it has done rows `..done`: one row behind, the
+/// last row once that pass has finished.
+fn one_behind(done: usize) -> usize {
+    if done == HEIGHT { HEIGHT } else { done - 1 }
 }
 
 /// Row `HEIGHT − 1 − y` of an output image: libfreenect2 writes decoding
