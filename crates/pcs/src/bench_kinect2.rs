@@ -47,6 +47,12 @@ struct Input {
 /// Runs the decoder for `args.seconds` after `args.warmup_seconds` (and
 /// libfreenect2 as long again, when built in), then prints the report.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+    let report = measure(args)?;
+    print(args, &report);
+    Ok(())
+}
+
+fn measure(args: &BenchArgs) -> anyhow::Result<Kinect2DecodeReport> {
     let inputs: Vec<Input> = SEEDS
         .iter()
         .map(|&seed| {
@@ -90,7 +96,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             Some((p, n)) => (Some(p), Some(n)),
             None => (None, None),
         };
-    let report = Kinect2DecodeReport {
+    Ok(Kinect2DecodeReport {
         depth_ms: Percentiles::of(&histogram, TimeUnit::Nanoseconds, TimeUnit::Milliseconds),
         frames,
         libfreenect2_cpu_ms,
@@ -98,7 +104,10 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         cores: args.cores,
         seconds: args.seconds,
         max_depth_mm: config.max_depth_mm,
-    };
+    })
+}
+
+fn print(args: &BenchArgs, report: &Kinect2DecodeReport) {
     let mut stdout = std::io::stdout().lock();
     if args.json {
         let json = serde_json::to_string(&report).expect("report serialises");
@@ -135,7 +144,6 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             }
         }
     }
-    Ok(())
 }
 
 /// libfreenect2's CPU depth processor on the same inputs, per frame; None
@@ -198,4 +206,48 @@ fn libfreenect2_cpu(
     _: Duration,
 ) -> anyhow::Result<Option<(Percentiles, u64)>> {
     Ok(None)
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::*;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        bench: BenchArgs,
+    }
+
+    #[test]
+    fn the_report_has_the_decoders_frames_and_only_measured_keys() {
+        let cli = Cli::parse_from([
+            "bench",
+            "--kinect2-decode",
+            "--seconds",
+            "0.3",
+            "--warmup-seconds",
+            "0",
+        ]);
+        let report = measure(&cli.bench).expect("the synthetic packets decode");
+        assert!(report.frames > 0 && report.depth_ms.p50 > 0.0);
+        let json: serde_json::Value = serde_json::to_value(&report).unwrap();
+        let keys: Vec<&str> = json
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(|k| k.as_str())
+            .collect();
+        assert!(keys.contains(&"depth_ms"), "{keys:?}");
+        // Colour and registration are not measured yet: no keys for them.
+        assert!(
+            !keys
+                .iter()
+                .any(|k| k.starts_with("colour") || k.starts_with("registration"))
+        );
+        if !cfg!(feature = "kinect2") {
+            assert!(!keys.contains(&"libfreenect2_cpu_ms"), "{keys:?}");
+        }
+    }
 }
