@@ -93,7 +93,8 @@ impl Default for DepthIrFrame {
     }
 }
 
-/// Rows a band of the decoder's passes holds (module docs of [`Decoder::decode`]).
+/// Rows a band of the decoder's passes holds: each pass runs a band behind
+/// the one before it, so a band's planes are still in cache.
 const BAND_ROWS: usize = 8;
 
 /// Rows of the scratch planes, a ring: a band and the rows around it
@@ -151,7 +152,7 @@ struct Scratch {
 
 impl Decoder {
     /// A decoder for the camera of `tables` (precomputes its per-pixel
-    /// trigonometry: about 50 ms, once per camera).
+    /// trigonometry, 2 million libm sin/cos: tens of ms, once per camera).
     pub fn new(tables: &DeviceTables, config: Config) -> Self {
         let mut lut = [0.0; LUT_SIZE];
         for (l, &v) in lut.iter_mut().zip(&tables.lut) {
@@ -685,8 +686,9 @@ fn cycles(v: f32, scale: f64) -> f32 {
     (f64::from(v) / TWO_PI_F64 * scale) as f32
 }
 
-/// libfreenect2's phase unwrapping (module docs of [`unwrap`]): the phase
-/// in units of the 80 MHz wavelength … averaged, 0 when rejected.
+/// libfreenect2's phase unwrapping (see [`unwrap`]): a third of the sum
+/// of the three frequencies' unwrapped cycle counts, which the z table
+/// turns into mm; 0 when rejected.
 #[inline(always)]
 fn unwrapped_phase(p0: f32, p1: f32, p2: f32, i0: f32, i1: f32, i2: f32, sum: f32) -> f32 {
     let ir_min = cmin(cmin(i0, i1), i2);
