@@ -1,0 +1,831 @@
+//! The decoder: four passes over the frame, each a row kernel compiled for
+//! AVX2 and SSE4.1 as well as the baseline, the best picked at run time.
+//!
+//! 1. [`measure`]: unpack the nine sub-images, and per frequency the
+//!    complex measurement (a, b) and its amplitude; the IR image.
+//! 2. [`bilateral`]: the joint bilateral filter of (a, b) per frequency,
+//!    and the test that drops pixels whose neighbourhood disagrees.
+//! 3. [`unwrap`]: phase per frequency, unwrapping, phase → mm.
+//! 4. [`edge_aware`]: flying pixels at depth edges and the depth range.
+//!
+//! Every arithmetic step is libfreenect2's (`cpu_depth_packet_processor.cpp`)
+//! in the same order and precision (f32, with f64 exactly where C++
+//! promotes to double), so results are bit-identical except where
+//! [`crate::fastmath`] approximates glibc's `atan2f`, `expf` and `logf`.
+//! No fused multiply-add: the compiler never fuses unasked.
+
+use std::ops::Range;
+
+use crate::fastmath::{atan2, cmax, cmin, exp, ln, pick};
+use crate::{
+    Config, DecodeError, DeviceTables, HEIGHT, LUT_SIZE, PACKET_BYTES, PIXELS, SUB_IMAGE_BYTES,
+    WIDTH,
+};
+
+type Row = [f32; WIDTH];
+
+/// libfreenect2's `DepthPacketProcessor::Parameters` (defaults; pcs
+/// changes none), and the literals of its computation.
+mod param {
+    pub const AB_MULTIPLIER: f32 = 0.666_666_7;
+    pub const AB_MULTIPLIER_PER_FRQ: [f32; 3] = [1.322_581, 1.0, 1.612_903];
+    pub const AB_OUTPUT_MULTIPLIER: f32 = 16.0;
+    pub const PHASE_IN_RAD: [f32; 3] = [0.0, 2.094_395, 4.188_79];
+    pub const JOINT_BILATERAL_AB_THRESHOLD: f32 = 3.0;
+    pub const JOINT_BILATERAL_MAX_EDGE: f32 = 2.5;
+    pub const JOINT_BILATERAL_EXP: f32 = 5.0;
+    pub const GAUSSIAN_KERNEL: [f32; 9] = [
+        0.106_997_3,
+        0.113_109_8,
+        0.106_997_3,
+        0.113_109_8,
+        0.119_571_6,
+        0.113_109_8,
+        0.106_997_3,
+        0.113_109_8,
+        0.106_997_3,
+    ];
+    pub const UNAMBIGUOUS_DIST: f32 = 2083.333;
+    pub const INDIVIDUAL_AB_THRESHOLD: f32 = 3.0;
+    pub const AB_THRESHOLD: f32 = 10.0;
+    pub const AB_CONFIDENCE_SLOPE: f32 = -0.533_057_8;
+    pub const AB_CONFIDENCE_OFFSET: f32 = 0.769_489_4;
+    pub const MIN_DEALIAS_CONFIDENCE: f32 = 0.349_065_9;
+    pub const MAX_DEALIAS_CONFIDENCE: f32 = 0.610_865_3;
+    pub const EDGE_AB_AVG_MIN_VALUE: f32 = 50.0;
+    pub const EDGE_AB_STD_DEV_THRESHOLD: f32 = 0.05;
+    pub const EDGE_CLOSE_DELTA_THRESHOLD: f32 = 50.0;
+    pub const EDGE_FAR_DELTA_THRESHOLD: f32 = 30.0;
+    pub const EDGE_MAX_DELTA_THRESHOLD: f32 = 100.0;
+    pub const EDGE_AVG_DELTA_THRESHOLD: f32 = 0.0;
+    // libfreenect2's literals, which only approximate log₂e, log₁₀2 and
+    // log₂10: the exact constants would round differently.
+    #[allow(clippy::approx_constant)]
+    pub const LOG2_E_APPROX: f32 = 1.442_695;
+    #[allow(clippy::approx_constant)]
+    pub const LOG10_2_APPROX: f32 = 0.301_03;
+    #[allow(clippy::approx_constant)]
+    pub const LOG2_10_APPROX: f32 = 3.321_928;
+}
+use param::*;
+
+/// C++'s `2.0f * M_PI`, a double.
+const TWO_PI_F64: f64 = 2.0 * std::f64::consts::PI;
+/// The code of a saturated measurement's lookup-table value.
+const SATURATED: f32 = 32767.0;
+
+/// Depth and IR of one frame, 512 × 424 row-major in libfreenect2's row
+/// order (its `Depth` and `Ir` frames).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthIrFrame {
+    /// Depth in mm, 0 where there is no reading.
+    pub depth_mm: Vec<f32>,
+    /// IR amplitude, 0 to 65535.
+    pub ir: Vec<f32>,
+}
+
+impl Default for DepthIrFrame {
+    fn default() -> Self {
+        Self {
+            depth_mm: vec![0.0; PIXELS],
+            ir: vec![0.0; PIXELS],
+        }
+    }
+}
+
+/// Rows a band of the decoder's passes holds: each pass runs a band behind
+/// the one before it, so a band's planes are still in cache.
+const BAND_ROWS: usize = 8;
+
+/// Rows of the scratch planes, a ring: a band and the rows around it
+/// (power of two, so `y % RING` is a mask).
+const RING: usize = 16;
+const _: () = assert!(BAND_ROWS + 3 <= RING);
+
+/// A plane of one value per pixel in decoding order, all rows (tables)
+/// or the last [`RING`] (scratch: row y at `y % RING`).
+type Plane = Vec<Row>;
+
+fn plane() -> Plane {
+    vec![[0.0; WIDTH]; HEIGHT]
+}
+
+fn ring() -> Plane {
+    vec![[0.0; WIDTH]; RING]
+}
+
+/// Per-pixel constants of one table set, and scratch planes for a frame.
+pub struct Decoder {
+    config: Config,
+    lut: [f32; LUT_SIZE],
+    /// cos(p0 + θⱼ) and sin(−(p0 + θⱼ)) of frequency k at `[k][j]`.
+    cos: [[Plane; 3]; 3],
+    sin: [[Plane; 3]; 3],
+    x: Plane,
+    z: Plane,
+    scratch: Scratch,
+}
+
+/// Intermediate planes, kept between frames to spare the allocations.
+struct Scratch {
+    /// Measurement (a, b) per frequency, and its unit vector and squared
+    /// norm for the bilateral filter.
+    a: [Plane; 3],
+    b: [Plane; 3],
+    unit_a: [Plane; 3],
+    unit_b: [Plane; 3],
+    norm2: [Plane; 3],
+    /// The bilateral filter's exponentials of pixel pairs
+    /// ([`pair_weights`]), per frequency.
+    pairs: [[Plane; 4]; 3],
+    /// The bilateral filter's output.
+    filtered_a: [Plane; 3],
+    filtered_b: [Plane; 3],
+    /// 1 where the bilateral filter's neighbourhood test passed, else 0.
+    edge_ok: Plane,
+    /// Depth before the edge-aware filter; the same where `edge_ok`, else
+    /// 0; the sum of the three amplitudes.
+    raw: Plane,
+    raw_ok: Plane,
+    ir_sum: Plane,
+}
+
+impl Decoder {
+    /// A decoder for the camera of `tables` (precomputes its per-pixel
+    /// trigonometry, 2 million libm sin/cos: tens of ms, once per camera).
+    pub fn new(tables: &DeviceTables, config: Config) -> Self {
+        let mut lut = [0.0; LUT_SIZE];
+        for (l, &v) in lut.iter_mut().zip(&tables.lut) {
+            *l = f32::from(v);
+        }
+        let mut cos: [[Plane; 3]; 3] = Default::default();
+        let mut sin: [[Plane; 3]; 3] = Default::default();
+        for k in 0..3 {
+            for j in 0..3 {
+                cos[k][j] = plane();
+                sin[k][j] = plane();
+            }
+            for i in 0..PIXELS {
+                // C++: -(float)p0 * 0.000031 * M_PI in double, kept as f32.
+                let p0 = (f64::from(-f32::from(tables.p0[k][i])) * 0.000031 * std::f64::consts::PI)
+                    as f32;
+                for j in 0..3 {
+                    let t = p0 + PHASE_IN_RAD[j];
+                    cos[k][j][i / WIDTH][i % WIDTH] = t.cos();
+                    sin[k][j][i / WIDTH][i % WIDTH] = (-t).sin();
+                }
+            }
+        }
+        let to_plane = |table: &[f32]| -> Plane {
+            table
+                .chunks_exact(WIDTH)
+                .map(|r| r.try_into().expect("rows of WIDTH"))
+                .collect()
+        };
+        let planes3 = || [ring(), ring(), ring()];
+        Self {
+            config,
+            lut,
+            cos,
+            sin,
+            x: to_plane(&tables.x),
+            z: to_plane(&tables.z),
+            scratch: Scratch {
+                a: planes3(),
+                b: planes3(),
+                unit_a: planes3(),
+                unit_b: planes3(),
+                norm2: planes3(),
+                pairs: std::array::from_fn(|_| std::array::from_fn(|_| ring())),
+                filtered_a: planes3(),
+                filtered_b: planes3(),
+                edge_ok: ring(),
+                raw: ring(),
+                raw_ok: ring(),
+                ir_sum: ring(),
+            },
+        }
+    }
+
+    /// The options this decoder applies.
+    pub fn config(&self) -> Config {
+        self.config
+    }
+
+    /// Decodes one raw depth packet into `out` (every pixel written).
+    pub fn decode(&mut self, packet: &[u8], out: &mut DepthIrFrame) -> Result<(), DecodeError> {
+        if packet.len() < PACKET_BYTES {
+            return Err(DecodeError::PacketLength { len: packet.len() });
+        }
+        out.depth_mm.resize(PIXELS, 0.0);
+        out.ir.resize(PIXELS, 0.0);
+        let s = &mut self.scratch;
+        let config = self.config;
+        // Band by band, each pass a few rows behind the one before (a
+        // pass needs the rows above and below): the planes of a band stay
+        // in cache between passes, instead of each pass streaming whole
+        // planes through memory.
+        let (mut measured, mut filtered, mut edged) = (0, 0, 0);
+        while edged < HEIGHT {
+            let next = (measured + BAND_ROWS).min(HEIGHT);
+            measure(
+                packet,
+                &self.lut,
+                &self.cos,
+                &self.sin,
+                &self.z,
+                s,
+                config.bilateral_filter,
+                &mut out.ir,
+                measured..next,
+            );
+            measured = next;
+            let next = one_behind(measured);
+            if config.bilateral_filter {
+                for k in 0..3 {
+                    bilateral(
+                        &s.a[k],
+                        &s.b[k],
+                        &s.unit_a[k],
+                        &s.unit_b[k],
+                        &s.norm2[k],
+                        &mut s.pairs[k],
+                        &mut s.filtered_a[k],
+                        &mut s.filtered_b[k],
+                        &mut s.edge_ok,
+                        k == 0,
+                        filtered..next,
+                    );
+                }
+            } else {
+                // libfreenect2 reads its edge test uninitialised then; here
+                // every pixel passes it.
+                for y in filtered..next {
+                    s.edge_ok[y % RING].fill(1.0);
+                }
+            }
+            let (a, b) = if config.bilateral_filter {
+                (&s.filtered_a, &s.filtered_b)
+            } else {
+                (&s.a, &s.b)
+            };
+            unwrap(
+                a,
+                b,
+                &self.x,
+                &self.z,
+                &s.edge_ok,
+                &mut s.raw,
+                &mut s.raw_ok,
+                &mut s.ir_sum,
+                filtered..next,
+            );
+            filtered = next;
+            let next = one_behind(filtered);
+            if config.edge_aware_filter {
+                edge_aware(
+                    &s.raw,
+                    &s.raw_ok,
+                    &s.ir_sum,
+                    &s.edge_ok,
+                    config.min_depth_mm,
+                    config.max_depth_mm,
+                    &mut out.depth_mm,
+                    edged..next,
+                );
+            } else {
+                // No range check either then, as in libfreenect2.
+                for y in edged..next {
+                    out_row(&mut out.depth_mm, y).copy_from_slice(&s.raw[y % RING]);
+                }
+            }
+            edged = next;
+        }
+        Ok(())
+    }
+}
+
+/// How far a pass that reads the rows around each of its rows can go
+/// when the pass before it has done rows `..done`: one row behind, the
+/// last row once that pass has finished.
+fn one_behind(done: usize) -> usize {
+    if done == HEIGHT { HEIGHT } else { done - 1 }
+}
+
+/// Row `HEIGHT − 1 − y` of an output image: libfreenect2 writes decoding
+/// row y there.
+fn out_row(image: &mut [f32], y: usize) -> &mut Row {
+    (&mut image[(HEIGHT - 1 - y) * WIDTH..][..WIDTH])
+        .try_into()
+        .expect("a row")
+}
+
+/// Sub-image `sub`'s codes of decoding row `y` through the lookup table,
+/// in column order. Columns 0 and 511 read as code 0, as libfreenect2's.
+#[inline(always)]
+fn unpack_row(packet: &[u8], lut: &[f32; LUT_SIZE], sub: usize, y: usize, out: &mut Row) {
+    let row = if y < HEIGHT / 2 {
+        y + HEIGHT / 2
+    } else {
+        HEIGHT - 1 - y
+    };
+    let bytes = &packet[sub * SUB_IMAGE_BYTES + row * 704..][..704];
+    // Position p = 128·q + i of the packed row holds column 4·i + q: for
+    // each q, 16 groups of eight codes (11 bytes) fill every fourth
+    // column of 16 blocks of 32.
+    for q in 0..4 {
+        let packed = &bytes[176 * q..176 * (q + 1)];
+        for (chunk, block) in packed.chunks_exact(11).zip(out.chunks_exact_mut(32)) {
+            // Codes 0–4 in the first eight bytes, 5–7 in the last eight
+            // (bits 24..88).
+            let low = u64::from_le_bytes(chunk[..8].try_into().expect("8 bytes"));
+            let high = u64::from_le_bytes(chunk[3..].try_into().expect("8 bytes"));
+            let codes = [
+                low,
+                low >> 11,
+                low >> 22,
+                low >> 33,
+                low >> 44,
+                high >> 31,
+                high >> 42,
+                high >> 53,
+            ];
+            for (k, code) in codes.into_iter().enumerate() {
+                block[4 * k + q] = lut[(code & 0x7ff) as usize];
+            }
+        }
+    }
+    out[0] = lut[0];
+    out[WIDTH - 1] = lut[0];
+}
+
+/// Pass 1: per frequency k the complex measurement of the three phase
+/// images, (a, b) = ((Σⱼ cos(p0 + θⱼ)·mⱼ), Σⱼ sin(−p0 − θⱼ)·mⱼ) · ab_k
+/// (US patent 8,587,771), 0 where the z table is 0 or a measurement
+/// saturated; the IR image as the mean amplitude; and with the bilateral
+/// filter on, each measurement's unit vector and squared norm, which the
+/// filter would otherwise recompute eight times.
+///
+/// Why this way: the codes are unpacked one row at a time into a small
+/// buffer (scalar: a table look-up per code), and everything after is
+/// straight-line f32 over rows of 512 that vectorises. Cost: 9 look-ups,
+/// ~60 flops and 3 square roots per pixel, and reading 18 f32 of
+/// trigonometry per pixel (the precomputed cos/sin, 15.6 MB a frame: this
+/// pass is bound by memory).
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+#[allow(clippy::too_many_arguments)]
+fn measure(
+    packet: &[u8],
+    lut: &[f32; LUT_SIZE],
+    cos: &[[Plane; 3]; 3],
+    sin: &[[Plane; 3]; 3],
+    z: &Plane,
+    s: &mut Scratch,
+    bilateral_on: bool,
+    ir: &mut [f32],
+    rows: Range<usize>,
+) {
+    let mut m = [[0.0f32; WIDTH]; 9];
+    let mut amplitude = [[0.0f32; WIDTH]; 3];
+    for y in rows {
+        for (sub, row) in m.iter_mut().enumerate() {
+            unpack_row(packet, lut, sub, y, row);
+        }
+        let z = &z[y];
+        for k in 0..3 {
+            let [m0, m1, m2] = [&m[3 * k], &m[3 * k + 1], &m[3 * k + 2]];
+            let [c0, c1, c2] = [&cos[k][0][y], &cos[k][1][y], &cos[k][2][y]];
+            let [s0, s1, s2] = [&sin[k][0][y], &sin[k][1][y], &sin[k][2][y]];
+            let (a, b) = (&mut s.a[k][y % RING], &mut s.b[k][y % RING]);
+            let amp = &mut amplitude[k];
+            let ab = AB_MULTIPLIER_PER_FRQ[k];
+            for x in 0..WIDTH {
+                let valid = 0.0 < z[x];
+                let saturated = m0[x] == SATURATED || m1[x] == SATURATED || m2[x] == SATURATED;
+                let va = (c0[x] * m0[x] + c1[x] * m1[x] + c2[x] * m2[x]) * ab;
+                let vb = (s0[x] * m0[x] + s1[x] * m1[x] + s2[x] * m2[x]) * ab;
+                let va_amp = (va * va + vb * vb).sqrt() * AB_MULTIPLIER;
+                let good = valid && !saturated;
+                a[x] = pick(good, va, 0.0);
+                b[x] = pick(good, vb, 0.0);
+                amp[x] = pick(valid, pick(saturated, 65535.0, va_amp), 0.0);
+            }
+            if bilateral_on {
+                let (ua, ub, n2) = (
+                    &mut s.unit_a[k][y % RING],
+                    &mut s.unit_b[k][y % RING],
+                    &mut s.norm2[k][y % RING],
+                );
+                for x in 0..WIDTH {
+                    let norm2 = a[x] * a[x] + b[x] * b[x];
+                    let inv = 1.0 / norm2.sqrt();
+                    let inv = pick(inv.is_nan(), f32::INFINITY, inv);
+                    n2[x] = norm2;
+                    ua[x] = a[x] * inv;
+                    ub[x] = b[x] * inv;
+                }
+            }
+        }
+        let ir = out_row(ir, y);
+        for x in 0..WIDTH {
+            let mean = (amplitude[0][x] + amplitude[1][x] + amplitude[2][x]) * 0.333_333_3;
+            ir[x] = cmin(mean * AB_OUTPUT_MULTIPLIER, 65535.0);
+        }
+    }
+}
+
+/// Pixels of a row that have all eight neighbours (x = 1..511).
+const INNER: usize = WIDTH - 2;
+
+/// The 3 × 3 neighbourhoods of row `y`'s inner pixels (in a ring): element i of
+/// slice j = 3·dy + dx is neighbour (dx − 1, dy − 1) of pixel x = 1 + i.
+/// Fixed-length arrays, so the kernels index them without bounds checks.
+#[inline(always)]
+fn neighbours(p: &Plane, y: usize) -> [&[f32; INNER]; 9] {
+    std::array::from_fn(|j| {
+        (&p[(y + j / 3 - 1) % RING][j % 3..j % 3 + INNER])
+            .try_into()
+            .expect("INNER long")
+    })
+}
+
+/// The inner pixels of a row.
+#[inline(always)]
+fn inner(row: &Row) -> &[f32; INNER] {
+    (&row[1..WIDTH - 1]).try_into().expect("INNER long")
+}
+
+/// The inner pixels of a row, to write.
+#[inline(always)]
+fn inner_mut(row: &mut Row) -> &mut [f32; INNER] {
+    (&mut row[1..WIDTH - 1]).try_into().expect("INNER long")
+}
+
+/// The bilateral weight's exponential exp(−5·log₂e·d) of row y's pixel
+/// pairs, d = (1 − cos of the angle between their directions)/2: with
+/// its right neighbour (`pairs[0]`, at the left pixel's column), and with
+/// the row below: down-left (`[1]`), down (`[2]`), down-right (`[3]`), at
+/// this row's column. d is the same both ways round (bit for bit: the
+/// products commute, the sum's order is fixed), so each exponential
+/// serves both pixels of a pair: half of the filter's exponentials.
+#[inline(always)]
+fn pair_weights(unit_a: &Plane, unit_b: &Plane, pairs: &mut [Plane; 4], y: usize) {
+    let c = -LOG2_E_APPROX * JOINT_BILATERAL_EXP;
+    let weight = |(ua, ub): (f32, f32), (oa, ob): (f32, f32)| {
+        let dist = (-(oa * ua + ob * ub) + 1.0) * 0.5;
+        exp(c * dist)
+    };
+    let (ua, ub) = (&unit_a[y % RING], &unit_b[y % RING]);
+    let [right, down_left, down, down_right] = pairs;
+    let right = &mut right[y % RING];
+    for x in 0..WIDTH - 1 {
+        right[x] = weight((ua[x], ub[x]), (ua[x + 1], ub[x + 1]));
+    }
+    if y + 1 == HEIGHT {
+        return;
+    }
+    let (da, db) = (&unit_a[(y + 1) % RING], &unit_b[(y + 1) % RING]);
+    let (down_left, down, down_right) = (
+        &mut down_left[y % RING],
+        &mut down[y % RING],
+        &mut down_right[y % RING],
+    );
+    for x in 1..WIDTH {
+        down_left[x] = weight((ua[x], ub[x]), (da[x - 1], db[x - 1]));
+    }
+    for x in 0..WIDTH {
+        down[x] = weight((ua[x], ub[x]), (da[x], db[x]));
+    }
+    for x in 0..WIDTH - 1 {
+        down_right[x] = weight((ua[x], ub[x]), (da[x + 1], db[x + 1]));
+    }
+}
+
+/// Pass 2, one frequency: the joint bilateral filter of (a, b) over 3 × 3
+/// pixels, each neighbour weighted by the Gaussian kernel times
+/// exp(−5·log₂e·d), d = (1 − cos of the angle between the two
+/// measurements)/2, neighbours weaker than the threshold left out (and
+/// with a weak centre, every neighbour in at its plain kernel weight). The
+/// sum of d over the neighbourhood must stay below 2.5 in every frequency
+/// for the pixel to keep its depth (`edge_ok`, and-ed over the three calls;
+/// `first` starts it). Border pixels pass through.
+///
+/// Why this way: libfreenect2's weights and order of summation, on
+/// precomputed unit vectors; the exponential is [`exp`] (no libm call),
+/// so the 8 neighbours of 8 pixels go at once. Cost: 8 exponentials and
+/// ~100 flops per pixel per frequency, the bulk of the decoder.
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+#[allow(clippy::too_many_arguments)]
+fn bilateral(
+    a: &Plane,
+    b: &Plane,
+    unit_a: &Plane,
+    unit_b: &Plane,
+    norm2: &Plane,
+    pairs: &mut [Plane; 4],
+    filtered_a: &mut Plane,
+    filtered_b: &mut Plane,
+    edge_ok: &mut Plane,
+    first: bool,
+    rows: Range<usize>,
+) {
+    let base_threshold = (JOINT_BILATERAL_AB_THRESHOLD * JOINT_BILATERAL_AB_THRESHOLD)
+        / (AB_MULTIPLIER * AB_MULTIPLIER);
+    for y in rows.clone() {
+        pair_weights(unit_a, unit_b, pairs, y);
+    }
+    for y in rows {
+        let r = y % RING;
+        let (fa, fb, ok) = (&mut filtered_a[r], &mut filtered_b[r], &mut edge_ok[r]);
+        if y == 0 || y == HEIGHT - 1 {
+            fa.copy_from_slice(&a[r]);
+            fb.copy_from_slice(&b[r]);
+            if first {
+                ok.fill(1.0);
+            }
+            continue;
+        }
+        // The nine neighbours of inner pixels x = 1..511 as slices that
+        // start at x − 1 + dx: neighbour j of pixel 1 + i is element i.
+        let [na, nb, nua, nub, nn] = [a, b, unit_a, unit_b, norm2].map(|p| neighbours(p, y));
+        let (fa_inner, fb_inner, ok_inner) = (inner_mut(fa), inner_mut(fb), inner_mut(ok));
+        // Each neighbour's exponential, from its pair's (`pair_weights`):
+        // neighbour j of pixel x = 1 + i is element i of e[j].
+        let pair = |which: usize, row: usize, column: usize| -> &[f32; INNER] {
+            (&pairs[which][(y + row - 1) % RING][column..column + INNER])
+                .try_into()
+                .expect("INNER long")
+        };
+        let e = [
+            pair(3, 0, 0),
+            pair(2, 0, 1),
+            pair(1, 0, 2),
+            pair(0, 1, 0),
+            pair(0, 1, 0),
+            pair(0, 1, 1),
+            pair(1, 1, 1),
+            pair(2, 1, 1),
+            pair(3, 1, 1),
+        ];
+        // Results into local arrays first: the compiler can prove those
+        // alias none of the ~50 rows read, and vectorises.
+        let mut out_a = [0.0f32; INNER];
+        let mut out_b = [0.0f32; INNER];
+        let mut out_ok = *ok_inner;
+        for i in 0..INNER {
+            let (cua, cub) = (nua[4][i], nub[4][i]);
+            let weak = nn[4][i] < base_threshold;
+            let threshold = pick(weak, 0.0, base_threshold);
+            let (mut w_acc, mut a_acc, mut b_acc, mut dist_acc) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+            // Written out neighbour by neighbour, in libfreenect2's order
+            // (a loop over them is not unrolled, and the pixel loop then
+            // not vectorised).
+            macro_rules! neighbour {
+                ($j:literal) => {{
+                    let dist = (-(nua[$j][i] * cua + nub[$j][i] * cub) + 1.0) * 0.5;
+                    let counted = nn[$j][i] >= threshold;
+                    // A weak centre weighs by exp(−0·d): 1, or NaN when d is.
+                    let e = pick(weak, (dist - dist) + 1.0, e[$j][i]);
+                    let w = pick(counted, GAUSSIAN_KERNEL[$j] * e, 0.0);
+                    dist_acc += pick(counted, dist, 0.0);
+                    a_acc += w * na[$j][i];
+                    b_acc += w * nb[$j][i];
+                    w_acc += w;
+                }};
+            }
+            neighbour!(0);
+            neighbour!(1);
+            neighbour!(2);
+            neighbour!(3);
+            let g = GAUSSIAN_KERNEL[4];
+            w_acc += g;
+            a_acc += g * na[4][i];
+            b_acc += g * nb[4][i];
+            neighbour!(5);
+            neighbour!(6);
+            neighbour!(7);
+            neighbour!(8);
+            let has = 0.0 < w_acc;
+            out_a[i] = pick(has, a_acc / w_acc, 0.0);
+            out_b[i] = pick(has, b_acc / w_acc, 0.0);
+            let pass = dist_acc < JOINT_BILATERAL_MAX_EDGE;
+            out_ok[i] = pick(pass && (first || out_ok[i] == 1.0), 1.0, 0.0);
+        }
+        *fa_inner = out_a;
+        *fb_inner = out_b;
+        *ok_inner = out_ok;
+        for x in [0, WIDTH - 1] {
+            fa[x] = a[r][x];
+            fb[x] = b[r][x];
+            if first {
+                ok[x] = 1.0;
+            }
+        }
+    }
+}
+
+/// Pass 3: per pixel the phase and amplitude of each frequency, the
+/// unwrapped phase (the three wrapped phases of 80, 16 and 120 MHz agree
+/// on one distance within 18.75 m), rejected when any amplitude is below
+/// 3, their sum below 10, or the three disagree by more than the
+/// amplitude-dependent confidence; then mm through the z table and the
+/// x table's non-linear correction. Writes the depth, the depth where the
+/// bilateral test passed (0 elsewhere), and the amplitude sum the
+/// edge-aware filter uses.
+///
+/// Why this way: libfreenect2's unwrapping (from the device's own
+/// shader) step for step, branch-free: both sides of every choice are
+/// computed and selected, so 8 pixels go at once. Cost: 3 atan2, 1 log,
+/// 1 exp, 4 floors and ~150 flops per pixel, some in f64 where
+/// libfreenect2 computes in double.
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+#[allow(clippy::too_many_arguments)]
+fn unwrap(
+    a: &[Plane; 3],
+    b: &[Plane; 3],
+    x_table: &Plane,
+    z_table: &Plane,
+    edge_ok: &Plane,
+    raw: &mut Plane,
+    raw_ok: &mut Plane,
+    ir_sum: &mut Plane,
+    rows: Range<usize>,
+) {
+    for y in rows {
+        let r = y % RING;
+        let [a0, a1, a2] = [&a[0][r], &a[1][r], &a[2][r]];
+        let [b0, b1, b2] = [&b[0][r], &b[1][r], &b[2][r]];
+        let (xt, zt, ok) = (&x_table[y], &z_table[y], &edge_ok[r]);
+        let (raw, raw_ok, ir_sum) = (&mut raw[r], &mut raw_ok[r], &mut ir_sum[r]);
+        for x in 0..WIDTH {
+            let (p0, i0) = phase_amplitude(a0[x], b0[x]);
+            let (p1, i1) = phase_amplitude(a1[x], b1[x]);
+            let (p2, i2) = phase_amplitude(a2[x], b2[x]);
+            let sum = i0 + i1 + i2;
+            let phase = unwrapped_phase(p0, p1, p2, i0, i1, i2, sum);
+            let depth = depth_mm(phase, zt[x], xt[x]);
+            raw[x] = depth;
+            raw_ok[x] = pick(ok[x] == 1.0, depth, 0.0);
+            ir_sum[x] = sum;
+        }
+    }
+}
+
+/// Phase in [0, 2π) and amplitude of a measurement.
+#[inline(always)]
+fn phase_amplitude(a: f32, b: f32) -> (f32, f32) {
+    let p = atan2(b, a);
+    // C++ adds M_PI * 2.0f in double.
+    let p = pick(p < 0.0, (f64::from(p) + TWO_PI_F64) as f32, p);
+    (p, (a * a + b * b).sqrt() * AB_MULTIPLIER)
+}
+
+/// `v / (2π) * scale` in double, as C++ evaluates `v / (2.0f * M_PI) * s`.
+#[inline(always)]
+fn cycles(v: f32, scale: f64) -> f32 {
+    (f64::from(v) / TWO_PI_F64 * scale) as f32
+}
+
+/// libfreenect2's phase unwrapping (see [`unwrap`]): a third of the sum
+/// of the three frequencies' unwrapped cycle counts, which the z table
+/// turns into mm; 0 when rejected.
+#[inline(always)]
+fn unwrapped_phase(p0: f32, p1: f32, p2: f32, i0: f32, i1: f32, i2: f32, sum: f32) -> f32 {
+    let ir_min = cmin(cmin(i0, i1), i2);
+    let ir_max = cmax(cmax(i0, i1), i2);
+    let rejected = ir_min < INDIVIDUAL_AB_THRESHOLD || sum < AB_THRESHOLD;
+
+    let t0 = cycles(p0, 3.0);
+    let t1 = cycles(p1, 15.0);
+    let t2 = cycles(p2, 2.0);
+    let t5 = ((t1 - t0) * 0.333_333 + 0.5).floor() * 3.0 + t0;
+    let mut t3 = -t2 + t5;
+    let t4 = t3 * 2.0;
+    let positive = t4 >= -t4;
+    let f1 = pick(positive, 2.0, -2.0);
+    let f2 = pick(positive, 0.5, -0.5);
+    t3 *= f2;
+    t3 = (t3 - t3.floor()) * f1;
+    let c2 = 0.5 < t3.abs() && t3.abs() < 1.5;
+    let mut t6 = pick(c2, t5 + 15.0, t5);
+    let mut t7 = pick(c2, t1 + 15.0, t1);
+    let mut t8 = (((-t2 + t6) * 0.5 + 0.5).floor() * 2.0 + t2) * 0.5;
+    t6 *= 0.333_333;
+    t7 *= 0.066_667;
+    let t9 = t8 + t6 + t7;
+    let mut t10 = t9 * 0.333_333;
+    t6 = (f64::from(t6) * TWO_PI_F64) as f32;
+    t7 = (f64::from(t7) * TWO_PI_F64) as f32;
+    t8 = (f64::from(t8) * TWO_PI_F64) as f32;
+    // How far the three unwrapped phases are from one distance.
+    let d8 = t7 * 0.826_977 - t8 * 0.110_264;
+    let d6 = t8 * 0.551_318 - t6 * 0.826_977;
+    let d7 = t6 * 0.110_264 - t7 * 0.551_318;
+    let norm = d8 * d8 + d6 * d6 + d7 * d7;
+    t10 *= pick(t9 >= 0.0, 1.0, 0.0);
+    // The agreement required grows with the weakest (here, as the slope
+    // is negative: the strongest) amplitude.
+    let ir_x = if AB_CONFIDENCE_SLOPE > 0.0 {
+        ir_min
+    } else {
+        ir_max
+    };
+    let ir_x = exp(
+        (ln(ir_x) * AB_CONFIDENCE_SLOPE * LOG10_2_APPROX + AB_CONFIDENCE_OFFSET) * LOG2_10_APPROX,
+    );
+    let ir_x = cmin(MAX_DEALIAS_CONFIDENCE, cmax(MIN_DEALIAS_CONFIDENCE, ir_x));
+    let ir_x = ir_x * ir_x;
+    let phase = t10 * pick(ir_x >= norm, 1.0, 0.0);
+    pick(rejected, 0.0, phase)
+}
+
+/// Unwrapped phase → mm: z table times phase, with libfreenect2's
+/// non-linear correction from the x table.
+#[inline(always)]
+fn depth_mm(phase: f32, z: f32, x: f32) -> f32 {
+    // phase_offset is 0: `phase + 0` is `phase`.
+    let depth_linear = z * phase;
+    let max_depth = phase * UNAMBIGUOUS_DIST * 2.0;
+    let fit = 0.0 < depth_linear && 0.0 < max_depth;
+    let xm = (f64::from(x * 90.0) / (f64::from(max_depth * max_depth) * 8192.0)) as f32;
+    let depth_fit = depth_linear / (-depth_linear * xm + 1.0);
+    let depth_fit = pick(depth_fit < 0.0, 0.0, depth_fit);
+    pick(fit, depth_fit, depth_linear)
+}
+
+/// Pass 4: the edge-aware filter and the depth range. A reading outside
+/// [min, max] becomes 0; an inner pixel becomes 0 when the IR around it
+/// varies (relative standard deviation ≥ 0.05) and its depth is far from
+/// both the nearest and the farthest neighbour that passed the bilateral
+/// test (a flying pixel between two surfaces), or when it failed that
+/// test itself. Writes the output depth image (rows flipped, as
+/// libfreenect2).
+///
+/// Why this way: one pass over rows, neighbours at fixed offsets, all
+/// selects; libfreenect2's order of summation. Cost: ~60 flops and a
+/// square root per pixel.
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+#[allow(clippy::too_many_arguments)]
+fn edge_aware(
+    raw: &Plane,
+    raw_ok: &Plane,
+    ir_sum: &Plane,
+    edge_ok: &Plane,
+    min_depth_mm: f32,
+    max_depth_mm: f32,
+    depth: &mut [f32],
+    rows: Range<usize>,
+) {
+    for y in rows {
+        let out = out_row(depth, y);
+        let r = &raw[y % RING];
+        if y == 0 || y == HEIGHT - 1 {
+            for x in 0..WIDTH {
+                let in_range = r[x] >= min_depth_mm && r[x] <= max_depth_mm;
+                out[x] = pick(in_range, r[x], 0.0);
+            }
+            continue;
+        }
+        let [ok_n, sum_n, raw_n] = [raw_ok, ir_sum, raw].map(|p| neighbours(p, y));
+        let ok = inner(&edge_ok[y % RING]);
+        let out_inner = inner_mut(out);
+        let d = raw_n[4];
+        let mut acc = *sum_n[4];
+        let mut sq = [0.0f32; INNER];
+        for i in 0..INNER {
+            sq[i] = acc[i] * acc[i];
+        }
+        let (mut lo, mut hi) = (*d, *d);
+        for j in (0..9).filter(|&j| j != 4) {
+            let (s, o) = (sum_n[j], ok_n[j]);
+            for i in 0..INNER {
+                acc[i] += s[i];
+                sq[i] += s[i] * s[i];
+                let has = 0.0 < o[i];
+                lo[i] = pick(has, cmin(lo[i], o[i]), lo[i]);
+                hi[i] = pick(has, cmax(hi[i], o[i]), hi[i]);
+            }
+        }
+        for i in 0..INNER {
+            let d = d[i];
+            let spread = (sq[i] * 9.0 - acc[i] * acc[i]).sqrt() / 9.0;
+            let spread = spread / cmax(acc[i] / 9.0, EDGE_AB_AVG_MIN_VALUE);
+            let to_lo = (d - lo[i]).abs();
+            let to_hi = (d - hi[i]).abs();
+            let avg = (to_lo + to_hi) * 0.5;
+            let most = cmax(to_lo, to_hi);
+            let flying = 0.0 < d
+                && spread >= EDGE_AB_STD_DEV_THRESHOLD
+                && EDGE_CLOSE_DELTA_THRESHOLD < to_lo
+                && EDGE_FAR_DELTA_THRESHOLD < to_hi
+                && EDGE_MAX_DELTA_THRESHOLD < most
+                && EDGE_AVG_DELTA_THRESHOLD < avg;
+            let in_range = d >= min_depth_mm && d <= max_depth_mm;
+            out_inner[i] = pick(in_range && !flying && ok[i] == 1.0, d, 0.0);
+        }
+        for x in [0, WIDTH - 1] {
+            let in_range = r[x] >= min_depth_mm && r[x] <= max_depth_mm;
+            out[x] = pick(in_range, r[x], 0.0);
+        }
+    }
+}
