@@ -143,6 +143,11 @@ pub struct WireArgs {
     /// without a valid tag.
     #[arg(long, value_name = "FILE")]
     pub key_file: Option<PathBuf>,
+    /// Send one parity datagram per K data datagrams of a frame (version
+    /// 2), so a receiver rebuilds one lost datagram per group; 0: none.
+    #[arg(long, value_name = "K", default_value_t = 0,
+          value_parser = clap::value_parser!(u16).range(0..=i64::from(pcs_wire::MAX_PARITY_GROUP)))]
+    pub parity: u16,
 }
 
 impl Default for WireArgs {
@@ -151,6 +156,7 @@ impl Default for WireArgs {
             version: 1,
             field_id: 0,
             key_file: None,
+            parity: 0,
         }
     }
 }
@@ -172,11 +178,18 @@ impl WireArgs {
                     path.display()
                 );
             }
+            if self.parity != 0 {
+                anyhow::bail!(
+                    "--parity {}: needs --wire 2 (version 1 has no parity)",
+                    self.parity
+                );
+            }
             return Ok(FrameEncoder::new());
         }
         Ok(FrameEncoder::v2(V2Options {
             field_id: self.field_id,
             key: self.key_file.as_deref().map(load_key).transpose()?,
+            parity: self.parity,
         }))
     }
 
@@ -184,7 +197,8 @@ impl WireArgs {
     pub fn write_args(&self, line: &mut CommandLine) {
         line.option("--wire", self.version.to_string())
             .option("--field-id", self.field_id.to_string())
-            .optional("--key-file", self.key_file.as_ref());
+            .optional("--key-file", self.key_file.as_ref())
+            .option("--parity", self.parity.to_string());
     }
 }
 
@@ -333,9 +347,14 @@ mod tests {
         assert_eq!(p.rgb555, (31 << 10) | (15 << 5));
     }
 
-    #[test]
-    fn a_frame_arrives_on_its_group_in_unfragmented_datagrams() {
-        let group = Ipv4Addr::new(239, 255, 204, 1);
+    /// Sends one frame of `points` with `encoder` through a
+    /// [`MulticastSender`] to a receiver joined on `group` (loopback), and
+    /// returns what it sent (the datagram count) and the datagrams received.
+    fn send_one_frame(
+        group: Ipv4Addr,
+        encoder: &mut FrameEncoder,
+        points: &[WirePoint],
+    ) -> (usize, Vec<Vec<u8>>) {
         let receiver =
             socket2::Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP)).unwrap();
         receiver.set_reuse_address(true).unwrap();
@@ -350,11 +369,7 @@ mod tests {
             .set_read_timeout(Some(std::time::Duration::from_secs(2)))
             .unwrap();
         let port = receiver.local_addr().unwrap().port();
-
         let sender = MulticastSender::new(group, port, Ipv4Addr::LOCALHOST, 1).unwrap();
-        let points: Vec<WirePoint> = (0..1000)
-            .map(|i| WirePoint::new(i as i16, -(i as i16), 100, i as u16 & 0x7fff))
-            .collect();
         let header = FrameHeader {
             camera_id: 1,
             frame_seq: 7,
@@ -362,80 +377,75 @@ mod tests {
             sent_time_ns: 2,
             points_in_frame: points.len() as u32,
         };
-        let count = FrameEncoder::new()
-            .encode(&header, &points, |d| sender.send(d))
-            .unwrap();
-        assert_eq!(count, 1000usize.div_ceil(pcs_wire::MAX_POINTS_PER_DATAGRAM));
-
-        let mut received = Vec::new();
+        let count = encoder.encode(&header, points, |d| sender.send(d)).unwrap();
         let mut buf = [0u8; 2048];
-        for _ in 0..count {
-            let (n, from) = receiver.recv_from(&mut buf).unwrap();
-            assert!(n <= pcs_wire::MAX_DATAGRAM_LEN, "datagram of {n} bytes");
-            assert_eq!(
-                from.ip(),
-                std::net::IpAddr::V4(Ipv4Addr::LOCALHOST),
-                "sent from loopback"
-            );
-            let d = pcs_wire::decode(&buf[..n]).unwrap();
-            received.extend(d.points());
-        }
+        let received = (0..count)
+            .map(|_| {
+                let (n, from) = receiver.recv_from(&mut buf).unwrap();
+                assert!(n <= pcs_wire::MAX_DATAGRAM_LEN, "datagram of {n} bytes");
+                assert_eq!(
+                    from.ip(),
+                    std::net::IpAddr::V4(Ipv4Addr::LOCALHOST),
+                    "sent from loopback"
+                );
+                buf[..n].to_vec()
+            })
+            .collect();
+        (count, received)
+    }
+
+    #[test]
+    fn a_frame_arrives_on_its_group_in_unfragmented_datagrams() {
+        let points: Vec<WirePoint> = (0..1000)
+            .map(|i| WirePoint::new(i as i16, -(i as i16), 100, i as u16 & 0x7fff))
+            .collect();
+        let group = Ipv4Addr::new(239, 255, 204, 1);
+        let (count, datagrams) = send_one_frame(group, &mut FrameEncoder::new(), &points);
+        assert_eq!(count, 1000usize.div_ceil(pcs_wire::MAX_POINTS_PER_DATAGRAM));
+        let received: Vec<WirePoint> = datagrams
+            .iter()
+            .flat_map(|d| pcs_wire::decode(d).unwrap().points().collect::<Vec<_>>())
+            .collect();
         assert_eq!(received, points);
     }
 
     #[test]
-    fn version_2_frames_arrive_compact_with_their_field_and_tag() {
-        let group = Ipv4Addr::new(239, 255, 204, 3);
-        let receiver =
-            socket2::Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP)).unwrap();
-        receiver.set_reuse_address(true).unwrap();
-        receiver
-            .bind(&SockAddr::from(SocketAddrV4::new(group, 0)))
-            .unwrap();
-        receiver
-            .join_multicast_v4(&group, &Ipv4Addr::LOCALHOST)
-            .unwrap();
-        let receiver: UdpSocket = receiver.into();
-        receiver
-            .set_read_timeout(Some(std::time::Duration::from_secs(2)))
-            .unwrap();
-        let port = receiver.local_addr().unwrap().port();
+    fn version_2_frames_arrive_compact_with_their_field_tag_and_parity() {
         let key_path = std::env::temp_dir().join(format!("pcs-publish-{}.key", std::process::id()));
         std::fs::write(&key_path, b"sixteen byte key").unwrap();
         let wire = WireArgs {
             version: 2,
             field_id: 5,
             key_file: Some(key_path.clone()),
+            parity: 2,
         };
         let mut encoder = wire.encoder().unwrap();
         let key = load_key(&key_path).unwrap();
         std::fs::remove_file(&key_path).unwrap();
-
-        let sender = MulticastSender::new(group, port, Ipv4Addr::LOCALHOST, 1).unwrap();
-        let points: Vec<WirePoint> = (0..1000)
-            .map(|i| WirePoint::new(i as i16, -(i as i16) / 2, 100, 0x1234))
+        let points: Vec<WirePoint> = (0..3000)
+            .map(|i| WirePoint::new(i as i16, -(i as i16) / 2, 100, (i as u16 * 7) & 0x7fff))
             .collect();
-        let header = FrameHeader {
-            camera_id: 1,
-            frame_seq: 7,
-            capture_time_ns: 1,
-            sent_time_ns: 2,
-            points_in_frame: points.len() as u32,
-        };
-        let count = encoder
-            .encode(&header, &points, |d| sender.send(d))
-            .unwrap();
-        assert!(count < 1000usize.div_ceil(pcs_wire::MAX_POINTS_PER_DATAGRAM));
+        let group = Ipv4Addr::new(239, 255, 204, 3);
+        let (count, datagrams) = send_one_frame(group, &mut encoder, &points);
+        let (parity, data): (Vec<_>, Vec<_>) =
+            datagrams.iter().partition(|d| pcs_wire::is_parity(d));
+        assert!(data.len() < 3000usize.div_ceil(pcs_wire::MAX_POINTS_PER_DATAGRAM));
+        assert_eq!(parity.len(), data.len().div_ceil(2), "{count} datagrams");
         let mut received = Vec::new();
-        let mut buf = [0u8; 2048];
-        for _ in 0..count {
-            let n = receiver.recv(&mut buf).unwrap();
-            let d = pcs_wire::decode_with(&buf[..n], Some(&key)).unwrap();
+        for d in data {
+            let d = pcs_wire::decode_with(d, Some(&key)).unwrap();
             assert_eq!(d.header().field_id, 5);
             assert!(d.is_authenticated());
             received.extend(d.points());
         }
         assert_eq!(received, points);
+        for p in parity {
+            assert!(
+                pcs_wire::decode_parity(p, Some(&key))
+                    .unwrap()
+                    .authenticated
+            );
+        }
     }
 
     #[test]
@@ -459,12 +469,20 @@ mod tests {
             e.contains("--key-file k.key") && e.contains("--wire 2"),
             "{e}"
         );
+        let e = WireArgs {
+            parity: 4,
+            ..WireArgs::default()
+        }
+        .encoder()
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("--parity 4") && e.contains("--wire 2"), "{e}");
         let e = format!(
             "{:#}",
             WireArgs {
                 version: 2,
-                field_id: 0,
                 key_file: Some("/nonexistent/field.key".into()),
+                ..WireArgs::default()
             }
             .encoder()
             .unwrap_err()
@@ -533,6 +551,7 @@ mod tests {
                 version: 2,
                 field_id: 7,
                 key_file: Some("/keys/field a.key".into()),
+                parity: 4,
             },
         };
         assert_eq!(parse(&args.to_args()), args);

@@ -84,6 +84,12 @@ pub struct CameraStats {
     /// (`missing_tag` + `bad_tag`; also in `decode_errors_by_kind`).
     #[serde(default)]
     pub unauthenticated: u64,
+    /// Parity datagrams received (docs/PROTOCOL.md section 25)...
+    #[serde(default)]
+    pub parity_datagrams: u64,
+    /// ...and lost datagrams rebuilt from them (not in `lost_packets`).
+    #[serde(default)]
+    pub repaired: u64,
     pub too_large: u64,
     pub stream_restarts: u64,
     pub decode_errors: u64,
@@ -123,13 +129,19 @@ impl ClientStats {
                 if c.unauthenticated > 0 {
                     dropped.push_str(&format!(", unauthenticated {}", c.unauthenticated));
                 }
+                // Only for a stream with parity.
+                let repaired = if c.parity_datagrams > 0 {
+                    format!(", repaired {}", c.repaired)
+                } else {
+                    String::new()
+                };
                 let state = match (c.online, c.last_frame_age_ms) {
                     (true, Some(age)) => format!("age {age:.0} ms"),
                     (false, Some(age)) => format!("OFFLINE (last frame {:.1} s ago)", age / 1e3),
                     (_, None) => "OFFLINE (no frame yet)".to_string(),
                 };
                 format!(
-                    "camera {id}: {:5.1} fps, {:6.0} points, {:8.1} kB/s, lost {}, incomplete {}, \
+                    "camera {id}: {:5.1} fps, {:6.0} points, {:8.1} kB/s, lost {}{repaired}, incomplete {}, \
                      partial {}, points delivered {:.1} %, latency p50 {:.1} ms p99 {:.1} ms{dropped}, {state}",
                     c.fps,
                     c.points_mean,
@@ -247,6 +259,8 @@ impl CameraCounters {
             foreign_camera: r.foreign_camera,
             foreign_field: r.foreign_field,
             unauthenticated: r.decode_errors.missing_tag + r.decode_errors.bad_tag,
+            parity_datagrams: r.parity_datagrams,
+            repaired: r.repaired,
             too_large: r.too_large,
             stream_restarts: r.stream_restarts,
             decode_errors: r.decode_errors.total(),
@@ -406,10 +420,16 @@ mod tests {
         assert!(line.contains("points delivered 90.0 %"), "{line}");
         assert!(line.contains("age "), "{line}");
         assert!(!line.contains("foreign field"), "{line}");
+        assert!(
+            !line.contains("repaired"),
+            "no parity, no repair count: {line}"
+        );
         shared.with_camera(1, |c| {
             c.reassembly.foreign_field = 3;
             c.reassembly.decode_errors.bad_tag = 2;
             c.reassembly.decode_errors.missing_tag = 5;
+            c.reassembly.parity_datagrams = 9;
+            c.reassembly.repaired = 2;
         });
         let s = shared.snapshot();
         let c = &s.cameras[&1];
@@ -422,5 +442,8 @@ mod tests {
         let json = serde_json::to_value(&s).unwrap();
         assert_eq!(json["cameras"]["1"]["foreign_field"], 3);
         assert_eq!(json["cameras"]["1"]["unauthenticated"], 7);
+        assert!(line.contains("lost 4, repaired 2, incomplete"), "{line}");
+        assert_eq!(json["cameras"]["1"]["parity_datagrams"], 9);
+        assert_eq!(json["cameras"]["1"]["repaired"], 2);
     }
 }

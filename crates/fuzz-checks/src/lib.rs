@@ -32,7 +32,10 @@ pub use formats::{pcd, ply, recording};
 #[cfg(feature = "geometry")]
 pub use geometry::{calibration, crop_box, crop_config};
 #[cfg(feature = "wire")]
-pub use wire::{FUZZ_KEY, REASSEMBLER_INCOMPLETE_TIMEOUT, reassembler, wire_decode};
+pub use wire::{
+    FUZZ_KEY, REASSEMBLER_INCOMPLETE_TIMEOUT, parity_repair, reassembler, wire_decode,
+    wire_decode_v2_or_parity,
+};
 
 /// Where cargo-fuzz keeps each target's `corpus/` and `regressions/`.
 pub fn fuzz_dir() -> PathBuf {

@@ -2,10 +2,12 @@
 
 use std::time::{Duration, Instant};
 
+use std::convert::Infallible;
+
 use pcs_wire::{
-    AuthKey, CompletedFrame, DecodeError, HEADER_LEN, MAX_POINTS_PER_DATAGRAM, POINT_LEN,
-    Reassembler, ReassemblerConfig, ReassemblyStats, WirePoint, decode, decode_into, decode_with,
-    seq_is_newer,
+    AuthKey, CompletedFrame, DecodeError, FrameEncoder, FrameHeader, HEADER_LEN,
+    MAX_POINTS_PER_DATAGRAM, POINT_LEN, Reassembler, ReassemblerConfig, ReassemblyStats, V2Options,
+    WirePoint, decode, decode_into, decode_parity, decode_with, is_parity, seq_is_newer,
 };
 
 /// The key the checks hold: inputs tagged with it (by the seeds) take the
@@ -20,6 +22,9 @@ pub const FUZZ_KEY: &[u8] = b"pcs fuzz key 0123456789";
 pub fn wire_decode(data: &[u8]) {
     if data.get(4) == Some(&2) {
         return wire_decode_v2(data);
+    }
+    if data.get(4) == Some(&0x82) {
+        wire_decode_parity(data);
     }
     let result = decode(data);
     assert_eq!(
@@ -53,6 +58,176 @@ pub fn wire_decode(data: &[u8]) {
         assert_eq!(d.len(), n);
         assert_eq!(d.points().count(), n);
         assert!(u64::from(h.first_point) + n as u64 <= u64::from(h.frame.points_in_frame));
+    }
+}
+
+/// [`wire_decode`] on a buffer made a version-2 datagram (first byte even)
+/// or a parity datagram (odd): its first 5 bytes are replaced by the magic
+/// and that version, so every input exercises their rules.
+pub fn wire_decode_v2_or_parity(data: &[u8]) {
+    let mut d = data.to_vec();
+    let version = if d.first().is_some_and(|b| b & 1 == 1) {
+        0x82
+    } else {
+        2
+    };
+    if d.len() >= 5 {
+        d[..4].copy_from_slice(b"PCSD");
+        d[4] = version;
+    }
+    wire_decode(&d);
+}
+
+/// A parity datagram: the data decoders drop it as an unknown version, and
+/// the parity decoder agrees with [`parity_by_the_rules`], with and without
+/// the fuzz key.
+fn wire_decode_parity(data: &[u8]) {
+    for key in [None, Some(&AuthKey::new(FUZZ_KEY).expect("a valid key"))] {
+        let expected = if data.starts_with(b"PCSD") {
+            DecodeError::UnsupportedVersion(0x82)
+        } else {
+            DecodeError::BadMagic
+        };
+        assert_eq!(decode_with(data, key).err(), Some(expected));
+        let result = decode_parity(data, key);
+        assert_eq!(
+            result.as_ref().err().map(|e| e.kind().name()),
+            parity_by_the_rules(data, key).err(),
+            "{data:02x?} (key: {})",
+            key.is_some()
+        );
+        if let Ok(p) = result {
+            assert!(p.group_len >= 1 && p.group_first < p.datagram_count);
+            assert_eq!(p.authenticated, key.is_some());
+            assert!(p.block.len() + 48 <= data.len());
+        }
+    }
+}
+
+/// Section 25 of docs/PROTOCOL.md, from the document's numbers.
+fn parity_by_the_rules(b: &[u8], key: Option<&AuthKey>) -> Result<(), &'static str> {
+    if b.get(..4) != Some(b"PCSD") {
+        return Err("bad_magic");
+    }
+    let tagged = b.get(5).is_some_and(|f| f & 1 == 1);
+    if b.len() < 48 || (tagged && b.len() < 64) {
+        return Err("too_short");
+    }
+    if b.len() > 1472 {
+        return Err("too_long");
+    }
+    if let Some(key) = key {
+        if !tagged {
+            return Err("missing_tag");
+        }
+        if key.tag(&b[..b.len() - 16])[..] != b[b.len() - 16..] {
+            return Err("bad_tag");
+        }
+    }
+    let first = le(b, 10, 2);
+    let count = le(b, 12, 2);
+    let len = le(b, 14, 2);
+    let points_in_frame = le(b, 36, 4);
+    if count == 0 {
+        return Err("zero_datagram_count");
+    }
+    if count > points_in_frame.max(1) {
+        return Err("too_many_datagrams");
+    }
+    if len == 0 || len > 32 || first + len > count {
+        return Err("bad_group");
+    }
+    Ok(())
+}
+
+/// A version-2 frame sent with parity through a damaging link. Input:
+/// `[k][points: u16 LE][seed: u32 LE]`, then one byte per datagram sent:
+/// `0` loses it, `1..=3` flips bit `next byte` of it, anything else lets it
+/// through (the input ending lets the rest through). Every datagram is
+/// tagged and the receiver holds the key, so: a frame delivered is exactly
+/// the frame sent; if nothing was damaged and no group lost more than one
+/// of its datagrams (data or parity), the frame is delivered, every loss
+/// repaired; and no repair fails unless something was damaged.
+pub fn parity_repair(data: &[u8]) {
+    let [k, lo, hi, s0, s1, s2, s3, link @ ..] = data else {
+        return;
+    };
+    let k = u16::from(*k % 32) + 1;
+    let n = usize::from(u16::from_le_bytes([*lo, *hi]) % 4000);
+    let mut x = u32::from_le_bytes([*s0, *s1, *s2, *s3]) | 1;
+    let points: Vec<WirePoint> = (0..n)
+        .map(|i| {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            // Mostly neighbours, sometimes a jump, as a real cloud.
+            let jump = if x % 16 == 0 { (x >> 8) as i16 } else { 0 };
+            WirePoint::new(
+                ((i % 200) as i16).wrapping_add(jump),
+                (i / 200) as i16 * 7,
+                (x % 9) as i16,
+                (x >> 20) as u16 & 0x7fff,
+            )
+        })
+        .collect();
+    let header = FrameHeader {
+        camera_id: 1,
+        frame_seq: 5,
+        capture_time_ns: 1_000_000,
+        sent_time_ns: 1_000_001,
+        points_in_frame: n as u32,
+    };
+    let key = AuthKey::new(FUZZ_KEY).expect("a valid key");
+    let mut encoder = FrameEncoder::v2(V2Options {
+        field_id: 0,
+        key: Some(key.clone()),
+        parity: k,
+    });
+    let mut sent = Vec::new();
+    encoder
+        .encode(&header, &points, |d| {
+            sent.push(d.to_vec());
+            Ok::<(), Infallible>(())
+        })
+        .expect("a frame within the limits");
+    let mut r = Reassembler::with_config(ReassemblerConfig {
+        key: Some(key),
+        max_points_in_frame: 4000,
+        ..ReassemblerConfig::new(1)
+    });
+    let now = Instant::now();
+    let mut link = link.iter();
+    let (mut damaged, mut group_losses, mut worst_group) = (false, 0u32, 0u32);
+    let mut delivered = None;
+    for mut d in sent {
+        // A group is its data datagrams and the parity after them.
+        let parity = is_parity(&d);
+        match link.next().copied().unwrap_or(255) {
+            0 => group_losses += 1,
+            1..=3 => {
+                let bit = usize::from(link.next().copied().unwrap_or(0)) % (d.len() * 8);
+                d[bit / 8] ^= 1 << (bit % 8);
+                damaged = true;
+                delivered = delivered.or(r.push(&d, now));
+            }
+            _ => delivered = delivered.or(r.push(&d, now)),
+        }
+        if parity {
+            worst_group = worst_group.max(group_losses);
+            group_losses = 0;
+        }
+        assert!(r.kept_datagram_bytes() <= r.max_kept_datagram_bytes());
+    }
+    let s = *r.stats();
+    assert_counted_once(&s);
+    if let Some(f) = &delivered {
+        assert_eq!(f.points, points);
+    }
+    if !damaged {
+        assert_eq!(s.repair_failed, 0, "{s:?}");
+        if worst_group <= 1 {
+            assert!(delivered.is_some(), "k {k}, {n} points: {s:?}");
+        }
     }
 }
 
@@ -284,6 +459,7 @@ pub fn reassembler(data: &[u8]) -> ReassemblyStats {
             r.recycle(f.points);
         }
         assert!(r.buffered_points() <= r.max_buffered_points());
+        assert!(r.kept_datagram_bytes() <= r.max_kept_datagram_bytes());
         if let Some(f) = keyed.push(datagram, now) {
             assert_eq!(f.points.len() as u64, u64::from(f.header.points_in_frame));
             keyed.recycle(f.points);
@@ -313,7 +489,8 @@ fn assert_counted_once(s: &ReassemblyStats) {
         + s.stale
         + s.inconsistent
         + s.duplicates
-        + s.accepted;
+        + s.accepted
+        + s.parity_datagrams;
     assert_eq!(counted, s.datagrams);
 }
 

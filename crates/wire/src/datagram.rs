@@ -113,6 +113,11 @@ pub enum DecodeError {
     TrailingBytes,
     #[error("the unused bits after the last point are not zero")]
     BadPadding,
+    // ---- parity datagrams only ----
+    #[error(
+        "parity group {first}+{len} does not lie within the frame's {count} datagrams (1..=32 of them)"
+    )]
+    BadGroup { first: u16, len: u16, count: u16 },
 }
 
 impl From<BlockError> for DecodeError {
@@ -149,10 +154,11 @@ pub enum DecodeErrorKind {
     BadCode,
     TrailingBytes,
     BadPadding,
+    BadGroup,
 }
 
 impl DecodeErrorKind {
-    pub const ALL: [DecodeErrorKind; 20] = [
+    pub const ALL: [DecodeErrorKind; 21] = [
         Self::TooShort,
         Self::BadMagic,
         Self::UnsupportedVersion,
@@ -173,6 +179,7 @@ impl DecodeErrorKind {
         Self::BadCode,
         Self::TrailingBytes,
         Self::BadPadding,
+        Self::BadGroup,
     ];
 
     /// Stable snake_case name, for logs and JSON.
@@ -198,6 +205,7 @@ impl DecodeErrorKind {
             Self::BadCode => "bad_code",
             Self::TrailingBytes => "trailing_bytes",
             Self::BadPadding => "bad_padding",
+            Self::BadGroup => "bad_group",
         }
     }
 }
@@ -225,6 +233,7 @@ impl DecodeError {
             Self::BadCode => DecodeErrorKind::BadCode,
             Self::TrailingBytes => DecodeErrorKind::TrailingBytes,
             Self::BadPadding => DecodeErrorKind::BadPadding,
+            Self::BadGroup { .. } => DecodeErrorKind::BadGroup,
         }
     }
 }
@@ -606,7 +615,8 @@ impl FrameEncoder {
     }
 
     /// Encodes one frame and calls `emit` once per datagram, in index order,
-    /// with a slice valid only for that call. Returns the number of datagrams.
+    /// with a slice valid only for that call (version 2 with parity: each group's
+    /// parity datagram after the group). Returns the number of datagrams sent.
     ///
     /// `header.points_in_frame` must equal `points.len()`. Reserved colour
     /// bits are written as 0. If `emit` fails, encoding stops there.

@@ -37,6 +37,9 @@ mod auth;
 mod compact;
 mod datagram;
 mod endpoint;
+mod parity;
+#[cfg(test)]
+mod parity_tests;
 mod point;
 mod reassembly;
 #[cfg(test)]
@@ -55,11 +58,15 @@ pub use endpoint::{
     DEFAULT_CAMERA_IDS, DEFAULT_GROUP_PREFIX, DEFAULT_INTERFACE, DEFAULT_PORT_BASE, DEFAULT_TTL,
     default_group, default_port,
 };
+pub use parity::{
+    MAX_PARITY_GROUP, PARITY_HEADER_LEN, PARITY_VERSION_2, ParityDatagram, decode_parity,
+    encode_parity, is_parity,
+};
 pub use point::{POINT_LEN, WirePoint, pack_rgb555, unpack_rgb555};
 pub use reassembly::{
     ABANDONED_MEMORY, CompletedFrame, DEFAULT_INCOMPLETE_TIMEOUT, DEFAULT_MAX_FRAMES_IN_PROGRESS,
-    DEFAULT_MAX_POINTS_IN_FRAME, DEFAULT_RESTART_SEQ_GAP, DecodeErrorCounts, RESTART_AFTER_SILENCE,
-    Reassembler, ReassemblerConfig, ReassemblyStats, seq_is_newer,
+    DEFAULT_MAX_POINTS_IN_FRAME, DEFAULT_RESTART_SEQ_GAP, DecodeErrorCounts, RAW_BYTES_PER_POINT,
+    RESTART_AFTER_SILENCE, Reassembler, ReassemblerConfig, ReassemblyStats, seq_is_newer,
 };
 pub use v2::{
     FLAG_TAGGED, HEADER_LEN_V2, MAX_POINTS_PER_DATAGRAM_V2, PROTOCOL_VERSION_2, V2Options,

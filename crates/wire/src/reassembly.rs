@@ -7,9 +7,12 @@ use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use crate::auth::AuthKey;
-use crate::datagram::{DatagramHeader, DecodeErrorKind, FrameHeader, decode_into};
-use crate::point::WirePoint;
-use crate::v2::MAX_POINTS_PER_DATAGRAM_V2;
+use crate::datagram::{
+    DatagramHeader, DecodeErrorKind, FrameHeader, MAX_DATAGRAM_LEN, decode_into,
+};
+use crate::parity::{decode_parity, is_parity, rebuild};
+use crate::point::{POINT_LEN, WirePoint};
+use crate::v2::{MAX_POINTS_PER_DATAGRAM_V2, PROTOCOL_VERSION_2};
 
 /// 640 × 480: the largest depth image the project's cameras produce.
 pub const DEFAULT_MAX_POINTS_IN_FRAME: u32 = 640 * 480;
@@ -17,6 +20,10 @@ pub const DEFAULT_INCOMPLETE_TIMEOUT: Duration = Duration::from_millis(100);
 pub const DEFAULT_MAX_FRAMES_IN_PROGRESS: usize = 4;
 /// A sequence jump larger than this (either way) means the publisher restarted.
 pub const DEFAULT_RESTART_SEQ_GAP: u32 = 1000;
+/// Bytes of received version-2 datagrams a frame in progress keeps for
+/// parity repair, per point of the frame (plus two datagrams): twice what
+/// version 1 sends, room for any data and parity with groups of 2 or more.
+pub const RAW_BYTES_PER_POINT: usize = 2 * POINT_LEN;
 /// How many abandoned sequence numbers are remembered so their late
 /// datagrams do not start the frame again.
 pub const ABANDONED_MEMORY: usize = 8;
@@ -90,6 +97,7 @@ pub struct DecodeErrorCounts {
     pub bad_code: u64,
     pub trailing_bytes: u64,
     pub bad_padding: u64,
+    pub bad_group: u64,
 }
 
 impl DecodeErrorCounts {
@@ -115,6 +123,7 @@ impl DecodeErrorCounts {
             DecodeErrorKind::BadCode => &mut self.bad_code,
             DecodeErrorKind::TrailingBytes => &mut self.trailing_bytes,
             DecodeErrorKind::BadPadding => &mut self.bad_padding,
+            DecodeErrorKind::BadGroup => &mut self.bad_group,
         }
     }
 
@@ -133,7 +142,9 @@ impl DecodeErrorCounts {
 
 /// Counters of one [`Reassembler`]. Every pushed buffer ends in exactly one
 /// of: `decode_errors`, `foreign_field`, `foreign_camera`, `too_large`, `stale`,
-/// `inconsistent`, `duplicates` or `accepted`.
+/// `inconsistent`, `duplicates`, `accepted` or (a valid parity datagram of
+/// this stream, used or not) `parity_datagrams`. Datagrams rebuilt from
+/// parity are counted apart: `repaired` or `repair_failed`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct ReassemblyStats {
     /// Buffers pushed, valid or not.
@@ -168,6 +179,15 @@ pub struct ReassemblyStats {
     pub foreign_camera: u64,
     /// `points_in_frame` above the configured maximum.
     pub too_large: u64,
+    /// Valid parity datagrams of this camera and field (docs/PROTOCOL.md
+    /// section 25), whether a repair needed them or not.
+    pub parity_datagrams: u64,
+    /// Lost data datagrams rebuilt from a parity datagram and stored as if
+    /// received (not counted in `accepted`, nor in `lost_datagrams`).
+    pub repaired: u64,
+    /// Rebuilt datagrams that did not fit their parity or failed the data
+    /// decoder (a wrong tag among them): never stored.
+    pub repair_failed: u64,
     /// Sequence numbers skipped between consecutive emitted frames.
     pub missed_frames: u64,
     pub stream_restarts: u64,
@@ -222,6 +242,32 @@ struct Slot {
     /// frame); meaningful where `received` has its bit.
     ranges: Vec<(u32, u32)>,
     points: Vec<WirePoint>,
+    /// Version 2 only: the bytes of the datagrams received (data and
+    /// parity), so a parity datagram can rebuild a lost one; at most
+    /// `raw_cap` bytes.
+    raw: Vec<u8>,
+    raw_cap: usize,
+    /// Per data datagram index, where its bytes are in `raw` (length 0:
+    /// not kept).
+    raw_at: Vec<(u32, u16)>,
+    /// The parity datagrams kept, one per group.
+    parities: Vec<KeptParity>,
+}
+
+/// A parity datagram in a slot's `raw`.
+#[derive(Clone, Copy, Debug)]
+struct KeptParity {
+    group_first: u16,
+    group_len: u16,
+    at: u32,
+    len: u16,
+}
+
+/// Data datagram `k` of the slot arrived.
+fn has(received: &[u64], k: usize) -> bool {
+    received
+        .get(k / 64)
+        .is_some_and(|w| w & (1u64 << (k % 64)) != 0)
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -238,13 +284,31 @@ enum Reject {
     Duplicate,
 }
 
+/// Why a pushed buffer was not taken; each maps to one counter.
+enum Refusal {
+    Decode(DecodeErrorKind),
+    ForeignField,
+    ForeignCamera,
+    TooLarge,
+    Reject(Reject),
+}
+
+/// A data datagram stored into slot `slot`.
+struct Stored {
+    slot: usize,
+    index: u16,
+    complete: bool,
+}
+
 /// `a` is newer than `b` in serial-number arithmetic (RFC 1982 style).
 pub fn seq_is_newer(a: u32, b: u32) -> bool {
     (a.wrapping_sub(b) as i32) > 0
 }
 
 /// Reassembles the frames of ONE camera. Memory is bounded by
-/// `max_frames_in_progress × max_points_in_frame` points whatever arrives.
+/// `max_frames_in_progress × max_points_in_frame` points whatever arrives,
+/// plus, for version 2's parity repair, as many times
+/// [`RAW_BYTES_PER_POINT`] bytes a point of datagrams kept.
 ///
 /// Callers route datagrams by camera id (in practice: one socket per camera)
 /// and call [`push`](Self::push) for each, and [`expire`](Self::expire) when
@@ -267,6 +331,8 @@ pub struct Reassembler {
     /// The points of the datagram being pushed, decoded before it is
     /// matched to a frame (at most one datagram's).
     scratch: Vec<WirePoint>,
+    /// A datagram being rebuilt from parity.
+    rebuilt: Vec<u8>,
     stats: ReassemblyStats,
 }
 
@@ -290,6 +356,7 @@ impl Reassembler {
             spare: Vec::new(),
             partial: VecDeque::new(),
             scratch: Vec::with_capacity(MAX_POINTS_PER_DATAGRAM_V2),
+            rebuilt: Vec::with_capacity(MAX_DATAGRAM_LEN),
             stats: ReassemblyStats::default(),
         }
     }
@@ -326,6 +393,24 @@ impl Reassembler {
     pub fn max_buffered_points(&self) -> usize {
         let per_frame = usize::try_from(self.config.max_points_in_frame).unwrap_or(usize::MAX);
         self.slots.len().saturating_mul(2).saturating_mul(per_frame)
+    }
+
+    /// Bytes of capacity held to keep version-2 datagrams for parity
+    /// repair. Never more than [`Self::max_kept_datagram_bytes`].
+    pub fn kept_datagram_bytes(&self) -> usize {
+        self.slots.iter().map(|s| s.raw.capacity()).sum()
+    }
+
+    /// The bound on [`Self::kept_datagram_bytes`]: per slot,
+    /// [`RAW_BYTES_PER_POINT`] bytes a point of the largest frame, plus two
+    /// datagrams.
+    pub fn max_kept_datagram_bytes(&self) -> usize {
+        let per_frame = usize::try_from(self.config.max_points_in_frame).unwrap_or(usize::MAX);
+        self.slots.len().saturating_mul(
+            per_frame
+                .saturating_mul(RAW_BYTES_PER_POINT)
+                .saturating_add(2 * MAX_DATAGRAM_LEN),
+        )
     }
 
     /// Hands a finished frame's point buffer back so a later frame can reuse
@@ -412,53 +497,220 @@ impl Reassembler {
         points: &mut Vec<WirePoint>,
         now: Instant,
     ) -> Option<CompletedFrame> {
-        let header = match decode_into(buf, self.config.key.as_ref(), points) {
-            Ok(h) => h,
-            Err(e) => {
-                self.stats.decode_errors.record(e.kind());
-                return None;
+        let (slot, parity) = if is_parity(buf) {
+            match self.take_parity(buf, now) {
+                Ok(Some(kept)) => kept,
+                Ok(None) => return None,
+                Err(refusal) => {
+                    self.count(refusal);
+                    return None;
+                }
+            }
+        } else {
+            match self.take_data(buf, points, now) {
+                Ok(stored) => {
+                    self.stats.accepted += 1;
+                    if stored.complete {
+                        return self.complete(stored.slot, now);
+                    }
+                    let parity = self.parity_covering(stored.slot, stored.index)?;
+                    (stored.slot, parity)
+                }
+                Err(refusal) => {
+                    self.count(refusal);
+                    return None;
+                }
             }
         };
+        self.repair(slot, parity, points, now)
+    }
+
+    /// Decodes a data datagram and stores it into its frame.
+    fn take_data(
+        &mut self,
+        buf: &[u8],
+        points: &mut Vec<WirePoint>,
+        now: Instant,
+    ) -> Result<Stored, Refusal> {
+        let header = decode_into(buf, self.config.key.as_ref(), points)
+            .map_err(|e| Refusal::Decode(e.kind()))?;
         let frame = header.frame;
         if header.field_id != self.config.field_id {
-            self.stats.foreign_field += 1;
-            return None;
+            return Err(Refusal::ForeignField);
         }
         if frame.camera_id != self.config.camera_id {
-            self.stats.foreign_camera += 1;
-            return None;
+            return Err(Refusal::ForeignCamera);
         }
         if frame.points_in_frame > self.config.max_points_in_frame {
-            self.stats.too_large += 1;
-            return None;
+            return Err(Refusal::TooLarge);
         }
         if self.is_restart(&frame, now) {
             self.stats.stream_restarts += 1;
             self.reset();
         }
-
-        let slot = match self.accept(&header, now) {
-            Ok(i) => i,
-            Err(reject) => {
-                self.count(reject);
-                return None;
-            }
-        };
-        match self.store(slot, &header, points) {
-            Ok(true) => self.complete(slot, now),
-            Ok(false) => None,
-            Err(reject) => {
-                self.count(reject);
-                None
-            }
-        }
+        let slot = self.accept(&header, now).map_err(Refusal::Reject)?;
+        let complete = self
+            .store(slot, &header, points, buf)
+            .map_err(Refusal::Reject)?;
+        Ok(Stored {
+            slot,
+            index: header.datagram_index,
+            complete,
+        })
     }
 
-    fn count(&mut self, reject: Reject) {
-        match reject {
-            Reject::Stale => self.stats.stale += 1,
-            Reject::Inconsistent => self.stats.inconsistent += 1,
-            Reject::Duplicate => self.stats.duplicates += 1,
+    /// Keeps a valid parity datagram with its frame (starting the frame, as
+    /// a data datagram would, if its group's datagrams were all lost);
+    /// returns the slot and the parity's place in it. `Ok(None)` when its
+    /// frame is stale (delivered already: the usual case) or disagrees
+    /// with it, its group is complete or has a parity already, or the slot
+    /// has no room for it.
+    fn take_parity(&mut self, buf: &[u8], now: Instant) -> Result<Option<(usize, usize)>, Refusal> {
+        let p =
+            decode_parity(buf, self.config.key.as_ref()).map_err(|e| Refusal::Decode(e.kind()))?;
+        if p.field_id != self.config.field_id {
+            return Err(Refusal::ForeignField);
+        }
+        if p.frame.camera_id != self.config.camera_id {
+            return Err(Refusal::ForeignCamera);
+        }
+        if p.frame.points_in_frame > self.config.max_points_in_frame {
+            return Err(Refusal::TooLarge);
+        }
+        self.stats.parity_datagrams += 1;
+        if self.is_restart(&p.frame, now) {
+            self.stats.stream_restarts += 1;
+            self.reset();
+        }
+        let as_data = DatagramHeader {
+            frame: p.frame,
+            first_point: 0,
+            datagram_index: p.group_first,
+            datagram_count: p.datagram_count,
+            points_in_datagram: 0,
+            version: PROTOCOL_VERSION_2,
+            field_id: p.field_id,
+        };
+        let Ok(i) = self.accept(&as_data, now) else {
+            return Ok(None);
+        };
+        let Some(slot) = self.slots.get_mut(i) else {
+            return Ok(None);
+        };
+        let of_frame = slot.state.is_some_and(|st| {
+            st.frame == p.frame
+                && st.datagram_count == p.datagram_count
+                && st.version == PROTOCOL_VERSION_2
+        });
+        if !of_frame {
+            return Ok(None);
+        }
+        let first = usize::from(p.group_first);
+        let group_complete =
+            (first..first + usize::from(p.group_len)).all(|k| has(&slot.received, k));
+        if group_complete
+            || slot.parities.iter().any(|q| q.group_first == p.group_first)
+            || slot.raw.len() + buf.len() > slot.raw_cap
+        {
+            return Ok(None);
+        }
+        slot.parities.push(KeptParity {
+            group_first: p.group_first,
+            group_len: p.group_len,
+            at: slot.raw.len() as u32,
+            len: buf.len() as u16,
+        });
+        slot.raw.reserve_exact(buf.len());
+        slot.raw.extend_from_slice(buf);
+        Ok(Some((i, slot.parities.len() - 1)))
+    }
+
+    /// The kept parity whose group holds data datagram `index`.
+    fn parity_covering(&self, slot: usize, index: u16) -> Option<usize> {
+        let index = u32::from(index);
+        self.slots.get(slot)?.parities.iter().position(|q| {
+            let first = u32::from(q.group_first);
+            (first..first + u32::from(q.group_len)).contains(&index)
+        })
+    }
+
+    /// Rebuilds the one missing datagram of the kept parity's group, if
+    /// exactly one is missing, and stores it as if received.
+    fn repair(
+        &mut self,
+        slot: usize,
+        parity: usize,
+        points: &mut Vec<WirePoint>,
+        now: Instant,
+    ) -> Option<CompletedFrame> {
+        let mut rebuilt = std::mem::take(&mut self.rebuilt);
+        let completed = match self.rebuild_missing(slot, parity, &mut rebuilt) {
+            None => None,
+            Some(false) => {
+                self.stats.repair_failed += 1;
+                None
+            }
+            Some(true) => match self.take_data(&rebuilt, points, now) {
+                Ok(stored) => {
+                    self.stats.repaired += 1;
+                    if stored.complete {
+                        self.complete(stored.slot, now)
+                    } else {
+                        None
+                    }
+                }
+                Err(_) => {
+                    self.stats.repair_failed += 1;
+                    None
+                }
+            },
+        };
+        self.rebuilt = rebuilt;
+        completed
+    }
+
+    /// `None` unless exactly one datagram of the group is missing and the
+    /// others' bytes are kept; else whether the rebuilt bytes fit the parity.
+    fn rebuild_missing(&self, slot: usize, parity: usize, out: &mut Vec<u8>) -> Option<bool> {
+        let slot = self.slots.get(slot)?;
+        let q = *slot.parities.get(parity)?;
+        let raw_of = |k: usize| {
+            let &(at, len) = slot.raw_at.get(k)?;
+            let at = at as usize;
+            (len > 0).then(|| slot.raw.get(at..at + usize::from(len)))?
+        };
+        let first = usize::from(q.group_first);
+        let group = first..first + usize::from(q.group_len);
+        let mut missing = None;
+        for k in group.clone() {
+            if !has(&slot.received, k) {
+                if missing.replace(k).is_some() {
+                    return None;
+                }
+            } else {
+                raw_of(k)?;
+            }
+        }
+        let missing = missing?;
+        let at = q.at as usize;
+        let bytes = slot.raw.get(at..at + usize::from(q.len))?;
+        // Its tag, if any, was checked when it arrived.
+        let Ok(p) = decode_parity(bytes, None) else {
+            return Some(false);
+        };
+        let others = group.filter(|&k| k != missing).filter_map(raw_of);
+        Some(rebuild(&p, missing as u16, others, out))
+    }
+
+    fn count(&mut self, refusal: Refusal) {
+        match refusal {
+            Refusal::Decode(kind) => self.stats.decode_errors.record(kind),
+            Refusal::ForeignField => self.stats.foreign_field += 1,
+            Refusal::ForeignCamera => self.stats.foreign_camera += 1,
+            Refusal::TooLarge => self.stats.too_large += 1,
+            Refusal::Reject(Reject::Stale) => self.stats.stale += 1,
+            Refusal::Reject(Reject::Inconsistent) => self.stats.inconsistent += 1,
+            Refusal::Reject(Reject::Duplicate) => self.stats.duplicates += 1,
         }
     }
 
@@ -555,6 +807,24 @@ impl Reassembler {
         // every datagram of a frame with points carries one).
         slot.ranges.clear();
         slot.ranges.resize(usize::from(h.datagram_count), (0, 0));
+        // Room for a version-2 frame's datagrams and parity: about 3 bytes a
+        // point as sent (at worst 10), plus parity.
+        slot.raw.clear();
+        slot.raw_cap = if h.version == PROTOCOL_VERSION_2 {
+            points * RAW_BYTES_PER_POINT + 2 * MAX_DATAGRAM_LEN
+        } else {
+            0
+        };
+        slot.raw_at.clear();
+        slot.raw_at.resize(
+            if slot.raw_cap > 0 {
+                usize::from(h.datagram_count)
+            } else {
+                0
+            },
+            (0, 0),
+        );
+        slot.parities.clear();
         slot.state = Some(InProgress {
             frame: h.frame,
             version: h.version,
@@ -571,6 +841,7 @@ impl Reassembler {
         i: usize,
         h: &DatagramHeader,
         points: &[WirePoint],
+        buf: &[u8],
     ) -> Result<bool, Reject> {
         let slot = self.slots.get_mut(i).ok_or(Reject::Inconsistent)?;
         let state = slot.state.as_mut().ok_or(Reject::Inconsistent)?;
@@ -594,17 +865,12 @@ impl Reassembler {
         // where those arrived (version 1's fixed split always does).
         let first = h.first_point;
         let end = first.saturating_add(u32::from(h.points_in_datagram));
-        let has = |k: usize| {
-            slot.received
-                .get(k / 64)
-                .is_some_and(|w| w & (1u64 << (k % 64)) != 0)
-        };
         let before = index
             .checked_sub(1)
-            .filter(|&k| has(k))
+            .filter(|&k| has(&slot.received, k))
             .and_then(|k| slot.ranges.get(k));
         let after = Some(index + 1)
-            .filter(|&k| has(k))
+            .filter(|&k| has(&slot.received, k))
             .and_then(|k| slot.ranges.get(k));
         if before.is_some_and(|&(_, e)| e != first) || after.is_some_and(|&(f, _)| f != end) {
             return Err(Reject::Inconsistent);
@@ -622,13 +888,20 @@ impl Reassembler {
         if let Some(r) = slot.ranges.get_mut(index) {
             *r = (first, end);
         }
+        if slot.raw.len() + buf.len() <= slot.raw_cap
+            && let Some(r) = slot.raw_at.get_mut(index)
+        {
+            *r = (slot.raw.len() as u32, buf.len() as u16);
+            // Exact, so the capacity never passes `raw_cap`.
+            slot.raw.reserve_exact(buf.len());
+            slot.raw.extend_from_slice(buf);
+        }
         let word = slot
             .received
             .get_mut(index / 64)
             .ok_or(Reject::Inconsistent)?;
         *word |= bit;
         state.received = state.received.saturating_add(1);
-        self.stats.accepted += 1;
         Ok(state.received >= state.datagram_count)
     }
 
@@ -758,11 +1031,8 @@ fn compact_received(points: &mut Vec<WirePoint>, received: &[u64], ranges: &[(u3
     let mut read_from = 0usize;
     let mut missing_since = 0usize;
     for (k, &(first, end)) in ranges.iter().enumerate() {
-        let has = received
-            .get(k / 64)
-            .is_some_and(|w| w & (1u64 << (k % 64)) != 0);
         let (start, end) = (first as usize, (end as usize).min(points.len()));
-        if !has || start < read_from.saturating_add(missing_since) || start > end {
+        if !has(received, k) || start < read_from.saturating_add(missing_since) || start > end {
             missing_since += 1;
             continue;
         }

@@ -8,6 +8,7 @@ use crate::datagram::{
     DatagramHeader, DecodeError, EncodeError, FrameHeader, MAGIC, MAX_DATAGRAM_LEN,
     MAX_POINTS_PER_FRAME,
 };
+use crate::parity::{MAX_PARITY_GROUP, PARITY_EXTRA, encode_parity};
 use crate::point::WirePoint;
 
 /// The version byte of the compact format.
@@ -44,6 +45,10 @@ pub struct V2Options {
     pub field_id: u16,
     /// Tag every datagram with this key.
     pub key: Option<AuthKey>,
+    /// Send one parity datagram per this many data datagrams of a frame
+    /// (docs/PROTOCOL.md section 25), 1..=[`MAX_PARITY_GROUP`]; 0: none.
+    /// Larger values are taken as the maximum.
+    pub parity: u16,
 }
 
 fn get<const N: usize>(b: &[u8], at: usize) -> [u8; N] {
@@ -181,6 +186,8 @@ pub(crate) struct CompactEncoder {
     bytes: Vec<u8>,
     /// ...and where each ends.
     ends: Vec<usize>,
+    /// The parity datagram being written.
+    parity: Vec<u8>,
 }
 
 impl CompactEncoder {
@@ -229,13 +236,16 @@ impl CompactEncoder {
         } else {
             0
         };
+        let group = self.options.parity.min(MAX_PARITY_GROUP);
+        // Room for the parity datagram's longer header and its own tag.
+        let parity_room = if group > 0 { PARITY_EXTRA + tag_len } else { 0 };
         let mut first = 0usize;
         let mut dgram = [0u8; MAX_DATAGRAM_LEN];
         loop {
             let index = u16::try_from(self.ends.len()).map_err(|_| EncodeError::FrameTooLarge {
                 points: points.len(),
             })?;
-            let block_room = MAX_DATAGRAM_LEN - HEADER_LEN_V2 - tag_len;
+            let block_room = MAX_DATAGRAM_LEN - HEADER_LEN_V2 - tag_len - parity_room;
             let (n, block_len) = encode_block(
                 points.get(first..).unwrap_or(&[]),
                 self.residuals.get(first..).unwrap_or(&[]),
@@ -275,10 +285,33 @@ impl CompactEncoder {
                 let (signed, tag) = d.split_at_mut(d.len() - TAG_LEN);
                 tag.copy_from_slice(&key.tag(signed));
             }
-            emit(d).map_err(EncodeError::Emit)?;
             start = end;
         }
-        Ok(self.ends.len())
+        let mut sent = 0;
+        let mut group_datagrams: Vec<&[u8]> = Vec::with_capacity(usize::from(group));
+        let mut start = 0;
+        for (i, &end) in self.ends.iter().enumerate() {
+            let d = self.bytes.get(start..end).unwrap_or(&[]);
+            emit(d).map_err(EncodeError::Emit)?;
+            sent += 1;
+            start = end;
+            if group == 0 {
+                continue;
+            }
+            group_datagrams.push(d);
+            // A group ends after `group` datagrams or with the frame.
+            if group_datagrams.len() == usize::from(group) || i + 1 == self.ends.len() {
+                encode_parity(
+                    &group_datagrams,
+                    self.options.key.as_ref(),
+                    &mut self.parity,
+                );
+                emit(&self.parity).map_err(EncodeError::Emit)?;
+                sent += 1;
+                group_datagrams.clear();
+            }
+        }
+        Ok(sent)
     }
 }
 

@@ -9,7 +9,7 @@ use crate::compact::{BLOCK_PREFIX_LEN, BitWriter};
 use crate::v2::off;
 use crate::*;
 
-fn header(points: usize) -> FrameHeader {
+pub(crate) fn header(points: usize) -> FrameHeader {
     FrameHeader {
         camera_id: 3,
         frame_seq: 0xdead_beef,
@@ -21,7 +21,7 @@ fn header(points: usize) -> FrameHeader {
 
 /// Points along image rows: neighbours a few millimetres apart, a jump
 /// between rows, colour mostly constant, as transform sends them.
-fn smooth_points(n: usize, salt: i16) -> Vec<WirePoint> {
+pub(crate) fn smooth_points(n: usize, salt: i16) -> Vec<WirePoint> {
     (0..n)
         .map(|i| {
             let (row, col) = ((i / 100) as i16, (i % 100) as i16);
@@ -36,7 +36,7 @@ fn smooth_points(n: usize, salt: i16) -> Vec<WirePoint> {
 }
 
 /// Points far apart in every coordinate and colour: the worst case.
-fn wild_points(n: usize) -> Vec<WirePoint> {
+pub(crate) fn wild_points(n: usize) -> Vec<WirePoint> {
     let mut x = 0x1234_5678u32;
     (0..n)
         .map(|_| {
@@ -72,10 +72,15 @@ fn encoder(field_id: u16, key: Option<&AuthKey>) -> FrameEncoder {
     FrameEncoder::v2(V2Options {
         field_id,
         key: key.cloned(),
+        ..V2Options::default()
     })
 }
 
-fn encode_v2(h: &FrameHeader, pts: &[WirePoint], enc: &mut FrameEncoder) -> Vec<Vec<u8>> {
+pub(crate) fn encode_v2(
+    h: &FrameHeader,
+    pts: &[WirePoint],
+    enc: &mut FrameEncoder,
+) -> Vec<Vec<u8>> {
     let mut out = Vec::new();
     let n = enc
         .encode(h, pts, |d| {
@@ -87,7 +92,7 @@ fn encode_v2(h: &FrameHeader, pts: &[WirePoint], enc: &mut FrameEncoder) -> Vec<
     out
 }
 
-fn key() -> AuthKey {
+pub(crate) fn key() -> AuthKey {
     AuthKey::new(b"pcs test key 0123456789").unwrap()
 }
 
@@ -201,7 +206,7 @@ fn the_encoder_says_its_version_and_rejects_what_v1_rejects() {
 
 // ---- the worked example of docs/PROTOCOL.md ----
 
-fn hex(s: &str) -> Vec<u8> {
+pub(crate) fn hex(s: &str) -> Vec<u8> {
     let s: String = s.split_whitespace().collect();
     (0..s.len())
         .step_by(2)
@@ -209,7 +214,7 @@ fn hex(s: &str) -> Vec<u8> {
         .collect()
 }
 
-fn example() -> (FrameHeader, [WirePoint; 3]) {
+pub(crate) fn example() -> (FrameHeader, [WirePoint; 3]) {
     let h = FrameHeader {
         camera_id: 1,
         frame_seq: 42,
@@ -225,11 +230,11 @@ fn example() -> (FrameHeader, [WirePoint; 3]) {
     (h, pts)
 }
 
-const EXAMPLE_HEADER: &str = "\
+pub(crate) const EXAMPLE_HEADER: &str = "\
     50435344 02 00 0100 0700 0000 0100 0300 \
     00002a36fe9c9717 404b7636fe9c9717 \
     2a000000 03000000 00000000";
-const EXAMPLE_BLOCK: &str = "\
+pub(crate) const EXAMPLE_BLOCK: &str = "\
     dc05 12fd 7800 007e \
     45 23 14 \
     00 ff 1d 40 ae 86 f7 f5 9d c6 04";
@@ -615,7 +620,7 @@ fn every_kind_is_named_once() {
 
 // ---- reassembly of version 2 ----
 
-fn reassembler(field_id: u16, key: Option<AuthKey>, partial: bool) -> Reassembler {
+pub(crate) fn reassembler(field_id: u16, key: Option<AuthKey>, partial: bool) -> Reassembler {
     Reassembler::with_config(ReassemblerConfig {
         field_id,
         key,

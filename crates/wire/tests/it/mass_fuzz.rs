@@ -13,7 +13,10 @@
 
 use std::convert::Infallible;
 
-use pcs_fuzz_checks::{FUZZ_KEY, check_seed_corpus, reassembler, replay_corpus, wire_decode};
+use pcs_fuzz_checks::{
+    FUZZ_KEY, check_seed_corpus, parity_repair, reassembler, replay_corpus, wire_decode,
+    wire_decode_v2_or_parity,
+};
 use pcs_wire::*;
 use proptest::prelude::*;
 
@@ -58,8 +61,17 @@ fn smooth(seq: u32, n: usize) -> (FrameHeader, Vec<WirePoint>) {
 }
 
 fn encode_v2(h: &FrameHeader, pts: &[WirePoint], tagged: bool) -> Vec<Vec<u8>> {
+    encode_v2_parity(h, pts, tagged, 0)
+}
+
+/// Version 2 with a parity datagram per `parity` data datagrams.
+fn encode_v2_parity(h: &FrameHeader, pts: &[WirePoint], tagged: bool, parity: u16) -> Vec<Vec<u8>> {
     let key = tagged.then(|| AuthKey::new(FUZZ_KEY).unwrap());
-    let mut encoder = FrameEncoder::v2(V2Options { field_id: 0, key });
+    let mut encoder = FrameEncoder::v2(V2Options {
+        field_id: 0,
+        key,
+        parity,
+    });
     let mut out = Vec::new();
     encoder
         .encode(h, pts, |d| {
@@ -71,14 +83,19 @@ fn encode_v2(h: &FrameHeader, pts: &[WirePoint], tagged: bool) -> Vec<Vec<u8>> {
 }
 
 /// Version-2 datagrams of frames of 0, 1, 2, 700 and 2000 points, half of
-/// them tagged.
+/// them tagged; the last two also with parity (groups of 1 and 2).
 fn valid_v2_datagrams() -> Vec<Vec<u8>> {
     [0usize, 1, 2, 700, 2000]
         .iter()
         .enumerate()
         .flat_map(|(k, &n)| {
             let (h, p) = smooth(k as u32, n);
-            encode_v2(&h, &p, k % 2 == 1)
+            let parity = match n {
+                700 => encode_v2_parity(&h, &p, false, 1),
+                2000 => encode_v2_parity(&h, &p, true, 2),
+                _ => Vec::new(),
+            };
+            [encode_v2(&h, &p, k % 2 == 1), parity].concat()
         })
         .collect()
 }
@@ -189,7 +206,8 @@ fn damage() -> impl Strategy<Value = Damage> {
 
 /// The header fields of the datagram's version.
 fn fields(d: &[u8]) -> &'static [(usize, usize); 13] {
-    if d.get(4) == Some(&2) {
+    // A parity datagram's fields are at version 2's offsets, or within them.
+    if d.get(4) == Some(&2) || d.get(4) == Some(&0x82) {
         &FIELDS_V2
     } else {
         &FIELDS
@@ -224,6 +242,8 @@ fn apply(d: &mut Vec<u8>, damage: &Damage) {
 fn corpus_and_regressions_replay() {
     replay_corpus("wire_decode", wire_decode);
     replay_corpus("reassembler", reassembler);
+    replay_corpus("wire_decode_v2", wire_decode_v2_or_parity);
+    replay_corpus("parity_repair", parity_repair);
 }
 
 proptest! {
@@ -249,7 +269,7 @@ proptest! {
     #[test]
     fn random_bytes_are_judged_by_the_rules(
         header_ok in any::<bool>(),
-        version in 1u8..=2,
+        version in prop_oneof![Just(1u8), Just(2), Just(0x82)],
         mut bytes in proptest::collection::vec(any::<u8>(), 0..300),
     ) {
         if header_ok && bytes.len() >= 5 {
@@ -274,9 +294,11 @@ proptest! {
         for (k, &n) in sizes.iter().enumerate() {
             let (mut h, p) = smooth(k as u32, n);
             h.camera_id = 1;
-            // Versions 1 and 2, tagged or not, mixed in one stream.
-            frames.extend(match k % 3 {
+            // Versions 1 and 2, tagged or not, with parity or not, mixed in
+            // one stream.
+            frames.extend(match k % 4 {
                 0 => encode(&h, &p),
+                3 => encode_v2_parity(&h, &p, true, 2),
                 v => encode_v2(&h, &p, v == 2),
             });
         }
@@ -291,6 +313,25 @@ proptest! {
             data.extend_from_slice(&d);
         }
         reassembler(&data);
+    }
+}
+
+proptest! {
+    #![proptest_config(config(4_000))]
+
+    /// A frame with parity through a link that loses and damages datagrams.
+    #[test]
+    fn parity_repairs_what_it_can_and_nothing_wrong(
+        k in any::<u8>(),
+        n in any::<u16>(),
+        seed in any::<u32>(),
+        link in proptest::collection::vec(0u8..12, 0..40),
+    ) {
+        let mut data = vec![k];
+        data.extend_from_slice(&n.to_le_bytes());
+        data.extend_from_slice(&seed.to_le_bytes());
+        data.extend_from_slice(&link);
+        parity_repair(&data);
     }
 }
 
@@ -341,6 +382,32 @@ fn seeds() -> Vec<(&'static str, String, Vec<u8>)> {
         data.extend_from_slice(d);
     }
     out.push(("reassembler", "stream-v2".to_string(), data));
+    // The same with parity (groups of 2), each frame missing one datagram.
+    let mut data = Vec::new();
+    for k in 0..3u32 {
+        let (mut h, p) = smooth(k, [900, 3000, 10][k as usize]);
+        h.camera_id = 1;
+        let mut d = encode_v2_parity(&h, &p, true, 2);
+        d.remove([0, 3, 1][k as usize]);
+        for d in &d {
+            data.push(3);
+            data.extend_from_slice(&(d.len() as u16).to_le_bytes());
+            data.extend_from_slice(d);
+        }
+    }
+    out.push(("reassembler", "stream-parity".to_string(), data));
+    for (i, d) in valid_v2_datagrams().into_iter().enumerate() {
+        out.push(("wire_decode_v2", format!("valid-v2-{i:02}"), d));
+    }
+    // k, points, seed, then the link: lose the first, flip a bit of the
+    // third, lose the fifth.
+    for (name, k, n) in [("k4", 3u8, 3000u16), ("k1", 0, 40), ("k8", 7, 3999)] {
+        let mut data = vec![k];
+        data.extend_from_slice(&n.to_le_bytes());
+        data.extend_from_slice(&0x1234_5678u32.to_le_bytes());
+        data.extend_from_slice(&[0, 9, 1, 77, 9, 0]);
+        out.push(("parity_repair", name.to_string(), data));
+    }
     out
 }
 
