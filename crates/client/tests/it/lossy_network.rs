@@ -31,16 +31,21 @@ const LOOPBACK: Ipv4Addr = Ipv4Addr::LOCALHOST;
 const CAM: u16 = 7;
 /// Frames hold 0..MAX_POINTS points, so up to 9 datagrams.
 const MAX_POINTS: u32 = 1500;
+/// Frames of the parity measurement: up to 15000 points, 7500 on average
+/// (the simulated match sends about 6600 a camera), about 14 datagrams of
+/// version 2.
+const MAX_POINTS_LARGE: u32 = 15_000;
 
-/// Points in frame `seq` (a hash of it, so sizes vary and repeat rarely).
-fn points_in(seq: u32) -> u32 {
-    (seq.wrapping_mul(2_654_435_761) >> 7) % MAX_POINTS
+/// Points in frame `seq` (a hash of it, so sizes vary and repeat rarely),
+/// below `max`.
+fn points_in(seq: u32, max: u32) -> u32 {
+    (seq.wrapping_mul(2_654_435_761) >> 7) % max
 }
 
 /// The points of frame `seq`: each says which frame and index it is, so a
 /// frame with a point of another frame, or garbage, is detected.
-fn frame_points(seq: u32) -> Vec<WirePoint> {
-    (0..points_in(seq))
+fn frame_points(seq: u32, max: u32) -> Vec<WirePoint> {
+    (0..points_in(seq, max))
         .map(|i| {
             let h = seq
                 .wrapping_mul(31)
@@ -51,14 +56,14 @@ fn frame_points(seq: u32) -> Vec<WirePoint> {
         .collect()
 }
 
-fn header(seq: u32) -> FrameHeader {
+fn header(seq: u32, max: u32) -> FrameHeader {
     let capture_time_ns = 1_700_000_000_000_000_000 + u64::from(seq.wrapping_add(1000)) * 1_000_000;
     FrameHeader {
         camera_id: CAM,
         frame_seq: seq,
         capture_time_ns,
         sent_time_ns: capture_time_ns + 500_000,
-        points_in_frame: points_in(seq),
+        points_in_frame: points_in(seq, max),
     }
 }
 
@@ -171,10 +176,14 @@ impl Drop for Relay {
 }
 
 fn send_frame(socket: &UdpSocket, to: SocketAddrV4, seq: u32) {
-    encode_frame(&header(seq), &frame_points(seq), |d| {
-        socket.send_to(d, to).unwrap();
-        Ok::<(), Infallible>(())
-    })
+    encode_frame(
+        &header(seq, MAX_POINTS),
+        &frame_points(seq, MAX_POINTS),
+        |d| {
+            socket.send_to(d, to).unwrap();
+            Ok::<(), Infallible>(())
+        },
+    )
     .unwrap();
 }
 
@@ -202,7 +211,7 @@ fn assert_exact(cloud: &MergedCloud) -> u32 {
     assert_eq!(cloud.frames.len(), 1);
     let f = &cloud.frames[0];
     assert_eq!(f.camera_id, CAM);
-    let h = header(f.frame_seq);
+    let h = header(f.frame_seq, MAX_POINTS);
     assert_eq!(
         f.capture_time_ns, h.capture_time_ns,
         "frame {}",
@@ -210,7 +219,7 @@ fn assert_exact(cloud: &MergedCloud) -> u32 {
     );
     assert_eq!(f.sent_time_ns, h.sent_time_ns, "frame {}", f.frame_seq);
     assert!(
-        f.points == frame_points(f.frame_seq),
+        f.points == frame_points(f.frame_seq, MAX_POINTS),
         "frame {} holds points it was not sent with",
         f.frame_seq
     );
@@ -366,12 +375,34 @@ struct InlineRelay {
     in_burst: bool,
     sent_datagrams: u64,
     dropped_datagrams: u64,
-    /// Wire version 1 or 2 (compact: fewer, fuller datagrams).
+    sent_bytes: u64,
+    wire: Wire,
     encoder: FrameEncoder,
 }
 
+/// What the publisher sends.
+#[derive(Clone, Copy, Debug)]
+struct Wire {
+    /// 1 or 2 (compact: fewer, fuller datagrams).
+    version: u8,
+    /// Version 2: a parity datagram per this many data datagrams; 0: none.
+    parity: u16,
+    /// Frames hold fewer points than this.
+    max_points: u32,
+}
+
+impl Wire {
+    const fn v(version: u8) -> Wire {
+        Wire {
+            version,
+            parity: 0,
+            max_points: MAX_POINTS,
+        }
+    }
+}
+
 impl InlineRelay {
-    fn new(to: CameraEndpoint, loss: Loss, seed: u64, version: u8) -> Self {
+    fn new(to: CameraEndpoint, loss: Loss, seed: u64, wire: Wire) -> Self {
         let out = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP)).unwrap();
         out.set_multicast_if_v4(&LOOPBACK).unwrap();
         out.set_multicast_loop_v4(true).unwrap();
@@ -385,9 +416,14 @@ impl InlineRelay {
             in_burst: false,
             sent_datagrams: 0,
             dropped_datagrams: 0,
-            encoder: match version {
+            sent_bytes: 0,
+            wire,
+            encoder: match wire.version {
                 1 => FrameEncoder::new(),
-                _ => FrameEncoder::v2(V2Options::default()),
+                _ => FrameEncoder::v2(V2Options {
+                    parity: wire.parity,
+                    ..V2Options::default()
+                }),
             },
         }
     }
@@ -413,10 +449,14 @@ impl InlineRelay {
     fn relay_frame(&mut self, seq: u32) {
         let mut datagrams = Vec::new();
         self.encoder
-            .encode(&header(seq), &frame_points(seq), |d| {
-                datagrams.push(d.to_vec());
-                Ok::<(), Infallible>(())
-            })
+            .encode(
+                &header(seq, self.wire.max_points),
+                &frame_points(seq, self.wire.max_points),
+                |d| {
+                    datagrams.push(d.to_vec());
+                    Ok::<(), Infallible>(())
+                },
+            )
             .unwrap();
         for i in (1..datagrams.len()).rev() {
             let j = self.rng.below(i as u64 + 1) as usize;
@@ -424,6 +464,7 @@ impl InlineRelay {
         }
         for d in datagrams {
             self.sent_datagrams += 1;
+            self.sent_bytes += d.len() as u64;
             if self.drops() {
                 self.dropped_datagrams += 1;
             } else {
@@ -439,6 +480,8 @@ struct Delivery {
     points_fraction: f64,
     frames: u64,
     partial_frames: u64,
+    /// UDP payload bytes sent per point sent.
+    bytes_per_point: f64,
     stats: CameraStats,
 }
 
@@ -450,7 +493,7 @@ fn delivered_fraction(
     loss: Loss,
     seed: u64,
     accept_partial: bool,
-    version: u8,
+    wire: Wire,
 ) -> Delivery {
     let ep = CameraEndpoint {
         camera_id: CAM,
@@ -461,20 +504,21 @@ fn delivered_fraction(
         interface: LOOPBACK,
         merged_queue_len: 100_000,
         max_age: Duration::from_secs(60),
-        max_points_in_frame: MAX_POINTS,
+        max_points_in_frame: wire.max_points,
         accept_partial,
         ..ClientConfig::new(vec![ep])
     })
     .unwrap();
-    let mut relay = InlineRelay::new(ep, loss, seed, version);
+    let mut relay = InlineRelay::new(ep, loss, seed, wire);
     let frames = 400u32;
     let mut sent_points = 0u64;
     for seq in 1..=frames {
         relay.relay_frame(seq);
-        sent_points += u64::from(points_in(seq));
-        // A frame every 2 ms: no socket buffer overflows on loopback, so
-        // the relay's drops are the only losses.
-        std::thread::sleep(Duration::from_millis(2));
+        sent_points += u64::from(points_in(seq, wire.max_points));
+        // A frame every 2 ms (4 for large frames): no socket buffer
+        // overflows on loopback, so the relay's drops are the only losses.
+        let gap_ms = if wire.max_points > MAX_POINTS { 4 } else { 2 };
+        std::thread::sleep(Duration::from_millis(gap_ms));
     }
     // The last frames go out partially at the incomplete timeout.
     std::thread::sleep(Duration::from_millis(300));
@@ -483,7 +527,7 @@ fn delivered_fraction(
     let mut previous: Option<u32> = None;
     while let Some(cloud) = client.recv_timeout(Duration::from_millis(300)) {
         let f = &cloud.frames[0];
-        let sent = frame_points(f.frame_seq);
+        let sent = frame_points(f.frame_seq, wire.max_points);
         assert_eq!(f.points_in_frame as usize, sent.len());
         assert_eq!(f.is_partial(), f.points.len() < sent.len());
         assert!(!f.is_partial() || accept_partial, "frame {}", f.frame_seq);
@@ -520,25 +564,29 @@ fn delivered_fraction(
         points_fraction: delivered_points as f64 / sent_points as f64,
         frames: delivered,
         partial_frames: partial,
+        bytes_per_point: relay.sent_bytes as f64 / sent_points as f64,
         stats,
     }
 }
 
+/// The loss models measured: 1, 5 and 20 % random, and bursts.
+const LOSS_CASES: [(&str, Loss); 4] = [
+    ("1 % random", Loss::Random { per_mille: 10 }),
+    ("5 % random", Loss::Random { per_mille: 50 }),
+    ("20 % random", Loss::Random { per_mille: 200 }),
+    // Bursts of 5 datagrams on average, about 5 % of all lost.
+    (
+        "bursts",
+        Loss::Bursts {
+            enter_per_mille: 10,
+            leave_per_mille: 200,
+        },
+    ),
+];
+
 #[test]
 fn partial_frames_deliver_most_points_under_loss() {
-    let cases = [
-        ("1 % random", Loss::Random { per_mille: 10 }),
-        ("5 % random", Loss::Random { per_mille: 50 }),
-        ("20 % random", Loss::Random { per_mille: 200 }),
-        // Bursts of 5 datagrams on average, about 5 % of all lost.
-        (
-            "bursts",
-            Loss::Bursts {
-                enter_per_mille: 10,
-                leave_per_mille: 200,
-            },
-        ),
-    ];
+    let cases = LOSS_CASES;
     println!(
         "{:<3} {:<12} {:>6} | {:>22} | {:>30}",
         "v", "loss", "lost", "complete only: points", "partial frames: points (partial)"
@@ -553,8 +601,8 @@ fn partial_frames_deliver_most_points_under_loss() {
         let port = 52010 + 20 * u16::from(version - 1) + 2 * k as u16;
         // The same seed: both modes see the same datagrams lost.
         let seed = 0x2545_f491_4f6c_dd1d ^ k as u64;
-        let complete = delivered_fraction(port, loss, seed, false, version);
-        let partial = delivered_fraction(port + 1, loss, seed, true, version);
+        let complete = delivered_fraction(port, loss, seed, false, Wire::v(version));
+        let partial = delivered_fraction(port + 1, loss, seed, true, Wire::v(version));
         println!(
             "v{version}  {name:<12} {:>5.1}% | {:>8.1}% ({:>3} frames) | {:>8.1}% ({:>3} frames, {:>3} partial) \
              client says {:.3}",
@@ -583,5 +631,58 @@ fn partial_frames_deliver_most_points_under_loss() {
         // The client's own figure, over the frames it saw, is at least the
         // fraction of all points sent (frames lost whole count only there).
         assert!(partial.stats.delivered_points_fraction >= partial.points_fraction - 1e-9);
+    }
+}
+
+/// Version 2 with partial frames, frames of the simulated match's size,
+/// without parity and with a parity datagram per 4 and per 8 data
+/// datagrams: the fraction of sent points delivered and the bytes sent a
+/// point. Every delivered frame is checked point for point as above, so a
+/// wrong repair fails the test.
+#[test]
+fn parity_repairs_single_losses_under_random_loss() {
+    println!(
+        "{:<12} {:>7} | {:>6} {:>9} {:>9} {:>8}",
+        "loss", "parity", "lost", "points", "repaired", "B/point"
+    );
+    for (k, (name, loss)) in LOSS_CASES.into_iter().enumerate() {
+        let seed = 0x2545_f491_4f6c_dd1d ^ k as u64;
+        let mut plain_fraction = 0.0;
+        for (j, parity) in [0u16, 4, 8].into_iter().enumerate() {
+            let port = 52060 + 4 * k as u16 + j as u16;
+            let wire = Wire {
+                version: 2,
+                parity,
+                max_points: MAX_POINTS_LARGE,
+            };
+            let d = delivered_fraction(port, loss, seed, true, wire);
+            println!(
+                "{name:<12} {:>7} | {:>5.1}% {:>8.1}% {:>9} {:>8.2}",
+                if parity == 0 {
+                    "none".to_string()
+                } else {
+                    format!("k = {parity}")
+                },
+                100.0 * d.loss_fraction,
+                100.0 * d.points_fraction,
+                d.stats.repaired,
+                d.bytes_per_point,
+            );
+            if parity == 0 {
+                plain_fraction = d.points_fraction;
+                assert_eq!(d.stats.repaired, 0);
+            } else {
+                assert!(d.stats.parity_datagrams > 0, "{:#?}", d.stats);
+                if name != "bursts" {
+                    // Random single losses are what parity repairs.
+                    assert!(d.stats.repaired > 0, "{name}: {:#?}", d.stats);
+                    assert!(
+                        d.points_fraction > plain_fraction,
+                        "{name}, k = {parity}: {:.3} <= {plain_fraction:.3} without parity",
+                        d.points_fraction
+                    );
+                }
+            }
+        }
     }
 }
