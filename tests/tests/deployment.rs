@@ -176,6 +176,19 @@ fn test_copy(example: &str, endpoints: &[pcs_client::CameraEndpoint]) -> String 
     toml::to_string(&file).unwrap()
 }
 
+/// [`test_copy`] with a key file beside it: every camera's publish tags
+/// with it and the built-in client needs it.
+fn test_copy_with_key(
+    example: &str,
+    endpoints: &[pcs_client::CameraEndpoint],
+    dir: &Path,
+) -> String {
+    std::fs::write(dir.join("field.key"), b"test bench field key 0123").unwrap();
+    let mut file: toml::Table = toml::from_str(&test_copy(example, endpoints)).unwrap();
+    file.insert("key_file".into(), "field.key".into());
+    toml::to_string(&file).unwrap()
+}
+
 /// The `camera N: … fps …` lines of `pcs up`'s end-of-run client summary.
 fn client_summary(stdout: &str) -> Vec<String> {
     stdout
@@ -195,7 +208,11 @@ fn the_test_bench_runs_a_simulated_and_a_replayed_camera_and_the_client_sees_bot
     record_sim(2, &dir.join("test-bench/camera2.pcsrec"), 20);
     let endpoints = test_endpoints(226, &[1, 2]);
     let config = dir.join("test-bench.toml");
-    std::fs::write(&config, test_copy("test-bench.toml", &endpoints)).unwrap();
+    std::fs::write(
+        &config,
+        test_copy_with_key("test-bench.toml", &endpoints, &dir),
+    )
+    .unwrap();
 
     let instance = unique_instance("depbench");
     let out = Command::new(pcs_bin())
@@ -228,6 +245,10 @@ fn the_test_bench_runs_a_simulated_and_a_replayed_camera_and_the_client_sees_bot
             "camera {camera}: {fps} fps: {line}"
         );
         assert!(!line.contains("OFFLINE"), "{line}");
+        // The file's parity reached publish and the client (which shows
+        // repairs only for a stream with parity); the key let it in.
+        assert!(line.contains(", repaired "), "{line}");
+        assert!(!line.contains("unauthenticated"), "{line}");
     }
     std::thread::sleep(Duration::from_millis(200));
     assert!(stale_resources(&instance).is_empty());

@@ -19,6 +19,7 @@ use anyhow::{Context, bail};
 use pcs_acquire::{AcquireArgs, SourceKind};
 use pcs_client::CameraEndpoint;
 use pcs_filter::CropArgs;
+use pcs_publish::WireArgs;
 use serde::Deserialize;
 
 /// What one field PC runs.
@@ -28,6 +29,9 @@ pub struct Deployment {
     /// built-in client receives on).
     pub interface: Ipv4Addr,
     pub ttl: u32,
+    /// Wire version, field id, key file and parity of every camera's
+    /// publish (and of the built-in client's receiving).
+    pub wire: WireArgs,
     pub cameras: Vec<Camera>,
 }
 
@@ -149,6 +153,7 @@ impl Deployment {
         crop: &CropArgs,
         interface: Ipv4Addr,
         ttl: u32,
+        wire: &WireArgs,
     ) -> anyhow::Result<Deployment> {
         let endpoints = crate::client_cmd::endpoints(cameras, endpoints)?;
         let cameras = endpoints
@@ -174,6 +179,7 @@ impl Deployment {
         Ok(Deployment {
             interface,
             ttl,
+            wire: wire.clone(),
             cameras,
         })
     }
@@ -203,6 +209,54 @@ struct FileTop {
     interface: Option<String>,
     ttl: Option<u32>,
     crop: Option<CropTable>,
+    wire: Option<i64>,
+    field_id: Option<i64>,
+    key_file: Option<PathBuf>,
+    parity: Option<i64>,
+}
+
+/// The wire keys of the top level, each checked and named (the same rules
+/// as `pcs publish`'s `--wire`, `--field-id`, `--key-file`, `--parity`).
+fn wire_keys(top: &FileTop, folder: &Path) -> anyhow::Result<WireArgs> {
+    let version = match top.wire {
+        None => 1,
+        Some(v @ (1 | 2)) => v as u8,
+        Some(v) => bail!("wire = {v}: must be 1 or 2"),
+    };
+    let field_id = match top.field_id {
+        None => 0,
+        Some(v) => {
+            u16::try_from(v).map_err(|_| anyhow::anyhow!("field_id = {v}: must be 0–65535"))?
+        }
+    };
+    let max = i64::from(pcs_wire::MAX_PARITY_GROUP);
+    let parity = match top.parity {
+        None => 0,
+        Some(v) if (0..=max).contains(&v) => v as u16,
+        Some(v) => {
+            bail!("parity = {v}: must be 0 (none) to {max} data datagrams a parity datagram")
+        }
+    };
+    let key_file = top.key_file.as_deref().map(|p| folder.join(p));
+    let needs_v2 = |given: bool, what: String| {
+        if given && version == 1 {
+            bail!("{what}: needs wire = 2 (version 1 has no field id, tag or parity)");
+        }
+        Ok(())
+    };
+    needs_v2(field_id != 0, format!("field_id = {field_id}"))?;
+    needs_v2(parity != 0, format!("parity = {parity}"))?;
+    if let Some(path) = &key_file {
+        needs_v2(true, format!("key_file = {:?}", path.display()))?;
+        pcs_wire::AuthKey::from_file(path)
+            .with_context(|| format!("key_file = {:?}", path.display()))?;
+    }
+    Ok(WireArgs {
+        version,
+        field_id,
+        key_file,
+        parity,
+    })
 }
 
 /// A `[crop]` table (global or per camera); absent keys keep the value of
@@ -274,6 +328,7 @@ fn parse(text: &str, folder: &Path) -> anyhow::Result<Deployment> {
     if ttl > 255 {
         bail!("ttl = {ttl}: must be 0–255");
     }
+    let wire = wire_keys(&top, folder)?;
     let crop = top.crop.unwrap_or_default().over(&CropArgs::default());
     check_crop(&crop).context("[crop]")?;
 
@@ -310,6 +365,7 @@ fn parse(text: &str, folder: &Path) -> anyhow::Result<Deployment> {
     Ok(Deployment {
         interface,
         ttl,
+        wire,
         cameras,
     })
 }
@@ -546,6 +602,7 @@ mod tests {
         .unwrap();
         assert_eq!(d.ttl, 0);
         assert_eq!(d.interface, pcs_wire::DEFAULT_INTERFACE);
+        assert_eq!(d.wire, WireArgs::default());
         let (one, seven) = (&d.cameras[0], &d.cameras[1]);
         assert_eq!(one.endpoint, pcs_client::default_endpoint(1).unwrap());
         assert!(matches!(one.calibration, Calibration::Simulated(1)));
@@ -629,6 +686,34 @@ mod tests {
             (
                 "[crop]\nlength_mm = -5\n[[camera]]\nid = 1\nsource = \"sim\"",
                 &["[crop]", "min 2.5 ≥ max -2.5"],
+            ),
+            (
+                "wire = 3\n[[camera]]\nid = 1\nsource = \"sim\"",
+                &["wire = 3", "1 or 2"],
+            ),
+            (
+                "wire = 2\nfield_id = 70000\n[[camera]]\nid = 1\nsource = \"sim\"",
+                &["field_id = 70000", "0–65535"],
+            ),
+            (
+                "field_id = 4\n[[camera]]\nid = 1\nsource = \"sim\"",
+                &["field_id = 4", "needs wire = 2"],
+            ),
+            (
+                "wire = 2\nparity = 33\n[[camera]]\nid = 1\nsource = \"sim\"",
+                &["parity = 33", "0 (none) to 32"],
+            ),
+            (
+                "parity = 4\n[[camera]]\nid = 1\nsource = \"sim\"",
+                &["parity = 4", "needs wire = 2"],
+            ),
+            (
+                "wire = 2\nkey_file = \"no.key\"\n[[camera]]\nid = 1\nsource = \"sim\"",
+                &["key_file", "no.key", "cannot read"],
+            ),
+            (
+                "key_file = \"camera1.toml\"\n[[camera]]\nid = 1\nsource = \"sim\"",
+                &["key_file", "camera1.toml", "needs wire = 2"],
             ),
         ];
         for (text, fragments) in cases {

@@ -37,6 +37,7 @@ pub struct UpArgs {
     #[arg(long, value_name = "FIELD.toml", conflicts_with_all = [
         "cameras", "calibration_dir", "interface", "ttl", "endpoints",
         "crop_length_mm", "crop_width_mm", "floor_mm", "max_height_mm",
+        "version", "field_id", "key_file", "parity",
     ])]
     pub config: Option<PathBuf>,
     /// Cameras to run (comma-separated ids). Default: the four simulated Kinects.
@@ -109,8 +110,9 @@ pub struct UpArgs {
     /// reopens it), as ID:AFTER_FRAMES:FOR_MS (repeatable, once per camera).
     #[arg(long = "source-fault", value_name = "ID:AFTER_FRAMES:FOR_MS", value_parser = parse_source_fault)]
     pub source_faults: Vec<SourceFault>,
-    /// Wire version, field id and key of every camera's publish; the
-    /// built-in client receives that field with that key.
+    /// Wire version, field id, key and parity of every camera's publish;
+    /// the built-in client receives that field with that key. With
+    /// `--config`, the file's `wire`, `field_id`, `key_file` and `parity`.
     #[command(flatten)]
     pub wire: pcs_publish::WireArgs,
 }
@@ -207,6 +209,7 @@ fn deployment(args: &UpArgs) -> anyhow::Result<Deployment> {
                 &args.crop,
                 args.interface,
                 args.ttl,
+                &args.wire,
             )
         }
     }
@@ -483,7 +486,7 @@ pub fn run(args: UpArgs) -> anyhow::Result<()> {
     let deployment = deployment(&args)?;
     // A bad key file or version-2 option with --wire 1 stops here, before
     // any process starts.
-    args.wire.encoder()?;
+    deployment.wire.encoder()?;
     validate(&args, &deployment)?;
     let _latency = args.cpu_latency.hold()?;
     if let Some(us) = args.cpu_latency.cpu_latency_us {
@@ -560,7 +563,7 @@ fn stage_plans(
         plan.publish.ttl = deployment.ttl;
         plan.publish.group = Some(c.endpoint.group);
         plan.publish.port = Some(c.endpoint.port);
-        plan.publish.wire = args.wire.clone();
+        plan.publish.wire = deployment.wire.clone();
         plans.insert(camera, plan);
     }
     plans
@@ -617,8 +620,8 @@ fn supervise(
         };
         let mut config = pcs_client::ClientConfig::new(endpoints.clone());
         config.interface = deployment.interface;
-        config.field_id = args.wire.field_id;
-        config.key = args
+        config.field_id = deployment.wire.field_id;
+        config.key = deployment
             .wire
             .key_file
             .as_deref()
@@ -804,6 +807,7 @@ mod tests {
                 &args.crop,
                 args.interface,
                 args.ttl,
+                &args.wire,
             )
             .unwrap();
             let calibrations = deployment

@@ -286,8 +286,7 @@ fn every_bad_input_case_fails_with_its_documented_message() {
             &f.write(name, text),
         ])
     };
-    let cases: Vec<(&str, Run)> =
-        vec![
+    let cases: Vec<(&str, Run)> = vec![
         ("cal-missing", tr(&f.path("missing.toml"))),
         (
             "cal-malformed",
@@ -719,7 +718,10 @@ fn every_bad_input_case_fails_with_its_documented_message() {
         ),
         (
             "vision-unknown-colour",
-            vision_config("vision-unknown-colour.toml", "[ball]\ncolour = \"orange\"\n"),
+            vision_config(
+                "vision-unknown-colour.toml",
+                "[ball]\ncolour = \"orange\"\n",
+            ),
         ),
         (
             "vision-negative-size",
@@ -753,6 +755,47 @@ fn every_bad_input_case_fails_with_its_documented_message() {
             "vision-bad-group",
             args(&["vision", "--seconds", "1", "--vision-group", "10.1.2.3"]),
         ),
+        (
+            "deploy-wire-bad-version",
+            up_config("deploy-wire.toml", &format!("wire = 3\n{sim_camera}")),
+        ),
+        (
+            "deploy-field-id-needs-v2",
+            up_config(
+                "deploy-field-id.toml",
+                &format!("field_id = 4\n{sim_camera}"),
+            ),
+        ),
+        (
+            "deploy-field-id-range",
+            up_config(
+                "deploy-field-id-range.toml",
+                &format!("wire = 2\nfield_id = 70000\n{sim_camera}"),
+            ),
+        ),
+        (
+            "deploy-key-file-short",
+            up_config(
+                "deploy-key-file.toml",
+                &format!("wire = 2\nkey_file = \"key-short.key\"\n{sim_camera}"),
+            ),
+        ),
+        (
+            "deploy-parity-range",
+            up_config(
+                "deploy-parity.toml",
+                &format!("wire = 2\nparity = 40\n{sim_camera}"),
+            ),
+        ),
+        (
+            "deploy-parity-needs-v2",
+            up_config(
+                "deploy-parity-v1.toml",
+                &format!("parity = 4\n{sim_camera}"),
+            ),
+        ),
+        ("parity-needs-v2", publish(&["--parity", "4"])),
+        ("parity-range", publish(&["--wire", "2", "--parity", "33"])),
         (
             "deploy-and-cameras",
             args(&[
