@@ -253,13 +253,11 @@ pub fn reference_points_in(
     seq: u64,
     crop: &CropBox,
 ) -> Vec<WirePoint> {
-    // What the filter stage keeps by default: the crop, without outliers.
-    let mut filter = pcs_filter::Filter::new(*crop, Some(pcs_filter::OutlierRule::default()));
-    reference_points_filtered(config, camera, seq, &mut filter)
+    reference_points_filtered(config, camera, seq, &mut default_filter(crop))
 }
 
 /// [`reference_points_in`] through the filter `filter` (a background, other
-/// rules).
+/// rules): the camera's frame `seq` rendered, then [`reference_points_of`].
 pub fn reference_points_filtered(
     config: &pcs_sim::SimConfig,
     camera: u16,
@@ -273,33 +271,23 @@ pub fn reference_points_filtered(
             .to_toml(),
     )
     .expect("valid calibration");
-    let pose = calibration.pose().expect("valid pose");
     let intrinsics = calibration.intrinsics;
-
     let mut frame: Box<DepthFrame> = DepthFrame::boxed_zeroed();
     frame.header.width = intrinsics.width as u16;
     frame.header.height = intrinsics.height as u16;
     let (depth, colour) = frame.pixels_mut();
     sim.render(seq, depth, colour);
-
-    let deprojector = pcs_transform::Deprojector::new(&intrinsics, &pose, DepthRange::default());
-    let mut field = FieldCloud::boxed_zeroed();
-    let (depth, colour) = frame.pixels();
-    deprojector.deproject(depth, colour, &mut field);
-    let mut kept = FieldCloud::boxed_zeroed();
-    filter.apply(&field, intrinsics.width as usize, &mut kept);
-    let mut points = Vec::new();
-    pcs_publish::pack_points(&kept, &mut points);
-    points
+    reference_points_of(&frame, &calibration, filter)
 }
 
 /// What the pipeline sends for a depth frame of a camera with calibration
-/// `calibration`: the same transform, filter and packing code the stages
-/// run, in-process.
+/// `calibration` through the filter `filter`: the same transform, filter
+/// and packing code the stages run, in-process.
+/// [`default_filter`] is what the filter stage keeps by default.
 pub fn reference_points_of(
     frame: &DepthFrame,
     calibration: &pcs_geometry::CalibrationFile,
-    crop: &CropBox,
+    filter: &mut pcs_filter::Filter,
 ) -> Vec<WirePoint> {
     let pose = calibration.pose().expect("valid pose");
     let deprojector =
@@ -308,15 +296,42 @@ pub fn reference_points_of(
     let (depth, colour) = frame.pixels();
     deprojector.deproject(depth, colour, &mut field);
     let mut kept = FieldCloud::boxed_zeroed();
-    // What the filter stage keeps by default: the crop, without outliers.
-    pcs_filter::Filter::new(*crop, Some(pcs_filter::OutlierRule::default())).apply(
-        &field,
-        calibration.intrinsics.width as usize,
-        &mut kept,
-    );
+    filter.apply(&field, calibration.intrinsics.width as usize, &mut kept);
     let mut points = Vec::new();
     pcs_publish::pack_points(&kept, &mut points);
     points
+}
+
+/// What the filter stage keeps by default: the crop, without outliers.
+pub fn default_filter(crop: &CropBox) -> pcs_filter::Filter {
+    pcs_filter::Filter::new(*crop, Some(pcs_filter::OutlierRule::default()))
+}
+
+/// Collects frames of `cameras` from `client` until each camera has
+/// `per_camera` (each sequence number once), or `timeout` passes.
+pub fn collect_frames(
+    client: &pcs_client::Client,
+    cameras: &[u16],
+    per_camera: usize,
+    timeout: Duration,
+) -> std::collections::BTreeMap<u16, Vec<pcs_client::CameraFrame>> {
+    let mut frames: std::collections::BTreeMap<u16, Vec<pcs_client::CameraFrame>> =
+        std::collections::BTreeMap::new();
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline
+        && !(frames.len() == cameras.len() && frames.values().all(|f| f.len() >= per_camera))
+    {
+        if let Some(merged) = client.recv_timeout(Duration::from_millis(100)) {
+            for f in merged.frames {
+                let list = frames.entry(f.camera_id).or_default();
+                if list.len() < per_camera && list.last().is_none_or(|l| l.frame_seq != f.frame_seq)
+                {
+                    list.push(f);
+                }
+            }
+        }
+    }
+    frames
 }
 
 /// An independent check of the same frame: every pixel deprojected in f64

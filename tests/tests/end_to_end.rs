@@ -3,43 +3,17 @@
 //! receives them; what arrives is compared with what the same code computes
 //! in-process on the same frames.
 
-use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
-use pcs_client::{CameraFrame, Client, ClientConfig};
+use pcs_client::{Client, ClientConfig};
 use pcs_geometry::CropBox;
 use pcs_tests::{
-    PcsProcess, Watched, child_processes, independent_points, reference_points,
+    PcsProcess, Watched, child_processes, collect_frames, independent_points, reference_points,
     remove_instance_domain, stale_resources, stop_cleanly, test_endpoints, unique_instance,
     up_args,
 };
 
 const CAMERAS: [u16; 4] = [1, 2, 3, 4];
-
-/// Collects complete frames per camera until each has `per_camera` or the
-/// time runs out.
-fn collect_frames(
-    client: &Client,
-    per_camera: usize,
-    timeout: Duration,
-) -> BTreeMap<u16, Vec<CameraFrame>> {
-    let mut frames: BTreeMap<u16, Vec<CameraFrame>> = BTreeMap::new();
-    let deadline = Instant::now() + timeout;
-    while Instant::now() < deadline
-        && !(frames.len() == CAMERAS.len() && frames.values().all(|f| f.len() >= per_camera))
-    {
-        if let Some(merged) = client.recv_timeout(Duration::from_millis(100)) {
-            for f in merged.frames {
-                let list = frames.entry(f.camera_id).or_default();
-                if list.len() < per_camera && list.last().is_none_or(|l| l.frame_seq != f.frame_seq)
-                {
-                    list.push(f);
-                }
-            }
-        }
-    }
-    frames
-}
 
 #[test]
 fn four_simulated_cameras_arrive_exactly_as_computed_in_process() {
@@ -53,7 +27,7 @@ fn four_simulated_cameras_arrive_exactly_as_computed_in_process() {
     let client = Client::start(config).expect("client starts on loopback");
     let mut up = PcsProcess::spawn(&up_args(&instance, &endpoints));
 
-    let frames = collect_frames(&client, 4, Duration::from_secs(60));
+    let frames = collect_frames(&client, &CAMERAS, 4, Duration::from_secs(60));
     let crop = CropBox::default();
     for &camera in &CAMERAS {
         let got = frames

@@ -25,8 +25,8 @@ use pcs_frame::DepthFrame;
 use pcs_geometry::{CalibrationFile, CropBox, Rgb8};
 use pcs_tests::fakenect::{DumpFrame, write_dump};
 use pcs_tests::{
-    Watched, pcs_bin, reference_points_of, remove_instance_domain, stop_cleanly, test_endpoints,
-    unique_instance,
+    Watched, default_filter, pcs_bin, reference_points_of, remove_instance_domain, stop_cleanly,
+    test_endpoints, unique_instance,
 };
 
 const FRAMES: u32 = 24;
@@ -234,7 +234,11 @@ fn a_fakenect_replay_arrives_exactly_as_computed_in_process_then_goes_offline() 
     for (seq, frame) in &frames {
         assert!(*seq < FRAMES, "frame {seq}: not in the dump");
         assert_eq!(frame.camera_id, CAMERA);
-        let expected = reference_points_of(&frame_of(&dump, *seq as usize), &calibration, &crop);
+        let expected = reference_points_of(
+            &frame_of(&dump, *seq as usize),
+            &calibration,
+            &mut default_filter(&crop),
+        );
         assert!(
             expected.len() > 1000,
             "frame {seq}: {} points",

@@ -15,35 +15,10 @@ use pcs_client::{CameraEndpoint, CameraFrame, Client, ClientConfig};
 use pcs_geometry::CropBox;
 use pcs_sim::{SceneKind, SimConfig};
 use pcs_tests::{
-    PcsProcess, reference_points_in, remove_instance_domain, stop_cleanly, test_endpoints,
-    unique_instance, up_args,
+    PcsProcess, collect_frames, reference_points_in, remove_instance_domain, stop_cleanly,
+    test_endpoints, unique_instance, up_args,
 };
 use pcs_wire::{AuthKey, FrameEncoder, FrameHeader, V2Options, WirePoint};
-
-/// Frames per camera until each camera has `per_camera`, or the time is up.
-fn collect(
-    client: &Client,
-    cameras: &[u16],
-    per_camera: usize,
-    timeout: Duration,
-) -> BTreeMap<u16, Vec<CameraFrame>> {
-    let mut frames: BTreeMap<u16, Vec<CameraFrame>> = BTreeMap::new();
-    let deadline = Instant::now() + timeout;
-    while Instant::now() < deadline
-        && !(frames.len() == cameras.len() && frames.values().all(|f| f.len() >= per_camera))
-    {
-        if let Some(merged) = client.recv_timeout(Duration::from_millis(100)) {
-            for f in merged.frames {
-                let list = frames.entry(f.camera_id).or_default();
-                if list.len() < per_camera && list.last().is_none_or(|l| l.frame_seq != f.frame_seq)
-                {
-                    list.push(f);
-                }
-            }
-        }
-    }
-    frames
-}
 
 /// Every frame has exactly the points the in-process pipeline computes for
 /// its sequence number with `sim` (version 2 is lossless at the wire's
@@ -110,10 +85,12 @@ fn inject(endpoint: CameraEndpoint, field_id: u16, stop: Arc<AtomicBool>) -> u64
         FrameEncoder::v2(V2Options {
             field_id,
             key: None,
+            parity: 0,
         }),
         FrameEncoder::v2(V2Options {
             field_id,
             key: Some(guessed),
+            parity: 0,
         }),
         FrameEncoder::new(),
     ];
@@ -178,8 +155,8 @@ fn two_fields_on_one_network_each_see_their_own_and_no_forged_point() {
         std::thread::spawn(move || inject(endpoint, 1, stop))
     };
 
-    let frames_a = collect(&client_a, &cameras, 4, Duration::from_secs(60));
-    let frames_b = collect(&client_b, &cameras, 4, Duration::from_secs(60));
+    let frames_a = collect_frames(&client_a, &cameras, 4, Duration::from_secs(60));
+    let frames_b = collect_frames(&client_b, &cameras, 4, Duration::from_secs(60));
     stop.store(true, Ordering::Relaxed);
     let injected = injector.join().unwrap();
     // Each client has exactly its installation's frames: A's seed and key,
@@ -281,6 +258,7 @@ fn the_compact_encoding_takes_under_3_5_bytes_a_point_on_the_simulated_match() {
                 FrameEncoder::v2(V2Options {
                     field_id: 1,
                     key: Some(key.clone()),
+                    parity: 0,
                 }),
             ];
             for (v, encoder) in encoders.iter_mut().enumerate() {
