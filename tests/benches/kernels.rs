@@ -211,7 +211,9 @@ fn kernels(c: &mut Criterion) {
 }
 
 /// Wire versions 1 and 2 on camera 1's frame: encoding, reassembling
-/// (decoding included) and the tag's cost, per frame. The bytes a point of
+/// (decoding included), the tag's cost and parity's (a parity datagram per
+/// 4 and per 8; `_repair`: the first datagram of every group lost and
+/// rebuilt), per frame. The bytes a point of
 /// the whole simulated match are `tests/tests/wire_v2.rs`'s.
 fn wire_versions(c: &mut Criterion, f: &Fixture) {
     let key = AuthKey::new(b"a 32-byte key for the benchmark!").expect("key");
@@ -225,6 +227,21 @@ fn wire_versions(c: &mut Criterion, f: &Fixture) {
                 FrameEncoder::v2(V2Options {
                     field_id: 1,
                     key: Some(key.clone()),
+                    parity: 0,
+                }),
+            ),
+            (
+                "v2_parity4",
+                FrameEncoder::v2(V2Options {
+                    parity: 4,
+                    ..V2Options::default()
+                }),
+            ),
+            (
+                "v2_parity8",
+                FrameEncoder::v2(V2Options {
+                    parity: 8,
+                    ..V2Options::default()
                 }),
             ),
         ]
@@ -262,23 +279,36 @@ fn wire_versions(c: &mut Criterion, f: &Fixture) {
             field_id: if name == "v2_tagged" { 1 } else { 0 },
             ..ReassemblerConfig::new(1)
         });
-        group.bench_function(format!("{name}_reassemble"), |b| {
-            b.iter(|| {
-                // The same frame again: forget that it was emitted.
-                reassembler.reset();
-                let now = Instant::now();
-                let mut done = None;
-                for d in &datagrams {
-                    if let Some(frame) = reassembler.push(black_box(d), now) {
-                        done = Some(frame);
+        // With parity, also the first data datagram of each group lost.
+        let lost_first_of_group: Vec<Vec<u8>> = datagrams
+            .iter()
+            .enumerate()
+            .filter(|&(i, _)| i > 0 && !pcs_wire::is_parity(&datagrams[i - 1]))
+            .map(|(_, d)| d.clone())
+            .collect();
+        let runs = [("reassemble", &datagrams), ("repair", &lost_first_of_group)];
+        for (what, pushed) in runs {
+            if what == "repair" && !name.contains("parity") {
+                continue;
+            }
+            group.bench_function(format!("{name}_{what}"), |b| {
+                b.iter(|| {
+                    // The same frame again: forget that it was emitted.
+                    reassembler.reset();
+                    let now = Instant::now();
+                    let mut done = None;
+                    for d in pushed {
+                        if let Some(frame) = reassembler.push(black_box(d), now) {
+                            done = Some(frame);
+                        }
                     }
-                }
-                let frame = done.expect("frame completes");
-                let len = frame.points.len();
-                reassembler.recycle(frame.points);
-                len
-            })
-        });
+                    let frame = done.expect("frame completes");
+                    let len = frame.points.len();
+                    reassembler.recycle(frame.points);
+                    len
+                })
+            });
+        }
         if name == "v2_tagged" {
             // The MAC alone: what tagging adds to each end, per frame.
             group.bench_function("v2_tag_frame", |b| {
@@ -319,6 +349,7 @@ fn wire_bytes_per_camera(cameras: &[Fixture]) {
         let tagged = bytes(FrameEncoder::v2(V2Options {
             field_id: 1,
             key: Some(key.clone()),
+            parity: 0,
         }));
         eprintln!(
             "wire bytes, frame 0: {camera} | {points} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2}",

@@ -82,6 +82,7 @@ fn cases() -> Vec<Case> {
         &mut FrameEncoder::v2(V2Options {
             field_id: 3,
             key: None,
+            parity: 0,
         }),
         &points,
     );
@@ -89,6 +90,7 @@ fn cases() -> Vec<Case> {
         &mut FrameEncoder::v2(V2Options {
             field_id: 3,
             key: Some(key),
+            parity: 0,
         }),
         &points,
     );
@@ -146,6 +148,26 @@ fn cases() -> Vec<Case> {
                     });
                 }
             }
+        }
+    }
+    // Parity datagrams (section 25): both documented decoders, which know
+    // nothing of parity, must drop them (section 14's as not version 1,
+    // section 23's as `unsupported_version`), as the Rust data decoder does.
+    let with_parity = encode(
+        &mut FrameEncoder::v2(V2Options {
+            field_id: 3,
+            key: Some(AuthKey::new(KEY).unwrap()),
+            parity: 4,
+        }),
+        &points,
+    );
+    for d in with_parity.iter().filter(|d| pcs_wire::is_parity(d)) {
+        for (version, key) in [(1, None), (2, None), (2, Some(KEY.to_vec()))] {
+            cases.push(Case {
+                version,
+                bytes: d.clone(),
+                key,
+            });
         }
     }
     cases
