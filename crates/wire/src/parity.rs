@@ -9,7 +9,7 @@
 
 use crate::auth::{AuthKey, TAG_LEN};
 use crate::datagram::{DecodeError, FrameHeader, MAGIC, MAX_DATAGRAM_LEN};
-use crate::v2::{FLAG_TAGGED, HEADER_LEN_V2, off};
+use crate::v2::{FLAG_TAGGED, HEADER_LEN_V2, off, put, u16_at, u32_at, u64_at};
 
 /// The version byte of a parity datagram over version-2 data datagrams:
 /// the high bit marks parity, the low bits name the data's version.
@@ -58,31 +58,6 @@ pub struct ParityDatagram<'a> {
     pub block: &'a [u8],
     /// Its own tag was checked under the receiver's key.
     pub authenticated: bool,
-}
-
-fn get<const N: usize>(b: &[u8], at: usize) -> [u8; N] {
-    b.get(at..at + N)
-        .and_then(|s| s.first_chunk::<N>())
-        .copied()
-        .unwrap_or([0; N])
-}
-
-fn u16_at(b: &[u8], at: usize) -> u16 {
-    u16::from_le_bytes(get(b, at))
-}
-
-fn u32_at(b: &[u8], at: usize) -> u32 {
-    u32::from_le_bytes(get(b, at))
-}
-
-fn u64_at(b: &[u8], at: usize) -> u64 {
-    u64::from_le_bytes(get(b, at))
-}
-
-fn put(d: &mut [u8], at: usize, bytes: &[u8]) {
-    if let Some(dst) = d.get_mut(at..at + bytes.len()) {
-        dst.copy_from_slice(bytes);
-    }
 }
 
 /// Whether `buf` says it is a parity datagram (magic and version byte); it

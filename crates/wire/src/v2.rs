@@ -58,15 +58,15 @@ fn get<const N: usize>(b: &[u8], at: usize) -> [u8; N] {
         .unwrap_or([0; N])
 }
 
-fn u16_at(b: &[u8], at: usize) -> u16 {
+pub(crate) fn u16_at(b: &[u8], at: usize) -> u16 {
     u16::from_le_bytes(get(b, at))
 }
 
-fn u32_at(b: &[u8], at: usize) -> u32 {
+pub(crate) fn u32_at(b: &[u8], at: usize) -> u32 {
     u32::from_le_bytes(get(b, at))
 }
 
-fn u64_at(b: &[u8], at: usize) -> u64 {
+pub(crate) fn u64_at(b: &[u8], at: usize) -> u64 {
     u64::from_le_bytes(get(b, at))
 }
 
@@ -315,7 +315,7 @@ impl CompactEncoder {
     }
 }
 
-fn put(d: &mut [u8], at: usize, bytes: &[u8]) {
+pub(crate) fn put(d: &mut [u8], at: usize, bytes: &[u8]) {
     if let Some(dst) = d.get_mut(at..at + bytes.len()) {
         dst.copy_from_slice(bytes);
     }
