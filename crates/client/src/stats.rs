@@ -87,7 +87,8 @@ pub struct CameraStats {
     /// Parity datagrams received (docs/PROTOCOL.md section 25)...
     #[serde(default)]
     pub parity_datagrams: u64,
-    /// ...and lost datagrams rebuilt from them (not in `lost_packets`).
+    /// ...and lost datagrams rebuilt from them (not in `lost_packets`;
+    /// without those rebuilt early whose original came in late after all).
     #[serde(default)]
     pub repaired: u64,
     pub too_large: u64,
@@ -260,7 +261,7 @@ impl CameraCounters {
             foreign_field: r.foreign_field,
             unauthenticated: r.decode_errors.missing_tag + r.decode_errors.bad_tag,
             parity_datagrams: r.parity_datagrams,
-            repaired: r.repaired,
+            repaired: r.repaired.saturating_sub(r.repaired_late),
             too_large: r.too_large,
             stream_restarts: r.stream_restarts,
             decode_errors: r.decode_errors.total(),

@@ -277,14 +277,17 @@ impl<'a> BitReader<'a> {
     /// One order-`k` code whose value must not exceed `max`.
     #[inline]
     pub(crate) fn code(&mut self, k: u32, max: u32) -> Result<u32, BlockError> {
-        if self.bits < 40 {
+        // The longest code read whole: 16 zeros, the one, 16 + 15 bits (a
+        // value out of range, so bad_code, not truncated, when the bytes
+        // hold it; found by fuzzing).
+        if self.bits < 48 {
             self.refill();
         }
         // 64 when no one is loaded.
         let zeros = self.acc.trailing_zeros();
         if zeros > MAX_ZEROS {
             // A run longer than any valid code, unless the bytes ran out
-            // first (refill loaded all that was left, or at least 40 bits).
+            // first (refill loaded all that was left, or at least 48 bits).
             return Err(if self.bits > MAX_ZEROS {
                 BlockError::BadCode
             } else {

@@ -309,7 +309,7 @@ fn one_loss_in_each_group_is_repaired() {
             let frame = frame.unwrap_or_else(|| panic!("datagram {lost}: {stats:#?}"));
             assert_eq!(frame.points, pts);
             assert_eq!((stats.repaired, stats.repair_failed), (1, 0));
-            assert_eq!(stats.lost_datagrams, 0);
+            assert_eq!((stats.lost_datagrams, stats.repaired_late), (0, 0));
         }
         // One in every group at once.
         let lost: Vec<usize> = data_at.iter().copied().step_by(3).collect();
@@ -349,6 +349,7 @@ fn a_parity_datagram_arriving_first_repairs_later() {
     // ones then arrive as duplicates (or stale, after the frame is out).
     assert!(stats.repaired > 1);
     assert_eq!(stats.duplicates + stats.stale, stats.repaired - 1);
+    assert_eq!(stats.repaired_late, stats.duplicates);
 }
 
 /// Rule: a parity datagram starts its frame if it comes first (a lost

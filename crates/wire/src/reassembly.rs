@@ -185,6 +185,11 @@ pub struct ReassemblyStats {
     /// Lost data datagrams rebuilt from a parity datagram and stored as if
     /// received (not counted in `accepted`, nor in `lost_datagrams`).
     pub repaired: u64,
+    /// Rebuilt datagrams whose original arrived after all while their frame
+    /// was in progress (counted in `duplicates` too): they were late, not
+    /// lost, and the parity datagram came first. `repaired −
+    /// repaired_late` were lost (or late past their frame).
+    pub repaired_late: u64,
     /// Rebuilt datagrams that did not fit their parity or failed the data
     /// decoder (a wrong tag among them): never stored.
     pub repair_failed: u64,
@@ -238,6 +243,8 @@ struct Slot {
     state: Option<InProgress>,
     /// One bit per datagram index.
     received: Vec<u64>,
+    /// One bit per datagram index rebuilt from parity.
+    rebuilt: Vec<u64>,
     /// Per datagram index, the points it carried (`first..end` of the
     /// frame); meaningful where `received` has its bit.
     ranges: Vec<(u32, u32)>,
@@ -653,6 +660,14 @@ impl Reassembler {
             Some(true) => match self.take_data(&rebuilt, points, now) {
                 Ok(stored) => {
                     self.stats.repaired += 1;
+                    let index = usize::from(stored.index);
+                    if let Some(word) = self
+                        .slots
+                        .get_mut(stored.slot)
+                        .and_then(|s| s.rebuilt.get_mut(index / 64))
+                    {
+                        *word |= 1u64 << (index % 64);
+                    }
                     if stored.complete {
                         self.complete(stored.slot, now)
                     } else {
@@ -803,6 +818,9 @@ impl Reassembler {
         slot.received.clear();
         slot.received
             .resize(usize::from(h.datagram_count).div_ceil(64), 0);
+        slot.rebuilt.clear();
+        slot.rebuilt
+            .resize(usize::from(h.datagram_count).div_ceil(64), 0);
         // At most one range per point of the frame (decode checks that
         // every datagram of a frame with points carries one).
         slot.ranges.clear();
@@ -858,6 +876,10 @@ impl Reassembler {
         let bit = 1u64 << (index % 64);
         let word = slot.received.get(index / 64).ok_or(Reject::Inconsistent)?;
         if *word & bit != 0 {
+            if has(&slot.rebuilt, index) {
+                // The original of a datagram rebuilt early: it was only late.
+                self.stats.repaired_late += 1;
+            }
             return Err(Reject::Duplicate);
         }
         // Datagrams tile the frame in index order: this one must begin
