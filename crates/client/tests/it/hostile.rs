@@ -174,6 +174,11 @@ fn hostile_v2(bad: &mut impl FnMut(Vec<u8>, DecodeErrorKind)) {
         .find(|d| decode(d).is_err_and(|e| e.kind() == DecodeErrorKind::BadPadding))
         .expect("a datagram with padding bits");
     bad(padded, DecodeErrorKind::BadPadding);
+    // A parity datagram (docs/PROTOCOL.md section 25) covering no datagram.
+    let mut parity = Vec::new();
+    pcs_client::wire::encode_parity(&[&one], None, &mut parity);
+    parity[14..16].copy_from_slice(&0u16.to_le_bytes());
+    bad(parity, DecodeErrorKind::BadGroup);
 }
 
 /// The hostile datagrams injected after the first datagram of real frame
@@ -182,7 +187,12 @@ fn hostile(seq: u32, rng: &mut Rng, expected: &mut Expected) -> Vec<Vec<u8>> {
     let real = real_datagrams(seq);
     let mut out = Vec::new();
     let mut bad = |d: Vec<u8>, kind: DecodeErrorKind, expected: &mut Expected| {
-        assert_eq!(decode(&d).unwrap_err().kind(), kind, "test forges {kind:?}");
+        let err = if pcs_client::wire::is_parity(&d) {
+            pcs_client::wire::decode_parity(&d, None).unwrap_err()
+        } else {
+            decode(&d).unwrap_err()
+        };
+        assert_eq!(err.kind(), kind, "test forges {kind:?}");
         expected.decode_error(kind);
         out.push(d);
     };
