@@ -7,9 +7,9 @@
 //! flag would not do: receivers ignore unknown flags, and would read the
 //! parity's bytes as points).
 
-use crate::auth::{AuthKey, TAG_LEN};
-use crate::datagram::{DecodeError, FrameHeader, MAGIC, MAX_DATAGRAM_LEN};
-use crate::v2::{FLAG_TAGGED, HEADER_LEN_V2, off, put, u16_at, u32_at, u64_at};
+use crate::auth::AuthKey;
+use crate::datagram::{DecodeError, FrameHeader, MAGIC};
+use crate::v2::{HEADER_LEN_V2, frame_header_at, off, put, signed_part, u16_at, u32_at};
 
 /// The version byte of a parity datagram over version-2 data datagrams:
 /// the high bit marks parity, the low bits name the data's version.
@@ -82,32 +82,9 @@ pub fn decode_parity<'a>(
         return Err(DecodeError::UnsupportedVersion(version));
     }
     let flags = buf.get(off::FLAGS).copied().unwrap_or(0);
-    let tag_len = if flags & FLAG_TAGGED != 0 { TAG_LEN } else { 0 };
-    if buf.len() < PARITY_HEADER_LEN + tag_len {
-        return Err(DecodeError::TooShort { len: buf.len() });
-    }
-    if buf.len() > MAX_DATAGRAM_LEN {
-        return Err(DecodeError::TooLong { len: buf.len() });
-    }
-    let (signed, tag) = buf.split_at(buf.len() - tag_len);
-    let mut authenticated = false;
-    if let Some(key) = key {
-        if tag_len == 0 {
-            return Err(DecodeError::MissingTag);
-        }
-        if !key.verify(signed, tag) {
-            return Err(DecodeError::BadTag);
-        }
-        authenticated = true;
-    }
+    let (signed, authenticated) = signed_part(buf, flags, PARITY_HEADER_LEN, key)?;
     let p = ParityDatagram {
-        frame: FrameHeader {
-            camera_id: u16_at(buf, off::CAMERA_ID),
-            frame_seq: u32_at(buf, off::FRAME_SEQ),
-            capture_time_ns: u64_at(buf, off::CAPTURE_TIME_NS),
-            sent_time_ns: u64_at(buf, off::SENT_TIME_NS),
-            points_in_frame: u32_at(buf, off::POINTS_IN_FRAME),
-        },
+        frame: frame_header_at(buf),
         field_id: u16_at(buf, off::FIELD_ID),
         flags,
         datagram_count: u16_at(buf, off::DATAGRAM_COUNT),

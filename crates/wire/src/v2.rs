@@ -70,6 +70,49 @@ pub(crate) fn u64_at(b: &[u8], at: usize) -> u64 {
     u64::from_le_bytes(get(b, at))
 }
 
+/// The length and tag rules a version-2 datagram and a parity datagram
+/// share (docs/PROTOCOL.md sections 18 and 25): at least `header_len` and
+/// the tag its flags announce, at most `MAX_DATAGRAM_LEN`; with a key, the
+/// tag present and right. Returns the signed part (all but the tag) and
+/// whether its tag was verified.
+pub(crate) fn signed_part<'a>(
+    buf: &'a [u8],
+    flags: u8,
+    header_len: usize,
+    key: Option<&AuthKey>,
+) -> Result<(&'a [u8], bool), DecodeError> {
+    let tag_len = if flags & FLAG_TAGGED != 0 { TAG_LEN } else { 0 };
+    if buf.len() < header_len + tag_len {
+        return Err(DecodeError::TooShort { len: buf.len() });
+    }
+    if buf.len() > MAX_DATAGRAM_LEN {
+        return Err(DecodeError::TooLong { len: buf.len() });
+    }
+    let (signed, tag) = buf.split_at(buf.len() - tag_len);
+    let Some(key) = key else {
+        return Ok((signed, false));
+    };
+    if tag_len == 0 {
+        return Err(DecodeError::MissingTag);
+    }
+    if !key.verify(signed, tag) {
+        return Err(DecodeError::BadTag);
+    }
+    Ok((signed, true))
+}
+
+/// The frame's fields of a version-2 header, which a parity datagram's
+/// header shares.
+pub(crate) fn frame_header_at(buf: &[u8]) -> FrameHeader {
+    FrameHeader {
+        camera_id: u16_at(buf, off::CAMERA_ID),
+        frame_seq: u32_at(buf, off::FRAME_SEQ),
+        capture_time_ns: u64_at(buf, off::CAPTURE_TIME_NS),
+        sent_time_ns: u64_at(buf, off::SENT_TIME_NS),
+        points_in_frame: u32_at(buf, off::POINTS_IN_FRAME),
+    }
+}
+
 /// A version-2 datagram with every rule but the point block's checked: its
 /// header, flags, point block and whether its tag was verified.
 pub(crate) struct Parsed<'a> {
@@ -83,33 +126,9 @@ pub(crate) struct Parsed<'a> {
 /// docs/PROTOCOL.md section 18 up to, not including, the point block.
 pub(crate) fn parse<'a>(buf: &'a [u8], key: Option<&AuthKey>) -> Result<Parsed<'a>, DecodeError> {
     let flags = buf.get(off::FLAGS).copied().unwrap_or(0);
-    let tagged = flags & FLAG_TAGGED != 0;
-    let min_len = HEADER_LEN_V2 + if tagged { TAG_LEN } else { 0 };
-    if buf.len() < min_len {
-        return Err(DecodeError::TooShort { len: buf.len() });
-    }
-    if buf.len() > MAX_DATAGRAM_LEN {
-        return Err(DecodeError::TooLong { len: buf.len() });
-    }
-    let (signed, tag) = buf.split_at(buf.len() - if tagged { TAG_LEN } else { 0 });
-    let mut authenticated = false;
-    if let Some(key) = key {
-        if !tagged {
-            return Err(DecodeError::MissingTag);
-        }
-        if !key.verify(signed, tag) {
-            return Err(DecodeError::BadTag);
-        }
-        authenticated = true;
-    }
+    let (signed, authenticated) = signed_part(buf, flags, HEADER_LEN_V2, key)?;
     let header = DatagramHeader {
-        frame: FrameHeader {
-            camera_id: u16_at(buf, off::CAMERA_ID),
-            frame_seq: u32_at(buf, off::FRAME_SEQ),
-            capture_time_ns: u64_at(buf, off::CAPTURE_TIME_NS),
-            sent_time_ns: u64_at(buf, off::SENT_TIME_NS),
-            points_in_frame: u32_at(buf, off::POINTS_IN_FRAME),
-        },
+        frame: frame_header_at(buf),
         first_point: u32_at(buf, off::FIRST_POINT),
         datagram_index: u16_at(buf, off::DATAGRAM_INDEX),
         datagram_count: u16_at(buf, off::DATAGRAM_COUNT),
