@@ -334,6 +334,31 @@ pub fn collect_frames(
     frames
 }
 
+/// Asserts that a received frame holds exactly `expected` (the in-process
+/// pipeline's points of its sequence number): the same count, each point
+/// within 1 mm (the stage processes round as the in-process code does) and
+/// of the same colour. `context` is added to the messages (say, the seed).
+pub fn assert_points_match(frame: &pcs_client::CameraFrame, expected: &[WirePoint], context: &str) {
+    let camera = frame.camera_id;
+    assert_eq!(
+        frame.points.len(),
+        expected.len(),
+        "camera {camera} frame {}{context}: point count differs from the in-process pipeline",
+        frame.frame_seq
+    );
+    for (i, (p, e)) in frame.points.iter().zip(expected).enumerate() {
+        let d = (p.x_mm - e.x_mm)
+            .abs()
+            .max((p.y_mm - e.y_mm).abs())
+            .max((p.z_mm - e.z_mm).abs());
+        assert!(d <= 1, "camera {camera} point {i}{context}: {p:?} vs {e:?}");
+        assert_eq!(
+            p.rgb555, e.rgb555,
+            "camera {camera} point {i}{context}: colour"
+        );
+    }
+}
+
 /// An independent check of the same frame: every pixel deprojected in f64
 /// with nalgebra, kept by `CropBox::contains` and the default outlier rule
 /// (a pixel neighbour within its radius). Counts may differ from the

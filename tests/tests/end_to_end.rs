@@ -8,9 +8,9 @@ use std::time::{Duration, Instant};
 use pcs_client::{Client, ClientConfig};
 use pcs_geometry::CropBox;
 use pcs_tests::{
-    PcsProcess, Watched, child_processes, collect_frames, independent_points, reference_points,
-    remove_instance_domain, stale_resources, stop_cleanly, test_endpoints, unique_instance,
-    up_args,
+    PcsProcess, Watched, assert_points_match, child_processes, collect_frames, independent_points,
+    reference_points, remove_instance_domain, stale_resources, stop_cleanly, test_endpoints,
+    unique_instance, up_args,
 };
 
 const CAMERAS: [u16; 4] = [1, 2, 3, 4];
@@ -37,20 +37,7 @@ fn four_simulated_cameras_arrive_exactly_as_computed_in_process() {
         for frame in got {
             assert_eq!(frame.camera_id, camera);
             let expected = reference_points(camera, u64::from(frame.frame_seq), &crop);
-            assert_eq!(
-                frame.points.len(),
-                expected.len(),
-                "camera {camera} frame {}: point count differs from the in-process pipeline",
-                frame.frame_seq
-            );
-            for (i, (p, e)) in frame.points.iter().zip(&expected).enumerate() {
-                let d = (p.x_mm - e.x_mm)
-                    .abs()
-                    .max((p.y_mm - e.y_mm).abs())
-                    .max((p.z_mm - e.z_mm).abs());
-                assert!(d <= 1, "camera {camera} point {i}: {p:?} vs {e:?}");
-                assert_eq!(p.rgb555, e.rgb555, "camera {camera} point {i}: colour");
-            }
+            assert_points_match(frame, &expected, "");
 
             // Independently of the stages' code: f64 deprojection and the
             // crop-box rule give the same cloud up to boundary rounding.

@@ -15,8 +15,8 @@ use pcs_client::{CameraEndpoint, CameraFrame, Client, ClientConfig};
 use pcs_geometry::CropBox;
 use pcs_sim::{SceneKind, SimConfig};
 use pcs_tests::{
-    PcsProcess, collect_frames, reference_points_in, remove_instance_domain, stop_cleanly,
-    test_endpoints, unique_instance, up_args,
+    PcsProcess, assert_points_match, collect_frames, reference_points_in, remove_instance_domain,
+    stop_cleanly, test_endpoints, unique_instance, up_args,
 };
 use pcs_wire::{AuthKey, FrameEncoder, FrameHeader, V2Options, WirePoint};
 
@@ -33,21 +33,7 @@ fn assert_reference(frames: &BTreeMap<u16, Vec<CameraFrame>>, cameras: &[u16], s
         for frame in got {
             let expected =
                 reference_points_in(sim, camera, u64::from(frame.frame_seq), &CropBox::default());
-            assert_eq!(
-                frame.points.len(),
-                expected.len(),
-                "camera {camera} frame {} (seed {}): point count",
-                frame.frame_seq,
-                sim.seed
-            );
-            for (i, (p, e)) in frame.points.iter().zip(&expected).enumerate() {
-                let d = (p.x_mm - e.x_mm)
-                    .abs()
-                    .max((p.y_mm - e.y_mm).abs())
-                    .max((p.z_mm - e.z_mm).abs());
-                assert!(d <= 1, "camera {camera} point {i}: {p:?} vs {e:?}");
-                assert_eq!(p.rgb555, e.rgb555, "camera {camera} point {i}: colour");
-            }
+            assert_points_match(frame, &expected, &format!(" (seed {})", sim.seed));
         }
     }
 }
