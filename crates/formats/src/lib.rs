@@ -58,6 +58,7 @@ pub mod deproject;
 mod error;
 pub mod foxglove;
 pub mod image;
+pub mod kinect2_raw;
 pub mod lzf;
 pub mod mcap;
 pub mod pcd;
