@@ -13,18 +13,26 @@
 //! `DumpPacketPipeline` hands the raw packets and tables out; this crate
 //! does the rest ([`Decoder`]).
 //!
-//! What it is not: no USB, no libfreenect2, no colour; it knows nothing
+//! The colour side: [`colour`] decodes the 1920 × 1080 colour JPEG and
+//! [`registration`] maps it onto the depth pixels as libfreenect2's
+//! `Registration::apply` does.
+//!
+//! What it is not: no USB, no libfreenect2; it knows nothing
 //! of pcs's frames (the caller copies [`DepthIrFrame`] where it needs it).
 //! No `unsafe`: packets and tables may come from files.
 //!
 //! Equivalence with libfreenect2 is tested on committed fixtures made by
 //! `harness/` (libfreenect2's own processor run on [`synthetic`] inputs).
 
+pub mod colour;
 mod decode;
 mod fastmath;
+pub mod registration;
 pub mod synthetic;
 
+pub use colour::{ColourDecoder, ColourError, ColourImage};
 pub use decode::{Decoder, DepthIrFrame};
+pub use registration::{ColourCameraParams, IrCameraParams, Registration, RegistrationError};
 
 /// Width of the depth and IR images (pixels).
 pub const WIDTH: usize = 512;

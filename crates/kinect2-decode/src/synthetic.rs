@@ -283,3 +283,162 @@ pub fn synthetic_packet(tables: &RawTables, seed: u64) -> Vec<u8> {
     }
     packet
 }
+
+/// Kinect v2 camera parameters as one device reported them
+/// (`getIrCameraParams`, `getColorCameraParams`), the base that
+/// [`synthetic_camera_params`] perturbs: IR fx, fy, cx, cy, k1, k2, k3, p1,
+/// p2.
+const IR_BASE: [f64; 9] = [
+    365.456, 365.456, 254.878, 205.395, 0.0905474, -0.26819, 0.0950862, 0.0, 0.0,
+];
+
+/// Colour fx, fy, cx, cy, shift_d, shift_m, then mx_x3y0 … mx_x0y0 and
+/// my_x3y0 … my_x0y0 in the struct's order.
+const COLOUR_BASE: [f64; 26] = [
+    1081.37,
+    1081.37,
+    959.5,
+    539.5,
+    863.0,
+    52.0, //
+    0.000449294,
+    1.91656e-05,
+    4.82909e-05,
+    0.000353673,
+    -2.44043e-05,
+    -1.19426e-05,
+    0.000988431,
+    0.642474,
+    0.00500649,
+    0.142021, //
+    4.42793e-06,
+    0.000724863,
+    0.000398557,
+    4.90383e-05,
+    0.000136024,
+    0.00107291,
+    -1.75543e-05,
+    -0.00500407,
+    0.644175,
+    0.0166977,
+];
+
+/// Seed of the registration inputs' stream, apart from the depth ones.
+const REGISTRATION_SEED_MIX: u64 = 0x7E61_57E5_C01D_0B1E;
+
+/// Camera parameters from `seed`: each of [`IR_BASE`] then
+/// [`COLOUR_BASE`], in order, times `1 + 0.02·(uniform() − 0.5)` (f64,
+/// then rounded to f32), from a stream seeded with `seed ^
+/// 0x7E6157E5C01D0B1E`; p1 and p2 (0 in the base) become
+/// `0.002·(uniform() − 0.5)` so the tangential terms are exercised.
+pub fn synthetic_camera_params(
+    seed: u64,
+) -> (
+    crate::registration::IrCameraParams,
+    crate::registration::ColourCameraParams,
+) {
+    let mut rng = SplitMix64::new(seed ^ REGISTRATION_SEED_MIX);
+    let mut next = |base: f64| {
+        if base == 0.0 {
+            (0.002 * (rng.uniform() - 0.5)) as f32
+        } else {
+            (base * (1.0 + 0.02 * (rng.uniform() - 0.5))) as f32
+        }
+    };
+    let i: Vec<f32> = IR_BASE.iter().map(|&b| next(b)).collect();
+    let c: Vec<f32> = COLOUR_BASE.iter().map(|&b| next(b)).collect();
+    let ir = crate::registration::IrCameraParams {
+        fx: i[0],
+        fy: i[1],
+        cx: i[2],
+        cy: i[3],
+        k1: i[4],
+        k2: i[5],
+        k3: i[6],
+        p1: i[7],
+        p2: i[8],
+    };
+    let colour = crate::registration::ColourCameraParams {
+        fx: c[0],
+        fy: c[1],
+        cx: c[2],
+        cy: c[3],
+        shift_d: c[4],
+        shift_m: c[5],
+        mx_x3y0: c[6],
+        mx_x0y3: c[7],
+        mx_x2y1: c[8],
+        mx_x1y2: c[9],
+        mx_x2y0: c[10],
+        mx_x0y2: c[11],
+        mx_x1y1: c[12],
+        mx_x1y0: c[13],
+        mx_x0y1: c[14],
+        mx_x0y0: c[15],
+        my_x3y0: c[16],
+        my_x0y3: c[17],
+        my_x2y1: c[18],
+        my_x1y2: c[19],
+        my_x2y0: c[20],
+        my_x0y2: c[21],
+        my_x1y1: c[22],
+        my_x1y0: c[23],
+        my_x0y1: c[24],
+        my_x0y0: c[25],
+    };
+    (ir, colour)
+}
+
+/// A depth image (mm, 512 × 424 row-major, the depth decoder's output
+/// orientation) from `seed`, made to exercise registration: a wall
+/// sloping from 1.2 m (left) to 6 m (right), a box at 0.6 m (x 150..230,
+/// y 120..300) and one at 2 m (x 330..400, y 60..200) whose parallax
+/// hides the wall behind them from the colour camera, plus per pixel (a
+/// stream seeded with `seed ^ 0x7E6157E5C01D0B1E ^ 1`, one `below(1000)`
+/// then one `uniform()` per pixel in order): 0 (no reading) when
+/// `below(1000) < 30`, else the scene's depth plus `20·(uniform() −
+/// 0.5)` mm, rounded to f32.
+pub fn synthetic_depth_mm(seed: u64) -> Vec<f32> {
+    let mut rng = SplitMix64::new(seed ^ REGISTRATION_SEED_MIX ^ 1);
+    let mut depth = vec![0f32; PIXELS];
+    for (i, d) in depth.iter_mut().enumerate() {
+        let (x, y) = (i % WIDTH, i / WIDTH);
+        let kind = rng.below(1000);
+        let noise = 20.0 * (rng.uniform() - 0.5);
+        let scene = if (150..230).contains(&x) && (120..300).contains(&y) {
+            600.0
+        } else if (330..400).contains(&x) && (60..200).contains(&y) {
+            2000.0
+        } else {
+            1200.0 + 4800.0 * x as f64 / 512.0
+        };
+        *d = if kind < 30 {
+            0.0
+        } else {
+            (scene + noise) as f32
+        };
+    }
+    depth
+}
+
+/// A 1920 × 1080 BGRX colour image from `seed` in which every pixel has
+/// its own colour, so a registered colour names the colour pixel it came
+/// from: `B = (x mod 256) ^ k0`, `G = (y mod 256) ^ k1`, `R = (x div 256
+/// + 8·(y div 256)) ^ k2`, X = 255, with k0, k1, k2 the low three bytes
+/// of `seed ^ 0x7E6157E5C01D0B1E`'s first splitmix64 value.
+pub fn synthetic_colour_bgrx(seed: u64) -> Vec<[u8; 4]> {
+    let k = SplitMix64::new(seed ^ REGISTRATION_SEED_MIX).next_u64();
+    let (k0, k1, k2) = (k as u8, (k >> 8) as u8, (k >> 16) as u8);
+    let (w, h) = (crate::colour::COLOUR_WIDTH, crate::colour::COLOUR_HEIGHT);
+    (0..w * h)
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            [
+                (x % 256) as u8 ^ k0,
+                (y % 256) as u8 ^ k1,
+                (x / 256 + 8 * (y / 256)) as u8 ^ k2,
+                255,
+            ]
+        })
+        .collect()
+}

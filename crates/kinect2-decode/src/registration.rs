@@ -1,0 +1,396 @@
+//! Registration of the colour image to the depth pixels: libfreenect2's
+//! `Registration::apply(rgb, depth, undistorted, registered)` (with its
+//! default occlusion filter), the same numbers, in Rust.
+//!
+//! What it does, per depth pixel of the undistorted 512 × 424 image: look
+//! up the (distorted) depth pixel the IR camera's lens put there, which
+//! gives the undistorted depth; map the pixel into the colour camera with
+//! the device's polynomial (the colour row depends only on the pixel, the
+//! column also on the depth, through the parallax `shift_m / z`); and take
+//! that colour pixel unless a nearer depth pixel maps within 2 columns and
+//! 1 row of it (1 % depth tolerance): then the colour belongs to the
+//! occluding surface and the pixel gets none.
+//!
+//! The per-pixel maps (distortion, colour x and row) are computed once in
+//! [`Registration::new`], in f32 with libfreenect2's operation order, so
+//! every mapped colour pixel is the one libfreenect2 takes. The arithmetic
+//! per frame is a division and a truncation per pixel; the occlusion
+//! filter's minimum over 15 colour pixels per depth pixel is the bulk.
+//!
+//! What it is not: no point cloud (pcs deprojects the undistorted depth
+//! itself), no `bigdepth` or colour-to-depth map output.
+
+use std::sync::Mutex;
+
+use crate::colour::{COLOUR_PIXELS, COLOUR_WIDTH, ColourImage};
+use crate::{HEIGHT, PIXELS, WIDTH};
+
+/// The IR (depth) camera's intrinsics, libfreenect2's
+/// `Freenect2Device::IrCameraParams` (pixels; distortion as in OpenCV).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IrCameraParams {
+    /// Focal length x (pixels).
+    pub fx: f32,
+    /// Focal length y (pixels).
+    pub fy: f32,
+    /// Principal point x (pixels).
+    pub cx: f32,
+    /// Principal point y (pixels).
+    pub cy: f32,
+    /// Radial distortion, 1st order.
+    pub k1: f32,
+    /// Radial distortion, 2nd order.
+    pub k2: f32,
+    /// Radial distortion, 3rd order.
+    pub k3: f32,
+    /// Tangential distortion.
+    pub p1: f32,
+    /// Tangential distortion.
+    pub p2: f32,
+}
+
+/// The colour camera's intrinsics and the depth-to-colour mapping,
+/// libfreenect2's `Freenect2Device::ColorCameraParams`: `mx_xIyJ` and
+/// `my_xIyJ` are the coefficients of xᴵyᴶ in the two cubic polynomials of
+/// the (scaled) depth pixel that give the colour pixel; `shift_m /
+/// shift_d` the parallax terms. Not a matrix transform.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[allow(missing_docs)]
+pub struct ColourCameraParams {
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+    pub shift_d: f32,
+    pub shift_m: f32,
+    pub mx_x3y0: f32,
+    pub mx_x0y3: f32,
+    pub mx_x2y1: f32,
+    pub mx_x1y2: f32,
+    pub mx_x2y0: f32,
+    pub mx_x0y2: f32,
+    pub mx_x1y1: f32,
+    pub mx_x1y0: f32,
+    pub mx_x0y1: f32,
+    pub mx_x0y0: f32,
+    pub my_x3y0: f32,
+    pub my_x0y3: f32,
+    pub my_x2y1: f32,
+    pub my_x1y2: f32,
+    pub my_x2y0: f32,
+    pub my_x0y2: f32,
+    pub my_x1y1: f32,
+    pub my_x1y0: f32,
+    pub my_x0y1: f32,
+    pub my_x0y0: f32,
+}
+
+/// A buffer of the wrong size, naming it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RegistrationError {
+    /// A depth-sized buffer that is not 512 × 424.
+    #[error("{buffer}: {len} pixels, need {need} (512 × 424)")]
+    BufferSize {
+        buffer: &'static str,
+        len: usize,
+        need: usize,
+    },
+}
+
+/// The SDK's fixed scale of depth pixel offsets in the polynomials.
+const DEPTH_Q: f32 = 0.01;
+/// The SDK's fixed scale of the polynomials' colour output.
+const COLOUR_Q: f32 = 0.002199;
+/// Half the occlusion filter's window: ±2 colour columns, ±1 row.
+const FILTER_HALF_WIDTH: usize = 2;
+const FILTER_HALF_HEIGHT: usize = 1;
+/// Depth noise the occlusion filter allows (relative).
+const FILTER_TOLERANCE: f32 = 0.01;
+/// Margin of the filter map around the colour image, in pixels of the
+/// linear index: the window reaches a row and 2 columns past either end.
+const FILTER_MARGIN: usize = COLOUR_WIDTH * FILTER_HALF_HEIGHT + FILTER_HALF_WIDTH;
+
+/// The maps of one camera pair, for registering its frames.
+#[derive(Debug)]
+pub struct Registration {
+    /// Per undistorted pixel, the distorted depth pixel it reads, or -1.
+    distort: Vec<i32>,
+    /// Per pixel, the colour x before the parallax term (`rx` of the SDK's
+    /// formula, in colour focal lengths).
+    colour_x: Vec<f32>,
+    /// Per pixel, the colour row (rounded).
+    colour_row: Vec<i32>,
+    shift_m: f32,
+    colour_fx: f32,
+    colour_cx: f32,
+    /// Reused between frames; a concurrent call allocates its own.
+    scratch: Mutex<Scratch>,
+}
+
+#[derive(Debug, Default)]
+struct Scratch {
+    /// Per depth pixel, the colour pixel's linear index, or -1.
+    colour_index: Vec<i32>,
+    /// The nearest depth seen around each colour pixel (occlusion filter),
+    /// with [`FILTER_MARGIN`] on either side.
+    filter_z: Vec<f32>,
+}
+
+/// Truncation toward zero as x86's `cvttss2si` does it, which is what
+/// libfreenect2's `(int)` casts compile to: out of range and NaN give
+/// `i32::MIN` (Rust's `as` would saturate, and give 0 for NaN).
+fn truncate_i32(v: f32) -> i32 {
+    if !(-2_147_483_648.0..2_147_483_648.0).contains(&v) {
+        i32::MIN
+    } else {
+        v as i32
+    }
+}
+
+impl Registration {
+    /// The maps for the camera pair (≈ 2 ms, once per device).
+    pub fn new(ir: &IrCameraParams, colour: &ColourCameraParams) -> Self {
+        let mut distort = vec![-1i32; PIXELS];
+        let mut colour_x = vec![0f32; PIXELS];
+        let mut colour_row = vec![0i32; PIXELS];
+        for y in 0..HEIGHT {
+            for x in 0..WIDTH {
+                let i = y * WIDTH + x;
+                let (mx, my) = distort_point(ir, x as f32, y as f32);
+                let ix = truncate_i32(mx + 0.5);
+                let iy = truncate_i32(my + 0.5);
+                if (0..WIDTH as i32).contains(&ix) && (0..HEIGHT as i32).contains(&iy) {
+                    distort[i] = iy * WIDTH as i32 + ix;
+                }
+                let (rx, ry) = depth_to_colour(ir, colour, x as f32, y as f32);
+                colour_x[i] = rx;
+                colour_row[i] = truncate_i32(ry + 0.5);
+            }
+        }
+        Self {
+            distort,
+            colour_x,
+            colour_row,
+            shift_m: colour.shift_m,
+            colour_fx: colour.fx,
+            colour_cx: colour.cx,
+            scratch: Mutex::new(Scratch::default()),
+        }
+    }
+
+    /// Registers one frame: `depth_mm` is the depth decoder's 512 × 424
+    /// output (libfreenect2's orientation, mm, 0 for none);
+    /// `undistorted_mm` gets the depth at the undistorted pixels (0 where
+    /// the lens maps outside the image or there is no reading), and
+    /// `registered_bgrx` the colour of each (B, G, R, 255), 0 where the
+    /// colour camera does not see it or sees a nearer surface there.
+    pub fn apply(
+        &self,
+        colour: &ColourImage,
+        depth_mm: &[f32],
+        undistorted_mm: &mut [f32],
+        registered_bgrx: &mut [[u8; 4]],
+    ) -> Result<(), RegistrationError> {
+        for (buffer, len) in [
+            ("depth", depth_mm.len()),
+            ("undistorted depth", undistorted_mm.len()),
+            ("registered colour", registered_bgrx.len()),
+        ] {
+            if len != PIXELS {
+                return Err(RegistrationError::BufferSize {
+                    buffer,
+                    len,
+                    need: PIXELS,
+                });
+            }
+        }
+        let mut own = None;
+        let mut guard = self.scratch.try_lock();
+        let scratch = match guard.as_deref_mut() {
+            Ok(s) => s,
+            Err(_) => own.insert(Scratch::default()),
+        };
+        scratch.colour_index.resize(PIXELS, -1);
+        scratch
+            .filter_z
+            .resize(COLOUR_PIXELS + 2 * FILTER_MARGIN, f32::INFINITY);
+        scratch.filter_z.fill(f32::INFINITY);
+        self.map(depth_mm, undistorted_mm, scratch);
+        for ((out, &c), &z) in registered_bgrx
+            .iter_mut()
+            .zip(&scratch.colour_index)
+            .zip(undistorted_mm.iter())
+        {
+            *out = if c < 0 {
+                [0; 4]
+            } else {
+                let c = c as usize;
+                let min_z = scratch.filter_z[FILTER_MARGIN + c];
+                if (z - min_z) / z > FILTER_TOLERANCE {
+                    [0; 4]
+                } else {
+                    colour.bgrx_at(c)
+                }
+            };
+        }
+        Ok(())
+    }
+
+    /// Undistorts the depth, finds each pixel's colour pixel and marks the
+    /// nearest depth around each colour pixel.
+    fn map(&self, depth_mm: &[f32], undistorted_mm: &mut [f32], s: &mut Scratch) {
+        let colour_cx = self.colour_cx + 0.5;
+        for (i, undistorted) in undistorted_mm.iter_mut().enumerate() {
+            let d = self.distort[i];
+            if d < 0 {
+                s.colour_index[i] = -1;
+                *undistorted = 0.0;
+                continue;
+            }
+            let z = depth_mm[d as usize];
+            *undistorted = z;
+            if z <= 0.0 {
+                s.colour_index[i] = -1;
+                continue;
+            }
+            let rx = (self.colour_x[i] + self.shift_m / z) * self.colour_fx + colour_cx;
+            let c =
+                i64::from(truncate_i32(rx)) + i64::from(self.colour_row[i]) * COLOUR_WIDTH as i64;
+            if !(0..COLOUR_PIXELS as i64).contains(&c) {
+                s.colour_index[i] = -1;
+                continue;
+            }
+            s.colour_index[i] = c as i32;
+            // The window is in the linear index: ±2 around c in rows c−1920,
+            // c and c+1920 (the SDK's; at a row's end it wraps). In the
+            // padded map it starts at c − FILTER_MARGIN + FILTER_MARGIN.
+            let first = c as usize;
+            for r in 0..=2 * FILTER_HALF_HEIGHT {
+                let start = first + r * COLOUR_WIDTH;
+                for v in &mut s.filter_z[start..start + 2 * FILTER_HALF_WIDTH + 1] {
+                    if z < *v {
+                        *v = z;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The distorted position of undistorted depth pixel (x, y): the lens
+/// model (radial k1–k3, tangential p1, p2), f32 in libfreenect2's order.
+fn distort_point(ir: &IrCameraParams, x: f32, y: f32) -> (f32, f32) {
+    let dx = (x - ir.cx) / ir.fx;
+    let dy = (y - ir.cy) / ir.fy;
+    let dx2 = dx * dx;
+    let dy2 = dy * dy;
+    let r2 = dx2 + dy2;
+    let dxdy2 = 2.0 * dx * dy;
+    let kr = 1.0 + ((ir.k3 * r2 + ir.k2) * r2 + ir.k1) * r2;
+    let mx = ir.fx * (dx * kr + ir.p2 * (r2 + 2.0 * dx2) + ir.p1 * dxdy2) + ir.cx;
+    let my = ir.fy * (dy * kr + ir.p1 * (r2 + 2.0 * dy2) + ir.p2 * dxdy2) + ir.cy;
+    (mx, my)
+}
+
+/// The SDK's depth-to-colour polynomials at depth pixel (x, y): the colour
+/// x before parallax (in colour focal lengths) and the colour row, f32 in
+/// libfreenect2's order.
+fn depth_to_colour(ir: &IrCameraParams, c: &ColourCameraParams, x: f32, y: f32) -> (f32, f32) {
+    let mx = (x - ir.cx) * DEPTH_Q;
+    let my = (y - ir.cy) * DEPTH_Q;
+    let poly = |x3y0: f32,
+                x0y3: f32,
+                x2y1: f32,
+                x1y2: f32,
+                x2y0: f32,
+                x0y2: f32,
+                x1y1: f32,
+                x1y0: f32,
+                x0y1: f32,
+                x0y0: f32| {
+        mx * mx * mx * x3y0
+            + my * my * my * x0y3
+            + mx * mx * my * x2y1
+            + my * my * mx * x1y2
+            + mx * mx * x2y0
+            + my * my * x0y2
+            + mx * my * x1y1
+            + mx * x1y0
+            + my * x0y1
+            + x0y0
+    };
+    let wx = poly(
+        c.mx_x3y0, c.mx_x0y3, c.mx_x2y1, c.mx_x1y2, c.mx_x2y0, c.mx_x0y2, c.mx_x1y1, c.mx_x1y0,
+        c.mx_x0y1, c.mx_x0y0,
+    );
+    let wy = poly(
+        c.my_x3y0, c.my_x0y3, c.my_x2y1, c.my_x1y2, c.my_x2y0, c.my_x0y2, c.my_x1y1, c.my_x1y0,
+        c.my_x0y1, c.my_x0y0,
+    );
+    let rx = wx / (c.fx * COLOUR_Q) - c.shift_m / c.shift_d;
+    let ry = wy / COLOUR_Q + c.cy;
+    (rx, ry)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synthetic::{synthetic_camera_params, synthetic_colour_bgrx, synthetic_depth_mm};
+
+    #[test]
+    fn wrong_buffer_sizes_are_errors_naming_the_buffer() {
+        let (ir, colour) = synthetic_camera_params(1);
+        let registration = Registration::new(&ir, &colour);
+        let image = ColourImage::default();
+        let depth = vec![1000.0; PIXELS];
+        let mut undistorted = vec![0.0; PIXELS];
+        let mut registered = vec![[0u8; 4]; PIXELS];
+        let message = registration
+            .apply(&image, &depth[1..], &mut undistorted, &mut registered)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            message,
+            format!("depth: {} pixels, need {PIXELS} (512 × 424)", PIXELS - 1)
+        );
+        let message = registration
+            .apply(&image, &depth, &mut undistorted, &mut registered[..10])
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            message,
+            format!("registered colour: 10 pixels, need {PIXELS} (512 × 424)")
+        );
+    }
+
+    #[test]
+    fn colour_comes_from_the_mapped_pixel_and_occluded_pixels_get_none() {
+        let (ir, colour) = synthetic_camera_params(2);
+        let registration = Registration::new(&ir, &colour);
+        let image = ColourImage::from_bgrx(synthetic_colour_bgrx(2)).unwrap();
+        let depth = synthetic_depth_mm(2);
+        let mut undistorted = vec![0.0; PIXELS];
+        let mut registered = vec![[0u8; 4]; PIXELS];
+        registration
+            .apply(&image, &depth, &mut undistorted, &mut registered)
+            .unwrap();
+        let coloured = registered.iter().filter(|p| p[3] == 255).count();
+        let with_depth = undistorted.iter().filter(|&&z| z > 0.0).count();
+        // The colour camera sees the middle 80 % or so of the depth rows.
+        assert!(
+            coloured > with_depth / 2 && coloured < with_depth,
+            "{coloured} of {with_depth}"
+        );
+        // Just right of the near box (x 150..230, 0.6 m) the wall (≈3 m) is
+        // hidden from the colour camera, which sits to the side: a strip of
+        // pixels with depth and without colour.
+        let row = 200 * WIDTH;
+        let hidden = (150..260)
+            .filter(|&x| undistorted[row + x] > 2000.0 && registered[row + x] == [0; 4])
+            .count();
+        assert!(hidden >= 10, "{hidden} hidden wall pixels beside the box");
+        // Undistortion moves pixels by at most a few (small distortion here).
+        let centre = 212 * WIDTH + 256;
+        assert!((undistorted[centre] - depth[centre]).abs() < 1e-3 || depth[centre] == 0.0);
+    }
+}
