@@ -97,6 +97,19 @@ pub fn colour_from_bgrx(bgrx: &[u32], out: &mut [Rgb8]) -> Result<(), WrongSize>
     Ok(())
 }
 
+/// The registered colour as `pcs-kinect2-decode` gives it (mirrored, one
+/// B, G, R, X array a pixel) into `out`, each row reversed.
+pub fn colour_from_bgrx_pixels(bgrx: &[[u8; 4]], out: &mut [Rgb8]) -> Result<(), WrongSize> {
+    check("the registered colour", bgrx.len())?;
+    check("the colour frame", out.len())?;
+    for (o, c) in out.chunks_exact_mut(WIDTH).zip(bgrx.chunks_exact(WIDTH)) {
+        for (o, &px) in o.iter_mut().zip(c.iter().rev()) {
+            *o = colour(px);
+        }
+    }
+    Ok(())
+}
+
 /// The pinhole of the frames [`depth_from_float`] writes, from the IR
 /// camera's `fx fy cx cy` (`getIrCameraParams`, pixels, of the mirrored
 /// image). libfreenect2 undistorts so that mirrored column `m` looks along

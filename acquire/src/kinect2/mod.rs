@@ -20,6 +20,7 @@
 pub mod convert;
 #[cfg(feature = "kinect2")]
 mod ffi;
+pub mod raw;
 
 /// libfreenect2's CPU depth processor alone, to time pcs's decoder against.
 #[cfg(feature = "kinect2")]

@@ -1,0 +1,337 @@
+//! A Kinect v2's raw data to a complete frame, in pcs: the one place that
+//! turns a raw depth packet, the colour JPEG that came with it and the
+//! device's tables and camera parameters into depth in mm and colour
+//! registered to it. The live source on `--pipeline pcs` and the replay
+//! of a raw recording both decode through [`RawDecoder`], so a recorded
+//! match decodes to what the live run sent.
+//!
+//! Steps, all in `pcs-kinect2-decode`: the depth decoder (libfreenect2's
+//! CPU depth processor's numbers, its `Config` with pcs's 0.5–8 m range),
+//! the JPEG decoder, and registration (libfreenect2's `Registration::apply`:
+//! undistorted depth, colour per depth pixel); then [`super::convert`]
+//! un-mirrors both into the frame as it does for libfreenect2's own
+//! pipelines. Plain Rust, built without the `kinect2` feature.
+//!
+//! What it is not: no USB, no file reading (the source gives the bytes),
+//! no pacing.
+
+use pcs_formats::kinect2_raw::RawHeader;
+use pcs_geometry::{Intrinsics, Rgb8};
+use pcs_kinect2_decode::{
+    ColourCameraParams, ColourDecoder, ColourImage, Config, Decoder, DepthIrFrame, DeviceTables,
+    IrCameraParams, Registration,
+};
+
+use super::convert::{self, PIXELS};
+
+/// A raw frame that cannot be decoded, naming the part.
+#[derive(Debug, thiserror::Error)]
+pub enum RawDecodeError {
+    #[error("{0}")]
+    Depth(#[from] pcs_kinect2_decode::DecodeError),
+    #[error("{0}")]
+    Colour(#[from] pcs_kinect2_decode::ColourError),
+    #[error("registration: {0}")]
+    Registration(#[from] pcs_kinect2_decode::RegistrationError),
+    #[error("{0}")]
+    Frame(#[from] convert::WrongSize),
+}
+
+/// libfreenect2's `IrCameraParams` from its fields in the raw format's
+/// order (`fx fy cx cy k1 k2 k3 p1 p2`).
+pub fn ir_params(p: &[f32; 9]) -> IrCameraParams {
+    let [fx, fy, cx, cy, k1, k2, k3, p1, p2] = *p;
+    IrCameraParams {
+        fx,
+        fy,
+        cx,
+        cy,
+        k1,
+        k2,
+        k3,
+        p1,
+        p2,
+    }
+}
+
+/// libfreenect2's `ColorCameraParams` from its fields in the raw format's
+/// order.
+pub fn colour_params(p: &[f32; 26]) -> ColourCameraParams {
+    let [
+        fx,
+        fy,
+        cx,
+        cy,
+        shift_d,
+        shift_m,
+        mx_x3y0,
+        mx_x0y3,
+        mx_x2y1,
+        mx_x1y2,
+        mx_x2y0,
+        mx_x0y2,
+        mx_x1y1,
+        mx_x1y0,
+        mx_x0y1,
+        mx_x0y0,
+        my_x3y0,
+        my_x0y3,
+        my_x2y1,
+        my_x1y2,
+        my_x2y0,
+        my_x0y2,
+        my_x1y1,
+        my_x1y0,
+        my_x0y1,
+        my_x0y0,
+    ] = *p;
+    ColourCameraParams {
+        fx,
+        fy,
+        cx,
+        cy,
+        shift_d,
+        shift_m,
+        mx_x3y0,
+        mx_x0y3,
+        mx_x2y1,
+        mx_x1y2,
+        mx_x2y0,
+        mx_x0y2,
+        mx_x1y1,
+        mx_x1y0,
+        mx_x0y1,
+        mx_x0y0,
+        my_x3y0,
+        my_x0y3,
+        my_x2y1,
+        my_x1y2,
+        my_x2y0,
+        my_x0y2,
+        my_x1y1,
+        my_x1y0,
+        my_x0y1,
+        my_x0y0,
+    }
+}
+
+/// The fields of `p` in the raw format's order, [`ir_params`]'s inverse.
+pub fn ir_fields(p: &IrCameraParams) -> [f32; 9] {
+    [p.fx, p.fy, p.cx, p.cy, p.k1, p.k2, p.k3, p.p1, p.p2]
+}
+
+/// The fields of `c` in the raw format's order, [`colour_params`]'s
+/// inverse.
+pub fn colour_fields(c: &ColourCameraParams) -> [f32; 26] {
+    [
+        c.fx, c.fy, c.cx, c.cy, c.shift_d, c.shift_m, c.mx_x3y0, c.mx_x0y3, c.mx_x2y1, c.mx_x1y2,
+        c.mx_x2y0, c.mx_x0y2, c.mx_x1y1, c.mx_x1y0, c.mx_x0y1, c.mx_x0y0, c.my_x3y0, c.my_x0y3,
+        c.my_x2y1, c.my_x1y2, c.my_x2y0, c.my_x0y2, c.my_x1y1, c.my_x1y0, c.my_x0y1, c.my_x0y0,
+    ]
+}
+
+/// A camera of `pcs_kinect2_decode::synthetic` (tables and parameters from
+/// `seed`) as a raw recording's header describes one: for tests and
+/// benchmarks without a Kinect v2.
+pub fn synthetic_camera(camera_id: u16, seed: u64) -> RawHeader {
+    let tables = pcs_kinect2_decode::synthetic::synthetic_tables(seed);
+    let (ir, colour) = pcs_kinect2_decode::synthetic::synthetic_camera_params(seed);
+    RawHeader {
+        camera_id,
+        ir_params: ir_fields(&ir),
+        colour_params: colour_fields(&colour),
+        p0_response: tables.p0_response,
+        x_table: tables.x_table,
+        z_table: tables.z_table,
+        lut: tables.lut,
+        serial: format!("synthetic-{seed}"),
+        firmware: String::new(),
+        description: format!("pcs_kinect2_decode::synthetic, seed {seed}"),
+    }
+}
+
+/// The decoders of one camera and the buffers between them.
+pub struct RawDecoder {
+    depth: Decoder,
+    colour: ColourDecoder,
+    /// A black image for frames without a JPEG (made when first needed).
+    no_colour: Option<ColourImage>,
+    registration: Registration,
+    intrinsics: Intrinsics,
+    decoded: DepthIrFrame,
+    undistorted_mm: Vec<f32>,
+    registered_bgrx: Vec<[u8; 4]>,
+}
+
+impl RawDecoder {
+    /// The decoders for the camera a raw recording's header (or a live
+    /// device, in the same form) describes. `Err` names the table or
+    /// parameter that is unusable.
+    pub fn new(camera: &RawHeader) -> Result<RawDecoder, String> {
+        let tables = DeviceTables::new(
+            &camera.p0_response,
+            &camera.x_table,
+            &camera.z_table,
+            &camera.lut,
+        )
+        .map_err(|e| format!("device tables: {e}"))?;
+        let ir = ir_params(&camera.ir_params);
+        let intrinsics = convert::intrinsics(ir.fx, ir.fy, ir.cx, ir.cy)?;
+        Ok(RawDecoder {
+            depth: Decoder::new(&tables, Config::default()),
+            colour: ColourDecoder::new(),
+            no_colour: None,
+            registration: Registration::new(&ir, &colour_params(&camera.colour_params)),
+            intrinsics,
+            decoded: DepthIrFrame::default(),
+            undistorted_mm: vec![0.0; PIXELS],
+            registered_bgrx: vec![[0; 4]; PIXELS],
+        })
+    }
+
+    /// The pinhole of the frames [`decode`](Self::decode) writes (the IR
+    /// camera's, un-mirrored as [`convert::intrinsics`] says).
+    pub fn intrinsics(&self) -> Intrinsics {
+        self.intrinsics
+    }
+
+    /// One frame: `packet` (a raw depth packet) and `jpeg` (its colour
+    /// JPEG; empty: no colour, every pixel black) into `depth_mm` and
+    /// `colour`, 512 × 424 each, as the live source writes them.
+    pub fn decode(
+        &mut self,
+        packet: &[u8],
+        jpeg: &[u8],
+        depth_mm: &mut [u16],
+        colour: &mut [Rgb8],
+    ) -> Result<(), RawDecodeError> {
+        self.depth.decode(packet, &mut self.decoded)?;
+        let image = if jpeg.is_empty() {
+            &*self.no_colour.get_or_insert_with(ColourImage::default)
+        } else {
+            self.colour.decode(jpeg)?
+        };
+        self.registration.apply(
+            image,
+            &self.decoded.depth_mm,
+            &mut self.undistorted_mm,
+            &mut self.registered_bgrx,
+        )?;
+        convert::depth_from_float(&self.undistorted_mm, depth_mm)?;
+        convert::colour_from_bgrx_pixels(&self.registered_bgrx, colour)?;
+        Ok(())
+    }
+
+    /// The depth decoder's output of the last frame (libfreenect2's
+    /// orientation, before registration), for comparing with it.
+    pub fn decoded_depth_mm(&self) -> &[f32] {
+        &self.decoded.depth_mm
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use pcs_kinect2_decode::synthetic::{
+        synthetic_camera_params, synthetic_packet, synthetic_tables,
+    };
+
+    use super::*;
+
+    #[test]
+    fn parameters_keep_libfreenect2s_field_order() {
+        let camera = synthetic_camera(1, 3);
+        let (ir, c) = synthetic_camera_params(3);
+        assert_eq!(ir_params(&camera.ir_params), ir);
+        assert_eq!(colour_params(&camera.colour_params), c);
+        assert_eq!(camera.ir_params[..4], [ir.fx, ir.fy, ir.cx, ir.cy]);
+        assert_eq!(camera.colour_params[4..6], [c.shift_d, c.shift_m]);
+        assert_eq!(camera.colour_params[25], c.my_x0y0);
+    }
+
+    #[test]
+    fn a_raw_frame_decodes_to_the_decoders_depth_registered_and_unmirrored() {
+        let camera = synthetic_camera(1, 7);
+        let mut decoder = RawDecoder::new(&camera).unwrap();
+        let tables = synthetic_tables(7);
+        let packet = synthetic_packet(&tables, 11);
+        let jpeg = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/colour-1920x1080.jpg"
+        ))
+        .unwrap();
+        let mut depth = vec![0u16; PIXELS];
+        let mut colour = vec![Rgb8::new(1, 2, 3); PIXELS];
+        decoder
+            .decode(&packet, &jpeg, &mut depth, &mut colour)
+            .unwrap();
+
+        // The same steps by hand: decoder, registration, un-mirroring.
+        let device = DeviceTables::new(
+            &tables.p0_response,
+            &tables.x_table,
+            &tables.z_table,
+            &tables.lut,
+        )
+        .unwrap();
+        let mut alone = Decoder::new(&device, Config::default());
+        let mut decoded = DepthIrFrame::default();
+        alone.decode(&packet, &mut decoded).unwrap();
+        assert_eq!(decoder.decoded_depth_mm(), &decoded.depth_mm[..]);
+        let (ir, c) = synthetic_camera_params(7);
+        let image = ColourDecoder::new().decode(&jpeg).unwrap().clone();
+        let mut undistorted = vec![0.0; PIXELS];
+        let mut registered = vec![[0u8; 4]; PIXELS];
+        Registration::new(&ir, &c)
+            .apply(&image, &decoded.depth_mm, &mut undistorted, &mut registered)
+            .unwrap();
+        let mut expected = vec![0u16; PIXELS];
+        convert::depth_from_float(&undistorted, &mut expected).unwrap();
+        assert_eq!(depth, expected);
+        let readings = depth.iter().filter(|&&d| d > 0).count();
+        assert!(readings > PIXELS / 2, "{readings} readings");
+        // Coloured where registration found a colour pixel, and only the
+        // fixture's tile colours (blue 230 − 7·tile ≥ 13, never 0).
+        let coloured = colour.iter().filter(|c| c.b > 0).count();
+        assert!(coloured > PIXELS / 4, "{coloured} coloured pixels");
+        for row in 0..convert::HEIGHT {
+            for u in 0..convert::WIDTH {
+                let mirrored = row * convert::WIDTH + convert::WIDTH - 1 - u;
+                let [b, g, r, _] = registered[mirrored];
+                assert_eq!(colour[row * convert::WIDTH + u], Rgb8::new(r, g, b));
+            }
+        }
+
+        // Without a JPEG: the same depth, no colour.
+        decoder
+            .decode(&packet, &[], &mut depth, &mut colour)
+            .unwrap();
+        assert_eq!(depth, expected);
+        assert!(colour.iter().all(|&c| c == Rgb8::new(0, 0, 0)));
+    }
+
+    #[test]
+    fn bad_parts_are_errors_naming_them() {
+        let mut camera = synthetic_camera(1, 1);
+        camera.lut.pop();
+        let e = RawDecoder::new(&camera).err().unwrap();
+        assert_eq!(e, "device tables: lookup table: 2047 entries, need 2048");
+        let mut camera = synthetic_camera(1, 1);
+        camera.ir_params[0] = 0.0;
+        let e = RawDecoder::new(&camera).err().unwrap();
+        assert!(e.contains("unusable IR intrinsics (fx 0"), "{e}");
+        let mut decoder = RawDecoder::new(&synthetic_camera(1, 1)).unwrap();
+        let (mut depth, mut colour) = (vec![0; PIXELS], vec![Rgb8::new(0, 0, 0); PIXELS]);
+        let packet = synthetic_packet(&synthetic_tables(1), 1);
+        let e = decoder
+            .decode(&packet[..1000], &[], &mut depth, &mut colour)
+            .unwrap_err();
+        assert!(
+            e.to_string().starts_with("raw depth packet: 1000 bytes"),
+            "{e}"
+        );
+        let e = decoder
+            .decode(&packet, b"not a jpeg", &mut depth, &mut colour)
+            .unwrap_err();
+        assert!(e.to_string().contains("colour JPEG (10 bytes)"), "{e}");
+    }
+}
