@@ -27,6 +27,7 @@ pub mod kinect1;
 pub mod kinect2;
 pub mod mcap;
 mod pacing;
+pub mod raw_replay;
 pub mod replay;
 
 use std::path::PathBuf;
@@ -434,12 +435,7 @@ impl AcquireArgs {
                 let path = self.recording.as_deref().ok_or_else(|| {
                     anyhow::anyhow!("--source replay: needs --recording FILE (made by pcs record)")
                 })?;
-                Ok(Box::new(replay::ReplaySource::open(
-                    path,
-                    self.looping,
-                    calibration.as_ref(),
-                    "--calibration",
-                )?))
+                replay::open(path, self.looping, calibration.as_ref(), "--calibration")
             }
             SourceKind::Images => {
                 if !(self.depth_scale.is_finite() && self.depth_scale > 0.0) {

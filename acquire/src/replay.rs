@@ -1,6 +1,7 @@
 //! The replay source: plays a pcs recording (`pcs record`,
 //! `docs/RECORDING.md`) back into the pipeline with the recorded sequence
 //! numbers, so replay → publish sends the datagrams the live run sent.
+//! [`open`] hands a raw Kinect v2 recording to [`crate::raw_replay`].
 //!
 //! Paced at the recording's frame rate (its header's, or when that is 0 the
 //! interval between its first two capture times), or as fast as the stages
@@ -8,7 +9,7 @@
 //! seeking, or slowing down / speeding up beyond `--fps`.
 
 use std::fs::File;
-use std::io::BufReader;
+use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -41,6 +42,34 @@ pub(crate) fn pace_of(capture_times_ns: &[u64]) -> Duration {
     } else {
         FALLBACK_INTERVAL
     }
+}
+
+/// The replay source of `path`: a raw Kinect v2 recording
+/// ([`crate::raw_replay`], decoded as it plays) when the file starts with
+/// that format's magic, else a pcs recording ([`ReplaySource`]).
+pub fn open(
+    path: &Path,
+    looping: bool,
+    calibration: Option<&CalibrationFile>,
+    calibration_option: &str,
+) -> anyhow::Result<Box<dyn Source>> {
+    let mut start = Vec::new();
+    // A file too short or unreadable here is left for the reader to name.
+    let _ = File::open(path).and_then(|f| std::io::Read::take(f, 8).read_to_end(&mut start));
+    if pcs_formats::kinect2_raw::is_raw_recording(&start) {
+        return Ok(Box::new(crate::raw_replay::RawReplaySource::open(
+            path,
+            looping,
+            calibration,
+            calibration_option,
+        )?));
+    }
+    Ok(Box::new(ReplaySource::open(
+        path,
+        looping,
+        calibration,
+        calibration_option,
+    )?))
 }
 
 /// A recording played as a camera.
