@@ -15,7 +15,7 @@
 //! What it is not: no USB, no file reading (the source gives the bytes),
 //! no pacing.
 
-use pcs_formats::kinect2_raw::RawHeader;
+use pcs_formats::kinect2_raw::{RawFrameInfo, RawHeader, RawRecordingWriter};
 use pcs_geometry::{Intrinsics, Rgb8};
 use pcs_kinect2_decode::{
     ColourCameraParams, ColourDecoder, ColourImage, Config, Decoder, DepthIrFrame, DeviceTables,
@@ -229,6 +229,130 @@ impl RawDecoder {
     }
 }
 
+/// Frames a [`RawRecorder`] holds for its writer before it drops one
+/// (about 0.3 s at 30 fps, 30 MB).
+pub const RECORD_QUEUE_FRAMES: usize = 10;
+
+/// One frame on its way to the disk, its buffers reused.
+#[derive(Default)]
+struct Queued {
+    info: RawFrameInfo,
+    packet: Vec<u8>,
+    jpeg: Vec<u8>,
+}
+
+/// `--record-raw`: a raw recording written by a thread of its own, so a
+/// slow disk never holds the camera's frames back; frames it cannot take
+/// in time are dropped from the recording and counted. After a failed
+/// write (a full disk) the file is cut back to its last whole frame and
+/// recording stops; the camera goes on.
+pub struct RawRecorder {
+    to_writer: Option<std::sync::mpsc::SyncSender<Queued>>,
+    spare: std::sync::mpsc::Receiver<Queued>,
+    writer: Option<std::thread::JoinHandle<Result<u64, String>>>,
+    dropped: u64,
+    file: std::path::PathBuf,
+}
+
+impl RawRecorder {
+    /// Creates `path` (refused if it exists, unless `overwrite`) with the
+    /// camera's tables and parameters, and starts its writer.
+    pub fn create(
+        path: &std::path::Path,
+        camera: &RawHeader,
+        overwrite: bool,
+    ) -> Result<RawRecorder, String> {
+        let mut out =
+            RawRecordingWriter::create(path, camera, overwrite).map_err(|e| e.to_string())?;
+        let (to_writer, queue) = std::sync::mpsc::sync_channel::<Queued>(RECORD_QUEUE_FRAMES);
+        let (give_back, spare) = std::sync::mpsc::channel::<Queued>();
+        let writer = std::thread::Builder::new()
+            .name("record-raw".into())
+            .spawn(move || {
+                for frame in queue {
+                    if let Err(e) = out.append(&frame.info, &frame.packet, &frame.jpeg) {
+                        let kept = out.cut_back().map_err(|c| format!("{e}; then {c}"))?;
+                        return Err(format!(
+                            "{e}; recording stopped, cut back to its last whole frame ({kept} frames kept)"
+                        ));
+                    }
+                    let _ = give_back.send(frame);
+                }
+                let frames = out.frames();
+                out.finish().map_err(|e| e.to_string())?;
+                Ok(frames)
+            })
+            .map_err(|e| format!("--record-raw {}: cannot start its writer: {e}", path.display()))?;
+        Ok(RawRecorder {
+            to_writer: Some(to_writer),
+            spare,
+            writer: Some(writer),
+            dropped: 0,
+            file: path.to_owned(),
+        })
+    }
+
+    /// Queues one frame. `Err` once, when the writer has stopped on a
+    /// failed write (the message says why and what was kept); the frames
+    /// after are not recorded.
+    pub fn record(
+        &mut self,
+        info: &RawFrameInfo,
+        packet: &[u8],
+        jpeg: &[u8],
+    ) -> Result<(), String> {
+        let Some(to_writer) = &self.to_writer else {
+            return Ok(());
+        };
+        let mut frame = self.spare.try_recv().unwrap_or_default();
+        frame.info = *info;
+        frame.packet.clear();
+        frame.packet.extend_from_slice(packet);
+        frame.jpeg.clear();
+        frame.jpeg.extend_from_slice(jpeg);
+        match to_writer.try_send(frame) {
+            Ok(()) => Ok(()),
+            Err(std::sync::mpsc::TrySendError::Full(_)) => {
+                self.dropped += 1;
+                Ok(())
+            }
+            Err(std::sync::mpsc::TrySendError::Disconnected(_)) => {
+                self.to_writer = None;
+                Err(self.join().err().unwrap_or_default())
+            }
+        }
+    }
+
+    /// Frames dropped because the writer was behind.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+
+    fn join(&mut self) -> Result<u64, String> {
+        let result = match self.writer.take() {
+            Some(w) => w
+                .join()
+                .unwrap_or_else(|_| Err("its writer panicked".into())),
+            None => Ok(0),
+        };
+        result.map_err(|e| format!("--record-raw {}: {e}", self.file.display()))
+    }
+
+    /// Writes what is queued and closes the file; the frames written.
+    pub fn finish(mut self) -> Result<u64, String> {
+        self.to_writer = None;
+        self.join()
+    }
+}
+
+impl Drop for RawRecorder {
+    fn drop(&mut self) {
+        // What is queued is written and the file closed whole.
+        self.to_writer = None;
+        let _ = self.join();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use pcs_kinect2_decode::synthetic::{
@@ -333,5 +457,40 @@ mod tests {
             .decode(&packet, b"not a jpeg", &mut depth, &mut colour)
             .unwrap_err();
         assert!(e.to_string().contains("colour JPEG (10 bytes)"), "{e}");
+    }
+
+    #[test]
+    fn the_recorder_writes_every_frame_it_keeps_up_with_and_closes_whole() {
+        let dir = std::env::temp_dir().join(format!("pcs-record-raw-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("rec.pcsraw");
+        let camera = synthetic_camera(4, 2);
+        let packet = synthetic_packet(&synthetic_tables(2), 0);
+        let mut recorder = RawRecorder::create(&path, &camera, false).unwrap();
+        let mut sent = 0u64;
+        for i in 0..5u64 {
+            let info = RawFrameInfo {
+                seq: i,
+                ..RawFrameInfo::default()
+            };
+            recorder.record(&info, &packet, b"jpeg bytes").unwrap();
+            sent += 1;
+            // Paced as a camera is, so none is dropped.
+            std::thread::sleep(std::time::Duration::from_millis(30));
+        }
+        assert_eq!(recorder.dropped(), 0);
+        assert_eq!(recorder.finish().unwrap(), sent);
+        let mut reader = pcs_formats::kinect2_raw::RawRecordingReader::open(&path).unwrap();
+        assert_eq!(reader.header(), &camera);
+        let mut seqs = Vec::new();
+        while let Some(f) = reader.next_frame().unwrap() {
+            assert_eq!(f.depth_packet, packet);
+            assert_eq!(f.jpeg, b"jpeg bytes");
+            seqs.push(f.info.seq);
+        }
+        assert_eq!(seqs, [0, 1, 2, 3, 4]);
+        let e = RawRecorder::create(&path, &camera, false).err().unwrap();
+        assert!(e.contains("rec.pcsraw") && e.contains("create"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
