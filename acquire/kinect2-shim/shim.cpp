@@ -3,7 +3,8 @@
 // feature, against the libfreenect2 pkg-config finds (`freenect2`).
 //
 // What it is for: the few libfreenect2 calls acquire needs (enumerate, open
-// with a pipeline, wait for a synchronised frame, register it), behind
+// with a pipeline, wait for a synchronised frame, register it; or, on the
+// pcs pipeline, hand out the raw packets, JPEGs and device tables), behind
 // plain C types so the Rust side needs no C++ knowledge. What it is not: no
 // conversion to pcs's frame format, no retry policy (acquire's
 // `--reconnect` reopens), no threads of its own (libfreenect2 runs its USB
@@ -86,6 +87,7 @@ const char *pipeline_name(int pipeline) {
     case PCS_K2_PIPELINE_GL: return "gl";
     case PCS_K2_PIPELINE_CL: return "cl";
     case PCS_K2_PIPELINE_CUDA: return "cuda";
+    case PCS_K2_PIPELINE_PCS: return "pcs";
     default: return "?";
     }
 }
@@ -95,6 +97,7 @@ const char *pipeline_name(int pipeline) {
 libfreenect2::PacketPipeline *make_pipeline(int pipeline) {
     switch (pipeline) {
     case PCS_K2_PIPELINE_CPU: return new libfreenect2::CpuPacketPipeline();
+    case PCS_K2_PIPELINE_PCS: return new libfreenect2::DumpPacketPipeline();
 #ifdef LIBFREENECT2_WITH_OPENGL_SUPPORT
     case PCS_K2_PIPELINE_GL: return new libfreenect2::OpenGLPacketPipeline();
 #endif
@@ -125,6 +128,9 @@ struct pcs_k2_device {
     libfreenect2::Freenect2Device *device = nullptr;
     std::unique_ptr<libfreenect2::SyncMultiFrameListener> listener;
     std::unique_ptr<libfreenect2::Registration> registration;
+    // On PCS_K2_PIPELINE_PCS, the device's pipeline (owned by the device).
+    libfreenect2::DumpPacketPipeline *dump = nullptr;
+    pcs_k2_camera_params params{};
     pcs_k2_device_info info{};
     pcs_k2_intrinsics intrinsics{};
     bool started = false;
@@ -139,7 +145,7 @@ struct pcs_k2_device {
 };
 
 extern "C" uint32_t pcs_k2_pipelines_built(void) {
-    uint32_t bits = 1u << PCS_K2_PIPELINE_CPU;
+    uint32_t bits = (1u << PCS_K2_PIPELINE_CPU) | (1u << PCS_K2_PIPELINE_PCS);
 #ifdef LIBFREENECT2_WITH_OPENGL_SUPPORT
     bits |= 1u << PCS_K2_PIPELINE_GL;
 #endif
@@ -204,6 +210,8 @@ extern "C" pcs_k2_device *pcs_k2_open(const char *serial, int pipeline, float ma
             }
         }
         libfreenect2::PacketPipeline *p = make_pipeline(pipeline);
+        if (pipeline == PCS_K2_PIPELINE_PCS)
+            k2->dump = static_cast<libfreenect2::DumpPacketPipeline *>(p);
         // openDevice owns (and frees) the pipeline whatever it returns.
         k2->device = wanted.empty() ? k2->context->openDefaultDevice(p)
                                     : k2->context->openDevice(wanted, p);
@@ -231,8 +239,21 @@ extern "C" pcs_k2_device *pcs_k2_open(const char *serial, int pipeline, float ma
         k2->started = true;
         // The factory parameters are read from the device during start.
         libfreenect2::Freenect2Device::IrCameraParams ir = k2->device->getIrCameraParams();
-        k2->registration = std::make_unique<libfreenect2::Registration>(
-            ir, k2->device->getColorCameraParams());
+        libfreenect2::Freenect2Device::ColorCameraParams colour =
+            k2->device->getColorCameraParams();
+        // pcs registers the raw pipeline's frames itself.
+        if (k2->dump == nullptr)
+            k2->registration = std::make_unique<libfreenect2::Registration>(ir, colour);
+        const float ir_fields[9] = {ir.fx, ir.fy, ir.cx, ir.cy, ir.k1, ir.k2, ir.k3, ir.p1, ir.p2};
+        const float colour_fields[26] = {
+            colour.fx,      colour.fy,      colour.cx,      colour.cy,      colour.shift_d,
+            colour.shift_m, colour.mx_x3y0, colour.mx_x0y3, colour.mx_x2y1, colour.mx_x1y2,
+            colour.mx_x2y0, colour.mx_x0y2, colour.mx_x1y1, colour.mx_x1y0, colour.mx_x0y1,
+            colour.mx_x0y0, colour.my_x3y0, colour.my_x0y3, colour.my_x2y1, colour.my_x1y2,
+            colour.my_x2y0, colour.my_x0y2, colour.my_x1y1, colour.my_x1y0, colour.my_x0y1,
+            colour.my_x0y0};
+        std::memcpy(k2->params.ir, ir_fields, sizeof ir_fields);
+        std::memcpy(k2->params.colour, colour_fields, sizeof colour_fields);
         put(k2->info.serial, sizeof k2->info.serial, k2->device->getSerialNumber());
         put(k2->info.firmware, sizeof k2->info.firmware, k2->device->getFirmwareVersion());
         k2->intrinsics = pcs_k2_intrinsics{ir.fx, ir.fy, ir.cx, ir.cy};
@@ -254,6 +275,10 @@ extern "C" void pcs_k2_describe(const pcs_k2_device *device, pcs_k2_device_info 
 extern "C" int pcs_k2_read(pcs_k2_device *device, int timeout_ms, float *depth_mm,
                            uint32_t *bgrx, uint32_t *device_timestamp, uint32_t *sequence,
                            char *err, size_t err_len) {
+    if (device->registration == nullptr) {
+        put(err, err_len, "pcs_k2_read on the pcs pipeline: read raw frames with pcs_k2_read_raw");
+        return -1;
+    }
     try {
         libfreenect2::FrameMap frames;
         if (!device->listener->waitForNewFrame(frames, timeout_ms)) return 1;
@@ -287,6 +312,102 @@ extern "C" int pcs_k2_read(pcs_k2_device *device, int timeout_ms, float *depth_m
         put(err, err_len, std::string("libfreenect2: ") + e.what());
     } catch (...) {
         put(err, err_len, "libfreenect2: unknown C++ exception while reading a frame");
+    }
+    return -1;
+}
+
+extern "C" void pcs_k2_camera_params_of(const pcs_k2_device *device,
+                                        pcs_k2_camera_params *params) {
+    *params = device->params;
+}
+
+extern "C" int pcs_k2_raw_tables(const pcs_k2_device *device, uint8_t *p0, size_t p0_capacity,
+                                 size_t *p0_len, float *x_table, float *z_table, int16_t *lut,
+                                 char *err, size_t err_len) {
+    if (device->dump == nullptr) {
+        put(err, err_len, "the device tables are only handed out on the pcs pipeline");
+        return -1;
+    }
+    try {
+        size_t len = 0, x_len = 0, z_len = 0, lut_len = 0;
+        const unsigned char *p0_data = device->dump->getDepthP0Tables(&len);
+        const float *x = device->dump->getDepthXTable(&x_len);
+        const float *z = device->dump->getDepthZTable(&z_len);
+        const short *l = device->dump->getDepthLookupTable(&lut_len);
+        const size_t pixels = PCS_K2_WIDTH * PCS_K2_HEIGHT;
+        if (p0_data == nullptr || x == nullptr || z == nullptr || l == nullptr) {
+            put(err, err_len, "libfreenect2 has not loaded the device tables (device not started?)");
+            return -1;
+        }
+        if (len > p0_capacity || x_len != pixels || z_len != pixels ||
+            lut_len != PCS_K2_LUT_ENTRIES) {
+            put(err, err_len,
+                "libfreenect2's device tables have unexpected sizes: P0 " + std::to_string(len) +
+                    " bytes (room for " + std::to_string(p0_capacity) + "), x " +
+                    std::to_string(x_len) + ", z " + std::to_string(z_len) + ", lookup " +
+                    std::to_string(lut_len) + " entries");
+            return -1;
+        }
+        std::memcpy(p0, p0_data, len);
+        std::memcpy(x_table, x, pixels * sizeof(float));
+        std::memcpy(z_table, z, pixels * sizeof(float));
+        std::memcpy(lut, l, PCS_K2_LUT_ENTRIES * sizeof(short));
+        *p0_len = len;
+        return 0;
+    } catch (const std::exception &e) {
+        put(err, err_len, std::string("libfreenect2: ") + e.what());
+    } catch (...) {
+        put(err, err_len, "libfreenect2: unknown C++ exception while reading the device tables");
+    }
+    return -1;
+}
+
+extern "C" int pcs_k2_read_raw(pcs_k2_device *device, int timeout_ms, uint8_t *packet,
+                               uint8_t *jpeg, size_t jpeg_capacity, size_t *jpeg_len,
+                               pcs_k2_raw_info *info, char *err, size_t err_len) {
+    if (device->dump == nullptr) {
+        put(err, err_len, "pcs_k2_read_raw is only for the pcs pipeline");
+        return -1;
+    }
+    try {
+        libfreenect2::FrameMap frames;
+        if (!device->listener->waitForNewFrame(frames, timeout_ms)) return 1;
+        libfreenect2::Frame *colour = frames[libfreenect2::Frame::Color];
+        libfreenect2::Frame *depth = frames[libfreenect2::Frame::Depth];
+        // DumpPacketPipeline's frames are 1 × 1 with bytes_per_pixel the
+        // length of the packet or JPEG.
+        std::string wrong;
+        if (colour == nullptr || depth == nullptr || colour->format != libfreenect2::Frame::Raw ||
+            depth->format != libfreenect2::Frame::Raw) {
+            wrong = "libfreenect2 delivered an incomplete frame or one that is not raw";
+        } else if (depth->bytes_per_pixel != PCS_K2_DEPTH_PACKET_BYTES) {
+            wrong = "a raw depth packet of " + std::to_string(depth->bytes_per_pixel) +
+                    " bytes, expected " + std::to_string(PCS_K2_DEPTH_PACKET_BYTES);
+        } else if (colour->bytes_per_pixel > jpeg_capacity) {
+            wrong = "a colour JPEG of " + std::to_string(colour->bytes_per_pixel) +
+                    " bytes, more than the " + std::to_string(jpeg_capacity) + " expected";
+        }
+        if (!wrong.empty()) {
+            device->listener->release(frames);
+            put(err, err_len, wrong);
+            return -1;
+        }
+        std::memcpy(packet, depth->data, PCS_K2_DEPTH_PACKET_BYTES);
+        std::memcpy(jpeg, colour->data, colour->bytes_per_pixel);
+        *jpeg_len = colour->bytes_per_pixel;
+        info->depth_timestamp = depth->timestamp;
+        info->depth_sequence = depth->sequence;
+        info->colour_timestamp = colour->timestamp;
+        info->colour_sequence = colour->sequence;
+        info->exposure = colour->exposure;
+        info->gain = colour->gain;
+        info->gamma = colour->gamma;
+        device->listener->release(frames);
+        return 0;
+    } catch (const std::exception &e) {
+        put(err, err_len, std::string("libfreenect2: ") + e.what());
+    } catch (...) {
+        put(err, err_len, "libfreenect2: unknown C++ exception while reading a raw frame");
     }
     return -1;
 }

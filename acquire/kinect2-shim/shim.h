@@ -29,6 +29,14 @@ extern "C" {
 #define PCS_K2_PIPELINE_GL 1
 #define PCS_K2_PIPELINE_CL 2
 #define PCS_K2_PIPELINE_CUDA 3
+/* libfreenect2's DumpPacketPipeline: raw depth packets and colour JPEGs,
+ * decoded by pcs (pcs_k2_read_raw); always built. */
+#define PCS_K2_PIPELINE_PCS 4
+
+/* Bytes of a raw depth packet: ten 512×424 images of 11-bit codes. */
+#define PCS_K2_DEPTH_PACKET_BYTES (10 * PCS_K2_WIDTH * PCS_K2_HEIGHT * 11 / 8)
+/* Entries of the depth lookup table. */
+#define PCS_K2_LUT_ENTRIES 2048
 
 /* Capacity of the strings of a device's description, NUL included. */
 #define PCS_K2_TEXT 64
@@ -60,7 +68,9 @@ uint32_t pcs_k2_pipelines_built(void);
 int pcs_k2_list(pcs_k2_device_info *out, int capacity, char *err, size_t err_len);
 
 /* Opens the device with serial `serial` (NULL or "": the first one) on
- * `pipeline`, sets the depth range to [0.5 m, max_depth_m], starts colour
+ * `pipeline` (PCS_K2_PIPELINE_PCS: raw, read with pcs_k2_read_raw;
+ * otherwise decoded and registered by libfreenect2, read with
+ * pcs_k2_read), sets the depth range to [0.5 m, max_depth_m], starts colour
  * and depth. NULL on failure (no such device, pipeline not built, USB
  * error), with the reason in `err`. */
 pcs_k2_device *pcs_k2_open(const char *serial, int pipeline, float max_depth_m,
@@ -78,6 +88,46 @@ void pcs_k2_describe(const pcs_k2_device *device, pcs_k2_device_info *info,
  * 1 on timeout, -1 on error. */
 int pcs_k2_read(pcs_k2_device *device, int timeout_ms, float *depth_mm, uint32_t *bgrx,
                 uint32_t *device_timestamp, uint32_t *sequence, char *err, size_t err_len);
+
+/* libfreenect2's IrCameraParams (fx fy cx cy k1 k2 k3 p1 p2) and
+ * ColorCameraParams (fx fy cx cy shift_d shift_m mx_x3y0 … my_x0y0), each
+ * as floats in the order libfreenect2.hpp declares them. */
+typedef struct pcs_k2_camera_params {
+    float ir[9];
+    float colour[26];
+} pcs_k2_camera_params;
+
+/* The factory camera parameters of an open device (any pipeline). */
+void pcs_k2_camera_params_of(const pcs_k2_device *device, pcs_k2_camera_params *params);
+
+/* On PCS_K2_PIPELINE_PCS: the device's depth decoding tables, as the
+ * DumpPacketPipeline holds them after start: the P0 tables command
+ * response (`*p0_len` set to its length; fails if above `p0_capacity`),
+ * the x and z tables (PCS_K2_WIDTH × PCS_K2_HEIGHT floats each) and the
+ * lookup table (PCS_K2_LUT_ENTRIES). Returns 0, or -1 with the reason. */
+int pcs_k2_raw_tables(const pcs_k2_device *device, uint8_t *p0, size_t p0_capacity,
+                      size_t *p0_len, float *x_table, float *z_table, int16_t *lut, char *err,
+                      size_t err_len);
+
+/* What came with one raw frame. */
+typedef struct pcs_k2_raw_info {
+    uint32_t depth_timestamp; /* 0.125 ms ticks, wraps at 2^32 */
+    uint32_t depth_sequence;
+    uint32_t colour_timestamp;
+    uint32_t colour_sequence;
+    float exposure;
+    float gain;
+    float gamma;
+} pcs_k2_raw_info;
+
+/* On PCS_K2_PIPELINE_PCS: waits up to `timeout_ms` for a synchronised
+ * raw depth packet and colour JPEG, copies the packet into `packet`
+ * (PCS_K2_DEPTH_PACKET_BYTES; a packet of another length is an error) and
+ * the JPEG into `jpeg` (`*jpeg_len` its length; one above `jpeg_capacity`
+ * is an error). Returns 0 with a frame, 1 on timeout, -1 on error. */
+int pcs_k2_read_raw(pcs_k2_device *device, int timeout_ms, uint8_t *packet, uint8_t *jpeg,
+                    size_t jpeg_capacity, size_t *jpeg_len, pcs_k2_raw_info *info, char *err,
+                    size_t err_len);
 
 /* The last error or warning libfreenect2 logged in this process ("" if
  * none), for messages after a timeout. */

@@ -40,6 +40,7 @@ impl AcquireArgs {
             cy: None,
             serial: None,
             pipeline: None,
+            record_raw: None,
             index: None,
             instance: instance.to_owned(),
             reconnect: false,
@@ -80,6 +81,7 @@ impl AcquireArgs {
             cy,
             serial,
             pipeline,
+            record_raw,
             index,
             instance,
             reconnect,
@@ -113,6 +115,7 @@ impl AcquireArgs {
             .optional("--cy", shown(cy))
             .optional("--serial", serial.as_ref())
             .optional("--pipeline", pipeline.as_ref().map(value_name))
+            .optional("--record-raw", record_raw.as_ref())
             .optional("--index", shown(index))
             .option("--instance", instance)
             .flag("--reconnect", *reconnect)
@@ -195,7 +198,8 @@ mod tests {
             cx: Some(-0.25),
             cy: Some(212.0),
             serial: Some("-011054343347".into()),
-            pipeline: Some(PipelineArg::Cuda),
+            pipeline: Some(PipelineArg::Pcs),
+            record_raw: Some(PathBuf::from("match 1.pcsraw")),
             index: Some(3),
             instance: "run-2".into(),
             reconnect: true,

@@ -210,6 +210,9 @@ pub enum PipelineArg {
     Cl,
     /// CUDA.
     Cuda,
+    /// USB only (libfreenect2's `DumpPacketPipeline`): depth, colour and
+    /// registration decoded by pcs on the CPU; `--record-raw` needs it.
+    Pcs,
 }
 
 /// What the simulated camera looks at.
@@ -326,10 +329,17 @@ pub struct AcquireArgs {
     /// them; default: the first device).
     #[arg(long, value_name = "S")]
     pub serial: Option<String>,
-    /// `--source kinect2`: libfreenect2's depth processing pipeline
-    /// (default: the fastest this PC has).
+    /// `--source kinect2`: libfreenect2's depth processing pipeline, or
+    /// `pcs` (libfreenect2 for USB only, decoding in pcs) (default: the
+    /// fastest of libfreenect2's this PC has).
     #[arg(long, value_enum)]
     pub pipeline: Option<PipelineArg>,
+    /// `--source kinect2 --pipeline pcs`: also write the raw depth
+    /// packets, colour JPEGs, device tables and camera parameters to this
+    /// raw recording (docs/RECORDING.md), to decode the run again later
+    /// with `--source replay`; refused if it exists.
+    #[arg(long, value_name = "FILE")]
+    pub record_raw: Option<PathBuf>,
     /// `--source kinect1`: the device's index in libfreenect's list
     /// (`pcs devices`; default 0, the first).
     #[arg(long, value_name = "N")]
@@ -412,6 +422,15 @@ impl AcquireArgs {
         )?;
         given(self.serial.is_some(), "--serial", &["kinect2"])?;
         given(self.pipeline.is_some(), "--pipeline", &["kinect2"])?;
+        given(self.record_raw.is_some(), "--record-raw", &["kinect2"])?;
+        if let Some(path) = &self.record_raw
+            && self.pipeline != Some(PipelineArg::Pcs)
+        {
+            anyhow::bail!(
+                "--record-raw {}: needs --pipeline pcs (only it hands out the raw packets)",
+                path.display()
+            );
+        }
         given(self.index.is_some(), "--index", &["kinect1"])?;
         Ok(())
     }
@@ -623,6 +642,14 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
                 _ => e,
             })
     };
+    if let Some(path) = &args.record_raw
+        && path.exists()
+    {
+        anyhow::bail!(
+            "--record-raw {}: exists; a raw recording is never overwritten",
+            path.display()
+        );
+    }
     let mut source = open()?;
     let intrinsics = source.intrinsics();
     intrinsics

@@ -43,8 +43,53 @@ struct RawDevice {
     _opaque: [u8; 0],
 }
 
+/// `pcs_k2_camera_params`: libfreenect2's `IrCameraParams` and
+/// `ColorCameraParams`, each field in its declared order.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraParams {
+    pub ir: [f32; 9],
+    pub colour: [f32; 26],
+}
+
+/// `pcs_k2_raw_info`: the stamps that came with one raw frame.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RawFrameStamps {
+    pub depth_timestamp: u32,
+    pub depth_sequence: u32,
+    pub colour_timestamp: u32,
+    pub colour_sequence: u32,
+    pub exposure: f32,
+    pub gain: f32,
+    pub gamma: f32,
+}
+
 unsafe extern "C" {
     fn pcs_k2_pipelines_built() -> u32;
+    fn pcs_k2_camera_params_of(device: *const RawDevice, params: *mut CameraParams);
+    fn pcs_k2_raw_tables(
+        device: *const RawDevice,
+        p0: *mut u8,
+        p0_capacity: usize,
+        p0_len: *mut usize,
+        x_table: *mut f32,
+        z_table: *mut f32,
+        lut: *mut i16,
+        err: *mut c_char,
+        err_len: usize,
+    ) -> c_int;
+    fn pcs_k2_read_raw(
+        device: *mut RawDevice,
+        timeout_ms: c_int,
+        packet: *mut u8,
+        jpeg: *mut u8,
+        jpeg_capacity: usize,
+        jpeg_len: *mut usize,
+        info: *mut RawFrameStamps,
+        err: *mut c_char,
+        err_len: usize,
+    ) -> c_int;
     fn pcs_k2_list(out: *mut RawInfo, capacity: c_int, err: *mut c_char, err_len: usize) -> c_int;
     fn pcs_k2_open(
         serial: *const c_char,
@@ -94,9 +139,14 @@ struct RawCpuDepth {
 
 /// Bytes of a raw depth packet (ten 512×424 sub-images of 11 bits), what
 /// libfreenect2's depth processor reads.
-const DEPTH_PACKET_BYTES: usize = 10 * PIXELS * 11 / 8;
+pub const DEPTH_PACKET_BYTES: usize = 10 * PIXELS * 11 / 8;
 /// Entries of the depth lookup table.
 const LUT_ENTRIES: usize = 2048;
+/// Room for the P0 tables command response (1 302 572 bytes as
+/// libfreenect2 declares it; the raw format takes up to 2 MiB).
+const P0_CAPACITY: usize = pcs_formats::kinect2_raw::P0_TABLES_MAX_BYTES;
+/// Room for a colour JPEG: libfreenect2's colour frame buffer.
+pub const JPEG_CAPACITY: usize = pcs_formats::kinect2_raw::MAX_JPEG_BYTES;
 
 /// libfreenect2's CPU depth processor loaded with given tables, to time it
 /// (`pcs bench --kinect2-decode`); freed on drop.
@@ -187,6 +237,8 @@ pub enum Pipeline {
     Gl = 1,
     Cl = 2,
     Cuda = 3,
+    /// libfreenect2's `DumpPacketPipeline`: raw packets, decoded by pcs.
+    Pcs = 4,
 }
 
 impl Pipeline {
@@ -248,6 +300,22 @@ pub fn list() -> Result<Vec<Described>, String> {
             firmware: text(&i.firmware),
         })
         .collect())
+}
+
+/// The device tables as libfreenect2's `DumpPacketPipeline` hands them out.
+pub struct Tables {
+    pub p0_response: Vec<u8>,
+    pub x_table: Vec<f32>,
+    pub z_table: Vec<f32>,
+    pub lut: Vec<i16>,
+}
+
+/// What one raw read gave.
+pub enum ReadRaw {
+    /// A frame: the packet and JPEG buffers hold it.
+    Frame(RawFrameStamps),
+    /// None within the timeout.
+    Timeout,
 }
 
 /// What one read gave.
@@ -357,6 +425,109 @@ impl Device {
     }
 }
 
+impl Device {
+    /// The factory IR and colour camera parameters (read when it started).
+    pub fn camera_params(&self) -> CameraParams {
+        let mut params = CameraParams {
+            ir: [0.0; 9],
+            colour: [0.0; 26],
+        };
+        // SAFETY: `self.raw` is open; `params` is a live value of the C
+        // layout of `pcs_k2_camera_params` (checked below), only written.
+        unsafe { pcs_k2_camera_params_of(self.raw, &mut params) };
+        params
+    }
+
+    /// On [`Pipeline::Pcs`]: the device's decoding tables.
+    pub fn raw_tables(&self) -> Result<Tables, String> {
+        let mut tables = Tables {
+            p0_response: vec![0; P0_CAPACITY],
+            x_table: vec![0.0; PIXELS],
+            z_table: vec![0.0; PIXELS],
+            lut: vec![0; LUT_ENTRIES],
+        };
+        let mut p0_len = 0usize;
+        let mut err = [0 as c_char; ERROR_CAPACITY];
+        // SAFETY: `self.raw` is open; `p0_response` holds P0_CAPACITY
+        // bytes, passed as its capacity (the shim refuses a longer
+        // response), the x and z tables PIXELS floats and `lut`
+        // LUT_ENTRIES, what the shim copies; `err` is ERROR_CAPACITY
+        // bytes. The shim keeps no pointer.
+        let got = unsafe {
+            pcs_k2_raw_tables(
+                self.raw,
+                tables.p0_response.as_mut_ptr(),
+                tables.p0_response.len(),
+                &mut p0_len,
+                tables.x_table.as_mut_ptr(),
+                tables.z_table.as_mut_ptr(),
+                tables.lut.as_mut_ptr(),
+                err.as_mut_ptr(),
+                err.len(),
+            )
+        };
+        if got != 0 {
+            return Err(text(&err));
+        }
+        tables.p0_response.truncate(p0_len);
+        Ok(tables)
+    }
+
+    /// On [`Pipeline::Pcs`]: waits up to `timeout` for a raw depth packet
+    /// into `packet` (exactly [`DEPTH_PACKET_BYTES`]) and its colour JPEG
+    /// into `jpeg` (resized to its length; capacity [`JPEG_CAPACITY`]).
+    pub fn read_raw(
+        &mut self,
+        timeout: Duration,
+        packet: &mut [u8],
+        jpeg: &mut Vec<u8>,
+    ) -> Result<ReadRaw, String> {
+        if packet.len() != DEPTH_PACKET_BYTES {
+            return Err(format!(
+                "raw packet buffer of {} bytes, expected {DEPTH_PACKET_BYTES}",
+                packet.len()
+            ));
+        }
+        jpeg.resize(JPEG_CAPACITY, 0);
+        let mut jpeg_len = 0usize;
+        let mut info = RawFrameStamps::default();
+        let mut err = [0 as c_char; ERROR_CAPACITY];
+        let timeout_ms = c_int::try_from(timeout.as_millis()).unwrap_or(c_int::MAX);
+        // SAFETY: `self.raw` is open; `packet` holds DEPTH_PACKET_BYTES
+        // (checked above), what the shim copies; `jpeg` holds
+        // JPEG_CAPACITY bytes, passed as its capacity (a longer JPEG is
+        // refused); the other pointers are to live locals. The shim keeps
+        // none.
+        let got = unsafe {
+            pcs_k2_read_raw(
+                self.raw,
+                timeout_ms,
+                packet.as_mut_ptr(),
+                jpeg.as_mut_ptr(),
+                jpeg.len(),
+                &mut jpeg_len,
+                &mut info,
+                err.as_mut_ptr(),
+                err.len(),
+            )
+        };
+        match got {
+            0 => {
+                jpeg.truncate(jpeg_len);
+                Ok(ReadRaw::Frame(info))
+            }
+            1 => {
+                jpeg.clear();
+                Ok(ReadRaw::Timeout)
+            }
+            _ => {
+                jpeg.clear();
+                Err(text(&err))
+            }
+        }
+    }
+}
+
 impl Drop for Device {
     fn drop(&mut self) {
         // SAFETY: `self.raw` came from `pcs_k2_open` and is closed once,
@@ -377,6 +548,9 @@ pub fn last_log() -> String {
 // `pcs_k2_device_info` and `pcs_k2_intrinsics` as shim.h has them.
 const _: () = assert!(std::mem::size_of::<RawInfo>() == 2 * TEXT);
 const _: () = assert!(std::mem::size_of::<IrIntrinsics>() == 16);
+// `pcs_k2_camera_params` and `pcs_k2_raw_info` as shim.h has them.
+const _: () = assert!(std::mem::size_of::<CameraParams>() == 35 * 4);
+const _: () = assert!(std::mem::size_of::<RawFrameStamps>() == 7 * 4);
 
 #[cfg(test)]
 mod tests {
@@ -397,12 +571,17 @@ mod tests {
     #[test]
     fn the_linked_library_has_the_cpu_pipeline_and_sees_no_device_here() {
         assert!(Pipeline::Cpu.is_built());
+        assert!(Pipeline::Pcs.is_built(), "the raw pipeline is always built");
         // CI and this machine have no Kinect v2: a listing that works
         // lists none, and opening names what is missing.
         if let Ok(devices) = list()
             && devices.is_empty()
         {
             let e = Device::open(Some("000000000042"), Pipeline::Cpu, 8.0)
+                .err()
+                .expect("no device to open");
+            assert!(e.contains("no Kinect v2 connected"), "{e}");
+            let e = Device::open(None, Pipeline::Pcs, 8.0)
                 .err()
                 .expect("no device to open");
             assert!(e.contains("no Kinect v2 connected"), "{e}");

@@ -1,15 +1,20 @@
 //! The Kinect v2 source (`--source kinect2 [--serial S] [--pipeline
-//! cpu|gl|cl|cuda]`): a device read through libfreenect2, behind the
-//! `kinect2` feature. Each frame is 512 × 424: libfreenect2's undistorted
-//! depth in mm with the colour registered to it (`Registration::apply`),
-//! un-mirrored; the intrinsics are the device's own IR camera's
+//! cpu|gl|cl|cuda|pcs] [--record-raw FILE]`): a device read through
+//! libfreenect2, behind the `kinect2` feature. Each frame is 512 × 424:
+//! the undistorted depth in mm with the colour registered to it
+//! (`Registration::apply`), un-mirrored. On libfreenect2's pipelines
+//! (`cpu|gl|cl|cuda`) the library decodes and registers; on `--pipeline
+//! pcs` it only does USB (its `DumpPacketPipeline`: raw depth packets,
+//! colour JPEGs, the device tables) and pcs decodes ([`raw`], the same
+//! code the replay of a raw recording runs), and `--record-raw` keeps the
+//! raw data ([`raw::RawRecorder`]); the intrinsics are the device's own IR camera's
 //! (`getIrCameraParams`), carried with every frame (`FrameHeader`'s
 //! intrinsics, so `pcs record` stores them); the device's timestamp is
 //! kept as `FrameHeader::device_ticks` (0.125 ms ticks) beside the host's
 //! capture time.
 //!
-//! Parts: [`convert`], libfreenect2's buffers into a frame, plain Rust and
-//! built without the feature; `ffi` (with the feature), pcs's C++ shim
+//! Parts: [`convert`], libfreenect2's buffers into a frame, and [`raw`],
+//! raw packets into a frame, both plain Rust and built without the feature; `ffi` (with the feature), pcs's C++ shim
 //! (`acquire/kinect2-shim/`, built by `build.rs`) and the only `unsafe`;
 //! this module, the source on top of them. A device that stalls or is
 //! unplugged (no frame for [`STALL`]) or that libfreenect2 reports failing
@@ -52,7 +57,12 @@ pub fn open(args: &AcquireArgs) -> anyhow::Result<Box<dyn Source>> {
             Some(serial) => format!("--source kinect2 --serial {serial}"),
             None => "--source kinect2".to_owned(),
         };
-        let source = device::Kinect2Source::open(args.serial.as_deref(), args.pipeline)
+        let record_path = args.record_raw.as_deref().map(raw::free_name);
+        let record = record_path.as_deref().map(|path| device::RecordRaw {
+            path,
+            camera_id: args.camera,
+        });
+        let source = device::Kinect2Source::open(args.serial.as_deref(), args.pipeline, record)
             .map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
         Ok(Box::new(source))
     }
@@ -85,10 +95,28 @@ mod device {
 
     use pcs_geometry::{Intrinsics, Rgb8};
 
+    use pcs_formats::kinect2_raw::{RawFrameInfo, RawHeader};
+
     use super::convert::{self, DeviceClock, PIXELS};
     use super::ffi::{self, Pipeline};
+    use super::raw::{RawDecoder, RawRecorder};
     use super::{FIRST_FRAME_PATIENCE, MAX_DEPTH_M, STALL};
     use crate::{PipelineArg, Source, SourceError};
+
+    /// `--record-raw`: where, and the camera id the file names.
+    pub struct RecordRaw<'a> {
+        pub path: &'a std::path::Path,
+        pub camera_id: u16,
+    }
+
+    /// On `--pipeline pcs`: the raw frame in hand and pcs's decoders.
+    struct PcsDecoding {
+        decoder: RawDecoder,
+        packet: Vec<u8>,
+        jpeg: Vec<u8>,
+        info: ffi::RawFrameStamps,
+        recorder: Option<RawRecorder>,
+    }
 
     pub struct Kinect2Source {
         /// `None` once a read failed: a stalled device's USB interface
@@ -102,6 +130,8 @@ mod device {
         bgrx: Vec<u32>,
         clock: DeviceClock,
         ticks: u64,
+        /// `Some` on `--pipeline pcs`.
+        pcs: Option<PcsDecoding>,
     }
 
     fn pipeline_of(arg: PipelineArg) -> Pipeline {
@@ -110,6 +140,7 @@ mod device {
             PipelineArg::Gl => Pipeline::Gl,
             PipelineArg::Cl => Pipeline::Cl,
             PipelineArg::Cuda => Pipeline::Cuda,
+            PipelineArg::Pcs => Pipeline::Pcs,
         }
     }
 
@@ -119,6 +150,7 @@ mod device {
             Pipeline::Gl => "gl",
             Pipeline::Cl => "cl",
             Pipeline::Cuda => "cuda",
+            Pipeline::Pcs => "pcs",
         }
     }
 
@@ -139,10 +171,16 @@ mod device {
         pub fn open(
             serial: Option<&str>,
             pipeline: Option<PipelineArg>,
+            record: Option<RecordRaw>,
         ) -> Result<Kinect2Source, String> {
+            if record.is_some() && pipeline != Some(PipelineArg::Pcs) {
+                return Err(
+                    "--record-raw: needs --pipeline pcs (only it hands out the raw packets)".into(),
+                );
+            }
             let mut failures = Vec::new();
             for p in candidates(pipeline) {
-                match Kinect2Source::open_on(serial, p) {
+                match Kinect2Source::open_on(serial, p, record.as_ref()) {
                     Ok(source) => {
                         if !failures.is_empty() {
                             eprintln!(
@@ -166,12 +204,31 @@ mod device {
         fn open_on(
             serial: Option<&str>,
             pipeline: Pipeline,
+            record: Option<&RecordRaw>,
         ) -> Result<Kinect2Source, (String, bool)> {
             let device =
                 ffi::Device::open(serial, pipeline, MAX_DEPTH_M).map_err(|e| (e, false))?;
             let (described, ir) = device.describe();
             let intrinsics =
                 convert::intrinsics(ir.fx, ir.fy, ir.cx, ir.cy).map_err(|e| (e, false))?;
+            let pcs = if pipeline == Pipeline::Pcs {
+                let camera = camera_of(&device, &described, record.map_or(0, |r| r.camera_id))
+                    .map_err(|e| (e, false))?;
+                let decoder = RawDecoder::new(&camera).map_err(|e| (e, false))?;
+                let recorder = record
+                    .map(|r| RawRecorder::create(r.path, &camera, false))
+                    .transpose()
+                    .map_err(|e| (e, false))?;
+                Some(PcsDecoding {
+                    decoder,
+                    packet: vec![0; ffi::DEPTH_PACKET_BYTES],
+                    jpeg: Vec::with_capacity(ffi::JPEG_CAPACITY),
+                    info: ffi::RawFrameStamps::default(),
+                    recorder,
+                })
+            } else {
+                None
+            };
             let mut source = Kinect2Source {
                 device: Some(device),
                 serial: described.serial,
@@ -180,6 +237,7 @@ mod device {
                 bgrx: vec![0; PIXELS],
                 clock: DeviceClock::default(),
                 ticks: 0,
+                pcs,
             };
             // A device that opens but sends nothing is not open. The frame
             // is dropped: handed out later, its capture time would be late.
@@ -214,12 +272,25 @@ mod device {
                     self.serial
                 ));
             };
-            match device.read(patience, &mut self.depth, &mut self.bgrx)? {
-                ffi::Read::Frame { device_timestamp } => {
+            let got = match self.pcs.as_mut() {
+                Some(pcs) => match device.read_raw(patience, &mut pcs.packet, &mut pcs.jpeg)? {
+                    ffi::ReadRaw::Frame(info) => {
+                        pcs.info = info;
+                        Some(info.depth_timestamp)
+                    }
+                    ffi::ReadRaw::Timeout => None,
+                },
+                None => match device.read(patience, &mut self.depth, &mut self.bgrx)? {
+                    ffi::Read::Frame { device_timestamp } => Some(device_timestamp),
+                    ffi::Read::Timeout => None,
+                },
+            };
+            match got {
+                Some(device_timestamp) => {
                     self.ticks = self.clock.extend(device_timestamp);
                     Ok(())
                 }
-                ffi::Read::Timeout => {
+                None => {
                     let said = ffi::last_log();
                     Err(format!(
                         "the Kinect v2 {} sent no frame for {:.1} s (stalled or unplugged){}",
@@ -251,7 +322,7 @@ mod device {
 
         fn read_frame(
             &mut self,
-            _index: u64,
+            index: u64,
             depth_mm: &mut [u16],
             colour: &mut [Rgb8],
         ) -> Result<(), SourceError> {
@@ -261,9 +332,76 @@ mod device {
                 self.device = None;
                 return Err(SourceError::Failed(e));
             }
+            if let Some(pcs) = self.pcs.as_mut() {
+                return pcs.frame(&self.serial, index, depth_mm, colour);
+            }
             convert::depth_from_float(&self.depth, depth_mm)
                 .and_then(|()| convert::colour_from_bgrx(&self.bgrx, colour))
                 .map_err(|e| SourceError::Failed(e.to_string()))
+        }
+    }
+
+    /// The camera as a raw recording's header describes it: the device's
+    /// tables and parameters, its serial and firmware.
+    fn camera_of(
+        device: &ffi::Device,
+        described: &ffi::Described,
+        camera_id: u16,
+    ) -> Result<RawHeader, String> {
+        let tables = device.raw_tables()?;
+        let params = device.camera_params();
+        Ok(RawHeader {
+            camera_id,
+            ir_params: params.ir,
+            colour_params: params.colour,
+            p0_response: tables.p0_response,
+            x_table: tables.x_table,
+            z_table: tables.z_table,
+            lut: tables.lut,
+            serial: described.serial.clone(),
+            firmware: described.firmware.clone(),
+            description: format!(
+                "Kinect v2 {} (firmware {}), camera {camera_id}, recorded by pcs {} at {} ns",
+                described.serial,
+                described.firmware,
+                env!("CARGO_PKG_VERSION"),
+                pcs_metrics::now_ns()
+            ),
+        })
+    }
+
+    impl PcsDecoding {
+        /// The raw frame in hand: recorded (`--record-raw`), then decoded.
+        fn frame(
+            &mut self,
+            serial: &str,
+            index: u64,
+            depth_mm: &mut [u16],
+            colour: &mut [Rgb8],
+        ) -> Result<(), SourceError> {
+            if let Some(recorder) = self.recorder.as_mut() {
+                let i = self.info;
+                let info = RawFrameInfo {
+                    // The stage numbers a device's frames by index.
+                    seq: index,
+                    capture_time_ns: pcs_metrics::now_ns(),
+                    depth_timestamp: i.depth_timestamp,
+                    depth_sequence: i.depth_sequence,
+                    colour_timestamp: i.colour_timestamp,
+                    colour_sequence: i.colour_sequence,
+                    exposure: i.exposure,
+                    gain: i.gain,
+                    gamma: i.gamma,
+                };
+                if let Err(e) = recorder.record(&info, &self.packet, &self.jpeg) {
+                    // The camera goes on; what was recorded stays whole.
+                    eprintln!("pcs acquire: Kinect v2 {serial}: {e}");
+                    self.recorder = None;
+                }
+            }
+            self.decoder
+                .decode(&self.packet, &self.jpeg, depth_mm, colour)
+                .map_err(|e| SourceError::Failed(format!("Kinect v2 {serial}: {e}")))
         }
     }
 

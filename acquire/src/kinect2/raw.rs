@@ -229,6 +229,21 @@ impl RawDecoder {
     }
 }
 
+/// Where `--record-raw PATH` writes: `PATH`, or when it exists (the
+/// source reopened after a lost device) the first free `STEM.N.EXT`
+/// from N = 2, so a reconnect starts a new file and keeps the earlier.
+pub fn free_name(path: &std::path::Path) -> std::path::PathBuf {
+    let stem = path.file_stem().unwrap_or_default().to_string_lossy();
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    std::iter::once(path.to_owned())
+        .chain((2u32..).map(|n| path.with_file_name(format!("{stem}.{n}{ext}"))))
+        .find(|p| !p.exists())
+        .unwrap_or_else(|| path.to_owned())
+}
+
 /// Frames a [`RawRecorder`] holds for its writer before it drops one
 /// (about 0.3 s at 30 fps, 30 MB).
 pub const RECORD_QUEUE_FRAMES: usize = 10;
@@ -491,6 +506,11 @@ mod tests {
         assert_eq!(seqs, [0, 1, 2, 3, 4]);
         let e = RawRecorder::create(&path, &camera, false).err().unwrap();
         assert!(e.contains("rec.pcsraw") && e.contains("create"), "{e}");
+        // A reopened camera records to the next free name.
+        assert_eq!(free_name(&path), dir.join("rec.2.pcsraw"));
+        std::fs::write(dir.join("rec.2.pcsraw"), "").unwrap();
+        assert_eq!(free_name(&path), dir.join("rec.3.pcsraw"));
+        assert_eq!(free_name(&dir.join("new.pcsraw")), dir.join("new.pcsraw"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
