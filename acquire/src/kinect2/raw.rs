@@ -364,7 +364,17 @@ impl Drop for RawRecorder {
     fn drop(&mut self) {
         // What is queued is written and the file closed whole.
         self.to_writer = None;
-        let _ = self.join();
+        if self.writer.is_some() {
+            match self.join() {
+                Ok(frames) => eprintln!(
+                    "pcs acquire: --record-raw {}: {frames} frames written ({} dropped: the disk \
+                     was behind)",
+                    self.file.display(),
+                    self.dropped
+                ),
+                Err(e) => eprintln!("pcs acquire: {e}"),
+            }
+        }
     }
 }
 

@@ -49,6 +49,18 @@ pub struct RecordArgs {
     /// Shared-memory instance of the pipeline to tap.
     #[arg(long, default_value = "default")]
     pub instance: String,
+    /// Record a Kinect v2's raw depth packets, colour JPEGs, device tables
+    /// and camera parameters (the raw Kinect v2 recording,
+    /// docs/RECORDING.md), to decode the match again later. Opens the
+    /// device itself, as the camera's acquire stage on `--pipeline pcs
+    /// --record-raw OUT` (and sends the decoded frames on the camera's
+    /// depth hop as that stage does), so it runs instead of the camera's
+    /// acquire, not beside it. Needs the `kinect2` feature.
+    #[arg(long, conflicts_with_all = ["compress", "calibration", "format"])]
+    pub raw: bool,
+    /// With --raw: the Kinect v2's serial number (default: the first).
+    #[arg(long, value_name = "S", requires = "raw")]
+    pub serial: Option<String>,
     /// pcsrec (pcs's own, docs/RECORDING.md) or mcap (foxglove.RawImage
     /// depth 16UC1 and colour rgb8, with the camera's calibration and pose).
     #[arg(long, value_enum, default_value_t = RecordFormat::Pcsrec)]
@@ -62,6 +74,9 @@ pub enum RecordFormat {
 }
 
 pub fn run(args: RecordArgs) -> anyhow::Result<()> {
+    if args.raw {
+        return run_raw(&args);
+    }
     if args.out.exists() && !args.force {
         anyhow::bail!(
             "--out {}: exists; pass --force to replace it",
@@ -254,6 +269,44 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
         ),
     }
     result
+}
+
+/// The Kinect v2's frame rate, to turn `--seconds` into frames for `--raw`.
+const KINECT2_FPS: f64 = 30.0;
+
+/// `pcs record --raw`: the camera's acquire stage on the pcs pipeline
+/// with `--record-raw`. Raw packets exist only in the process that holds
+/// the device's USB connection and travel on no hop (3 MB each), so this
+/// cannot tap a running pipeline as the other formats do.
+fn run_raw(args: &RecordArgs) -> anyhow::Result<()> {
+    pcs_acquire::SourceKind::Kinect2.check_built("pcs record --raw")?;
+    if args.frames == Some(0) {
+        anyhow::bail!("--frames 0: record at least 1 frame");
+    }
+    let frames = match args.seconds {
+        Some(s) if !(s.is_finite() && s > 0.0) => {
+            anyhow::bail!("--seconds {s}: must be a positive number of seconds")
+        }
+        Some(s) => Some((s * KINECT2_FPS).ceil() as u64),
+        None => args.frames,
+    };
+    if args.out.exists() {
+        if !args.force {
+            anyhow::bail!(
+                "--out {}: exists; pass --force to replace it",
+                args.out.display()
+            );
+        }
+        std::fs::remove_file(&args.out)
+            .with_context(|| format!("--out {}: cannot replace it", args.out.display()))?;
+    }
+    let mut acquire = pcs_acquire::AcquireArgs::new(args.camera, &args.instance);
+    acquire.source = pcs_acquire::SourceKind::Kinect2;
+    acquire.pipeline = Some(pcs_acquire::PipelineArg::Pcs);
+    acquire.serial = args.serial.clone();
+    acquire.record_raw = Some(args.out.clone());
+    acquire.frames = frames;
+    pcs_acquire::run(&acquire)
 }
 
 /// After a failed write (a full disk): cuts the recording back to its last
