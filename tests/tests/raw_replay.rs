@@ -1,0 +1,195 @@
+//! A raw Kinect v2 recording replays through the decoder and the real
+//! transform, filter and publish processes to a loopback client: a small
+//! recording of synthetic packets (`pcs_kinect2_decode::synthetic`) and
+//! the fixture colour JPEG, written with the raw format's writer, played
+//! by `pcs acquire --source replay`; every frame received holds exactly
+//! the points the in-process pipeline computes from what the decoder
+//! gives for that frame's packet, with the recorded sequence numbers.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
+use pcs_acquire::kinect2::raw::{RawDecoder, synthetic_camera};
+use pcs_client::{Client, ClientConfig};
+use pcs_formats::kinect2_raw::{RawFrameInfo, RawRecordingWriter};
+use pcs_frame::DepthFrame;
+use pcs_geometry::{CalibrationFile, CameraPose, CropBox};
+use pcs_kinect2_decode::synthetic::{synthetic_packet, synthetic_tables};
+use pcs_tests::{
+    PcsProcess, StageChild, assert_points_match, default_filter, reference_points_of,
+    remove_instance_domain, stale_resources, test_endpoints, unique_instance, wait_exit,
+};
+
+const FRAMES: u64 = 6;
+const CAMERA_SEED: u64 = 9;
+/// The recorded sequence numbers start here (a camera's later frames).
+const FIRST_SEQ: u64 = 500;
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("pcs_{}_{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+fn fixture_jpeg() -> Vec<u8> {
+    std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../acquire/tests/fixtures/colour-1920x1080.jpg"),
+    )
+    .expect("the fixture JPEG")
+}
+
+/// The packet of frame `i` (its own seed, so frames differ).
+fn packet(i: u64) -> Vec<u8> {
+    synthetic_packet(&synthetic_tables(CAMERA_SEED), 100 + i)
+}
+
+fn args(list: &[&str]) -> Vec<String> {
+    list.iter().map(|s| s.to_string()).collect()
+}
+
+#[test]
+fn a_raw_recording_replays_through_the_decoder_to_the_client() {
+    let dir = temp_dir("rawreplay");
+    let file = dir.join("camera1.pcsraw");
+    let camera = synthetic_camera(1, CAMERA_SEED);
+    let jpeg = fixture_jpeg();
+    let mut w = RawRecordingWriter::create(&file, &camera, false).expect("create");
+    for i in 0..FRAMES {
+        let info = RawFrameInfo {
+            seq: FIRST_SEQ + i,
+            capture_time_ns: 1_797_000_000_000_000_000 + i * 33_333_333,
+            depth_timestamp: 1000 + 267 * i as u32,
+            depth_sequence: i as u32,
+            colour_timestamp: 990 + 267 * i as u32,
+            colour_sequence: i as u32,
+            ..RawFrameInfo::default()
+        };
+        w.append(&info, &packet(i), &jpeg).expect("append");
+    }
+    w.finish().expect("finish");
+
+    // The pose: 3 m above the field centre looking straight down, so the
+    // synthetic scene's 1–3 m readings land on the field above the floor.
+    let decoder = RawDecoder::new(&camera).expect("decoder");
+    let down = Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
+    let pose = CameraPose {
+        field_from_camera: Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 3000.0),
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(down)),
+        ),
+    };
+    let calibration = CalibrationFile::new(decoder.intrinsics(), &pose);
+    let calibration_file = dir.join("camera1.toml");
+    std::fs::write(&calibration_file, calibration.to_toml()).unwrap();
+    // As the transform stage reads it.
+    let calibration = CalibrationFile::load(&calibration_file).expect("calibration");
+
+    // What the pipeline must send for each frame: the decoder's frame
+    // through the in-process transform, filter and packing.
+    let crop = CropBox::default();
+    let mut reference = RawDecoder::new(&camera).expect("decoder");
+    let expected: Vec<_> = (0..FRAMES)
+        .map(|i| {
+            let mut frame: Box<DepthFrame> = DepthFrame::boxed_zeroed();
+            frame.header.width = 512;
+            frame.header.height = 424;
+            let (depth, colour) = frame.pixels_mut();
+            reference
+                .decode(&packet(i), &jpeg, depth, colour)
+                .expect("decodes");
+            reference_points_of(&frame, &calibration, &mut default_filter(&crop))
+        })
+        .collect();
+    for (i, points) in expected.iter().enumerate() {
+        assert!(points.len() > 5000, "frame {i}: {} points", points.len());
+        assert!(points.iter().any(|p| p.rgb555 != 0), "frame {i}: no colour");
+    }
+    assert_ne!(expected[0], expected[1], "frames differ");
+
+    let instance = unique_instance("rawplay");
+    let endpoints = test_endpoints(241, &[1]);
+    let client = Client::start(ClientConfig {
+        accept_partial: false,
+        ..ClientConfig::new(endpoints.clone())
+    })
+    .expect("client");
+    let e = &endpoints[0];
+    let (group, port) = (e.group.to_string(), e.port.to_string());
+    let stage = |list: &[&str]| {
+        let mut a = args(list);
+        a.extend(args(&["--camera", "1", "--instance", &instance]));
+        StageChild::spawn(&a)
+    };
+    let publish = stage(&[
+        "publish",
+        "--group",
+        &group,
+        "--port",
+        &port,
+        "--interface",
+        "127.0.0.1",
+    ]);
+    let filter = stage(&["filter"]);
+    let cal = calibration_file.to_string_lossy().into_owned();
+    let transform = stage(&["transform", "--calibration", &cal]);
+    std::thread::sleep(Duration::from_millis(500));
+    let file_s = file.to_string_lossy().into_owned();
+    let mut replay = PcsProcess::spawn(&args(&[
+        "acquire",
+        "--camera",
+        "1",
+        "--instance",
+        &instance,
+        "--source",
+        "replay",
+        "--recording",
+        &file_s,
+        "--fps",
+        "0",
+    ]));
+
+    let mut received: Vec<pcs_client::CameraFrame> = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(90);
+    while Instant::now() < deadline && received.len() < FRAMES as usize {
+        if let Some(merged) = client.recv_timeout(Duration::from_millis(100)) {
+            for f in merged.frames {
+                if received.last().is_none_or(|l| l.frame_seq != f.frame_seq) {
+                    received.push(f);
+                }
+            }
+        }
+    }
+    let status = wait_exit(&mut replay, Duration::from_secs(60), "raw replay");
+    assert!(status.success(), "replaying acquire exited with {status}");
+    assert!(
+        received.len() >= FRAMES as usize - 1,
+        "only {} of {FRAMES} replayed frames arrived",
+        received.len()
+    );
+    for f in &received {
+        let seq = u64::from(f.frame_seq);
+        let i = seq
+            .checked_sub(FIRST_SEQ)
+            .filter(|&i| i < FRAMES)
+            .unwrap_or_else(|| panic!("seq {seq} was not recorded"));
+        assert_points_match(f, &expected[i as usize], &format!(" (raw frame {i})"));
+    }
+    eprintln!(
+        "raw replay: {} of {FRAMES} frames arrived, each the decoder's points ({} to {})",
+        received.len(),
+        expected.iter().map(Vec::len).min().unwrap_or(0),
+        expected.iter().map(Vec::len).max().unwrap_or(0)
+    );
+    client.stop();
+    for mut s in [transform, filter, publish] {
+        let status = s.process.terminate(Duration::from_secs(10)).expect("stops");
+        assert!(status.success(), "stage exited with {status}");
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(stale_resources(&instance).is_empty());
+    remove_instance_domain(&instance);
+    let _ = std::fs::remove_dir_all(&dir);
+}
