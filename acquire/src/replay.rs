@@ -64,12 +64,17 @@ pub fn open(
             calibration_option,
         )?));
     }
-    Ok(Box::new(ReplaySource::open(
-        path,
-        looping,
-        calibration,
-        calibration_option,
-    )?))
+    let replay = ReplaySource::open(path, looping, calibration, calibration_option);
+    if !start.starts_with(&pcs_formats::recording::FILE_MAGIC) {
+        // Neither magic: say both formats were tried.
+        return Ok(Box::new(replay.map_err(|e| {
+            e.context(format!(
+                "--recording {}: neither a pcs recording nor a raw Kinect v2 recording",
+                path.display()
+            ))
+        })?));
+    }
+    Ok(Box::new(replay?))
 }
 
 /// A recording played as a camera.

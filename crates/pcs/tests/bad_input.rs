@@ -200,6 +200,34 @@ fn cut_mcap(f: &Fixtures) -> String {
     f.write("mcap-cut.mcap", &bytes[..bytes.len() * 9 / 10])
 }
 
+/// A raw Kinect v2 recording of `frames` all-zero packets without JPEG,
+/// of the synthetic camera with seed 1 and no serial or description: its
+/// header is 3 043 556 bytes, each frame 2 985 028.
+fn raw_recording(frames: u32) -> Vec<u8> {
+    use pcs_formats::kinect2_raw::{DEPTH_PACKET_BYTES, RawFrameInfo, RawRecordingWriter};
+    let mut camera = pcs_acquire::kinect2::raw::synthetic_camera(1, 1);
+    camera.serial.clear();
+    camera.description.clear();
+    let mut w = RawRecordingWriter::new(Vec::new(), "mem", &camera).unwrap();
+    for seq in 0..frames {
+        let info = RawFrameInfo {
+            seq: u64::from(seq),
+            capture_time_ns: 1_797_000_000_000_000_000 + u64::from(seq) * 33_333_333,
+            ..RawFrameInfo::default()
+        };
+        w.append(&info, &vec![0; DEPTH_PACKET_BYTES], &[]).unwrap();
+    }
+    let bytes = w.finish().unwrap();
+    assert_eq!(bytes.len(), 3_043_556 + 2_985_028 * frames as usize);
+    bytes
+}
+
+/// `bytes` with `value` written at `offset`.
+fn patched(mut bytes: Vec<u8>, offset: usize, value: &[u8]) -> Vec<u8> {
+    bytes[offset..offset + value.len()].copy_from_slice(value);
+    bytes
+}
+
 /// An 8-bit greyscale 2 × 2 PNG (written with Python's zlib; pcs has no
 /// PNG encoder of its own to make it with).
 const PNG_8_BIT: &[u8] = &[
@@ -308,6 +336,22 @@ fn every_bad_input_case_fails_with_its_documented_message() {
     let tcp_holder = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let tcp_port = tcp_holder.local_addr().unwrap().port().to_string();
 
+    let raw_two = raw_recording(2);
+    let replay = |file: &str| {
+        args(&[
+            "acquire",
+            "--camera",
+            "1",
+            "--source",
+            "replay",
+            "--recording",
+            file,
+            "--fps",
+            "1000",
+            "--instance",
+            "bad_input_a",
+        ])
+    };
     let cal_bad_value = f.write(
         "cal-bad-value.toml",
         good.replace("width = 512", "width = 4096"),
@@ -472,6 +516,35 @@ fn every_bad_input_case_fails_with_its_documented_message() {
                 "--instance",
                 "bad_input_a",
             ]),
+        ),
+        (
+            "raw-truncated",
+            replay(&f.write("raw-truncated.pcsraw", &raw_two[..raw_two.len() - 10])),
+        ),
+        (
+            "raw-bad-magic",
+            replay(&f.write("raw-bad-magic.pcsraw", "hello, not a recording")),
+        ),
+        (
+            "raw-version",
+            replay(&f.write(
+                "raw-version.pcsraw",
+                patched(raw_two.clone(), 8, &2u32.to_le_bytes()),
+            )),
+        ),
+        (
+            "raw-table-size",
+            replay(&f.write(
+                "raw-table-size.pcsraw",
+                patched(raw_two.clone(), 164, &1024u32.to_le_bytes()),
+            )),
+        ),
+        (
+            "raw-packet-length",
+            replay(&f.write(
+                "raw-packet-length.pcsraw",
+                patched(raw_two.clone(), 3_043_556 + 56, &1000u32.to_le_bytes()),
+            )),
         ),
         (
             "mcap-wrong-type",
