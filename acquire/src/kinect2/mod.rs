@@ -99,7 +99,7 @@ mod device {
 
     use super::convert::{self, DeviceClock, PIXELS};
     use super::ffi::{self, Pipeline};
-    use super::raw::{RawDecoder, RawRecorder};
+    use super::raw::{RawDecodeError, RawDecoder, RawRecorder};
     use super::{FIRST_FRAME_PATIENCE, MAX_DEPTH_M, STALL};
     use crate::{PipelineArg, Source, SourceError};
 
@@ -116,6 +116,8 @@ mod device {
         jpeg: Vec<u8>,
         info: ffi::RawFrameStamps,
         recorder: Option<RawRecorder>,
+        /// Frames whose JPEG did not decode (sent without colour).
+        bad_jpegs: u64,
     }
 
     pub struct Kinect2Source {
@@ -225,6 +227,7 @@ mod device {
                     jpeg: Vec::with_capacity(ffi::JPEG_CAPACITY),
                     info: ffi::RawFrameStamps::default(),
                     recorder,
+                    bad_jpegs: 0,
                 })
             } else {
                 None
@@ -399,9 +402,28 @@ mod device {
                     self.recorder = None;
                 }
             }
-            self.decoder
+            let failed = |e| SourceError::Failed(format!("Kinect v2 {serial}: {e}"));
+            match self
+                .decoder
                 .decode(&self.packet, &self.jpeg, depth_mm, colour)
-                .map_err(|e| SourceError::Failed(format!("Kinect v2 {serial}: {e}")))
+            {
+                // A JPEG damaged on USB costs the frame its colour, not the
+                // camera a reopen.
+                Err(RawDecodeError::Colour(e)) => {
+                    self.bad_jpegs += 1;
+                    if self.bad_jpegs.is_power_of_two() {
+                        eprintln!(
+                            "pcs acquire: Kinect v2 {serial}: {e}; frame sent without colour \
+                             ({} such frames so far)",
+                            self.bad_jpegs
+                        );
+                    }
+                    self.decoder
+                        .decode(&self.packet, &[], depth_mm, colour)
+                        .map_err(failed)
+                }
+                other => other.map_err(failed),
+            }
         }
     }
 
