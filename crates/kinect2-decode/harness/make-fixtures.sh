@@ -30,3 +30,19 @@ make seed-3 3
 make seed-4-no-filters 4 --no-filters
 ls -l "$fixtures"
 "$bin" 1 /dev/null --time "${FRAMES:-50}"
+
+# The colour side (README.md, "Colour fixtures"): registration on seeds 1-3,
+# the test JPEG and TurboJPEG's decoding of some of its rows, and the time
+# TurboJPEG and Registration::apply take here.
+colour_bin=${TMPDIR:-/tmp}/pcs-kinect2-colour-harness
+g++ -O2 -std=c++14 -ffp-contract=off "$here/colour.cpp" -o "$colour_bin" \
+    $(pkg-config --cflags --libs freenect2) -lturbojpeg
+for seed in 1 2 3; do
+    "$colour_bin" registration "$seed" "$fixtures/registration-$seed.raw"
+    zstd -q -19 -f --rm "$fixtures/registration-$seed.raw" -o "$fixtures/registration-$seed.zst"
+done
+"$colour_bin" scene-jpeg "$fixtures/colour-scene.jpg" 92
+"$colour_bin" turbo-rows "$fixtures/colour-scene.jpg" "$fixtures/colour-scene-turbo-rows.raw"
+zstd -q -19 -f --rm "$fixtures/colour-scene-turbo-rows.raw" -o "$fixtures/colour-scene-turbo-rows.zst"
+ls -l "$fixtures"/registration-* "$fixtures"/colour-scene*
+"$colour_bin" time "$fixtures/colour-scene.jpg" "${FRAMES:-50}"

@@ -397,7 +397,7 @@ pub fn synthetic_camera_params(
 /// stream seeded with `seed ^ 0x7E6157E5C01D0B1E ^ 1`, one `below(1000)`
 /// then one `uniform()` per pixel in order): 0 (no reading) when
 /// `below(1000) < 30`, else the scene's depth plus `20·(uniform() −
-/// 0.5)` mm, rounded to f32.
+/// 0.5)` mm, rounded down to a quarter mm (so the fixtures compress).
 pub fn synthetic_depth_mm(seed: u64) -> Vec<f32> {
     let mut rng = SplitMix64::new(seed ^ REGISTRATION_SEED_MIX ^ 1);
     let mut depth = vec![0f32; PIXELS];
@@ -415,7 +415,7 @@ pub fn synthetic_depth_mm(seed: u64) -> Vec<f32> {
         *d = if kind < 30 {
             0.0
         } else {
-            (scene + noise) as f32
+            (((scene + noise) * 4.0).floor() / 4.0) as f32
         };
     }
     depth
