@@ -1,11 +1,13 @@
 /* The C interface of pcs's Kinect v2 shim (shim.cpp) over libfreenect2's
- * C++ API, for acquire's `kinect2` module (Rust FFI, acquire/src/kinect2_ffi.rs
+ * C++ API, for acquire's `kinect2` module (Rust FFI, acquire/src/kinect2/ffi.rs
  * mirrors every declaration here: change both together).
  *
  * What it is for: enumerate devices, open one with a chosen packet
- * pipeline, and hand out synchronised, registered 512×424 frames.
- * What it is not: no conversion to pcs's frame format (plain Rust,
- * acquire/src/kinect2_frames.rs), no threads of its own, no retry policy.
+ * pipeline, and hand out synchronised, registered 512×424 frames, or on
+ * the pcs pipeline the raw packets, JPEGs and device tables.
+ * What it is not: no conversion to pcs's frame format or decoding (plain
+ * Rust, acquire/src/kinect2/convert.rs and raw.rs), no threads of its
+ * own, no retry policy.
  *
  * Every function reports failure by its return value and writes a
  * NUL-terminated message into `err` (capacity `err_len`, may be 0). No C++

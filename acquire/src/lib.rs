@@ -9,7 +9,9 @@
 //! `--seed`), described in `docs/SIMULATOR.md`; [`replay::ReplaySource`], a
 //! `pcs record` recording played with its recorded sequence numbers
 //! (`--source replay --recording FILE`); [`images::ImageFolderSource`], a
-//! folder of depth images (`--source images --depth-dir DIR`).
+//! folder of depth images (`--source images --depth-dir DIR`);
+//! [`raw_replay::RawReplaySource`], a raw Kinect v2 recording (`pcs record
+//! --raw`) decoded again as it plays (`--source replay` recognises it).
 //! `docs/RECORDING.md` describes the last two. Device sources, each behind
 //! a cargo feature (off by default) so a build needs no device library:
 //! a Kinect v2 through libfreenect2 (`--source kinect2`, [`kinect2`],
@@ -280,7 +282,8 @@ pub struct AcquireArgs {
     /// Stop after this many frames (default: run until SIGINT/SIGTERM).
     #[arg(long)]
     pub frames: Option<u64>,
-    /// `--source replay`: the recording to play (made by `pcs record`).
+    /// `--source replay`: the recording to play (made by `pcs record`, or
+    /// a raw Kinect v2 recording made by `pcs record --raw`).
     #[arg(long, value_name = "FILE")]
     pub recording: Option<PathBuf>,
     /// `--source mcap`: the MCAP file to play.
@@ -1014,6 +1017,15 @@ mod tests {
         let replay_start = ["--camera", "1", "--source", "replay", "--start-at-ns", "5"];
         assert!(e(&replay_start).contains("--start-at-ns: only with --source sim"));
         assert!(e(&["--camera", "1", "--source", "replay"]).contains("needs --recording"));
+        let raw = ["--camera", "1", "--record-raw", "m.pcsraw"];
+        assert!(e(&raw).contains("--record-raw: only with --source kinect2"));
+        let no_pcs = [&raw[..], &["--source", "kinect2"]].concat();
+        let no_pcs = e(&no_pcs);
+        // Checked before whether the build has the device source.
+        assert!(
+            no_pcs.contains("--record-raw m.pcsraw: needs --pipeline pcs"),
+            "{no_pcs}"
+        );
         assert!(e(&["--camera", "1", "--source", "images"]).contains("needs --depth-dir"));
         let missing = e(&[
             "--camera",
