@@ -143,6 +143,16 @@ const FEATURE_CASES: &[(&str, pcs_acquire::SourceKind, bool)] = &[
         pcs_acquire::SourceKind::Kinect2,
         true,
     ),
+    (
+        "record-raw-no-feature",
+        pcs_acquire::SourceKind::Kinect2,
+        false,
+    ),
+    (
+        "record-raw-no-device",
+        pcs_acquire::SourceKind::Kinect2,
+        true,
+    ),
 ];
 
 fn args(a: &[&str]) -> Run {
@@ -337,6 +347,8 @@ fn every_bad_input_case_fails_with_its_documented_message() {
     let tcp_port = tcp_holder.local_addr().unwrap().port().to_string();
 
     let raw_two = raw_recording(2);
+    // Never made: each of its cases fails before writing.
+    let record_raw_out = f.path("record-raw.pcsraw");
     let replay = |file: &str| {
         args(&[
             "acquire",
@@ -515,6 +527,35 @@ fn every_bad_input_case_fails_with_its_documented_message() {
                 "/pcs/camera1/depth",
                 "--instance",
                 "bad_input_a",
+            ]),
+        ),
+        (
+            "record-raw-no-feature",
+            args(&["record", "--raw", "--camera", "1", "--out", &record_raw_out]),
+        ),
+        (
+            "record-raw-no-device",
+            args(&[
+                "record",
+                "--raw",
+                "--camera",
+                "1",
+                "--out",
+                &record_raw_out,
+                "--instance",
+                "bad_input_a",
+            ]),
+        ),
+        (
+            "record-raw-needs-pcs",
+            args(&[
+                "acquire",
+                "--camera",
+                "1",
+                "--source",
+                "kinect2",
+                "--record-raw",
+                &record_raw_out,
             ]),
         ),
         (
