@@ -195,7 +195,8 @@ pub enum RawProblem {
         stored: u32,
         computed: u32,
     },
-    #[error("header: {what} has {found} entries, need {need}")]
+    /// What a writer was given that the format cannot hold.
+    #[error("header: {what} is {found} long, need {need}")]
     TableSize {
         what: &'static str,
         found: usize,
@@ -241,37 +242,46 @@ impl RawHeader {
                 "p0_response",
                 self.p0_response.len(),
                 p0_ok,
-                "1 302 572 to 2 MiB bytes",
+                "1302572 to 2097152 bytes",
             ),
             (
                 "x_table",
                 self.x_table.len(),
                 self.x_table.len() == PIXELS,
-                "512 × 424",
+                "512 × 424 = 217088 entries",
             ),
             (
                 "z_table",
                 self.z_table.len(),
                 self.z_table.len() == PIXELS,
-                "512 × 424",
+                "512 × 424 = 217088 entries",
             ),
-            ("lut", self.lut.len(), self.lut.len() == LUT_ENTRIES, "2048"),
+            (
+                "lut",
+                self.lut.len(),
+                self.lut.len() == LUT_ENTRIES,
+                "2048 entries",
+            ),
         ] {
             if !ok {
                 return Err(RawProblem::TableSize { what, found, need });
             }
         }
-        for (key, text, max) in [
-            ("serial", &self.serial, MAX_NAME_LEN),
-            ("firmware", &self.firmware, MAX_NAME_LEN),
-            ("description", &self.description, MAX_DESCRIPTION_LEN),
+        for (what, text, max, need) in [
+            ("serial", &self.serial, MAX_NAME_LEN, "at most 64 bytes"),
+            ("firmware", &self.firmware, MAX_NAME_LEN, "at most 64 bytes"),
+            (
+                "description",
+                &self.description,
+                MAX_DESCRIPTION_LEN,
+                "at most 1 MiB",
+            ),
         ] {
             if text.len() > max as usize {
-                return Err(RawProblem::BadHeaderValue {
-                    key: format!("{key}_len"),
-                    value: text.len().to_string(),
-                    offset: 0,
-                    why: "too long (serial and firmware 64 bytes, description 1 MiB)",
+                return Err(RawProblem::TableSize {
+                    what,
+                    found: text.len(),
+                    need,
                 });
             }
         }
@@ -1165,7 +1175,7 @@ mod tests {
             .unwrap();
         assert_eq!(
             e.to_string(),
-            "raw recording mem.pcsraw: header: lut has 2047 entries, need 2048"
+            "raw recording mem.pcsraw: header: lut is 2047 long, need 2048 entries"
         );
     }
 
