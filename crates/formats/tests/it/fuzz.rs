@@ -200,3 +200,63 @@ proptest! {
         prop_assert_eq!(lzf::decompress(&packed, data.len()).unwrap(), data);
     }
 }
+
+/// A raw Kinect v2 recording of one frame (tables of the right sizes, a
+/// packet of counting bytes, a short JPEG), as bytes.
+fn raw_recording() -> Vec<u8> {
+    use pcs_formats::kinect2_raw::*;
+    let header = RawHeader {
+        camera_id: 1,
+        ir_params: [365.0, 365.0, 256.0, 212.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        p0_response: vec![7; P0_TABLES_MIN_BYTES],
+        x_table: vec![1.0; PIXELS],
+        z_table: vec![2.0; PIXELS],
+        lut: vec![3; LUT_ENTRIES],
+        serial: "s".into(),
+        ..RawHeader::default()
+    };
+    let mut w = RawRecordingWriter::new(Vec::new(), "fuzz.pcsraw", &header).unwrap();
+    let packet: Vec<u8> = (0..DEPTH_PACKET_BYTES).map(|i| i as u8).collect();
+    w.append(&RawFrameInfo::default(), &packet, b"\xff\xd8 jpeg")
+        .unwrap();
+    w.finish().unwrap()
+}
+
+/// Every frame of a raw recording until the end or an error.
+fn read_raw(bytes: &[u8]) {
+    if let Ok(mut r) = pcs_formats::kinect2_raw::RawRecordingReader::new(bytes, "fuzz.pcsraw") {
+        while let Ok(Some(_)) = r.next_frame() {}
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn random_bytes_after_the_raw_magic_never_panic(
+        tail in prop::collection::vec(any::<u8>(), 0..400),
+    ) {
+        let mut bytes = pcs_formats::kinect2_raw::FILE_MAGIC.to_vec();
+        bytes.extend(tail);
+        read_raw(&bytes);
+    }
+
+    #[test]
+    fn mutated_raw_recordings_never_panic(
+        // Where the fields are: the fixed header, the tables' ends, the
+        // texts and CRC, the frame header.
+        at in prop_oneof![0usize..200, 3_043_500usize..3_043_700],
+        mutations in prop::collection::vec(mutation(), 1..4),
+    ) {
+        let mut bytes = raw_recording();
+        for m in &mutations {
+            // Mutations land near `at`: the interesting bytes.
+            let mut part = bytes.split_off(at.min(bytes.len()));
+            let keep = part.split_off(part.len().min(256));
+            apply(&mut part, m);
+            bytes.extend(part);
+            bytes.extend(keep);
+        }
+        read_raw(&bytes);
+    }
+}
