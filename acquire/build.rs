@@ -15,6 +15,7 @@ mod kinect2 {
         println!("cargo::rerun-if-changed=kinect2-shim/shim.cpp");
         println!("cargo::rerun-if-changed=kinect2-shim/shim.h");
         println!("cargo::rerun-if-changed=kinect2-shim/cpu_depth.cpp");
+        println!("cargo::rerun-if-changed=kinect2-shim/colour_timing.cpp");
         println!("cargo::rerun-if-env-changed=PKG_CONFIG_PATH");
         println!("cargo::rerun-if-env-changed=LIBFREENECT2_SRC");
         let library = match pkg_config::Config::new()
@@ -40,6 +41,7 @@ mod kinect2 {
             .std("c++14")
             .file("kinect2-shim/shim.cpp")
             .file("kinect2-shim/cpu_depth.cpp")
+            .file("kinect2-shim/colour_timing.cpp")
             .warnings(true)
             .extra_warnings(true);
         // libfreenect2's CPU depth processor, for `pcs bench

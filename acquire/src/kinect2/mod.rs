@@ -17,9 +17,15 @@
 //! offline and reopens it. What it is not: no IR stream, LED or exposure
 //! settings; the geometry of depth is the transform stage's.
 
+#[cfg(feature = "kinect2")]
+mod colour_timing;
 pub mod convert;
 #[cfg(feature = "kinect2")]
 mod ffi;
+
+/// libfreenect2's colour processor and registration, to time pcs's against.
+#[cfg(feature = "kinect2")]
+pub use colour_timing::ColourTiming;
 
 /// libfreenect2's CPU depth processor alone, to time pcs's decoder against.
 #[cfg(feature = "kinect2")]

@@ -8,9 +8,10 @@
 //! What it is not: a general JPEG reader (only 1920 × 1080 images are
 //! accepted, as registration needs), and it does not flip or scale.
 
-use zune_jpeg::zune_core::bytestream::ZCursor;
-use zune_jpeg::zune_core::colorspace::ColorSpace;
-use zune_jpeg::zune_core::options::DecoderOptions;
+mod idct;
+mod jpeg;
+
+use jpeg::{JpegDecoder, Planes};
 
 /// Width of the colour image (pixels).
 pub const COLOUR_WIDTH: usize = 1920;
@@ -35,16 +36,29 @@ pub enum ColourError {
 
 /// One decoded colour frame, 1920 × 1080, in the JPEG's own orientation
 /// (the one libfreenect2's colour frames have).
+///
+/// A decoded JPEG is kept as its Y, Cb and Cr planes; a pixel is converted
+/// to BGR only when asked for ([`ColourImage::bgrx`]), with TurboJPEG's
+/// arithmetic: its "fancy" (triangle) upsampling of 4:2:2 chroma and
+/// libjpeg's fixed-point YCbCr → RGB. Registration asks for 217 088 of the
+/// 2 073 600 pixels, so converting all of them would be 90 % waste.
 #[derive(Debug, Clone)]
 pub struct ColourImage {
-    /// B, G, R, 255 per pixel, row-major.
-    bgrx: Vec<[u8; 4]>,
+    pixels: Pixels,
+}
+
+#[derive(Debug, Clone)]
+enum Pixels {
+    /// B, G, R, X per pixel, row-major.
+    Bgrx(Vec<[u8; 4]>),
+    Planes(Planes),
 }
 
 impl Default for ColourImage {
+    /// A black image.
     fn default() -> Self {
         Self {
-            bgrx: vec![[0, 0, 0, 255]; COLOUR_PIXELS],
+            pixels: Pixels::Bgrx(vec![[0, 0, 0, 255]; COLOUR_PIXELS]),
         }
     }
 }
@@ -55,69 +69,134 @@ impl ColourImage {
         if bgrx.len() != COLOUR_PIXELS {
             return Err(ColourError::Pixels { len: bgrx.len() });
         }
-        Ok(Self { bgrx })
+        Ok(Self {
+            pixels: Pixels::Bgrx(bgrx),
+        })
     }
 
-    /// Pixel (x, y) as B, G, R, X.
+    /// Pixel (x, y) as B, G, R, 255 (x < 1920, y < 1080).
     pub fn bgrx(&self, x: usize, y: usize) -> [u8; 4] {
-        self.bgrx[y * COLOUR_WIDTH + x]
+        self.row(y).bgrx(x)
     }
 
-    /// The pixel at row-major index `i` (< [`COLOUR_PIXELS`]).
-    pub(crate) fn bgrx_at(&self, i: usize) -> [u8; 4] {
-        self.bgrx[i]
+    /// Row `y` (< 1080), to sample pixels of.
+    #[inline]
+    pub(crate) fn row(&self, y: usize) -> ColourRow<'_> {
+        match &self.pixels {
+            Pixels::Bgrx(p) => ColourRow::Bgrx(&p[y * COLOUR_WIDTH..(y + 1) * COLOUR_WIDTH]),
+            Pixels::Planes(p) => {
+                let chroma = y * p.c_stride..(y + 1) * p.c_stride;
+                ColourRow::Planes {
+                    y: &p.y[y * p.y_stride..y * p.y_stride + p.width],
+                    cb: &p.cb[chroma.clone()],
+                    cr: &p.cr[chroma],
+                    half: p.chroma_h == 2,
+                    last: p.width.div_ceil(p.chroma_h) - 1,
+                }
+            }
+        }
     }
+}
+
+/// One row of a [`ColourImage`].
+pub(crate) enum ColourRow<'a> {
+    Bgrx(&'a [[u8; 4]]),
+    Planes {
+        y: &'a [u8],
+        cb: &'a [u8],
+        cr: &'a [u8],
+        /// Chroma subsampled 2:1 horizontally (4:2:2).
+        half: bool,
+        /// Last chroma column.
+        last: usize,
+    },
+}
+
+impl ColourRow<'_> {
+    /// Pixel `x` as B, G, R, 255.
+    #[inline(always)]
+    pub(crate) fn bgrx(&self, x: usize) -> [u8; 4] {
+        match *self {
+            ColourRow::Bgrx(row) => row[x],
+            ColourRow::Planes {
+                y,
+                cb,
+                cr,
+                half,
+                last,
+            } => {
+                let (cb, cr) = if half {
+                    // libjpeg's "fancy" upsampling: ¾ of the nearer sample
+                    // and ¼ of the farther (left for even x, right for
+                    // odd), rounding down for even x and up for odd; the
+                    // clamp makes the outer columns copies, as libjpeg's.
+                    let c = x / 2;
+                    let odd = x % 2;
+                    let far = (c + 2 * odd).saturating_sub(1).min(last);
+                    let bias = 1 + odd as u32;
+                    let up = |p: &[u8]| ((3 * u32::from(p[c]) + u32::from(p[far]) + bias) >> 2) as u8;
+                    (up(cb), up(cr))
+                } else {
+                    (cb[x], cr[x])
+                };
+                ycbcr_to_bgrx(y[x], cb, cr)
+            }
+        }
+    }
+}
+
+/// libjpeg's YCbCr → RGB: 16-bit fixed point, FIX(x) = round(x · 2¹⁶).
+const FIX_1_402: i32 = 91881;
+const FIX_1_772: i32 = 116130;
+const FIX_0_71414: i32 = 46802;
+const FIX_0_34414: i32 = 22554;
+const ONE_HALF: i32 = 1 << 15;
+
+#[inline(always)]
+fn ycbcr_to_bgrx(y: u8, cb: u8, cr: u8) -> [u8; 4] {
+    let (y, cb, cr) = (i32::from(y), i32::from(cb) - 128, i32::from(cr) - 128);
+    let r = y + ((FIX_1_402 * cr + ONE_HALF) >> 16);
+    let g = y + ((-FIX_0_34414 * cb + ONE_HALF - FIX_0_71414 * cr) >> 16);
+    let b = y + ((FIX_1_772 * cb + ONE_HALF) >> 16);
+    let clamp = |v: i32| v.clamp(0, 255) as u8;
+    [clamp(b), clamp(g), clamp(r), 255]
 }
 
 /// Decodes colour JPEGs into one reused image.
 #[derive(Debug, Default)]
 pub struct ColourDecoder {
-    image: ColourImage,
-    bytes: Vec<u8>,
+    jpeg: JpegDecoder,
+    image: Option<ColourImage>,
 }
 
 impl ColourDecoder {
-    /// A decoder (allocates its 8 MB image on first use).
+    /// A decoder (its 4 MB of planes are allocated on first use).
     pub fn new() -> Self {
         Self::default()
     }
 
     /// Decodes one JPEG; the image stays valid until the next call.
     pub fn decode(&mut self, jpeg: &[u8]) -> Result<&ColourImage, ColourError> {
-        let jpeg_err = |e: zune_jpeg::errors::DecodeErrors| ColourError::Jpeg {
-            len: jpeg.len(),
-            message: e.to_string(),
+        let mut planes = match self.image.take() {
+            Some(ColourImage {
+                pixels: Pixels::Planes(p),
+            }) => p,
+            _ => Planes::default(),
         };
-        let options = DecoderOptions::default()
-            .jpeg_set_out_colorspace(ColorSpace::BGRA)
-            .set_max_width(COLOUR_WIDTH)
-            .set_max_height(COLOUR_HEIGHT);
-        let mut decoder = zune_jpeg::JpegDecoder::new_with_options(ZCursor::new(jpeg), options);
-        decoder.decode_headers().map_err(jpeg_err)?;
-        let (width, height) = decoder.dimensions().ok_or_else(|| ColourError::Jpeg {
-            len: jpeg.len(),
-            message: "no frame header".to_string(),
-        })?;
-        if (width, height) != (COLOUR_WIDTH, COLOUR_HEIGHT) {
-            return Err(ColourError::Size { width, height });
-        }
-        if decoder.output_colorspace() != Some(ColorSpace::BGRA) {
-            return Err(ColourError::Jpeg {
+        self.jpeg
+            .decode(jpeg, &mut planes)
+            .map_err(|message| ColourError::Jpeg {
                 len: jpeg.len(),
-                message: format!(
-                    "not a colour (YCbCr) JPEG: decodes to {:?}",
-                    decoder.output_colorspace()
-                ),
+                message,
+            })?;
+        if (planes.width, planes.height) != (COLOUR_WIDTH, COLOUR_HEIGHT) {
+            return Err(ColourError::Size {
+                width: planes.width,
+                height: planes.height,
             });
         }
-        self.bytes.resize(COLOUR_PIXELS * 4, 0);
-        decoder.decode_into(&mut self.bytes).map_err(jpeg_err)?;
-        if self.image.bgrx.len() != COLOUR_PIXELS {
-            self.image.bgrx = vec![[0; 4]; COLOUR_PIXELS];
-        }
-        for (p, b) in self.image.bgrx.iter_mut().zip(self.bytes.chunks_exact(4)) {
-            *p = [b[0], b[1], b[2], b[3]];
-        }
-        Ok(&self.image)
+        Ok(self.image.insert(ColourImage {
+            pixels: Pixels::Planes(planes),
+        }))
     }
 }

@@ -22,7 +22,7 @@
 
 use std::sync::Mutex;
 
-use crate::colour::{COLOUR_PIXELS, COLOUR_WIDTH, ColourImage};
+use crate::colour::{COLOUR_HEIGHT, COLOUR_PIXELS, COLOUR_WIDTH, ColourImage};
 use crate::{HEIGHT, PIXELS, WIDTH};
 
 /// The IR (depth) camera's intrinsics, libfreenect2's
@@ -120,6 +120,11 @@ pub struct Registration {
     colour_x: Vec<f32>,
     /// Per pixel, the colour row (rounded).
     colour_row: Vec<i32>,
+    /// The pixels that can have colour (a distorted pixel to read, a
+    /// colour row inside the image), by colour row: those of row r are
+    /// `by_row[row_start[r]..row_start[r + 1]]`.
+    by_row: Vec<u32>,
+    row_start: Vec<u32>,
     shift_m: f32,
     colour_fx: f32,
     colour_cx: f32,
@@ -129,12 +134,22 @@ pub struct Registration {
 
 #[derive(Debug, Default)]
 struct Scratch {
-    /// Per depth pixel, the colour pixel's linear index, or -1.
+    /// Per depth pixel, its colour column, or -1 for no colour pixel.
+    colour_column: Vec<i32>,
+    /// The nearest depth seen around each colour pixel of the last 4
+    /// colour rows (occlusion filter), each row with
+    /// [`FILTER_HALF_WIDTH`] columns of margin on either side.
+    ring: Vec<f32>,
+    /// The general path's: per depth pixel, the colour pixel's linear
+    /// index, or -1.
     colour_index: Vec<i32>,
-    /// The nearest depth seen around each colour pixel (occlusion filter),
-    /// with [`FILTER_MARGIN`] on either side.
+    /// The general path's nearest depth around each colour pixel, with
+    /// [`FILTER_MARGIN`] on either side.
     filter_z: Vec<f32>,
 }
+
+/// A ring row: the colour row and its margins.
+const RING_ROW: usize = COLOUR_WIDTH + 2 * FILTER_HALF_WIDTH;
 
 /// Truncation toward zero as x86's `cvttss2si` does it, which is what
 /// libfreenect2's `(int)` casts compile to: out of range and NaN give
@@ -167,10 +182,28 @@ impl Registration {
                 colour_row[i] = truncate_i32(ry + 0.5);
             }
         }
+        // Counting sort of the pixels that can have colour by colour row.
+        let in_image = |i: usize| distort[i] >= 0 && (0..COLOUR_HEIGHT as i32).contains(&colour_row[i]);
+        let mut row_start = vec![0u32; COLOUR_HEIGHT + 1];
+        for i in (0..PIXELS).filter(|&i| in_image(i)) {
+            row_start[colour_row[i] as usize + 1] += 1;
+        }
+        for r in 0..COLOUR_HEIGHT {
+            row_start[r + 1] += row_start[r];
+        }
+        let mut next = row_start.clone();
+        let mut by_row = vec![0u32; row_start[COLOUR_HEIGHT] as usize];
+        for i in (0..PIXELS).filter(|&i| in_image(i)) {
+            let r = colour_row[i] as usize;
+            by_row[next[r] as usize] = i as u32;
+            next[r] += 1;
+        }
         Self {
             distort,
             colour_x,
             colour_row,
+            by_row,
+            row_start,
             shift_m: colour.shift_m,
             colour_fx: colour.fx,
             colour_cx: colour.cx,
@@ -210,70 +243,164 @@ impl Registration {
             Ok(s) => s,
             Err(_) => own.insert(Scratch::default()),
         };
-        scratch.colour_index.resize(PIXELS, -1);
-        scratch
-            .filter_z
-            .resize(COLOUR_PIXELS + 2 * FILTER_MARGIN, f32::INFINITY);
-        scratch.filter_z.fill(f32::INFINITY);
-        self.map(depth_mm, undistorted_mm, scratch);
-        for ((out, &c), &z) in registered_bgrx
+        for ((u, &d), out) in undistorted_mm
             .iter_mut()
-            .zip(&scratch.colour_index)
-            .zip(undistorted_mm.iter())
+            .zip(&self.distort)
+            .zip(registered_bgrx.iter_mut())
         {
-            *out = if c < 0 {
-                [0; 4]
-            } else {
-                let c = c as usize;
-                let min_z = scratch.filter_z[FILTER_MARGIN + c];
-                if (z - min_z) / z > FILTER_TOLERANCE {
-                    [0; 4]
-                } else {
-                    colour.bgrx_at(c)
-                }
-            };
+            *u = if d < 0 { 0.0 } else { depth_mm[d as usize] };
+            *out = [0; 4];
+        }
+        if !self.by_rows(colour, undistorted_mm, registered_bgrx, scratch) {
+            self.general(colour, undistorted_mm, registered_bgrx, scratch);
         }
         Ok(())
     }
 
-    /// Undistorts the depth, finds each pixel's colour pixel and marks the
-    /// nearest depth around each colour pixel.
-    fn map(&self, depth_mm: &[f32], undistorted_mm: &mut [f32], s: &mut Scratch) {
-        let colour_cx = self.colour_cx + 0.5;
-        for (i, undistorted) in undistorted_mm.iter_mut().enumerate() {
-            let d = self.distort[i];
-            if d < 0 {
-                s.colour_index[i] = -1;
-                *undistorted = 0.0;
-                continue;
+    /// The colour column of pixel `i` at depth `z`: libfreenect2's
+    /// arithmetic, before any range check.
+    #[inline]
+    fn colour_column(&self, i: usize, z: f32) -> i32 {
+        let rx = (self.colour_x[i] + self.shift_m / z) * self.colour_fx + (self.colour_cx + 0.5);
+        truncate_i32(rx)
+    }
+
+    /// The fast path, colour row by colour row: the occlusion filter's
+    /// window of a pixel in row r spans rows r − 1 to r + 1, so when the
+    /// pixels of rows up to r + 1 are in, row r is final; 4 rows of the
+    /// filter stay in L1 instead of 8 MB for the whole image. Gives up
+    /// (false, before writing any colour) when a pixel maps within 2
+    /// columns of the colour image's sides or past them, where
+    /// libfreenect2's window wraps into the neighbouring rows (not with a
+    /// real Kinect v2: the colour camera sees wider than the depth camera).
+    fn by_rows(
+        &self,
+        colour: &ColourImage,
+        undistorted_mm: &[f32],
+        registered_bgrx: &mut [[u8; 4]],
+        s: &mut Scratch,
+    ) -> bool {
+        s.colour_column.resize(PIXELS, -1);
+        for &i in &self.by_row {
+            let i = i as usize;
+            let z = undistorted_mm[i];
+            let column = if z > 0.0 { self.colour_column(i, z) } else { -1 };
+            s.colour_column[i] = if z > 0.0 {
+                let row = i64::from(self.colour_row[i]);
+                let linear = i64::from(column) + row * COLOUR_WIDTH as i64;
+                if (FILTER_HALF_WIDTH as i32..(COLOUR_WIDTH - FILTER_HALF_WIDTH) as i32)
+                    .contains(&column)
+                {
+                    column
+                } else if (0..COLOUR_PIXELS as i64).contains(&linear) {
+                    return false;
+                } else {
+                    -1
+                }
+            } else {
+                -1
+            };
+        }
+        s.ring.resize(4 * RING_ROW, f32::INFINITY);
+        s.ring.fill(f32::INFINITY);
+        let pixels = |r: usize| &self.by_row[self.row_start[r] as usize..self.row_start[r + 1] as usize];
+        for r in 0..=COLOUR_HEIGHT {
+            if r < COLOUR_HEIGHT {
+                // Row r + 1's slot held row r − 3, long final.
+                let next = (r + 1) % 4;
+                s.ring[next * RING_ROW..(next + 1) * RING_ROW].fill(f32::INFINITY);
+                for &i in pixels(r) {
+                    let i = i as usize;
+                    let column = s.colour_column[i];
+                    if column < 0 {
+                        continue;
+                    }
+                    let z = undistorted_mm[i];
+                    // Columns column − 2 ..= column + 2 are ring columns
+                    // column ..= column + 4.
+                    for dr in [r + 3, r, r + 1] {
+                        let at = (dr % 4) * RING_ROW + column as usize;
+                        min_into(&mut s.ring[at..at + 2 * FILTER_HALF_WIDTH + 1], z);
+                    }
+                }
             }
-            let z = depth_mm[d as usize];
-            *undistorted = z;
-            if z <= 0.0 {
-                s.colour_index[i] = -1;
-                continue;
-            }
-            let rx = (self.colour_x[i] + self.shift_m / z) * self.colour_fx + colour_cx;
-            let c =
-                i64::from(truncate_i32(rx)) + i64::from(self.colour_row[i]) * COLOUR_WIDTH as i64;
-            if !(0..COLOUR_PIXELS as i64).contains(&c) {
-                s.colour_index[i] = -1;
-                continue;
-            }
-            s.colour_index[i] = c as i32;
-            // The window is in the linear index: ±2 around c in rows c−1920,
-            // c and c+1920 (the SDK's; at a row's end it wraps). In the
-            // padded map it starts at c − FILTER_MARGIN + FILTER_MARGIN.
-            let first = c as usize;
-            for r in 0..=2 * FILTER_HALF_HEIGHT {
-                let start = first + r * COLOUR_WIDTH;
-                for v in &mut s.filter_z[start..start + 2 * FILTER_HALF_WIDTH + 1] {
-                    if z < *v {
-                        *v = z;
+            if r >= 1 {
+                let done = r - 1;
+                let slot = (done % 4) * RING_ROW + FILTER_HALF_WIDTH;
+                let row = colour.row(done);
+                for &i in pixels(done) {
+                    let i = i as usize;
+                    let column = s.colour_column[i];
+                    if column < 0 {
+                        continue;
+                    }
+                    let z = undistorted_mm[i];
+                    let min_z = s.ring[slot + column as usize];
+                    // Not `<=`: a NaN ratio (z and min_z infinite) keeps
+                    // the colour, as libfreenect2's `>` test does.
+                    if !((z - min_z) / z > FILTER_TOLERANCE) {
+                        registered_bgrx[i] = row.bgrx(column as usize);
                     }
                 }
             }
         }
+        true
+    }
+
+    /// libfreenect2's own way, for any camera parameters: a filter map of
+    /// the whole colour image, indexed linearly as it does.
+    fn general(
+        &self,
+        colour: &ColourImage,
+        undistorted_mm: &[f32],
+        registered_bgrx: &mut [[u8; 4]],
+        s: &mut Scratch,
+    ) {
+        s.colour_index.resize(PIXELS, -1);
+        s.filter_z
+            .resize(COLOUR_PIXELS + 2 * FILTER_MARGIN, f32::INFINITY);
+        s.filter_z.fill(f32::INFINITY);
+        for (i, &z) in undistorted_mm.iter().enumerate() {
+            s.colour_index[i] = -1;
+            if self.distort[i] < 0 || z <= 0.0 {
+                continue;
+            }
+            let c = i64::from(self.colour_column(i, z))
+                + i64::from(self.colour_row[i]) * COLOUR_WIDTH as i64;
+            if !(0..COLOUR_PIXELS as i64).contains(&c) {
+                continue;
+            }
+            s.colour_index[i] = c as i32;
+            // The window is in the linear index: ±2 around c in rows c−1920,
+            // c and c+1920 (at a row's end it wraps). In the padded map it
+            // starts at c − FILTER_MARGIN + FILTER_MARGIN.
+            for r in 0..=2 * FILTER_HALF_HEIGHT {
+                let start = c as usize + r * COLOUR_WIDTH;
+                min_into(&mut s.filter_z[start..start + 2 * FILTER_HALF_WIDTH + 1], z);
+            }
+        }
+        for ((out, &c), &z) in registered_bgrx
+            .iter_mut()
+            .zip(&s.colour_index)
+            .zip(undistorted_mm)
+        {
+            if c >= 0 {
+                let c = c as usize;
+                let min_z = s.filter_z[FILTER_MARGIN + c];
+                if !((z - min_z) / z > FILTER_TOLERANCE) {
+                    *out = colour.bgrx(c % COLOUR_WIDTH, c / COLOUR_WIDTH);
+                }
+            }
+        }
+    }
+}
+
+/// Lowers each of `window` to `z` where `z` is smaller (never NaN here:
+/// such pixels have no colour pixel).
+#[inline(always)]
+fn min_into(window: &mut [f32], z: f32) {
+    for v in window {
+        *v = if z < *v { z } else { *v };
     }
 }
 
@@ -392,5 +519,49 @@ mod tests {
         // Undistortion moves pixels by at most a few (small distortion here).
         let centre = 212 * WIDTH + 256;
         assert!((undistorted[centre] - depth[centre]).abs() < 1e-3 || depth[centre] == 0.0);
+    }
+}
+
+#[cfg(test)]
+mod path_tests {
+    use super::*;
+    use crate::synthetic::{synthetic_camera_params, synthetic_colour_bgrx, synthetic_depth_mm};
+
+    /// The row-by-row path takes a real camera's frames and gives what the
+    /// general path (libfreenect2's whole-image filter map) gives.
+    #[test]
+    fn the_row_path_matches_the_general_path() {
+        for seed in [4, 5] {
+            let (ir, params) = synthetic_camera_params(seed);
+            let registration = Registration::new(&ir, &params);
+            let image = ColourImage::from_bgrx(synthetic_colour_bgrx(seed)).unwrap();
+            let depth = synthetic_depth_mm(seed);
+            let mut undistorted = vec![0.0; PIXELS];
+            for (u, &d) in undistorted.iter_mut().zip(&registration.distort) {
+                *u = if d < 0 { 0.0 } else { depth[d as usize] };
+            }
+            let mut rows = vec![[0u8; 4]; PIXELS];
+            let mut general = vec![[0u8; 4]; PIXELS];
+            let mut scratch = Scratch::default();
+            assert!(registration.by_rows(&image, &undistorted, &mut rows, &mut scratch));
+            registration.general(&image, &undistorted, &mut general, &mut scratch);
+            assert!(rows == general, "seed {seed}");
+            assert!(rows.iter().filter(|p| p[3] == 255).count() > PIXELS / 2);
+        }
+    }
+
+    /// A colour camera that sees the depth pixels at its image's edge makes
+    /// the row path give up (libfreenect2's window wraps there).
+    #[test]
+    fn pixels_at_the_colour_images_side_take_the_general_path() {
+        let (ir, mut params) = synthetic_camera_params(1);
+        params.mx_x0y0 += 1.0; // shifts the mapping ~450 colour columns right
+        let registration = Registration::new(&ir, &params);
+        let image = ColourImage::from_bgrx(synthetic_colour_bgrx(1)).unwrap();
+        let undistorted = vec![3000.0; PIXELS];
+        let mut rows = vec![[0u8; 4]; PIXELS];
+        let mut scratch = Scratch::default();
+        assert!(!registration.by_rows(&image, &undistorted, &mut rows, &mut scratch));
+        assert!(rows.iter().all(|p| *p == [0; 4]));
     }
 }

@@ -60,7 +60,10 @@ fn check(seed: u64) {
             s => depth[s as usize - 1],
         };
         if undistorted[i].to_bits() != want_depth.to_bits() {
-            bad.push(format!("depth ({x}, {y}): {} vs {want_depth}", undistorted[i]));
+            bad.push(format!(
+                "depth ({x}, {y}): {} vs {want_depth}",
+                undistorted[i]
+            ));
         }
         if registered[i] != theirs.registered[i] {
             bad.push(format!(

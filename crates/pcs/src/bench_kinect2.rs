@@ -6,34 +6,60 @@
 //!
 //! The packets and tables are the crate's seeded synthetic ones (seeds 1
 //! to 3, those of its equivalence fixtures): a scene of readings from 0.3
-//! to 11 m with noise, saturated, zero and weak pixels. Colour decoding
-//! and registration are not measured yet (no such keys in the report).
+//! to 11 m with noise, saturated, zero and weak pixels. Each frame also
+//! decodes the crate's test colour JPEG (a rendered 1920 × 1080 4:2:2
+//! scene of 488 kB, as the Kinect v2 sends) and registers it to the
+//! frame's decoded depth with seeded camera parameters; with `kinect2`,
+//! libfreenect2's TurboJPEG colour processor and `Registration::apply` do
+//! the same on the same inputs.
 
 use std::io::Write;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use pcs_kinect2_decode::synthetic::{RawTables, synthetic_packet, synthetic_tables};
-use pcs_kinect2_decode::{Config, Decoder, DepthIrFrame, DeviceTables};
+use pcs_kinect2_decode::synthetic::{
+    RawTables, synthetic_camera_params, synthetic_packet, synthetic_tables,
+};
+use pcs_kinect2_decode::{
+    ColourCameraParams, ColourDecoder, Config, Decoder, DepthIrFrame, DeviceTables, IrCameraParams,
+    PIXELS, Registration,
+};
 use pcs_metrics::{Percentiles, TimeUnit, latency_histogram};
 use serde::Serialize;
 
 use crate::bench::BenchArgs;
 
-/// Seeds of the packets decoded in turn.
+/// Seeds of the packets (and camera parameters) decoded in turn.
 const SEEDS: [u64; 3] = [1, 2, 3];
+
+/// The colour JPEG every frame decodes (pcs-kinect2-decode's test JPEG;
+/// its harness/README.md says how it was made).
+const COLOUR_JPEG: &[u8] = include_bytes!("../../kinect2-decode/tests/fixtures/colour-scene.jpg");
 
 #[derive(Serialize)]
 struct Kinect2DecodeReport {
-    /// pcs's decoder, per frame.
+    /// pcs's depth decoder, per frame.
     depth_ms: Percentiles,
+    /// pcs's colour JPEG decoder, per frame.
+    colour_ms: Percentiles,
+    /// pcs's registration of the colour to the frame's depth, per frame.
+    registration_ms: Percentiles,
     frames: u64,
+    /// Bytes of the colour JPEG.
+    colour_jpeg_bytes: usize,
     /// libfreenect2's CPU depth processor on the same packets, per frame
     /// (only when built with `kinect2`).
     #[serde(skip_serializing_if = "Option::is_none")]
     libfreenect2_cpu_ms: Option<Percentiles>,
     #[serde(skip_serializing_if = "Option::is_none")]
     libfreenect2_frames: Option<u64>,
+    /// libfreenect2's TurboJPEG colour processor on the same JPEG, per
+    /// frame (only when built with `kinect2`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    libfreenect2_colour_ms: Option<Percentiles>,
+    /// libfreenect2's `Registration::apply` on the same colour and depth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    libfreenect2_registration_ms: Option<Percentiles>,
     cores: Option<usize>,
     seconds: f64,
     max_depth_mm: f32,
@@ -42,6 +68,8 @@ struct Kinect2DecodeReport {
 struct Input {
     raw: RawTables,
     packet: Vec<u8>,
+    ir: IrCameraParams,
+    colour: ColourCameraParams,
 }
 
 /// Runs the decoder for `args.seconds` after `args.warmup_seconds` (and
@@ -58,7 +86,13 @@ fn measure(args: &BenchArgs) -> anyhow::Result<Kinect2DecodeReport> {
         .map(|&seed| {
             let raw = synthetic_tables(seed);
             let packet = synthetic_packet(&raw, seed);
-            Input { raw, packet }
+            let (ir, colour) = synthetic_camera_params(seed);
+            Input {
+                raw,
+                packet,
+                ir,
+                colour,
+            }
         })
         .collect();
     let config = Config::default();
@@ -71,8 +105,16 @@ fn measure(args: &BenchArgs) -> anyhow::Result<Kinect2DecodeReport> {
             Ok(Decoder::new(&tables, config))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
+    let registrations: Vec<Registration> = inputs
+        .iter()
+        .map(|i| Registration::new(&i.ir, &i.colour))
+        .collect();
+    let mut colour_decoder = ColourDecoder::new();
     let mut out = DepthIrFrame::default();
-    let mut histogram = latency_histogram(TimeUnit::Nanoseconds);
+    let mut undistorted_mm = vec![0f32; PIXELS];
+    let mut registered_bgrx = vec![[0u8; 4]; PIXELS];
+    let [mut depth_h, mut colour_h, mut registration_h] =
+        [(); 3].map(|_| latency_histogram(TimeUnit::Nanoseconds));
     let (mut frames, mut decoded) = (0u64, 0usize);
     let warmup = Duration::from_secs_f64(args.warmup_seconds);
     let measured = Duration::from_secs_f64(args.seconds);
@@ -84,23 +126,53 @@ fn measure(args: &BenchArgs) -> anyhow::Result<Kinect2DecodeReport> {
         decoders[n]
             .decode(&inputs[n].packet, &mut out)
             .context("decoding a synthetic packet")?;
-        let ns = t.elapsed().as_nanos() as u64;
+        let depth_ns = t.elapsed().as_nanos() as u64;
+        let t = Instant::now();
+        let colour = colour_decoder
+            .decode(COLOUR_JPEG)
+            .context("decoding the colour JPEG")?;
+        let colour_ns = t.elapsed().as_nanos() as u64;
+        let t = Instant::now();
+        registrations[n]
+            .apply(
+                colour,
+                &out.depth_mm,
+                &mut undistorted_mm,
+                &mut registered_bgrx,
+            )
+            .context("registering colour")?;
+        let registration_ns = t.elapsed().as_nanos() as u64;
         if start.elapsed() > warmup {
-            let _ = histogram.record(ns);
+            let _ = depth_h.record(depth_ns);
+            let _ = colour_h.record(colour_ns);
+            let _ = registration_h.record(registration_ns);
             frames += 1;
         }
-        std::hint::black_box(&out);
+        std::hint::black_box((&out, &registered_bgrx));
     }
+    let ms = |h: &hdrhistogram::Histogram<u64>| {
+        Percentiles::of(h, TimeUnit::Nanoseconds, TimeUnit::Milliseconds)
+    };
     let (libfreenect2_cpu_ms, libfreenect2_frames) =
         match libfreenect2_cpu(&inputs, config.max_depth_mm, warmup, measured)? {
             Some((p, n)) => (Some(p), Some(n)),
             None => (None, None),
         };
+    let (libfreenect2_colour_ms, libfreenect2_registration_ms) =
+        match libfreenect2_colour(&inputs, &out.depth_mm, warmup, measured)? {
+            Some((c, r)) => (Some(c), Some(r)),
+            None => (None, None),
+        };
     Ok(Kinect2DecodeReport {
-        depth_ms: Percentiles::of(&histogram, TimeUnit::Nanoseconds, TimeUnit::Milliseconds),
+        depth_ms: ms(&depth_h),
+        colour_ms: ms(&colour_h),
+        registration_ms: ms(&registration_h),
         frames,
+        colour_jpeg_bytes: COLOUR_JPEG.len(),
         libfreenect2_cpu_ms,
         libfreenect2_frames,
+        libfreenect2_colour_ms,
+        libfreenect2_registration_ms,
         cores: args.cores,
         seconds: args.seconds,
         max_depth_mm: config.max_depth_mm,
@@ -125,6 +197,33 @@ fn print(args: &BenchArgs, report: &Kinect2DecodeReport) {
             d.p99,
             d.max
         );
+        let (c, r) = (&report.colour_ms, &report.registration_ms);
+        let _ = writeln!(
+            stdout,
+            "colour JPEG decode (pcs, {} kB): p50 {:.2} ms  p99 {:.2} ms; registration: p50 {:.2} \
+             ms  p99 {:.2} ms; together p50 {:.2} ms",
+            report.colour_jpeg_bytes / 1000,
+            c.p50,
+            c.p99,
+            r.p50,
+            r.p99,
+            c.p50 + r.p50
+        );
+        if let (Some(lc), Some(lr)) = (
+            &report.libfreenect2_colour_ms,
+            &report.libfreenect2_registration_ms,
+        ) {
+            let _ = writeln!(
+                stdout,
+                "libfreenect2 TurboJPEG decode, same JPEG: p50 {:.2} ms  p99 {:.2} ms; \
+                 Registration::apply: p50 {:.2} ms  p99 {:.2} ms ({:.1}× pcs's together)",
+                lc.p50,
+                lc.p99,
+                lr.p50,
+                lr.p99,
+                (lc.p50 + lr.p50) / (c.p50 + r.p50).max(1e-9)
+            );
+        }
         match &report.libfreenect2_cpu_ms {
             Some(l) => {
                 let _ = writeln!(
@@ -208,6 +307,76 @@ fn libfreenect2_cpu(
     Ok(None)
 }
 
+/// libfreenect2's colour processor (TurboJPEG) on the same JPEG and its
+/// `Registration::apply` of it to `depth_mm` with each input's camera
+/// parameters, per frame; None when this binary has no libfreenect2.
+#[cfg(feature = "kinect2")]
+fn libfreenect2_colour(
+    inputs: &[Input],
+    depth_mm: &[f32],
+    warmup: Duration,
+    measured: Duration,
+) -> anyhow::Result<Option<(Percentiles, Percentiles)>> {
+    use pcs_acquire::kinect2::ColourTiming;
+    let timers = inputs
+        .iter()
+        .map(|i| {
+            let ir = i.ir;
+            let c = i.colour;
+            ColourTiming::new(
+                &[
+                    ir.fx, ir.fy, ir.cx, ir.cy, ir.k1, ir.k2, ir.k3, ir.p1, ir.p2,
+                ],
+                &[
+                    c.fx, c.fy, c.cx, c.cy, c.shift_d, c.shift_m, c.mx_x3y0, c.mx_x0y3, c.mx_x2y1,
+                    c.mx_x1y2, c.mx_x2y0, c.mx_x0y2, c.mx_x1y1, c.mx_x1y0, c.mx_x0y1, c.mx_x0y0,
+                    c.my_x3y0, c.my_x0y3, c.my_x2y1, c.my_x1y2, c.my_x2y0, c.my_x0y2, c.my_x1y1,
+                    c.my_x1y0, c.my_x0y1, c.my_x0y0,
+                ],
+            )
+        })
+        .collect::<Result<Vec<_>, String>>();
+    let mut timers = match timers {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("libfreenect2 colour not measured: {e}");
+            return Ok(None);
+        }
+    };
+    let [mut colour_h, mut registration_h] =
+        [(); 2].map(|_| latency_histogram(TimeUnit::Nanoseconds));
+    let mut processed = 0usize;
+    let start = Instant::now();
+    while start.elapsed() < warmup + measured {
+        let n = processed % inputs.len();
+        processed += 1;
+        let colour_ns = timers[n]
+            .decode_ns(COLOUR_JPEG)
+            .map_err(anyhow::Error::msg)?;
+        let registration_ns = timers[n]
+            .register_ns(depth_mm)
+            .map_err(anyhow::Error::msg)?;
+        if start.elapsed() > warmup {
+            let _ = colour_h.record(colour_ns);
+            let _ = registration_h.record(registration_ns);
+        }
+    }
+    let ms = |h: &hdrhistogram::Histogram<u64>| {
+        Percentiles::of(h, TimeUnit::Nanoseconds, TimeUnit::Milliseconds)
+    };
+    Ok(Some((ms(&colour_h), ms(&registration_h))))
+}
+
+#[cfg(not(feature = "kinect2"))]
+fn libfreenect2_colour(
+    _: &[Input],
+    _: &[f32],
+    _: Duration,
+    _: Duration,
+) -> anyhow::Result<Option<(Percentiles, Percentiles)>> {
+    Ok(None)
+}
+
 #[cfg(test)]
 mod tests {
     use clap::Parser;
@@ -232,6 +401,7 @@ mod tests {
         ]);
         let report = measure(&cli.bench).expect("the synthetic packets decode");
         assert!(report.frames > 0 && report.depth_ms.p50 > 0.0);
+        assert!(report.colour_ms.p50 > 0.0 && report.registration_ms.p50 > 0.0);
         let json: serde_json::Value = serde_json::to_value(&report).unwrap();
         let keys: Vec<&str> = json
             .as_object()
@@ -239,15 +409,17 @@ mod tests {
             .keys()
             .map(|k| k.as_str())
             .collect();
-        assert!(keys.contains(&"depth_ms"), "{keys:?}");
-        // Colour and registration are not measured yet: no keys for them.
-        assert!(
-            !keys
-                .iter()
-                .any(|k| k.starts_with("colour") || k.starts_with("registration"))
-        );
+        for key in ["depth_ms", "colour_ms", "registration_ms"] {
+            assert!(keys.contains(&key), "{keys:?}");
+            for p in ["p50", "p90", "p99", "max"] {
+                assert!(json[key][p].as_f64().is_some(), "{key}.{p}");
+            }
+        }
         if !cfg!(feature = "kinect2") {
-            assert!(!keys.contains(&"libfreenect2_cpu_ms"), "{keys:?}");
+            assert!(
+                !keys.iter().any(|k| k.starts_with("libfreenect2")),
+                "{keys:?}"
+            );
         }
     }
 }

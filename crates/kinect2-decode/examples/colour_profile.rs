@@ -1,0 +1,42 @@
+//! Decodes the test colour JPEG and registers it, `FRAMES` times (default
+//! 20), printing the best time of each: for profiling
+//! (`valgrind --tool=callgrind`, perf) and quick A/B runs.
+
+use std::time::Instant;
+
+use pcs_kinect2_decode::synthetic::{synthetic_camera_params, synthetic_depth_mm};
+use pcs_kinect2_decode::{ColourDecoder, PIXELS, Registration};
+
+fn main() {
+    let frames: usize = std::env::var("FRAMES")
+        .ok()
+        .and_then(|f| f.parse().ok())
+        .unwrap_or(20);
+    let jpeg = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/colour-scene.jpg"
+    ))
+    .expect("the test JPEG");
+    let (ir, params) = synthetic_camera_params(1);
+    let registration = Registration::new(&ir, &params);
+    let depth = synthetic_depth_mm(1);
+    let mut decoder = ColourDecoder::new();
+    let mut undistorted = vec![0f32; PIXELS];
+    let mut registered = vec![[0u8; 4]; PIXELS];
+    let (mut best_decode, mut best_register) = (f64::MAX, f64::MAX);
+    for _ in 0..frames {
+        let t = Instant::now();
+        let image = decoder.decode(&jpeg).expect("the test JPEG decodes");
+        let decoded = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        registration
+            .apply(image, &depth, &mut undistorted, &mut registered)
+            .expect("whole buffers");
+        let registered_ms = t.elapsed().as_secs_f64() * 1e3;
+        best_decode = best_decode.min(decoded);
+        best_register = best_register.min(registered_ms);
+    }
+    println!(
+        "best of {frames}: colour decode {best_decode:.2} ms, registration {best_register:.2} ms"
+    );
+}

@@ -1,0 +1,722 @@
+//! Baseline JPEG to Y, Cb and Cr planes: markers, Huffman decoding and the
+//! integer IDCT, with no colour conversion and no chroma upsampling (the
+//! caller converts only the pixels it samples).
+//!
+//! Only what the Kinect v2 sends, and TurboJPEG-compatible where it
+//! matters: 8-bit baseline (SOF0/SOF1) Huffman JPEG, one interleaved scan
+//! of three components, luma sampled 1×1 or 2×1 and chroma 1×1 (4:4:4,
+//! 4:2:2), restart markers, Huffman tables omitted as in Motion JPEG (the
+//! standard's tables then, as libjpeg does). Each block's samples are the
+//! ones libjpeg's accurate integer IDCT (TurboJPEG's default) gives.
+//!
+//! Cost: one pass to remove the byte stuffing, then per block a Huffman
+//! decode (a 10-bit table gives most AC coefficients with their extra bits
+//! in one lookup) and an IDCT (skipped for blocks with only a DC term).
+
+use super::idct::{idct_block, idct_dc};
+
+/// What went wrong, in words (the caller adds the JPEG's length).
+pub(super) type JpegResult<T> = Result<T, String>;
+
+/// Zigzag position → natural (row-major) index in the 8×8 block.
+const NATURAL_ORDER: [u8; 64] = [
+    0, 1, 8, 16, 9, 2, 3, 10, 17, 24, 32, 25, 18, 11, 4, 5, 12, 19, 26, 33, 40, 48, 41, 34, 27, 20,
+    13, 6, 7, 14, 21, 28, 35, 42, 49, 56, 57, 50, 43, 36, 29, 22, 15, 23, 30, 37, 44, 51, 58, 59,
+    52, 45, 38, 31, 39, 46, 53, 60, 61, 54, 47, 55, 62, 63,
+];
+
+/// Bits of the Huffman lookup tables.
+const LOOKUP_BITS: u32 = 10;
+/// `FastAc` run value meaning end of block.
+const EOB_RUN: u32 = 0xff;
+/// Zero bytes after each entropy-coded segment, so the bit reader can load
+/// 8 bytes anywhere a block may reach (a block is at most 64 · 27 bits).
+const PADDING: usize = 512;
+
+/// The standard's Huffman tables (JPEG Annex K.3), for JPEGs that omit
+/// them: counts per code length 1–16, then the symbols.
+const STD_DC_LUMA: ([u8; 16], &[u8]) = (
+    [0, 1, 5, 1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0, 0, 0],
+    &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11],
+);
+const STD_DC_CHROMA: ([u8; 16], &[u8]) = (
+    [0, 3, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0],
+    &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11],
+);
+const STD_AC_LUMA: ([u8; 16], &[u8]) = (
+    [0, 2, 1, 3, 3, 2, 4, 3, 5, 5, 4, 4, 0, 0, 1, 0x7d],
+    &[
+        0x01, 0x02, 0x03, 0x00, 0x04, 0x11, 0x05, 0x12, 0x21, 0x31, 0x41, 0x06, 0x13, 0x51, 0x61,
+        0x07, 0x22, 0x71, 0x14, 0x32, 0x81, 0x91, 0xA1, 0x08, 0x23, 0x42, 0xB1, 0xC1, 0x15, 0x52,
+        0xD1, 0xF0, 0x24, 0x33, 0x62, 0x72, 0x82, 0x09, 0x0A, 0x16, 0x17, 0x18, 0x19, 0x1A, 0x25,
+        0x26, 0x27, 0x28, 0x29, 0x2A, 0x34, 0x35, 0x36, 0x37, 0x38, 0x39, 0x3A, 0x43, 0x44, 0x45,
+        0x46, 0x47, 0x48, 0x49, 0x4A, 0x53, 0x54, 0x55, 0x56, 0x57, 0x58, 0x59, 0x5A, 0x63, 0x64,
+        0x65, 0x66, 0x67, 0x68, 0x69, 0x6A, 0x73, 0x74, 0x75, 0x76, 0x77, 0x78, 0x79, 0x7A, 0x83,
+        0x84, 0x85, 0x86, 0x87, 0x88, 0x89, 0x8A, 0x92, 0x93, 0x94, 0x95, 0x96, 0x97, 0x98, 0x99,
+        0x9A, 0xA2, 0xA3, 0xA4, 0xA5, 0xA6, 0xA7, 0xA8, 0xA9, 0xAA, 0xB2, 0xB3, 0xB4, 0xB5, 0xB6,
+        0xB7, 0xB8, 0xB9, 0xBA, 0xC2, 0xC3, 0xC4, 0xC5, 0xC6, 0xC7, 0xC8, 0xC9, 0xCA, 0xD2, 0xD3,
+        0xD4, 0xD5, 0xD6, 0xD7, 0xD8, 0xD9, 0xDA, 0xE1, 0xE2, 0xE3, 0xE4, 0xE5, 0xE6, 0xE7, 0xE8,
+        0xE9, 0xEA, 0xF1, 0xF2, 0xF3, 0xF4, 0xF5, 0xF6, 0xF7, 0xF8, 0xF9, 0xFA,
+    ],
+);
+const STD_AC_CHROMA: ([u8; 16], &[u8]) = (
+    [0, 2, 1, 2, 4, 4, 3, 4, 7, 5, 4, 4, 0, 1, 2, 0x77],
+    &[
+        0x00, 0x01, 0x02, 0x03, 0x11, 0x04, 0x05, 0x21, 0x31, 0x06, 0x12, 0x41, 0x51, 0x07, 0x61,
+        0x71, 0x13, 0x22, 0x32, 0x81, 0x08, 0x14, 0x42, 0x91, 0xA1, 0xB1, 0xC1, 0x09, 0x23, 0x33,
+        0x52, 0xF0, 0x15, 0x62, 0x72, 0xD1, 0x0A, 0x16, 0x24, 0x34, 0xE1, 0x25, 0xF1, 0x17, 0x18,
+        0x19, 0x1A, 0x26, 0x27, 0x28, 0x29, 0x2A, 0x35, 0x36, 0x37, 0x38, 0x39, 0x3A, 0x43, 0x44,
+        0x45, 0x46, 0x47, 0x48, 0x49, 0x4A, 0x53, 0x54, 0x55, 0x56, 0x57, 0x58, 0x59, 0x5A, 0x63,
+        0x64, 0x65, 0x66, 0x67, 0x68, 0x69, 0x6A, 0x73, 0x74, 0x75, 0x76, 0x77, 0x78, 0x79, 0x7A,
+        0x82, 0x83, 0x84, 0x85, 0x86, 0x87, 0x88, 0x89, 0x8A, 0x92, 0x93, 0x94, 0x95, 0x96, 0x97,
+        0x98, 0x99, 0x9A, 0xA2, 0xA3, 0xA4, 0xA5, 0xA6, 0xA7, 0xA8, 0xA9, 0xAA, 0xB2, 0xB3, 0xB4,
+        0xB5, 0xB6, 0xB7, 0xB8, 0xB9, 0xBA, 0xC2, 0xC3, 0xC4, 0xC5, 0xC6, 0xC7, 0xC8, 0xC9, 0xCA,
+        0xD2, 0xD3, 0xD4, 0xD5, 0xD6, 0xD7, 0xD8, 0xD9, 0xDA, 0xE2, 0xE3, 0xE4, 0xE5, 0xE6, 0xE7,
+        0xE8, 0xE9, 0xEA, 0xF2, 0xF3, 0xF4, 0xF5, 0xF6, 0xF7, 0xF8, 0xF9, 0xFA,
+    ],
+);
+
+/// One Huffman table, canonical codes.
+#[derive(Debug, Clone)]
+struct Huffman {
+    /// By the next 10 bits: `length << 8 | symbol` of a code of at most 10
+    /// bits, 0 for a longer code.
+    lookup: Vec<u16>,
+    /// By the next 10 bits, for AC tables: `total length | run << 8 |
+    /// value << 16` of a coefficient whose code and extra bits fit in 10
+    /// bits (run 15 and value 0 for ZRL, run [`EOB_RUN`] for end of block),
+    /// 0 otherwise.
+    fast_ac: Vec<u32>,
+    /// Largest code of each length (−1: none), for codes longer than 10.
+    max_code: [i32; 17],
+    /// Symbol index minus code, per length.
+    delta: [i32; 17],
+    symbols: Vec<u8>,
+}
+
+impl Huffman {
+    fn new(counts: &[u8; 16], symbols: &[u8]) -> JpegResult<Self> {
+        let total: usize = counts.iter().map(|&c| usize::from(c)).sum();
+        if total > 256 || total != symbols.len() {
+            return Err(format!(
+                "Huffman table with {total} codes for {} symbols",
+                symbols.len()
+            ));
+        }
+        let mut lookup = vec![0u16; 1 << LOOKUP_BITS];
+        let mut max_code = [-1i32; 17];
+        let mut delta = [0i32; 17];
+        let (mut code, mut index) = (0u32, 0usize);
+        for length in 1..=16u32 {
+            let n = usize::from(counts[length as usize - 1]);
+            if n > 0 {
+                delta[length as usize] = index as i32 - code as i32;
+                for _ in 0..n {
+                    if code >= 1 << length {
+                        return Err(format!("Huffman table: codes of {length} bits overflow"));
+                    }
+                    if length <= LOOKUP_BITS {
+                        let shift = LOOKUP_BITS - length;
+                        let entry = (length << 8) as u16 | u16::from(symbols[index]);
+                        let first = (code << shift) as usize;
+                        lookup[first..first + (1 << shift)].fill(entry);
+                    }
+                    code += 1;
+                    index += 1;
+                }
+                max_code[length as usize] = code as i32 - 1;
+            }
+            code <<= 1;
+        }
+        let mut fast_ac = vec![0u32; 1 << LOOKUP_BITS];
+        for (bits, slot) in fast_ac.iter_mut().enumerate() {
+            let entry = u32::from(lookup[bits]);
+            if entry == 0 {
+                continue;
+            }
+            let (length, symbol) = (entry >> 8, entry & 0xff);
+            let (run, size) = (symbol >> 4, symbol & 15);
+            *slot = match (run, size) {
+                (0, 0) => length | EOB_RUN << 8,
+                (15, 0) => length | 15 << 8,
+                (_, 0) => 0,
+                _ if length + size <= LOOKUP_BITS => {
+                    let extra = (bits as u32 >> (LOOKUP_BITS - length - size)) & ((1 << size) - 1);
+                    let value = extend(extra, size);
+                    (length + size) | run << 8 | (value as u32) << 16
+                }
+                _ => 0,
+            };
+        }
+        Ok(Self {
+            lookup,
+            fast_ac,
+            max_code,
+            delta,
+            symbols: symbols.to_vec(),
+        })
+    }
+
+    /// The next symbol.
+    #[inline]
+    fn symbol(&self, bits: &mut BitReader) -> JpegResult<u32> {
+        bits.refill();
+        let peek = bits.peek();
+        let entry = u32::from(self.lookup[(peek >> (64 - LOOKUP_BITS)) as usize]);
+        if entry != 0 {
+            bits.consume(entry >> 8);
+            return Ok(entry & 0xff);
+        }
+        for length in LOOKUP_BITS + 1..=16 {
+            let code = (peek >> (64 - length)) as i32;
+            if code <= self.max_code[length as usize] {
+                bits.consume(length);
+                let index = (code + self.delta[length as usize]) as usize;
+                return self
+                    .symbols
+                    .get(index)
+                    .map(|&s| u32::from(s))
+                    .ok_or_else(|| "bad Huffman code".to_string());
+            }
+        }
+        Err("bad Huffman code".to_string())
+    }
+}
+
+/// The signed value of `size` extra bits `v` (the JPEG's EXTEND).
+#[inline]
+fn extend(v: u32, size: u32) -> i32 {
+    if size == 0 {
+        0
+    } else if v < 1 << (size - 1) {
+        v as i32 - (1 << size) + 1
+    } else {
+        v as i32
+    }
+}
+
+/// Reads bits MSB first from unstuffed entropy-coded data with
+/// [`PADDING`] zero bytes after it, through a 64-bit buffer (the next bits
+/// at its top) refilled 4 bytes at a time.
+struct BitReader<'a> {
+    data: &'a [u8],
+    /// Next byte of `data` to load into `buffer`.
+    next: usize,
+    buffer: u64,
+    /// Valid bits at the top of `buffer`.
+    count: u32,
+}
+
+impl<'a> BitReader<'a> {
+    fn new(data: &'a [u8]) -> Self {
+        Self {
+            data,
+            next: 0,
+            buffer: 0,
+            count: 0,
+        }
+    }
+
+    /// Bits consumed since the start.
+    fn position(&self) -> usize {
+        8 * self.next - self.count as usize
+    }
+
+    /// At least 32 valid bits, enough for a code and its extra bits.
+    #[inline(always)]
+    fn refill(&mut self) {
+        if self.count < 32 {
+            let word = match self.data.get(self.next..self.next + 4) {
+                Some(b) => u32::from_be_bytes([b[0], b[1], b[2], b[3]]),
+                None => 0,
+            };
+            self.buffer |= u64::from(word) << (32 - self.count);
+            self.next += 4;
+            self.count += 32;
+        }
+    }
+
+    /// The next bits, the first in the top bit (at least 32 valid after
+    /// [`BitReader::refill`]).
+    #[inline(always)]
+    fn peek(&self) -> u64 {
+        self.buffer
+    }
+
+    #[inline(always)]
+    fn consume(&mut self, n: u32) {
+        self.buffer <<= n;
+        self.count -= n;
+    }
+
+    /// The signed value of the next `size` (≤ 16) bits.
+    #[inline(always)]
+    fn receive(&mut self, size: u32) -> i32 {
+        if size == 0 {
+            return 0;
+        }
+        self.refill();
+        let v = (self.buffer >> (64 - size)) as u32;
+        self.consume(size);
+        extend(v, size)
+    }
+}
+
+/// One component of the frame and its place in the scan.
+#[derive(Debug, Clone, Copy, Default)]
+struct Component {
+    id: u8,
+    h: usize,
+    v: usize,
+    quant: usize,
+    dc_table: usize,
+    ac_table: usize,
+}
+
+/// The decoded planes: Y at full size, Cb and Cr at `1 / chroma_h` of
+/// the width, each covering whole MCUs (the image is their top left).
+#[derive(Debug, Clone, Default)]
+pub(super) struct Planes {
+    pub width: usize,
+    pub height: usize,
+    /// Luma's horizontal sampling factor over chroma's (1 or 2).
+    pub chroma_h: usize,
+    pub y_stride: usize,
+    pub c_stride: usize,
+    pub y: Vec<u8>,
+    pub cb: Vec<u8>,
+    pub cr: Vec<u8>,
+}
+
+/// Tables and buffers reused from frame to frame.
+#[derive(Debug)]
+pub(super) struct JpegDecoder {
+    quant: [[i32; 64]; 4],
+    dc: [Option<Huffman>; 4],
+    ac: [Option<Huffman>; 4],
+    /// The entropy-coded data without byte stuffing, each segment (between
+    /// restart markers) followed by [`PADDING`] zeros.
+    unstuffed: Vec<u8>,
+    /// Start of each segment in `unstuffed`.
+    segments: Vec<usize>,
+}
+
+impl Default for JpegDecoder {
+    fn default() -> Self {
+        Self {
+            quant: [[1; 64]; 4],
+            dc: Default::default(),
+            ac: Default::default(),
+            unstuffed: Vec::new(),
+            segments: Vec::new(),
+        }
+    }
+}
+
+fn be16(data: &[u8], at: usize) -> JpegResult<usize> {
+    data.get(at..at + 2)
+        .map(|b| usize::from(u16::from_be_bytes([b[0], b[1]])))
+        .ok_or_else(|| format!("truncated at byte {at}"))
+}
+
+impl JpegDecoder {
+    /// Decodes `jpeg` into `planes` (resized as needed).
+    pub fn decode(&mut self, jpeg: &[u8], planes: &mut Planes) -> JpegResult<()> {
+        if jpeg.get(..2) != Some(&[0xff, 0xd8]) {
+            return Err("no start-of-image marker".to_string());
+        }
+        // Tables persist only within a frame (Motion JPEG omits them; the
+        // standard's then).
+        self.dc = Default::default();
+        self.ac = Default::default();
+        let mut components: Vec<Component> = Vec::new();
+        let (mut width, mut height) = (0usize, 0usize);
+        let mut restart_interval = 0usize;
+        let mut at = 2;
+        loop {
+            // Markers may be preceded by fill bytes 0xff.
+            while jpeg.get(at) == Some(&0xff) && jpeg.get(at + 1) == Some(&0xff) {
+                at += 1;
+            }
+            let marker = match jpeg.get(at..at + 2) {
+                Some(&[0xff, m]) => m,
+                Some(_) => return Err(format!("no marker at byte {at}")),
+                None => return Err("ends before the scan".to_string()),
+            };
+            let length = be16(jpeg, at + 2)?;
+            let body = jpeg
+                .get(at + 4..at + 2 + length)
+                .filter(|_| length >= 2)
+                .ok_or_else(|| format!("marker 0x{marker:02x} at byte {at}: truncated"))?;
+            match marker {
+                0xdb => self.quant_tables(body)?,
+                0xc4 => self.huffman_tables(body)?,
+                0xdd => restart_interval = be16(body, 0)?,
+                0xc0 | 0xc1 => {
+                    (width, height, components) = frame_header(body)?;
+                }
+                0xc2 | 0xc3 | 0xc5..=0xc7 | 0xc9..=0xcb | 0xcd..=0xcf => {
+                    return Err(format!(
+                        "SOF 0x{marker:02x}: only baseline JPEG is supported"
+                    ));
+                }
+                0xda => {
+                    if components.is_empty() {
+                        return Err("scan before the frame header".to_string());
+                    }
+                    scan_header(body, &mut components)?;
+                    self.fill_missing_tables(&components)?;
+                    let entropy_start = at + 2 + length;
+                    self.unstuff(&jpeg[entropy_start..]);
+                    return self.decode_scan(&components, width, height, restart_interval, planes);
+                }
+                0xd9 => return Err("end of image before the scan".to_string()),
+                _ => {} // APPn, COM and others: skipped.
+            }
+            at += 2 + length;
+        }
+    }
+
+    fn quant_tables(&mut self, mut body: &[u8]) -> JpegResult<()> {
+        while let Some(&pq_tq) = body.first() {
+            let (precision, id) = (pq_tq >> 4, usize::from(pq_tq & 15));
+            let size = if precision == 0 { 64 } else { 128 };
+            let values = body
+                .get(1..1 + size)
+                .ok_or_else(|| "quantisation table truncated".to_string())?;
+            if id > 3 {
+                return Err(format!("quantisation table {id}"));
+            }
+            for k in 0..64 {
+                self.quant[id][k] = if precision == 0 {
+                    i32::from(values[k])
+                } else {
+                    i32::from(u16::from_be_bytes([values[2 * k], values[2 * k + 1]]))
+                };
+            }
+            body = &body[1 + size..];
+        }
+        Ok(())
+    }
+
+    fn huffman_tables(&mut self, mut body: &[u8]) -> JpegResult<()> {
+        while let Some(&tc_th) = body.first() {
+            let (class, id) = (tc_th >> 4, usize::from(tc_th & 15));
+            let counts: [u8; 16] = body
+                .get(1..17)
+                .and_then(|c| c.try_into().ok())
+                .ok_or_else(|| "Huffman table truncated".to_string())?;
+            let n: usize = counts.iter().map(|&c| usize::from(c)).sum();
+            let symbols = body
+                .get(17..17 + n)
+                .ok_or_else(|| "Huffman table truncated".to_string())?;
+            if class > 1 || id > 3 {
+                return Err(format!("Huffman table class {class} id {id}"));
+            }
+            let table = Some(Huffman::new(&counts, symbols)?);
+            if class == 0 {
+                self.dc[id] = table;
+            } else {
+                self.ac[id] = table;
+            }
+            body = &body[17 + n..];
+        }
+        Ok(())
+    }
+
+    /// The standard's tables for slots 0 (luma) and 1 (chroma) the scan uses
+    /// but the JPEG did not define.
+    fn fill_missing_tables(&mut self, components: &[Component]) -> JpegResult<()> {
+        for c in components {
+            for (tables, id, std) in [
+                (&mut self.dc, c.dc_table, [STD_DC_LUMA, STD_DC_CHROMA]),
+                (&mut self.ac, c.ac_table, [STD_AC_LUMA, STD_AC_CHROMA]),
+            ] {
+                if tables[id].is_none() {
+                    let (counts, symbols) = std
+                        .get(id)
+                        .ok_or_else(|| format!("Huffman table {id} used but not defined"))?;
+                    tables[id] = Some(Huffman::new(counts, symbols)?);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Copies the entropy-coded data without byte stuffing, splitting it
+    /// at restart markers, up to the first other marker.
+    fn unstuff(&mut self, data: &[u8]) {
+        self.unstuffed.clear();
+        self.segments.clear();
+        self.segments.push(0);
+        let mut rest = data;
+        loop {
+            match rest.iter().position(|&b| b == 0xff) {
+                None => {
+                    self.unstuffed.extend_from_slice(rest);
+                    break;
+                }
+                Some(p) => {
+                    self.unstuffed.extend_from_slice(&rest[..p]);
+                    match rest.get(p + 1) {
+                        Some(0x00) => {
+                            self.unstuffed.push(0xff);
+                            rest = &rest[p + 2..];
+                        }
+                        Some(0xff) => rest = &rest[p + 1..],
+                        Some(0xd0..=0xd7) => {
+                            self.unstuffed.resize(self.unstuffed.len() + PADDING, 0);
+                            self.segments.push(self.unstuffed.len());
+                            rest = &rest[p + 2..];
+                        }
+                        _ => break,
+                    }
+                }
+            }
+        }
+        self.unstuffed.resize(self.unstuffed.len() + PADDING, 0);
+        self.segments.push(self.unstuffed.len());
+    }
+
+    fn decode_scan(
+        &self,
+        components: &[Component],
+        width: usize,
+        height: usize,
+        restart_interval: usize,
+        planes: &mut Planes,
+    ) -> JpegResult<()> {
+        let [luma, cb, cr] = components else {
+            return Err(format!("{} components, need 3 (YCbCr)", components.len()));
+        };
+        if !matches!((luma.h, luma.v), (1, 1) | (2, 1)) || [cb, cr].iter().any(|c| c.h * c.v != 1) {
+            return Err(format!(
+                "sampling {}x{}, {}x{}, {}x{}: only 4:4:4 and 4:2:2 are supported",
+                luma.h, luma.v, cb.h, cb.v, cr.h, cr.v
+            ));
+        }
+        let mcu_width = 8 * luma.h;
+        let (mcus_x, mcus_y) = (width.div_ceil(mcu_width), height.div_ceil(8));
+        // Planes cover whole MCUs; the image is their top-left part.
+        let (y_stride, c_stride) = (mcus_x * mcu_width, mcus_x * 8);
+        let rows = mcus_y * 8;
+        planes.width = width;
+        planes.height = height;
+        planes.chroma_h = luma.h;
+        planes.y_stride = y_stride;
+        planes.c_stride = c_stride;
+        for (plane, stride) in [
+            (&mut planes.y, y_stride),
+            (&mut planes.cb, c_stride),
+            (&mut planes.cr, c_stride),
+        ] {
+            plane.resize(stride * rows, 0);
+        }
+        let tables = |c: &Component| -> JpegResult<(&Huffman, &Huffman, &[i32; 64])> {
+            match (&self.dc[c.dc_table], &self.ac[c.ac_table]) {
+                (Some(dc), Some(ac)) => Ok((dc, ac, &self.quant[c.quant])),
+                _ => Err(format!("component {}: Huffman table missing", c.id)),
+            }
+        };
+        let luma_t = tables(luma)?;
+        let cb_t = tables(cb)?;
+        let cr_t = tables(cr)?;
+        let total = mcus_x * mcus_y;
+        let interval = if restart_interval == 0 {
+            total
+        } else {
+            restart_interval
+        };
+        let mut coef = [0i32; 64];
+        let mut segment = 0;
+        let mut bits = BitReader::new(&[]);
+        let mut pred = [0i32; 3];
+        let mut segment_end = 0;
+        for mcu in 0..total {
+            if mcu % interval == 0 {
+                let (start, end) =
+                    match (self.segments.get(segment), self.segments.get(segment + 1)) {
+                        (Some(&s), Some(&e)) => (s, e - PADDING),
+                        _ => return Err(format!("entropy data ends before MCU {mcu}")),
+                    };
+                bits = BitReader::new(&self.unstuffed[start..end + PADDING]);
+                segment_end = end - start;
+                segment += 1;
+                pred = [0; 3];
+            }
+            if bits.position() > 8 * segment_end {
+                return Err(format!("entropy data ends before MCU {mcu}"));
+            }
+            let (mx, my) = (mcu % mcus_x, mcu / mcus_x);
+            for h in 0..luma.h {
+                let at = my * 8 * y_stride + mx * mcu_width + 8 * h;
+                block(
+                    &mut bits,
+                    luma_t,
+                    &mut pred[0],
+                    &mut coef,
+                    &mut planes.y[at..],
+                    y_stride,
+                )?;
+            }
+            let at = my * 8 * c_stride + mx * 8;
+            block(
+                &mut bits,
+                cb_t,
+                &mut pred[1],
+                &mut coef,
+                &mut planes.cb[at..],
+                c_stride,
+            )?;
+            block(
+                &mut bits,
+                cr_t,
+                &mut pred[2],
+                &mut coef,
+                &mut planes.cr[at..],
+                c_stride,
+            )?;
+        }
+        if bits.position() > 8 * segment_end {
+            return Err("entropy data truncated".to_string());
+        }
+        Ok(())
+    }
+}
+
+/// Decodes one block and writes its 8×8 samples at `out` (row stride
+/// `stride`).
+#[inline]
+fn block(
+    bits: &mut BitReader,
+    (dc, ac, quant): (&Huffman, &Huffman, &[i32; 64]),
+    pred: &mut i32,
+    coef: &mut [i32; 64],
+    out: &mut [u8],
+    stride: usize,
+) -> JpegResult<()> {
+    let size = dc.symbol(bits)?;
+    if size > 11 {
+        return Err(format!("DC difference of {size} bits"));
+    }
+    *pred = pred.wrapping_add(bits.receive(size));
+    let dc_value = pred.wrapping_mul(quant[0]);
+    *coef = [0; 64];
+    // k: zigzag position of the next coefficient.
+    let mut k = 1usize;
+    loop {
+        bits.refill();
+        let fast = ac.fast_ac[(bits.peek() >> (64 - LOOKUP_BITS)) as usize];
+        let value = if fast != 0 {
+            bits.consume(fast & 0xff);
+            // EOB's run takes k past 63 like a corrupt run: one test for
+            // both in the common path.
+            k += ((fast >> 8) & 0xff) as usize;
+            if k > 63 {
+                if (fast >> 8) & 0xff == EOB_RUN {
+                    k -= EOB_RUN as usize;
+                    break;
+                }
+                return Err("AC coefficients past the block's end".to_string());
+            }
+            (fast as i32) >> 16
+        } else {
+            let symbol = ac.symbol(bits)?;
+            let (run, size) = ((symbol >> 4) as usize, symbol & 15);
+            if size == 0 && run != 15 {
+                break;
+            }
+            // ZRL (run 15, size 0) writes a zero 15 on.
+            k += run;
+            if k > 63 {
+                return Err("AC coefficients past the block's end".to_string());
+            }
+            bits.receive(size)
+        };
+        coef[usize::from(NATURAL_ORDER[k]) & 63] = value.wrapping_mul(quant[k]);
+        k += 1;
+        if k == 64 {
+            break;
+        }
+    }
+    if k > 1 {
+        coef[0] = dc_value;
+        idct_block(coef, out, stride);
+    } else {
+        idct_dc(dc_value, out, stride);
+    }
+    Ok(())
+}
+
+/// Frame header: width, height and the components.
+fn frame_header(body: &[u8]) -> JpegResult<(usize, usize, Vec<Component>)> {
+    if body.first() != Some(&8) {
+        return Err(format!("sample precision {:?}, need 8 bits", body.first()));
+    }
+    let height = be16(body, 1)?;
+    let width = be16(body, 3)?;
+    let n = usize::from(*body.get(5).ok_or("frame header truncated")?);
+    let mut components = Vec::with_capacity(n);
+    for i in 0..n {
+        let c = body
+            .get(6 + 3 * i..9 + 3 * i)
+            .ok_or("frame header truncated")?;
+        let (h, v, quant) = (
+            usize::from(c[1] >> 4),
+            usize::from(c[1] & 15),
+            usize::from(c[2]),
+        );
+        if quant > 3 || h == 0 || v == 0 {
+            return Err(format!(
+                "component {}: sampling {h}x{v}, table {quant}",
+                c[0]
+            ));
+        }
+        components.push(Component {
+            id: c[0],
+            h,
+            v,
+            quant,
+            ..Component::default()
+        });
+    }
+    Ok((width, height, components))
+}
+
+/// Scan header: the Huffman tables of each component; one interleaved
+/// baseline scan of all of them.
+fn scan_header(body: &[u8], components: &mut [Component]) -> JpegResult<()> {
+    let n = usize::from(*body.first().ok_or("scan header truncated")?);
+    if n != components.len() {
+        return Err(format!(
+            "a scan of {n} of {} components: only interleaved scans are supported",
+            components.len()
+        ));
+    }
+    for i in 0..n {
+        let s = body
+            .get(1 + 2 * i..3 + 2 * i)
+            .ok_or("scan header truncated")?;
+        let c = components
+            .iter_mut()
+            .find(|c| c.id == s[0])
+            .ok_or_else(|| format!("scan of unknown component {}", s[0]))?;
+        let (dc, ac) = (usize::from(s[1] >> 4), usize::from(s[1] & 15));
+        if dc > 3 || ac > 3 {
+            return Err(format!("component {}: Huffman tables {dc}, {ac}", c.id));
+        }
+        c.dc_table = dc;
+        c.ac_table = ac;
+    }
+    // Scan order is component order (frame header order) in a baseline
+    // interleaved scan; a different order would need reordering.
+    for (i, c) in components.iter().enumerate() {
+        if body.get(1 + 2 * i) != Some(&c.id) {
+            return Err("scan lists the components out of frame order".to_string());
+        }
+    }
+    match body.get(1 + 2 * n..4 + 2 * n) {
+        Some(&[0, 63, 0]) => Ok(()),
+        other => Err(format!("spectral selection {other:?}: not a baseline scan")),
+    }
+}

@@ -1,0 +1,75 @@
+//! The colour decoder against TurboJPEG (libfreenect2's decoder, called as
+//! libfreenect2 calls it) on the test JPEG, a rendered-looking 1920 × 1080
+//! 4:2:2 scene `harness/colour.cpp` made: every pixel of rows 5, 32, 59, …
+//! (every 27th, so every row position within the 8-row blocks).
+
+use pcs_kinect2_decode::colour::{COLOUR_HEIGHT, COLOUR_WIDTH};
+use pcs_kinect2_decode::{ColourDecoder, ColourError};
+
+const ROW_FIRST: usize = 5;
+const ROW_STEP: usize = 27;
+
+fn fixture(name: &str) -> Vec<u8> {
+    let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
+    std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
+}
+
+/// TurboJPEG's B, G, R of the reference rows, row after row.
+fn turbo_rows() -> Vec<[u8; 3]> {
+    let bytes = zstd::decode_all(&fixture("colour-scene-turbo-rows.zst")[..]).expect("zstd");
+    let rows = (COLOUR_HEIGHT - ROW_FIRST).div_ceil(ROW_STEP);
+    assert_eq!(bytes.len(), rows * COLOUR_WIDTH * 3);
+    bytes.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+}
+
+#[test]
+fn the_test_jpeg_decodes_as_turbojpeg_decodes_it() {
+    let jpeg = fixture("colour-scene.jpg");
+    let mut decoder = ColourDecoder::new();
+    let image = decoder.decode(&jpeg).expect("the test JPEG decodes");
+    let theirs = turbo_rows();
+    let mut histogram = [0usize; 256];
+    let mut worst = (0, 0, 0);
+    for (n, want) in theirs.iter().enumerate() {
+        let (x, y) = (n % COLOUR_WIDTH, ROW_FIRST + ROW_STEP * (n / COLOUR_WIDTH));
+        let got = image.bgrx(x, y);
+        assert_eq!(got[3], 255, "X byte at ({x}, {y})");
+        let diff = (0..3).map(|c| got[c].abs_diff(want[c])).max().unwrap_or(0);
+        histogram[diff as usize] += 1;
+        if diff > worst.0 {
+            worst = (diff, x, y);
+        }
+    }
+    let total = theirs.len();
+    let exact = histogram[0];
+    eprintln!(
+        "differences from TurboJPEG: {:?} (max {} at ({}, {}))",
+        &histogram[..8],
+        worst.0,
+        worst.1,
+        worst.2
+    );
+    assert!(
+        worst.0 <= 2,
+        "max difference {} at ({}, {})",
+        worst.0,
+        worst.1,
+        worst.2
+    );
+    assert!(exact * 10 >= total * 9, "{exact} of {total} exact");
+}
+
+#[test]
+fn bad_jpegs_are_errors_naming_what_is_wrong() {
+    let jpeg = fixture("colour-scene.jpg");
+    let mut decoder = ColourDecoder::new();
+    let err = decoder.decode(&jpeg[..1000]).unwrap_err();
+    assert!(matches!(err, ColourError::Jpeg { len: 1000, .. }), "{err}");
+    let err = decoder.decode(b"not a jpeg").unwrap_err();
+    assert!(
+        err.to_string().starts_with("colour JPEG (10 bytes): "),
+        "{err}"
+    );
+    // The decoder still decodes a good frame after bad ones.
+    assert!(decoder.decode(&jpeg).is_ok());
+}
