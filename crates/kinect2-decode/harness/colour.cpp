@@ -317,9 +317,10 @@ void time_both(const char *in, int frames) {
         apply.push_back(std::chrono::duration<double, std::milli>(t2 - t1).count());
     }
     tjDestroy(tj);
-    std::printf("TurboJPEG decode (BGRX, flags 0): median %.2f ms; Registration::apply: median "
-                "%.2f ms (%d frames)\n",
-                median_ms(decode), median_ms(apply), frames);
+    std::printf("TurboJPEG decode (BGRX, flags 0): median %.2f ms, best %.2f ms; "
+                "Registration::apply: median %.2f ms, best %.2f ms (%d frames)\n",
+                median_ms(decode), *std::min_element(decode.begin(), decode.end()),
+                median_ms(apply), *std::min_element(apply.begin(), apply.end()), frames);
 }
 
 } // namespace

@@ -1,12 +1,34 @@
-//! Decoding the Kinect v2's colour JPEG (1920 × 1080, baseline, 4:2:2) to
-//! the pixels registration takes.
+//! Decoding the Kinect v2's colour JPEG (1920 × 1080, baseline, 4:2:2)
+//! to the pixels registration takes.
 //!
-//! The device sends one JPEG per frame; libfreenect2 decodes it with
-//! TurboJPEG to 1920 × 1080 BGRX. [`ColourDecoder`] decodes it with
-//! `zune-jpeg` (plain Rust, no C) into a reused [`ColourImage`].
+//! The device sends one JPEG per frame; libfreenect2 decodes all of it
+//! with TurboJPEG to 1920 × 1080 BGRX and its registration then reads
+//! 217 088 of those 2 073 600 pixels. [`ColourDecoder`] does the part that
+//! cannot be skipped, the Huffman decoding and inverse DCT of every block
+//! (`jpeg`, `idct`, plain Rust), into Y, Cb and Cr planes, and converts a
+//! pixel to BGR only when it is asked for ([`ColourImage::bgrx`]), with
+//! TurboJPEG's arithmetic: libjpeg's accurate integer IDCT, its "fancy"
+//! upsampling of the 4:2:2 chroma and its fixed-point YCbCr → RGB. So a
+//! pixel is the one TurboJPEG (as libfreenect2 calls it, flags 0) gives:
+//! every pixel of the reference rows of the test JPEG is identical
+//! (`tests/colour.rs`; the inputs where the two could part are corrupt
+//! ones, where libjpeg wraps values its SIMD code saturates).
 //!
-//! What it is not: a general JPEG reader (only 1920 × 1080 images are
-//! accepted, as registration needs), and it does not flip or scale.
+//! Why not `zune-jpeg` (the workspace's JPEG decoder): on the test JPEG it
+//! takes about 2.5 × TurboJPEG's time (its scalar BGRA conversion and its
+//! Huffman decoding), and it decodes every pixel to BGR; `benches/colour.rs`
+//! times both.
+//!
+//! Cost per frame: the Huffman decoding (a 10-bit table gives most AC
+//! coefficients with their extra bits in one lookup) and the IDCT (AVX2,
+//! chosen at run time; blocks with only a DC term filled directly) of
+//! 64 800 blocks; no colour conversion until registration samples.
+//!
+//! What it is not: a general JPEG reader. Baseline Huffman JPEGs only
+//! (SOF0/SOF1, 8 bits, one interleaved YCbCr scan, 4:4:4 or 4:2:2,
+//! restart markers and omitted Huffman tables as in Motion JPEG allowed);
+//! anything else is an error naming it, and images must be 1920 × 1080.
+//! It does not flip or scale.
 
 mod idct;
 mod jpeg;
@@ -134,7 +156,8 @@ impl ColourRow<'_> {
                     let odd = x % 2;
                     let far = (c + 2 * odd).saturating_sub(1).min(last);
                     let bias = 1 + odd as u32;
-                    let up = |p: &[u8]| ((3 * u32::from(p[c]) + u32::from(p[far]) + bias) >> 2) as u8;
+                    let up =
+                        |p: &[u8]| ((3 * u32::from(p[c]) + u32::from(p[far]) + bias) >> 2) as u8;
                     (up(cb), up(cr))
                 } else {
                     (cb[x], cr[x])

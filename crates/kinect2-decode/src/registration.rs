@@ -13,9 +13,20 @@
 //!
 //! The per-pixel maps (distortion, colour x and row) are computed once in
 //! [`Registration::new`], in f32 with libfreenect2's operation order, so
-//! every mapped colour pixel is the one libfreenect2 takes. The arithmetic
-//! per frame is a division and a truncation per pixel; the occlusion
-//! filter's minimum over 15 colour pixels per depth pixel is the bulk.
+//! every mapped colour pixel is the one libfreenect2 takes, and every
+//! output pixel is bit-identical to libfreenect2's (`tests/registration.rs`,
+//! on fixtures libfreenect2 made).
+//!
+//! Cost per frame: two divisions and a truncation per pixel, the occlusion
+//! filter's minimum over 15 colour pixels per pixel, and the BGR
+//! conversion of each pixel that gets colour. Where libfreenect2 keeps a
+//! filter map of the whole colour image (8 MB cleared and scattered into
+//! every frame), this goes colour row by colour row (the row of a depth
+//! pixel does not depend on its depth): the window of a row reaches only
+//! its neighbours, so 4 rows of filter, in L1, suffice. Camera parameters
+//! that map depth pixels to the colour image's outer 2 columns (never a
+//! real Kinect v2's: its colour camera sees wider) take libfreenect2's
+//! whole-image way instead, whose window wraps from row to row there.
 //!
 //! What it is not: no point cloud (pcs deprojects the undistorted depth
 //! itself), no `bigdepth` or colour-to-depth map output.
@@ -183,7 +194,8 @@ impl Registration {
             }
         }
         // Counting sort of the pixels that can have colour by colour row.
-        let in_image = |i: usize| distort[i] >= 0 && (0..COLOUR_HEIGHT as i32).contains(&colour_row[i]);
+        let in_image =
+            |i: usize| distort[i] >= 0 && (0..COLOUR_HEIGHT as i32).contains(&colour_row[i]);
         let mut row_start = vec![0u32; COLOUR_HEIGHT + 1];
         for i in (0..PIXELS).filter(|&i| in_image(i)) {
             row_start[colour_row[i] as usize + 1] += 1;
@@ -284,7 +296,11 @@ impl Registration {
         for &i in &self.by_row {
             let i = i as usize;
             let z = undistorted_mm[i];
-            let column = if z > 0.0 { self.colour_column(i, z) } else { -1 };
+            let column = if z > 0.0 {
+                self.colour_column(i, z)
+            } else {
+                -1
+            };
             s.colour_column[i] = if z > 0.0 {
                 let row = i64::from(self.colour_row[i]);
                 let linear = i64::from(column) + row * COLOUR_WIDTH as i64;
@@ -303,7 +319,8 @@ impl Registration {
         }
         s.ring.resize(4 * RING_ROW, f32::INFINITY);
         s.ring.fill(f32::INFINITY);
-        let pixels = |r: usize| &self.by_row[self.row_start[r] as usize..self.row_start[r + 1] as usize];
+        let pixels =
+            |r: usize| &self.by_row[self.row_start[r] as usize..self.row_start[r + 1] as usize];
         for r in 0..=COLOUR_HEIGHT {
             if r < COLOUR_HEIGHT {
                 // Row r + 1's slot held row r − 3, long final.
@@ -336,9 +353,7 @@ impl Registration {
                     }
                     let z = undistorted_mm[i];
                     let min_z = s.ring[slot + column as usize];
-                    // Not `<=`: a NaN ratio (z and min_z infinite) keeps
-                    // the colour, as libfreenect2's `>` test does.
-                    if !((z - min_z) / z > FILTER_TOLERANCE) {
+                    if keeps_colour(z, min_z) {
                         registered_bgrx[i] = row.bgrx(column as usize);
                     }
                 }
@@ -387,7 +402,7 @@ impl Registration {
             if c >= 0 {
                 let c = c as usize;
                 let min_z = s.filter_z[FILTER_MARGIN + c];
-                if !((z - min_z) / z > FILTER_TOLERANCE) {
+                if keeps_colour(z, min_z) {
                     *out = colour.bgrx(c % COLOUR_WIDTH, c / COLOUR_WIDTH);
                 }
             }
@@ -395,12 +410,23 @@ impl Registration {
     }
 }
 
-/// Lowers each of `window` to `z` where `z` is smaller (never NaN here:
-/// such pixels have no colour pixel).
+/// The occlusion filter's test: the pixel at depth `z` keeps its colour
+/// unless a pixel nearer by more than 1 % maps next to it. A NaN ratio
+/// (`z` and `min_z` both infinite) keeps it, as libfreenect2's `>` test.
+#[inline(always)]
+fn keeps_colour(z: f32, min_z: f32) -> bool {
+    let ratio = (z - min_z) / z;
+    ratio <= FILTER_TOLERANCE || ratio.is_nan()
+}
+
+/// Lowers each of the 5 values of `window` to `z` where `z` is smaller
+/// (never NaN here: such pixels have no colour pixel).
 #[inline(always)]
 fn min_into(window: &mut [f32], z: f32) {
-    for v in window {
-        *v = if z < *v { z } else { *v };
+    if let Some(w) = window.first_chunk_mut::<{ 2 * FILTER_HALF_WIDTH + 1 }>() {
+        for v in w {
+            *v = if z < *v { z } else { *v };
+        }
     }
 }
 

@@ -1,7 +1,8 @@
 //! The colour decoder against TurboJPEG (libfreenect2's decoder, called as
 //! libfreenect2 calls it) on the test JPEG, a rendered-looking 1920 × 1080
 //! 4:2:2 scene `harness/colour.cpp` made: every pixel of rows 5, 32, 59, …
-//! (every 27th, so every row position within the 8-row blocks).
+//! (every 27th, so every row position within the 8-row blocks). Tolerance:
+//! none, the decoder follows TurboJPEG's arithmetic (colour.rs).
 
 use pcs_kinect2_decode::colour::{COLOUR_HEIGHT, COLOUR_WIDTH};
 use pcs_kinect2_decode::{ColourDecoder, ColourError};
@@ -70,6 +71,39 @@ fn bad_jpegs_are_errors_naming_what_is_wrong() {
         err.to_string().starts_with("colour JPEG (10 bytes): "),
         "{err}"
     );
+    // Cut anywhere: an error, never a panic or a half image passed off.
+    for len in [2, 20, 200, 600, 5_000, 100_000, jpeg.len() - 1000] {
+        let err = decoder.decode(&jpeg[..len]).unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with(&format!("colour JPEG ({len} bytes): ")),
+            "{len}: {err}"
+        );
+    }
+    // Damaged entropy data decodes to something or fails, without a
+    // panic; damaged headers name what is wrong.
+    let scan = jpeg.len() / 2;
+    for k in 0..64usize {
+        let mut damaged = jpeg.clone();
+        damaged[scan + k * 977] ^= 1 << (k % 8);
+        let _ = decoder.decode(&damaged);
+    }
+    let mut bad_precision = jpeg.clone();
+    let sof = bad_precision
+        .windows(2)
+        .position(|w| w == [0xff, 0xc0])
+        .expect("a baseline frame header");
+    bad_precision[sof + 4] = 12;
+    let err = decoder.decode(&bad_precision).unwrap_err().to_string();
+    assert!(
+        err.contains("sample precision Some(12), need 8 bits"),
+        "{err}"
+    );
+    let mut progressive = jpeg.clone();
+    progressive[sof + 1] = 0xc2;
+    let err = decoder.decode(&progressive).unwrap_err().to_string();
+    assert!(err.contains("only baseline JPEG is supported"), "{err}");
     // The decoder still decodes a good frame after bad ones.
-    assert!(decoder.decode(&jpeg).is_ok());
+    let image = decoder.decode(&jpeg).expect("the test JPEG");
+    assert_eq!(image.bgrx(0, 0)[3], 255);
 }

@@ -5,7 +5,8 @@
 //!
 //! Both passes run eight 1-D transforms side by side on `[i32; 8]` lanes
 //! (one vector register with AVX2, chosen at run time): columns first,
-//! then, after a transpose, rows.
+//! then, after a transpose, rows, and a transpose back (each transpose a
+//! dozen shuffles).
 
 type Lanes = [i32; 8];
 
@@ -89,6 +90,50 @@ fn sample(v: i32) -> u8 {
         .clamp(0, 255) as u8
 }
 
+/// `m` transposed, in three rounds of two-vector shuffles (32-bit
+/// interleaves, 64-bit interleaves, 128-bit halves) that the compiler
+/// turns into AVX2 unpack and permute instructions.
+#[inline(always)]
+fn transpose(m: &[Lanes; 8]) -> [Lanes; 8] {
+    let lo32 = |a: Lanes, b: Lanes| [a[0], b[0], a[1], b[1], a[4], b[4], a[5], b[5]];
+    let hi32 = |a: Lanes, b: Lanes| [a[2], b[2], a[3], b[3], a[6], b[6], a[7], b[7]];
+    let lo64 = |a: Lanes, b: Lanes| [a[0], a[1], b[0], b[1], a[4], a[5], b[4], b[5]];
+    let hi64 = |a: Lanes, b: Lanes| [a[2], a[3], b[2], b[3], a[6], a[7], b[6], b[7]];
+    let lo128 = |a: Lanes, b: Lanes| [a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]];
+    let hi128 = |a: Lanes, b: Lanes| [a[4], a[5], a[6], a[7], b[4], b[5], b[6], b[7]];
+    let t = [
+        lo32(m[0], m[1]),
+        hi32(m[0], m[1]),
+        lo32(m[2], m[3]),
+        hi32(m[2], m[3]),
+        lo32(m[4], m[5]),
+        hi32(m[4], m[5]),
+        lo32(m[6], m[7]),
+        hi32(m[6], m[7]),
+    ];
+    // u[k]: columns k and k + 4 of rows 0–3 (u[0..4]) or 4–7 (u[4..8]).
+    let u = [
+        lo64(t[0], t[2]),
+        hi64(t[0], t[2]),
+        lo64(t[1], t[3]),
+        hi64(t[1], t[3]),
+        lo64(t[4], t[6]),
+        hi64(t[4], t[6]),
+        lo64(t[5], t[7]),
+        hi64(t[5], t[7]),
+    ];
+    [
+        lo128(u[0], u[4]),
+        lo128(u[1], u[5]),
+        lo128(u[2], u[6]),
+        lo128(u[3], u[7]),
+        hi128(u[0], u[4]),
+        hi128(u[1], u[5]),
+        hi128(u[2], u[6]),
+        hi128(u[3], u[7]),
+    ]
+}
+
 /// The 8×8 samples of dequantised coefficients `coef` (natural order),
 /// written at `out`, rows `stride` apart.
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
@@ -97,22 +142,22 @@ pub(super) fn idct_block(coef: &[i32; 64], out: &mut [u8], stride: usize) {
     for (r, row) in rows.iter_mut().enumerate() {
         row.copy_from_slice(&coef[8 * r..8 * r + 8]);
     }
-    // Columns, then (transposed) rows.
+    // Columns (lanes: columns), then rows (lanes: rows).
     let mut pass1 = [[0i32; 8]; 8];
     idct_1d(&rows, &mut pass1);
-    let mut work = [[0i32; 8]; 8];
-    for r in 0..8 {
-        for c in 0..8 {
-            work[c][r] = descale(pass1[r][c], CONST_BITS - PASS1_BITS);
+    for row in &mut pass1 {
+        for v in row.iter_mut() {
+            *v = descale(*v, CONST_BITS - PASS1_BITS);
         }
     }
+    let work = transpose(&pass1);
     let mut pass2 = [[0i32; 8]; 8];
     idct_1d(&work, &mut pass2);
     // pass2[c][r] is the sample at row r, column c.
-    for r in 0..8 {
+    for (r, row) in transpose(&pass2).iter().enumerate() {
         let line = &mut out[r * stride..r * stride + 8];
-        for c in 0..8 {
-            line[c] = sample(pass2[c][r]);
+        for (o, &v) in line.iter_mut().zip(row) {
+            *o = sample(v);
         }
     }
 }

@@ -274,7 +274,8 @@ struct Component {
 }
 
 /// The decoded planes: Y at full size, Cb and Cr at `1 / chroma_h` of
-/// the width, each covering whole MCUs (the image is their top left).
+/// the width, each covering whole MCUs (the image is their top left),
+/// row-major.
 #[derive(Debug, Clone, Default)]
 pub(super) struct Planes {
     pub width: usize,
@@ -498,19 +499,19 @@ impl JpegDecoder {
         let mcu_width = 8 * luma.h;
         let (mcus_x, mcus_y) = (width.div_ceil(mcu_width), height.div_ceil(8));
         // Planes cover whole MCUs; the image is their top-left part.
-        let (y_stride, c_stride) = (mcus_x * mcu_width, mcus_x * 8);
+        let (y_columns, c_columns) = (mcus_x * mcu_width, mcus_x * 8);
         let rows = mcus_y * 8;
         planes.width = width;
         planes.height = height;
         planes.chroma_h = luma.h;
-        planes.y_stride = y_stride;
-        planes.c_stride = c_stride;
-        for (plane, stride) in [
-            (&mut planes.y, y_stride),
-            (&mut planes.cb, c_stride),
-            (&mut planes.cr, c_stride),
+        planes.y_stride = y_columns;
+        planes.c_stride = c_columns;
+        for (plane, columns) in [
+            (&mut planes.y, y_columns),
+            (&mut planes.cb, c_columns),
+            (&mut planes.cr, c_columns),
         ] {
-            plane.resize(stride * rows, 0);
+            plane.resize(columns * rows, 0);
         }
         let tables = |c: &Component| -> JpegResult<(&Huffman, &Huffman, &[i32; 64])> {
             match (&self.dc[c.dc_table], &self.ac[c.ac_table]) {
@@ -549,24 +550,24 @@ impl JpegDecoder {
             }
             let (mx, my) = (mcu % mcus_x, mcu / mcus_x);
             for h in 0..luma.h {
-                let at = my * 8 * y_stride + mx * mcu_width + 8 * h;
+                let at = my * 8 * y_columns + mx * mcu_width + 8 * h;
                 block(
                     &mut bits,
                     luma_t,
                     &mut pred[0],
                     &mut coef,
                     &mut planes.y[at..],
-                    y_stride,
+                    y_columns,
                 )?;
             }
-            let at = my * 8 * c_stride + mx * 8;
+            let at = my * 8 * c_columns + mx * 8;
             block(
                 &mut bits,
                 cb_t,
                 &mut pred[1],
                 &mut coef,
                 &mut planes.cb[at..],
-                c_stride,
+                c_columns,
             )?;
             block(
                 &mut bits,
@@ -574,7 +575,7 @@ impl JpegDecoder {
                 &mut pred[2],
                 &mut coef,
                 &mut planes.cr[at..],
-                c_stride,
+                c_columns,
             )?;
         }
         if bits.position() > 8 * segment_end {
@@ -584,8 +585,8 @@ impl JpegDecoder {
     }
 }
 
-/// Decodes one block and writes its 8×8 samples at `out` (row stride
-/// `stride`).
+/// Decodes one block and writes its 8×8 samples at `out`, rows `stride`
+/// apart.
 #[inline]
 fn block(
     bits: &mut BitReader,
