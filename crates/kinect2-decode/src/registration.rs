@@ -147,10 +147,13 @@ pub struct Registration {
 struct Scratch {
     /// Per depth pixel, its colour column, or -1 for no colour pixel.
     colour_column: Vec<i32>,
-    /// The nearest depth seen around each colour pixel of the last 4
-    /// colour rows (occlusion filter), each row with
-    /// [`FILTER_HALF_WIDTH`] columns of margin on either side.
+    /// The nearest depth mapped to each colour pixel of 3 colour rows.
     ring: Vec<f32>,
+    /// The nearest depth in the occlusion filter's window around each
+    /// colour pixel of one row.
+    window: Vec<f32>,
+    /// Three rows of intermediate minima for `window`.
+    window_work: Vec<f32>,
     /// The general path's: per depth pixel, the colour pixel's linear
     /// index, or -1.
     colour_index: Vec<i32>,
@@ -158,9 +161,6 @@ struct Scratch {
     /// [`FILTER_MARGIN`] on either side.
     filter_z: Vec<f32>,
 }
-
-/// A ring row: the colour row and its margins.
-const RING_ROW: usize = COLOUR_WIDTH + 2 * FILTER_HALF_WIDTH;
 
 /// Truncation toward zero as x86's `cvttss2si` does it, which is what
 /// libfreenect2's `(int)` casts compile to: out of range and NaN give
@@ -317,44 +317,44 @@ impl Registration {
                 -1
             };
         }
-        s.ring.resize(4 * RING_ROW, f32::INFINITY);
+        // Per colour row, the nearest depth mapped to each colour pixel
+        // (3 rows in turn: r − 1, r, r + 1); the window minimum of row r is
+        // then a vertical minimum of the three and a horizontal one over 5
+        // columns, dense passes the compiler vectorises.
+        s.ring.resize(3 * COLOUR_WIDTH, f32::INFINITY);
         s.ring.fill(f32::INFINITY);
+        s.window.resize(COLOUR_WIDTH, f32::INFINITY);
+        s.window_work.resize(3 * COLOUR_WIDTH, 0.0);
         let pixels =
             |r: usize| &self.by_row[self.row_start[r] as usize..self.row_start[r + 1] as usize];
-        for r in 0..=COLOUR_HEIGHT {
+        let nearest = |ring: &mut [f32], r: usize| {
+            let slot = &mut ring[(r % 3) * COLOUR_WIDTH..(r % 3 + 1) * COLOUR_WIDTH];
+            slot.fill(f32::INFINITY);
             if r < COLOUR_HEIGHT {
-                // Row r + 1's slot held row r − 3, long final.
-                let next = (r + 1) % 4;
-                s.ring[next * RING_ROW..(next + 1) * RING_ROW].fill(f32::INFINITY);
                 for &i in pixels(r) {
                     let i = i as usize;
-                    let column = s.colour_column[i];
-                    if column < 0 {
-                        continue;
-                    }
-                    let z = undistorted_mm[i];
-                    // Columns column − 2 ..= column + 2 are ring columns
-                    // column ..= column + 4.
-                    for dr in [r + 3, r, r + 1] {
-                        let at = (dr % 4) * RING_ROW + column as usize;
-                        min_into(&mut s.ring[at..at + 2 * FILTER_HALF_WIDTH + 1], z);
+                    if let Ok(column) = usize::try_from(s.colour_column[i]) {
+                        let z = undistorted_mm[i];
+                        let v = &mut slot[column];
+                        *v = if z < *v { z } else { *v };
                     }
                 }
             }
-            if r >= 1 {
-                let done = r - 1;
-                let slot = (done % 4) * RING_ROW + FILTER_HALF_WIDTH;
-                let row = colour.row(done);
-                for &i in pixels(done) {
-                    let i = i as usize;
-                    let column = s.colour_column[i];
-                    if column < 0 {
-                        continue;
-                    }
+        };
+        nearest(&mut s.ring, 0);
+        for r in 0..COLOUR_HEIGHT {
+            // Rows r − 1 (for r = 0 the slot of row 2, still all
+            // INFINITY) and r are in their slots; row r + 1 takes row
+            // r − 2's.
+            nearest(&mut s.ring, r + 1);
+            window_minimum(&s.ring, &mut s.window, &mut s.window_work);
+            let row = colour.row(r);
+            for &i in pixels(r) {
+                let i = i as usize;
+                if let Ok(column) = usize::try_from(s.colour_column[i]) {
                     let z = undistorted_mm[i];
-                    let min_z = s.ring[slot + column as usize];
-                    if keeps_colour(z, min_z) {
-                        registered_bgrx[i] = row.bgrx(column as usize);
+                    if keeps_colour(z, s.window[column]) {
+                        registered_bgrx[i] = row.bgrx(column);
                     }
                 }
             }
@@ -407,6 +407,37 @@ impl Registration {
                 }
             }
         }
+    }
+}
+
+/// The minimum of the three rows of `ring` over the filter's window (±2
+/// columns) at each column of the colour row; only columns 2..1918 are
+/// read (the row path's pixels map there).
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn window_minimum(ring: &[f32], window: &mut [f32], work: &mut [f32]) {
+    let min = |a: f32, b: f32| if a < b { a } else { b };
+    let (a, rest) = ring.split_at(COLOUR_WIDTH);
+    let (b, c) = rest.split_at(COLOUR_WIDTH);
+    let (column, rest) = work.split_at_mut(COLOUR_WIDTH);
+    let (pairs, fours) = rest.split_at_mut(COLOUR_WIDTH);
+    for (m, ((&a, &b), &c)) in column.iter_mut().zip(a.iter().zip(b).zip(c)) {
+        *m = min(min(a, b), c);
+    }
+    // Pairwise minima in two-slice passes (which vectorise): of 2, of 4
+    // (pairs 2 apart), of 5 (with the fifth column).
+    for ((p, &x), &y) in pairs.iter_mut().zip(&*column).zip(&column[1..]) {
+        *p = min(x, y);
+    }
+    for ((f, &x), &y) in fours.iter_mut().zip(&*pairs).zip(&pairs[2..]) {
+        *f = min(x, y);
+    }
+    let n = COLOUR_WIDTH - 2 * FILTER_HALF_WIDTH;
+    for ((w, &x), &y) in window[FILTER_HALF_WIDTH..FILTER_HALF_WIDTH + n]
+        .iter_mut()
+        .zip(&fours[..n])
+        .zip(&column[4..])
+    {
+        *w = min(x, y);
     }
 }
 
