@@ -15,9 +15,10 @@
 //! ones, where libjpeg wraps values its SIMD code saturates).
 //!
 //! Why not `zune-jpeg` (the workspace's JPEG decoder): on the test JPEG it
-//! takes about 2.5 × TurboJPEG's time (its scalar BGRA conversion and its
-//! Huffman decoding), and it decodes every pixel to BGR; `benches/colour.rs`
-//! times both.
+//! takes 1.7 × this decoder's time to full-size BGRA in the same run
+//! (`benches/colour.rs`; this decoder is about as fast as TurboJPEG), its
+//! Huffman decoding and its scalar BGRA conversion of all 2 073 600 pixels
+//! being most of it.
 //!
 //! Cost per frame: the Huffman decoding (a 10-bit table gives most AC
 //! coefficients with their extra bits in one lookup) and the IDCT (AVX2,
