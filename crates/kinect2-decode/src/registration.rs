@@ -136,6 +136,8 @@ pub struct Registration {
     /// `by_row[row_start[r]..row_start[r + 1]]`.
     by_row: Vec<u32>,
     row_start: Vec<u32>,
+    /// `colour_x` of the pixels of `by_row`, in its order.
+    by_row_colour_x: Vec<f32>,
     shift_m: f32,
     colour_fx: f32,
     colour_cx: f32,
@@ -145,8 +147,11 @@ pub struct Registration {
 
 #[derive(Debug, Default)]
 struct Scratch {
-    /// Per depth pixel, its colour column, or -1 for no colour pixel.
+    /// Per pixel of `by_row` (in its order), its colour column, or -1 for
+    /// no colour pixel.
     colour_column: Vec<i32>,
+    /// Per pixel of `by_row`, its depth.
+    z: Vec<f32>,
     /// The nearest depth mapped to each colour pixel of 3 colour rows.
     ring: Vec<f32>,
     /// The nearest depth in the occlusion filter's window around each
@@ -210,12 +215,14 @@ impl Registration {
             by_row[next[r] as usize] = i as u32;
             next[r] += 1;
         }
+        let by_row_colour_x = by_row.iter().map(|&i| colour_x[i as usize]).collect();
         Self {
             distort,
             colour_x,
             colour_row,
             by_row,
             row_start,
+            by_row_colour_x,
             shift_m: colour.shift_m,
             colour_fx: colour.fx,
             colour_cx: colour.cx,
@@ -273,7 +280,14 @@ impl Registration {
     /// arithmetic, before any range check.
     #[inline]
     fn colour_column(&self, i: usize, z: f32) -> i32 {
-        let rx = (self.colour_x[i] + self.shift_m / z) * self.colour_fx + (self.colour_cx + 0.5);
+        self.column_of(self.colour_x[i], z)
+    }
+
+    /// The colour column of a pixel whose colour x (before parallax) is
+    /// `colour_x`, at depth `z`.
+    #[inline]
+    fn column_of(&self, colour_x: f32, z: f32) -> i32 {
+        let rx = (colour_x + self.shift_m / z) * self.colour_fx + (self.colour_cx + 0.5);
         truncate_i32(rx)
     }
 
@@ -292,30 +306,35 @@ impl Registration {
         registered_bgrx: &mut [[u8; 4]],
         s: &mut Scratch,
     ) -> bool {
-        s.colour_column.resize(PIXELS, -1);
-        for &i in &self.by_row {
-            let i = i as usize;
-            let z = undistorted_mm[i];
-            let column = if z > 0.0 {
-                self.colour_column(i, z)
-            } else {
-                -1
-            };
-            s.colour_column[i] = if z > 0.0 {
-                let row = i64::from(self.colour_row[i]);
-                let linear = i64::from(column) + row * COLOUR_WIDTH as i64;
-                if (FILTER_HALF_WIDTH as i32..(COLOUR_WIDTH - FILTER_HALF_WIDTH) as i32)
-                    .contains(&column)
-                {
-                    column
-                } else if (0..COLOUR_PIXELS as i64).contains(&linear) {
-                    return false;
+        // In `by_row` order from here on (streams rather than gathers).
+        s.colour_column.resize(self.by_row.len(), -1);
+        s.z.resize(self.by_row.len(), 0.0);
+        for r in 0..COLOUR_HEIGHT {
+            let range = self.row_start[r] as usize..self.row_start[r + 1] as usize;
+            for (((&i, &colour_x), column_out), z_out) in self.by_row[range.clone()]
+                .iter()
+                .zip(&self.by_row_colour_x[range.clone()])
+                .zip(&mut s.colour_column[range.clone()])
+                .zip(&mut s.z[range])
+            {
+                let z = undistorted_mm[i as usize];
+                *z_out = z;
+                *column_out = if z > 0.0 {
+                    let column = self.column_of(colour_x, z);
+                    let linear = i64::from(column) + (r * COLOUR_WIDTH) as i64;
+                    if (FILTER_HALF_WIDTH as i32..(COLOUR_WIDTH - FILTER_HALF_WIDTH) as i32)
+                        .contains(&column)
+                    {
+                        column
+                    } else if (0..COLOUR_PIXELS as i64).contains(&linear) {
+                        return false;
+                    } else {
+                        -1
+                    }
                 } else {
                     -1
-                }
-            } else {
-                -1
-            };
+                };
+            }
         }
         // Per colour row, the nearest depth mapped to each colour pixel
         // (3 rows in turn: r − 1, r, r + 1); the window minimum of row r is
@@ -325,16 +344,13 @@ impl Registration {
         s.ring.fill(f32::INFINITY);
         s.window.resize(COLOUR_WIDTH, f32::INFINITY);
         s.window_work.resize(3 * COLOUR_WIDTH, 0.0);
-        let pixels =
-            |r: usize| &self.by_row[self.row_start[r] as usize..self.row_start[r + 1] as usize];
+        let range = |r: usize| self.row_start[r] as usize..self.row_start[r + 1] as usize;
         let nearest = |ring: &mut [f32], r: usize| {
             let slot = &mut ring[(r % 3) * COLOUR_WIDTH..(r % 3 + 1) * COLOUR_WIDTH];
             slot.fill(f32::INFINITY);
             if r < COLOUR_HEIGHT {
-                for &i in pixels(r) {
-                    let i = i as usize;
-                    if let Ok(column) = usize::try_from(s.colour_column[i]) {
-                        let z = undistorted_mm[i];
+                for (&column, &z) in s.colour_column[range(r)].iter().zip(&s.z[range(r)]) {
+                    if let Ok(column) = usize::try_from(column) {
                         let v = &mut slot[column];
                         *v = if z < *v { z } else { *v };
                     }
@@ -349,12 +365,15 @@ impl Registration {
             nearest(&mut s.ring, r + 1);
             window_minimum(&s.ring, &mut s.window, &mut s.window_work);
             let row = colour.row(r);
-            for &i in pixels(r) {
-                let i = i as usize;
-                if let Ok(column) = usize::try_from(s.colour_column[i]) {
-                    let z = undistorted_mm[i];
+            let r = range(r);
+            for ((&i, &column), &z) in self.by_row[r.clone()]
+                .iter()
+                .zip(&s.colour_column[r.clone()])
+                .zip(&s.z[r])
+            {
+                if let Ok(column) = usize::try_from(column) {
                     if keeps_colour(z, s.window[column]) {
-                        registered_bgrx[i] = row.bgrx(column);
+                        registered_bgrx[i as usize] = row.bgrx(column);
                     }
                 }
             }
