@@ -371,10 +371,10 @@ impl Registration {
                 .zip(&s.colour_column[r.clone()])
                 .zip(&s.z[r])
             {
-                if let Ok(column) = usize::try_from(column) {
-                    if keeps_colour(z, s.window[column]) {
-                        registered_bgrx[i as usize] = row.bgrx(column);
-                    }
+                if let Ok(column) = usize::try_from(column)
+                    && keeps_colour(z, s.window[column])
+                {
+                    registered_bgrx[i as usize] = row.bgrx(column);
                 }
             }
         }
