@@ -13,16 +13,27 @@
 //!
 //! The per-pixel maps (distortion, colour x and row) are computed once in
 //! [`Registration::new`], in f32 with libfreenect2's operation order, so
-//! every mapped colour pixel is the one libfreenect2 takes. The arithmetic
-//! per frame is a division and a truncation per pixel; the occlusion
-//! filter's minimum over 15 colour pixels per depth pixel is the bulk.
+//! every mapped colour pixel is the one libfreenect2 takes, and every
+//! output pixel is bit-identical to libfreenect2's (`tests/registration.rs`,
+//! on fixtures libfreenect2 made).
+//!
+//! Cost per frame: two divisions and a truncation per pixel, the occlusion
+//! filter's minimum over 15 colour pixels per pixel, and the BGR
+//! conversion of each pixel that gets colour. Where libfreenect2 keeps a
+//! filter map of the whole colour image (8 MB cleared and scattered into
+//! every frame), this goes colour row by colour row (the row of a depth
+//! pixel does not depend on its depth): the window of a row reaches only
+//! its neighbours, so 4 rows of filter, in L1, suffice. Camera parameters
+//! that map depth pixels to the colour image's outer 2 columns (never a
+//! real Kinect v2's: its colour camera sees wider) take libfreenect2's
+//! whole-image way instead, whose window wraps from row to row there.
 //!
 //! What it is not: no point cloud (pcs deprojects the undistorted depth
 //! itself), no `bigdepth` or colour-to-depth map output.
 
 use std::sync::Mutex;
 
-use crate::colour::{COLOUR_PIXELS, COLOUR_WIDTH, ColourImage};
+use crate::colour::{COLOUR_HEIGHT, COLOUR_PIXELS, COLOUR_WIDTH, ColourImage};
 use crate::{HEIGHT, PIXELS, WIDTH};
 
 /// The IR (depth) camera's intrinsics, libfreenect2's
@@ -120,6 +131,13 @@ pub struct Registration {
     colour_x: Vec<f32>,
     /// Per pixel, the colour row (rounded).
     colour_row: Vec<i32>,
+    /// The pixels that can have colour (a distorted pixel to read, a
+    /// colour row inside the image), by colour row: those of row r are
+    /// `by_row[row_start[r]..row_start[r + 1]]`.
+    by_row: Vec<u32>,
+    row_start: Vec<u32>,
+    /// `colour_x` of the pixels of `by_row`, in its order.
+    by_row_colour_x: Vec<f32>,
     shift_m: f32,
     colour_fx: f32,
     colour_cx: f32,
@@ -129,10 +147,23 @@ pub struct Registration {
 
 #[derive(Debug, Default)]
 struct Scratch {
-    /// Per depth pixel, the colour pixel's linear index, or -1.
+    /// Per pixel of `by_row` (in its order), its colour column, or -1 for
+    /// no colour pixel.
+    colour_column: Vec<i32>,
+    /// Per pixel of `by_row`, its depth.
+    z: Vec<f32>,
+    /// The nearest depth mapped to each colour pixel of 3 colour rows.
+    ring: Vec<f32>,
+    /// The nearest depth in the occlusion filter's window around each
+    /// colour pixel of one row.
+    window: Vec<f32>,
+    /// Three rows of intermediate minima for `window`.
+    window_work: Vec<f32>,
+    /// The general path's: per depth pixel, the colour pixel's linear
+    /// index, or -1.
     colour_index: Vec<i32>,
-    /// The nearest depth seen around each colour pixel (occlusion filter),
-    /// with [`FILTER_MARGIN`] on either side.
+    /// The general path's nearest depth around each colour pixel, with
+    /// [`FILTER_MARGIN`] on either side.
     filter_z: Vec<f32>,
 }
 
@@ -167,10 +198,31 @@ impl Registration {
                 colour_row[i] = truncate_i32(ry + 0.5);
             }
         }
+        // Counting sort of the pixels that can have colour by colour row.
+        let in_image =
+            |i: usize| distort[i] >= 0 && (0..COLOUR_HEIGHT as i32).contains(&colour_row[i]);
+        let mut row_start = vec![0u32; COLOUR_HEIGHT + 1];
+        for i in (0..PIXELS).filter(|&i| in_image(i)) {
+            row_start[colour_row[i] as usize + 1] += 1;
+        }
+        for r in 0..COLOUR_HEIGHT {
+            row_start[r + 1] += row_start[r];
+        }
+        let mut next = row_start.clone();
+        let mut by_row = vec![0u32; row_start[COLOUR_HEIGHT] as usize];
+        for i in (0..PIXELS).filter(|&i| in_image(i)) {
+            let r = colour_row[i] as usize;
+            by_row[next[r] as usize] = i as u32;
+            next[r] += 1;
+        }
+        let by_row_colour_x = by_row.iter().map(|&i| colour_x[i as usize]).collect();
         Self {
             distort,
             colour_x,
             colour_row,
+            by_row,
+            row_start,
+            by_row_colour_x,
             shift_m: colour.shift_m,
             colour_fx: colour.fx,
             colour_cx: colour.cx,
@@ -210,69 +262,220 @@ impl Registration {
             Ok(s) => s,
             Err(_) => own.insert(Scratch::default()),
         };
-        scratch.colour_index.resize(PIXELS, -1);
-        scratch
-            .filter_z
-            .resize(COLOUR_PIXELS + 2 * FILTER_MARGIN, f32::INFINITY);
-        scratch.filter_z.fill(f32::INFINITY);
-        self.map(depth_mm, undistorted_mm, scratch);
-        for ((out, &c), &z) in registered_bgrx
+        for ((u, &d), out) in undistorted_mm
             .iter_mut()
-            .zip(&scratch.colour_index)
-            .zip(undistorted_mm.iter())
+            .zip(&self.distort)
+            .zip(registered_bgrx.iter_mut())
         {
-            *out = if c < 0 {
-                [0; 4]
-            } else {
-                let c = c as usize;
-                let min_z = scratch.filter_z[FILTER_MARGIN + c];
-                if (z - min_z) / z > FILTER_TOLERANCE {
-                    [0; 4]
-                } else {
-                    colour.bgrx_at(c)
-                }
-            };
+            *u = if d < 0 { 0.0 } else { depth_mm[d as usize] };
+            *out = [0; 4];
+        }
+        if !self.by_rows(colour, undistorted_mm, registered_bgrx, scratch) {
+            self.general(colour, undistorted_mm, registered_bgrx, scratch);
         }
         Ok(())
     }
 
-    /// Undistorts the depth, finds each pixel's colour pixel and marks the
-    /// nearest depth around each colour pixel.
-    fn map(&self, depth_mm: &[f32], undistorted_mm: &mut [f32], s: &mut Scratch) {
-        let colour_cx = self.colour_cx + 0.5;
-        for (i, undistorted) in undistorted_mm.iter_mut().enumerate() {
-            let d = self.distort[i];
-            if d < 0 {
-                s.colour_index[i] = -1;
-                *undistorted = 0.0;
+    /// The colour column of pixel `i` at depth `z`: libfreenect2's
+    /// arithmetic, before any range check.
+    #[inline]
+    fn colour_column(&self, i: usize, z: f32) -> i32 {
+        self.column_of(self.colour_x[i], z)
+    }
+
+    /// The colour column of a pixel whose colour x (before parallax) is
+    /// `colour_x`, at depth `z`.
+    #[inline]
+    fn column_of(&self, colour_x: f32, z: f32) -> i32 {
+        let rx = (colour_x + self.shift_m / z) * self.colour_fx + (self.colour_cx + 0.5);
+        truncate_i32(rx)
+    }
+
+    /// The fast path, colour row by colour row: the occlusion filter's
+    /// window of a pixel in row r spans rows r − 1 to r + 1, so when the
+    /// pixels of rows up to r + 1 are in, row r is final; 4 rows of the
+    /// filter stay in L1 instead of 8 MB for the whole image. Gives up
+    /// (false, before writing any colour) when a pixel maps within 2
+    /// columns of the colour image's sides or past them, where
+    /// libfreenect2's window wraps into the neighbouring rows (not with a
+    /// real Kinect v2: the colour camera sees wider than the depth camera).
+    fn by_rows(
+        &self,
+        colour: &ColourImage,
+        undistorted_mm: &[f32],
+        registered_bgrx: &mut [[u8; 4]],
+        s: &mut Scratch,
+    ) -> bool {
+        // In `by_row` order from here on (streams rather than gathers).
+        s.colour_column.resize(self.by_row.len(), -1);
+        s.z.resize(self.by_row.len(), 0.0);
+        for r in 0..COLOUR_HEIGHT {
+            let range = self.row_start[r] as usize..self.row_start[r + 1] as usize;
+            for (((&i, &colour_x), column_out), z_out) in self.by_row[range.clone()]
+                .iter()
+                .zip(&self.by_row_colour_x[range.clone()])
+                .zip(&mut s.colour_column[range.clone()])
+                .zip(&mut s.z[range])
+            {
+                let z = undistorted_mm[i as usize];
+                *z_out = z;
+                *column_out = if z > 0.0 {
+                    let column = self.column_of(colour_x, z);
+                    let linear = i64::from(column) + (r * COLOUR_WIDTH) as i64;
+                    if (FILTER_HALF_WIDTH as i32..(COLOUR_WIDTH - FILTER_HALF_WIDTH) as i32)
+                        .contains(&column)
+                    {
+                        column
+                    } else if (0..COLOUR_PIXELS as i64).contains(&linear) {
+                        return false;
+                    } else {
+                        -1
+                    }
+                } else {
+                    -1
+                };
+            }
+        }
+        // Per colour row, the nearest depth mapped to each colour pixel
+        // (3 rows in turn: r − 1, r, r + 1); the window minimum of row r is
+        // then a vertical minimum of the three and a horizontal one over 5
+        // columns, dense passes the compiler vectorises.
+        s.ring.resize(3 * COLOUR_WIDTH, f32::INFINITY);
+        s.ring.fill(f32::INFINITY);
+        s.window.resize(COLOUR_WIDTH, f32::INFINITY);
+        s.window_work.resize(3 * COLOUR_WIDTH, 0.0);
+        let range = |r: usize| self.row_start[r] as usize..self.row_start[r + 1] as usize;
+        let nearest = |ring: &mut [f32], r: usize| {
+            let slot = &mut ring[(r % 3) * COLOUR_WIDTH..(r % 3 + 1) * COLOUR_WIDTH];
+            slot.fill(f32::INFINITY);
+            if r < COLOUR_HEIGHT {
+                for (&column, &z) in s.colour_column[range(r)].iter().zip(&s.z[range(r)]) {
+                    if let Ok(column) = usize::try_from(column) {
+                        let v = &mut slot[column];
+                        *v = if z < *v { z } else { *v };
+                    }
+                }
+            }
+        };
+        nearest(&mut s.ring, 0);
+        for r in 0..COLOUR_HEIGHT {
+            // Rows r − 1 (for r = 0 the slot of row 2, still all
+            // INFINITY) and r are in their slots; row r + 1 takes row
+            // r − 2's.
+            nearest(&mut s.ring, r + 1);
+            window_minimum(&s.ring, &mut s.window, &mut s.window_work);
+            let row = colour.row(r);
+            let r = range(r);
+            for ((&i, &column), &z) in self.by_row[r.clone()]
+                .iter()
+                .zip(&s.colour_column[r.clone()])
+                .zip(&s.z[r])
+            {
+                if let Ok(column) = usize::try_from(column)
+                    && keeps_colour(z, s.window[column])
+                {
+                    registered_bgrx[i as usize] = row.bgrx(column);
+                }
+            }
+        }
+        true
+    }
+
+    /// libfreenect2's own way, for any camera parameters: a filter map of
+    /// the whole colour image, indexed linearly as it does.
+    fn general(
+        &self,
+        colour: &ColourImage,
+        undistorted_mm: &[f32],
+        registered_bgrx: &mut [[u8; 4]],
+        s: &mut Scratch,
+    ) {
+        s.colour_index.resize(PIXELS, -1);
+        s.filter_z
+            .resize(COLOUR_PIXELS + 2 * FILTER_MARGIN, f32::INFINITY);
+        s.filter_z.fill(f32::INFINITY);
+        for (i, &z) in undistorted_mm.iter().enumerate() {
+            s.colour_index[i] = -1;
+            if self.distort[i] < 0 || z <= 0.0 {
                 continue;
             }
-            let z = depth_mm[d as usize];
-            *undistorted = z;
-            if z <= 0.0 {
-                s.colour_index[i] = -1;
-                continue;
-            }
-            let rx = (self.colour_x[i] + self.shift_m / z) * self.colour_fx + colour_cx;
-            let c =
-                i64::from(truncate_i32(rx)) + i64::from(self.colour_row[i]) * COLOUR_WIDTH as i64;
+            let c = i64::from(self.colour_column(i, z))
+                + i64::from(self.colour_row[i]) * COLOUR_WIDTH as i64;
             if !(0..COLOUR_PIXELS as i64).contains(&c) {
-                s.colour_index[i] = -1;
                 continue;
             }
             s.colour_index[i] = c as i32;
             // The window is in the linear index: ±2 around c in rows c−1920,
-            // c and c+1920 (the SDK's; at a row's end it wraps). In the
-            // padded map it starts at c − FILTER_MARGIN + FILTER_MARGIN.
-            let first = c as usize;
+            // c and c+1920 (at a row's end it wraps). In the padded map it
+            // starts at c − FILTER_MARGIN + FILTER_MARGIN.
             for r in 0..=2 * FILTER_HALF_HEIGHT {
-                let start = first + r * COLOUR_WIDTH;
-                for v in &mut s.filter_z[start..start + 2 * FILTER_HALF_WIDTH + 1] {
-                    if z < *v {
-                        *v = z;
-                    }
+                let start = c as usize + r * COLOUR_WIDTH;
+                min_into(&mut s.filter_z[start..start + 2 * FILTER_HALF_WIDTH + 1], z);
+            }
+        }
+        for ((out, &c), &z) in registered_bgrx
+            .iter_mut()
+            .zip(&s.colour_index)
+            .zip(undistorted_mm)
+        {
+            if c >= 0 {
+                let c = c as usize;
+                let min_z = s.filter_z[FILTER_MARGIN + c];
+                if keeps_colour(z, min_z) {
+                    *out = colour.bgrx(c % COLOUR_WIDTH, c / COLOUR_WIDTH);
                 }
             }
+        }
+    }
+}
+
+/// The minimum of the three rows of `ring` over the filter's window (±2
+/// columns) at each column of the colour row; only columns 2..1918 are
+/// read (the row path's pixels map there).
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn window_minimum(ring: &[f32], window: &mut [f32], work: &mut [f32]) {
+    let min = |a: f32, b: f32| if a < b { a } else { b };
+    let (a, rest) = ring.split_at(COLOUR_WIDTH);
+    let (b, c) = rest.split_at(COLOUR_WIDTH);
+    let (column, rest) = work.split_at_mut(COLOUR_WIDTH);
+    let (pairs, fours) = rest.split_at_mut(COLOUR_WIDTH);
+    for (m, ((&a, &b), &c)) in column.iter_mut().zip(a.iter().zip(b).zip(c)) {
+        *m = min(min(a, b), c);
+    }
+    // Pairwise minima in two-slice passes (which vectorise): of 2, of 4
+    // (pairs 2 apart), of 5 (with the fifth column).
+    for ((p, &x), &y) in pairs.iter_mut().zip(&*column).zip(&column[1..]) {
+        *p = min(x, y);
+    }
+    for ((f, &x), &y) in fours.iter_mut().zip(&*pairs).zip(&pairs[2..]) {
+        *f = min(x, y);
+    }
+    let n = COLOUR_WIDTH - 2 * FILTER_HALF_WIDTH;
+    for ((w, &x), &y) in window[FILTER_HALF_WIDTH..FILTER_HALF_WIDTH + n]
+        .iter_mut()
+        .zip(&fours[..n])
+        .zip(&column[4..])
+    {
+        *w = min(x, y);
+    }
+}
+
+/// The occlusion filter's test: the pixel at depth `z` keeps its colour
+/// unless a pixel nearer by more than 1 % maps next to it. A NaN ratio
+/// (`z` and `min_z` both infinite) keeps it, as libfreenect2's `>` test.
+#[inline(always)]
+fn keeps_colour(z: f32, min_z: f32) -> bool {
+    let ratio = (z - min_z) / z;
+    ratio <= FILTER_TOLERANCE || ratio.is_nan()
+}
+
+/// Lowers each of the 5 values of `window` to `z` where `z` is smaller
+/// (never NaN here: such pixels have no colour pixel).
+#[inline(always)]
+fn min_into(window: &mut [f32], z: f32) {
+    if let Some(w) = window.first_chunk_mut::<{ 2 * FILTER_HALF_WIDTH + 1 }>() {
+        for v in w {
+            *v = if z < *v { z } else { *v };
         }
     }
 }
@@ -392,5 +595,49 @@ mod tests {
         // Undistortion moves pixels by at most a few (small distortion here).
         let centre = 212 * WIDTH + 256;
         assert!((undistorted[centre] - depth[centre]).abs() < 1e-3 || depth[centre] == 0.0);
+    }
+}
+
+#[cfg(test)]
+mod path_tests {
+    use super::*;
+    use crate::synthetic::{synthetic_camera_params, synthetic_colour_bgrx, synthetic_depth_mm};
+
+    /// The row-by-row path takes a real camera's frames and gives what the
+    /// general path (libfreenect2's whole-image filter map) gives.
+    #[test]
+    fn the_row_path_matches_the_general_path() {
+        for seed in [4, 5] {
+            let (ir, params) = synthetic_camera_params(seed);
+            let registration = Registration::new(&ir, &params);
+            let image = ColourImage::from_bgrx(synthetic_colour_bgrx(seed)).unwrap();
+            let depth = synthetic_depth_mm(seed);
+            let mut undistorted = vec![0.0; PIXELS];
+            for (u, &d) in undistorted.iter_mut().zip(&registration.distort) {
+                *u = if d < 0 { 0.0 } else { depth[d as usize] };
+            }
+            let mut rows = vec![[0u8; 4]; PIXELS];
+            let mut general = vec![[0u8; 4]; PIXELS];
+            let mut scratch = Scratch::default();
+            assert!(registration.by_rows(&image, &undistorted, &mut rows, &mut scratch));
+            registration.general(&image, &undistorted, &mut general, &mut scratch);
+            assert!(rows == general, "seed {seed}");
+            assert!(rows.iter().filter(|p| p[3] == 255).count() > PIXELS / 2);
+        }
+    }
+
+    /// A colour camera that sees the depth pixels at its image's edge makes
+    /// the row path give up (libfreenect2's window wraps there).
+    #[test]
+    fn pixels_at_the_colour_images_side_take_the_general_path() {
+        let (ir, mut params) = synthetic_camera_params(1);
+        params.mx_x0y0 += 1.0; // shifts the mapping ~450 colour columns right
+        let registration = Registration::new(&ir, &params);
+        let image = ColourImage::from_bgrx(synthetic_colour_bgrx(1)).unwrap();
+        let undistorted = vec![3000.0; PIXELS];
+        let mut rows = vec![[0u8; 4]; PIXELS];
+        let mut scratch = Scratch::default();
+        assert!(!registration.by_rows(&image, &undistorted, &mut rows, &mut scratch));
+        assert!(rows.iter().all(|p| *p == [0; 4]));
     }
 }
