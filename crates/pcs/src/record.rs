@@ -56,7 +56,7 @@ pub struct RecordArgs {
     /// --record-raw OUT` (and sends the decoded frames on the camera's
     /// depth hop as that stage does), so it runs instead of the camera's
     /// acquire, not beside it. Needs the `kinect2` feature.
-    #[arg(long, conflicts_with_all = ["compress", "calibration", "format"])]
+    #[arg(long, conflicts_with_all = ["compress", "calibration", "format", "description"])]
     pub raw: bool,
     /// With --raw: the Kinect v2's serial number (default: the first).
     #[arg(long, value_name = "S", requires = "raw")]
