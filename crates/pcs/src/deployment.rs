@@ -16,7 +16,7 @@ use std::net::{Ipv4Addr, SocketAddrV4};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use pcs_acquire::{AcquireArgs, SourceKind};
+use pcs_acquire::{AcquireArgs, PipelineArg, SourceKind};
 use pcs_client::CameraEndpoint;
 use pcs_filter::CropArgs;
 use pcs_publish::WireArgs;
@@ -77,9 +77,11 @@ pub enum Source {
         depth_scale: Option<f64>,
         looping: bool,
     },
-    /// A Kinect v2 (`serial`, default: the first libfreenect2 sees).
+    /// A Kinect v2 (`serial`, default: the first libfreenect2 sees;
+    /// `pipeline`, default: the fastest libfreenect2 was built with).
     Kinect2 {
         serial: Option<String>,
+        pipeline: Option<PipelineArg>,
     },
     /// A Kinect v1 (`index` in libfreenect's list, default 0).
     Kinect1 {
@@ -130,9 +132,10 @@ impl Camera {
                 }
             }
             // A device reports its own intrinsics.
-            Source::Kinect2 { serial } => {
+            Source::Kinect2 { serial, pipeline } => {
                 acquire.source = SourceKind::Kinect2;
                 acquire.serial = serial.clone();
+                acquire.pipeline = *pipeline;
             }
             Source::Kinect1 { index } => {
                 acquire.source = SourceKind::Kinect1;
@@ -301,6 +304,7 @@ struct CameraTable {
     colour_dir: Option<PathBuf>,
     depth_scale: Option<f64>,
     serial: Option<String>,
+    pipeline: Option<String>,
     index: Option<u32>,
 }
 
@@ -409,6 +413,7 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
         other => bail!("source = {other:?}: unknown source; expected {SOURCES}"),
     };
     only(t.serial.is_some(), "serial", &["kinect2"])?;
+    only(t.pipeline.is_some(), "pipeline", &["kinect2"])?;
     only(t.index.is_some(), "index", &["kinect1"])?;
     // Before the other keys: for a build without the device, how to get
     // one is the message that matters.
@@ -488,7 +493,10 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
             );
             Source::Replay { recording, looping }
         }
-        SourceKind::Kinect2 => Source::Kinect2 { serial: t.serial },
+        SourceKind::Kinect2 => Source::Kinect2 {
+            serial: t.serial,
+            pipeline: t.pipeline.as_deref().map(parse_pipeline).transpose()?,
+        },
         SourceKind::Kinect1 => Source::Kinect1 { index: t.index },
         // Not a deployment source (yet): `pcs acquire --source mcap`.
         SourceKind::Mcap => {
@@ -542,6 +550,22 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
         acquire.open_source(camera.id)?;
     }
     Ok(camera)
+}
+
+/// A `pipeline` value: acquire's `--pipeline` names.
+fn parse_pipeline(s: &str) -> anyhow::Result<PipelineArg> {
+    use clap::ValueEnum;
+    PipelineArg::from_str(s, false).map_err(|_| {
+        let names: Vec<String> = PipelineArg::value_variants()
+            .iter()
+            .filter_map(|p| p.to_possible_value())
+            .map(|p| format!("{:?}", p.get_name()))
+            .collect();
+        anyhow::anyhow!(
+            "pipeline = {s:?}: unknown; expected {} (\"pcs\": depth, colour and registration decoded by pcs)",
+            names.join(", ")
+        )
+    })
 }
 
 fn parse_endpoint(camera_id: u16, s: &str) -> anyhow::Result<CameraEndpoint> {
@@ -762,5 +786,38 @@ mod tests {
         assert!(e.contains("serial: only with source = \"kinect2\""), "{e}");
         let e = error("[[camera]]\nid = 1\nsource = \"kinect2\"\nindex = 0");
         assert!(e.contains("index: only with source = \"kinect1\""), "{e}");
+        let e = error("[[camera]]\nid = 1\nsource = \"sim\"\npipeline = \"pcs\"");
+        assert!(
+            e.contains("pipeline: only with source = \"kinect2\""),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_kinect2_pipeline_reaches_acquire_and_an_unknown_one_is_named() {
+        assert_eq!(parse_pipeline("pcs").unwrap(), PipelineArg::Pcs);
+        assert_eq!(parse_pipeline("cl").unwrap(), PipelineArg::Cl);
+        let e = parse_pipeline("opencl").unwrap_err().to_string();
+        assert!(e.contains("pipeline = \"opencl\": unknown"), "{e}");
+        assert!(
+            e.contains("\"cpu\", \"gl\", \"cl\", \"cuda\", \"pcs\""),
+            "{e}"
+        );
+        if SourceKind::Kinect2.is_built() {
+            let text = "[[camera]]\nid = 1\nsource = \"kinect2\"\npipeline = \"pcs\"\n\
+                        calibration = \"camera1.toml\"";
+            let d = parse(text, &sim_calibration_dir()).unwrap();
+            let mut acquire = AcquireArgs::new(1, "x");
+            d.cameras[0].apply_source(&mut acquire);
+            let args: Vec<String> = acquire
+                .to_args()
+                .into_iter()
+                .map(|a| a.into_string().unwrap())
+                .collect();
+            assert!(
+                args.windows(2).any(|w| w == ["--pipeline", "pcs"]),
+                "{args:?}"
+            );
+        }
     }
 }
