@@ -1,17 +1,23 @@
 //! The decoder: four passes over the frame, each a row kernel compiled for
-//! AVX2 and SSE4.1 as well as the baseline, the best picked at run time.
+//! AVX2 and SSE4.1 as well as the baseline, the best picked at run time
+//! ([`Kernels`] picks another).
 //!
-//! 1. [`measure`]: unpack the nine sub-images, and per frequency the
+//! 1. [`measure_rows`]: unpack the nine sub-images, and per frequency the
 //!    complex measurement (a, b) and its amplitude; the IR image.
-//! 2. [`bilateral`]: the joint bilateral filter of (a, b) per frequency,
-//!    and the test that drops pixels whose neighbourhood disagrees.
-//! 3. [`unwrap`]: phase per frequency, unwrapping, phase → mm.
-//! 4. [`edge_aware`]: flying pixels at depth edges and the depth range.
+//! 2. [`bilateral_rows`]: the joint bilateral filter of (a, b) per
+//!    frequency, and the test that drops pixels whose neighbourhood
+//!    disagrees.
+//! 3. [`unwrap_rows`]: phase per frequency, unwrapping, phase → mm.
+//! 4. [`edge_aware_rows`]: flying pixels at depth edges and the depth
+//!    range.
 //!
-//! Every arithmetic step is libfreenect2's (`cpu_depth_packet_processor.cpp`)
-//! in the same order and precision (f32, with f64 exactly where C++
-//! promotes to double), so results are bit-identical except where
-//! [`crate::fastmath`] approximates glibc's `atan2f`, `expf` and `logf`.
+//! Every decision is libfreenect2's (`cpu_depth_packet_processor.cpp`), and
+//! the arithmetic its formulas in f32 (f64 where C++ promotes to double),
+//! except where a cheaper formulation of the same quantity rounds
+//! differently by an ulp or two: [`crate::fastmath`]'s `atan2`, `exp` and
+//! `ln` for glibc's, and the measurement's rotation ([`measure_rows`]). A
+//! pixel's result differs from libfreenect2's only if a decision sits on a
+//! tie to within that; the equivalence tests check every pixel.
 //! No fused multiply-add: the compiler never fuses unasked.
 
 use std::ops::Range;
@@ -24,12 +30,58 @@ use crate::{
 
 type Row = [f32; WIDTH];
 
+/// Which compiled version of the row kernels a [`Decoder`] runs. Every
+/// kernel is compiled three times from one source; the versions differ
+/// only in the instructions the compiler may use, and give the same
+/// results (the equivalence tests run each).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Kernels {
+    /// The best the CPU has, detected at run time: AVX2, else SSE4.1, else
+    /// the baseline.
+    #[default]
+    Best,
+    /// SSE4.1 if the CPU has it, else the baseline: what a CPU without
+    /// AVX2 (many Celerons) runs.
+    Sse41,
+    /// The target's baseline (SSE2 on x86-64): no run-time dispatch.
+    Baseline,
+}
+
+/// `kernel!(name, body, (args))` defines `name(kernels, args)`, which runs
+/// `body(args)` compiled as [`Kernels`] asks: two multiversioned copies
+/// (AVX2 / SSE4.1 / baseline picked at run time, and SSE4.1 / baseline)
+/// and the body as compiled for the target.
+macro_rules! kernel {
+    ($name:ident, $body:ident, ($($arg:ident: $ty:ty),* $(,)?)) => {
+        #[allow(clippy::too_many_arguments)]
+        fn $name(kernels: Kernels, $($arg: $ty),*) {
+            #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+            #[allow(clippy::too_many_arguments)]
+            fn best($($arg: $ty),*) {
+                $body($($arg),*)
+            }
+            #[multiversion::multiversion(targets("x86_64+sse4.1"))]
+            #[allow(clippy::too_many_arguments)]
+            fn sse41($($arg: $ty),*) {
+                $body($($arg),*)
+            }
+            match kernels {
+                Kernels::Best => best($($arg),*),
+                Kernels::Sse41 => sse41($($arg),*),
+                Kernels::Baseline => $body($($arg),*),
+            }
+        }
+    };
+}
+
 /// libfreenect2's `DepthPacketProcessor::Parameters` (defaults; pcs
 /// changes none), and the literals of its computation.
 mod param {
     pub const AB_MULTIPLIER: f32 = 0.666_666_7;
     pub const AB_MULTIPLIER_PER_FRQ: [f32; 3] = [1.322_581, 1.0, 1.612_903];
     pub const AB_OUTPUT_MULTIPLIER: f32 = 16.0;
+    /// The phase offsets θⱼ, folded into `THETA_COS`/`THETA_SIN`.
+    #[cfg(test)]
     pub const PHASE_IN_RAD: [f32; 3] = [0.0, 2.094_395, 4.188_79];
     pub const JOINT_BILATERAL_AB_THRESHOLD: f32 = 3.0;
     pub const JOINT_BILATERAL_MAX_EDGE: f32 = 2.5;
@@ -71,6 +123,10 @@ use param::*;
 
 /// C++'s `2.0f * M_PI`, a double.
 const TWO_PI_F64: f64 = 2.0 * std::f64::consts::PI;
+/// cos θⱼ and sin θⱼ of libfreenect2's phase offsets (f32 values), which
+/// [`measure`] folds into the measurements.
+const THETA_COS: [f32; 3] = [1.0, -0.499_999_85, -0.500_000_3];
+const THETA_SIN: [f32; 3] = [0.0, 0.866_025_5, -0.866_025_2];
 /// The code of a saturated measurement's lookup-table value.
 const SATURATED: f32 = 32767.0;
 
@@ -117,10 +173,13 @@ fn ring() -> Plane {
 /// Per-pixel constants of one table set, and scratch planes for a frame.
 pub struct Decoder {
     config: Config,
+    kernels: Kernels,
     lut: [f32; LUT_SIZE],
-    /// cos(p0 + θⱼ) and sin(−(p0 + θⱼ)) of frequency k at `[k][j]`.
-    cos: [[Plane; 3]; 3],
-    sin: [[Plane; 3]; 3],
+    /// ab_k·cos p0 and ab_k·sin p0 of frequency k (p0 its phase offset,
+    /// ab_k its multiplier): with the θⱼ folded into the measurements
+    /// ([`measure`]), the two values a pixel needs instead of six.
+    cos: [Plane; 3],
+    sin: [Plane; 3],
     x: Plane,
     z: Plane,
     scratch: Scratch,
@@ -152,28 +211,31 @@ struct Scratch {
 
 impl Decoder {
     /// A decoder for the camera of `tables` (precomputes its per-pixel
-    /// trigonometry, 2 million libm sin/cos: tens of ms, once per camera).
+    /// trigonometry, 650 000 libm sin/cos: a few ms, once per camera).
     pub fn new(tables: &DeviceTables, config: Config) -> Self {
+        Self::with_kernels(tables, config, Kernels::Best)
+    }
+
+    /// [`Decoder::new`] running the given version of the kernels (to
+    /// test or time the others than the CPU's best).
+    pub fn with_kernels(tables: &DeviceTables, config: Config, kernels: Kernels) -> Self {
         let mut lut = [0.0; LUT_SIZE];
         for (l, &v) in lut.iter_mut().zip(&tables.lut) {
             *l = f32::from(v);
         }
-        let mut cos: [[Plane; 3]; 3] = Default::default();
-        let mut sin: [[Plane; 3]; 3] = Default::default();
+        let mut cos: [Plane; 3] = Default::default();
+        let mut sin: [Plane; 3] = Default::default();
         for k in 0..3 {
-            for j in 0..3 {
-                cos[k][j] = plane();
-                sin[k][j] = plane();
-            }
+            cos[k] = plane();
+            sin[k] = plane();
+            let ab = f64::from(AB_MULTIPLIER_PER_FRQ[k]);
             for i in 0..PIXELS {
                 // C++: -(float)p0 * 0.000031 * M_PI in double, kept as f32.
                 let p0 = (f64::from(-f32::from(tables.p0[k][i])) * 0.000031 * std::f64::consts::PI)
                     as f32;
-                for j in 0..3 {
-                    let t = p0 + PHASE_IN_RAD[j];
-                    cos[k][j][i / WIDTH][i % WIDTH] = t.cos();
-                    sin[k][j][i / WIDTH][i % WIDTH] = (-t).sin();
-                }
+                let (sin_p0, cos_p0) = f64::from(p0).sin_cos();
+                cos[k][i / WIDTH][i % WIDTH] = (ab * cos_p0) as f32;
+                sin[k][i / WIDTH][i % WIDTH] = (ab * sin_p0) as f32;
             }
         }
         let to_plane = |table: &[f32]| -> Plane {
@@ -185,6 +247,7 @@ impl Decoder {
         let planes3 = || [ring(), ring(), ring()];
         Self {
             config,
+            kernels,
             lut,
             cos,
             sin,
@@ -212,6 +275,11 @@ impl Decoder {
         self.config
     }
 
+    /// The version of the kernels this decoder runs.
+    pub fn kernels(&self) -> Kernels {
+        self.kernels
+    }
+
     /// Decodes one raw depth packet into `out` (every pixel written).
     pub fn decode(&mut self, packet: &[u8], out: &mut DepthIrFrame) -> Result<(), DecodeError> {
         if packet.len() < PACKET_BYTES {
@@ -220,7 +288,7 @@ impl Decoder {
         out.depth_mm.resize(PIXELS, 0.0);
         out.ir.resize(PIXELS, 0.0);
         let s = &mut self.scratch;
-        let config = self.config;
+        let (config, kernels) = (self.config, self.kernels);
         // Band by band, each pass a few rows behind the one before (a
         // pass needs the rows above and below): the planes of a band stay
         // in cache between passes, instead of each pass streaming whole
@@ -229,6 +297,7 @@ impl Decoder {
         while edged < HEIGHT {
             let next = (measured + BAND_ROWS).min(HEIGHT);
             measure(
+                kernels,
                 packet,
                 &self.lut,
                 &self.cos,
@@ -244,6 +313,7 @@ impl Decoder {
             if config.bilateral_filter {
                 for k in 0..3 {
                     bilateral(
+                        kernels,
                         &s.a[k],
                         &s.b[k],
                         &s.unit_a[k],
@@ -270,6 +340,7 @@ impl Decoder {
                 (&s.a, &s.b)
             };
             unwrap(
+                kernels,
                 a,
                 b,
                 &self.x,
@@ -284,6 +355,7 @@ impl Decoder {
             let next = one_behind(filtered);
             if config.edge_aware_filter {
                 edge_aware(
+                    kernels,
                     &s.raw,
                     &s.raw_ok,
                     &s.ir_sum,
@@ -359,26 +431,32 @@ fn unpack_row(packet: &[u8], lut: &[f32; LUT_SIZE], sub: usize, y: usize, out: &
     out[WIDTH - 1] = lut[0];
 }
 
+kernel!(measure, measure_rows, (packet: &[u8], lut: &[f32; LUT_SIZE], cos: &[Plane; 3], sin: &[Plane; 3], z: &Plane, s: &mut Scratch, bilateral_on: bool, ir: &mut [f32], rows: Range<usize>));
+
 /// Pass 1: per frequency k the complex measurement of the three phase
 /// images, (a, b) = ((Σⱼ cos(p0 + θⱼ)·mⱼ), Σⱼ sin(−p0 − θⱼ)·mⱼ) · ab_k
-/// (US patent 8,587,771), 0 where the z table is 0 or a measurement
+/// (US patent 8,587,771), computed as the rotation by −p0 of
+/// (A, B) = Σⱼ (cos θⱼ, sin θⱼ)·mⱼ (θ₀ = 0, θⱼ the same for every
+/// pixel), 0 where the z table is 0 or a measurement
 /// saturated; the IR image as the mean amplitude; and with the bilateral
 /// filter on, each measurement's unit vector and squared norm, which the
 /// filter would otherwise recompute eight times.
 ///
 /// Why this way: the codes are unpacked one row at a time into a small
 /// buffer (scalar: a table look-up per code), and everything after is
-/// straight-line f32 over rows of 512 that vectorises. Cost: 9 look-ups,
-/// ~60 flops and 3 square roots per pixel, and reading 18 f32 of
-/// trigonometry per pixel (the precomputed cos/sin, 15.6 MB a frame: this
-/// pass is bound by memory).
-#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+/// straight-line f32 over rows of 512 that vectorises. The rotation reads
+/// two f32 of trigonometry per pixel and frequency where libfreenect2's
+/// formula reads six (5.2 MB a frame instead of 15.6: that table streamed
+/// through memory was this pass's cost); it rounds differently, by an
+/// ulp or two of the measurement. Cost: 9 look-ups, ~60 flops and 3
+/// square roots per pixel.
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn measure(
+fn measure_rows(
     packet: &[u8],
     lut: &[f32; LUT_SIZE],
-    cos: &[[Plane; 3]; 3],
-    sin: &[[Plane; 3]; 3],
+    cos: &[Plane; 3],
+    sin: &[Plane; 3],
     z: &Plane,
     s: &mut Scratch,
     bilateral_on: bool,
@@ -394,16 +472,16 @@ fn measure(
         let z = &z[y];
         for k in 0..3 {
             let [m0, m1, m2] = [&m[3 * k], &m[3 * k + 1], &m[3 * k + 2]];
-            let [c0, c1, c2] = [&cos[k][0][y], &cos[k][1][y], &cos[k][2][y]];
-            let [s0, s1, s2] = [&sin[k][0][y], &sin[k][1][y], &sin[k][2][y]];
+            let (c, sn) = (&cos[k][y], &sin[k][y]);
             let (a, b) = (&mut s.a[k][y % RING], &mut s.b[k][y % RING]);
             let amp = &mut amplitude[k];
-            let ab = AB_MULTIPLIER_PER_FRQ[k];
             for x in 0..WIDTH {
                 let valid = 0.0 < z[x];
                 let saturated = m0[x] == SATURATED || m1[x] == SATURATED || m2[x] == SATURATED;
-                let va = (c0[x] * m0[x] + c1[x] * m1[x] + c2[x] * m2[x]) * ab;
-                let vb = (s0[x] * m0[x] + s1[x] * m1[x] + s2[x] * m2[x]) * ab;
+                let rot_a = m0[x] + THETA_COS[1] * m1[x] + THETA_COS[2] * m2[x];
+                let rot_b = THETA_SIN[1] * m1[x] + THETA_SIN[2] * m2[x];
+                let va = c[x] * rot_a - sn[x] * rot_b;
+                let vb = -(sn[x] * rot_a + c[x] * rot_b);
                 let va_amp = (va * va + vb * vb).sqrt() * AB_MULTIPLIER;
                 let good = valid && !saturated;
                 a[x] = pick(good, va, 0.0);
@@ -501,6 +579,8 @@ fn pair_weights(unit_a: &Plane, unit_b: &Plane, pairs: &mut [Plane; 4], y: usize
     }
 }
 
+kernel!(bilateral, bilateral_rows, (a: &Plane, b: &Plane, unit_a: &Plane, unit_b: &Plane, norm2: &Plane, pairs: &mut [Plane; 4], filtered_a: &mut Plane, filtered_b: &mut Plane, edge_ok: &mut Plane, first: bool, rows: Range<usize>));
+
 /// Pass 2, one frequency: the joint bilateral filter of (a, b) over 3 × 3
 /// pixels, each neighbour weighted by the Gaussian kernel times
 /// exp(−5·log₂e·d), d = (1 − cos of the angle between the two
@@ -514,9 +594,9 @@ fn pair_weights(unit_a: &Plane, unit_b: &Plane, pairs: &mut [Plane; 4], y: usize
 /// precomputed unit vectors; the exponential is [`exp`] (no libm call),
 /// so the 8 neighbours of 8 pixels go at once. Cost: 8 exponentials and
 /// ~100 flops per pixel per frequency, the bulk of the decoder.
-#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn bilateral(
+fn bilateral_rows(
     a: &Plane,
     b: &Plane,
     unit_a: &Plane,
@@ -624,6 +704,8 @@ fn bilateral(
     }
 }
 
+kernel!(unwrap, unwrap_rows, (a: &[Plane; 3], b: &[Plane; 3], x_table: &Plane, z_table: &Plane, edge_ok: &Plane, raw: &mut Plane, raw_ok: &mut Plane, ir_sum: &mut Plane, rows: Range<usize>));
+
 /// Pass 3: per pixel the phase and amplitude of each frequency, the
 /// unwrapped phase (the three wrapped phases of 80, 16 and 120 MHz agree
 /// on one distance within 18.75 m), rejected when any amplitude is below
@@ -638,9 +720,9 @@ fn bilateral(
 /// computed and selected, so 8 pixels go at once. Cost: 3 atan2, 1 log,
 /// 1 exp, 4 floors and ~150 flops per pixel, some in f64 where
 /// libfreenect2 computes in double.
-#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn unwrap(
+fn unwrap_rows(
     a: &[Plane; 3],
     b: &[Plane; 3],
     x_table: &Plane,
@@ -753,6 +835,8 @@ fn depth_mm(phase: f32, z: f32, x: f32) -> f32 {
     pick(fit, depth_fit, depth_linear)
 }
 
+kernel!(edge_aware, edge_aware_rows, (raw: &Plane, raw_ok: &Plane, ir_sum: &Plane, edge_ok: &Plane, min_depth_mm: f32, max_depth_mm: f32, depth: &mut [f32], rows: Range<usize>));
+
 /// Pass 4: the edge-aware filter and the depth range. A reading outside
 /// [min, max] becomes 0; an inner pixel becomes 0 when the IR around it
 /// varies (relative standard deviation ≥ 0.05) and its depth is far from
@@ -764,9 +848,9 @@ fn depth_mm(phase: f32, z: f32, x: f32) -> f32 {
 /// Why this way: one pass over rows, neighbours at fixed offsets, all
 /// selects; libfreenect2's order of summation. Cost: ~60 flops and a
 /// square root per pixel.
-#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn edge_aware(
+fn edge_aware_rows(
     raw: &Plane,
     raw_ok: &Plane,
     ir_sum: &Plane,
@@ -826,6 +910,20 @@ fn edge_aware(
         for x in [0, WIDTH - 1] {
             let in_range = r[x] >= min_depth_mm && r[x] <= max_depth_mm;
             out[x] = pick(in_range, r[x], 0.0);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_folded_phase_offsets_are_those_of_libfreenect2() {
+        for j in 0..3 {
+            let theta = f64::from(PHASE_IN_RAD[j]);
+            assert_eq!(THETA_COS[j], theta.cos() as f32, "cos θ{j}");
+            assert_eq!(THETA_SIN[j], theta.sin() as f32, "sin θ{j}");
         }
     }
 }

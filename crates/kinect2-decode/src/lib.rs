@@ -24,7 +24,7 @@ mod decode;
 mod fastmath;
 pub mod synthetic;
 
-pub use decode::{Decoder, DepthIrFrame};
+pub use decode::{Decoder, DepthIrFrame, Kernels};
 
 /// Width of the depth and IR images (pixels).
 pub const WIDTH: usize = 512;

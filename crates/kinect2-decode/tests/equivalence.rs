@@ -9,7 +9,7 @@
 //! libfreenect2's ×16 output multiplier) as an integer.
 
 use pcs_kinect2_decode::synthetic::{synthetic_packet, synthetic_tables};
-use pcs_kinect2_decode::{Config, Decoder, DepthIrFrame, DeviceTables, PIXELS, WIDTH};
+use pcs_kinect2_decode::{Config, Decoder, DepthIrFrame, DeviceTables, Kernels, PIXELS, WIDTH};
 
 /// libfreenect2's output for one seed and configuration.
 struct Fixture {
@@ -36,13 +36,13 @@ fn fixture(name: &str) -> Fixture {
     }
 }
 
-fn decode(seed: u64, config: Config) -> DepthIrFrame {
+fn decode(seed: u64, config: Config, kernels: Kernels) -> DepthIrFrame {
     let raw = synthetic_tables(seed);
     let tables = DeviceTables::new(&raw.p0_response, &raw.x_table, &raw.z_table, &raw.lut)
         .expect("synthetic tables are well-formed");
     let packet = synthetic_packet(&raw, seed);
     let mut out = DepthIrFrame::default();
-    Decoder::new(&tables, config)
+    Decoder::with_kernels(&tables, config, kernels)
         .decode(&packet, &mut out)
         .expect("a full packet");
     out
@@ -77,10 +77,14 @@ fn compare(ours: &DepthIrFrame, theirs: &Fixture) -> (Vec<String>, usize) {
 }
 
 fn check(seed: u64, config: Config, name: &str) {
-    let (bad, readings) = compare(&decode(seed, config), &fixture(name));
+    check_kernels(seed, config, name, Kernels::Best);
+}
+
+fn check_kernels(seed: u64, config: Config, name: &str, kernels: Kernels) {
+    let (bad, readings) = compare(&decode(seed, config, kernels), &fixture(name));
     assert!(
         bad.is_empty(),
-        "{name}: {} pixels differ from libfreenect2, first: {:#?}",
+        "{name}, {kernels:?}: {} pixels differ from libfreenect2, first: {:#?}",
         bad.len(),
         &bad[..bad.len().min(20)]
     );
@@ -103,14 +107,26 @@ fn seed_3_matches_libfreenect2() {
     check(3, Config::default(), "seed-3");
 }
 
+const NO_FILTERS: Config = Config {
+    min_depth_mm: 500.0,
+    max_depth_mm: 8000.0,
+    bilateral_filter: false,
+    edge_aware_filter: false,
+};
+
 #[test]
 fn seed_4_without_filters_matches_libfreenect2() {
-    let config = Config {
-        bilateral_filter: false,
-        edge_aware_filter: false,
-        ..Config::default()
-    };
-    check(4, config, "seed-4-no-filters");
+    check(4, NO_FILTERS, "seed-4-no-filters");
+}
+
+/// The kernels as a CPU without AVX2 (SSE4.1) and one without SSE4.1
+/// (baseline) runs them match as well.
+#[test]
+fn the_sse41_and_baseline_kernels_match_libfreenect2() {
+    for kernels in [Kernels::Sse41, Kernels::Baseline] {
+        check_kernels(2, Config::default(), "seed-2", kernels);
+        check_kernels(4, NO_FILTERS, "seed-4-no-filters", kernels);
+    }
 }
 
 /// The comparison sees the filters and the range: decoding seed 1 with
@@ -133,7 +149,7 @@ fn the_fixtures_tell_the_filters_and_the_range_apart() {
             ..Config::default()
         },
     ] {
-        let (bad, _) = compare(&decode(1, config), &theirs);
+        let (bad, _) = compare(&decode(1, config, Kernels::Best), &theirs);
         assert!(
             bad.len() > 1000,
             "{config:?}: only {} pixels differ",
