@@ -121,8 +121,8 @@ mod param {
 }
 use param::*;
 
-/// C++'s `2.0f * M_PI`, a double.
-const TWO_PI_F64: f64 = 2.0 * std::f64::consts::PI;
+/// 2π (C++'s `2.0f * M_PI` is a double; f32 here, see [`phase_amplitude`]).
+const TAU: f32 = std::f32::consts::TAU;
 /// cos θⱼ and sin θⱼ of libfreenect2's phase offsets (f32 values), which
 /// [`measure`] folds into the measurements.
 const THETA_COS: [f32; 3] = [1.0, -0.499_999_85, -0.500_000_3];
@@ -740,11 +740,11 @@ fn unwrap_rows(
         let (xt, zt, ok) = (&x_table[y], &z_table[y], &edge_ok[r]);
         let (raw, raw_ok, ir_sum) = (&mut raw[r], &mut raw_ok[r], &mut ir_sum[r]);
         for x in 0..WIDTH {
-            let (p0, i0) = phase_amplitude(a0[x], b0[x]);
-            let (p1, i1) = phase_amplitude(a1[x], b1[x]);
-            let (p2, i2) = phase_amplitude(a2[x], b2[x]);
+            let (t0, i0) = phase_amplitude(a0[x], b0[x], 3.0);
+            let (t1, i1) = phase_amplitude(a1[x], b1[x], 15.0);
+            let (t2, i2) = phase_amplitude(a2[x], b2[x], 2.0);
             let sum = i0 + i1 + i2;
-            let phase = unwrapped_phase(p0, p1, p2, i0, i1, i2, sum);
+            let phase = unwrapped_phase(t0, t1, t2, i0, i1, i2, sum);
             let depth = depth_mm(phase, zt[x], xt[x]);
             raw[x] = depth;
             raw_ok[x] = pick(ok[x] == 1.0, depth, 0.0);
@@ -753,33 +753,30 @@ fn unwrap_rows(
     }
 }
 
-/// Phase in [0, 2π) and amplitude of a measurement.
+/// Phase in cycles times `scale` (libfreenect2's phase in [0, 2π) divided
+/// by 2π, times `scale`) and amplitude of a measurement.
+///
+/// In f32 where C++ computes the phase's shift by 2π and the division by
+/// 2π in double: a scale folded into one constant (`scale`/2π) instead of
+/// a division, rounding differently by an ulp.
 #[inline(always)]
-fn phase_amplitude(a: f32, b: f32) -> (f32, f32) {
+fn phase_amplitude(a: f32, b: f32, scale: f32) -> (f32, f32) {
     let p = atan2(b, a);
-    // C++ adds M_PI * 2.0f in double.
-    let p = pick(p < 0.0, (f64::from(p) + TWO_PI_F64) as f32, p);
-    (p, (a * a + b * b).sqrt() * AB_MULTIPLIER)
+    let cycles = p * (scale / TAU);
+    let cycles = pick(p < 0.0, cycles + scale, cycles);
+    (cycles, (a * a + b * b).sqrt() * AB_MULTIPLIER)
 }
 
-/// `v / (2π) * scale` in double, as C++ evaluates `v / (2.0f * M_PI) * s`.
-#[inline(always)]
-fn cycles(v: f32, scale: f64) -> f32 {
-    (f64::from(v) / TWO_PI_F64 * scale) as f32
-}
-
-/// libfreenect2's phase unwrapping (see [`unwrap`]): a third of the sum
+/// libfreenect2's phase unwrapping (see [`unwrap_rows`]) of the phases
+/// in cycles times 3, 15 and 2 ([`phase_amplitude`]): a third of the sum
 /// of the three frequencies' unwrapped cycle counts, which the z table
 /// turns into mm; 0 when rejected.
 #[inline(always)]
-fn unwrapped_phase(p0: f32, p1: f32, p2: f32, i0: f32, i1: f32, i2: f32, sum: f32) -> f32 {
+fn unwrapped_phase(t0: f32, t1: f32, t2: f32, i0: f32, i1: f32, i2: f32, sum: f32) -> f32 {
     let ir_min = cmin(cmin(i0, i1), i2);
     let ir_max = cmax(cmax(i0, i1), i2);
     let rejected = ir_min < INDIVIDUAL_AB_THRESHOLD || sum < AB_THRESHOLD;
 
-    let t0 = cycles(p0, 3.0);
-    let t1 = cycles(p1, 15.0);
-    let t2 = cycles(p2, 2.0);
     let t5 = ((t1 - t0) * 0.333_333 + 0.5).floor() * 3.0 + t0;
     let mut t3 = -t2 + t5;
     let t4 = t3 * 2.0;
@@ -796,9 +793,10 @@ fn unwrapped_phase(p0: f32, p1: f32, p2: f32, i0: f32, i1: f32, i2: f32, sum: f3
     t7 *= 0.066_667;
     let t9 = t8 + t6 + t7;
     let mut t10 = t9 * 0.333_333;
-    t6 = (f64::from(t6) * TWO_PI_F64) as f32;
-    t7 = (f64::from(t7) * TWO_PI_F64) as f32;
-    t8 = (f64::from(t8) * TWO_PI_F64) as f32;
+    // C++ multiplies by 2π in double.
+    t6 *= TAU;
+    t7 *= TAU;
+    t8 *= TAU;
     // How far the three unwrapped phases are from one distance.
     let d8 = t7 * 0.826_977 - t8 * 0.110_264;
     let d6 = t8 * 0.551_318 - t6 * 0.826_977;
@@ -822,15 +820,17 @@ fn unwrapped_phase(p0: f32, p1: f32, p2: f32, i0: f32, i1: f32, i2: f32, sum: f3
 }
 
 /// Unwrapped phase → mm: z table times phase, with libfreenect2's
-/// non-linear correction from the x table.
+/// non-linear correction from the x table,
+/// depth / (1 − depth·x·90 / (max_depth²·8192)), as one division of f32
+/// (C++: two, one in double).
 #[inline(always)]
 fn depth_mm(phase: f32, z: f32, x: f32) -> f32 {
     // phase_offset is 0: `phase + 0` is `phase`.
     let depth_linear = z * phase;
     let max_depth = phase * UNAMBIGUOUS_DIST * 2.0;
     let fit = 0.0 < depth_linear && 0.0 < max_depth;
-    let xm = (f64::from(x * 90.0) / (f64::from(max_depth * max_depth) * 8192.0)) as f32;
-    let depth_fit = depth_linear / (-depth_linear * xm + 1.0);
+    let d = max_depth * max_depth * 8192.0;
+    let depth_fit = depth_linear * d / (d - depth_linear * (x * 90.0));
     let depth_fit = pick(depth_fit < 0.0, 0.0, depth_fit);
     pick(fit, depth_fit, depth_linear)
 }

@@ -36,11 +36,14 @@ pub fn atan2(y: f32, x: f32) -> f32 {
     let y_steeper = ay > ax;
     let big = pick(y_steeper, ay, ax);
     let small = pick(y_steeper, ax, ay);
+    // Past tan(π/8), reduce by π/4: atan t = π/4 + atan((t − 1)/(t + 1)),
+    // t = small/big; (t − 1)/(t + 1) = (small − big)/(small + big), one
+    // division either way.
+    let far = small > 0.414_213_57 * big;
+    let numerator = pick(far, small - big, small);
+    let denominator = pick(far, small + big, big);
     // 0/0 (both zero) is NaN: the angle of the origin is 0.
-    let t = pick(big == 0.0, 0.0, small / big);
-    // Past tan(π/8), reduce by π/4: atan t = π/4 + atan((t − 1)/(t + 1)).
-    let far = t > 0.414_213_57;
-    let u = pick(far, (t - 1.0) / (t + 1.0), t);
+    let u = pick(big == 0.0, 0.0, numerator / denominator);
     let z = u * u;
     let p =
         (((8.053_744_5e-2 * z - 1.387_768_6e-1) * z + 1.997_771_1e-1) * z - 3.333_295e-1) * z * u
