@@ -194,8 +194,9 @@ struct Scratch {
     unit_a: [Plane; 3],
     unit_b: [Plane; 3],
     norm2: [Plane; 3],
-    /// The bilateral filter's exponentials of pixel pairs
-    /// ([`pair_weights`]), per frequency.
+    /// The bilateral filter's distances d of pixel pairs and their
+    /// exponentials ([`pair_weights`]), per frequency.
+    pair_dist: [[Plane; 4]; 3],
     pairs: [[Plane; 4]; 3],
     /// The bilateral filter's output.
     filtered_a: [Plane; 3],
@@ -259,6 +260,7 @@ impl Decoder {
                 unit_a: planes3(),
                 unit_b: planes3(),
                 norm2: planes3(),
+                pair_dist: std::array::from_fn(|_| std::array::from_fn(|_| ring())),
                 pairs: std::array::from_fn(|_| std::array::from_fn(|_| ring())),
                 filtered_a: planes3(),
                 filtered_b: planes3(),
@@ -319,6 +321,7 @@ impl Decoder {
                         &s.unit_a[k],
                         &s.unit_b[k],
                         &s.norm2[k],
+                        &mut s.pair_dist[k],
                         &mut s.pairs[k],
                         &mut s.filtered_a[k],
                         &mut s.filtered_b[k],
@@ -539,25 +542,31 @@ fn inner_mut(row: &mut Row) -> &mut [f32; INNER] {
     (&mut row[1..WIDTH - 1]).try_into().expect("INNER long")
 }
 
-/// The bilateral weight's exponential exp(−5·log₂e·d) of row y's pixel
-/// pairs, d = (1 − cos of the angle between their directions)/2: with
+/// The bilateral weight's d = (1 − cos of the angle between their
+/// directions)/2 (`dist`) and exponential exp(−5·log₂e·d) (`pairs`) of row
+/// y's pixel pairs: with
 /// its right neighbour (`pairs[0]`, at the left pixel's column), and with
 /// the row below: down-left (`[1]`), down (`[2]`), down-right (`[3]`), at
 /// this row's column. d is the same both ways round (bit for bit: the
 /// products commute, the sum's order is fixed), so each exponential
 /// serves both pixels of a pair: half of the filter's exponentials.
 #[inline(always)]
-fn pair_weights(unit_a: &Plane, unit_b: &Plane, pairs: &mut [Plane; 4], y: usize) {
+fn pair_weights(
+    unit_a: &Plane,
+    unit_b: &Plane,
+    dist: &mut [Plane; 4],
+    pairs: &mut [Plane; 4],
+    y: usize,
+) {
     let c = -LOG2_E_APPROX * JOINT_BILATERAL_EXP;
-    let weight = |(ua, ub): (f32, f32), (oa, ob): (f32, f32)| {
-        let dist = (-(oa * ua + ob * ub) + 1.0) * 0.5;
-        exp(c * dist)
-    };
+    let d = |(ua, ub): (f32, f32), (oa, ob): (f32, f32)| (-(oa * ua + ob * ub) + 1.0) * 0.5;
     let (ua, ub) = (&unit_a[y % RING], &unit_b[y % RING]);
     let [right, down_left, down, down_right] = pairs;
-    let right = &mut right[y % RING];
+    let [d_right, d_down_left, d_down, d_down_right] = dist;
+    let (right, d_right) = (&mut right[y % RING], &mut d_right[y % RING]);
     for x in 0..WIDTH - 1 {
-        right[x] = weight((ua[x], ub[x]), (ua[x + 1], ub[x + 1]));
+        d_right[x] = d((ua[x], ub[x]), (ua[x + 1], ub[x + 1]));
+        right[x] = exp(c * d_right[x]);
     }
     if y + 1 == HEIGHT {
         return;
@@ -568,18 +577,34 @@ fn pair_weights(unit_a: &Plane, unit_b: &Plane, pairs: &mut [Plane; 4], y: usize
         &mut down[y % RING],
         &mut down_right[y % RING],
     );
+    let (d_down_left, d_down, d_down_right) = (
+        &mut d_down_left[y % RING],
+        &mut d_down[y % RING],
+        &mut d_down_right[y % RING],
+    );
     for x in 1..WIDTH {
-        down_left[x] = weight((ua[x], ub[x]), (da[x - 1], db[x - 1]));
+        d_down_left[x] = d((ua[x], ub[x]), (da[x - 1], db[x - 1]));
+        down_left[x] = exp(c * d_down_left[x]);
     }
     for x in 0..WIDTH {
-        down[x] = weight((ua[x], ub[x]), (da[x], db[x]));
+        d_down[x] = d((ua[x], ub[x]), (da[x], db[x]));
+        down[x] = exp(c * d_down[x]);
     }
     for x in 0..WIDTH - 1 {
-        down_right[x] = weight((ua[x], ub[x]), (da[x + 1], db[x + 1]));
+        d_down_right[x] = d((ua[x], ub[x]), (da[x + 1], db[x + 1]));
+        down_right[x] = exp(c * d_down_right[x]);
     }
 }
 
-kernel!(bilateral, bilateral_rows, (a: &Plane, b: &Plane, unit_a: &Plane, unit_b: &Plane, norm2: &Plane, pairs: &mut [Plane; 4], filtered_a: &mut Plane, filtered_b: &mut Plane, edge_ok: &mut Plane, first: bool, rows: Range<usize>));
+kernel!(bilateral, bilateral_rows, (a: &Plane, b: &Plane, unit_a: &Plane, unit_b: &Plane, norm2: &Plane, pair_dist: &mut [Plane; 4], pairs: &mut [Plane; 4], filtered_a: &mut Plane, filtered_b: &mut Plane, edge_ok: &mut Plane, first: bool, rows: Range<usize>));
+
+/// Elements `column..column + INNER` of row y of pair plane `which`.
+#[inline(always)]
+fn pair_row(planes: &[Plane; 4], which: usize, y: usize, column: usize) -> &[f32; INNER] {
+    (&planes[which][y % RING][column..column + INNER])
+        .try_into()
+        .expect("INNER long")
+}
 
 /// Pass 2, one frequency: the joint bilateral filter of (a, b) over 3 × 3
 /// pixels, each neighbour weighted by the Gaussian kernel times
@@ -602,6 +627,7 @@ fn bilateral_rows(
     unit_a: &Plane,
     unit_b: &Plane,
     norm2: &Plane,
+    pair_dist: &mut [Plane; 4],
     pairs: &mut [Plane; 4],
     filtered_a: &mut Plane,
     filtered_b: &mut Plane,
@@ -612,7 +638,7 @@ fn bilateral_rows(
     let base_threshold = (JOINT_BILATERAL_AB_THRESHOLD * JOINT_BILATERAL_AB_THRESHOLD)
         / (AB_MULTIPLIER * AB_MULTIPLIER);
     for y in rows.clone() {
-        pair_weights(unit_a, unit_b, pairs, y);
+        pair_weights(unit_a, unit_b, pair_dist, pairs, y);
     }
     for y in rows {
         let r = y % RING;
@@ -627,33 +653,30 @@ fn bilateral_rows(
         }
         // The nine neighbours of inner pixels x = 1..511 as slices that
         // start at x − 1 + dx: neighbour j of pixel 1 + i is element i.
-        let [na, nb, nua, nub, nn] = [a, b, unit_a, unit_b, norm2].map(|p| neighbours(p, y));
+        let [na, nb, nn] = [a, b, norm2].map(|p| neighbours(p, y));
         let (fa_inner, fb_inner, ok_inner) = (inner_mut(fa), inner_mut(fb), inner_mut(ok));
         // Each neighbour's exponential, from its pair's (`pair_weights`):
         // neighbour j of pixel x = 1 + i is element i of e[j].
-        let pair = |which: usize, row: usize, column: usize| -> &[f32; INNER] {
-            (&pairs[which][(y + row - 1) % RING][column..column + INNER])
-                .try_into()
-                .expect("INNER long")
-        };
-        let e = [
-            pair(3, 0, 0),
-            pair(2, 0, 1),
-            pair(1, 0, 2),
-            pair(0, 1, 0),
-            pair(0, 1, 0),
-            pair(0, 1, 1),
-            pair(1, 1, 1),
-            pair(2, 1, 1),
-            pair(3, 1, 1),
-        ];
+        let [e, pd] = [&*pairs, &*pair_dist].map(|planes| {
+            let at = |which, row, column| pair_row(planes, which, y + row - 1, column);
+            [
+                at(3, 0, 0),
+                at(2, 0, 1),
+                at(1, 0, 2),
+                at(0, 1, 0),
+                at(0, 1, 0),
+                at(0, 1, 1),
+                at(1, 1, 1),
+                at(2, 1, 1),
+                at(3, 1, 1),
+            ]
+        });
         // Results into local arrays first: the compiler can prove those
         // alias none of the ~50 rows read, and vectorises.
         let mut out_a = [0.0f32; INNER];
         let mut out_b = [0.0f32; INNER];
         let mut out_ok = *ok_inner;
         for i in 0..INNER {
-            let (cua, cub) = (nua[4][i], nub[4][i]);
             let weak = nn[4][i] < base_threshold;
             let threshold = pick(weak, 0.0, base_threshold);
             let (mut w_acc, mut a_acc, mut b_acc, mut dist_acc) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
@@ -662,7 +685,7 @@ fn bilateral_rows(
             // not vectorised).
             macro_rules! neighbour {
                 ($j:literal) => {{
-                    let dist = (-(nua[$j][i] * cua + nub[$j][i] * cub) + 1.0) * 0.5;
+                    let dist = pd[$j][i];
                     let counted = nn[$j][i] >= threshold;
                     // A weak centre weighs by exp(−0·d): 1, or NaN when d is.
                     let e = pick(weak, (dist - dist) + 1.0, e[$j][i]);
@@ -686,8 +709,11 @@ fn bilateral_rows(
             neighbour!(7);
             neighbour!(8);
             let has = 0.0 < w_acc;
-            out_a[i] = pick(has, a_acc / w_acc, 0.0);
-            out_b[i] = pick(has, b_acc / w_acc, 0.0);
+            // One division, not two: the quotients round differently by
+            // an ulp at most.
+            let inv = 1.0 / w_acc;
+            out_a[i] = pick(has, a_acc * inv, 0.0);
+            out_b[i] = pick(has, b_acc * inv, 0.0);
             let pass = dist_acc < JOINT_BILATERAL_MAX_EDGE;
             out_ok[i] = pick(pass && (first || out_ok[i] == 1.0), 1.0, 0.0);
         }
