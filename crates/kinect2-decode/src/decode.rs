@@ -872,8 +872,8 @@ kernel!(edge_aware, edge_aware_rows, (raw: &Plane, raw_ok: &Plane, ir_sum: &Plan
 /// libfreenect2).
 ///
 /// Why this way: one pass over rows, neighbours at fixed offsets, all
-/// selects; libfreenect2's order of summation. Cost: ~60 flops and a
-/// square root per pixel.
+/// selects; libfreenect2's order of summation; its IR test squared, so
+/// without a square root or division. Cost: ~70 flops per pixel.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn edge_aware_rows(
@@ -899,33 +899,44 @@ fn edge_aware_rows(
         let [ok_n, sum_n, raw_n] = [raw_ok, ir_sum, raw].map(|p| neighbours(p, y));
         let ok = inner(&edge_ok[y % RING]);
         let out_inner = inner_mut(out);
-        let d = raw_n[4];
-        let mut acc = *sum_n[4];
-        let mut sq = [0.0f32; INNER];
+        // The IR test, sqrt(9·Σs² − (Σs)²)/9 / max(Σs/9, 50) ≥ 0.05, as
+        // 9·Σs² − (Σs)² ≥ max(0.05·Σs, 0.45·50)²: no square root or
+        // division (it rounds differently only on a tie).
+        let spread_min_per_sum = EDGE_AB_STD_DEV_THRESHOLD;
+        let spread_min_floor = EDGE_AB_STD_DEV_THRESHOLD * 9.0 * EDGE_AB_AVG_MIN_VALUE;
         for i in 0..INNER {
-            sq[i] = acc[i] * acc[i];
-        }
-        let (mut lo, mut hi) = (*d, *d);
-        for j in (0..9).filter(|&j| j != 4) {
-            let (s, o) = (sum_n[j], ok_n[j]);
-            for i in 0..INNER {
-                acc[i] += s[i];
-                sq[i] += s[i] * s[i];
-                let has = 0.0 < o[i];
-                lo[i] = pick(has, cmin(lo[i], o[i]), lo[i]);
-                hi[i] = pick(has, cmax(hi[i], o[i]), hi[i]);
+            let d = raw_n[4][i];
+            let mut acc = sum_n[4][i];
+            let mut sq = acc * acc;
+            let (mut lo, mut hi) = (d, d);
+            // Written out, in libfreenect2's order (a loop over the
+            // neighbours keeps the pixel loop from vectorising).
+            macro_rules! neighbour {
+                ($j:literal) => {{
+                    let (s, o) = (sum_n[$j][i], ok_n[$j][i]);
+                    acc += s;
+                    sq += s * s;
+                    let has = 0.0 < o;
+                    lo = pick(has, cmin(lo, o), lo);
+                    hi = pick(has, cmax(hi, o), hi);
+                }};
             }
-        }
-        for i in 0..INNER {
-            let d = d[i];
-            let spread = (sq[i] * 9.0 - acc[i] * acc[i]).sqrt() / 9.0;
-            let spread = spread / cmax(acc[i] / 9.0, EDGE_AB_AVG_MIN_VALUE);
-            let to_lo = (d - lo[i]).abs();
-            let to_hi = (d - hi[i]).abs();
+            neighbour!(0);
+            neighbour!(1);
+            neighbour!(2);
+            neighbour!(3);
+            neighbour!(5);
+            neighbour!(6);
+            neighbour!(7);
+            neighbour!(8);
+            let limit = cmax(acc * spread_min_per_sum, spread_min_floor);
+            let spread = sq * 9.0 - acc * acc >= limit * limit;
+            let to_lo = (d - lo).abs();
+            let to_hi = (d - hi).abs();
             let avg = (to_lo + to_hi) * 0.5;
             let most = cmax(to_lo, to_hi);
             let flying = 0.0 < d
-                && spread >= EDGE_AB_STD_DEV_THRESHOLD
+                && spread
                 && EDGE_CLOSE_DELTA_THRESHOLD < to_lo
                 && EDGE_FAR_DELTA_THRESHOLD < to_hi
                 && EDGE_MAX_DELTA_THRESHOLD < most
