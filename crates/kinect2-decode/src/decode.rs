@@ -306,7 +306,6 @@ impl Decoder {
                 &self.sin,
                 &self.z,
                 s,
-                config.bilateral_filter,
                 &mut out.ir,
                 measured..next,
             );
@@ -434,16 +433,17 @@ fn unpack_row(packet: &[u8], lut: &[f32; LUT_SIZE], sub: usize, y: usize, out: &
     out[WIDTH - 1] = lut[0];
 }
 
-kernel!(measure, measure_rows, (packet: &[u8], lut: &[f32; LUT_SIZE], cos: &[Plane; 3], sin: &[Plane; 3], z: &Plane, s: &mut Scratch, bilateral_on: bool, ir: &mut [f32], rows: Range<usize>));
+kernel!(measure, measure_rows, (packet: &[u8], lut: &[f32; LUT_SIZE], cos: &[Plane; 3], sin: &[Plane; 3], z: &Plane, s: &mut Scratch, ir: &mut [f32], rows: Range<usize>));
 
 /// Pass 1: per frequency k the complex measurement of the three phase
 /// images, (a, b) = ((Σⱼ cos(p0 + θⱼ)·mⱼ), Σⱼ sin(−p0 − θⱼ)·mⱼ) · ab_k
 /// (US patent 8,587,771), computed as the rotation by −p0 of
 /// (A, B) = Σⱼ (cos θⱼ, sin θⱼ)·mⱼ (θ₀ = 0, θⱼ the same for every
 /// pixel), 0 where the z table is 0 or a measurement
-/// saturated; the IR image as the mean amplitude; and with the bilateral
-/// filter on, each measurement's unit vector and squared norm, which the
-/// filter would otherwise recompute eight times.
+/// saturated; the IR image as the mean amplitude; and for the bilateral
+/// filter each measurement's unit vector and squared norm, which the
+/// filter would otherwise recompute eight times (from the one square
+/// root that gives the amplitude).
 ///
 /// Why this way: the codes are unpacked one row at a time into a small
 /// buffer (scalar: a table look-up per code), and everything after is
@@ -451,8 +451,8 @@ kernel!(measure, measure_rows, (packet: &[u8], lut: &[f32; LUT_SIZE], cos: &[Pla
 /// two f32 of trigonometry per pixel and frequency where libfreenect2's
 /// formula reads six (5.2 MB a frame instead of 15.6: that table streamed
 /// through memory was this pass's cost); it rounds differently, by an
-/// ulp or two of the measurement. Cost: 9 look-ups, ~60 flops and 3
-/// square roots per pixel.
+/// ulp or two of the measurement. Cost: 9 look-ups, ~60 flops, 3 square
+/// roots and 3 divisions per pixel.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn measure_rows(
@@ -462,7 +462,6 @@ fn measure_rows(
     sin: &[Plane; 3],
     z: &Plane,
     s: &mut Scratch,
-    bilateral_on: bool,
     ir: &mut [f32],
     rows: Range<usize>,
 ) {
@@ -472,12 +471,13 @@ fn measure_rows(
         for (sub, row) in m.iter_mut().enumerate() {
             unpack_row(packet, lut, sub, y, row);
         }
-        let z = &z[y];
+        let (z, r) = (&z[y], y % RING);
         for k in 0..3 {
             let [m0, m1, m2] = [&m[3 * k], &m[3 * k + 1], &m[3 * k + 2]];
             let (c, sn) = (&cos[k][y], &sin[k][y]);
-            let (a, b) = (&mut s.a[k][y % RING], &mut s.b[k][y % RING]);
+            let (a, b) = (&mut s.a[k][r], &mut s.b[k][r]);
             let amp = &mut amplitude[k];
+            let (ua, ub, n2) = (&mut s.unit_a[k][r], &mut s.unit_b[k][r], &mut s.norm2[k][r]);
             for x in 0..WIDTH {
                 let valid = 0.0 < z[x];
                 let saturated = m0[x] == SATURATED || m1[x] == SATURATED || m2[x] == SATURATED;
@@ -485,26 +485,19 @@ fn measure_rows(
                 let rot_b = THETA_SIN[1] * m1[x] + THETA_SIN[2] * m2[x];
                 let va = c[x] * rot_a - sn[x] * rot_b;
                 let vb = -(sn[x] * rot_a + c[x] * rot_b);
-                let va_amp = (va * va + vb * vb).sqrt() * AB_MULTIPLIER;
+                let norm2 = va * va + vb * vb;
+                let norm = norm2.sqrt();
                 let good = valid && !saturated;
                 a[x] = pick(good, va, 0.0);
                 b[x] = pick(good, vb, 0.0);
-                amp[x] = pick(valid, pick(saturated, 65535.0, va_amp), 0.0);
-            }
-            if bilateral_on {
-                let (ua, ub, n2) = (
-                    &mut s.unit_a[k][y % RING],
-                    &mut s.unit_b[k][y % RING],
-                    &mut s.norm2[k][y % RING],
-                );
-                for x in 0..WIDTH {
-                    let norm2 = a[x] * a[x] + b[x] * b[x];
-                    let inv = 1.0 / norm2.sqrt();
-                    let inv = pick(inv.is_nan(), f32::INFINITY, inv);
-                    n2[x] = norm2;
-                    ua[x] = a[x] * inv;
-                    ub[x] = b[x] * inv;
-                }
+                amp[x] = pick(valid, pick(saturated, 65535.0, norm * AB_MULTIPLIER), 0.0);
+                // For the bilateral filter (unused without): a² + b² and
+                // the unit vector of the (a, b) kept, those of (va, vb) or
+                // of (0, 0): 0 · 1/√0 = 0 · ∞, NaN, as libfreenect2's.
+                let inv = 1.0 / norm;
+                n2[x] = pick(good, norm2, 0.0);
+                ua[x] = pick(good, va * inv, f32::NAN);
+                ub[x] = pick(good, vb * inv, f32::NAN);
             }
         }
         let ir = out_row(ir, y);
