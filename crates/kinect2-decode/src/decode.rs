@@ -22,7 +22,7 @@
 
 use std::ops::Range;
 
-use crate::fastmath::{atan2, cmax, cmin, exp, ln, pick};
+use crate::fastmath::{atan2, cmax, cmin, exp, exp2, ln, pick};
 use crate::{
     Config, DecodeError, DeviceTables, HEIGHT, LUT_SIZE, PACKET_BYTES, PIXELS, SUB_IMAGE_BYTES,
     WIDTH,
@@ -551,7 +551,6 @@ fn pair_weights(
     pairs: &mut [Plane; 4],
     y: usize,
 ) {
-    let c = -LOG2_E_APPROX * JOINT_BILATERAL_EXP;
     let d = |(ua, ub): (f32, f32), (oa, ob): (f32, f32)| (-(oa * ua + ob * ub) + 1.0) * 0.5;
     let (ua, ub) = (&unit_a[y % RING], &unit_b[y % RING]);
     let [right, down_left, down, down_right] = pairs;
@@ -559,7 +558,7 @@ fn pair_weights(
     let (right, d_right) = (&mut right[y % RING], &mut d_right[y % RING]);
     for x in 0..WIDTH - 1 {
         d_right[x] = d((ua[x], ub[x]), (ua[x + 1], ub[x + 1]));
-        right[x] = exp(c * d_right[x]);
+        right[x] = weight(d_right[x]);
     }
     if y + 1 == HEIGHT {
         return;
@@ -577,19 +576,29 @@ fn pair_weights(
     );
     for x in 1..WIDTH {
         d_down_left[x] = d((ua[x], ub[x]), (da[x - 1], db[x - 1]));
-        down_left[x] = exp(c * d_down_left[x]);
+        down_left[x] = weight(d_down_left[x]);
     }
     for x in 0..WIDTH {
         d_down[x] = d((ua[x], ub[x]), (da[x], db[x]));
-        down[x] = exp(c * d_down[x]);
+        down[x] = weight(d_down[x]);
     }
     for x in 0..WIDTH - 1 {
         d_down_right[x] = d((ua[x], ub[x]), (da[x + 1], db[x + 1]));
-        down_right[x] = exp(c * d_down_right[x]);
+        down_right[x] = weight(d_down_right[x]);
     }
 }
 
 kernel!(bilateral, bilateral_rows, (a: &Plane, b: &Plane, unit_a: &Plane, unit_b: &Plane, norm2: &Plane, pair_dist: &mut [Plane; 4], pairs: &mut [Plane; 4], filtered_a: &mut Plane, filtered_b: &mut Plane, edge_ok: &mut Plane, first: bool, rows: Range<usize>));
+
+/// The bilateral filter's exp(−5·log₂e·d) (libfreenect2's `expf`) as
+/// 2^(−5·log₂e·log₂e·d): the two constants in one, and the cheaper
+/// [`exp2`].
+#[inline(always)]
+fn weight(d: f32) -> f32 {
+    const K: f32 =
+        (-(LOG2_E_APPROX as f64) * JOINT_BILATERAL_EXP as f64 * std::f64::consts::LOG2_E) as f32;
+    exp2(K * d)
+}
 
 /// Elements `column..column + INNER` of row y of pair plane `which`.
 #[inline(always)]

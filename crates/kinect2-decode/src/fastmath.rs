@@ -1,5 +1,5 @@
-//! `atan2`, `exp` and `ln` in f32 without a libm call or a branch, so the
-//! kernels that use them vectorise.
+//! `atan2`, `exp`, `exp2` and `ln` in f32 without a libm call or a branch,
+//! so the kernels that use them vectorise.
 //!
 //! Polynomials and range reductions of Cephes' `atanf`, `expf`, `logf`
 //! (Moshier), accurate to about 2 ulp: the decoder's results differ from
@@ -76,6 +76,28 @@ pub fn exp(x: f32) -> f32 {
     p * f32::from_bits(n_bits.wrapping_add(127) << 23)
 }
 
+/// 2^x for x in [−126, 127], to about 4 ulp: cheaper than [`exp`] (no
+/// Cody–Waite split, a degree-5 polynomial), for the bilateral filter's
+/// weights, where a relative error of 1e-6 moves a filtered phase by far
+/// less than the depth tolerance. NaN in gives NaN out.
+#[inline(always)]
+pub fn exp2(x: f32) -> f32 {
+    // n = round(x) by the 1.5·2²³ trick; f = x − n in [−½, ½], exact.
+    const SHIFT: f32 = 12_582_912.0;
+    let shifted = x + SHIFT;
+    let n = shifted - SHIFT;
+    let f = x - n;
+    // 2^f interpolated at the Chebyshev nodes of [−½, ½] (relative error
+    // 1.0e-7 before rounding), the constant term rounded to 1 so that
+    // 2^0 = 1.
+    let p = ((((1.339_086_3e-3 * f + 9.676_032e-3) * f + 5.550_357e-2) * f + 2.402_210_7e-1) * f
+        + 6.931_472e-1)
+        * f
+        + 1.0;
+    let n_bits = shifted.to_bits().wrapping_sub(SHIFT.to_bits());
+    p * f32::from_bits(n_bits.wrapping_add(127) << 23)
+}
+
 /// Natural log for finite x > 0 (other inputs give garbage the caller
 /// discards).
 #[inline(always)]
@@ -141,6 +163,18 @@ mod tests {
                 "atan2({y}, {x})"
             );
         }
+    }
+
+    #[test]
+    fn exp2_is_within_5_ulp_of_libm_where_the_filter_uses_it_and_nan_stays_nan() {
+        let mut worst = 0;
+        for i in 0..200_000 {
+            let x = -11.0 + i as f32 * 0.000_055;
+            worst = worst.max(ulps(exp2(x), x.exp2()));
+        }
+        assert!(worst <= 5, "worst {worst} ulp");
+        assert_eq!(exp2(0.0), 1.0);
+        assert!(exp2(f32::NAN).is_nan());
     }
 
     #[test]
