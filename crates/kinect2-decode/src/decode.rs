@@ -22,7 +22,7 @@
 
 use std::ops::Range;
 
-use crate::fastmath::{atan2, cmax, cmin, exp, exp2, ln, pick};
+use crate::fastmath::{atan2, cmax, cmin, exp2, ln, pick};
 use crate::{
     Config, DecodeError, DeviceTables, HEIGHT, LUT_SIZE, PACKET_BYTES, PIXELS, SUB_IMAGE_BYTES,
     WIDTH,
@@ -838,9 +838,11 @@ fn unwrapped_phase(t0: f32, t1: f32, t2: f32, i0: f32, i1: f32, i2: f32, sum: f3
     } else {
         ir_max
     };
-    let ir_x = exp(
-        (ln(ir_x) * AB_CONFIDENCE_SLOPE * LOG10_2_APPROX + AB_CONFIDENCE_OFFSET) * LOG2_10_APPROX,
-    );
+    // libfreenect2: expf((logf(ir_x)·slope·log₁₀2 + offset)·log₂10), here
+    // the exponential as 2^(…·log₂10·log₂e), the two constants in one.
+    const TO_EXP2: f32 = (LOG2_10_APPROX as f64 * std::f64::consts::LOG2_E) as f32;
+    let ir_x =
+        exp2((ln(ir_x) * AB_CONFIDENCE_SLOPE * LOG10_2_APPROX + AB_CONFIDENCE_OFFSET) * TO_EXP2);
     let ir_x = cmin(MAX_DEALIAS_CONFIDENCE, cmax(MIN_DEALIAS_CONFIDENCE, ir_x));
     let ir_x = ir_x * ir_x;
     let phase = t10 * pick(ir_x >= norm, 1.0, 0.0);

@@ -1,12 +1,15 @@
-//! `atan2`, `exp`, `exp2` and `ln` in f32 without a libm call or a branch,
-//! so the kernels that use them vectorise.
+//! `atan2`, `exp2` and `ln` in f32 without a libm call or a branch, so
+//! the kernels that use them vectorise.
 //!
-//! Polynomials and range reductions of Cephes' `atanf`, `expf`, `logf`
-//! (Moshier), accurate to about 2 ulp: the decoder's results differ from
-//! libfreenect2's (glibc's functions) in the last bits of a phase or a
-//! filter weight, far below the 1 mm the tests allow; a pixel flips only
-//! when an unwrapping or threshold decision sits on a tie to within that.
-//! NaN in gives NaN out, as libfreenect2's filter relies on.
+//! `atan2` and `ln` are the polynomials and range reductions of Cephes'
+//! `atanf` and `logf` (Moshier), accurate to about 2 ulp; `exp2` a
+//! cheaper degree-5 polynomial, to about 5 ulp, which stands for
+//! libfreenect2's `expf` (its argument scaled by log₂e). The decoder's
+//! results differ from libfreenect2's (glibc's functions) in the last bits
+//! of a phase or a filter weight, far below the 1 mm the tests allow; a
+//! pixel flips only when an unwrapping or threshold decision sits on a tie
+//! to within that. NaN in gives NaN out, as libfreenect2's filter relies
+//! on.
 
 use std::f32::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
@@ -54,32 +57,11 @@ pub fn atan2(y: f32, x: f32) -> f32 {
     pick(y.is_sign_negative(), -a, a)
 }
 
-/// e^x for x in [−87, 88] (the filter's weights use [−7.3, 0]).
-#[inline(always)]
-pub fn exp(x: f32) -> f32 {
-    // n = round(x / ln 2) by the 1.5·2²³ trick (plain adds that vectorise).
-    const SHIFT: f32 = 12_582_912.0;
-    let shifted = x * std::f32::consts::LOG2_E + SHIFT;
-    let n = shifted - SHIFT;
-    // x − n·ln 2 in two parts (Cody–Waite): exact to f32.
-    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
-    let p = (((((1.987_569_1e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
-        + 1.666_666_5e-1)
-        * r
-        + 5e-1)
-        * r
-        * r
-        + r
-        + 1.0;
-    // 2^n from n's low bits in `shifted` (mantissa integer, wraps for NaN).
-    let n_bits = shifted.to_bits().wrapping_sub(SHIFT.to_bits());
-    p * f32::from_bits(n_bits.wrapping_add(127) << 23)
-}
-
-/// 2^x for x in [−126, 127], to about 4 ulp: cheaper than [`exp`] (no
-/// Cody–Waite split, a degree-5 polynomial), for the bilateral filter's
-/// weights, where a relative error of 1e-6 moves a filtered phase by far
-/// less than the depth tolerance. NaN in gives NaN out.
+/// 2^x for x in [−126, 127], to about 5 ulp (a degree-5 polynomial after
+/// the reduction to [−½, ½]): for the bilateral filter's weights, where a
+/// relative error of 1e-6 moves a filtered phase by far less than the
+/// depth tolerance, and the unwrapping's confidence bound. NaN in gives
+/// NaN out.
 #[inline(always)]
 pub fn exp2(x: f32) -> f32 {
     // n = round(x) by the 1.5·2²³ trick; f = x − n in [−½, ½], exact.
@@ -166,10 +148,15 @@ mod tests {
     }
 
     #[test]
-    fn exp2_is_within_5_ulp_of_libm_where_the_filter_uses_it_and_nan_stays_nan() {
+    fn exp2_is_within_5_ulp_of_libm_where_the_decoder_uses_it_and_nan_stays_nan() {
         let mut worst = 0;
         for i in 0..200_000 {
             let x = -11.0 + i as f32 * 0.000_055;
+            worst = worst.max(ulps(exp2(x), x.exp2()));
+        }
+        // The unwrapping's range: 2^(−1.6) to 2^(−0.7).
+        for i in 0..10_000 {
+            let x = -2.0 + i as f32 * 0.000_2;
             worst = worst.max(ulps(exp2(x), x.exp2()));
         }
         assert!(worst <= 5, "worst {worst} ulp");
@@ -178,16 +165,12 @@ mod tests {
     }
 
     #[test]
-    fn exp_and_ln_are_within_2_ulp_of_libm_and_nan_stays_nan() {
-        let mut worst = (0, 0);
+    fn ln_is_within_2_ulp_of_libm() {
+        let mut worst = 0;
         for i in 0..100_000 {
-            let x = -8.0 + i as f32 * 0.000_09;
-            worst.0 = worst.0.max(ulps(exp(x), x.exp()));
             let v = 0.5 + i as f32 * 0.37;
-            worst.1 = worst.1.max(ulps(ln(v), v.ln()));
+            worst = worst.max(ulps(ln(v), v.ln()));
         }
-        assert!(worst.0 <= 2 && worst.1 <= 2, "worst exp, ln: {worst:?} ulp");
-        assert!(exp(f32::NAN).is_nan());
-        assert!(exp(-0.0 * f32::NAN).is_nan());
+        assert!(worst <= 2, "worst {worst} ulp");
     }
 }
