@@ -196,8 +196,7 @@ struct Scratch {
     norm2: [Plane; 3],
     /// The bilateral filter's distances d of pixel pairs and their
     /// exponentials ([`pair_weights`]), per frequency.
-    pair_dist: [[Plane; 4]; 3],
-    pairs: [[Plane; 4]; 3],
+    pairs: [Vec<PairRows>; 3],
     /// The bilateral filter's output.
     filtered_a: [Plane; 3],
     filtered_b: [Plane; 3],
@@ -260,8 +259,7 @@ impl Decoder {
                 unit_a: planes3(),
                 unit_b: planes3(),
                 norm2: planes3(),
-                pair_dist: std::array::from_fn(|_| std::array::from_fn(|_| ring())),
-                pairs: std::array::from_fn(|_| std::array::from_fn(|_| ring())),
+                pairs: std::array::from_fn(|_| vec![[[0.0; WIDTH]; 8]; RING]),
                 filtered_a: planes3(),
                 filtered_b: planes3(),
                 edge_ok: ring(),
@@ -320,7 +318,6 @@ impl Decoder {
                         &s.unit_a[k],
                         &s.unit_b[k],
                         &s.norm2[k],
-                        &mut s.pair_dist[k],
                         &mut s.pairs[k],
                         &mut s.filtered_a[k],
                         &mut s.filtered_b[k],
@@ -535,27 +532,34 @@ fn inner_mut(row: &mut Row) -> &mut [f32; INNER] {
     (&mut row[1..WIDTH - 1]).try_into().expect("INNER long")
 }
 
-/// The bilateral weight's d = (1 − cos of the angle between their
-/// directions)/2 (`dist`) and exponential exp(−5·log₂e·d) (`pairs`) of row
-/// y's pixel pairs: with
-/// its right neighbour (`pairs[0]`, at the left pixel's column), and with
-/// the row below: down-left (`[1]`), down (`[2]`), down-right (`[3]`), at
-/// this row's column. d is the same both ways round (bit for bit: the
-/// products commute, the sum's order is fixed), so each exponential
-/// serves both pixels of a pair: half of the filter's exponentials.
+/// One row's pair values of the bilateral filter ([`pair_weights`]): d
+/// of the pixel's pair with its right neighbour (`[0]`, at the left
+/// pixel's column), and with the row below: down-left (`[1]`), down
+/// (`[2]`), down-right (`[3]`), at this row's column; then the four pairs'
+/// exponentials (`[4..8]`). One array, so the filter reads a row's eight
+/// through one pointer (a plane each kept more pointers live than there
+/// are registers).
+type PairRows = [Row; 8];
+
+/// Row y's pair values ([`PairRows`]): d = (1 − cos of the angle between
+/// the two measurements)/2 and exp(−5·log₂e·d). d is the same both ways
+/// round (bit for bit: the products commute, the sum's order is fixed),
+/// so each exponential serves both pixels of a pair: half of the filter's
+/// exponentials.
 #[inline(always)]
-fn pair_weights(
-    unit_a: &Plane,
-    unit_b: &Plane,
-    dist: &mut [Plane; 4],
-    pairs: &mut [Plane; 4],
-    y: usize,
-) {
+fn pair_weights(unit_a: &Plane, unit_b: &Plane, pairs: &mut PairRows, y: usize) {
     let d = |(ua, ub): (f32, f32), (oa, ob): (f32, f32)| (-(oa * ua + ob * ub) + 1.0) * 0.5;
     let (ua, ub) = (&unit_a[y % RING], &unit_b[y % RING]);
-    let [right, down_left, down, down_right] = pairs;
-    let [d_right, d_down_left, d_down, d_down_right] = dist;
-    let (right, d_right) = (&mut right[y % RING], &mut d_right[y % RING]);
+    let [
+        d_right,
+        d_down_left,
+        d_down,
+        d_down_right,
+        right,
+        down_left,
+        down,
+        down_right,
+    ] = pairs;
     for x in 0..WIDTH - 1 {
         d_right[x] = d((ua[x], ub[x]), (ua[x + 1], ub[x + 1]));
         right[x] = weight(d_right[x]);
@@ -564,16 +568,6 @@ fn pair_weights(
         return;
     }
     let (da, db) = (&unit_a[(y + 1) % RING], &unit_b[(y + 1) % RING]);
-    let (down_left, down, down_right) = (
-        &mut down_left[y % RING],
-        &mut down[y % RING],
-        &mut down_right[y % RING],
-    );
-    let (d_down_left, d_down, d_down_right) = (
-        &mut d_down_left[y % RING],
-        &mut d_down[y % RING],
-        &mut d_down_right[y % RING],
-    );
     for x in 1..WIDTH {
         d_down_left[x] = d((ua[x], ub[x]), (da[x - 1], db[x - 1]));
         down_left[x] = weight(d_down_left[x]);
@@ -588,7 +582,7 @@ fn pair_weights(
     }
 }
 
-kernel!(bilateral, bilateral_rows, (a: &Plane, b: &Plane, unit_a: &Plane, unit_b: &Plane, norm2: &Plane, pair_dist: &mut [Plane; 4], pairs: &mut [Plane; 4], filtered_a: &mut Plane, filtered_b: &mut Plane, edge_ok: &mut Plane, first: bool, rows: Range<usize>));
+kernel!(bilateral, bilateral_rows, (a: &Plane, b: &Plane, unit_a: &Plane, unit_b: &Plane, norm2: &Plane, pairs: &mut [PairRows], filtered_a: &mut Plane, filtered_b: &mut Plane, edge_ok: &mut Plane, first: bool, rows: Range<usize>));
 
 /// The bilateral filter's exp(−5·log₂e·d) (libfreenect2's `expf`) as
 /// 2^(−5·log₂e·log₂e·d): the two constants in one, and the cheaper
@@ -600,10 +594,10 @@ fn weight(d: f32) -> f32 {
     exp2(K * d)
 }
 
-/// Elements `column..column + INNER` of row y of pair plane `which`.
+/// Elements `column..column + INNER` of pair value `which` of a row.
 #[inline(always)]
-fn pair_row(planes: &[Plane; 4], which: usize, y: usize, column: usize) -> &[f32; INNER] {
-    (&planes[which][y % RING][column..column + INNER])
+fn pair_row(pairs: &PairRows, which: usize, column: usize) -> &[f32; INNER] {
+    (&pairs[which][column..column + INNER])
         .try_into()
         .expect("INNER long")
 }
@@ -629,8 +623,7 @@ fn bilateral_rows(
     unit_a: &Plane,
     unit_b: &Plane,
     norm2: &Plane,
-    pair_dist: &mut [Plane; 4],
-    pairs: &mut [Plane; 4],
+    pairs: &mut [PairRows],
     filtered_a: &mut Plane,
     filtered_b: &mut Plane,
     edge_ok: &mut Plane,
@@ -640,7 +633,7 @@ fn bilateral_rows(
     let base_threshold = (JOINT_BILATERAL_AB_THRESHOLD * JOINT_BILATERAL_AB_THRESHOLD)
         / (AB_MULTIPLIER * AB_MULTIPLIER);
     for y in rows.clone() {
-        pair_weights(unit_a, unit_b, pair_dist, pairs, y);
+        pair_weights(unit_a, unit_b, &mut pairs[y % RING], y);
     }
     for y in rows {
         let r = y % RING;
@@ -659,8 +652,15 @@ fn bilateral_rows(
         let (fa_inner, fb_inner, ok_inner) = (inner_mut(fa), inner_mut(fb), inner_mut(ok));
         // Each neighbour's exponential, from its pair's (`pair_weights`):
         // neighbour j of pixel x = 1 + i is element i of e[j].
-        let [e, pd] = [&*pairs, &*pair_dist].map(|planes| {
-            let at = |which, row, column| pair_row(planes, which, y + row - 1, column);
+        let (above, here) = (&pairs[(y - 1) % RING], &pairs[r]);
+        let [pd, e] = [0usize, 4].map(|first_plane| {
+            let at = |which, row, column| {
+                pair_row(
+                    if row == 0 { above } else { here },
+                    first_plane + which,
+                    column,
+                )
+            };
             [
                 at(3, 0, 0),
                 at(2, 0, 1),
