@@ -187,13 +187,11 @@ pub struct Decoder {
 
 /// Intermediate planes, kept between frames to spare the allocations.
 struct Scratch {
-    /// Measurement (a, b) per frequency, and its unit vector and squared
-    /// norm for the bilateral filter.
-    a: [Plane; 3],
-    b: [Plane; 3],
+    /// Measurement (a, b) and its squared norm per frequency
+    /// ([`MeasuredRow`]), and its unit vector for the bilateral filter.
+    measured: [Vec<MeasuredRow>; 3],
     unit_a: [Plane; 3],
     unit_b: [Plane; 3],
-    norm2: [Plane; 3],
     /// The bilateral filter's distances d of pixel pairs and their
     /// exponentials ([`pair_weights`]), per frequency.
     pairs: [Vec<PairRows>; 3],
@@ -254,11 +252,9 @@ impl Decoder {
             x: to_plane(&tables.x),
             z: to_plane(&tables.z),
             scratch: Scratch {
-                a: planes3(),
-                b: planes3(),
+                measured: std::array::from_fn(|_| vec![[[0.0; WIDTH]; 3]; RING]),
                 unit_a: planes3(),
                 unit_b: planes3(),
-                norm2: planes3(),
                 pairs: std::array::from_fn(|_| vec![[[0.0; WIDTH]; 8]; RING]),
                 filtered_a: planes3(),
                 filtered_b: planes3(),
@@ -313,11 +309,9 @@ impl Decoder {
                 for k in 0..3 {
                     bilateral(
                         kernels,
-                        &s.a[k],
-                        &s.b[k],
+                        &s.measured[k],
                         &s.unit_a[k],
                         &s.unit_b[k],
-                        &s.norm2[k],
                         &mut s.pairs[k],
                         &mut s.filtered_a[k],
                         &mut s.filtered_b[k],
@@ -328,16 +322,19 @@ impl Decoder {
                 }
             } else {
                 // libfreenect2 reads its edge test uninitialised then; here
-                // every pixel passes it.
+                // every pixel passes it. The unwrapping reads the
+                // measurement unfiltered.
                 for y in filtered..next {
-                    s.edge_ok[y % RING].fill(1.0);
+                    let r = y % RING;
+                    s.edge_ok[r].fill(1.0);
+                    for k in 0..3 {
+                        let [a, b, _] = &s.measured[k][r];
+                        s.filtered_a[k][r] = *a;
+                        s.filtered_b[k][r] = *b;
+                    }
                 }
             }
-            let (a, b) = if config.bilateral_filter {
-                (&s.filtered_a, &s.filtered_b)
-            } else {
-                (&s.a, &s.b)
-            };
+            let (a, b) = (&s.filtered_a, &s.filtered_b);
             unwrap(
                 kernels,
                 a,
@@ -472,9 +469,9 @@ fn measure_rows(
         for k in 0..3 {
             let [m0, m1, m2] = [&m[3 * k], &m[3 * k + 1], &m[3 * k + 2]];
             let (c, sn) = (&cos[k][y], &sin[k][y]);
-            let (a, b) = (&mut s.a[k][r], &mut s.b[k][r]);
+            let [a, b, n2] = &mut s.measured[k][r];
             let amp = &mut amplitude[k];
-            let (ua, ub, n2) = (&mut s.unit_a[k][r], &mut s.unit_b[k][r], &mut s.norm2[k][r]);
+            let (ua, ub) = (&mut s.unit_a[k][r], &mut s.unit_b[k][r]);
             for x in 0..WIDTH {
                 let valid = 0.0 < z[x];
                 let saturated = m0[x] == SATURATED || m1[x] == SATURATED || m2[x] == SATURATED;
@@ -541,6 +538,10 @@ fn inner_mut(row: &mut Row) -> &mut [f32; INNER] {
 /// are registers).
 type PairRows = [Row; 8];
 
+/// One row of a frequency's measurement: a, b and a² + b², in one array
+/// for the same reason as [`PairRows`].
+type MeasuredRow = [Row; 3];
+
 /// Row y's pair values ([`PairRows`]): d = (1 − cos of the angle between
 /// the two measurements)/2 and exp(−5·log₂e·d). d is the same both ways
 /// round (bit for bit: the products commute, the sum's order is fixed),
@@ -582,7 +583,7 @@ fn pair_weights(unit_a: &Plane, unit_b: &Plane, pairs: &mut PairRows, y: usize) 
     }
 }
 
-kernel!(bilateral, bilateral_rows, (a: &Plane, b: &Plane, unit_a: &Plane, unit_b: &Plane, norm2: &Plane, pairs: &mut [PairRows], filtered_a: &mut Plane, filtered_b: &mut Plane, edge_ok: &mut Plane, first: bool, rows: Range<usize>));
+kernel!(bilateral, bilateral_rows, (measured: &[MeasuredRow], unit_a: &Plane, unit_b: &Plane, pairs: &mut [PairRows], filtered_a: &mut Plane, filtered_b: &mut Plane, edge_ok: &mut Plane, first: bool, rows: Range<usize>));
 
 /// The bilateral filter's exp(−5·log₂e·d) (libfreenect2's `expf`) as
 /// 2^(−5·log₂e·log₂e·d): the two constants in one, and the cheaper
@@ -592,6 +593,12 @@ fn weight(d: f32) -> f32 {
     const K: f32 =
         (-(LOG2_E_APPROX as f64) * JOINT_BILATERAL_EXP as f64 * std::f64::consts::LOG2_E) as f32;
     exp2(K * d)
+}
+
+/// Elements `dx..dx + INNER` of a row.
+#[inline(always)]
+fn cut(row: &Row, dx: usize) -> &[f32; INNER] {
+    (&row[dx..dx + INNER]).try_into().expect("INNER long")
 }
 
 /// Elements `column..column + INNER` of pair value `which` of a row.
@@ -618,11 +625,9 @@ fn pair_row(pairs: &PairRows, which: usize, column: usize) -> &[f32; INNER] {
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn bilateral_rows(
-    a: &Plane,
-    b: &Plane,
+    measured: &[MeasuredRow],
     unit_a: &Plane,
     unit_b: &Plane,
-    norm2: &Plane,
     pairs: &mut [PairRows],
     filtered_a: &mut Plane,
     filtered_b: &mut Plane,
@@ -639,8 +644,8 @@ fn bilateral_rows(
         let r = y % RING;
         let (fa, fb, ok) = (&mut filtered_a[r], &mut filtered_b[r], &mut edge_ok[r]);
         if y == 0 || y == HEIGHT - 1 {
-            fa.copy_from_slice(&a[r]);
-            fb.copy_from_slice(&b[r]);
+            fa.copy_from_slice(&measured[r][0]);
+            fb.copy_from_slice(&measured[r][1]);
             if first {
                 ok.fill(1.0);
             }
@@ -648,7 +653,14 @@ fn bilateral_rows(
         }
         // The nine neighbours of inner pixels x = 1..511 as slices that
         // start at x − 1 + dx: neighbour j of pixel 1 + i is element i.
-        let [na, nb, nn] = [a, b, norm2].map(|p| neighbours(p, y));
+        let rows = [
+            &measured[(y - 1) % RING],
+            &measured[r],
+            &measured[(y + 1) % RING],
+        ];
+        let [na, nb, nn] = [0, 1, 2].map(|value| -> [&[f32; INNER]; 9] {
+            std::array::from_fn(|j| cut(&rows[j / 3][value], j % 3))
+        });
         let (fa_inner, fb_inner, ok_inner) = (inner_mut(fa), inner_mut(fb), inner_mut(ok));
         // Each neighbour's exponential, from its pair's (`pair_weights`):
         // neighbour j of pixel x = 1 + i is element i of e[j].
@@ -723,8 +735,8 @@ fn bilateral_rows(
         *fb_inner = out_b;
         *ok_inner = out_ok;
         for x in [0, WIDTH - 1] {
-            fa[x] = a[r][x];
-            fb[x] = b[r][x];
+            fa[x] = measured[r][0][x];
+            fb[x] = measured[r][1][x];
             if first {
                 ok[x] = 1.0;
             }
