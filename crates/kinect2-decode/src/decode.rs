@@ -693,6 +693,10 @@ fn bilateral_rows(
         for i in 0..INNER {
             let weak = nn[4][i] < base_threshold;
             let threshold = pick(weak, 0.0, base_threshold);
+            // A weak centre weighs by exp(−0·d): 1, or NaN when d is (and
+            // then the pair's exponential): max(e, 1) in C++'s sense,
+            // where max(e, 0) is e (one instruction either way).
+            let e_floor = pick(weak, 1.0, 0.0);
             let (mut w_acc, mut a_acc, mut b_acc, mut dist_acc) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
             // Written out neighbour by neighbour, in libfreenect2's order
             // (a loop over them is not unrolled, and the pixel loop then
@@ -701,8 +705,7 @@ fn bilateral_rows(
                 ($j:literal) => {{
                     let dist = pd[$j][i];
                     let counted = nn[$j][i] >= threshold;
-                    // A weak centre weighs by exp(−0·d): 1, or NaN when d is.
-                    let e = pick(weak, (dist - dist) + 1.0, e[$j][i]);
+                    let e = cmax(e[$j][i], e_floor);
                     let w = pick(counted, GAUSSIAN_KERNEL[$j] * e, 0.0);
                     dist_acc += pick(counted, dist, 0.0);
                     a_acc += w * na[$j][i];
