@@ -12,13 +12,28 @@
 //!    range.
 //!
 //! Every decision is libfreenect2's (`cpu_depth_packet_processor.cpp`), and
-//! the arithmetic its formulas in f32 (f64 where C++ promotes to double),
-//! except where a cheaper formulation of the same quantity rounds
-//! differently by an ulp or two: [`crate::fastmath`]'s `atan2`, `exp` and
-//! `ln` for glibc's, and the measurement's rotation ([`measure_rows`]). A
-//! pixel's result differs from libfreenect2's only if a decision sits on a
-//! tie to within that; the equivalence tests check every pixel.
-//! No fused multiply-add: the compiler never fuses unasked.
+//! the arithmetic its formulas in f32, except where a cheaper formulation
+//! of the same quantity rounds differently by a few ulp:
+//! [`crate::fastmath`]'s `atan2`, `exp2` and `ln` for glibc's; the
+//! measurement's rotation ([`measure_rows`]); f32 where C++ promotes to
+//! double, and one division where it has two ([`unwrap_rows`]); the
+//! bilateral filter's one division per pixel; the edge-aware filter's IR
+//! test squared ([`edge_aware_rows`]). A pixel's result differs from
+//! libfreenect2's only if a decision sits on a tie to within that; the
+//! equivalence tests check every pixel of three frames (depth within 1 mm,
+//! the same pixels without a reading, IR within 1). No fused multiply-add:
+//! the compiler never fuses unasked.
+//!
+//! Cost, one frame on this project's development machine (AMD EPYC, one
+//! core of two): about 59 million instructions (callgrind; 75 million
+//! before the rework that brought the figures here), and 12 times less
+//! time than libfreenect2's CPU processor on the same packets in the same
+//! run (`pcs bench --kinect2-decode --cores 1`: p50 14.2 ms against
+//! 173 ms with both cores loaded 2.5-fold by other builds; libfreenect2
+//! takes about 79 ms on a quiet core, which puts this decoder near
+//! 6.5 ms). The bilateral filter is about half of it, the measurement
+//! (bound partly by the 7 MB of tables and packet a frame streams in) a
+//! quarter, the unwrapping a sixth.
 
 use std::ops::Range;
 
@@ -124,7 +139,7 @@ use param::*;
 /// 2π (C++'s `2.0f * M_PI` is a double; f32 here, see [`phase_amplitude`]).
 const TAU: f32 = std::f32::consts::TAU;
 /// cos θⱼ and sin θⱼ of libfreenect2's phase offsets (f32 values), which
-/// [`measure`] folds into the measurements.
+/// [`measure_rows`] folds into the measurements.
 const THETA_COS: [f32; 3] = [1.0, -0.499_999_85, -0.500_000_3];
 const THETA_SIN: [f32; 3] = [0.0, 0.866_025_5, -0.866_025_2];
 /// The code of a saturated measurement's lookup-table value.
@@ -177,7 +192,7 @@ pub struct Decoder {
     lut: [f32; LUT_SIZE],
     /// ab_k·cos p0 and ab_k·sin p0 of frequency k (p0 its phase offset,
     /// ab_k its multiplier): with the θⱼ folded into the measurements
-    /// ([`measure`]), the two values a pixel needs instead of six.
+    /// ([`measure_rows`]), the two values a pixel needs instead of six.
     cos: [Plane; 3],
     sin: [Plane; 3],
     x: Plane,
@@ -619,9 +634,12 @@ fn pair_row(pairs: &PairRows, which: usize, column: usize) -> &[f32; INNER] {
 /// `first` starts it). Border pixels pass through.
 ///
 /// Why this way: libfreenect2's weights and order of summation, on
-/// precomputed unit vectors; the exponential is [`exp`] (no libm call),
-/// so the 8 neighbours of 8 pixels go at once. Cost: 8 exponentials and
-/// ~100 flops per pixel per frequency, the bulk of the decoder.
+/// precomputed unit vectors and pair values ([`pair_weights`]: each
+/// exponential serves two pixels); the exponential is [`exp2`] (no libm
+/// call), so the 8 neighbours of 8 pixels go at once; the inputs read
+/// through five row pointers ([`MeasuredRow`], [`PairRows`]), which the
+/// registers hold. Cost: 4 exponentials and ~120 flops per pixel per
+/// frequency, half of the decoder.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn bilateral_rows(
@@ -760,9 +778,10 @@ kernel!(unwrap, unwrap_rows, (a: &[Plane; 3], b: &[Plane; 3], x_table: &Plane, z
 ///
 /// Why this way: libfreenect2's unwrapping (from the device's own
 /// shader) step for step, branch-free: both sides of every choice are
-/// computed and selected, so 8 pixels go at once. Cost: 3 atan2, 1 log,
-/// 1 exp, 4 floors and ~150 flops per pixel, some in f64 where
-/// libfreenect2 computes in double.
+/// computed and selected, so 8 pixels go at once; all in f32 (C++
+/// computes some steps in double, which would halve the lanes). Cost: 3
+/// atan2 (a division each), 3 square roots, 1 log, 1 exp2, 4 floors, a
+/// division and ~150 flops per pixel.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn unwrap_rows(
