@@ -3,8 +3,10 @@
 //! tables) in turn, so each frame finds its tables out of cache as a
 //! second camera would leave them.
 //!
-//! `passes [FRAMES] [KERNELS]`: FRAMES (default 60) after 6 of warm-up;
-//! KERNELS `best` (default), `sse4.1` or `baseline` ([`Kernels`]).
+//! `passes [FRAMES] [KERNELS] [THREADS]`: FRAMES (default 60) after 6 of
+//! warm-up; KERNELS `best` (default), `sse4.1` or `baseline`
+//! ([`Kernels`]); THREADS 1 (default) or 2
+//! ([`Decoder::split_over_two_threads`]).
 //! Prints p50, p99 and min in ms. For A/B of a change on a shared machine
 //! prefer callgrind's instruction count of one frame
 //! (`valgrind --tool=callgrind --toggle-collect='*Decoder*decode*'
@@ -24,12 +26,18 @@ fn main() {
         Some("baseline") => Kernels::Baseline,
         Some(other) => panic!("KERNELS: best, sse4.1 or baseline, not {other}"),
     };
+    let two_threads = match args.next().as_deref() {
+        None | Some("1") => false,
+        Some("2") => true,
+        Some(other) => panic!("THREADS: 1 or 2, not {other}"),
+    };
     let mut cameras: Vec<(Decoder, Vec<u8>)> = (1..=3)
         .map(|seed| {
             let raw = synthetic_tables(seed);
             let tables = DeviceTables::new(&raw.p0_response, &raw.x_table, &raw.z_table, &raw.lut)
                 .expect("synthetic tables");
-            let decoder = Decoder::with_kernels(&tables, Config::default(), kernels);
+            let decoder = Decoder::with_kernels(&tables, Config::default(), kernels)
+                .split_over_two_threads(two_threads);
             (decoder, synthetic_packet(&raw, seed))
         })
         .collect();
@@ -49,7 +57,8 @@ fn main() {
     if let (Some(min), Some(_)) = (ms.first(), ms.last()) {
         let at = |q: f64| ms[((ms.len() - 1) as f64 * q).round() as usize];
         println!(
-            "{kernels:?}: {frames} frames, p50 {:.2} ms  p99 {:.2} ms  min {min:.2} ms",
+            "{kernels:?}, {} thread(s): {frames} frames, p50 {:.2} ms  p99 {:.2} ms  min {min:.2} ms",
+            if two_threads { 2 } else { 1 },
             at(0.5),
             at(0.99)
         );

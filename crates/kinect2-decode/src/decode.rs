@@ -189,6 +189,15 @@ fn ring() -> Plane {
 pub struct Decoder {
     config: Config,
     kernels: Kernels,
+    tables: Tables,
+    scratch: Scratch,
+    /// The second thread's scratch, when the frame is split in two
+    /// ([`Decoder::split_over_two_threads`]).
+    second: Option<Box<Scratch>>,
+}
+
+/// A camera's per-pixel constants, which the kernels read.
+struct Tables {
     lut: [f32; LUT_SIZE],
     /// ab_k·cos p0 and ab_k·sin p0 of frequency k (p0 its phase offset,
     /// ab_k its multiplier): with the θⱼ folded into the measurements
@@ -197,7 +206,6 @@ pub struct Decoder {
     sin: [Plane; 3],
     x: Plane,
     z: Plane,
-    scratch: Scratch,
 }
 
 /// Intermediate planes, kept between frames to spare the allocations.
@@ -257,28 +265,30 @@ impl Decoder {
                 .map(|r| r.try_into().expect("rows of WIDTH"))
                 .collect()
         };
-        let planes3 = || [ring(), ring(), ring()];
         Self {
             config,
             kernels,
-            lut,
-            cos,
-            sin,
-            x: to_plane(&tables.x),
-            z: to_plane(&tables.z),
-            scratch: Scratch {
-                measured: std::array::from_fn(|_| vec![[[0.0; WIDTH]; 3]; RING]),
-                unit_a: planes3(),
-                unit_b: planes3(),
-                pairs: std::array::from_fn(|_| vec![[[0.0; WIDTH]; 8]; RING]),
-                filtered_a: planes3(),
-                filtered_b: planes3(),
-                edge_ok: ring(),
-                raw: ring(),
-                raw_ok: ring(),
-                ir_sum: ring(),
+            tables: Tables {
+                lut,
+                cos,
+                sin,
+                x: to_plane(&tables.x),
+                z: to_plane(&tables.z),
             },
+            scratch: Scratch::new(),
+            second: None,
         }
+    }
+
+    /// This decoder decoding the top and bottom halves of each frame on
+    /// two threads (`true`; a second scratch, 2 MB), or on the calling
+    /// thread only (`false`, the default: on one core a second thread only
+    /// adds its start and the halves' overlap). The results are the same
+    /// bit for bit: each half recomputes the few rows around the split
+    /// its filters read.
+    pub fn split_over_two_threads(mut self, split: bool) -> Self {
+        self.second = split.then(|| Box::new(Scratch::new()));
+        self
     }
 
     /// The options this decoder applies.
@@ -298,93 +308,212 @@ impl Decoder {
         }
         out.depth_mm.resize(PIXELS, 0.0);
         out.ir.resize(PIXELS, 0.0);
-        let s = &mut self.scratch;
-        let (config, kernels) = (self.config, self.kernels);
-        // Band by band, each pass a few rows behind the one before (a
-        // pass needs the rows above and below): the planes of a band stay
-        // in cache between passes, instead of each pass streaming whole
-        // planes through memory.
-        let (mut measured, mut filtered, mut edged) = (0, 0, 0);
-        while edged < HEIGHT {
-            let next = (measured + BAND_ROWS).min(HEIGHT);
-            measure(
+        let (config, kernels, tables) = (self.config, self.kernels, &self.tables);
+        let ir = OutRows::whole(&mut out.ir);
+        let depth = OutRows::whole(&mut out.depth_mm);
+        match &mut self.second {
+            None => decode_rows(
                 kernels,
+                config,
+                tables,
+                &mut self.scratch,
                 packet,
-                &self.lut,
-                &self.cos,
-                &self.sin,
-                &self.z,
-                s,
-                &mut out.ir,
-                measured..next,
-            );
-            measured = next;
-            let next = one_behind(measured);
-            if config.bilateral_filter {
-                for k in 0..3 {
-                    bilateral(
+                ir,
+                depth,
+            ),
+            Some(second) => {
+                // Decoding rows 0..212 here, 212..424 on the second thread.
+                let (ir_first, ir_second) = ir.split(HEIGHT / 2);
+                let (depth_first, depth_second) = depth.split(HEIGHT / 2);
+                let first = &mut self.scratch;
+                std::thread::scope(|threads| {
+                    threads.spawn(|| {
+                        decode_rows(
+                            kernels,
+                            config,
+                            tables,
+                            second,
+                            packet,
+                            ir_second,
+                            depth_second,
+                        )
+                    });
+                    decode_rows(
                         kernels,
-                        &s.measured[k],
-                        &s.unit_a[k],
-                        &s.unit_b[k],
-                        &mut s.pairs[k],
-                        &mut s.filtered_a[k],
-                        &mut s.filtered_b[k],
-                        &mut s.edge_ok,
-                        k == 0,
-                        filtered..next,
+                        config,
+                        tables,
+                        first,
+                        packet,
+                        ir_first,
+                        depth_first,
                     );
-                }
-            } else {
-                // libfreenect2 reads its edge test uninitialised then; here
-                // every pixel passes it. The unwrapping reads the
-                // measurement unfiltered.
-                for y in filtered..next {
-                    let r = y % RING;
-                    s.edge_ok[r].fill(1.0);
-                    for k in 0..3 {
-                        let [a, b, _] = &s.measured[k][r];
-                        s.filtered_a[k][r] = *a;
-                        s.filtered_b[k][r] = *b;
-                    }
-                }
+                });
             }
-            let (a, b) = (&s.filtered_a, &s.filtered_b);
-            unwrap(
-                kernels,
-                a,
-                b,
-                &self.x,
-                &self.z,
-                &s.edge_ok,
-                &mut s.raw,
-                &mut s.raw_ok,
-                &mut s.ir_sum,
-                filtered..next,
-            );
-            filtered = next;
-            let next = one_behind(filtered);
-            if config.edge_aware_filter {
-                edge_aware(
-                    kernels,
-                    &s.raw,
-                    &s.raw_ok,
-                    &s.ir_sum,
-                    &s.edge_ok,
-                    config.min_depth_mm,
-                    config.max_depth_mm,
-                    &mut out.depth_mm,
-                    edged..next,
-                );
-            } else {
-                // No range check either then, as in libfreenect2.
-                for y in edged..next {
-                    out_row(&mut out.depth_mm, y).copy_from_slice(&s.raw[y % RING]);
-                }
-            }
-            edged = next;
         }
         Ok(())
+    }
+}
+
+impl Scratch {
+    fn new() -> Self {
+        let planes3 = || [ring(), ring(), ring()];
+        Self {
+            measured: std::array::from_fn(|_| vec![[[0.0; WIDTH]; 3]; RING]),
+            unit_a: planes3(),
+            unit_b: planes3(),
+            pairs: std::array::from_fn(|_| vec![[[0.0; WIDTH]; 8]; RING]),
+            filtered_a: planes3(),
+            filtered_b: planes3(),
+            edge_ok: ring(),
+            raw: ring(),
+            raw_ok: ring(),
+            ir_sum: ring(),
+        }
+    }
+}
+
+/// Some consecutive rows of an output image, by decoding row: libfreenect2
+/// writes decoding row y to image row `HEIGHT − 1 − y`.
+struct OutRows<'a> {
+    image_rows: &'a mut [f32],
+    /// The decoding rows held.
+    rows: Range<usize>,
+}
+
+impl<'a> OutRows<'a> {
+    fn whole(image: &'a mut [f32]) -> Self {
+        Self {
+            image_rows: image,
+            rows: 0..HEIGHT,
+        }
+    }
+
+    /// The rows below decoding row `y` and those from it on.
+    fn split(self, y: usize) -> (Self, Self) {
+        let (top, bottom) = self.image_rows.split_at_mut((self.rows.end - y) * WIDTH);
+        (
+            Self {
+                image_rows: bottom,
+                rows: self.rows.start..y,
+            },
+            Self {
+                image_rows: top,
+                rows: y..self.rows.end,
+            },
+        )
+    }
+
+    /// Decoding row `y`, which must be one held.
+    fn row(&mut self, y: usize) -> &mut Row {
+        (&mut self.image_rows[(self.rows.end - 1 - y) * WIDTH..][..WIDTH])
+            .try_into()
+            .expect("a row")
+    }
+}
+
+/// [`Decoder::decode`] of the output rows `depth` and `ir` hold (the same
+/// rows): band by band, each pass a few rows behind the one before (a
+/// pass needs the rows above and below), so the planes of a band stay in
+/// cache between passes instead of each pass streaming whole planes
+/// through memory. Rows beyond the output's that its filters read are
+/// computed too: two rows of measurement and one of filtering each side.
+fn decode_rows(
+    kernels: Kernels,
+    config: Config,
+    tables: &Tables,
+    s: &mut Scratch,
+    packet: &[u8],
+    mut ir: OutRows,
+    mut depth: OutRows,
+) {
+    let out = depth.rows.clone();
+    let measure_end = (out.end + 2).min(HEIGHT);
+    let filter_end = (out.end + 1).min(HEIGHT);
+    let mut measured = out.start.saturating_sub(2);
+    let mut filtered = out.start.saturating_sub(1);
+    let mut edged = out.start;
+    // The bilateral filter of a row reads the pair values of the row
+    // above: the first band computes those too.
+    let mut pairs_from = filtered.saturating_sub(1);
+    while edged < out.end {
+        let next = (measured + BAND_ROWS).min(measure_end);
+        measure(
+            kernels,
+            packet,
+            &tables.lut,
+            &tables.cos,
+            &tables.sin,
+            &tables.z,
+            s,
+            &mut ir,
+            measured..next,
+        );
+        measured = next;
+        let next = one_behind(measured).min(filter_end);
+        if config.bilateral_filter {
+            for k in 0..3 {
+                bilateral(
+                    kernels,
+                    &s.measured[k],
+                    &s.unit_a[k],
+                    &s.unit_b[k],
+                    &mut s.pairs[k],
+                    &mut s.filtered_a[k],
+                    &mut s.filtered_b[k],
+                    &mut s.edge_ok,
+                    k == 0,
+                    pairs_from,
+                    filtered..next,
+                );
+            }
+            pairs_from = next;
+        } else {
+            // libfreenect2 reads its edge test uninitialised then; here
+            // every pixel passes it. The unwrapping reads the measurement
+            // unfiltered.
+            for y in filtered..next {
+                let r = y % RING;
+                s.edge_ok[r].fill(1.0);
+                for k in 0..3 {
+                    let [a, b, _] = &s.measured[k][r];
+                    s.filtered_a[k][r] = *a;
+                    s.filtered_b[k][r] = *b;
+                }
+            }
+        }
+        unwrap(
+            kernels,
+            &s.filtered_a,
+            &s.filtered_b,
+            &tables.x,
+            &tables.z,
+            &s.edge_ok,
+            &mut s.raw,
+            &mut s.raw_ok,
+            &mut s.ir_sum,
+            filtered..next,
+        );
+        filtered = filtered.max(next);
+        let next = one_behind(filtered).min(out.end);
+        if config.edge_aware_filter {
+            edge_aware(
+                kernels,
+                &s.raw,
+                &s.raw_ok,
+                &s.ir_sum,
+                &s.edge_ok,
+                config.min_depth_mm,
+                config.max_depth_mm,
+                &mut depth,
+                edged..next,
+            );
+        } else {
+            // No range check either then, as in libfreenect2.
+            for y in edged..next {
+                depth.row(y).copy_from_slice(&s.raw[y % RING]);
+            }
+        }
+        edged = edged.max(next);
     }
 }
 
@@ -393,14 +522,6 @@ impl Decoder {
 /// last row once that pass has finished.
 fn one_behind(done: usize) -> usize {
     if done == HEIGHT { HEIGHT } else { done - 1 }
-}
-
-/// Row `HEIGHT − 1 − y` of an output image: libfreenect2 writes decoding
-/// row y there.
-fn out_row(image: &mut [f32], y: usize) -> &mut Row {
-    (&mut image[(HEIGHT - 1 - y) * WIDTH..][..WIDTH])
-        .try_into()
-        .expect("a row")
 }
 
 /// Sub-image `sub`'s codes of decoding row `y` through the lookup table,
@@ -442,7 +563,7 @@ fn unpack_row(packet: &[u8], lut: &[f32; LUT_SIZE], sub: usize, y: usize, out: &
     out[WIDTH - 1] = lut[0];
 }
 
-kernel!(measure, measure_rows, (packet: &[u8], lut: &[f32; LUT_SIZE], cos: &[Plane; 3], sin: &[Plane; 3], z: &Plane, s: &mut Scratch, ir: &mut [f32], rows: Range<usize>));
+kernel!(measure, measure_rows, (packet: &[u8], lut: &[f32; LUT_SIZE], cos: &[Plane; 3], sin: &[Plane; 3], z: &Plane, s: &mut Scratch, ir: &mut OutRows, rows: Range<usize>));
 
 /// Pass 1: per frequency k the complex measurement of the three phase
 /// images, (a, b) = ((Σⱼ cos(p0 + θⱼ)·mⱼ), Σⱼ sin(−p0 − θⱼ)·mⱼ) · ab_k
@@ -471,7 +592,7 @@ fn measure_rows(
     sin: &[Plane; 3],
     z: &Plane,
     s: &mut Scratch,
-    ir: &mut [f32],
+    ir: &mut OutRows,
     rows: Range<usize>,
 ) {
     let mut m = [[0.0f32; WIDTH]; 9];
@@ -509,7 +630,11 @@ fn measure_rows(
                 ub[x] = pick(good, vb * inv, f32::NAN);
             }
         }
-        let ir = out_row(ir, y);
+        // The rows measured around the output's are for the filters only.
+        if !ir.rows.contains(&y) {
+            continue;
+        }
+        let ir = ir.row(y);
         for x in 0..WIDTH {
             let mean = (amplitude[0][x] + amplitude[1][x] + amplitude[2][x]) * 0.333_333_3;
             ir[x] = cmin(mean * AB_OUTPUT_MULTIPLIER, 65535.0);
@@ -598,7 +723,7 @@ fn pair_weights(unit_a: &Plane, unit_b: &Plane, pairs: &mut PairRows, y: usize) 
     }
 }
 
-kernel!(bilateral, bilateral_rows, (measured: &[MeasuredRow], unit_a: &Plane, unit_b: &Plane, pairs: &mut [PairRows], filtered_a: &mut Plane, filtered_b: &mut Plane, edge_ok: &mut Plane, first: bool, rows: Range<usize>));
+kernel!(bilateral, bilateral_rows, (measured: &[MeasuredRow], unit_a: &Plane, unit_b: &Plane, pairs: &mut [PairRows], filtered_a: &mut Plane, filtered_b: &mut Plane, edge_ok: &mut Plane, first: bool, pairs_from: usize, rows: Range<usize>));
 
 /// The bilateral filter's exp(−5·log₂e·d) (libfreenect2's `expf`) as
 /// 2^(−5·log₂e·log₂e·d): the two constants in one, and the cheaper
@@ -651,11 +776,12 @@ fn bilateral_rows(
     filtered_b: &mut Plane,
     edge_ok: &mut Plane,
     first: bool,
+    pairs_from: usize,
     rows: Range<usize>,
 ) {
     let base_threshold = (JOINT_BILATERAL_AB_THRESHOLD * JOINT_BILATERAL_AB_THRESHOLD)
         / (AB_MULTIPLIER * AB_MULTIPLIER);
-    for y in rows.clone() {
+    for y in pairs_from..rows.end {
         pair_weights(unit_a, unit_b, &mut pairs[y % RING], y);
     }
     for y in rows {
@@ -899,7 +1025,7 @@ fn depth_mm(phase: f32, z: f32, x: f32) -> f32 {
     pick(fit, depth_fit, depth_linear)
 }
 
-kernel!(edge_aware, edge_aware_rows, (raw: &Plane, raw_ok: &Plane, ir_sum: &Plane, edge_ok: &Plane, min_depth_mm: f32, max_depth_mm: f32, depth: &mut [f32], rows: Range<usize>));
+kernel!(edge_aware, edge_aware_rows, (raw: &Plane, raw_ok: &Plane, ir_sum: &Plane, edge_ok: &Plane, min_depth_mm: f32, max_depth_mm: f32, depth: &mut OutRows, rows: Range<usize>));
 
 /// Pass 4: the edge-aware filter and the depth range. A reading outside
 /// [min, max] becomes 0; an inner pixel becomes 0 when the IR around it
@@ -921,11 +1047,11 @@ fn edge_aware_rows(
     edge_ok: &Plane,
     min_depth_mm: f32,
     max_depth_mm: f32,
-    depth: &mut [f32],
+    depth: &mut OutRows,
     rows: Range<usize>,
 ) {
     for y in rows {
-        let out = out_row(depth, y);
+        let out = depth.row(y);
         let r = &raw[y % RING];
         if y == 0 || y == HEIGHT - 1 {
             for x in 0..WIDTH {
@@ -992,6 +1118,39 @@ fn edge_aware_rows(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Split over two threads, every pixel comes out the same, bit for
+    /// bit, with the filters and without.
+    #[test]
+    fn two_threads_decode_what_one_does() {
+        let raw = crate::synthetic::synthetic_tables(2);
+        let packet = crate::synthetic::synthetic_packet(&raw, 2);
+        let tables = DeviceTables::new(&raw.p0_response, &raw.x_table, &raw.z_table, &raw.lut)
+            .expect("whole tables");
+        let no_filters = Config {
+            bilateral_filter: false,
+            edge_aware_filter: false,
+            ..Config::default()
+        };
+        for config in [Config::default(), no_filters] {
+            let decode = |split: bool| {
+                let mut decoder = Decoder::new(&tables, config).split_over_two_threads(split);
+                let mut out = DepthIrFrame::default();
+                decoder.decode(&packet, &mut out).expect("a full packet");
+                out
+            };
+            let (one, two) = (decode(false), decode(true));
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(&one.depth_mm),
+                bits(&two.depth_mm),
+                "{config:?}: depth"
+            );
+            assert_eq!(bits(&one.ir), bits(&two.ir), "{config:?}: IR");
+            let readings = one.depth_mm.iter().filter(|&&d| d > 0.0).count();
+            assert!(readings > PIXELS / 3, "{config:?}: {readings} readings");
+        }
+    }
 
     #[test]
     fn the_folded_phase_offsets_are_those_of_libfreenect2() {
