@@ -26,14 +26,17 @@
 //!
 //! Cost, one frame on this project's development machine (AMD EPYC, one
 //! core of two): about 59 million instructions (callgrind; 75 million
-//! before the rework that brought the figures here), and 12 times less
-//! time than libfreenect2's CPU processor on the same packets in the same
-//! run (`pcs bench --kinect2-decode --cores 1`: p50 14.2 ms against
-//! 173 ms with both cores loaded 2.5-fold by other builds; libfreenect2
-//! takes about 79 ms on a quiet core, which puts this decoder near
-//! 6.5 ms). The bilateral filter is about half of it, the measurement
-//! (bound partly by the 7 MB of tables and packet a frame streams in) a
-//! quarter, the unwrapping a sixth.
+//! before the rework that brought the figures here). `pcs bench
+//! --kinect2-decode --cores 1` with one other build running (load 1.5 on
+//! the two cores): p50 9.4–10.7 ms, where the version before the rework
+//! took 14.2–16.3 ms in the same conditions (0.59–0.68 of it) and
+//! libfreenect2's CPU processor about 115 ms; scaled to a quiet core,
+//! where that version took 12.1 ms, about 7–8 ms. The bilateral filter is
+//! about half of it, the measurement (bound partly by the 7 MB of tables
+//! and packet a frame streams in) a quarter, the unwrapping a sixth. The
+//! SSE4.1 and baseline builds vectorise far less (336 and 378 million
+//! instructions, about four times the time), as before the rework (350
+//! million for SSE4.1): the compiler leaves most of their loops scalar.
 
 use std::ops::Range;
 
