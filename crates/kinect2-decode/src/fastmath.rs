@@ -1,12 +1,15 @@
-//! `atan2`, `exp` and `ln` in f32 without a libm call or a branch, so the
-//! kernels that use them vectorise.
+//! `atan2`, `exp2` and `ln` in f32 without a libm call or a branch, so
+//! the kernels that use them vectorise.
 //!
-//! Polynomials and range reductions of Cephes' `atanf`, `expf`, `logf`
-//! (Moshier), accurate to about 2 ulp: the decoder's results differ from
-//! libfreenect2's (glibc's functions) in the last bits of a phase or a
-//! filter weight, far below the 1 mm the tests allow; a pixel flips only
-//! when an unwrapping or threshold decision sits on a tie to within that.
-//! NaN in gives NaN out, as libfreenect2's filter relies on.
+//! `atan2` and `ln` are the polynomials and range reductions of Cephes'
+//! `atanf` and `logf` (Moshier), accurate to about 2 ulp; `exp2` a
+//! cheaper degree-5 polynomial, to about 5 ulp, which stands for
+//! libfreenect2's `expf` (its argument scaled by log₂e). The decoder's
+//! results differ from libfreenect2's (glibc's functions) in the last bits
+//! of a phase or a filter weight, far below the 1 mm the tests allow; a
+//! pixel flips only when an unwrapping or threshold decision sits on a tie
+//! to within that. NaN in gives NaN out, as libfreenect2's filter relies
+//! on.
 
 use std::f32::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
@@ -36,11 +39,14 @@ pub fn atan2(y: f32, x: f32) -> f32 {
     let y_steeper = ay > ax;
     let big = pick(y_steeper, ay, ax);
     let small = pick(y_steeper, ax, ay);
+    // Past tan(π/8), reduce by π/4: atan t = π/4 + atan((t − 1)/(t + 1)),
+    // t = small/big; (t − 1)/(t + 1) = (small − big)/(small + big), one
+    // division either way.
+    let far = small > 0.414_213_57 * big;
+    let numerator = pick(far, small - big, small);
+    let denominator = pick(far, small + big, big);
     // 0/0 (both zero) is NaN: the angle of the origin is 0.
-    let t = pick(big == 0.0, 0.0, small / big);
-    // Past tan(π/8), reduce by π/4: atan t = π/4 + atan((t − 1)/(t + 1)).
-    let far = t > 0.414_213_57;
-    let u = pick(far, (t - 1.0) / (t + 1.0), t);
+    let u = pick(big == 0.0, 0.0, numerator / denominator);
     let z = u * u;
     let p =
         (((8.053_744_5e-2 * z - 1.387_768_6e-1) * z + 1.997_771_1e-1) * z - 3.333_295e-1) * z * u
@@ -51,24 +57,25 @@ pub fn atan2(y: f32, x: f32) -> f32 {
     pick(y.is_sign_negative(), -a, a)
 }
 
-/// e^x for x in [−87, 88] (the filter's weights use [−7.3, 0]).
+/// 2^x for x in [−126, 127], to about 5 ulp (a degree-5 polynomial after
+/// the reduction to [−½, ½]): for the bilateral filter's weights, where a
+/// relative error of 1e-6 moves a filtered phase by far less than the
+/// depth tolerance, and the unwrapping's confidence bound. NaN in gives
+/// NaN out.
 #[inline(always)]
-pub fn exp(x: f32) -> f32 {
-    // n = round(x / ln 2) by the 1.5·2²³ trick (plain adds that vectorise).
+pub fn exp2(x: f32) -> f32 {
+    // n = round(x) by the 1.5·2²³ trick; f = x − n in [−½, ½], exact.
     const SHIFT: f32 = 12_582_912.0;
-    let shifted = x * std::f32::consts::LOG2_E + SHIFT;
+    let shifted = x + SHIFT;
     let n = shifted - SHIFT;
-    // x − n·ln 2 in two parts (Cody–Waite): exact to f32.
-    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
-    let p = (((((1.987_569_1e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
-        + 1.666_666_5e-1)
-        * r
-        + 5e-1)
-        * r
-        * r
-        + r
+    let f = x - n;
+    // 2^f interpolated at the Chebyshev nodes of [−½, ½] (relative error
+    // 1.0e-7 before rounding), the constant term rounded to 1 so that
+    // 2^0 = 1.
+    let p = ((((1.339_086_3e-3 * f + 9.676_032e-3) * f + 5.550_357e-2) * f + 2.402_210_7e-1) * f
+        + 6.931_472e-1)
+        * f
         + 1.0;
-    // 2^n from n's low bits in `shifted` (mantissa integer, wraps for NaN).
     let n_bits = shifted.to_bits().wrapping_sub(SHIFT.to_bits());
     p * f32::from_bits(n_bits.wrapping_add(127) << 23)
 }
@@ -141,16 +148,29 @@ mod tests {
     }
 
     #[test]
-    fn exp_and_ln_are_within_2_ulp_of_libm_and_nan_stays_nan() {
-        let mut worst = (0, 0);
-        for i in 0..100_000 {
-            let x = -8.0 + i as f32 * 0.000_09;
-            worst.0 = worst.0.max(ulps(exp(x), x.exp()));
-            let v = 0.5 + i as f32 * 0.37;
-            worst.1 = worst.1.max(ulps(ln(v), v.ln()));
+    fn exp2_is_within_5_ulp_of_libm_where_the_decoder_uses_it_and_nan_stays_nan() {
+        let mut worst = 0;
+        for i in 0..200_000 {
+            let x = -11.0 + i as f32 * 0.000_055;
+            worst = worst.max(ulps(exp2(x), x.exp2()));
         }
-        assert!(worst.0 <= 2 && worst.1 <= 2, "worst exp, ln: {worst:?} ulp");
-        assert!(exp(f32::NAN).is_nan());
-        assert!(exp(-0.0 * f32::NAN).is_nan());
+        // The unwrapping's range: 2^(−1.6) to 2^(−0.7).
+        for i in 0..10_000 {
+            let x = -2.0 + i as f32 * 0.000_2;
+            worst = worst.max(ulps(exp2(x), x.exp2()));
+        }
+        assert!(worst <= 5, "worst {worst} ulp");
+        assert_eq!(exp2(0.0), 1.0);
+        assert!(exp2(f32::NAN).is_nan());
+    }
+
+    #[test]
+    fn ln_is_within_2_ulp_of_libm() {
+        let mut worst = 0;
+        for i in 0..100_000 {
+            let v = 0.5 + i as f32 * 0.37;
+            worst = worst.max(ulps(ln(v), v.ln()));
+        }
+        assert!(worst <= 2, "worst {worst} ulp");
     }
 }

@@ -31,7 +31,7 @@ pub mod registration;
 pub mod synthetic;
 
 pub use colour::{ColourDecoder, ColourError, ColourImage};
-pub use decode::{Decoder, DepthIrFrame};
+pub use decode::{Decoder, DepthIrFrame, Kernels};
 pub use registration::{ColourCameraParams, IrCameraParams, Registration, RegistrationError};
 
 /// Width of the depth and IR images (pixels).
