@@ -11,11 +11,13 @@
 //   colour registration SEED OUT      undistorted depth and registered colour
 //   colour scene-jpeg OUT.jpg         the test JPEG
 //   colour turbo-rows IN.jpg OUT      TurboJPEG's BGR of rows 5, 32, 59, ...
+//   colour restart-jpeg OUT.jpg OUT   a 96 x 48 JPEG with restart markers, its BGR
 //   colour time IN.jpg FRAMES         TurboJPEG decode and Registration::apply, ms
 
 #include <libfreenect2/frame_listener.hpp>
 #include <libfreenect2/libfreenect2.hpp>
 #include <libfreenect2/registration.h>
+#include <jpeglib.h>
 #include <turbojpeg.h>
 
 #include <algorithm>
@@ -323,6 +325,54 @@ void time_both(const char *in, int frames) {
                 median_ms(apply), *std::min_element(apply.begin(), apply.end()), frames);
 }
 
+// A small 4:2:2 JPEG with restart markers every 5 MCUs (which TurboJPEG's
+// own API cannot write: libjpeg's is used), and TurboJPEG's BGR decoding of
+// it: the decoder's restart path against the reference.
+void restart_jpeg(const char *out_jpeg, const char *out_bgr) {
+    const int w = 96, h = 48;
+    std::vector<uint8_t> rgb(size_t(w) * h * 3);
+    SplitMix64 rng(0x4E57A47);
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++)
+            for (int c = 0; c < 3; c++)
+                rgb[3 * (size_t(y) * w + x) + c] =
+                    uint8_t((x * (c + 1) * 3 + y * (3 - c) * 5 + rng.below(40)) % 256);
+    jpeg_compress_struct cinfo;
+    jpeg_error_mgr jerr;
+    cinfo.err = jpeg_std_error(&jerr);
+    jpeg_create_compress(&cinfo);
+    unsigned char *mem = nullptr;
+    unsigned long mem_len = 0;
+    jpeg_mem_dest(&cinfo, &mem, &mem_len);
+    cinfo.image_width = w;
+    cinfo.image_height = h;
+    cinfo.input_components = 3;
+    cinfo.in_color_space = JCS_RGB;
+    jpeg_set_defaults(&cinfo);
+    jpeg_set_quality(&cinfo, 90, TRUE);
+    cinfo.comp_info[0].h_samp_factor = 2;
+    cinfo.comp_info[0].v_samp_factor = 1;
+    cinfo.restart_interval = 5;
+    jpeg_start_compress(&cinfo, TRUE);
+    while (cinfo.next_scanline < cinfo.image_height) {
+        JSAMPROW row = &rgb[size_t(cinfo.next_scanline) * w * 3];
+        jpeg_write_scanlines(&cinfo, &row, 1);
+    }
+    jpeg_finish_compress(&cinfo);
+    std::vector<uint8_t> jpeg(mem, mem + mem_len);
+    jpeg_destroy_compress(&cinfo);
+    std::free(mem);
+    write_file(out_jpeg, jpeg);
+    tjhandle tj = tjInitDecompress();
+    std::vector<uint8_t> bgr(size_t(w) * h * 3);
+    if (tjDecompress2(tj, jpeg.data(), jpeg.size(), bgr.data(), w, w * 3, h, TJPF_BGR, 0) != 0) {
+        std::fprintf(stderr, "tjDecompress2: %s\n", tjGetErrorStr2(tj));
+        std::exit(1);
+    }
+    tjDestroy(tj);
+    write_file(out_bgr, bgr);
+}
+
 } // namespace
 
 int main(int argc, char **argv) {
@@ -333,12 +383,14 @@ int main(int argc, char **argv) {
         scene_jpeg(argv[2], argc == 4 ? std::atoi(argv[3]) : 90);
     } else if (mode == "turbo-rows" && argc == 4) {
         turbo_rows(argv[2], argv[3]);
+    } else if (mode == "restart-jpeg" && argc == 4) {
+        restart_jpeg(argv[2], argv[3]);
     } else if (mode == "time" && argc == 4) {
         time_both(argv[2], std::atoi(argv[3]));
     } else {
         std::fprintf(stderr,
                      "usage: %s registration SEED OUT | scene-jpeg OUT.jpg [QUALITY] | "
-                     "turbo-rows IN.jpg OUT | time IN.jpg FRAMES\n",
+                     "turbo-rows IN.jpg OUT | restart-jpeg OUT.jpg OUT.bgr | time IN.jpg FRAMES\n",
                      argv[0]);
         return 2;
     }

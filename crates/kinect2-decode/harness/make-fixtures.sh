@@ -36,7 +36,7 @@ ls -l "$fixtures"
 # TurboJPEG and Registration::apply take here.
 colour_bin=${TMPDIR:-/tmp}/pcs-kinect2-colour-harness
 g++ -O2 -std=c++14 -ffp-contract=off "$here/colour.cpp" -o "$colour_bin" \
-    $(pkg-config --cflags --libs freenect2) -lturbojpeg
+    $(pkg-config --cflags --libs freenect2) -lturbojpeg -ljpeg
 for seed in 1 2 3; do
     "$colour_bin" registration "$seed" "$fixtures/registration-$seed.raw"
     zstd -q -19 -f --rm "$fixtures/registration-$seed.raw" -o "$fixtures/registration-$seed.zst"
@@ -44,5 +44,6 @@ done
 "$colour_bin" scene-jpeg "$fixtures/colour-scene.jpg" 92
 "$colour_bin" turbo-rows "$fixtures/colour-scene.jpg" "$fixtures/colour-scene-turbo-rows.raw"
 zstd -q -19 -f --rm "$fixtures/colour-scene-turbo-rows.raw" -o "$fixtures/colour-scene-turbo-rows.zst"
-ls -l "$fixtures"/registration-* "$fixtures"/colour-scene*
+"$colour_bin" restart-jpeg "$fixtures/restart-96x48.jpg" "$fixtures/restart-96x48.bgr"
+ls -l "$fixtures"/registration-* "$fixtures"/colour-scene* "$fixtures"/restart-*
 "$colour_bin" time "$fixtures/colour-scene.jpg" "${FRAMES:-50}"

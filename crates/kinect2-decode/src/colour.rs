@@ -224,3 +224,35 @@ impl ColourDecoder {
         }))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A JPEG with restart markers (the test JPEG has none) decodes as
+    /// TurboJPEG decodes it, every pixel.
+    #[test]
+    fn restart_markers_decode_as_turbojpeg_decodes_them() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/");
+        let jpeg = std::fs::read(format!("{dir}restart-96x48.jpg")).expect("fixture");
+        let bgr = std::fs::read(format!("{dir}restart-96x48.bgr")).expect("fixture");
+        assert!(jpeg.windows(2).any(|w| w == [0xff, 0xdd]), "has a DRI");
+        let mut planes = Planes::default();
+        JpegDecoder::default()
+            .decode(&jpeg, &mut planes)
+            .expect("decodes");
+        assert_eq!((planes.width, planes.height, planes.chroma_h), (96, 48, 2));
+        let image = ColourImage {
+            pixels: Pixels::Planes(planes),
+        };
+        let mut differ = 0;
+        for y in 0..48 {
+            for x in 0..96 {
+                let p = image.row(y).bgrx(x);
+                let want = &bgr[3 * (y * 96 + x)..3 * (y * 96 + x) + 3];
+                differ += usize::from(p[..3] != *want);
+            }
+        }
+        assert_eq!(differ, 0, "pixels differing from TurboJPEG");
+    }
+}
