@@ -154,11 +154,6 @@ struct Scratch {
     z: Vec<f32>,
     /// The nearest depth mapped to each colour pixel of 3 colour rows.
     ring: Vec<f32>,
-    /// The nearest depth in the occlusion filter's window around each
-    /// colour pixel of one row.
-    window: Vec<f32>,
-    /// Three rows of intermediate minima for `window`.
-    window_work: Vec<f32>,
     /// The general path's: per depth pixel, the colour pixel's linear
     /// index, or -1.
     colour_index: Vec<i32>,
@@ -337,13 +332,11 @@ impl Registration {
             }
         }
         // Per colour row, the nearest depth mapped to each colour pixel
-        // (3 rows in turn: r − 1, r, r + 1); the window minimum of row r is
-        // then a vertical minimum of the three and a horizontal one over 5
-        // columns, dense passes the compiler vectorises.
+        // (3 rows in turn: r − 1, r, r + 1), one scalar store per pixel;
+        // a pixel of row r then reads its window's 15 from them (no
+        // overlapping read-modify-writes, which stall store forwarding).
         s.ring.resize(3 * COLOUR_WIDTH, f32::INFINITY);
         s.ring.fill(f32::INFINITY);
-        s.window.resize(COLOUR_WIDTH, f32::INFINITY);
-        s.window_work.resize(3 * COLOUR_WIDTH, 0.0);
         let range = |r: usize| self.row_start[r] as usize..self.row_start[r + 1] as usize;
         let nearest = |ring: &mut [f32], r: usize| {
             let slot = &mut ring[(r % 3) * COLOUR_WIDTH..(r % 3 + 1) * COLOUR_WIDTH];
@@ -363,7 +356,6 @@ impl Registration {
             // INFINITY) and r are in their slots; row r + 1 takes row
             // r − 2's.
             nearest(&mut s.ring, r + 1);
-            window_minimum(&s.ring, &mut s.window, &mut s.window_work);
             let row = colour.row(r);
             let r = range(r);
             for ((&i, &column), &z) in self.by_row[r.clone()]
@@ -372,7 +364,7 @@ impl Registration {
                 .zip(&s.z[r])
             {
                 if let Ok(column) = usize::try_from(column)
-                    && keeps_colour(z, s.window[column])
+                    && keeps_colour(z, window_minimum(&s.ring, column))
                 {
                     registered_bgrx[i as usize] = row.bgrx(column);
                 }
@@ -429,35 +421,22 @@ impl Registration {
     }
 }
 
-/// The minimum of the three rows of `ring` over the filter's window (±2
-/// columns) at each column of the colour row; only columns 2..1918 are
-/// read (the row path's pixels map there).
-#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
-fn window_minimum(ring: &[f32], window: &mut [f32], work: &mut [f32]) {
+/// The nearest depth in the occlusion filter's window (3 rows, ±2
+/// columns) around `column` (2..1918, where the row path's pixels map):
+/// 15 reads from the 3 rows of `ring`, which are in L1.
+#[inline(always)]
+fn window_minimum(ring: &[f32], column: usize) -> f32 {
     let min = |a: f32, b: f32| if a < b { a } else { b };
-    let (a, rest) = ring.split_at(COLOUR_WIDTH);
-    let (b, c) = rest.split_at(COLOUR_WIDTH);
-    let (column, rest) = work.split_at_mut(COLOUR_WIDTH);
-    let (pairs, fours) = rest.split_at_mut(COLOUR_WIDTH);
-    for (m, ((&a, &b), &c)) in column.iter_mut().zip(a.iter().zip(b).zip(c)) {
-        *m = min(min(a, b), c);
+    let mut m = f32::INFINITY;
+    for slot in ring.chunks_exact(COLOUR_WIDTH) {
+        if let Some(w) = slot
+            .get(column - FILTER_HALF_WIDTH..)
+            .and_then(|w| w.first_chunk::<{ 2 * FILTER_HALF_WIDTH + 1 }>())
+        {
+            m = min(m, min(min(min(w[0], w[1]), min(w[2], w[3])), w[4]));
+        }
     }
-    // Pairwise minima in two-slice passes (which vectorise): of 2, of 4
-    // (pairs 2 apart), of 5 (with the fifth column).
-    for ((p, &x), &y) in pairs.iter_mut().zip(&*column).zip(&column[1..]) {
-        *p = min(x, y);
-    }
-    for ((f, &x), &y) in fours.iter_mut().zip(&*pairs).zip(&pairs[2..]) {
-        *f = min(x, y);
-    }
-    let n = COLOUR_WIDTH - 2 * FILTER_HALF_WIDTH;
-    for ((w, &x), &y) in window[FILTER_HALF_WIDTH..FILTER_HALF_WIDTH + n]
-        .iter_mut()
-        .zip(&fours[..n])
-        .zip(&column[4..])
-    {
-        *w = min(x, y);
-    }
+    m
 }
 
 /// The occlusion filter's test: the pixel at depth `z` keeps its colour
@@ -465,6 +444,10 @@ fn window_minimum(ring: &[f32], window: &mut [f32], work: &mut [f32]) {
 /// (`z` and `min_z` both infinite) keeps it, as libfreenect2's `>` test.
 #[inline(always)]
 fn keeps_colour(z: f32, min_z: f32) -> bool {
+    // Most pixels are their window's nearest (ratio 0): no division.
+    if min_z == z {
+        return true;
+    }
     let ratio = (z - min_z) / z;
     ratio <= FILTER_TOLERANCE || ratio.is_nan()
 }
