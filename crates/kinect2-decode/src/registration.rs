@@ -17,16 +17,18 @@
 //! output pixel is bit-identical to libfreenect2's (`tests/registration.rs`,
 //! on fixtures libfreenect2 made).
 //!
-//! Cost per frame: two divisions and a truncation per pixel, the occlusion
+//! Cost per frame: a division and a truncation per pixel (a second
+//! division only where a nearer pixel is in the window), the occlusion
 //! filter's minimum over 15 colour pixels per pixel, and the BGR
 //! conversion of each pixel that gets colour. Where libfreenect2 keeps a
 //! filter map of the whole colour image (8 MB cleared and scattered into
 //! every frame), this goes colour row by colour row (the row of a depth
 //! pixel does not depend on its depth): the window of a row reaches only
-//! its neighbours, so 4 rows of filter, in L1, suffice. Camera parameters
-//! that map depth pixels to the colour image's outer 2 columns (never a
-//! real Kinect v2's: its colour camera sees wider) take libfreenect2's
-//! whole-image way instead, whose window wraps from row to row there.
+//! its neighbours, so 3 rows of nearest depth, in L1, suffice. Camera
+//! parameters that map depth pixels to the colour image's outer 2 columns
+//! (never a real Kinect v2's: its colour camera sees wider) take
+//! libfreenect2's whole-image way instead, whose window wraps from row to
+//! row there.
 //!
 //! What it is not: no point cloud (pcs deprojects the undistorted depth
 //! itself), no `bigdepth` or colour-to-depth map output.
@@ -288,8 +290,8 @@ impl Registration {
 
     /// The fast path, colour row by colour row: the occlusion filter's
     /// window of a pixel in row r spans rows r − 1 to r + 1, so when the
-    /// pixels of rows up to r + 1 are in, row r is final; 4 rows of the
-    /// filter stay in L1 instead of 8 MB for the whole image. Gives up
+    /// pixels of rows up to r + 1 are in, row r is final; 3 rows of nearest
+    /// depth stay in L1 instead of 8 MB for the whole image. Gives up
     /// (false, before writing any colour) when a pixel maps within 2
     /// columns of the colour image's sides or past them, where
     /// libfreenect2's window wraps into the neighbouring rows (not with a
