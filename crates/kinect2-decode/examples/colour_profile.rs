@@ -1,11 +1,12 @@
 //! Decodes the test colour JPEG and registers it, `FRAMES` times (default
-//! 20), printing the best time of each: for profiling
+//! 20) at the scale `SCALE` (full, half, quarter; default half), printing
+//! the best time of each: for profiling
 //! (`valgrind --tool=callgrind`, perf) and quick A/B runs.
 
 use std::time::Instant;
 
 use pcs_kinect2_decode::synthetic::{synthetic_camera_params, synthetic_depth_mm};
-use pcs_kinect2_decode::{ColourDecoder, PIXELS, Registration};
+use pcs_kinect2_decode::{ColourDecoder, ColourScale, PIXELS, Registration};
 
 fn main() {
     let frames: usize = std::env::var("FRAMES")
@@ -20,7 +21,12 @@ fn main() {
     let (ir, params) = synthetic_camera_params(1);
     let registration = Registration::new(&ir, &params);
     let depth = synthetic_depth_mm(1);
-    let mut decoder = ColourDecoder::new();
+    let scale = match std::env::var("SCALE").as_deref() {
+        Ok("full") => ColourScale::Full,
+        Ok("quarter") => ColourScale::Quarter,
+        _ => ColourScale::Half,
+    };
+    let mut decoder = ColourDecoder::with_scale(scale);
     let mut undistorted = vec![0f32; PIXELS];
     let mut registered = vec![[0u8; 4]; PIXELS];
     let (mut best_decode, mut best_register) = (f64::MAX, f64::MAX);
@@ -37,6 +43,6 @@ fn main() {
         best_register = best_register.min(registered_ms);
     }
     println!(
-        "best of {frames}: colour decode {best_decode:.2} ms, registration {best_register:.2} ms"
+        "best of {frames} at {scale:?}: colour decode {best_decode:.2} ms, registration {best_register:.2} ms"
     );
 }

@@ -14,6 +14,24 @@
 //! (`tests/colour.rs`; the inputs where the two could part are corrupt
 //! ones, where libjpeg wraps values its SIMD code saturates).
 //!
+//! Scale ([`ColourScale`]): registration samples 512 × 424 depth pixels
+//! across the colour image, about one per 2.7 colour columns, so by
+//! default ([`ColourScale::Half`]) the JPEG is decoded at 960 × 540 (JPEG
+//! DCT scaling: each block transformed from its lowest 4×4 coefficients
+//! into 4×4 samples, chroma likewise, the "fancy" upsampling then on the
+//! half-size chroma) and a colour pixel (x, y) is read at (x / 2, y / 2).
+//! [`ColourScale::Quarter`] (2×2 per block) and [`ColourScale::Full`]
+//! (TurboJPEG-exact, below) are the other choices. Accuracy on the test
+//! JPEG, per channel B, G, R, against the full decode (`tests/colour.rs`):
+//! at half size, mean abs 3.3, 3.1, 3.3 over all pixels as read (max 146,
+//! 124, 150, at sharp edges, which a half-size image cannot hold), and
+//! mean 1.2, 1.1, 1.2 (max 39, 29, 47) against the full decode's mean
+//! over each 2×2 group; at quarter size 4.4, 3.9, 4.4 (max 175, 142, 178)
+//! and 1.1, 0.8, 1.0 against its 4×4 means. Saved: part of the IDCT's
+//! cost, not the Huffman decoding, which every coefficient still needs:
+//! the scan's instructions per frame (callgrind, `examples/colour_profile`)
+//! are 62.6 M at full size, 53.5 M at half, 42.6 M at quarter.
+//!
 //! Why not `zune-jpeg` (the workspace's JPEG decoder): on the test JPEG it
 //! takes 1.7 × this decoder's time to full-size BGRA in the same run
 //! (`benches/colour.rs`; this decoder is about as fast as TurboJPEG), its
@@ -29,7 +47,7 @@
 //! (SOF0/SOF1, 8 bits, one interleaved YCbCr scan, 4:4:4 or 4:2:2,
 //! restart markers and omitted Huffman tables as in Motion JPEG allowed);
 //! anything else is an error naming it, and images must be 1920 × 1080.
-//! It does not flip or scale.
+//! It does not flip, and scales only by 1/2 and 1/4.
 
 mod idct;
 mod jpeg;
@@ -57,7 +75,8 @@ pub enum ColourError {
     Pixels { len: usize },
 }
 
-/// One decoded colour frame, 1920 × 1080, in the JPEG's own orientation
+/// One decoded colour frame, 1920 × 1080 (read at full-size coordinates
+/// whatever the scale it was decoded at), in the JPEG's own orientation
 /// (the one libfreenect2's colour frames have).
 ///
 /// A decoded JPEG is kept as its Y, Cb and Cr planes; a pixel is converted
@@ -108,13 +127,16 @@ impl ColourImage {
         match &self.pixels {
             Pixels::Bgrx(p) => ColourRow::Bgrx(&p[y * COLOUR_WIDTH..(y + 1) * COLOUR_WIDTH]),
             Pixels::Planes(p) => {
+                let y = y >> p.shift;
+                let width = p.width.div_ceil(1 << p.shift);
                 let chroma = y * p.c_stride..(y + 1) * p.c_stride;
                 ColourRow::Planes {
-                    y: &p.y[y * p.y_stride..y * p.y_stride + p.width],
+                    y: &p.y[y * p.y_stride..y * p.y_stride + width],
                     cb: &p.cb[chroma.clone()],
                     cr: &p.cr[chroma],
                     half: p.chroma_h == 2,
-                    last: p.width.div_ceil(p.chroma_h) - 1,
+                    last: width.div_ceil(p.chroma_h) - 1,
+                    shift: p.shift,
                 }
             }
         }
@@ -132,6 +154,8 @@ pub(crate) enum ColourRow<'a> {
         half: bool,
         /// Last chroma column.
         last: usize,
+        /// The planes are the image over 2^`shift`.
+        shift: u32,
     },
 }
 
@@ -147,7 +171,9 @@ impl ColourRow<'_> {
                 cr,
                 half,
                 last,
+                shift,
             } => {
+                let x = x >> shift;
                 let (cb, cr) = if half {
                     // libjpeg's "fancy" upsampling: ¾ of the nearer sample
                     // and ¼ of the farther (left for even x, right for
@@ -186,17 +212,59 @@ fn ycbcr_to_bgrx(y: u8, cb: u8, cr: u8) -> [u8; 4] {
     [clamp(b), clamp(g), clamp(r), 255]
 }
 
+/// The size colour JPEGs are decoded at, as a fraction of 1920 × 1080
+/// (JPEG DCT scaling: each 8×8 block transformed from its lowest
+/// coefficients only, into 4×4 or 2×2 samples).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ColourScale {
+    /// 1920 × 1080, TurboJPEG's pixels exactly.
+    Full,
+    /// 960 × 540: still finer than registration's sampling (a depth pixel
+    /// spans about 2.7 colour pixels), so no detail registration could use
+    /// is lost.
+    #[default]
+    Half,
+    /// 480 × 270: coarser than registration's sampling.
+    Quarter,
+}
+
+impl ColourScale {
+    /// log2 of the size's divisor.
+    fn shift(self) -> u32 {
+        match self {
+            ColourScale::Full => 0,
+            ColourScale::Half => 1,
+            ColourScale::Quarter => 2,
+        }
+    }
+}
+
 /// Decodes colour JPEGs into one reused image.
 #[derive(Debug, Default)]
 pub struct ColourDecoder {
     jpeg: JpegDecoder,
     image: Option<ColourImage>,
+    scale: ColourScale,
 }
 
 impl ColourDecoder {
-    /// A decoder (its 4 MB of planes are allocated on first use).
+    /// A decoder at the default scale, [`ColourScale::Half`] (its planes
+    /// are allocated on first use).
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// A decoder at `scale`.
+    pub fn with_scale(scale: ColourScale) -> Self {
+        Self {
+            scale,
+            ..Self::default()
+        }
+    }
+
+    /// The scale it decodes at.
+    pub fn scale(&self) -> ColourScale {
+        self.scale
     }
 
     /// Decodes one JPEG; the image stays valid until the next call.
@@ -208,7 +276,7 @@ impl ColourDecoder {
             _ => Planes::default(),
         };
         self.jpeg
-            .decode(jpeg, &mut planes)
+            .decode_scaled(jpeg, self.scale.shift(), &mut planes)
             .map_err(|message| ColourError::Jpeg {
                 len: jpeg.len(),
                 message,

@@ -30,7 +30,7 @@ mod fastmath;
 pub mod registration;
 pub mod synthetic;
 
-pub use colour::{ColourDecoder, ColourError, ColourImage};
+pub use colour::{ColourDecoder, ColourError, ColourImage, ColourScale};
 pub use decode::{Decoder, DepthIrFrame};
 pub use registration::{ColourCameraParams, IrCameraParams, Registration, RegistrationError};
 

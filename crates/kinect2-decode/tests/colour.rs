@@ -5,7 +5,7 @@
 //! none, the decoder follows TurboJPEG's arithmetic (colour.rs).
 
 use pcs_kinect2_decode::colour::{COLOUR_HEIGHT, COLOUR_WIDTH};
-use pcs_kinect2_decode::{ColourDecoder, ColourError};
+use pcs_kinect2_decode::{ColourDecoder, ColourError, ColourScale};
 
 const ROW_FIRST: usize = 5;
 const ROW_STEP: usize = 27;
@@ -26,7 +26,7 @@ fn turbo_rows() -> Vec<[u8; 3]> {
 #[test]
 fn the_test_jpeg_decodes_as_turbojpeg_decodes_it() {
     let jpeg = fixture("colour-scene.jpg");
-    let mut decoder = ColourDecoder::new();
+    let mut decoder = ColourDecoder::with_scale(ColourScale::Full);
     let image = decoder.decode(&jpeg).expect("the test JPEG decodes");
     let theirs = turbo_rows();
     let mut histogram = [0usize; 256];
@@ -60,10 +60,89 @@ fn the_test_jpeg_decodes_as_turbojpeg_decodes_it() {
     assert!(exact * 10 >= total * 9, "{exact} of {total} exact");
 }
 
+/// Per channel (B, G, R): mean and max absolute difference of the
+/// scaled decode from the full one, over every pixel as registration
+/// samples it (the scaled image read at full-size coordinates), and from
+/// the full decode box-filtered over each scaled pixel's group.
+fn scaled_error(scale: ColourScale, group: usize) -> ([f64; 3], [u8; 3], [f64; 3], [u8; 3]) {
+    let jpeg = fixture("colour-scene.jpg");
+    let mut full = ColourDecoder::with_scale(ColourScale::Full);
+    let full = full.decode(&jpeg).expect("full").clone();
+    let mut scaled = ColourDecoder::with_scale(scale);
+    let scaled = scaled.decode(&jpeg).expect("scaled");
+    let (mut sum, mut max) = ([0u64; 3], [0u8; 3]);
+    let (mut box_sum, mut box_max) = ([0u64; 3], [0u8; 3]);
+    for gy in 0..COLOUR_HEIGHT / group {
+        for gx in 0..COLOUR_WIDTH / group {
+            let mut mean = [0u32; 3];
+            for y in gy * group..(gy + 1) * group {
+                for x in gx * group..(gx + 1) * group {
+                    let (f, s) = (full.bgrx(x, y), scaled.bgrx(x, y));
+                    for c in 0..3 {
+                        let d = f[c].abs_diff(s[c]);
+                        sum[c] += u64::from(d);
+                        max[c] = max[c].max(d);
+                        mean[c] += u32::from(f[c]);
+                    }
+                }
+            }
+            let s = scaled.bgrx(gx * group, gy * group);
+            let n = (group * group) as u32;
+            for c in 0..3 {
+                let m = ((mean[c] + n / 2) / n) as u8;
+                let d = m.abs_diff(s[c]);
+                box_sum[c] += u64::from(d);
+                box_max[c] = box_max[c].max(d);
+            }
+        }
+    }
+    let pixels = (COLOUR_WIDTH * COLOUR_HEIGHT) as f64;
+    let groups = pixels / (group * group) as f64;
+    (
+        sum.map(|s| s as f64 / pixels),
+        max,
+        box_sum.map(|s| s as f64 / groups),
+        box_max,
+    )
+}
+
+/// The scaled decodes are the full one low-passed: near the full decode's
+/// mean over each scaled pixel, and within a few levels of each full-size
+/// pixel on average (the tolerances are the measured figures, rounded
+/// up; colour.rs quotes them).
+#[test]
+fn scaled_decodes_are_the_full_decode_box_filtered_within_tolerance() {
+    for (scale, group, mean_tolerance, box_tolerance) in [
+        (ColourScale::Half, 2, 3.5, 1.5),
+        (ColourScale::Quarter, 4, 5.0, 1.5),
+    ] {
+        let (mean, max, box_mean, box_max) = scaled_error(scale, group);
+        eprintln!(
+            "{scale:?}: against full pixels mean {mean:.2?} max {max:?}; \
+             against full box-filtered mean {box_mean:.2?} max {box_max:?}"
+        );
+        for c in 0..3 {
+            assert!(mean[c] <= mean_tolerance, "{scale:?} channel {c}: {mean:?}");
+            assert!(
+                box_mean[c] <= box_tolerance,
+                "{scale:?} channel {c}: {box_mean:?}"
+            );
+            assert!(box_max[c] <= 60, "{scale:?} channel {c}: {box_max:?}");
+            assert!(mean[c] > 0.0, "{scale:?} is not the full decode");
+        }
+    }
+}
+
 #[test]
 fn bad_jpegs_are_errors_naming_what_is_wrong() {
+    for scale in [ColourScale::Full, ColourScale::Half, ColourScale::Quarter] {
+        bad_jpegs_at(scale);
+    }
+}
+
+fn bad_jpegs_at(scale: ColourScale) {
     let jpeg = fixture("colour-scene.jpg");
-    let mut decoder = ColourDecoder::new();
+    let mut decoder = ColourDecoder::with_scale(scale);
     let err = decoder.decode(&jpeg[..1000]).unwrap_err();
     assert!(matches!(err, ColourError::Jpeg { len: 1000, .. }), "{err}");
     let err = decoder.decode(b"not a jpeg").unwrap_err();

@@ -7,6 +7,13 @@
 //! (one vector register with AVX2, chosen at run time): columns first,
 //! then, after a transpose, rows, and a transpose back (each transpose a
 //! dozen shuffles).
+//!
+//! For decoding at 1/2 and 1/4 of the size, [`idct_4x4`] and [`idct_2x2`]
+//! reconstruct a block from its lowest 4×4 or 2×2 coefficients only, as
+//! libjpeg's scaled IDCTs do: the block's continuous reconstruction
+//! (without the higher frequencies) taken at the centre of each 2×2 or 4×4
+//! group of full-size samples, so a cheap low-pass of the block rather
+//! than the samples TurboJPEG gives at full size.
 
 type Lanes = [i32; 8];
 
@@ -173,6 +180,93 @@ pub(super) fn idct_dc(dc: i32, out: &mut [u8], stride: usize) {
     }
 }
 
+// FIX(cos(k·π/8)) at 13 bits, for the 4-point IDCT.
+const FIX_COS_1_8: i32 = 7568;
+const FIX_COS_2_8: i32 = 5793;
+const FIX_COS_3_8: i32 = 3135;
+
+type Lanes4 = [i32; 4];
+
+/// Four 4-point IDCTs side by side (lane `l` transforms `f[0][l] …
+/// f[3][l]`), without their ½, scaled by 2¹³: the 8-point IDCT's lowest
+/// four terms at the centres of sample pairs.
+#[inline(always)]
+fn idct_4(f: &[Lanes4; 4]) -> [Lanes4; 4] {
+    let mut y = [[0i32; 4]; 4];
+    for l in 0..4 {
+        let e0 = f[0][l].wrapping_add(f[2][l]).wrapping_mul(FIX_COS_2_8);
+        let e1 = f[0][l].wrapping_sub(f[2][l]).wrapping_mul(FIX_COS_2_8);
+        let o0 = f[1][l]
+            .wrapping_mul(FIX_COS_1_8)
+            .wrapping_add(f[3][l].wrapping_mul(FIX_COS_3_8));
+        let o1 = f[1][l]
+            .wrapping_mul(FIX_COS_3_8)
+            .wrapping_sub(f[3][l].wrapping_mul(FIX_COS_1_8));
+        y[0][l] = e0.wrapping_add(o0);
+        y[1][l] = e1.wrapping_add(o1);
+        y[2][l] = e1.wrapping_sub(o1);
+        y[3][l] = e0.wrapping_sub(o0);
+    }
+    y
+}
+
+#[inline(always)]
+fn transpose4(m: &[Lanes4; 4]) -> [Lanes4; 4] {
+    std::array::from_fn(|c| std::array::from_fn(|r| m[r][c]))
+}
+
+/// The 4×4 samples (1/2 scale) of dequantised coefficients `coef`
+/// (natural order; only the lowest 4×4 are read), written at `out`, rows
+/// `stride` apart.
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+pub(super) fn idct_4x4(coef: &[i32; 64], out: &mut [u8], stride: usize) {
+    let rows: [Lanes4; 4] = std::array::from_fn(|r| std::array::from_fn(|c| coef[8 * r + c]));
+    // Columns (lanes: columns), 2 extra bits kept; then rows (lanes:
+    // rows), with the two ½s and the 2¹³·2¹³·2² taken off.
+    let mut pass1 = idct_4(&rows);
+    for row in &mut pass1 {
+        for v in row.iter_mut() {
+            *v = descale(*v, CONST_BITS - PASS1_BITS);
+        }
+    }
+    let pass2 = idct_4(&transpose4(&pass1));
+    // pass2[c][r] is the sample at row r, column c.
+    for (r, row) in transpose4(&pass2).iter().enumerate() {
+        let line = &mut out[r * stride..r * stride + 4];
+        for (o, &v) in line.iter_mut().zip(row) {
+            *o = descale(v, CONST_BITS + PASS1_BITS + 2)
+                .wrapping_add(128)
+                .clamp(0, 255) as u8;
+        }
+    }
+}
+
+/// The 2×2 samples (1/4 scale) of dequantised coefficients `coef`
+/// (natural order; only 0, 1, 8 and 9 are read), written at `out`, rows
+/// `stride` apart. With cos(π/4)² = ½ the transform needs no multiplies:
+/// each sample is (F₀₀ ± F₀₁ ± F₁₀ ± F₁₁) / 8.
+pub(super) fn idct_2x2(coef: &[i32; 64], out: &mut [u8], stride: usize) {
+    let (f00, f01, f10, f11) = (coef[0], coef[1], coef[8], coef[9]);
+    let (top_sum, top_diff) = (f00.wrapping_add(f01), f00.wrapping_sub(f01));
+    let (low_sum, low_diff) = (f10.wrapping_add(f11), f10.wrapping_sub(f11));
+    let sample = |v: i32| descale(v, 3).wrapping_add(128).clamp(0, 255) as u8;
+    out[0] = sample(top_sum.wrapping_add(low_sum));
+    out[1] = sample(top_diff.wrapping_add(low_diff));
+    out[stride] = sample(top_sum.wrapping_sub(low_sum));
+    out[stride + 1] = sample(top_diff.wrapping_sub(low_diff));
+}
+
+/// The `n`×`n` samples of a block with only a DC coefficient, at any
+/// scale (all equal, round(DC / 8) + 128 as [`idct_dc`]).
+pub(super) fn idct_dc_n(dc: i32, out: &mut [u8], stride: usize, n: usize) {
+    let v = (descale(dc.wrapping_shl(PASS1_BITS), PASS1_BITS + 3))
+        .wrapping_add(128)
+        .clamp(0, 255) as u8;
+    for r in 0..n {
+        out[r * stride..r * stride + n].fill(v);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -201,6 +295,75 @@ mod tests {
             }
             s / 4.0 + 128.0
         })
+    }
+
+    /// The 8-point reconstruction at fractional position (`x`, `y`) of the
+    /// block, from the coefficients of rows and columns below `n` only.
+    fn reconstruct_at(coef: &[i32; 64], n: usize, x: f64, y: f64) -> f64 {
+        let c = |u: usize| {
+            if u == 0 {
+                std::f64::consts::FRAC_1_SQRT_2
+            } else {
+                1.0
+            }
+        };
+        let mut s = 0.0;
+        for v in 0..n {
+            for u in 0..n {
+                s += c(u)
+                    * c(v)
+                    * f64::from(coef[8 * v + u])
+                    * ((2.0 * x + 1.0) * u as f64 * std::f64::consts::PI / 16.0).cos()
+                    * ((2.0 * y + 1.0) * v as f64 * std::f64::consts::PI / 16.0).cos();
+            }
+        }
+        s / 4.0 + 128.0
+    }
+
+    #[test]
+    fn scaled_idcts_are_the_low_frequencies_at_the_group_centres_within_one() {
+        let mut state = 99u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as i32
+        };
+        for _ in 0..300 {
+            let mut coef = [0i32; 64];
+            for (k, c) in coef.iter_mut().enumerate() {
+                let range = 400 / (1 + (k % 8 + k / 8) as i32);
+                *c = next() % (2 * range + 1) - range;
+            }
+            coef[0] = next() % 1000 - 500;
+            let mut half = [0u8; 16];
+            idct_4x4(&coef, &mut half, 4);
+            let mut quarter = [0u8; 4];
+            idct_2x2(&coef, &mut quarter, 2);
+            for (n, out) in [(4usize, &half[..]), (2, &quarter[..])] {
+                let group = 8 / n;
+                for (i, &o) in out.iter().enumerate() {
+                    let centre = |j: usize| (group * j) as f64 + (group as f64 - 1.0) / 2.0;
+                    let (x, y) = (centre(i % n), centre(i / n));
+                    let exact = reconstruct_at(&coef, n, x, y).clamp(0.0, 255.0);
+                    assert!(
+                        (f64::from(o) - exact).abs() <= 1.0,
+                        "{n}x{n} sample {i}: {o} vs {exact}"
+                    );
+                }
+            }
+            // DC-only blocks: the shortcut rounds exactly, the 4×4
+            // transform's 13-bit constants within one of it.
+            let mut dc_only = [0i32; 64];
+            dc_only[0] = coef[0];
+            let (mut a, mut b) = ([0u8; 16], [0u8; 16]);
+            idct_4x4(&dc_only, &mut a, 4);
+            idct_dc_n(coef[0], &mut b, 4, 4);
+            let exact = (f64::from(coef[0]) / 8.0 + 128.0).clamp(0.0, 255.0);
+            assert!((f64::from(b[0]) - exact).abs() <= 0.5, "dc {}", coef[0]);
+            assert!(b.iter().all(|&v| v == b[0]));
+            assert!(a.iter().all(|&v| v.abs_diff(b[0]) <= 1), "dc {}", coef[0]);
+        }
     }
 
     #[test]

@@ -12,8 +12,11 @@
 //! Cost: one pass to remove the byte stuffing, then per block a Huffman
 //! decode (a 10-bit table gives most AC coefficients with their extra bits
 //! in one lookup) and an IDCT (skipped for blocks with only a DC term).
+//! Decoding at 1/2 or 1/4 scale still Huffman-decodes every coefficient
+//! but transforms only the lowest 4×4 or 2×2 of each block, into planes of
+//! that fraction of the size.
 
-use super::idct::{idct_block, idct_dc};
+use super::idct::{idct_2x2, idct_4x4, idct_block, idct_dc, idct_dc_n};
 
 /// What went wrong, in words (the caller adds the JPEG's length).
 pub(super) type JpegResult<T> = Result<T, String>;
@@ -273,13 +276,16 @@ struct Component {
     ac_table: usize,
 }
 
-/// The decoded planes: Y at full size, Cb and Cr at `1 / chroma_h` of
-/// the width, each covering whole MCUs (the image is their top left),
-/// row-major.
+/// The decoded planes: Y at the image's size over 2^`shift`, Cb and Cr at
+/// `1 / chroma_h` of Y's width, each covering whole MCUs (the image is
+/// their top left), row-major.
 #[derive(Debug, Clone, Default)]
 pub(super) struct Planes {
+    /// The image's size (pixels), not the planes'.
     pub width: usize,
     pub height: usize,
+    /// The planes are the image scaled by 1 / 2^`shift` (0, 1 or 2).
+    pub shift: u32,
     /// Luma's horizontal sampling factor over chroma's (1 or 2).
     pub chroma_h: usize,
     pub y_stride: usize,
@@ -321,8 +327,21 @@ fn be16(data: &[u8], at: usize) -> JpegResult<usize> {
 }
 
 impl JpegDecoder {
-    /// Decodes `jpeg` into `planes` (resized as needed).
+    /// Decodes `jpeg` into `planes` (resized as needed) at full size.
+    #[cfg(test)]
     pub fn decode(&mut self, jpeg: &[u8], planes: &mut Planes) -> JpegResult<()> {
+        self.decode_scaled(jpeg, 0, planes)
+    }
+
+    /// Decodes `jpeg` into `planes` (resized as needed) at 1 / 2^`shift`
+    /// (`shift` ≤ 2) of its size.
+    pub fn decode_scaled(
+        &mut self,
+        jpeg: &[u8],
+        shift: u32,
+        planes: &mut Planes,
+    ) -> JpegResult<()> {
+        debug_assert!(shift <= 2);
         if jpeg.get(..2) != Some(&[0xff, 0xd8]) {
             return Err("no start-of-image marker".to_string());
         }
@@ -369,6 +388,7 @@ impl JpegDecoder {
                     self.fill_missing_tables(&components)?;
                     let entropy_start = at + 2 + length;
                     self.unstuff(&jpeg[entropy_start..]);
+                    planes.shift = shift;
                     return self.decode_scan(&components, width, height, restart_interval, planes);
                 }
                 0xd9 => return Err("end of image before the scan".to_string()),
@@ -496,11 +516,14 @@ impl JpegDecoder {
                 luma.h, luma.v, cb.h, cb.v, cr.h, cr.v
             ));
         }
+        let shift = planes.shift;
+        // Samples per block side in the planes.
+        let n = 8 >> shift;
         let mcu_width = 8 * luma.h;
         let (mcus_x, mcus_y) = (width.div_ceil(mcu_width), height.div_ceil(8));
         // Planes cover whole MCUs; the image is their top-left part.
-        let (y_columns, c_columns) = (mcus_x * mcu_width, mcus_x * 8);
-        let rows = mcus_y * 8;
+        let (y_columns, c_columns) = (mcus_x * luma.h * n, mcus_x * n);
+        let rows = mcus_y * n;
         planes.width = width;
         planes.height = height;
         planes.chroma_h = luma.h;
@@ -550,7 +573,7 @@ impl JpegDecoder {
             }
             let (mx, my) = (mcu % mcus_x, mcu / mcus_x);
             for h in 0..luma.h {
-                let at = my * 8 * y_columns + mx * mcu_width + 8 * h;
+                let at = (my * y_columns + mx * luma.h + h) * n;
                 block(
                     &mut bits,
                     luma_t,
@@ -558,9 +581,10 @@ impl JpegDecoder {
                     &mut coef,
                     &mut planes.y[at..],
                     y_columns,
+                    shift,
                 )?;
             }
-            let at = my * 8 * c_columns + mx * 8;
+            let at = (my * c_columns + mx) * n;
             block(
                 &mut bits,
                 cb_t,
@@ -568,6 +592,7 @@ impl JpegDecoder {
                 &mut coef,
                 &mut planes.cb[at..],
                 c_columns,
+                shift,
             )?;
             block(
                 &mut bits,
@@ -576,6 +601,7 @@ impl JpegDecoder {
                 &mut coef,
                 &mut planes.cr[at..],
                 c_columns,
+                shift,
             )?;
         }
         if bits.position() > 8 * segment_end {
@@ -585,8 +611,8 @@ impl JpegDecoder {
     }
 }
 
-/// Decodes one block and writes its 8×8 samples at `out`, rows `stride`
-/// apart.
+/// Decodes one block and writes its samples (8×8 over 2^`shift`) at
+/// `out`, rows `stride` apart.
 #[inline]
 fn block(
     bits: &mut BitReader,
@@ -595,6 +621,7 @@ fn block(
     coef: &mut [i32; 64],
     out: &mut [u8],
     stride: usize,
+    shift: u32,
 ) -> JpegResult<()> {
     let size = dc.symbol(bits)?;
     if size > 11 {
@@ -640,11 +667,13 @@ fn block(
             break;
         }
     }
-    if k > 1 {
-        coef[0] = dc_value;
-        idct_block(coef, out, stride);
-    } else {
-        idct_dc(dc_value, out, stride);
+    coef[0] = dc_value;
+    match (shift, k > 1) {
+        (0, true) => idct_block(coef, out, stride),
+        (0, false) => idct_dc(dc_value, out, stride),
+        (1, true) => idct_4x4(coef, out, stride),
+        (_, true) => idct_2x2(coef, out, stride),
+        (_, false) => idct_dc_n(dc_value, out, stride, 8 >> shift),
     }
     Ok(())
 }
