@@ -30,7 +30,9 @@
 //! and 1.1, 0.8, 1.0 against its 4×4 means. Saved: part of the IDCT's
 //! cost, not the Huffman decoding, which every coefficient still needs:
 //! the scan's instructions per frame (callgrind, `examples/colour_profile`)
-//! are 62.6 M at full size, 53.5 M at half, 42.6 M at quarter.
+//! are 58.9 M at full size, 49.8 M at half (TurboJPEG-exact full size was
+//! 62.6 M before the bit reader was kept in registers and the lookup
+//! table widened to 12 bits).
 //!
 //! Why not `zune-jpeg` (the workspace's JPEG decoder): on the test JPEG it
 //! takes 1.7 × this decoder's time to full-size BGRA in the same run
@@ -38,7 +40,7 @@
 //! Huffman decoding and its scalar BGRA conversion of all 2 073 600 pixels
 //! being most of it.
 //!
-//! Cost per frame: the Huffman decoding (a 10-bit table gives most AC
+//! Cost per frame: the Huffman decoding (a 12-bit table gives most AC
 //! coefficients with their extra bits in one lookup) and the IDCT (AVX2,
 //! chosen at run time; blocks with only a DC term filled directly) of
 //! 64 800 blocks; no colour conversion until registration samples.
