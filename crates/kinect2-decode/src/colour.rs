@@ -30,9 +30,9 @@
 //! and 1.1, 0.8, 1.0 against its 4×4 means. Saved: part of the IDCT's
 //! cost, not the Huffman decoding, which every coefficient still needs:
 //! the scan's instructions per frame (callgrind, `examples/colour_profile`)
-//! are 58.9 M at full size, 49.8 M at half (TurboJPEG-exact full size was
-//! 62.6 M before the bit reader was kept in registers and the lookup
-//! table widened to 12 bits).
+//! are 59.8 M at full size, 41.9 M at half (its blocks two by two through
+//! an 8-lane IDCT), 40.9 M at quarter; best of 40 frames at load 3.1 on
+//! this 2-core machine, 8.3, 6.1 and 5.7 ms.
 //!
 //! Why not `zune-jpeg` (the workspace's JPEG decoder): on the test JPEG it
 //! takes 1.7 × this decoder's time to full-size BGRA in the same run

@@ -241,6 +241,70 @@ pub(super) fn idct_4x4(coef: &[i32; 64], out: &mut [u8], stride: usize) {
     }
 }
 
+/// Eight 4-point IDCTs side by side (lane `l` transforms `f[0][l] …
+/// f[3][l]`): [`idct_4`] on twice the lanes, which the compiler
+/// vectorises (on four lanes it does not).
+#[inline(always)]
+fn idct_4_wide(f: &[Lanes; 4], y: &mut [Lanes; 4]) {
+    for l in 0..8 {
+        let e0 = f[0][l].wrapping_add(f[2][l]).wrapping_mul(FIX_COS_2_8);
+        let e1 = f[0][l].wrapping_sub(f[2][l]).wrapping_mul(FIX_COS_2_8);
+        let o0 = f[1][l]
+            .wrapping_mul(FIX_COS_1_8)
+            .wrapping_add(f[3][l].wrapping_mul(FIX_COS_3_8));
+        let o1 = f[1][l]
+            .wrapping_mul(FIX_COS_3_8)
+            .wrapping_sub(f[3][l].wrapping_mul(FIX_COS_1_8));
+        y[0][l] = e0.wrapping_add(o0);
+        y[1][l] = e1.wrapping_add(o1);
+        y[2][l] = e1.wrapping_sub(o1);
+        y[3][l] = e0.wrapping_sub(o0);
+    }
+}
+
+/// Each 4×4 half (lanes 0–3, lanes 4–7) of `m` transposed: the 32- and
+/// 64-bit interleaves, which AVX2 does within 128-bit halves anyway.
+#[inline(always)]
+fn transpose_halves(m: &[Lanes; 4]) -> [Lanes; 4] {
+    let lo32 = |a: Lanes, b: Lanes| [a[0], b[0], a[1], b[1], a[4], b[4], a[5], b[5]];
+    let hi32 = |a: Lanes, b: Lanes| [a[2], b[2], a[3], b[3], a[6], b[6], a[7], b[7]];
+    let lo64 = |a: Lanes, b: Lanes| [a[0], a[1], b[0], b[1], a[4], a[5], b[4], b[5]];
+    let hi64 = |a: Lanes, b: Lanes| [a[2], a[3], b[2], b[3], a[6], a[7], b[6], b[7]];
+    let (t0, t1) = (lo32(m[0], m[1]), hi32(m[0], m[1]));
+    let (t2, t3) = (lo32(m[2], m[3]), hi32(m[2], m[3]));
+    [lo64(t0, t2), hi64(t0, t2), lo64(t1, t3), hi64(t1, t3)]
+}
+
+/// [`idct_4x4`] of two blocks at once (the two luma blocks of a 4:2:2
+/// MCU, or its Cb and Cr): row `r` of the result is row `r` of `a`'s
+/// samples, then of `b`'s.
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+pub(super) fn idct_4x4_pair(a: &[i32; 64], b: &[i32; 64]) -> [[u8; 8]; 4] {
+    let mut rows = [[0i32; 8]; 4];
+    for (r, row) in rows.iter_mut().enumerate() {
+        row[..4].copy_from_slice(&a[8 * r..8 * r + 4]);
+        row[4..].copy_from_slice(&b[8 * r..8 * r + 4]);
+    }
+    let mut pass1 = [[0i32; 8]; 4];
+    idct_4_wide(&rows, &mut pass1);
+    for row in &mut pass1 {
+        for v in row.iter_mut() {
+            *v = descale(*v, CONST_BITS - PASS1_BITS);
+        }
+    }
+    let mut pass2 = [[0i32; 8]; 4];
+    idct_4_wide(&transpose_halves(&pass1), &mut pass2);
+    let mut out = [[0u8; 8]; 4];
+    for (line, row) in out.iter_mut().zip(transpose_halves(&pass2)) {
+        for (o, v) in line.iter_mut().zip(row) {
+            *o = descale(v, CONST_BITS + PASS1_BITS + 2)
+                .wrapping_add(128)
+                .clamp(0, 255) as u8;
+        }
+    }
+    out
+}
+
 /// The 2×2 samples (1/4 scale) of dequantised coefficients `coef`
 /// (natural order; only 0, 1, 8 and 9 are read), written at `out`, rows
 /// `stride` apart. With cos(π/4)² = ½ the transform needs no multiplies:
@@ -363,6 +427,32 @@ mod tests {
             assert!((f64::from(b[0]) - exact).abs() <= 0.5, "dc {}", coef[0]);
             assert!(b.iter().all(|&v| v == b[0]));
             assert!(a.iter().all(|&v| v.abs_diff(b[0]) <= 1), "dc {}", coef[0]);
+        }
+    }
+
+    #[test]
+    fn the_paired_4x4_idct_gives_each_block_s_samples() {
+        let mut state = 7u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as i32
+        };
+        for _ in 0..100 {
+            let (mut a, mut b) = ([0i32; 64], [0i32; 64]);
+            for k in 0..64 {
+                a[k] = next() % 601 - 300;
+                b[k] = next() % 601 - 300;
+            }
+            let pair = idct_4x4_pair(&a, &b);
+            let (mut one, mut two) = ([0u8; 16], [0u8; 16]);
+            idct_4x4(&a, &mut one, 4);
+            idct_4x4(&b, &mut two, 4);
+            for r in 0..4 {
+                assert_eq!(pair[r][..4], one[4 * r..4 * r + 4]);
+                assert_eq!(pair[r][4..], two[4 * r..4 * r + 4]);
+            }
         }
     }
 

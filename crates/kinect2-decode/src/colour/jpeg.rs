@@ -16,7 +16,7 @@
 //! but transforms only the lowest 4×4 or 2×2 of each block, into planes of
 //! that fraction of the size.
 
-use super::idct::{idct_2x2, idct_4x4, idct_block, idct_dc, idct_dc_n};
+use super::idct::{idct_2x2, idct_4x4, idct_4x4_pair, idct_block, idct_dc, idct_dc_n};
 
 /// What went wrong, in words (the caller adds the JPEG's length).
 pub(super) type JpegResult<T> = Result<T, String>;
@@ -573,7 +573,7 @@ impl JpegDecoder {
         } else {
             restart_interval
         };
-        let mut coef = [0i32; 64];
+        let (mut coef, mut coef_b) = ([0i32; 64], [0i32; 64]);
         let mut segment = 0;
         let mut bits = BitReader::new(&[]);
         let mut pred = [0i32; 3];
@@ -594,6 +594,41 @@ impl JpegDecoder {
                 return Err(format!("entropy data ends before MCU {mcu}"));
             }
             let (mx, my) = (mcu % mcus_x, mcu / mcus_x);
+            if shift == 1 {
+                // At half size, blocks two by two through the paired IDCT:
+                // a 4:2:2 MCU's luma blocks (side by side in the plane),
+                // then its Cb and Cr.
+                let at = (my * y_columns + mx * luma.h) * n;
+                if luma.h == 2 {
+                    let a_ac = coefficients(&mut bits, luma_t, &mut pred[0], &mut coef)?;
+                    let b_ac = coefficients(&mut bits, luma_t, &mut pred[0], &mut coef_b)?;
+                    let rows = pair_4x4(&coef, a_ac, &coef_b, b_ac);
+                    for (r, row) in rows.iter().enumerate() {
+                        let line = at + r * y_columns;
+                        planes.y[line..line + 8].copy_from_slice(row);
+                    }
+                } else {
+                    block(
+                        &mut bits,
+                        luma_t,
+                        &mut pred[0],
+                        &mut coef,
+                        &mut planes.y[at..],
+                        y_columns,
+                        shift,
+                    )?;
+                }
+                let at = (my * c_columns + mx) * n;
+                let a_ac = coefficients(&mut bits, cb_t, &mut pred[1], &mut coef)?;
+                let b_ac = coefficients(&mut bits, cr_t, &mut pred[2], &mut coef_b)?;
+                let rows = pair_4x4(&coef, a_ac, &coef_b, b_ac);
+                for (r, row) in rows.iter().enumerate() {
+                    let line = at + r * c_columns;
+                    planes.cb[line..line + 4].copy_from_slice(&row[..4]);
+                    planes.cr[line..line + 4].copy_from_slice(&row[4..]);
+                }
+                continue;
+            }
             for h in 0..luma.h {
                 let at = (my * y_columns + mx * luma.h + h) * n;
                 block(
@@ -638,13 +673,55 @@ impl JpegDecoder {
 #[inline]
 fn block(
     reader: &mut BitReader,
-    (dc, ac, quant): (&Huffman, &Huffman, &[i32; 64]),
+    tables: (&Huffman, &Huffman, &[i32; 64]),
     pred: &mut i32,
     coef: &mut [i32; 64],
     out: &mut [u8],
     stride: usize,
     shift: u32,
 ) -> JpegResult<()> {
+    let has_ac = coefficients(reader, tables, pred, coef)?;
+    match (shift, has_ac) {
+        (0, true) => idct_block(coef, out, stride),
+        (0, false) => idct_dc(coef[0], out, stride),
+        (1, true) => idct_4x4(coef, out, stride),
+        (_, true) => idct_2x2(coef, out, stride),
+        (_, false) => idct_dc_n(coef[0], out, stride, 8 >> shift),
+    }
+    Ok(())
+}
+
+/// Two blocks' 4×4 samples (1/2 scale) side by side, row `r` of the
+/// result being row `r` of `a`'s then of `b`'s; `*_ac`: whether the
+/// block has AC coefficients (if not, it is filled as [`idct_dc_n`] fills
+/// it, as [`block`] would).
+fn pair_4x4(a: &[i32; 64], a_ac: bool, b: &[i32; 64], b_ac: bool) -> [[u8; 8]; 4] {
+    let mut rows = if a_ac || b_ac {
+        idct_4x4_pair(a, b)
+    } else {
+        [[0; 8]; 4]
+    };
+    for (half, coef, ac) in [(0, a, a_ac), (4, b, b_ac)] {
+        if !ac {
+            let mut fill = [0u8; 1];
+            idct_dc_n(coef[0], &mut fill, 1, 1);
+            for row in &mut rows {
+                row[half..half + 4].fill(fill[0]);
+            }
+        }
+    }
+    rows
+}
+
+/// Huffman-decodes one block's coefficients into `coef` (dequantised,
+/// natural order); whether it has AC coefficients.
+#[inline(always)]
+fn coefficients(
+    reader: &mut BitReader,
+    (dc, ac, quant): (&Huffman, &Huffman, &[i32; 64]),
+    pred: &mut i32,
+    coef: &mut [i32; 64],
+) -> JpegResult<bool> {
     // A local copy, so that the buffer stays in registers.
     let mut local = *reader;
     let bits = &mut local;
@@ -695,14 +772,7 @@ fn block(
     }
     *reader = local;
     coef[0] = dc_value;
-    match (shift, k > 1) {
-        (0, true) => idct_block(coef, out, stride),
-        (0, false) => idct_dc(dc_value, out, stride),
-        (1, true) => idct_4x4(coef, out, stride),
-        (_, true) => idct_2x2(coef, out, stride),
-        (_, false) => idct_dc_n(dc_value, out, stride, 8 >> shift),
-    }
-    Ok(())
+    Ok(k > 1)
 }
 
 /// Frame header: width, height and the components.
