@@ -170,24 +170,25 @@ impl Huffman {
             bits.consume(entry >> 8);
             return Ok(entry & 0xff);
         }
-        self.long_symbol(bits)
+        let (length, symbol) = self.long_symbol(bits.peek())?;
+        bits.consume(length);
+        Ok(symbol)
     }
 
-    /// The next symbol, of a code longer than [`LOOKUP_BITS`] (rare: kept
-    /// out of the block loop).
+    /// The length and symbol of the code longer than [`LOOKUP_BITS`] at
+    /// the top of `peek` (rare: kept out of the block loop, and given the
+    /// bits rather than the reader so that the reader stays in registers).
     #[cold]
     #[inline(never)]
-    fn long_symbol(&self, bits: &mut BitReader) -> JpegResult<u32> {
-        let peek = bits.peek();
+    fn long_symbol(&self, peek: u64) -> JpegResult<(u32, u32)> {
         for length in LOOKUP_BITS + 1..=16 {
             let code = (peek >> (64 - length)) as i32;
             if code <= self.max_code[length as usize] {
-                bits.consume(length);
                 let index = (code + self.delta[length as usize]) as usize;
                 return self
                     .symbols
                     .get(index)
-                    .map(|&s| u32::from(s))
+                    .map(|&s| (length, u32::from(s)))
                     .ok_or_else(|| "bad Huffman code".to_string());
             }
         }
@@ -714,8 +715,11 @@ fn pair_4x4(a: &[i32; 64], a_ac: bool, b: &[i32; 64], b_ac: bool) -> [[u8; 8]; 4
 }
 
 /// Huffman-decodes one block's coefficients into `coef` (dequantised,
-/// natural order); whether it has AC coefficients.
-#[inline(always)]
+/// natural order); whether it has AC coefficients. Not inlined: in a
+/// function of its own the bit reader's state stays in registers (inlined
+/// into the scan loop it was spilled to the stack, each coefficient then
+/// waiting on a store and a reload).
+#[inline(never)]
 fn coefficients(
     reader: &mut BitReader,
     (dc, ac, quant): (&Huffman, &Huffman, &[i32; 64]),
