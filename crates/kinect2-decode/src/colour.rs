@@ -27,12 +27,10 @@
 //! 124, 150, at sharp edges, which a half-size image cannot hold), and
 //! mean 1.2, 1.1, 1.2 (max 39, 29, 47) against the full decode's mean
 //! over each 2×2 group; at quarter size 4.4, 3.9, 4.4 (max 175, 142, 178)
-//! and 1.1, 0.8, 1.0 against its 4×4 means. Saved: part of the IDCT's
-//! cost, not the Huffman decoding, which every coefficient still needs:
-//! the scan's instructions per frame (callgrind, `examples/colour_profile`)
-//! are 59.8 M at full size, 41.9 M at half (its blocks two by two through
-//! an 8-lane IDCT), 40.9 M at quarter; best of 40 frames at load 3.1 on
-//! this 2-core machine, 8.3, 6.1 and 5.7 ms.
+//! and 1.1, 0.8, 1.0 against its 4×4 means. Half rather than quarter:
+//! quarter is coarser than registration's sampling and saves only about
+//! 0.2 ms more, the Huffman decoding (which every coefficient still needs)
+//! being most of what is left.
 //!
 //! Why not `zune-jpeg` (the workspace's JPEG decoder): on the test JPEG it
 //! takes 1.7 × this decoder's time to full-size BGRA in the same run
@@ -41,9 +39,19 @@
 //! being most of it.
 //!
 //! Cost per frame: the Huffman decoding (a 12-bit table gives most AC
-//! coefficients with their extra bits in one lookup) and the IDCT (AVX2,
-//! chosen at run time; blocks with only a DC term filled directly) of
-//! 64 800 blocks; no colour conversion until registration samples.
+//! coefficients with their extra bits in one lookup, the bit reader's
+//! state in registers) and the IDCT (AVX2, chosen at run time; at half
+//! size two blocks per 8-lane transform; blocks with only a DC term filled
+//! directly) of 64 800 blocks; no colour conversion until registration
+//! samples. The scan's instructions per frame (callgrind,
+//! `examples/colour_profile`): 56.5 M at full size, 39.0 M at half,
+//! 36.5 M at quarter. Best of 60 frames in one run (load 2.0, 2 cores
+//! shared): 8.0–8.3 ms full, 5.6–5.9 ms half, 5.4–6.4 ms quarter; `pcs
+//! bench --kinect2-decode` (load 1.75): colour 5.9 ms p50 at half size
+//! beside libfreenect2's TurboJPEG at 9.8 ms (full size). With
+//! registration (3.6 ms) that is 9.5 ms a frame, not yet the 4 ms the
+//! Kinect v2 budget asks for; Huffman decoding is now about half of the
+//! colour time (perf), latency-bound on the code → table → shift chain.
 //!
 //! What it is not: a general JPEG reader. Baseline Huffman JPEGs only
 //! (SOF0/SOF1, 8 bits, one interleaved YCbCr scan, 4:4:4 or 4:2:2,
