@@ -1,12 +1,14 @@
 //! Time to decode the test colour JPEG (`tests/fixtures/colour-scene.jpg`,
 //! 1920 × 1080 4:2:2, 488 kB) and to register it to synthetic depth (seed
-//! 1), and zune-jpeg's decoding of it for comparison. libfreenect2's TurboJPEG decode and `Registration::apply` on the
-//! same inputs: `harness/make-fixtures.sh` prints them; `pcs bench
-//! --kinect2-decode` measures all in one run.
+//! 1), at full size and at the default (half) size, and zune-jpeg's
+//! full-size decoding of it for comparison. libfreenect2's TurboJPEG
+//! decode and `Registration::apply` on the same inputs:
+//! `harness/make-fixtures.sh` prints them; `pcs bench --kinect2-decode`
+//! measures all in one run.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use pcs_kinect2_decode::synthetic::{synthetic_camera_params, synthetic_depth_mm};
-use pcs_kinect2_decode::{ColourDecoder, PIXELS, Registration};
+use pcs_kinect2_decode::{ColourDecoder, ColourScale, PIXELS, Registration};
 
 fn colour(c: &mut Criterion) {
     let jpeg = std::fs::read(concat!(
@@ -14,6 +16,13 @@ fn colour(c: &mut Criterion) {
         "/tests/fixtures/colour-scene.jpg"
     ))
     .expect("the test JPEG");
+    let mut full = ColourDecoder::with_scale(ColourScale::Full);
+    c.bench_function("kinect2 colour decode, full size", |b| {
+        b.iter(|| {
+            full.decode(&jpeg).expect("the test JPEG decodes");
+        })
+    });
+    // The default scale, half size, as registration reads it.
     let mut decoder = ColourDecoder::new();
     c.bench_function("kinect2 colour decode", |b| {
         b.iter(|| {

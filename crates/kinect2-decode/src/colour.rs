@@ -15,7 +15,7 @@
 //! ones, where libjpeg wraps values its SIMD code saturates).
 //!
 //! Scale ([`ColourScale`]): registration samples 512 × 424 depth pixels
-//! across the colour image, about one per 2.7 colour columns, so by
+//! across the colour image, about one per 3 colour columns, so by
 //! default ([`ColourScale::Half`]) the JPEG is decoded at 960 × 540 (JPEG
 //! DCT scaling: each block transformed from its lowest 4×4 coefficients
 //! into 4×4 samples, chroma likewise, the "fancy" upsampling then on the
@@ -230,7 +230,7 @@ pub enum ColourScale {
     /// 1920 × 1080, TurboJPEG's pixels exactly.
     Full,
     /// 960 × 540: still finer than registration's sampling (a depth pixel
-    /// spans about 2.7 colour pixels), so no detail registration could use
+    /// spans about 3 colour pixels), so no detail registration could use
     /// is lost.
     #[default]
     Half,
