@@ -89,8 +89,8 @@ struct Huffman {
     lookup: Box<[u16; 1 << LOOKUP_BITS]>,
     /// By the next [`LOOKUP_BITS`] bits, for AC tables: `total length |
     /// run << 8 | value << 16` of a coefficient whose code and extra bits
-    /// fit in them (run 15 and value 0 for ZRL, run [`EOB_RUN`] for end of block),
-    /// 0 otherwise.
+    /// fit in them (run 15 and value 0 for ZRL, run [`EOB_RUN`] for end of
+    /// block), 0 otherwise.
     fast_ac: Box<[u32; 1 << LOOKUP_BITS]>,
     /// Largest code of each length (−1: none), for longer codes.
     max_code: [i32; 17],
