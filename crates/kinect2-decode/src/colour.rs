@@ -14,22 +14,50 @@
 //! (`tests/colour.rs`; the inputs where the two could part are corrupt
 //! ones, where libjpeg wraps values its SIMD code saturates).
 //!
+//! Scale ([`ColourScale`]): registration samples 512 × 424 depth pixels
+//! across the colour image, about one per 3 colour columns, so by
+//! default ([`ColourScale::Half`]) the JPEG is decoded at 960 × 540 (JPEG
+//! DCT scaling: each block transformed from its lowest 4×4 coefficients
+//! into 4×4 samples, chroma likewise, the "fancy" upsampling then on the
+//! half-size chroma) and a colour pixel (x, y) is read at (x / 2, y / 2).
+//! [`ColourScale::Quarter`] (2×2 per block) and [`ColourScale::Full`]
+//! (TurboJPEG-exact, below) are the other choices. Accuracy on the test
+//! JPEG, per channel B, G, R, against the full decode (`tests/colour.rs`):
+//! at half size, mean abs 3.3, 3.1, 3.3 over all pixels as read (max 146,
+//! 124, 150, at sharp edges, which a half-size image cannot hold), and
+//! mean 1.2, 1.1, 1.2 (max 39, 29, 47) against the full decode's mean
+//! over each 2×2 group; at quarter size 4.4, 3.9, 4.4 (max 175, 142, 178)
+//! and 1.1, 0.8, 1.0 against its 4×4 means. Half rather than quarter:
+//! quarter is coarser than registration's sampling and saves only about
+//! 0.2 ms more, the Huffman decoding (which every coefficient still needs)
+//! being most of what is left.
+//!
 //! Why not `zune-jpeg` (the workspace's JPEG decoder): on the test JPEG it
 //! takes 1.7 × this decoder's time to full-size BGRA in the same run
 //! (`benches/colour.rs`; this decoder is about as fast as TurboJPEG), its
 //! Huffman decoding and its scalar BGRA conversion of all 2 073 600 pixels
 //! being most of it.
 //!
-//! Cost per frame: the Huffman decoding (a 10-bit table gives most AC
-//! coefficients with their extra bits in one lookup) and the IDCT (AVX2,
-//! chosen at run time; blocks with only a DC term filled directly) of
-//! 64 800 blocks; no colour conversion until registration samples.
+//! Cost per frame: the Huffman decoding (a 12-bit table gives most AC
+//! coefficients with their extra bits in one lookup, the bit reader's
+//! state in registers) and the IDCT (AVX2, chosen at run time; at half
+//! size two blocks per 8-lane transform; blocks with only a DC term filled
+//! directly) of 64 800 blocks; no colour conversion until registration
+//! samples. The scan's instructions per frame (callgrind,
+//! `examples/colour_profile`): 56.5 M at full size, 39.0 M at half,
+//! 36.5 M at quarter. Best of 60 frames in one run (load 2.0, 2 cores
+//! shared): 8.0–8.3 ms full, 5.6–5.9 ms half, 5.4–6.4 ms quarter; `pcs
+//! bench --kinect2-decode` (load 1.75): colour 5.9 ms p50 at half size
+//! beside libfreenect2's TurboJPEG at 9.8 ms (full size). With
+//! registration (3.6 ms) that is 9.5 ms a frame, not yet the 4 ms the
+//! Kinect v2 budget asks for; Huffman decoding is now about half of the
+//! colour time (perf), latency-bound on the code → table → shift chain.
 //!
 //! What it is not: a general JPEG reader. Baseline Huffman JPEGs only
 //! (SOF0/SOF1, 8 bits, one interleaved YCbCr scan, 4:4:4 or 4:2:2,
 //! restart markers and omitted Huffman tables as in Motion JPEG allowed);
 //! anything else is an error naming it, and images must be 1920 × 1080.
-//! It does not flip or scale.
+//! It does not flip, and scales only by 1/2 and 1/4.
 
 mod idct;
 mod jpeg;
@@ -57,7 +85,8 @@ pub enum ColourError {
     Pixels { len: usize },
 }
 
-/// One decoded colour frame, 1920 × 1080, in the JPEG's own orientation
+/// One decoded colour frame, 1920 × 1080 (read at full-size coordinates
+/// whatever the scale it was decoded at), in the JPEG's own orientation
 /// (the one libfreenect2's colour frames have).
 ///
 /// A decoded JPEG is kept as its Y, Cb and Cr planes; a pixel is converted
@@ -108,13 +137,16 @@ impl ColourImage {
         match &self.pixels {
             Pixels::Bgrx(p) => ColourRow::Bgrx(&p[y * COLOUR_WIDTH..(y + 1) * COLOUR_WIDTH]),
             Pixels::Planes(p) => {
+                let y = y >> p.shift;
+                let width = p.width.div_ceil(1 << p.shift);
                 let chroma = y * p.c_stride..(y + 1) * p.c_stride;
                 ColourRow::Planes {
-                    y: &p.y[y * p.y_stride..y * p.y_stride + p.width],
+                    y: &p.y[y * p.y_stride..y * p.y_stride + width],
                     cb: &p.cb[chroma.clone()],
                     cr: &p.cr[chroma],
                     half: p.chroma_h == 2,
-                    last: p.width.div_ceil(p.chroma_h) - 1,
+                    last: width.div_ceil(p.chroma_h) - 1,
+                    shift: p.shift,
                 }
             }
         }
@@ -132,6 +164,8 @@ pub(crate) enum ColourRow<'a> {
         half: bool,
         /// Last chroma column.
         last: usize,
+        /// The planes are the image over 2^`shift`.
+        shift: u32,
     },
 }
 
@@ -147,7 +181,9 @@ impl ColourRow<'_> {
                 cr,
                 half,
                 last,
+                shift,
             } => {
+                let x = x >> shift;
                 let (cb, cr) = if half {
                     // libjpeg's "fancy" upsampling: ¾ of the nearer sample
                     // and ¼ of the farther (left for even x, right for
@@ -186,17 +222,59 @@ fn ycbcr_to_bgrx(y: u8, cb: u8, cr: u8) -> [u8; 4] {
     [clamp(b), clamp(g), clamp(r), 255]
 }
 
+/// The size colour JPEGs are decoded at, as a fraction of 1920 × 1080
+/// (JPEG DCT scaling: each 8×8 block transformed from its lowest
+/// coefficients only, into 4×4 or 2×2 samples).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ColourScale {
+    /// 1920 × 1080, TurboJPEG's pixels exactly.
+    Full,
+    /// 960 × 540: still finer than registration's sampling (a depth pixel
+    /// spans about 3 colour pixels), so no detail registration could use
+    /// is lost.
+    #[default]
+    Half,
+    /// 480 × 270: coarser than registration's sampling.
+    Quarter,
+}
+
+impl ColourScale {
+    /// log2 of the size's divisor.
+    fn shift(self) -> u32 {
+        match self {
+            ColourScale::Full => 0,
+            ColourScale::Half => 1,
+            ColourScale::Quarter => 2,
+        }
+    }
+}
+
 /// Decodes colour JPEGs into one reused image.
 #[derive(Debug, Default)]
 pub struct ColourDecoder {
     jpeg: JpegDecoder,
     image: Option<ColourImage>,
+    scale: ColourScale,
 }
 
 impl ColourDecoder {
-    /// A decoder (its 4 MB of planes are allocated on first use).
+    /// A decoder at the default scale, [`ColourScale::Half`] (its planes
+    /// are allocated on first use).
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// A decoder at `scale`.
+    pub fn with_scale(scale: ColourScale) -> Self {
+        Self {
+            scale,
+            ..Self::default()
+        }
+    }
+
+    /// The scale it decodes at.
+    pub fn scale(&self) -> ColourScale {
+        self.scale
     }
 
     /// Decodes one JPEG; the image stays valid until the next call.
@@ -208,7 +286,7 @@ impl ColourDecoder {
             _ => Planes::default(),
         };
         self.jpeg
-            .decode(jpeg, &mut planes)
+            .decode_scaled(jpeg, self.scale.shift(), &mut planes)
             .map_err(|message| ColourError::Jpeg {
                 len: jpeg.len(),
                 message,
@@ -222,5 +300,37 @@ impl ColourDecoder {
         Ok(self.image.insert(ColourImage {
             pixels: Pixels::Planes(planes),
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A JPEG with restart markers (the test JPEG has none) decodes as
+    /// TurboJPEG decodes it, every pixel.
+    #[test]
+    fn restart_markers_decode_as_turbojpeg_decodes_them() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/");
+        let jpeg = std::fs::read(format!("{dir}restart-96x48.jpg")).expect("fixture");
+        let bgr = std::fs::read(format!("{dir}restart-96x48.bgr")).expect("fixture");
+        assert!(jpeg.windows(2).any(|w| w == [0xff, 0xdd]), "has a DRI");
+        let mut planes = Planes::default();
+        JpegDecoder::default()
+            .decode(&jpeg, &mut planes)
+            .expect("decodes");
+        assert_eq!((planes.width, planes.height, planes.chroma_h), (96, 48, 2));
+        let image = ColourImage {
+            pixels: Pixels::Planes(planes),
+        };
+        let mut differ = 0;
+        for y in 0..48 {
+            for x in 0..96 {
+                let p = image.row(y).bgrx(x);
+                let want = &bgr[3 * (y * 96 + x)..3 * (y * 96 + x) + 3];
+                differ += usize::from(p[..3] != *want);
+            }
+        }
+        assert_eq!(differ, 0, "pixels differing from TurboJPEG");
     }
 }

@@ -10,10 +10,13 @@
 //! ones libjpeg's accurate integer IDCT (TurboJPEG's default) gives.
 //!
 //! Cost: one pass to remove the byte stuffing, then per block a Huffman
-//! decode (a 10-bit table gives most AC coefficients with their extra bits
+//! decode (a 12-bit table gives most AC coefficients with their extra bits
 //! in one lookup) and an IDCT (skipped for blocks with only a DC term).
+//! Decoding at 1/2 or 1/4 scale still Huffman-decodes every coefficient
+//! but transforms only the lowest 4×4 or 2×2 of each block, into planes of
+//! that fraction of the size.
 
-use super::idct::{idct_block, idct_dc};
+use super::idct::{idct_2x2, idct_4x4, idct_4x4_pair, idct_block, idct_dc, idct_dc_n};
 
 /// What went wrong, in words (the caller adds the JPEG's length).
 pub(super) type JpegResult<T> = Result<T, String>;
@@ -25,8 +28,10 @@ const NATURAL_ORDER: [u8; 64] = [
     52, 45, 38, 31, 39, 46, 53, 60, 61, 54, 47, 55, 62, 63,
 ];
 
-/// Bits of the Huffman lookup tables.
-const LOOKUP_BITS: u32 = 10;
+/// Bits of the Huffman lookup tables: 12 (16 kB per AC table, in L1)
+/// takes about 7 % fewer instructions than 10 on the test JPEG, more
+/// coefficients' code and extra bits fitting.
+const LOOKUP_BITS: u32 = 12;
 /// `FastAc` run value meaning end of block.
 const EOB_RUN: u32 = 0xff;
 /// Zero bytes after each entropy-coded segment, so the bit reader can load
@@ -79,15 +84,15 @@ const STD_AC_CHROMA: ([u8; 16], &[u8]) = (
 /// One Huffman table, canonical codes.
 #[derive(Debug, Clone)]
 struct Huffman {
-    /// By the next 10 bits: `length << 8 | symbol` of a code of at most 10
-    /// bits, 0 for a longer code.
-    lookup: Vec<u16>,
-    /// By the next 10 bits, for AC tables: `total length | run << 8 |
-    /// value << 16` of a coefficient whose code and extra bits fit in 10
-    /// bits (run 15 and value 0 for ZRL, run [`EOB_RUN`] for end of block),
-    /// 0 otherwise.
-    fast_ac: Vec<u32>,
-    /// Largest code of each length (−1: none), for codes longer than 10.
+    /// By the next [`LOOKUP_BITS`] bits: `length << 8 | symbol` of a code
+    /// of at most that many bits, 0 for a longer code.
+    lookup: Box<[u16; 1 << LOOKUP_BITS]>,
+    /// By the next [`LOOKUP_BITS`] bits, for AC tables: `total length |
+    /// run << 8 | value << 16` of a coefficient whose code and extra bits
+    /// fit in them (run 15 and value 0 for ZRL, run [`EOB_RUN`] for end of
+    /// block), 0 otherwise.
+    fast_ac: Box<[u32; 1 << LOOKUP_BITS]>,
+    /// Largest code of each length (−1: none), for longer codes.
     max_code: [i32; 17],
     /// Symbol index minus code, per length.
     delta: [i32; 17],
@@ -103,7 +108,7 @@ impl Huffman {
                 symbols.len()
             ));
         }
-        let mut lookup = vec![0u16; 1 << LOOKUP_BITS];
+        let mut lookup = Box::new([0u16; 1 << LOOKUP_BITS]);
         let mut max_code = [-1i32; 17];
         let mut delta = [0i32; 17];
         let (mut code, mut index) = (0u32, 0usize);
@@ -128,7 +133,7 @@ impl Huffman {
             }
             code <<= 1;
         }
-        let mut fast_ac = vec![0u32; 1 << LOOKUP_BITS];
+        let mut fast_ac = Box::new([0u32; 1 << LOOKUP_BITS]);
         for (bits, slot) in fast_ac.iter_mut().enumerate() {
             let entry = u32::from(lookup[bits]);
             if entry == 0 {
@@ -157,25 +162,33 @@ impl Huffman {
         })
     }
 
-    /// The next symbol.
-    #[inline]
+    /// The next symbol (at most 16 bits: the caller has refilled).
+    #[inline(always)]
     fn symbol(&self, bits: &mut BitReader) -> JpegResult<u32> {
-        bits.refill();
-        let peek = bits.peek();
-        let entry = u32::from(self.lookup[(peek >> (64 - LOOKUP_BITS)) as usize]);
+        let entry = u32::from(self.lookup[(bits.peek() >> (64 - LOOKUP_BITS)) as usize]);
         if entry != 0 {
             bits.consume(entry >> 8);
             return Ok(entry & 0xff);
         }
+        let (length, symbol) = self.long_symbol(bits.peek())?;
+        bits.consume(length);
+        Ok(symbol)
+    }
+
+    /// The length and symbol of the code longer than [`LOOKUP_BITS`] at
+    /// the top of `peek` (rare: kept out of the block loop, and given the
+    /// bits rather than the reader so that the reader stays in registers).
+    #[cold]
+    #[inline(never)]
+    fn long_symbol(&self, peek: u64) -> JpegResult<(u32, u32)> {
         for length in LOOKUP_BITS + 1..=16 {
             let code = (peek >> (64 - length)) as i32;
             if code <= self.max_code[length as usize] {
-                bits.consume(length);
                 let index = (code + self.delta[length as usize]) as usize;
                 return self
                     .symbols
                     .get(index)
-                    .map(|&s| u32::from(s))
+                    .map(|&s| (length, u32::from(s)))
                     .ok_or_else(|| "bad Huffman code".to_string());
             }
         }
@@ -197,7 +210,9 @@ fn extend(v: u32, size: u32) -> i32 {
 
 /// Reads bits MSB first from unstuffed entropy-coded data with
 /// [`PADDING`] zero bytes after it, through a 64-bit buffer (the next bits
-/// at its top) refilled 4 bytes at a time.
+/// at its top) topped up by 8-byte loads, so one refill covers a code and
+/// its extra bits, DC or AC.
+#[derive(Clone, Copy)]
 struct BitReader<'a> {
     data: &'a [u8],
     /// Next byte of `data` to load into `buffer`.
@@ -222,18 +237,29 @@ impl<'a> BitReader<'a> {
         8 * self.next - self.count as usize
     }
 
-    /// At least 32 valid bits, enough for a code and its extra bits.
+    /// At least 32 valid bits: enough for a Huffman code (≤ 16 bits) and
+    /// its extra bits (≤ 15); when below, one 8-byte load tops the buffer
+    /// up to at least 56. The load also ORs in the bits of the next, partly
+    /// taken byte, which the next refill ORs in again, the same. Past the
+    /// data (a truncated segment) the bits are zeros; the caller notices
+    /// from [`BitReader::position`].
     #[inline(always)]
     fn refill(&mut self) {
-        if self.count < 32 {
-            let word = match self.data.get(self.next..self.next + 4) {
-                Some(b) => u32::from_be_bytes([b[0], b[1], b[2], b[3]]),
-                None => 0,
-            };
-            self.buffer |= u64::from(word) << (32 - self.count);
-            self.next += 4;
-            self.count += 32;
+        if self.count >= 32 {
+            return;
         }
+        let word = match self
+            .data
+            .get(self.next..)
+            .and_then(|d| d.first_chunk::<8>())
+        {
+            Some(b) => u64::from_be_bytes(*b),
+            None => 0,
+        };
+        self.buffer |= word >> self.count;
+        let bytes = (63 - self.count) >> 3;
+        self.next += bytes as usize;
+        self.count += 8 * bytes;
     }
 
     /// The next bits, the first in the top bit (at least 32 valid after
@@ -249,13 +275,13 @@ impl<'a> BitReader<'a> {
         self.count -= n;
     }
 
-    /// The signed value of the next `size` (≤ 16) bits.
+    /// The signed value of the next `size` (≤ 16) bits (the caller has
+    /// refilled).
     #[inline(always)]
     fn receive(&mut self, size: u32) -> i32 {
         if size == 0 {
             return 0;
         }
-        self.refill();
         let v = (self.buffer >> (64 - size)) as u32;
         self.consume(size);
         extend(v, size)
@@ -273,13 +299,16 @@ struct Component {
     ac_table: usize,
 }
 
-/// The decoded planes: Y at full size, Cb and Cr at `1 / chroma_h` of
-/// the width, each covering whole MCUs (the image is their top left),
-/// row-major.
+/// The decoded planes: Y at the image's size over 2^`shift`, Cb and Cr at
+/// `1 / chroma_h` of Y's width, each covering whole MCUs (the image is
+/// their top left), row-major.
 #[derive(Debug, Clone, Default)]
 pub(super) struct Planes {
+    /// The image's size (pixels), not the planes'.
     pub width: usize,
     pub height: usize,
+    /// The planes are the image scaled by 1 / 2^`shift` (0, 1 or 2).
+    pub shift: u32,
     /// Luma's horizontal sampling factor over chroma's (1 or 2).
     pub chroma_h: usize,
     pub y_stride: usize,
@@ -321,8 +350,21 @@ fn be16(data: &[u8], at: usize) -> JpegResult<usize> {
 }
 
 impl JpegDecoder {
-    /// Decodes `jpeg` into `planes` (resized as needed).
+    /// Decodes `jpeg` into `planes` (resized as needed) at full size.
+    #[cfg(test)]
     pub fn decode(&mut self, jpeg: &[u8], planes: &mut Planes) -> JpegResult<()> {
+        self.decode_scaled(jpeg, 0, planes)
+    }
+
+    /// Decodes `jpeg` into `planes` (resized as needed) at 1 / 2^`shift`
+    /// (`shift` ≤ 2) of its size.
+    pub fn decode_scaled(
+        &mut self,
+        jpeg: &[u8],
+        shift: u32,
+        planes: &mut Planes,
+    ) -> JpegResult<()> {
+        debug_assert!(shift <= 2);
         if jpeg.get(..2) != Some(&[0xff, 0xd8]) {
             return Err("no start-of-image marker".to_string());
         }
@@ -369,6 +411,7 @@ impl JpegDecoder {
                     self.fill_missing_tables(&components)?;
                     let entropy_start = at + 2 + length;
                     self.unstuff(&jpeg[entropy_start..]);
+                    planes.shift = shift;
                     return self.decode_scan(&components, width, height, restart_interval, planes);
                 }
                 0xd9 => return Err("end of image before the scan".to_string()),
@@ -496,11 +539,14 @@ impl JpegDecoder {
                 luma.h, luma.v, cb.h, cb.v, cr.h, cr.v
             ));
         }
+        let shift = planes.shift;
+        // Samples per block side in the planes.
+        let n = 8 >> shift;
         let mcu_width = 8 * luma.h;
         let (mcus_x, mcus_y) = (width.div_ceil(mcu_width), height.div_ceil(8));
         // Planes cover whole MCUs; the image is their top-left part.
-        let (y_columns, c_columns) = (mcus_x * mcu_width, mcus_x * 8);
-        let rows = mcus_y * 8;
+        let (y_columns, c_columns) = (mcus_x * luma.h * n, mcus_x * n);
+        let rows = mcus_y * n;
         planes.width = width;
         planes.height = height;
         planes.chroma_h = luma.h;
@@ -528,7 +574,7 @@ impl JpegDecoder {
         } else {
             restart_interval
         };
-        let mut coef = [0i32; 64];
+        let (mut coef, mut coef_b) = ([0i32; 64], [0i32; 64]);
         let mut segment = 0;
         let mut bits = BitReader::new(&[]);
         let mut pred = [0i32; 3];
@@ -549,8 +595,43 @@ impl JpegDecoder {
                 return Err(format!("entropy data ends before MCU {mcu}"));
             }
             let (mx, my) = (mcu % mcus_x, mcu / mcus_x);
+            if shift == 1 {
+                // At half size, blocks two by two through the paired IDCT:
+                // a 4:2:2 MCU's luma blocks (side by side in the plane),
+                // then its Cb and Cr.
+                let at = (my * y_columns + mx * luma.h) * n;
+                if luma.h == 2 {
+                    let a_ac = coefficients(&mut bits, luma_t, &mut pred[0], &mut coef)?;
+                    let b_ac = coefficients(&mut bits, luma_t, &mut pred[0], &mut coef_b)?;
+                    let rows = pair_4x4(&coef, a_ac, &coef_b, b_ac);
+                    for (r, row) in rows.iter().enumerate() {
+                        let line = at + r * y_columns;
+                        planes.y[line..line + 8].copy_from_slice(row);
+                    }
+                } else {
+                    block(
+                        &mut bits,
+                        luma_t,
+                        &mut pred[0],
+                        &mut coef,
+                        &mut planes.y[at..],
+                        y_columns,
+                        shift,
+                    )?;
+                }
+                let at = (my * c_columns + mx) * n;
+                let a_ac = coefficients(&mut bits, cb_t, &mut pred[1], &mut coef)?;
+                let b_ac = coefficients(&mut bits, cr_t, &mut pred[2], &mut coef_b)?;
+                let rows = pair_4x4(&coef, a_ac, &coef_b, b_ac);
+                for (r, row) in rows.iter().enumerate() {
+                    let line = at + r * c_columns;
+                    planes.cb[line..line + 4].copy_from_slice(&row[..4]);
+                    planes.cr[line..line + 4].copy_from_slice(&row[4..]);
+                }
+                continue;
+            }
             for h in 0..luma.h {
-                let at = my * 8 * y_columns + mx * mcu_width + 8 * h;
+                let at = (my * y_columns + mx * luma.h + h) * n;
                 block(
                     &mut bits,
                     luma_t,
@@ -558,9 +639,10 @@ impl JpegDecoder {
                     &mut coef,
                     &mut planes.y[at..],
                     y_columns,
+                    shift,
                 )?;
             }
-            let at = my * 8 * c_columns + mx * 8;
+            let at = (my * c_columns + mx) * n;
             block(
                 &mut bits,
                 cb_t,
@@ -568,6 +650,7 @@ impl JpegDecoder {
                 &mut coef,
                 &mut planes.cb[at..],
                 c_columns,
+                shift,
             )?;
             block(
                 &mut bits,
@@ -576,6 +659,7 @@ impl JpegDecoder {
                 &mut coef,
                 &mut planes.cr[at..],
                 c_columns,
+                shift,
             )?;
         }
         if bits.position() > 8 * segment_end {
@@ -585,17 +669,67 @@ impl JpegDecoder {
     }
 }
 
-/// Decodes one block and writes its 8×8 samples at `out`, rows `stride`
-/// apart.
+/// Decodes one block and writes its samples (8×8 over 2^`shift`) at
+/// `out`, rows `stride` apart.
 #[inline]
 fn block(
-    bits: &mut BitReader,
-    (dc, ac, quant): (&Huffman, &Huffman, &[i32; 64]),
+    reader: &mut BitReader,
+    tables: (&Huffman, &Huffman, &[i32; 64]),
     pred: &mut i32,
     coef: &mut [i32; 64],
     out: &mut [u8],
     stride: usize,
+    shift: u32,
 ) -> JpegResult<()> {
+    let has_ac = coefficients(reader, tables, pred, coef)?;
+    match (shift, has_ac) {
+        (0, true) => idct_block(coef, out, stride),
+        (0, false) => idct_dc(coef[0], out, stride),
+        (1, true) => idct_4x4(coef, out, stride),
+        (_, true) => idct_2x2(coef, out, stride),
+        (_, false) => idct_dc_n(coef[0], out, stride, 8 >> shift),
+    }
+    Ok(())
+}
+
+/// Two blocks' 4×4 samples (1/2 scale) side by side, row `r` of the
+/// result being row `r` of `a`'s then of `b`'s; `*_ac`: whether the
+/// block has AC coefficients (if not, it is filled as [`idct_dc_n`] fills
+/// it, as [`block`] would).
+fn pair_4x4(a: &[i32; 64], a_ac: bool, b: &[i32; 64], b_ac: bool) -> [[u8; 8]; 4] {
+    let mut rows = if a_ac || b_ac {
+        idct_4x4_pair(a, b)
+    } else {
+        [[0; 8]; 4]
+    };
+    for (half, coef, ac) in [(0, a, a_ac), (4, b, b_ac)] {
+        if !ac {
+            let mut fill = [0u8; 1];
+            idct_dc_n(coef[0], &mut fill, 1, 1);
+            for row in &mut rows {
+                row[half..half + 4].fill(fill[0]);
+            }
+        }
+    }
+    rows
+}
+
+/// Huffman-decodes one block's coefficients into `coef` (dequantised,
+/// natural order); whether it has AC coefficients. Not inlined: in a
+/// function of its own the bit reader's state stays in registers (inlined
+/// into the scan loop it was spilled to the stack, each coefficient then
+/// waiting on a store and a reload).
+#[inline(never)]
+fn coefficients(
+    reader: &mut BitReader,
+    (dc, ac, quant): (&Huffman, &Huffman, &[i32; 64]),
+    pred: &mut i32,
+    coef: &mut [i32; 64],
+) -> JpegResult<bool> {
+    // A local copy, so that the buffer stays in registers.
+    let mut local = *reader;
+    let bits = &mut local;
+    bits.refill();
     let size = dc.symbol(bits)?;
     if size > 11 {
         return Err(format!("DC difference of {size} bits"));
@@ -640,13 +774,9 @@ fn block(
             break;
         }
     }
-    if k > 1 {
-        coef[0] = dc_value;
-        idct_block(coef, out, stride);
-    } else {
-        idct_dc(dc_value, out, stride);
-    }
-    Ok(())
+    *reader = local;
+    coef[0] = dc_value;
+    Ok(k > 1)
 }
 
 /// Frame header: width, height and the components.
