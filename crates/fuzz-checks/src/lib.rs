@@ -2,7 +2,7 @@
 //!
 //! This crate is for: one function per target of `crates/fuzz` (named after
 //! it: [`wire_decode`], [`reassembler`], [`recording`], [`pcd`], [`ply`],
-//! [`calibration`], [`crop_config`]) that feeds one input to the code under
+//! [`calibration`], [`crop_config`], [`kinect2_jpeg`]) that feeds one input to the code under
 //! test and asserts what must hold, so the cargo-fuzz targets and the
 //! crates' `mass_fuzz` tests (which run on machines without cargo-fuzz)
 //! check exactly the same; and [`replay_corpus`] and [`check_seed_corpus`],
@@ -13,7 +13,7 @@
 //! program: it is never published and nothing outside tests and fuzzing
 //! depends on it. A check panics to report a failure, as both callers want.
 //!
-//! Each crate checked is a feature (`wire`, `formats`, `geometry`; all on by
+//! Each crate checked is a feature (`wire`, `formats`, `geometry`, `kinect2`; all on by
 //! default), so a crate's tests build only what they check.
 
 #![forbid(unsafe_code)]
@@ -24,6 +24,8 @@ use std::path::{Path, PathBuf};
 mod formats;
 #[cfg(feature = "geometry")]
 mod geometry;
+#[cfg(feature = "kinect2")]
+mod kinect2;
 #[cfg(feature = "wire")]
 mod wire;
 
@@ -31,6 +33,8 @@ mod wire;
 pub use formats::{pcd, ply, recording};
 #[cfg(feature = "geometry")]
 pub use geometry::{calibration, crop_box, crop_config};
+#[cfg(feature = "kinect2")]
+pub use kinect2::kinect2_jpeg;
 #[cfg(feature = "wire")]
 pub use wire::{
     FUZZ_KEY, REASSEMBLER_INCOMPLETE_TIMEOUT, parity_repair, reassembler, wire_decode,
