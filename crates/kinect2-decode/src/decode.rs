@@ -25,8 +25,9 @@
 //! the compiler never fuses unasked.
 //!
 //! Cost, one frame on this project's development machine (AMD EPYC, one
-//! core of two): about 59 million instructions (callgrind; 75 million
-//! before the rework that brought the figures here). `pcs bench
+//! core of two): about 56 million instructions (callgrind; 75 million
+//! before the rework that brought the wall-clock figures here, 59 when
+//! they were measured). `pcs bench
 //! --kinect2-decode --cores 1` with one other build running (load 1.5 on
 //! the two cores): p50 9.4–10.7 ms, where the version before the rework
 //! took 14.2–16.3 ms in the same conditions (0.59–0.68 of it) and
@@ -34,9 +35,10 @@
 //! where that version took 12.1 ms, about 7–8 ms. The bilateral filter is
 //! about half of it, the measurement (bound partly by the 7 MB of tables
 //! and packet a frame streams in) a quarter, the unwrapping a sixth. The
-//! SSE4.1 and baseline builds vectorise far less (336 and 378 million
-//! instructions, about four times the time), as before the rework (350
-//! million for SSE4.1): the compiler leaves most of their loops scalar.
+//! SSE4.1 build takes 111 million instructions (4 lanes where AVX2 has
+//! 8), the baseline (SSE2) 136 million; both took 336 and 378 million
+//! while their loops stayed scalar, for want of masked loads
+//! ([`crate::fastmath::pick`] says why).
 
 use std::ops::Range;
 
@@ -613,14 +615,14 @@ fn measure_rows(
             let (ua, ub) = (&mut s.unit_a[k][r], &mut s.unit_b[k][r]);
             for x in 0..WIDTH {
                 let valid = 0.0 < z[x];
-                let saturated = m0[x] == SATURATED || m1[x] == SATURATED || m2[x] == SATURATED;
+                let saturated = (m0[x] == SATURATED) | (m1[x] == SATURATED) | (m2[x] == SATURATED);
                 let rot_a = m0[x] + THETA_COS[1] * m1[x] + THETA_COS[2] * m2[x];
                 let rot_b = THETA_SIN[1] * m1[x] + THETA_SIN[2] * m2[x];
                 let va = c[x] * rot_a - sn[x] * rot_b;
                 let vb = -(sn[x] * rot_a + c[x] * rot_b);
                 let norm2 = va * va + vb * vb;
                 let norm = norm2.sqrt();
-                let good = valid && !saturated;
+                let good = valid & !saturated;
                 a[x] = pick(good, va, 0.0);
                 b[x] = pick(good, vb, 0.0);
                 amp[x] = pick(valid, pick(saturated, 65535.0, norm * AB_MULTIPLIER), 0.0);
@@ -879,7 +881,7 @@ fn bilateral_rows(
             out_a[i] = pick(has, a_acc * inv, 0.0);
             out_b[i] = pick(has, b_acc * inv, 0.0);
             let pass = dist_acc < JOINT_BILATERAL_MAX_EDGE;
-            out_ok[i] = pick(pass && (first || out_ok[i] == 1.0), 1.0, 0.0);
+            out_ok[i] = pick(pass & (first | (out_ok[i] == 1.0)), 1.0, 0.0);
         }
         *fa_inner = out_a;
         *fb_inner = out_b;
@@ -966,7 +968,7 @@ fn phase_amplitude(a: f32, b: f32, scale: f32) -> (f32, f32) {
 fn unwrapped_phase(t0: f32, t1: f32, t2: f32, i0: f32, i1: f32, i2: f32, sum: f32) -> f32 {
     let ir_min = cmin(cmin(i0, i1), i2);
     let ir_max = cmax(cmax(i0, i1), i2);
-    let rejected = ir_min < INDIVIDUAL_AB_THRESHOLD || sum < AB_THRESHOLD;
+    let rejected = (ir_min < INDIVIDUAL_AB_THRESHOLD) | (sum < AB_THRESHOLD);
 
     let t5 = ((t1 - t0) * 0.333_333 + 0.5).floor() * 3.0 + t0;
     let mut t3 = -t2 + t5;
@@ -976,7 +978,7 @@ fn unwrapped_phase(t0: f32, t1: f32, t2: f32, i0: f32, i1: f32, i2: f32, sum: f3
     let f2 = pick(positive, 0.5, -0.5);
     t3 *= f2;
     t3 = (t3 - t3.floor()) * f1;
-    let c2 = 0.5 < t3.abs() && t3.abs() < 1.5;
+    let c2 = (0.5 < t3.abs()) & (t3.abs() < 1.5);
     let mut t6 = pick(c2, t5 + 15.0, t5);
     let mut t7 = pick(c2, t1 + 15.0, t1);
     let mut t8 = (((-t2 + t6) * 0.5 + 0.5).floor() * 2.0 + t2) * 0.5;
@@ -1021,7 +1023,7 @@ fn depth_mm(phase: f32, z: f32, x: f32) -> f32 {
     // phase_offset is 0: `phase + 0` is `phase`.
     let depth_linear = z * phase;
     let max_depth = phase * UNAMBIGUOUS_DIST * 2.0;
-    let fit = 0.0 < depth_linear && 0.0 < max_depth;
+    let fit = (0.0 < depth_linear) & (0.0 < max_depth);
     let d = max_depth * max_depth * 8192.0;
     let depth_fit = depth_linear * d / (d - depth_linear * (x * 90.0));
     let depth_fit = pick(depth_fit < 0.0, 0.0, depth_fit);
@@ -1058,7 +1060,7 @@ fn edge_aware_rows(
         let r = &raw[y % RING];
         if y == 0 || y == HEIGHT - 1 {
             for x in 0..WIDTH {
-                let in_range = r[x] >= min_depth_mm && r[x] <= max_depth_mm;
+                let in_range = (r[x] >= min_depth_mm) & (r[x] <= max_depth_mm);
                 out[x] = pick(in_range, r[x], 0.0);
             }
             continue;
@@ -1102,17 +1104,17 @@ fn edge_aware_rows(
             let to_hi = (d - hi).abs();
             let avg = (to_lo + to_hi) * 0.5;
             let most = cmax(to_lo, to_hi);
-            let flying = 0.0 < d
-                && spread
-                && EDGE_CLOSE_DELTA_THRESHOLD < to_lo
-                && EDGE_FAR_DELTA_THRESHOLD < to_hi
-                && EDGE_MAX_DELTA_THRESHOLD < most
-                && EDGE_AVG_DELTA_THRESHOLD < avg;
-            let in_range = d >= min_depth_mm && d <= max_depth_mm;
-            out_inner[i] = pick(in_range && !flying && ok[i] == 1.0, d, 0.0);
+            let flying = (0.0 < d)
+                & spread
+                & (EDGE_CLOSE_DELTA_THRESHOLD < to_lo)
+                & (EDGE_FAR_DELTA_THRESHOLD < to_hi)
+                & (EDGE_MAX_DELTA_THRESHOLD < most)
+                & (EDGE_AVG_DELTA_THRESHOLD < avg);
+            let in_range = (d >= min_depth_mm) & (d <= max_depth_mm);
+            out_inner[i] = pick(in_range & !flying & (ok[i] == 1.0), d, 0.0);
         }
         for x in [0, WIDTH - 1] {
-            let in_range = r[x] >= min_depth_mm && r[x] <= max_depth_mm;
+            let in_range = (r[x] >= min_depth_mm) & (r[x] <= max_depth_mm);
             out[x] = pick(in_range, r[x], 0.0);
         }
     }

@@ -14,9 +14,16 @@
 use std::f32::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
 /// `a` if `c`, else `b`: a select the compiler turns into a blend.
+///
+/// `select_unpredictable`, not `if`: an `if` is a branch until LLVM folds
+/// it, and before that it may sink the computation of `a` (loads
+/// included) into the taken side. The loop vectoriser then needs masked
+/// loads, which AVX has and SSE4.1 lacks: the SSE4.1 build stayed scalar.
+/// Callers combine conditions with `&` and `|` for the same reason (`&&`
+/// and `||` branch, and make the loads after them conditional).
 #[inline(always)]
 pub fn pick(c: bool, a: f32, b: f32) -> f32 {
-    if c { a } else { b }
+    std::hint::select_unpredictable(c, a, b)
 }
 
 /// `std::min(a, b)` of C++: `b < a ? b : a` (which NaN survives, unlike
