@@ -32,13 +32,17 @@
 //! the two cores): p50 9.4–10.7 ms, where the version before the rework
 //! took 14.2–16.3 ms in the same conditions (0.59–0.68 of it) and
 //! libfreenect2's CPU processor about 115 ms; scaled to a quiet core,
-//! where that version took 12.1 ms, about 7–8 ms. The bilateral filter is
-//! about half of it, the measurement (bound partly by the 7 MB of tables
-//! and packet a frame streams in) a quarter, the unwrapping a sixth. The
-//! SSE4.1 build takes 111 million instructions (4 lanes where AVX2 has
-//! 8), the baseline (SSE2) 136 million; both took 336 and 378 million
-//! while their loops stayed scalar, for want of masked loads
-//! ([`crate::fastmath::pick`] says why).
+//! where that version took 12.1 ms, about 7–8 ms. Of the instructions
+//! the bilateral filter takes 44 %, the measurement (bound partly by the
+//! 7 MB of tables and packet a frame streams in) 30 %, the unwrapping 18 %,
+//! the edge-aware filter 8 %. The SSE4.1 build takes 111 million (4 lanes
+//! where AVX2 has 8: each filter and the unwrapping 2.2–2.3 times AVX2's,
+//! the measurement 1.4, its unpacking scalar in both), the baseline (SSE2,
+//! which has no vector floor: the unwrapping calls compiler-builtins'
+//! `floorf`) 136 million; they took 336 and 378 million while their loops
+//! stayed scalar for want of masked loads ([`crate::fastmath::pick`] says
+//! why). `passes 30 sse4.1` (load 5.6 on
+//! the two cores): p50 22 ms, where the scalar version took 62 ms.
 
 use std::ops::Range;
 
@@ -766,10 +770,10 @@ fn pair_row(pairs: &PairRows, which: usize, column: usize) -> &[f32; INNER] {
 /// Why this way: libfreenect2's weights and order of summation, on
 /// precomputed unit vectors and pair values ([`pair_weights`]: each
 /// exponential serves two pixels); the exponential is [`exp2`] (no libm
-/// call), so the 8 neighbours of 8 pixels go at once; the inputs read
-/// through five row pointers ([`MeasuredRow`], [`PairRows`]), which the
-/// registers hold. Cost: 4 exponentials and ~120 flops per pixel per
-/// frequency, half of the decoder.
+/// call), so the 8 neighbours of 8 pixels (4 with SSE) go at once; the
+/// inputs read through five row pointers ([`MeasuredRow`],
+/// [`PairRows`]), which the registers hold. Cost: 4 exponentials and ~120
+/// flops per pixel per frequency, 44 % of the decoder's instructions.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn bilateral_rows(
@@ -909,10 +913,10 @@ kernel!(unwrap, unwrap_rows, (a: &[Plane; 3], b: &[Plane; 3], x_table: &Plane, z
 ///
 /// Why this way: libfreenect2's unwrapping (from the device's own
 /// shader) step for step, branch-free: both sides of every choice are
-/// computed and selected, so 8 pixels go at once; all in f32 (C++
-/// computes some steps in double, which would halve the lanes). Cost: 3
-/// atan2 (a division each), 3 square roots, 1 log, 1 exp2, 4 floors, a
-/// division and ~150 flops per pixel.
+/// computed and selected, so 8 pixels (4 with SSE) go at once; all in
+/// f32 (C++ computes some steps in double, which would halve the lanes).
+/// Cost: 3 atan2 (a division each), 3 square roots, 1 log, 1 exp2, 4
+/// floors, a division and ~150 flops per pixel.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn unwrap_rows(
