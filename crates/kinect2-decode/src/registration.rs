@@ -154,8 +154,10 @@ struct Scratch {
     colour_column: Vec<i32>,
     /// Per pixel of `by_row`, its depth.
     z: Vec<f32>,
-    /// The nearest depth mapped to each colour pixel of 3 colour rows.
-    ring: Vec<f32>,
+    /// The nearest depth mapped to each colour pixel of 3 colour rows,
+    /// by column, row r in lane r % 3 (lane 3 stays INFINITY): a window's
+    /// 15 values are then 5 adjacent 4-lane vectors.
+    ring: Vec<[f32; 4]>,
     /// The general path's: per depth pixel, the colour pixel's linear
     /// index, or -1.
     colour_index: Vec<i32>,
@@ -334,29 +336,34 @@ impl Registration {
             }
         }
         // Per colour row, the nearest depth mapped to each colour pixel
-        // (3 rows in turn: r − 1, r, r + 1), one scalar store per pixel;
-        // a pixel of row r then reads its window's 15 from them (no
-        // overlapping read-modify-writes, which stall store forwarding).
-        s.ring.resize(3 * COLOUR_WIDTH, f32::INFINITY);
-        s.ring.fill(f32::INFINITY);
+        // (3 rows in turn: r − 1, r, r + 1, in the lanes of `ring`); a
+        // pixel of row r then reads its window from them. A lane is
+        // cleared by resetting only the columns its previous row wrote
+        // (about 1 in 10), not the whole row.
+        s.ring.clear();
+        s.ring.resize(COLOUR_WIDTH, [f32::INFINITY; 4]);
         let range = |r: usize| self.row_start[r] as usize..self.row_start[r + 1] as usize;
-        let nearest = |ring: &mut [f32], r: usize| {
-            let slot = &mut ring[(r % 3) * COLOUR_WIDTH..(r % 3 + 1) * COLOUR_WIDTH];
-            slot.fill(f32::INFINITY);
+        let nearest = |ring: &mut [[f32; 4]], r: usize| {
+            let lane = r % 3;
+            if r >= 3 {
+                for &column in &s.colour_column[range(r - 3)] {
+                    if let Some(v) = usize::try_from(column).ok().and_then(|c| ring.get_mut(c)) {
+                        v[lane] = f32::INFINITY;
+                    }
+                }
+            }
             if r < COLOUR_HEIGHT {
                 for (&column, &z) in s.colour_column[range(r)].iter().zip(&s.z[range(r)]) {
-                    if let Ok(column) = usize::try_from(column) {
-                        let v = &mut slot[column];
-                        *v = if z < *v { z } else { *v };
+                    if let Some(v) = usize::try_from(column).ok().and_then(|c| ring.get_mut(c)) {
+                        v[lane] = if z < v[lane] { z } else { v[lane] };
                     }
                 }
             }
         };
         nearest(&mut s.ring, 0);
         for r in 0..COLOUR_HEIGHT {
-            // Rows r − 1 (for r = 0 the slot of row 2, still all
-            // INFINITY) and r are in their slots; row r + 1 takes row
-            // r − 2's.
+            // Rows r − 1 (for r = 0 lane 2, still all INFINITY) and r are
+            // in; row r + 1 takes row r − 2's lane.
             nearest(&mut s.ring, r + 1);
             let row = colour.row(r);
             let r = range(r);
@@ -425,20 +432,28 @@ impl Registration {
 
 /// The nearest depth in the occlusion filter's window (3 rows, ±2
 /// columns) around `column` (2..1918, where the row path's pixels map):
-/// 15 reads from the 3 rows of `ring`, which are in L1.
+/// the lane-wise minimum of the 5 columns of `ring` (in L1), then of its
+/// lanes.
 #[inline(always)]
-fn window_minimum(ring: &[f32], column: usize) -> f32 {
+fn window_minimum(ring: &[[f32; 4]], column: usize) -> f32 {
     let min = |a: f32, b: f32| if a < b { a } else { b };
-    let mut m = f32::INFINITY;
-    for slot in ring.chunks_exact(COLOUR_WIDTH) {
-        if let Some(w) = slot
-            .get(column - FILTER_HALF_WIDTH..)
-            .and_then(|w| w.first_chunk::<{ 2 * FILTER_HALF_WIDTH + 1 }>())
-        {
-            m = min(m, min(min(min(w[0], w[1]), min(w[2], w[3])), w[4]));
-        }
-    }
-    m
+    let Some(w) = ring
+        .get(column - FILTER_HALF_WIDTH..)
+        .and_then(|w| w.first_chunk::<{ 2 * FILTER_HALF_WIDTH + 1 }>())
+    else {
+        return f32::INFINITY;
+    };
+    let lanes = |a: [f32; 4], b: [f32; 4]| {
+        [
+            min(a[0], b[0]),
+            min(a[1], b[1]),
+            min(a[2], b[2]),
+            min(a[3], b[3]),
+        ]
+    };
+    let m = lanes(lanes(lanes(w[0], w[1]), lanes(w[2], w[3])), w[4]);
+    let m = lanes(m, [m[2], m[3], m[2], m[3]]);
+    min(m[0], m[1])
 }
 
 /// The occlusion filter's test: the pixel at depth `z` keeps its colour
