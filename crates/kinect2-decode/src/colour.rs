@@ -205,6 +205,96 @@ impl ColourRow<'_> {
     }
 }
 
+impl ColourRow<'_> {
+    /// Pixels `columns` (each < 1920) as B, G, R, 255 into `out` (as
+    /// long), the same as [`ColourRow::bgrx`] of each: the samples are
+    /// gathered first, then converted together in a loop the compiler
+    /// vectorises (a registered row has about 180).
+    pub(crate) fn bgrx_columns(&self, columns: &[u32], s: &mut Samples, out: &mut [[u8; 4]]) {
+        match *self {
+            ColourRow::Bgrx(row) => {
+                for (o, &x) in out.iter_mut().zip(columns) {
+                    *o = row[x as usize];
+                }
+            }
+            ColourRow::Planes {
+                y,
+                cb,
+                cr,
+                half,
+                last,
+                shift,
+            } => {
+                s.grow(columns.len());
+                let gathered =
+                    s.y.iter_mut()
+                        .zip(&mut s.cb)
+                        .zip(&mut s.cr)
+                        .zip(&mut s.odd)
+                        .zip(columns);
+                for ((((y_out, cb_out), cr_out), odd_out), &x) in gathered {
+                    let x = x as usize >> shift;
+                    *y_out = y[x];
+                    if half {
+                        // As in `bgrx`: the nearer chroma sample and the
+                        // farther one (clamped at the outer columns).
+                        let c = x / 2;
+                        let odd = x % 2;
+                        let far = (c + 2 * odd).saturating_sub(1).min(last);
+                        *cb_out = [cb[c], cb[far]];
+                        *cr_out = [cr[c], cr[far]];
+                        *odd_out = odd as u8;
+                    } else {
+                        // ¾ a + ¼ a rounds to a with either bias.
+                        *cb_out = [cb[x]; 2];
+                        *cr_out = [cr[x]; 2];
+                        *odd_out = 0;
+                    }
+                }
+                convert_samples(s, columns.len(), out);
+            }
+        }
+    }
+}
+
+/// Chroma-upsampled, YCbCr → BGR conversion of gathered samples: per
+/// sample, luma, the nearer and farther Cb and Cr, and whether the column
+/// is odd (libjpeg's rounding bias of the "fancy" upsampling).
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn convert_samples(s: &Samples, n: usize, out: &mut [[u8; 4]]) {
+    let samples = s.y[..n]
+        .iter()
+        .zip(&s.cb[..n])
+        .zip(&s.cr[..n])
+        .zip(&s.odd[..n]);
+    for (o, (((&y, &cb), &cr), &odd)) in out.iter_mut().zip(samples) {
+        let bias = 1 + u32::from(odd);
+        let up = |p: [u8; 2]| ((3 * u32::from(p[0]) + u32::from(p[1]) + bias) >> 2) as u8;
+        *o = ycbcr_to_bgrx(y, up(cb), up(cr));
+    }
+}
+
+/// Samples gathered for [`ColourRow::bgrx_columns`], reused between rows
+/// (never shrunk: the first of them are a row's).
+#[derive(Debug, Default)]
+pub(crate) struct Samples {
+    y: Vec<u8>,
+    cb: Vec<[u8; 2]>,
+    cr: Vec<[u8; 2]>,
+    odd: Vec<u8>,
+}
+
+impl Samples {
+    fn grow(&mut self, len: usize) {
+        if self.y.len() < len {
+            self.y.resize(len, 0);
+            self.cb.resize(len, [0; 2]);
+            self.cr.resize(len, [0; 2]);
+            self.odd.resize(len, 0);
+        }
+    }
+}
+
 /// libjpeg's YCbCr → RGB: 16-bit fixed point, FIX(x) = round(x · 2¹⁶).
 const FIX_1_402: i32 = 91881;
 const FIX_1_772: i32 = 116130;
@@ -306,6 +396,36 @@ impl ColourDecoder {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The batched conversion registration uses gives, at every scale,
+    /// every column of rows at the top, middle and bottom, what the
+    /// per-pixel one gives (the outer columns included, where the chroma
+    /// upsampling clamps).
+    #[test]
+    fn batched_pixels_are_the_per_pixel_ones() {
+        let jpeg = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/colour-scene.jpg"
+        ))
+        .expect("fixture");
+        let columns: Vec<u32> = (0..COLOUR_WIDTH as u32).rev().collect();
+        let mut samples = Samples::default();
+        for scale in [ColourScale::Full, ColourScale::Half, ColourScale::Quarter] {
+            let mut decoder = ColourDecoder::with_scale(scale);
+            let image = decoder.decode(&jpeg).expect("decodes");
+            for y in [0, 1, 540, 1079] {
+                let row = image.row(y);
+                let mut batched = vec![[0u8; 4]; columns.len()];
+                row.bgrx_columns(&columns, &mut samples, &mut batched);
+                let single: Vec<[u8; 4]> = columns.iter().map(|&x| row.bgrx(x as usize)).collect();
+                assert!(batched == single, "{scale:?}, row {y}");
+                assert!(
+                    single.iter().any(|p| p[..3] != single[0][..3]),
+                    "a real row"
+                );
+            }
+        }
+    }
 
     /// A JPEG with restart markers (the test JPEG has none) decodes as
     /// TurboJPEG decodes it, every pixel.

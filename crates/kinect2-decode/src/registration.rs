@@ -35,7 +35,7 @@
 
 use std::sync::Mutex;
 
-use crate::colour::{COLOUR_HEIGHT, COLOUR_PIXELS, COLOUR_WIDTH, ColourImage};
+use crate::colour::{COLOUR_HEIGHT, COLOUR_PIXELS, COLOUR_WIDTH, ColourImage, Samples};
 use crate::{HEIGHT, PIXELS, WIDTH};
 
 /// The IR (depth) camera's intrinsics, libfreenect2's
@@ -123,6 +123,14 @@ const FILTER_TOLERANCE: f32 = 0.01;
 /// linear index: the window reaches a row and 2 columns past either end.
 const FILTER_MARGIN: usize = COLOUR_WIDTH * FILTER_HALF_HEIGHT + FILTER_HALF_WIDTH;
 
+/// Columns of the row path's ring: the image's, and past them (never in
+/// a kept pixel's window) [`NO_COLUMN`]; a power of two, so that a masked
+/// column needs no bounds check.
+const RING_COLUMNS: usize = 2048;
+/// The row path's colour column of a pixel without one: its depth goes
+/// to a ring column no window of a kept pixel reads.
+const NO_COLUMN: u32 = COLOUR_WIDTH as u32 + 8;
+
 /// The maps of one camera pair, for registering its frames.
 #[derive(Debug)]
 pub struct Registration {
@@ -149,15 +157,21 @@ pub struct Registration {
 
 #[derive(Debug, Default)]
 struct Scratch {
-    /// Per pixel of `by_row` (in its order), its colour column, or -1 for
-    /// no colour pixel.
-    colour_column: Vec<i32>,
+    /// Per pixel of `by_row` (in its order), its colour column, or
+    /// [`NO_COLUMN`] for no colour pixel.
+    colour_column: Vec<u32>,
     /// Per pixel of `by_row`, its depth.
     z: Vec<f32>,
     /// The nearest depth mapped to each colour pixel of 3 colour rows,
     /// by column, row r in lane r % 3 (lane 3 stays INFINITY): a window's
     /// 15 values are then 5 adjacent 4-lane vectors.
     ring: Vec<[f32; 4]>,
+    /// Of one colour row, the pixels that keep their colour (the first
+    /// `n`), their colour columns and colours.
+    kept_pixel: Vec<u32>,
+    kept_column: Vec<u32>,
+    kept_bgrx: Vec<[u8; 4]>,
+    samples: Samples,
     /// The general path's: per depth pixel, the colour pixel's linear
     /// index, or -1.
     colour_index: Vec<i32>,
@@ -261,13 +275,10 @@ impl Registration {
             Ok(s) => s,
             Err(_) => own.insert(Scratch::default()),
         };
-        for ((u, &d), out) in undistorted_mm
-            .iter_mut()
-            .zip(&self.distort)
-            .zip(registered_bgrx.iter_mut())
-        {
-            *u = if d < 0 { 0.0 } else { depth_mm[d as usize] };
-            *out = [0; 4];
+        registered_bgrx.fill([0; 4]);
+        for (u, &d) in undistorted_mm.iter_mut().zip(&self.distort) {
+            // -1 (no pixel) is out of range as usize.
+            *u = depth_mm.get(d as usize).copied().unwrap_or(0.0);
         }
         if !self.by_rows(colour, undistorted_mm, registered_bgrx, scratch) {
             self.general(colour, undistorted_mm, registered_bgrx, scratch);
@@ -306,7 +317,7 @@ impl Registration {
         s: &mut Scratch,
     ) -> bool {
         // In `by_row` order from here on (streams rather than gathers).
-        s.colour_column.resize(self.by_row.len(), -1);
+        s.colour_column.resize(self.by_row.len(), NO_COLUMN);
         s.z.resize(self.by_row.len(), 0.0);
         for r in 0..COLOUR_HEIGHT {
             let range = self.row_start[r] as usize..self.row_start[r + 1] as usize;
@@ -324,14 +335,14 @@ impl Registration {
                     if (FILTER_HALF_WIDTH as i32..(COLOUR_WIDTH - FILTER_HALF_WIDTH) as i32)
                         .contains(&column)
                     {
-                        column
+                        column as u32
                     } else if (0..COLOUR_PIXELS as i64).contains(&linear) {
                         return false;
                     } else {
-                        -1
+                        NO_COLUMN
                     }
                 } else {
-                    -1
+                    NO_COLUMN
                 };
             }
         }
@@ -341,42 +352,55 @@ impl Registration {
         // cleared by resetting only the columns its previous row wrote
         // (about 1 in 10), not the whole row.
         s.ring.clear();
-        s.ring.resize(COLOUR_WIDTH, [f32::INFINITY; 4]);
+        s.ring.resize(RING_COLUMNS, [f32::INFINITY; 4]);
         let range = |r: usize| self.row_start[r] as usize..self.row_start[r + 1] as usize;
-        let nearest = |ring: &mut [[f32; 4]], r: usize| {
+        let nearest = |ring: &mut [[f32; 4]; RING_COLUMNS], r: usize| {
             let lane = r % 3;
             if r >= 3 {
                 for &column in &s.colour_column[range(r - 3)] {
-                    if let Some(v) = usize::try_from(column).ok().and_then(|c| ring.get_mut(c)) {
-                        v[lane] = f32::INFINITY;
-                    }
+                    ring[column as usize % RING_COLUMNS][lane] = f32::INFINITY;
                 }
             }
             if r < COLOUR_HEIGHT {
                 for (&column, &z) in s.colour_column[range(r)].iter().zip(&s.z[range(r)]) {
-                    if let Some(v) = usize::try_from(column).ok().and_then(|c| ring.get_mut(c)) {
-                        v[lane] = if z < v[lane] { z } else { v[lane] };
-                    }
+                    let v = &mut ring[column as usize % RING_COLUMNS][lane];
+                    *v = if z < *v { z } else { *v };
                 }
             }
         };
-        nearest(&mut s.ring, 0);
+        let longest = (0..COLOUR_HEIGHT).map(|r| range(r).len()).max();
+        for kept in [&mut s.kept_pixel, &mut s.kept_column] {
+            kept.resize(longest.unwrap_or(0), 0);
+        }
+        s.kept_bgrx.resize(longest.unwrap_or(0), [0; 4]);
+        let ring: &mut [[f32; 4]; RING_COLUMNS] = s
+            .ring
+            .as_mut_slice()
+            .try_into()
+            .expect("the ring has RING_COLUMNS columns");
+        nearest(ring, 0);
         for r in 0..COLOUR_HEIGHT {
             // Rows r − 1 (for r = 0 lane 2, still all INFINITY) and r are
             // in; row r + 1 takes row r − 2's lane.
-            nearest(&mut s.ring, r + 1);
+            nearest(ring, r + 1);
             let row = colour.row(r);
             let r = range(r);
+            // The pixels that keep colour, compacted without a branch
+            // (which of them do is data, and hard to predict).
+            let mut n = 0;
             for ((&i, &column), &z) in self.by_row[r.clone()]
                 .iter()
                 .zip(&s.colour_column[r.clone()])
                 .zip(&s.z[r])
             {
-                if let Ok(column) = usize::try_from(column)
-                    && keeps_colour(z, window_minimum(&s.ring, column))
-                {
-                    registered_bgrx[i as usize] = row.bgrx(column);
-                }
+                let keep = (column != NO_COLUMN) & keeps_colour(z, window_minimum(ring, column));
+                s.kept_pixel[n] = i;
+                s.kept_column[n] = column;
+                n += usize::from(keep);
+            }
+            row.bgrx_columns(&s.kept_column[..n], &mut s.samples, &mut s.kept_bgrx[..n]);
+            for (&i, &bgrx) in s.kept_pixel[..n].iter().zip(&s.kept_bgrx[..n]) {
+                registered_bgrx[i as usize] = bgrx;
             }
         }
         true
@@ -435,14 +459,12 @@ impl Registration {
 /// the lane-wise minimum of the 5 columns of `ring` (in L1), then of its
 /// lanes.
 #[inline(always)]
-fn window_minimum(ring: &[[f32; 4]], column: usize) -> f32 {
+fn window_minimum(ring: &[[f32; 4]; RING_COLUMNS], column: u32) -> f32 {
     let min = |a: f32, b: f32| if a < b { a } else { b };
-    let Some(w) = ring
-        .get(column - FILTER_HALF_WIDTH..)
-        .and_then(|w| w.first_chunk::<{ 2 * FILTER_HALF_WIDTH + 1 }>())
-    else {
-        return f32::INFINITY;
-    };
+    // The clamp (a no-op for the columns there are) lets the compiler
+    // drop the bounds checks.
+    let start = (column as usize).clamp(FILTER_HALF_WIDTH, RING_COLUMNS - 8) - FILTER_HALF_WIDTH;
+    let w = &ring[start..start + 2 * FILTER_HALF_WIDTH + 1];
     let lanes = |a: [f32; 4], b: [f32; 4]| {
         [
             min(a[0], b[0]),
@@ -461,12 +483,9 @@ fn window_minimum(ring: &[[f32; 4]], column: usize) -> f32 {
 /// (`z` and `min_z` both infinite) keeps it, as libfreenect2's `>` test.
 #[inline(always)]
 fn keeps_colour(z: f32, min_z: f32) -> bool {
-    // Most pixels are their window's nearest (ratio 0): no division.
-    if min_z == z {
-        return true;
-    }
+    // Without branches: whether a pixel is its window's nearest is data.
     let ratio = (z - min_z) / z;
-    ratio <= FILTER_TOLERANCE || ratio.is_nan()
+    (min_z == z) | (ratio <= FILTER_TOLERANCE) | ratio.is_nan()
 }
 
 /// Lowers each of the 5 values of `window` to `z` where `z` is smaller
