@@ -318,32 +318,19 @@ impl Registration {
     ) -> bool {
         // In `by_row` order from here on (streams rather than gathers).
         s.colour_column.resize(self.by_row.len(), NO_COLUMN);
-        s.z.resize(self.by_row.len(), 0.0);
+        s.z.clear();
+        s.z.extend(self.by_row.iter().map(|&i| undistorted_mm[i as usize]));
         for r in 0..COLOUR_HEIGHT {
             let range = self.row_start[r] as usize..self.row_start[r + 1] as usize;
-            for (((&i, &colour_x), column_out), z_out) in self.by_row[range.clone()]
-                .iter()
-                .zip(&self.by_row_colour_x[range.clone()])
-                .zip(&mut s.colour_column[range.clone()])
-                .zip(&mut s.z[range])
-            {
-                let z = undistorted_mm[i as usize];
-                *z_out = z;
-                *column_out = if z > 0.0 {
-                    let column = self.column_of(colour_x, z);
-                    let linear = i64::from(column) + (r * COLOUR_WIDTH) as i64;
-                    if (FILTER_HALF_WIDTH as i32..(COLOUR_WIDTH - FILTER_HALF_WIDTH) as i32)
-                        .contains(&column)
-                    {
-                        column as u32
-                    } else if (0..COLOUR_PIXELS as i64).contains(&linear) {
-                        return false;
-                    } else {
-                        NO_COLUMN
-                    }
-                } else {
-                    NO_COLUMN
-                };
+            let at_side = colour_columns(
+                &self.by_row_colour_x[range.clone()],
+                &s.z[range.clone()],
+                &mut s.colour_column[range],
+                [self.shift_m, self.colour_fx, self.colour_cx + 0.5],
+                r,
+            );
+            if at_side {
+                return false;
             }
         }
         // Per colour row, the nearest depth mapped to each colour pixel
@@ -452,6 +439,38 @@ impl Registration {
             }
         }
     }
+}
+
+/// The colour columns of the pixels of colour row `r` (`colour_x` and
+/// depth `z` each, [`NO_COLUMN`] for none), as [`Registration::column_of`]
+/// computes them (`shift_m`, `fx`, `cx + 0.5` in `camera`); whether one
+/// maps within 2 columns of the image's sides (in the image's linear
+/// index). Without branches, so that the compiler vectorises it.
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn colour_columns(
+    colour_x: &[f32],
+    z: &[f32],
+    out: &mut [u32],
+    camera: [f32; 3],
+    r: usize,
+) -> bool {
+    let [shift_m, fx, cx_half] = camera;
+    // The linear index column + r · 1920 is in the image for these
+    // columns (i32: the image has 2 073 600 pixels).
+    let in_image = -((r * COLOUR_WIDTH) as i32)..(COLOUR_PIXELS - r * COLOUR_WIDTH) as i32;
+    let mut at_side = false;
+    for ((&colour_x, &z), column_out) in colour_x.iter().zip(z).zip(out) {
+        let column = truncate_i32((colour_x + shift_m / z) * fx + cx_half);
+        let inside =
+            (FILTER_HALF_WIDTH as i32..(COLOUR_WIDTH - FILTER_HALF_WIDTH) as i32).contains(&column);
+        at_side |= (z > 0.0) & !inside & in_image.contains(&column);
+        *column_out = if (z > 0.0) & inside {
+            column as u32
+        } else {
+            NO_COLUMN
+        };
+    }
+    at_side
 }
 
 /// The nearest depth in the occlusion filter's window (3 rows, ±2
