@@ -17,14 +17,21 @@
 //! output pixel is bit-identical to libfreenect2's (`tests/registration.rs`,
 //! on fixtures libfreenect2 made).
 //!
-//! Cost per frame: a division and a truncation per pixel (a second
-//! division only where a nearer pixel is in the window), the occlusion
-//! filter's minimum over 15 colour pixels per pixel, and the BGR
-//! conversion of each pixel that gets colour. Where libfreenect2 keeps a
+//! Cost per frame: two divisions and a truncation per pixel (the
+//! colour column, vectorised; the occlusion test, done for every pixel so
+//! that no branch depends on the data), the occlusion filter's minimum
+//! over 15 colour pixels per pixel (5 4-lane minimums: the 3 rows
+//! interleaved by column), and the BGR conversion of each pixel that gets
+//! colour (its samples gathered, then converted a colour row at a time,
+//! vectorised). Where libfreenect2 keeps a
 //! filter map of the whole colour image (8 MB cleared and scattered into
 //! every frame), this goes colour row by colour row (the row of a depth
 //! pixel does not depend on its depth): the window of a row reaches only
-//! its neighbours, so 3 rows of nearest depth, in L1, suffice. Camera
+//! its neighbours, so 3 rows of nearest depth, in L1, suffice. Measured
+//! (callgrind, `examples/colour_profile`, synthetic depth, the test JPEG
+//! at half size): 32.1 M instructions a frame (42.0 M before these
+//! changes), of which 9.2 M are the colour samples' gathering and
+//! conversion and 4.2 M the window minimum. Camera
 //! parameters that map depth pixels to the colour image's outer 2 columns
 //! (never a real Kinect v2's: its colour camera sees wider) take
 //! libfreenect2's whole-image way instead, whose window wraps from row to
