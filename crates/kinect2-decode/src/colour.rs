@@ -207,9 +207,11 @@ impl ColourRow<'_> {
 
 impl ColourRow<'_> {
     /// Pixels `columns` (each < 1920) as B, G, R, 255 into `out` (as
-    /// long), the same as [`ColourRow::bgrx`] of each: the samples are
-    /// gathered first, then converted together in a loop the compiler
-    /// vectorises (a registered row has about 180).
+    /// long), the same as [`ColourRow::bgrx`] of each: 4:2:2 chroma is
+    /// upsampled for the whole row (vectorised; a registered row reads
+    /// about 180 of its 960 or 1920 columns, but per pixel the upsampling
+    /// costs more than per column), the samples gathered, then converted
+    /// together in a loop the compiler vectorises.
     pub(crate) fn bgrx_columns(&self, columns: &[u32], s: &mut Samples, out: &mut [[u8; 4]]) {
         match *self {
             ColourRow::Bgrx(row) => {
@@ -226,30 +228,17 @@ impl ColourRow<'_> {
                 shift,
             } => {
                 s.grow(columns.len());
-                let gathered =
-                    s.y.iter_mut()
-                        .zip(&mut s.cb)
-                        .zip(&mut s.cr)
-                        .zip(&mut s.odd)
-                        .zip(columns);
-                for ((((y_out, cb_out), cr_out), odd_out), &x) in gathered {
+                let (cb, cr) = if half {
+                    upsample_row(&cb[..=last], &mut s.cb_row);
+                    upsample_row(&cr[..=last], &mut s.cr_row);
+                    (&s.cb_row[..], &s.cr_row[..])
+                } else {
+                    (cb, cr)
+                };
+                let gathered = s.y.iter_mut().zip(&mut s.cb).zip(&mut s.cr).zip(columns);
+                for (((y_out, cb_out), cr_out), &x) in gathered {
                     let x = x as usize >> shift;
-                    *y_out = y[x];
-                    if half {
-                        // As in `bgrx`: the nearer chroma sample and the
-                        // farther one (clamped at the outer columns).
-                        let c = x / 2;
-                        let odd = x % 2;
-                        let far = (c + 2 * odd).saturating_sub(1).min(last);
-                        *cb_out = [cb[c], cb[far]];
-                        *cr_out = [cr[c], cr[far]];
-                        *odd_out = odd as u8;
-                    } else {
-                        // ¾ a + ¼ a rounds to a with either bias.
-                        *cb_out = [cb[x]; 2];
-                        *cr_out = [cr[x]; 2];
-                        *odd_out = 0;
-                    }
+                    (*y_out, *cb_out, *cr_out) = (y[x], cb[x], cr[x]);
                 }
                 convert_samples(s, columns.len(), out);
             }
@@ -257,40 +246,62 @@ impl ColourRow<'_> {
     }
 }
 
-/// Chroma-upsampled, YCbCr → BGR conversion of gathered samples: per
-/// sample, luma, the nearer and farther Cb and Cr, and whether the column
-/// is odd (libjpeg's rounding bias of the "fancy" upsampling).
+/// libjpeg's "fancy" upsampling of one row of 4:2:2 chroma `p` into
+/// `out` (twice as long), as [`ColourRow::bgrx`] does it per pixel: ¾ of
+/// the nearer sample and ¼ of the farther (left for even columns, right
+/// for odd), rounding down for even and up for odd; the outer columns
+/// use their own sample as the farther one.
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn upsample_row(p: &[u8], out: &mut Vec<u8>) {
+    out.resize(2 * p.len(), 0);
+    let up =
+        |near: u8, far: u8, bias: u16| ((3 * u16::from(near) + u16::from(far) + bias) >> 2) as u8;
+    let last = p.len() - 1;
+    // The interior, c in 1..last: both neighbours exist.
+    let interior = p
+        .iter()
+        .zip(&p[1..])
+        .zip(p.get(2..).unwrap_or_default())
+        .zip(out[2..].chunks_exact_mut(2));
+    for (((&left, &c), &right), o) in interior {
+        o[0] = up(c, left, 1);
+        o[1] = up(c, right, 2);
+    }
+    out[0] = up(p[0], p[0], 1);
+    out[1] = up(p[0], p[1.min(last)], 2);
+    if last > 0 {
+        out[2 * last] = up(p[last], p[last - 1], 1);
+        out[2 * last + 1] = up(p[last], p[last], 2);
+    }
+}
+
+/// YCbCr → BGR conversion of gathered samples (chroma already upsampled).
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 fn convert_samples(s: &Samples, n: usize, out: &mut [[u8; 4]]) {
-    let samples = s.y[..n]
-        .iter()
-        .zip(&s.cb[..n])
-        .zip(&s.cr[..n])
-        .zip(&s.odd[..n]);
-    for (o, (((&y, &cb), &cr), &odd)) in out.iter_mut().zip(samples) {
-        let bias = 1 + u32::from(odd);
-        let up = |p: [u8; 2]| ((3 * u32::from(p[0]) + u32::from(p[1]) + bias) >> 2) as u8;
-        *o = ycbcr_to_bgrx(y, up(cb), up(cr));
+    let samples = s.y[..n].iter().zip(&s.cb[..n]).zip(&s.cr[..n]);
+    for (o, ((&y, &cb), &cr)) in out.iter_mut().zip(samples) {
+        *o = ycbcr_to_bgrx(y, cb, cr);
     }
 }
 
 /// Samples gathered for [`ColourRow::bgrx_columns`], reused between rows
-/// (never shrunk: the first of them are a row's).
+/// (never shrunk: the first of them are a row's), and the upsampled
+/// chroma of the row.
 #[derive(Debug, Default)]
 pub(crate) struct Samples {
     y: Vec<u8>,
-    cb: Vec<[u8; 2]>,
-    cr: Vec<[u8; 2]>,
-    odd: Vec<u8>,
+    cb: Vec<u8>,
+    cr: Vec<u8>,
+    cb_row: Vec<u8>,
+    cr_row: Vec<u8>,
 }
 
 impl Samples {
     fn grow(&mut self, len: usize) {
         if self.y.len() < len {
             self.y.resize(len, 0);
-            self.cb.resize(len, [0; 2]);
-            self.cr.resize(len, [0; 2]);
-            self.odd.resize(len, 0);
+            self.cb.resize(len, 0);
+            self.cr.resize(len, 0);
         }
     }
 }
