@@ -34,10 +34,10 @@
 //! 5.8 M are the colour samples' upsampling, gathering and conversion and
 //! 4.2 M the window minimum; best of 100 frames (load 6 on 2 cores)
 //! 2.90–2.95 ms beside 3.59–3.73 ms for the scalar version, in the same
-//! run. Camera parameters that map depth pixels to the colour image's outer 2 columns
-//! (never a real Kinect v2's: its colour camera sees wider) take
-//! libfreenect2's whole-image way instead, whose window wraps from row to
-//! row there.
+//! run. Camera parameters that map depth pixels to the colour image's
+//! outer 2 columns (never a real Kinect v2's: its colour camera sees
+//! wider) take libfreenect2's whole-image way instead, whose window wraps
+//! from row to row there.
 //!
 //! What it is not: no point cloud (pcs deprojects the undistorted depth
 //! itself), no `bigdepth` or colour-to-depth map output.
