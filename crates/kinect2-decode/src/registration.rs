@@ -509,12 +509,21 @@ fn window_minimum(ring: &[[f32; 4]; RING_COLUMNS], column: u32) -> f32 {
 /// The occlusion filter's test: the pixel at depth `z` keeps its colour
 /// unless a pixel nearer by more than 1 % maps next to it. A NaN ratio
 /// (`z` and `min_z` both infinite) keeps it, as libfreenect2's `>` test.
+///
+/// Without a division: libfreenect2's f32 `(z − min_z) / z ≤ 0.01` holds
+/// exactly when the exact quotient is at most [`TOLERANCE_ROUNDING_UP`],
+/// the largest value that rounds to 0.01f32 (a tie rounds to it: its
+/// mantissa is even), and `z ·` that is exact in f64 (24 + 25 bits). Also
+/// without branches: whether a pixel is its window's nearest is data.
 #[inline(always)]
 fn keeps_colour(z: f32, min_z: f32) -> bool {
-    // Without branches: whether a pixel is its window's nearest is data.
-    let ratio = (z - min_z) / z;
-    (min_z == z) | (ratio <= FILTER_TOLERANCE) | ratio.is_nan()
+    let nearer_by = z - min_z;
+    (f64::from(nearer_by) <= f64::from(z) * TOLERANCE_ROUNDING_UP) | nearer_by.is_nan()
 }
+
+/// 0.01f32 plus half its unit in the last place (2⁻³⁰): quotients up to
+/// it round to 0.01f32 or below.
+const TOLERANCE_ROUNDING_UP: f64 = FILTER_TOLERANCE as f64 + 1.0 / (1u64 << 31) as f64;
 
 /// Lowers each of the 5 values of `window` to `z` where `z` is smaller
 /// (never NaN here: such pixels have no colour pixel).
@@ -642,6 +651,45 @@ mod tests {
         // Undistortion moves pixels by at most a few (small distortion here).
         let centre = 212 * WIDTH + 256;
         assert!((undistorted[centre] - depth[centre]).abs() < 1e-3 || depth[centre] == 0.0);
+    }
+}
+
+#[cfg(test)]
+mod tolerance_tests {
+    use super::*;
+
+    /// libfreenect2's test, with its division.
+    fn keeps_colour_dividing(z: f32, min_z: f32) -> bool {
+        let ratio = (z - min_z) / z;
+        ratio <= FILTER_TOLERANCE || ratio.is_nan()
+    }
+
+    /// The division-free test agrees with the division everywhere near
+    /// the 1 % threshold (every f32 `min_z` within 300 ulps of it, for
+    /// depths across the sensor's range) and at the special values.
+    #[test]
+    fn the_tolerance_test_without_division_agrees_with_the_division() {
+        let (mut kept, mut dropped) = (0, 0);
+        for z in (1..=8000).map(|mm| mm as f32 * 1.000_123) {
+            let threshold = z * (1.0 - FILTER_TOLERANCE);
+            for step in -300i32..=300 {
+                let min_z = f32::from_bits(threshold.to_bits().wrapping_add_signed(step));
+                let want = keeps_colour_dividing(z, min_z);
+                assert_eq!(keeps_colour(z, min_z), want, "z {z}, min_z {min_z}");
+                if want { kept += 1 } else { dropped += 1 }
+            }
+            assert!(keeps_colour(z, z) && !keeps_colour(z, z / 2.0));
+        }
+        // Both sides of the threshold were tested.
+        assert!(
+            kept > 100_000 && dropped > 100_000,
+            "{kept} kept, {dropped} dropped"
+        );
+        assert!(keeps_colour(f32::INFINITY, f32::INFINITY));
+        assert_eq!(
+            keeps_colour(f32::INFINITY, 1000.0),
+            keeps_colour_dividing(f32::INFINITY, 1000.0)
+        );
     }
 }
 
