@@ -17,27 +17,31 @@
 //! output pixel is bit-identical to libfreenect2's (`tests/registration.rs`,
 //! on fixtures libfreenect2 made).
 //!
-//! Cost per frame: two divisions and a truncation per pixel (the
-//! colour column, vectorised; the occlusion test, done for every pixel so
-//! that no branch depends on the data), the occlusion filter's minimum
-//! over 15 colour pixels per pixel (5 4-lane minimums: the 3 rows
-//! interleaved by column), and the BGR conversion of each pixel that gets
-//! colour (the row's chroma upsampled, its samples gathered, then
-//! converted a colour row at a time, vectorised). Where libfreenect2
-//! keeps a filter map of the whole colour image (8 MB cleared and
-//! scattered into every frame), this goes colour row by colour row (the
-//! row of a depth pixel does not depend on its depth): the window of a
-//! row reaches only its neighbours, so 3 rows of nearest depth, in L1,
-//! suffice. Measured (callgrind, `examples/colour_profile`, synthetic
-//! depth, the test JPEG at half size): 28.7 M instructions a frame (42.0
-//! M with scalar window reads and per-sample chroma upsampling), of which
-//! 5.8 M are the colour samples' upsampling, gathering and conversion and
-//! 4.2 M the window minimum; best of 100 frames (load 6 on 2 cores)
-//! 2.90–2.95 ms beside 3.59–3.73 ms for the scalar version, in the same
-//! run. Camera parameters that map depth pixels to the colour image's
-//! outer 2 columns (never a real Kinect v2's: its colour camera sees
-//! wider) take libfreenect2's whole-image way instead, whose window wraps
-//! from row to row there.
+//! Cost per frame: a division and a truncation per pixel (the colour
+//! column, vectorised), the occlusion test (an exact f64 product instead
+//! of libfreenect2's division, done for every pixel so that no branch
+//! depends on the data), the occlusion filter's minimum over 15 colour
+//! pixels per pixel (5 4-lane minimums: the 3 rows interleaved by
+//! column), and the BGR conversion of each pixel that gets colour (the
+//! row's chroma upsampled, its samples gathered, then converted a colour
+//! row at a time, vectorised). Where libfreenect2 keeps a filter map of
+//! the whole colour image (8 MB cleared and scattered into every frame),
+//! this goes colour row by colour row (the row of a depth pixel does not
+//! depend on its depth): the window of a row reaches only its
+//! neighbours, so 3 rows of nearest depth, in L1, suffice. Measured
+//! (callgrind, `examples/colour_profile`, synthetic depth, the test JPEG
+//! at half size): 28.9 M instructions a frame (42.0 M with scalar window
+//! reads and per-sample chroma upsampling), of which 5.8 M are the colour
+//! samples' upsampling, gathering and conversion and 4.2 M the window
+//! minimum; best of 100 frames (load 4.5–6 on 2 cores) 2.8–3.0 ms beside
+//! 3.6–3.9 ms for the scalar version, in the same run. In `pcs bench
+//! --kinect2-decode` (depth decoded from 3 seeds' packets, their 3
+//! cameras' maps in turn) the gain is smaller, within that bench's noise.
+//!
+//! Camera parameters that map depth pixels to the colour image's outer 2
+//! columns (never a real Kinect v2's: its colour camera sees wider) take
+//! libfreenect2's whole-image way instead, whose window wraps from row to
+//! row there.
 //!
 //! What it is not: no point cloud (pcs deprojects the undistorted depth
 //! itself), no `bigdepth` or colour-to-depth map output.
