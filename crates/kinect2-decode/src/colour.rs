@@ -49,9 +49,8 @@
 //! shared): 8.0–8.3 ms full, 5.6–5.9 ms half, 5.4–6.4 ms quarter; `pcs
 //! bench --kinect2-decode` (load 1.75): colour 5.9 ms p50 at half size
 //! beside libfreenect2's TurboJPEG at 9.8 ms (full size). With
-//! registration (3.6 ms p50 in that bench; now about 0.7 ms less, see
-//! `registration`) that is about 8.8 ms a frame, not yet the 4 ms the
-//! Kinect v2 budget asks for; Huffman decoding is now about half of the
+//! registration (3.6 ms p50 in that bench) that is 9.5 ms a frame, not
+//! yet the 4 ms the Kinect v2 budget asks for; Huffman decoding is now about half of the
 //! colour time (perf), latency-bound on the code → table → shift chain.
 //!
 //! What it is not: a general JPEG reader. Baseline Huffman JPEGs only
