@@ -49,8 +49,8 @@
 //! shared): 8.0–8.3 ms full, 5.6–5.9 ms half, 5.4–6.4 ms quarter; `pcs
 //! bench --kinect2-decode` (load 1.75): colour 5.9 ms p50 at half size
 //! beside libfreenect2's TurboJPEG at 9.8 ms (full size). With
-//! registration (3.6 ms) that is 9.5 ms a frame, not yet the 4 ms the
-//! Kinect v2 budget asks for; Huffman decoding is now about half of the
+//! registration (3.6 ms p50 in that bench) that is 9.5 ms a frame, not
+//! yet the 4 ms the Kinect v2 budget asks for; Huffman decoding is now about half of the
 //! colour time (perf), latency-bound on the code → table → shift chain.
 //!
 //! What it is not: a general JPEG reader. Baseline Huffman JPEGs only
@@ -205,6 +205,107 @@ impl ColourRow<'_> {
     }
 }
 
+impl ColourRow<'_> {
+    /// Pixels `columns` (each < 1920) as B, G, R, 255 into `out` (as
+    /// long), the same as [`ColourRow::bgrx`] of each: 4:2:2 chroma is
+    /// upsampled for the whole row (vectorised; a registered row reads
+    /// about 180 of its 960 or 1920 columns, but per pixel the upsampling
+    /// costs more than per column), the samples gathered, then converted
+    /// together in a loop the compiler vectorises.
+    pub(crate) fn bgrx_columns(&self, columns: &[u32], s: &mut Samples, out: &mut [[u8; 4]]) {
+        match *self {
+            ColourRow::Bgrx(row) => {
+                for (o, &x) in out.iter_mut().zip(columns) {
+                    *o = row[x as usize];
+                }
+            }
+            ColourRow::Planes {
+                y,
+                cb,
+                cr,
+                half,
+                last,
+                shift,
+            } => {
+                s.grow(columns.len());
+                let (cb, cr) = if half {
+                    upsample_row(&cb[..=last], &mut s.cb_row);
+                    upsample_row(&cr[..=last], &mut s.cr_row);
+                    (&s.cb_row[..], &s.cr_row[..])
+                } else {
+                    (cb, cr)
+                };
+                let gathered = s.y.iter_mut().zip(&mut s.cb).zip(&mut s.cr).zip(columns);
+                for (((y_out, cb_out), cr_out), &x) in gathered {
+                    let x = x as usize >> shift;
+                    (*y_out, *cb_out, *cr_out) = (y[x], cb[x], cr[x]);
+                }
+                convert_samples(s, columns.len(), out);
+            }
+        }
+    }
+}
+
+/// libjpeg's "fancy" upsampling of one row of 4:2:2 chroma `p` into
+/// `out` (twice as long), as [`ColourRow::bgrx`] does it per pixel: ¾ of
+/// the nearer sample and ¼ of the farther (left for even columns, right
+/// for odd), rounding down for even and up for odd; the outer columns
+/// use their own sample as the farther one.
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn upsample_row(p: &[u8], out: &mut Vec<u8>) {
+    out.resize(2 * p.len(), 0);
+    let up =
+        |near: u8, far: u8, bias: u16| ((3 * u16::from(near) + u16::from(far) + bias) >> 2) as u8;
+    let last = p.len() - 1;
+    // The interior, c in 1..last: both neighbours exist.
+    let interior = p
+        .iter()
+        .zip(&p[1..])
+        .zip(p.get(2..).unwrap_or_default())
+        .zip(out[2..].chunks_exact_mut(2));
+    for (((&left, &c), &right), o) in interior {
+        o[0] = up(c, left, 1);
+        o[1] = up(c, right, 2);
+    }
+    out[0] = up(p[0], p[0], 1);
+    out[1] = up(p[0], p[1.min(last)], 2);
+    if last > 0 {
+        out[2 * last] = up(p[last], p[last - 1], 1);
+        out[2 * last + 1] = up(p[last], p[last], 2);
+    }
+}
+
+/// YCbCr → BGR conversion of gathered samples (chroma already upsampled).
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn convert_samples(s: &Samples, n: usize, out: &mut [[u8; 4]]) {
+    let samples = s.y[..n].iter().zip(&s.cb[..n]).zip(&s.cr[..n]);
+    for (o, ((&y, &cb), &cr)) in out.iter_mut().zip(samples) {
+        *o = ycbcr_to_bgrx(y, cb, cr);
+    }
+}
+
+/// Samples gathered for [`ColourRow::bgrx_columns`], reused between rows
+/// (never shrunk: the first of them are a row's), and the upsampled
+/// chroma of the row.
+#[derive(Debug, Default)]
+pub(crate) struct Samples {
+    y: Vec<u8>,
+    cb: Vec<u8>,
+    cr: Vec<u8>,
+    cb_row: Vec<u8>,
+    cr_row: Vec<u8>,
+}
+
+impl Samples {
+    fn grow(&mut self, len: usize) {
+        if self.y.len() < len {
+            self.y.resize(len, 0);
+            self.cb.resize(len, 0);
+            self.cr.resize(len, 0);
+        }
+    }
+}
+
 /// libjpeg's YCbCr → RGB: 16-bit fixed point, FIX(x) = round(x · 2¹⁶).
 const FIX_1_402: i32 = 91881;
 const FIX_1_772: i32 = 116130;
@@ -306,6 +407,36 @@ impl ColourDecoder {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The batched conversion registration uses gives, at every scale,
+    /// every column of rows at the top, middle and bottom, what the
+    /// per-pixel one gives (the outer columns included, where the chroma
+    /// upsampling clamps).
+    #[test]
+    fn batched_pixels_are_the_per_pixel_ones() {
+        let jpeg = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/colour-scene.jpg"
+        ))
+        .expect("fixture");
+        let columns: Vec<u32> = (0..COLOUR_WIDTH as u32).rev().collect();
+        let mut samples = Samples::default();
+        for scale in [ColourScale::Full, ColourScale::Half, ColourScale::Quarter] {
+            let mut decoder = ColourDecoder::with_scale(scale);
+            let image = decoder.decode(&jpeg).expect("decodes");
+            for y in [0, 1, 540, 1079] {
+                let row = image.row(y);
+                let mut batched = vec![[0u8; 4]; columns.len()];
+                row.bgrx_columns(&columns, &mut samples, &mut batched);
+                let single: Vec<[u8; 4]> = columns.iter().map(|&x| row.bgrx(x as usize)).collect();
+                assert!(batched == single, "{scale:?}, row {y}");
+                assert!(
+                    single.iter().any(|p| p[..3] != single[0][..3]),
+                    "a real row"
+                );
+            }
+        }
+    }
 
     /// A JPEG with restart markers (the test JPEG has none) decodes as
     /// TurboJPEG decodes it, every pixel.

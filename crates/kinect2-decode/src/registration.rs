@@ -17,16 +17,29 @@
 //! output pixel is bit-identical to libfreenect2's (`tests/registration.rs`,
 //! on fixtures libfreenect2 made).
 //!
-//! Cost per frame: a division and a truncation per pixel (a second
-//! division only where a nearer pixel is in the window), the occlusion
-//! filter's minimum over 15 colour pixels per pixel, and the BGR
-//! conversion of each pixel that gets colour. Where libfreenect2 keeps a
-//! filter map of the whole colour image (8 MB cleared and scattered into
-//! every frame), this goes colour row by colour row (the row of a depth
-//! pixel does not depend on its depth): the window of a row reaches only
-//! its neighbours, so 3 rows of nearest depth, in L1, suffice. Camera
-//! parameters that map depth pixels to the colour image's outer 2 columns
-//! (never a real Kinect v2's: its colour camera sees wider) take
+//! Cost per frame: a division and a truncation per pixel (the colour
+//! column, vectorised), the occlusion test (an exact f64 product instead
+//! of libfreenect2's division, done for every pixel so that no branch
+//! depends on the data), the occlusion filter's minimum over 15 colour
+//! pixels per pixel (5 4-lane minimums: the 3 rows interleaved by
+//! column), and the BGR conversion of each pixel that gets colour (the
+//! row's chroma upsampled, its samples gathered, then converted a colour
+//! row at a time, vectorised). Where libfreenect2 keeps a filter map of
+//! the whole colour image (8 MB cleared and scattered into every frame),
+//! this goes colour row by colour row (the row of a depth pixel does not
+//! depend on its depth): the window of a row reaches only its
+//! neighbours, so 3 rows of nearest depth, in L1, suffice. Measured
+//! (callgrind, `examples/colour_profile`, synthetic depth, the test JPEG
+//! at half size): 28.9 M instructions a frame (42.0 M with scalar window
+//! reads and per-sample chroma upsampling), of which 5.8 M are the colour
+//! samples' upsampling, gathering and conversion and 4.2 M the window
+//! minimum; best of 100 frames (load 4.5–6 on 2 cores) 2.8–3.0 ms beside
+//! 3.6–3.9 ms for the scalar version, in the same run. In `pcs bench
+//! --kinect2-decode` (depth decoded from 3 seeds' packets, their 3
+//! cameras' maps in turn) the gain is smaller, within that bench's noise.
+//!
+//! Camera parameters that map depth pixels to the colour image's outer 2
+//! columns (never a real Kinect v2's: its colour camera sees wider) take
 //! libfreenect2's whole-image way instead, whose window wraps from row to
 //! row there.
 //!
@@ -35,7 +48,7 @@
 
 use std::sync::Mutex;
 
-use crate::colour::{COLOUR_HEIGHT, COLOUR_PIXELS, COLOUR_WIDTH, ColourImage};
+use crate::colour::{COLOUR_HEIGHT, COLOUR_PIXELS, COLOUR_WIDTH, ColourImage, Samples};
 use crate::{HEIGHT, PIXELS, WIDTH};
 
 /// The IR (depth) camera's intrinsics, libfreenect2's
@@ -123,6 +136,14 @@ const FILTER_TOLERANCE: f32 = 0.01;
 /// linear index: the window reaches a row and 2 columns past either end.
 const FILTER_MARGIN: usize = COLOUR_WIDTH * FILTER_HALF_HEIGHT + FILTER_HALF_WIDTH;
 
+/// Columns of the row path's ring: the image's, and past them (never in
+/// a kept pixel's window) [`NO_COLUMN`]; a power of two, so that a masked
+/// column needs no bounds check.
+const RING_COLUMNS: usize = 2048;
+/// The row path's colour column of a pixel without one: its depth goes
+/// to a ring column no window of a kept pixel reads.
+const NO_COLUMN: u32 = COLOUR_WIDTH as u32 + 8;
+
 /// The maps of one camera pair, for registering its frames.
 #[derive(Debug)]
 pub struct Registration {
@@ -149,13 +170,21 @@ pub struct Registration {
 
 #[derive(Debug, Default)]
 struct Scratch {
-    /// Per pixel of `by_row` (in its order), its colour column, or -1 for
-    /// no colour pixel.
-    colour_column: Vec<i32>,
+    /// Per pixel of `by_row` (in its order), its colour column, or
+    /// [`NO_COLUMN`] for no colour pixel.
+    colour_column: Vec<u32>,
     /// Per pixel of `by_row`, its depth.
     z: Vec<f32>,
-    /// The nearest depth mapped to each colour pixel of 3 colour rows.
-    ring: Vec<f32>,
+    /// The nearest depth mapped to each colour pixel of 3 colour rows,
+    /// by column, row r in lane r % 3 (lane 3 stays INFINITY): a window's
+    /// 15 values are then 5 adjacent 4-lane vectors.
+    ring: Vec<[f32; 4]>,
+    /// Of one colour row, the pixels that keep their colour (the first
+    /// `n`), their colour columns and colours.
+    kept_pixel: Vec<u32>,
+    kept_column: Vec<u32>,
+    kept_bgrx: Vec<[u8; 4]>,
+    samples: Samples,
     /// The general path's: per depth pixel, the colour pixel's linear
     /// index, or -1.
     colour_index: Vec<i32>,
@@ -259,13 +288,10 @@ impl Registration {
             Ok(s) => s,
             Err(_) => own.insert(Scratch::default()),
         };
-        for ((u, &d), out) in undistorted_mm
-            .iter_mut()
-            .zip(&self.distort)
-            .zip(registered_bgrx.iter_mut())
-        {
-            *u = if d < 0 { 0.0 } else { depth_mm[d as usize] };
-            *out = [0; 4];
+        registered_bgrx.fill([0; 4]);
+        for (u, &d) in undistorted_mm.iter_mut().zip(&self.distort) {
+            // -1 (no pixel) is out of range as usize.
+            *u = depth_mm.get(d as usize).copied().unwrap_or(0.0);
         }
         if !self.by_rows(colour, undistorted_mm, registered_bgrx, scratch) {
             self.general(colour, undistorted_mm, registered_bgrx, scratch);
@@ -304,72 +330,77 @@ impl Registration {
         s: &mut Scratch,
     ) -> bool {
         // In `by_row` order from here on (streams rather than gathers).
-        s.colour_column.resize(self.by_row.len(), -1);
-        s.z.resize(self.by_row.len(), 0.0);
+        s.colour_column.resize(self.by_row.len(), NO_COLUMN);
+        s.z.clear();
+        s.z.extend(self.by_row.iter().map(|&i| undistorted_mm[i as usize]));
         for r in 0..COLOUR_HEIGHT {
             let range = self.row_start[r] as usize..self.row_start[r + 1] as usize;
-            for (((&i, &colour_x), column_out), z_out) in self.by_row[range.clone()]
-                .iter()
-                .zip(&self.by_row_colour_x[range.clone()])
-                .zip(&mut s.colour_column[range.clone()])
-                .zip(&mut s.z[range])
-            {
-                let z = undistorted_mm[i as usize];
-                *z_out = z;
-                *column_out = if z > 0.0 {
-                    let column = self.column_of(colour_x, z);
-                    let linear = i64::from(column) + (r * COLOUR_WIDTH) as i64;
-                    if (FILTER_HALF_WIDTH as i32..(COLOUR_WIDTH - FILTER_HALF_WIDTH) as i32)
-                        .contains(&column)
-                    {
-                        column
-                    } else if (0..COLOUR_PIXELS as i64).contains(&linear) {
-                        return false;
-                    } else {
-                        -1
-                    }
-                } else {
-                    -1
-                };
+            let at_side = colour_columns(
+                &self.by_row_colour_x[range.clone()],
+                &s.z[range.clone()],
+                &mut s.colour_column[range],
+                [self.shift_m, self.colour_fx, self.colour_cx + 0.5],
+                r,
+            );
+            if at_side {
+                return false;
             }
         }
         // Per colour row, the nearest depth mapped to each colour pixel
-        // (3 rows in turn: r − 1, r, r + 1), one scalar store per pixel;
-        // a pixel of row r then reads its window's 15 from them (no
-        // overlapping read-modify-writes, which stall store forwarding).
-        s.ring.resize(3 * COLOUR_WIDTH, f32::INFINITY);
-        s.ring.fill(f32::INFINITY);
+        // (3 rows in turn: r − 1, r, r + 1, in the lanes of `ring`); a
+        // pixel of row r then reads its window from them. A lane is
+        // cleared by resetting only the columns its previous row wrote
+        // (about 1 in 10), not the whole row.
+        s.ring.clear();
+        s.ring.resize(RING_COLUMNS, [f32::INFINITY; 4]);
         let range = |r: usize| self.row_start[r] as usize..self.row_start[r + 1] as usize;
-        let nearest = |ring: &mut [f32], r: usize| {
-            let slot = &mut ring[(r % 3) * COLOUR_WIDTH..(r % 3 + 1) * COLOUR_WIDTH];
-            slot.fill(f32::INFINITY);
+        let nearest = |ring: &mut [[f32; 4]; RING_COLUMNS], r: usize| {
+            let lane = r % 3;
+            if r >= 3 {
+                for &column in &s.colour_column[range(r - 3)] {
+                    ring[column as usize % RING_COLUMNS][lane] = f32::INFINITY;
+                }
+            }
             if r < COLOUR_HEIGHT {
                 for (&column, &z) in s.colour_column[range(r)].iter().zip(&s.z[range(r)]) {
-                    if let Ok(column) = usize::try_from(column) {
-                        let v = &mut slot[column];
-                        *v = if z < *v { z } else { *v };
-                    }
+                    let v = &mut ring[column as usize % RING_COLUMNS][lane];
+                    *v = if z < *v { z } else { *v };
                 }
             }
         };
-        nearest(&mut s.ring, 0);
+        let longest = (0..COLOUR_HEIGHT).map(|r| range(r).len()).max();
+        for kept in [&mut s.kept_pixel, &mut s.kept_column] {
+            kept.resize(longest.unwrap_or(0), 0);
+        }
+        s.kept_bgrx.resize(longest.unwrap_or(0), [0; 4]);
+        let ring: &mut [[f32; 4]; RING_COLUMNS] = s
+            .ring
+            .as_mut_slice()
+            .try_into()
+            .expect("the ring has RING_COLUMNS columns");
+        nearest(ring, 0);
         for r in 0..COLOUR_HEIGHT {
-            // Rows r − 1 (for r = 0 the slot of row 2, still all
-            // INFINITY) and r are in their slots; row r + 1 takes row
-            // r − 2's.
-            nearest(&mut s.ring, r + 1);
+            // Rows r − 1 (for r = 0 lane 2, still all INFINITY) and r are
+            // in; row r + 1 takes row r − 2's lane.
+            nearest(ring, r + 1);
             let row = colour.row(r);
             let r = range(r);
+            // The pixels that keep colour, compacted without a branch
+            // (which of them do is data, and hard to predict).
+            let mut n = 0;
             for ((&i, &column), &z) in self.by_row[r.clone()]
                 .iter()
                 .zip(&s.colour_column[r.clone()])
                 .zip(&s.z[r])
             {
-                if let Ok(column) = usize::try_from(column)
-                    && keeps_colour(z, window_minimum(&s.ring, column))
-                {
-                    registered_bgrx[i as usize] = row.bgrx(column);
-                }
+                let keep = (column != NO_COLUMN) & keeps_colour(z, window_minimum(ring, column));
+                s.kept_pixel[n] = i;
+                s.kept_column[n] = column;
+                n += usize::from(keep);
+            }
+            row.bgrx_columns(&s.kept_column[..n], &mut s.samples, &mut s.kept_bgrx[..n]);
+            for (&i, &bgrx) in s.kept_pixel[..n].iter().zip(&s.kept_bgrx[..n]) {
+                registered_bgrx[i as usize] = bgrx;
             }
         }
         true
@@ -423,36 +454,80 @@ impl Registration {
     }
 }
 
+/// The colour columns of the pixels of colour row `r` (`colour_x` and
+/// depth `z` each, [`NO_COLUMN`] for none), as [`Registration::column_of`]
+/// computes them (`shift_m`, `fx`, `cx + 0.5` in `camera`); whether one
+/// maps within 2 columns of the image's sides (in the image's linear
+/// index). Without branches, so that the compiler vectorises it.
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn colour_columns(
+    colour_x: &[f32],
+    z: &[f32],
+    out: &mut [u32],
+    camera: [f32; 3],
+    r: usize,
+) -> bool {
+    let [shift_m, fx, cx_half] = camera;
+    // The linear index column + r · 1920 is in the image for these
+    // columns (i32: the image has 2 073 600 pixels).
+    let in_image = -((r * COLOUR_WIDTH) as i32)..(COLOUR_PIXELS - r * COLOUR_WIDTH) as i32;
+    let mut at_side = false;
+    for ((&colour_x, &z), column_out) in colour_x.iter().zip(z).zip(out) {
+        let column = truncate_i32((colour_x + shift_m / z) * fx + cx_half);
+        let inside =
+            (FILTER_HALF_WIDTH as i32..(COLOUR_WIDTH - FILTER_HALF_WIDTH) as i32).contains(&column);
+        at_side |= (z > 0.0) & !inside & in_image.contains(&column);
+        *column_out = if (z > 0.0) & inside {
+            column as u32
+        } else {
+            NO_COLUMN
+        };
+    }
+    at_side
+}
+
 /// The nearest depth in the occlusion filter's window (3 rows, ±2
 /// columns) around `column` (2..1918, where the row path's pixels map):
-/// 15 reads from the 3 rows of `ring`, which are in L1.
+/// the lane-wise minimum of the 5 columns of `ring` (in L1), then of its
+/// lanes.
 #[inline(always)]
-fn window_minimum(ring: &[f32], column: usize) -> f32 {
+fn window_minimum(ring: &[[f32; 4]; RING_COLUMNS], column: u32) -> f32 {
     let min = |a: f32, b: f32| if a < b { a } else { b };
-    let mut m = f32::INFINITY;
-    for slot in ring.chunks_exact(COLOUR_WIDTH) {
-        if let Some(w) = slot
-            .get(column - FILTER_HALF_WIDTH..)
-            .and_then(|w| w.first_chunk::<{ 2 * FILTER_HALF_WIDTH + 1 }>())
-        {
-            m = min(m, min(min(min(w[0], w[1]), min(w[2], w[3])), w[4]));
-        }
-    }
-    m
+    // The clamp (a no-op for the columns there are) lets the compiler
+    // drop the bounds checks.
+    let start = (column as usize).clamp(FILTER_HALF_WIDTH, RING_COLUMNS - 8) - FILTER_HALF_WIDTH;
+    let w = &ring[start..start + 2 * FILTER_HALF_WIDTH + 1];
+    let lanes = |a: [f32; 4], b: [f32; 4]| {
+        [
+            min(a[0], b[0]),
+            min(a[1], b[1]),
+            min(a[2], b[2]),
+            min(a[3], b[3]),
+        ]
+    };
+    let m = lanes(lanes(lanes(w[0], w[1]), lanes(w[2], w[3])), w[4]);
+    let m = lanes(m, [m[2], m[3], m[2], m[3]]);
+    min(m[0], m[1])
 }
 
 /// The occlusion filter's test: the pixel at depth `z` keeps its colour
 /// unless a pixel nearer by more than 1 % maps next to it. A NaN ratio
 /// (`z` and `min_z` both infinite) keeps it, as libfreenect2's `>` test.
+///
+/// Without a division: libfreenect2's f32 `(z − min_z) / z ≤ 0.01` holds
+/// exactly when the exact quotient is at most [`TOLERANCE_ROUNDING_UP`],
+/// the largest value that rounds to 0.01f32 (a tie rounds to it: its
+/// mantissa is even), and `z ·` that is exact in f64 (24 + 25 bits). Also
+/// without branches: whether a pixel is its window's nearest is data.
 #[inline(always)]
 fn keeps_colour(z: f32, min_z: f32) -> bool {
-    // Most pixels are their window's nearest (ratio 0): no division.
-    if min_z == z {
-        return true;
-    }
-    let ratio = (z - min_z) / z;
-    ratio <= FILTER_TOLERANCE || ratio.is_nan()
+    let nearer_by = z - min_z;
+    (f64::from(nearer_by) <= f64::from(z) * TOLERANCE_ROUNDING_UP) | nearer_by.is_nan()
 }
+
+/// 0.01f32 plus half its unit in the last place (2⁻³⁰): quotients up to
+/// it round to 0.01f32 or below.
+const TOLERANCE_ROUNDING_UP: f64 = FILTER_TOLERANCE as f64 + 1.0 / (1u64 << 31) as f64;
 
 /// Lowers each of the 5 values of `window` to `z` where `z` is smaller
 /// (never NaN here: such pixels have no colour pixel).
@@ -580,6 +655,45 @@ mod tests {
         // Undistortion moves pixels by at most a few (small distortion here).
         let centre = 212 * WIDTH + 256;
         assert!((undistorted[centre] - depth[centre]).abs() < 1e-3 || depth[centre] == 0.0);
+    }
+}
+
+#[cfg(test)]
+mod tolerance_tests {
+    use super::*;
+
+    /// libfreenect2's test, with its division.
+    fn keeps_colour_dividing(z: f32, min_z: f32) -> bool {
+        let ratio = (z - min_z) / z;
+        ratio <= FILTER_TOLERANCE || ratio.is_nan()
+    }
+
+    /// The division-free test agrees with the division everywhere near
+    /// the 1 % threshold (every f32 `min_z` within 300 ulps of it, for
+    /// depths across the sensor's range) and at the special values.
+    #[test]
+    fn the_tolerance_test_without_division_agrees_with_the_division() {
+        let (mut kept, mut dropped) = (0, 0);
+        for z in (1..=8000).map(|mm| mm as f32 * 1.000_123) {
+            let threshold = z * (1.0 - FILTER_TOLERANCE);
+            for step in -300i32..=300 {
+                let min_z = f32::from_bits(threshold.to_bits().wrapping_add_signed(step));
+                let want = keeps_colour_dividing(z, min_z);
+                assert_eq!(keeps_colour(z, min_z), want, "z {z}, min_z {min_z}");
+                if want { kept += 1 } else { dropped += 1 }
+            }
+            assert!(keeps_colour(z, z) && !keeps_colour(z, z / 2.0));
+        }
+        // Both sides of the threshold were tested.
+        assert!(
+            kept > 100_000 && dropped > 100_000,
+            "{kept} kept, {dropped} dropped"
+        );
+        assert!(keeps_colour(f32::INFINITY, f32::INFINITY));
+        assert_eq!(
+            keeps_colour(f32::INFINITY, 1000.0),
+            keeps_colour_dividing(f32::INFINITY, 1000.0)
+        );
     }
 }
 
