@@ -28,7 +28,11 @@ fn kinect_size() -> Vec<u8> {
 fn seed_corpus_is_current() {
     pcs_fuzz_checks::check_seed_corpus([
         ("kinect2_jpeg", "restart-96x48".to_string(), small()),
-        ("kinect2_jpeg", "kinect-1920x1080".to_string(), kinect_size()),
+        (
+            "kinect2_jpeg",
+            "kinect-1920x1080".to_string(),
+            kinect_size(),
+        ),
     ]);
 }
 
@@ -39,7 +43,11 @@ fn corpus_and_regressions_replay() {
 
 #[test]
 fn the_seeds_decode_as_the_check_expects() {
-    assert_eq!(pcs_fuzz_checks::kinect2_jpeg(&small()), 0, "96 × 48 is refused");
+    assert_eq!(
+        pcs_fuzz_checks::kinect2_jpeg(&small()),
+        0,
+        "96 × 48 is refused"
+    );
     assert_eq!(pcs_fuzz_checks::kinect2_jpeg(&kinect_size()), 3);
 }
 
