@@ -25,6 +25,8 @@ use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
+use crate::framing::{self, le, le_f32, le_u16, le_u32, le_u64, read_full};
+
 /// First 8 bytes of a raw recording (the CR LF catches text-mode
 /// transfers).
 pub const FILE_MAGIC: [u8; 8] = *b"PCSRAW\r\n";
@@ -59,7 +61,7 @@ pub const FILE_FIXED_LEN: usize = 168;
 /// Bytes of a frame header (magic to JPEG length).
 pub const FRAME_HEADER_LEN: usize = 64;
 /// Bytes of a frame's CRC32 trailer.
-pub const FRAME_CRC_LEN: usize = 4;
+pub const FRAME_CRC_LEN: usize = framing::FRAME_CRC_LEN;
 
 /// libfreenect2's `IrCameraParams`, in its order (pixels; distortion
 /// coefficients unitless).
@@ -550,43 +552,6 @@ impl RawRecordingReader<BufReader<File>> {
     }
 }
 
-fn read_full(input: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
-    let mut filled = 0;
-    while let Some(rest) = buf.get_mut(filled..).filter(|r| !r.is_empty()) {
-        match input.read(rest) {
-            Ok(0) => break,
-            Ok(n) => filled += n,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(filled)
-}
-
-fn le<const N: usize>(b: &[u8], at: usize) -> [u8; N] {
-    let mut a = [0u8; N];
-    if let Some(s) = b.get(at..at + N) {
-        a.copy_from_slice(s);
-    }
-    a
-}
-
-fn le_u16(b: &[u8], at: usize) -> u16 {
-    u16::from_le_bytes(le(b, at))
-}
-
-fn le_u32(b: &[u8], at: usize) -> u32 {
-    u32::from_le_bytes(le(b, at))
-}
-
-fn le_u64(b: &[u8], at: usize) -> u64 {
-    u64::from_le_bytes(le(b, at))
-}
-
-fn le_f32(b: &[u8], at: usize) -> f32 {
-    f32::from_le_bytes(le(b, at))
-}
-
 /// The file header as it is read: the bytes so far (for the CRC) and
 /// where the next part starts.
 struct HeaderInput<'a, R: Read> {
@@ -868,48 +833,17 @@ impl<R: Read> RawRecordingReader<R> {
             });
         }
         let len = FRAME_HEADER_LEN + DEPTH_PACKET_BYTES + jpeg_len as usize + FRAME_CRC_LEN;
-        if got < FRAME_HEADER_LEN {
-            return Err(RawProblem::Truncated {
-                frame: index,
-                offset,
-                needed: len,
-                found: got,
-            });
-        }
-        let rest = (len - FRAME_HEADER_LEN) as u64;
-        let got = FRAME_HEADER_LEN
-            + (&mut self.input)
-                .take(rest)
-                .read_to_end(&mut self.buffer)
-                .map_err(io)?;
-        if got < len {
-            return Err(RawProblem::Truncated {
-                frame: index,
-                offset,
-                needed: len,
-                found: got,
-            });
-        }
+        framing::read_rest_of_frame(
+            &mut self.input,
+            &mut self.buffer,
+            got,
+            FRAME_HEADER_LEN,
+            len,
+            index,
+        )
+        .map_err(|fault| framing::frame_problem!(RawProblem, fault, index, offset))?;
         let b = &self.buffer;
         let crc_at = len - FRAME_CRC_LEN;
-        let stored = le_u32(b, crc_at);
-        let computed = crc32fast::hash(b.get(..crc_at).unwrap_or_default());
-        if stored != computed {
-            return Err(RawProblem::Crc {
-                frame: index,
-                offset,
-                stored,
-                computed,
-            });
-        }
-        let number = le_u64(b, 4);
-        if number != index {
-            return Err(RawProblem::FrameNumber {
-                frame: index,
-                offset,
-                found: number,
-            });
-        }
         frame.frame_number = index;
         frame.info = RawFrameInfo {
             seq: le_u64(b, 12),

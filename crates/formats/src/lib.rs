@@ -57,6 +57,7 @@ mod cloud;
 pub mod deproject;
 mod error;
 pub mod foxglove;
+mod framing;
 pub mod image;
 pub mod kinect2_raw;
 pub mod lzf;

@@ -19,6 +19,8 @@ use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 
+use crate::framing::{self, le_u16, le_u32, le_u64, read_full};
+
 /// First 8 bytes of a recording (the CR LF catches text-mode transfers).
 pub const FILE_MAGIC: [u8; 8] = *b"PCSREC\r\n";
 /// The format version this module writes and reads.
@@ -28,7 +30,7 @@ pub const FRAME_MAGIC: [u8; 4] = *b"PCSF";
 /// Bytes of a frame header (magic to payload length).
 pub const FRAME_HEADER_LEN: usize = 32;
 /// Bytes of a frame's CRC32 trailer.
-pub const FRAME_CRC_LEN: usize = 4;
+pub const FRAME_CRC_LEN: usize = framing::FRAME_CRC_LEN;
 /// Bytes of the fixed part of the file header (before the two strings).
 pub const FILE_FIXED_LEN: usize = 60;
 /// Largest image a recording may declare (so a corrupted header cannot
@@ -484,46 +486,6 @@ fn read_header_part(
     Ok(())
 }
 
-fn read_full(input: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
-    let mut filled = 0;
-    while filled < buf.len() {
-        let Some(rest) = buf.get_mut(filled..) else {
-            break;
-        };
-        match input.read(rest) {
-            Ok(0) => break,
-            Ok(n) => filled += n,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(filled)
-}
-
-fn le_u16(b: &[u8], at: usize) -> u16 {
-    let mut a = [0u8; 2];
-    if let Some(s) = b.get(at..at + 2) {
-        a.copy_from_slice(s);
-    }
-    u16::from_le_bytes(a)
-}
-
-fn le_u32(b: &[u8], at: usize) -> u32 {
-    let mut a = [0u8; 4];
-    if let Some(s) = b.get(at..at + 4) {
-        a.copy_from_slice(s);
-    }
-    u32::from_le_bytes(a)
-}
-
-fn le_u64(b: &[u8], at: usize) -> u64 {
-    let mut a = [0u8; 8];
-    if let Some(s) = b.get(at..at + 8) {
-        a.copy_from_slice(s);
-    }
-    u64::from_le_bytes(a)
-}
-
 impl<R: Read> RecordingReader<R> {
     /// Reads the file header from `input`; `name` names it in errors.
     pub fn new(mut input: R, name: impl AsRef<Path>) -> Result<Self, RecordingError> {
@@ -770,51 +732,17 @@ impl<R: Read> RecordingReader<R> {
             });
         }
         let len = FRAME_HEADER_LEN + payload_len + FRAME_CRC_LEN;
-        if got < FRAME_HEADER_LEN {
-            return Err(RecordingProblem::Truncated {
-                frame: index,
-                offset,
-                needed: len,
-                found: got,
-            });
-        }
-        // Grown by what the input holds, not by what the header claims: a
-        // short file claiming a 4096 × 4096 frame costs its own size only.
-        self.buffer.truncate(FRAME_HEADER_LEN);
-        let rest = (len - FRAME_HEADER_LEN) as u64;
-        let got = FRAME_HEADER_LEN
-            + (&mut self.input)
-                .take(rest)
-                .read_to_end(&mut self.buffer)
-                .map_err(io)?;
-        if got < len {
-            return Err(RecordingProblem::Truncated {
-                frame: index,
-                offset,
-                needed: len,
-                found: got,
-            });
-        }
+        framing::read_rest_of_frame(
+            &mut self.input,
+            &mut self.buffer,
+            got,
+            FRAME_HEADER_LEN,
+            len,
+            index,
+        )
+        .map_err(|fault| framing::frame_problem!(RecordingProblem, fault, index, offset))?;
         let b = &self.buffer;
         let payload_end = len - FRAME_CRC_LEN;
-        let stored = le_u32(b, payload_end);
-        let computed = crc32fast::hash(b.get(..payload_end).unwrap_or_default());
-        if stored != computed {
-            return Err(RecordingProblem::Crc {
-                frame: index,
-                offset,
-                stored,
-                computed,
-            });
-        }
-        let number = le_u64(b, 4);
-        if number != index {
-            return Err(RecordingProblem::FrameNumber {
-                frame: index,
-                offset,
-                found: number,
-            });
-        }
         frame.frame_number = index;
         frame.seq = le_u64(b, 12);
         frame.capture_time_ns = le_u64(b, 20);
