@@ -1129,11 +1129,27 @@ mod tests {
     use super::*;
 
     /// Split over two threads, every pixel comes out the same, bit for
-    /// bit, with the filters and without.
+    /// bit, with the filters and without: on the default scene, and on
+    /// one whose depth steps every 3 rows around the split (row 212), so
+    /// that each filter's result there depends on the rows across it; the
+    /// split decoder first decodes another frame, so that rows a half
+    /// failed to recompute would hold that frame's values, not zeros.
     #[test]
     fn two_threads_decode_what_one_does() {
+        use crate::synthetic::{scene_amplitude, scene_depth_mm, synthetic_packet_of};
         let raw = crate::synthetic::synthetic_tables(2);
-        let packet = crate::synthetic::synthetic_packet(&raw, 2);
+        let steps = |x: usize, y: usize| {
+            if (HEIGHT / 2 - 12..HEIGHT / 2 + 12).contains(&y) {
+                1800.0 + 150.0 * (y / 3 % 4) as f64 + (x % 7) as f64 * 40.0
+            } else {
+                scene_depth_mm(x, y)
+            }
+        };
+        let packets = [
+            crate::synthetic::synthetic_packet(&raw, 2),
+            synthetic_packet_of(&raw, 3, steps, scene_amplitude),
+        ];
+        let earlier = crate::synthetic::synthetic_packet(&raw, 9);
         let tables = DeviceTables::new(&raw.p0_response, &raw.x_table, &raw.z_table, &raw.lut)
             .expect("whole tables");
         let no_filters = Config {
@@ -1141,24 +1157,49 @@ mod tests {
             edge_aware_filter: false,
             ..Config::default()
         };
-        for config in [Config::default(), no_filters] {
+        for (config, packet) in [Config::default(), no_filters]
+            .into_iter()
+            .flat_map(|c| packets.iter().map(move |p| (c, p)))
+        {
             let decode = |split: bool| {
                 let mut decoder = Decoder::new(&tables, config).split_over_two_threads(split);
                 let mut out = DepthIrFrame::default();
-                decoder.decode(&packet, &mut out).expect("a full packet");
+                decoder.decode(&earlier, &mut out).expect("a full packet");
+                decoder.decode(packet, &mut out).expect("a full packet");
                 out
             };
             let (one, two) = (decode(false), decode(true));
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(
-                bits(&one.depth_mm),
-                bits(&two.depth_mm),
-                "{config:?}: depth"
-            );
-            assert_eq!(bits(&one.ir), bits(&two.ir), "{config:?}: IR");
+            for (what, a, b) in [
+                ("depth", &one.depth_mm, &two.depth_mm),
+                ("IR", &one.ir, &two.ir),
+            ] {
+                let (a, b) = (bits(a), bits(b));
+                let differ = (0..PIXELS).find(|&i| a[i] != b[i]);
+                assert!(
+                    differ.is_none(),
+                    "{config:?}: {what} differs first at image row {}, column {}",
+                    differ.map_or(0, |i| i / WIDTH),
+                    differ.map_or(0, |i| i % WIDTH)
+                );
+            }
             let readings = one.depth_mm.iter().filter(|&&d| d > 0.0).count();
             assert!(readings > PIXELS / 3, "{config:?}: {readings} readings");
         }
+        // The step scene's edges are real edges: the edge-aware filter
+        // drops pixels along them near the split.
+        let mut decoder = Decoder::new(&tables, Config::default());
+        let mut out = DepthIrFrame::default();
+        decoder
+            .decode(&packets[1], &mut out)
+            .expect("a full packet");
+        let band = &out.depth_mm[(HEIGHT / 2 - 12) * WIDTH..(HEIGHT / 2 + 12) * WIDTH];
+        let dropped = band.iter().filter(|&&d| d == 0.0).count();
+        assert!(
+            dropped > band.len() / 10,
+            "{dropped} of {} dropped",
+            band.len()
+        );
     }
 
     #[test]

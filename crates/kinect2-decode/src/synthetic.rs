@@ -226,6 +226,19 @@ fn encode(lut: &[i16], v: i64) -> u16 {
 /// A raw depth packet of the scene for the camera of `tables`, from
 /// `seed` (module docs, "Packet").
 pub fn synthetic_packet(tables: &RawTables, seed: u64) -> Vec<u8> {
+    synthetic_packet_of(tables, seed, scene_depth_mm, scene_amplitude)
+}
+
+/// A raw depth packet as [`synthetic_packet`] makes it, of another scene:
+/// depth in mm and amplitude at decoding pixel (x, y) from `depth_mm`
+/// and `amplitude` (the C++ harness knows only the default scene).
+pub fn synthetic_packet_of(
+    tables: &RawTables,
+    seed: u64,
+    depth_mm: impl Fn(usize, usize) -> f64,
+    amplitude: impl Fn(usize, usize) -> f64,
+) -> Vec<u8> {
+    let (scene_depth_mm, scene_amplitude) = (depth_mm, amplitude);
     let mut rng = SplitMix64::new(seed ^ PACKET_SEED_MIX);
     let lut = &tables.lut;
     let mut packet = vec![0u8; PACKET_BYTES];
