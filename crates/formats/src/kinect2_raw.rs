@@ -226,7 +226,8 @@ impl RawProblem {
 #[error("raw recording {}: {problem}", file.display())]
 pub struct RawRecordingError {
     pub file: PathBuf,
-    #[source]
+    /// Shown in this error's message, so not also its `source()`: a
+    /// chain printed whole would say it twice.
     pub problem: RawProblem,
 }
 

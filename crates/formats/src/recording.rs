@@ -220,7 +220,8 @@ pub enum RecordingProblem {
 #[error("recording {}: {problem}", file.display())]
 pub struct RecordingError {
     pub file: PathBuf,
-    #[source]
+    /// Shown in this error's message, so not also its `source()`: a
+    /// chain printed whole would say it twice.
     pub problem: RecordingProblem,
 }
 

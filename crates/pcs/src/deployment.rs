@@ -820,4 +820,50 @@ mod tests {
             );
         }
     }
+
+    /// A `replay` camera plays a raw Kinect v2 recording (`pcs record
+    /// --raw`) as it plays a `pcs record` one: acquire's replay source
+    /// tells them apart by their magic; a cut raw file stops `pcs up`
+    /// naming the file and what is wrong, once.
+    #[test]
+    fn a_replay_camera_takes_a_raw_kinect2_recording_and_a_cut_one_is_named() {
+        use pcs_formats::kinect2_raw::{RawFrameInfo, RawRecordingWriter};
+        use pcs_kinect2_decode::synthetic::{synthetic_packet, synthetic_tables};
+        let dir = std::env::temp_dir().join(format!("pcs_deploy_raw_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("camera1.pcsraw");
+        let _ = std::fs::remove_file(&file);
+        let camera = pcs_acquire::kinect2::raw::synthetic_camera(1, 4);
+        let jpeg = std::fs::read(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../acquire/tests/fixtures/colour-1920x1080.jpg"),
+        )
+        .unwrap();
+        let mut w = RawRecordingWriter::create(&file, &camera, false).unwrap();
+        let packet = synthetic_packet(&synthetic_tables(4), 1);
+        w.append(&RawFrameInfo::default(), &packet, &jpeg).unwrap();
+        w.finish().unwrap();
+        let text = |path: &Path| {
+            format!(
+                "[[camera]]\nid = 1\nsource = \"replay\"\nrecording = {:?}\n\
+                 calibration = \"camera1.toml\"",
+                path.display().to_string()
+            )
+        };
+        let d = parse(&text(&file), &sim_calibration_dir()).unwrap();
+        let mut acquire = AcquireArgs::new(1, "x");
+        d.cameras[0].apply_source(&mut acquire);
+        assert_eq!(acquire.recording.as_deref(), Some(file.as_path()));
+
+        let bytes = std::fs::read(&file).unwrap();
+        let cut = dir.join("cut.pcsraw");
+        std::fs::write(&cut, &bytes[..100]).unwrap();
+        let e = format!(
+            "{:#}",
+            parse(&text(&cut), &sim_calibration_dir()).unwrap_err()
+        );
+        assert!(e.contains("camera 1") && e.contains("cut.pcsraw"), "{e}");
+        assert_eq!(e.matches("header truncated").count(), 1, "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
