@@ -207,10 +207,11 @@ impl ColourRow<'_> {
 
 impl ColourRow<'_> {
     /// Pixels `columns` (each < 1920) as B, G, R, 255 into `out` (as
-    /// long), the same as [`ColourRow::bgrx`] of each: 4:2:2 chroma is
-    /// upsampled for the whole row (vectorised; a registered row reads
-    /// about 180 of its 960 or 1920 columns, but per pixel the upsampling
-    /// costs more than per column), the samples gathered, then converted
+    /// long), the same as [`ColourRow::bgrx`] of each: the row's Y and
+    /// (4:2:2: upsampled) chroma are packed, one `u32` per column, for the
+    /// whole row (vectorised; a registered row reads about 180 of its 960
+    /// or 1920 columns, but per pixel the upsampling costs more than per
+    /// column), the samples gathered with one load each, then converted
     /// together in a loop the compiler vectorises.
     pub(crate) fn bgrx_columns(&self, columns: &[u32], s: &mut Samples, out: &mut [[u8; 4]]) {
         match *self {
@@ -227,83 +228,100 @@ impl ColourRow<'_> {
                 last,
                 shift,
             } => {
-                s.grow(columns.len());
-                let (cb, cr) = if half {
-                    upsample_row(&cb[..=last], &mut s.cb_row);
-                    upsample_row(&cr[..=last], &mut s.cr_row);
-                    (&s.cb_row[..], &s.cr_row[..])
+                if half {
+                    pack_row_upsampling(y, &cb[..=last], &cr[..=last], &mut s.row);
                 } else {
-                    (cb, cr)
-                };
-                let gathered = s.y.iter_mut().zip(&mut s.cb).zip(&mut s.cr).zip(columns);
-                for (((y_out, cb_out), cr_out), &x) in gathered {
-                    let x = x as usize >> shift;
-                    (*y_out, *cb_out, *cr_out) = (y[x], cb[x], cr[x]);
+                    pack_row(y, cb, cr, &mut s.row);
                 }
-                convert_samples(s, columns.len(), out);
+                if s.gathered.len() < columns.len() {
+                    s.gathered.resize(columns.len(), 0);
+                }
+                let row = &s.row[..];
+                for (sample, &x) in s.gathered.iter_mut().zip(columns) {
+                    *sample = row[x as usize >> shift];
+                }
+                convert_samples(&s.gathered[..columns.len()], out);
             }
         }
     }
 }
 
-/// libjpeg's "fancy" upsampling of one row of 4:2:2 chroma `p` into
-/// `out` (twice as long), as [`ColourRow::bgrx`] does it per pixel: ¾ of
-/// the nearer sample and ¼ of the farther (left for even columns, right
-/// for odd), rounding down for even and up for odd; the outer columns
-/// use their own sample as the farther one.
+/// Y, Cb and Cr of a sample in one `u32` (Y in the low byte, then Cb, Cr).
+#[inline(always)]
+fn pack(y: u8, cb: u8, cr: u8) -> u32 {
+    u32::from(y) | u32::from(cb) << 8 | u32::from(cr) << 16
+}
+
+/// One row of 4:4:4 samples, packed ([`pack`]) into `out` (as long as `y`).
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
-fn upsample_row(p: &[u8], out: &mut Vec<u8>) {
-    out.resize(2 * p.len(), 0);
-    let up =
-        |near: u8, far: u8, bias: u16| ((3 * u16::from(near) + u16::from(far) + bias) >> 2) as u8;
-    let last = p.len() - 1;
-    // The interior, c in 1..last: both neighbours exist.
-    let interior = p
-        .iter()
-        .zip(&p[1..])
-        .zip(p.get(2..).unwrap_or_default())
-        .zip(out[2..].chunks_exact_mut(2));
-    for (((&left, &c), &right), o) in interior {
-        o[0] = up(c, left, 1);
-        o[1] = up(c, right, 2);
-    }
-    out[0] = up(p[0], p[0], 1);
-    out[1] = up(p[0], p[1.min(last)], 2);
-    if last > 0 {
-        out[2 * last] = up(p[last], p[last - 1], 1);
-        out[2 * last + 1] = up(p[last], p[last], 2);
+fn pack_row(y: &[u8], cb: &[u8], cr: &[u8], out: &mut Vec<u32>) {
+    out.resize(y.len(), 0);
+    for (o, ((&y, &cb), &cr)) in out.iter_mut().zip(y.iter().zip(cb).zip(cr)) {
+        *o = pack(y, cb, cr);
     }
 }
 
-/// YCbCr → BGR conversion of gathered samples (chroma already upsampled).
+/// One row of 4:2:2 samples, packed ([`pack`]) into `out` (as long as
+/// `y`), the chroma `cb`, `cr` upsampled as [`ColourRow::bgrx`] does it
+/// per pixel (libjpeg's "fancy" upsampling): ¾ of the nearer sample and
+/// ¼ of the farther (left for even columns, right for odd), rounding down
+/// for even and up for odd; the outer columns use their own sample as
+/// the farther one.
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
-fn convert_samples(s: &Samples, n: usize, out: &mut [[u8; 4]]) {
-    let samples = s.y[..n].iter().zip(&s.cb[..n]).zip(&s.cr[..n]);
-    for (o, ((&y, &cb), &cr)) in out.iter_mut().zip(samples) {
+fn pack_row_upsampling(y: &[u8], cb: &[u8], cr: &[u8], out: &mut Vec<u32>) {
+    out.resize(y.len(), 0);
+    let up =
+        |near: u8, far: u8, bias: u16| ((3 * u16::from(near) + u16::from(far) + bias) >> 2) as u8;
+    let last = cb.len() - 1;
+    // The interior, chroma c in 1..last: both neighbours exist; as
+    // equally long slices and pairs of columns, for the vectoriser.
+    let n = last.saturating_sub(1).min((y.len() / 2).saturating_sub(1));
+    let (y_pairs, _) = y[2..].as_chunks::<2>();
+    let (out_pairs, _) = out[2..].as_chunks_mut::<2>();
+    let (y_pairs, out_pairs) = (&y_pairs[..n], &mut out_pairs[..n]);
+    let [cb_left, cb_c, cb_right] = [0, 1, 2].map(|k| &cb[k..k + n]);
+    let [cr_left, cr_c, cr_right] = [0, 1, 2].map(|k| &cr[k..k + n]);
+    for i in 0..n {
+        out_pairs[i] = [
+            pack(
+                y_pairs[i][0],
+                up(cb_c[i], cb_left[i], 1),
+                up(cr_c[i], cr_left[i], 1),
+            ),
+            pack(
+                y_pairs[i][1],
+                up(cb_c[i], cb_right[i], 2),
+                up(cr_c[i], cr_right[i], 2),
+            ),
+        ];
+    }
+    // The outer chroma columns (and an odd width's last Y column).
+    for c in [0, last] {
+        let (left, right) = (c.saturating_sub(1), (c + 1).min(last));
+        for (x, far, bias) in [(2 * c, left, 1), (2 * c + 1, right, 2)] {
+            if let (Some(o), Some(&y)) = (out.get_mut(x), y.get(x)) {
+                *o = pack(y, up(cb[c], cb[far], bias), up(cr[c], cr[far], bias));
+            }
+        }
+    }
+}
+
+/// YCbCr → BGR conversion of gathered, packed samples ([`pack`]).
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn convert_samples(samples: &[u32], out: &mut [[u8; 4]]) {
+    for (o, &sample) in out.iter_mut().zip(samples) {
+        let [y, cb, cr, _] = sample.to_le_bytes();
         *o = ycbcr_to_bgrx(y, cb, cr);
     }
 }
 
-/// Samples gathered for [`ColourRow::bgrx_columns`], reused between rows
-/// (never shrunk: the first of them are a row's), and the upsampled
-/// chroma of the row.
+/// The packed samples of a row for [`ColourRow::bgrx_columns`] and those
+/// gathered from it, reused between rows (never shrunk: the first of
+/// `gathered` are a row's).
 #[derive(Debug, Default)]
 pub(crate) struct Samples {
-    y: Vec<u8>,
-    cb: Vec<u8>,
-    cr: Vec<u8>,
-    cb_row: Vec<u8>,
-    cr_row: Vec<u8>,
-}
-
-impl Samples {
-    fn grow(&mut self, len: usize) {
-        if self.y.len() < len {
-            self.y.resize(len, 0);
-            self.cb.resize(len, 0);
-            self.cr.resize(len, 0);
-        }
-    }
+    row: Vec<u32>,
+    gathered: Vec<u32>,
 }
 
 /// libjpeg's YCbCr → RGB: 16-bit fixed point, FIX(x) = round(x · 2¹⁶).

@@ -175,15 +175,19 @@ struct Scratch {
     colour_column: Vec<u32>,
     /// Per pixel of `by_row`, its depth.
     z: Vec<f32>,
-    /// The nearest depth mapped to each colour pixel of 3 colour rows,
-    /// by column, row r in lane r % 3 (lane 3 stays INFINITY): a window's
-    /// 15 values are then 5 adjacent 4-lane vectors.
-    ring: Vec<[f32; 4]>,
-    /// Of one colour row, the pixels that keep their colour (the first
-    /// `n`), their colour columns and colours.
-    kept_pixel: Vec<u32>,
-    kept_column: Vec<u32>,
-    kept_bgrx: Vec<[u8; 4]>,
+    /// The nearest depth mapped to each colour pixel of 2 colour rows
+    /// (RING_COLUMNS each; row q in slot q % 2), as the pixels of row q
+    /// are scattered in; INFINITY where none maps.
+    nearest_z: Vec<f32>,
+    /// The minimum of `nearest_z` over each 5-column window of 3 colour
+    /// rows (RING_COLUMNS each; row q in slot q % 3), over the frame's
+    /// span of columns.
+    row_window_z: Vec<f32>,
+    /// Of one colour row's pixels, the column to sample, whether the
+    /// colour is kept (a mask) and the colour.
+    sample_column: Vec<u32>,
+    keep_mask: Vec<u32>,
+    row_bgrx: Vec<[u8; 4]>,
     samples: Samples,
     /// The general path's: per depth pixel, the colour pixel's linear
     /// index, or -1.
@@ -333,9 +337,11 @@ impl Registration {
         s.colour_column.resize(self.by_row.len(), NO_COLUMN);
         s.z.clear();
         s.z.extend(self.by_row.iter().map(|&i| undistorted_mm[i as usize]));
+        // The columns any pixel maps to (for the window minimums' span).
+        let mut span: Option<(usize, usize)> = None;
         for r in 0..COLOUR_HEIGHT {
             let range = self.row_start[r] as usize..self.row_start[r + 1] as usize;
-            let at_side = colour_columns(
+            let (at_side, lowest, highest) = colour_columns(
                 &self.by_row_colour_x[range.clone()],
                 &s.z[range.clone()],
                 &mut s.colour_column[range],
@@ -345,62 +351,68 @@ impl Registration {
             if at_side {
                 return false;
             }
-        }
-        // Per colour row, the nearest depth mapped to each colour pixel
-        // (3 rows in turn: r − 1, r, r + 1, in the lanes of `ring`); a
-        // pixel of row r then reads its window from them. A lane is
-        // cleared by resetting only the columns its previous row wrote
-        // (about 1 in 10), not the whole row.
-        s.ring.clear();
-        s.ring.resize(RING_COLUMNS, [f32::INFINITY; 4]);
-        let range = |r: usize| self.row_start[r] as usize..self.row_start[r + 1] as usize;
-        let nearest = |ring: &mut [[f32; 4]; RING_COLUMNS], r: usize| {
-            let lane = r % 3;
-            if r >= 3 {
-                for &column in &s.colour_column[range(r - 3)] {
-                    ring[column as usize % RING_COLUMNS][lane] = f32::INFINITY;
-                }
+            if lowest <= highest {
+                let (lowest, highest) = (lowest as usize, highest as usize);
+                span = Some(span.map_or((lowest, highest), |(lo, hi)| {
+                    (lo.min(lowest), hi.max(highest))
+                }));
             }
+        }
+        let span = span.unwrap_or((FILTER_HALF_WIDTH, FILTER_HALF_WIDTH));
+        // Row by row, 2 rows ahead: row r + 2's pixels are scattered into
+        // `nearest_z` (the slot row r had), row r + 1's 5-column minimums
+        // computed from its slot (scattered a row earlier, so that the
+        // wide loads never meet the narrow stores still in flight), then
+        // each pixel of row r reads 3 values, one per row of its window.
+        for (buffer, rows) in [(&mut s.nearest_z, 2), (&mut s.row_window_z, 3)] {
+            buffer.clear();
+            buffer.resize(rows * RING_COLUMNS, f32::INFINITY);
+        }
+        let range = |r: usize| self.row_start[r] as usize..self.row_start[r + 1] as usize;
+        let longest = (0..COLOUR_HEIGHT).map(|r| range(r).len()).max();
+        for per_pixel in [&mut s.sample_column, &mut s.keep_mask] {
+            per_pixel.resize(longest.unwrap_or(0), 0);
+        }
+        s.row_bgrx.resize(longest.unwrap_or(0), [0; 4]);
+        let (nearest_even, nearest_odd) = s.nearest_z.split_at_mut(RING_COLUMNS);
+        let nearest: [&mut [f32; RING_COLUMNS]; 2] =
+            [nearest_even, nearest_odd].map(|slot| slot.try_into().expect("RING_COLUMNS columns"));
+        let [window_0, window_1, window_2] = s
+            .row_window_z
+            .get_disjoint_mut([
+                0..RING_COLUMNS,
+                RING_COLUMNS..2 * RING_COLUMNS,
+                2 * RING_COLUMNS..3 * RING_COLUMNS,
+            ])
+            .expect("3 disjoint rows");
+        let window: [&mut [f32; RING_COLUMNS]; 3] = [window_0, window_1, window_2]
+            .map(|slot| slot.try_into().expect("RING_COLUMNS columns"));
+        let scatter = |nearest: &mut [f32; RING_COLUMNS], r: usize| {
             if r < COLOUR_HEIGHT {
-                for (&column, &z) in s.colour_column[range(r)].iter().zip(&s.z[range(r)]) {
-                    let v = &mut ring[column as usize % RING_COLUMNS][lane];
-                    *v = if z < *v { z } else { *v };
-                }
+                scatter_nearest(nearest, &s.colour_column[range(r)], &s.z[range(r)]);
             }
         };
-        let longest = (0..COLOUR_HEIGHT).map(|r| range(r).len()).max();
-        for kept in [&mut s.kept_pixel, &mut s.kept_column] {
-            kept.resize(longest.unwrap_or(0), 0);
-        }
-        s.kept_bgrx.resize(longest.unwrap_or(0), [0; 4]);
-        let ring: &mut [[f32; 4]; RING_COLUMNS] = s
-            .ring
-            .as_mut_slice()
-            .try_into()
-            .expect("the ring has RING_COLUMNS columns");
-        nearest(ring, 0);
+        scatter(nearest[0], 0);
+        scatter(nearest[1], 1);
+        window_row(nearest[0], window[0], span);
         for r in 0..COLOUR_HEIGHT {
-            // Rows r − 1 (for r = 0 lane 2, still all INFINITY) and r are
-            // in; row r + 1 takes row r − 2's lane.
-            nearest(ring, r + 1);
+            scatter(nearest[r % 2], r + 2);
+            window_row(nearest[(r + 1) % 2], window[(r + 1) % 3], span);
             let row = colour.row(r);
-            let r = range(r);
-            // The pixels that keep colour, compacted without a branch
-            // (which of them do is data, and hard to predict).
-            let mut n = 0;
-            for ((&i, &column), &z) in self.by_row[r.clone()]
-                .iter()
-                .zip(&s.colour_column[r.clone()])
-                .zip(&s.z[r])
-            {
-                let keep = (column != NO_COLUMN) & keeps_colour(z, window_minimum(ring, column));
-                s.kept_pixel[n] = i;
-                s.kept_column[n] = column;
-                n += usize::from(keep);
-            }
-            row.bgrx_columns(&s.kept_column[..n], &mut s.samples, &mut s.kept_bgrx[..n]);
-            for (&i, &bgrx) in s.kept_pixel[..n].iter().zip(&s.kept_bgrx[..n]) {
-                registered_bgrx[i as usize] = bgrx;
+            let [above, this, below] = [r + 2, r, r + 1].map(|q| &*window[q % 3]);
+            let pixels = range(r);
+            let n = pixels.len();
+            keep_pixels(
+                &s.colour_column[pixels.clone()],
+                &s.z[pixels.clone()],
+                [above, this, below],
+                &mut s.sample_column[..n],
+                &mut s.keep_mask[..n],
+            );
+            row.bgrx_columns(&s.sample_column[..n], &mut s.samples, &mut s.row_bgrx[..n]);
+            let colours = s.row_bgrx[..n].iter().zip(&s.keep_mask[..n]);
+            for (&i, (&bgrx, &mask)) in self.by_row[pixels].iter().zip(colours) {
+                registered_bgrx[i as usize] = (u32::from_ne_bytes(bgrx) & mask).to_ne_bytes();
             }
         }
         true
@@ -458,7 +470,8 @@ impl Registration {
 /// depth `z` each, [`NO_COLUMN`] for none), as [`Registration::column_of`]
 /// computes them (`shift_m`, `fx`, `cx + 0.5` in `camera`); whether one
 /// maps within 2 columns of the image's sides (in the image's linear
-/// index). Without branches, so that the compiler vectorises it.
+/// index), and the lowest and highest column (lowest > highest for
+/// none). Without branches, so that the compiler vectorises it.
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 fn colour_columns(
     colour_x: &[f32],
@@ -466,48 +479,97 @@ fn colour_columns(
     out: &mut [u32],
     camera: [f32; 3],
     r: usize,
-) -> bool {
+) -> (bool, u32, u32) {
     let [shift_m, fx, cx_half] = camera;
     // The linear index column + r · 1920 is in the image for these
     // columns (i32: the image has 2 073 600 pixels).
     let in_image = -((r * COLOUR_WIDTH) as i32)..(COLOUR_PIXELS - r * COLOUR_WIDTH) as i32;
+    // In f32 (exact: these are integers below 2²⁴), so that it
+    // vectorises: the truncated column (`truncate_i32` of it is the
+    // same integer where it is in either range, and in neither where it
+    // is out of i32's range or NaN).
+    let in_image = in_image.start as f32..in_image.end as f32;
+    let inside = FILTER_HALF_WIDTH as f32..(COLOUR_WIDTH - FILTER_HALF_WIDTH) as f32;
     let mut at_side = false;
+    let (mut lowest, mut highest) = (u32::MAX, 0);
     for ((&colour_x, &z), column_out) in colour_x.iter().zip(z).zip(out) {
-        let column = truncate_i32((colour_x + shift_m / z) * fx + cx_half);
-        let inside =
-            (FILTER_HALF_WIDTH as i32..(COLOUR_WIDTH - FILTER_HALF_WIDTH) as i32).contains(&column);
+        let column = ((colour_x + shift_m / z) * fx + cx_half).trunc();
+        let inside = inside.contains(&column);
         at_side |= (z > 0.0) & !inside & in_image.contains(&column);
-        *column_out = if (z > 0.0) & inside {
-            column as u32
-        } else {
-            NO_COLUMN
-        };
+        let has_column = (z > 0.0) & inside;
+        // An integer 0..2²² plus 1.5 · 2²³ has it in its low mantissa bits.
+        let column = (column + F32_INTEGER_BIAS).to_bits() - F32_INTEGER_BIAS.to_bits();
+        *column_out = if has_column { column } else { NO_COLUMN };
+        lowest = lowest.min(if has_column { column } else { u32::MAX });
+        highest = highest.max(if has_column { column } else { 0 });
     }
-    at_side
+    (at_side, lowest, highest)
 }
 
-/// The nearest depth in the occlusion filter's window (3 rows, ±2
-/// columns) around `column` (2..1918, where the row path's pixels map):
-/// the lane-wise minimum of the 5 columns of `ring` (in L1), then of its
-/// lanes.
-#[inline(always)]
-fn window_minimum(ring: &[[f32; 4]; RING_COLUMNS], column: u32) -> f32 {
+/// 1.5 · 2²³: an integer 0..2²² added to it is exact, and the sum's bits
+/// are this one's plus the integer.
+const F32_INTEGER_BIAS: f32 = 12_582_912.0;
+
+/// Scatters the depths `z` of a colour row's pixels into `nearest` at
+/// their `columns`, keeping the nearest at each ([`NO_COLUMN`] goes past
+/// every window).
+fn scatter_nearest(nearest: &mut [f32; RING_COLUMNS], columns: &[u32], z: &[f32]) {
+    for (&column, &z) in columns.iter().zip(z) {
+        let v = &mut nearest[column as usize % RING_COLUMNS];
+        *v = if z < *v { z } else { *v };
+    }
+}
+
+/// The minimum of each 5-column window of one row's `nearest` into
+/// `window`, for the columns of `span` (inclusive, 2..1918: the windows
+/// stay inside the row); then clears `nearest` there for the row after
+/// next (outside `span` nothing but [`NO_COLUMN`] is ever written).
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512bw+avx512vl+avx2+fma+bmi2",
+    "x86_64+avx2",
+    "x86_64+sse4.1"
+))]
+fn window_row(
+    nearest: &mut [f32; RING_COLUMNS],
+    window: &mut [f32; RING_COLUMNS],
+    span: (usize, usize),
+) {
     let min = |a: f32, b: f32| if a < b { a } else { b };
-    // The clamp (a no-op for the columns there are) lets the compiler
-    // drop the bounds checks.
-    let start = (column as usize).clamp(FILTER_HALF_WIDTH, RING_COLUMNS - 8) - FILTER_HALF_WIDTH;
-    let w = &ring[start..start + 2 * FILTER_HALF_WIDTH + 1];
-    let lanes = |a: [f32; 4], b: [f32; 4]| {
-        [
-            min(a[0], b[0]),
-            min(a[1], b[1]),
-            min(a[2], b[2]),
-            min(a[3], b[3]),
-        ]
-    };
-    let m = lanes(lanes(lanes(w[0], w[1]), lanes(w[2], w[3])), w[4]);
-    let m = lanes(m, [m[2], m[3], m[2], m[3]]);
-    min(m[0], m[1])
+    let (lowest, highest) = span;
+    let n = highest + 1 - lowest;
+    let start = lowest - FILTER_HALF_WIDTH;
+    let out = &mut window[lowest..lowest + n];
+    let [a, b, c, d, e] = [0, 1, 2, 3, 4].map(|k| &nearest[start + k..start + k + n]);
+    for i in 0..n {
+        out[i] = min(min(min(a[i], b[i]), min(c[i], d[i])), e[i]);
+    }
+    nearest[lowest..lowest + n].fill(f32::INFINITY);
+}
+
+/// Which pixels of one colour row keep their colour: those with a column
+/// whose window (`window`: the 3 rows' 5-column minimums) holds no depth
+/// nearer by more than 1 %. Per pixel, the column to sample (0 for none:
+/// a pixel whose colour is dropped is still sampled, so that nothing
+/// depends on which are kept) and a mask of its colour (all ones if it
+/// keeps it, else 0), without a branch: the compiler vectorises it.
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn keep_pixels(
+    columns: &[u32],
+    z: &[f32],
+    window: [&[f32; RING_COLUMNS]; 3],
+    sample_column: &mut [u32],
+    keep_mask: &mut [u32],
+) {
+    let min = |a: f32, b: f32| if a < b { a } else { b };
+    let [above, this, below] = window;
+    let outputs = sample_column.iter_mut().zip(keep_mask);
+    for ((&column, &z), (sample, mask)) in columns.iter().zip(z).zip(outputs) {
+        let c = column as usize % RING_COLUMNS;
+        let min_z = min(min(above[c], this[c]), below[c]);
+        let keep = (column != NO_COLUMN) & keeps_colour(z, min_z);
+        *sample = if keep { column } else { 0 };
+        *mask = if keep { u32::MAX } else { 0 };
+    }
 }
 
 /// The occlusion filter's test: the pixel at depth `z` keeps its colour
@@ -723,6 +785,89 @@ mod path_tests {
             assert!(rows == general, "seed {seed}");
             assert!(rows.iter().filter(|p| p[3] == 255).count() > PIXELS / 2);
         }
+    }
+
+    /// Depth in small patches of a few layers (near patches in front of
+    /// far ones, some without depth), so that occluders map at every
+    /// offset of the window's edges: the row path gives what the general
+    /// path gives, including where the nearer pixel that decides is
+    /// exactly 2 columns or 1 row away (inside the window) and where the
+    /// nearest one is 3 columns away (outside it).
+    #[test]
+    fn the_row_path_matches_the_general_path_at_the_windows_edges() {
+        let (ir, params) = synthetic_camera_params(3);
+        let registration = Registration::new(&ir, &params);
+        let image = ColourImage::from_bgrx(synthetic_colour_bgrx(3)).unwrap();
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut random = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let (mut at_column_edge, mut at_row_edge, mut just_outside) = (0, 0, 0);
+        for frame in 0..4 {
+            let patch = 2 + frame;
+            let layers: Vec<f32> = (0..(WIDTH / patch + 1) * (HEIGHT / patch + 1))
+                .map(|_| match random() % 8 {
+                    0 => 0.0,
+                    layer => 500.0 + 400.0 * layer as f32 + (random() % 64) as f32,
+                })
+                .collect();
+            let undistorted: Vec<f32> = (0..PIXELS)
+                .map(|i| {
+                    let z = layers[(i / WIDTH / patch) * (WIDTH / patch + 1) + i % WIDTH / patch];
+                    if registration.distort[i] < 0 { 0.0 } else { z }
+                })
+                .collect();
+            let mut rows = vec![[0u8; 4]; PIXELS];
+            let mut general = vec![[0u8; 4]; PIXELS];
+            let mut scratch = Scratch::default();
+            assert!(registration.by_rows(&image, &undistorted, &mut rows, &mut scratch));
+            registration.general(&image, &undistorted, &mut general, &mut scratch);
+            assert!(rows == general, "frame {frame}");
+            // Where the occluders fall: the nearest depth mapped to each
+            // colour pixel, then per pixel which offsets hold a nearer one.
+            let mut nearest = vec![f32::INFINITY; COLOUR_PIXELS];
+            for (&c, &z) in scratch.colour_index.iter().zip(&undistorted) {
+                if c >= 0 {
+                    let v = &mut nearest[c as usize];
+                    *v = v.min(z);
+                }
+            }
+            for (&c, &z) in scratch.colour_index.iter().zip(&undistorted) {
+                let (row, column) = (c / COLOUR_WIDTH as i32, c % COLOUR_WIDTH as i32);
+                if c < 0 || !(1..COLOUR_HEIGHT as i32 - 1).contains(&row) {
+                    continue;
+                }
+                if !(3..COLOUR_WIDTH as i32 - 3).contains(&column) {
+                    continue;
+                }
+                let occludes = |dr: i32, dc: i32| {
+                    let z_near = nearest[((row + dr) * COLOUR_WIDTH as i32 + column + dc) as usize];
+                    !keeps_colour(z, z_near)
+                };
+                let inner = (-1..=1).any(|dc| (-1..=1).any(|dr| occludes(dr, dc)));
+                let column_edge = [-2, 2]
+                    .iter()
+                    .any(|&dc| (-1..=1).any(|dr| occludes(dr, dc)));
+                let row_edge = [-1, 1]
+                    .iter()
+                    .any(|&dr| (-2..=2).any(|dc| occludes(dr, dc)));
+                let middle_row = (-2..=2).any(|dc| occludes(0, dc));
+                let outside = [-3, 3]
+                    .iter()
+                    .any(|&dc| (-1..=1).any(|dr| occludes(dr, dc)));
+                at_column_edge += usize::from(!inner && column_edge);
+                at_row_edge += usize::from(row_edge && !middle_row);
+                just_outside += usize::from(outside && !inner && !column_edge);
+            }
+        }
+        assert!(
+            at_column_edge > 10_000 && at_row_edge > 10_000 && just_outside > 10_000,
+            "{at_column_edge} decided 2 columns away, {at_row_edge} 1 row away, \
+             {just_outside} with the nearer pixel 3 columns away"
+        );
     }
 
     /// A colour camera that sees the depth pixels at its image's edge makes
