@@ -206,14 +206,28 @@ impl ColourRow<'_> {
 }
 
 impl ColourRow<'_> {
-    /// Pixels `columns` (each < 1920) as B, G, R, 255 into `out` (as
-    /// long), the same as [`ColourRow::bgrx`] of each: the row's Y and
-    /// (4:2:2: upsampled) chroma are packed, one `u32` per column, for the
-    /// whole row (vectorised; a registered row reads about 180 of its 960
-    /// or 1920 columns, but per pixel the upsampling costs more than per
-    /// column), the samples gathered with one load each, then converted
-    /// together in a loop the compiler vectorises.
+    /// [`ColourRow::bgrx_columns_within`] the span of `columns` itself.
+    #[cfg(test)]
     pub(crate) fn bgrx_columns(&self, columns: &[u32], s: &mut Samples, out: &mut [[u8; 4]]) {
+        let lowest = columns.iter().copied().min().unwrap_or(0);
+        let highest = columns.iter().copied().max().unwrap_or(0);
+        self.bgrx_columns_within(columns, (lowest, highest), s, out);
+    }
+
+    /// Pixels `columns` (each < 1920, within `span`, inclusive) as B, G,
+    /// R, 255 into `out` (as long), the same as [`ColourRow::bgrx`] of
+    /// each: the row's Y and (4:2:2: upsampled) chroma are packed, one
+    /// `u32` per column, over `span` (vectorised; a registered row reads
+    /// about 180 of its 960 or 1920 columns, but per pixel the upsampling
+    /// costs more than per column), the samples gathered with one load
+    /// each, then converted together in a loop the compiler vectorises.
+    pub(crate) fn bgrx_columns_within(
+        &self,
+        columns: &[u32],
+        span: (u32, u32),
+        s: &mut Samples,
+        out: &mut [[u8; 4]],
+    ) {
         match *self {
             ColourRow::Bgrx(row) => {
                 for (o, &x) in out.iter_mut().zip(columns) {
@@ -228,8 +242,10 @@ impl ColourRow<'_> {
                 last,
                 shift,
             } => {
+                let (lowest, highest) = (span.0 as usize >> shift, span.1 as usize >> shift);
                 if half {
-                    pack_row_upsampling(y, &cb[..=last], &cr[..=last], &mut s.row);
+                    let chroma = (lowest / 2, highest / 2);
+                    pack_row_upsampling(y, &cb[..=last], &cr[..=last], chroma, &mut s.row);
                 } else {
                     pack_row(y, cb, cr, &mut s.row);
                 }
@@ -262,25 +278,35 @@ fn pack_row(y: &[u8], cb: &[u8], cr: &[u8], out: &mut Vec<u32>) {
 }
 
 /// One row of 4:2:2 samples, packed ([`pack`]) into `out` (as long as
-/// `y`), the chroma `cb`, `cr` upsampled as [`ColourRow::bgrx`] does it
+/// `y`; only the columns of chroma columns `chroma_columns`, inclusive), the chroma `cb`, `cr` upsampled as [`ColourRow::bgrx`] does it
 /// per pixel (libjpeg's "fancy" upsampling): ¾ of the nearer sample and
 /// ¼ of the farther (left for even columns, right for odd), rounding down
 /// for even and up for odd; the outer columns use their own sample as
 /// the farther one.
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
-fn pack_row_upsampling(y: &[u8], cb: &[u8], cr: &[u8], out: &mut Vec<u32>) {
-    out.resize(y.len(), 0);
+fn pack_row_upsampling(
+    y: &[u8],
+    cb: &[u8],
+    cr: &[u8],
+    chroma_columns: (usize, usize),
+    out: &mut Vec<u32>,
+) {
+    if out.len() < y.len() {
+        out.resize(y.len(), 0);
+    }
     let up =
         |near: u8, far: u8, bias: u16| ((3 * u16::from(near) + u16::from(far) + bias) >> 2) as u8;
     let last = cb.len() - 1;
+    let (first, end) = (chroma_columns.0, chroma_columns.1.min(last) + 1);
     // The interior, chroma c in 1..last: both neighbours exist; as
     // equally long slices and pairs of columns, for the vectoriser.
-    let n = last.saturating_sub(1).min((y.len() / 2).saturating_sub(1));
-    let (y_pairs, _) = y[2..].as_chunks::<2>();
-    let (out_pairs, _) = out[2..].as_chunks_mut::<2>();
+    let start = first.max(1);
+    let n = end.min(last).min(y.len() / 2).saturating_sub(start);
+    let (y_pairs, _) = y[2 * start..].as_chunks::<2>();
+    let (out_pairs, _) = out[2 * start..].as_chunks_mut::<2>();
     let (y_pairs, out_pairs) = (&y_pairs[..n], &mut out_pairs[..n]);
-    let [cb_left, cb_c, cb_right] = [0, 1, 2].map(|k| &cb[k..k + n]);
-    let [cr_left, cr_c, cr_right] = [0, 1, 2].map(|k| &cr[k..k + n]);
+    let [cb_left, cb_c, cb_right] = [0, 1, 2].map(|k| &cb[start - 1 + k..start - 1 + k + n]);
+    let [cr_left, cr_c, cr_right] = [0, 1, 2].map(|k| &cr[start - 1 + k..start - 1 + k + n]);
     for i in 0..n {
         out_pairs[i] = [
             pack(
@@ -296,7 +322,7 @@ fn pack_row_upsampling(y: &[u8], cb: &[u8], cr: &[u8], out: &mut Vec<u32>) {
         ];
     }
     // The outer chroma columns (and an odd width's last Y column).
-    for c in [0, last] {
+    for c in [0, last].into_iter().filter(|c| (first..end).contains(c)) {
         let (left, right) = (c.saturating_sub(1), (c + 1).min(last));
         for (x, far, bias) in [(2 * c, left, 1), (2 * c + 1, right, 2)] {
             if let (Some(o), Some(&y)) = (out.get_mut(x), y.get(x)) {
@@ -452,6 +478,43 @@ mod tests {
                     single.iter().any(|p| p[..3] != single[0][..3]),
                     "a real row"
                 );
+            }
+        }
+    }
+
+    /// The same for a few columns in bands (only the band's columns are
+    /// upsampled and packed): at either side, where the chroma's outer
+    /// columns clamp, and in the middle, at even and odd ends; and after a
+    /// wider band, so that nothing of it lingers.
+    #[test]
+    fn batched_pixels_in_bands_are_the_per_pixel_ones() {
+        let jpeg = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/colour-scene.jpg"
+        ))
+        .expect("fixture");
+        let mut samples = Samples::default();
+        let bands: [&[u32]; 7] = [
+            &[0, 1, 7],
+            &[1919, 1912, 1918],
+            &[0],
+            &[1919],
+            &[701, 705, 702],
+            &[700, 6, 1900, 703],
+            &[704, 707],
+        ];
+        for scale in [ColourScale::Full, ColourScale::Half, ColourScale::Quarter] {
+            let mut decoder = ColourDecoder::with_scale(scale);
+            let image = decoder.decode(&jpeg).expect("decodes");
+            for y in [0, 539, 1079] {
+                let row = image.row(y);
+                for columns in bands {
+                    let mut batched = vec![[0u8; 4]; columns.len()];
+                    row.bgrx_columns(columns, &mut samples, &mut batched);
+                    let single: Vec<[u8; 4]> =
+                        columns.iter().map(|&x| row.bgrx(x as usize)).collect();
+                    assert!(batched == single, "{scale:?}, row {y}, columns {columns:?}");
+                }
             }
         }
     }

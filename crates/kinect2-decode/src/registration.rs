@@ -143,6 +143,8 @@ const RING_COLUMNS: usize = 2048;
 /// The row path's colour column of a pixel without one: its depth goes
 /// to a ring column no window of a kept pixel reads.
 const NO_COLUMN: u32 = COLOUR_WIDTH as u32 + 8;
+/// The span (lowest and highest colour column) of a row without any.
+const NO_SPAN: (u32, u32) = (u32::MAX, 0);
 
 /// The maps of one camera pair, for registering its frames.
 #[derive(Debug)]
@@ -333,47 +335,32 @@ impl Registration {
         registered_bgrx: &mut [[u8; 4]],
         s: &mut Scratch,
     ) -> bool {
-        // In `by_row` order from here on (streams rather than gathers).
-        s.colour_column.resize(self.by_row.len(), NO_COLUMN);
+        let range = |r: usize| self.row_start[r] as usize..self.row_start[r + 1] as usize;
+        let longest = (0..COLOUR_HEIGHT)
+            .map(|r| range(r).len())
+            .max()
+            .unwrap_or(0);
+        // Per row, in slot r % 3 (rows r to r + 2 are in), in `by_row`
+        // order: depths, colour columns, and the span of the columns.
         s.z.clear();
-        s.z.extend(self.by_row.iter().map(|&i| undistorted_mm[i as usize]));
-        // The columns any pixel maps to (for the window minimums' span).
-        let mut span: Option<(usize, usize)> = None;
-        for r in 0..COLOUR_HEIGHT {
-            let range = self.row_start[r] as usize..self.row_start[r + 1] as usize;
-            let (at_side, lowest, highest) = colour_columns(
-                &self.by_row_colour_x[range.clone()],
-                &s.z[range.clone()],
-                &mut s.colour_column[range],
-                [self.shift_m, self.colour_fx, self.colour_cx + 0.5],
-                r,
-            );
-            if at_side {
-                return false;
-            }
-            if lowest <= highest {
-                let (lowest, highest) = (lowest as usize, highest as usize);
-                span = Some(span.map_or((lowest, highest), |(lo, hi)| {
-                    (lo.min(lowest), hi.max(highest))
-                }));
-            }
+        s.z.resize(3 * longest, 0.0);
+        s.colour_column.clear();
+        s.colour_column.resize(3 * longest, NO_COLUMN);
+        let mut spans = [NO_SPAN; 3];
+        for per_pixel in [&mut s.sample_column, &mut s.keep_mask] {
+            per_pixel.resize(longest, 0);
         }
-        let span = span.unwrap_or((FILTER_HALF_WIDTH, FILTER_HALF_WIDTH));
-        // Row by row, 2 rows ahead: row r + 2's pixels are scattered into
-        // `nearest_z` (the slot row r had), row r + 1's 5-column minimums
-        // computed from its slot (scattered a row earlier, so that the
-        // wide loads never meet the narrow stores still in flight), then
-        // each pixel of row r reads 3 values, one per row of its window.
+        s.row_bgrx.resize(longest, [0; 4]);
+        // Row by row, 2 rows ahead: row r + 2's colour columns are
+        // computed and its pixels scattered into `nearest_z` (the slot row
+        // r had), row r + 1's 5-column minimums computed from its slot
+        // (scattered a row earlier, so that the wide loads never meet the
+        // narrow stores still in flight), then each pixel of row r reads
+        // 3 values, one per row of its window.
         for (buffer, rows) in [(&mut s.nearest_z, 2), (&mut s.row_window_z, 3)] {
             buffer.clear();
             buffer.resize(rows * RING_COLUMNS, f32::INFINITY);
         }
-        let range = |r: usize| self.row_start[r] as usize..self.row_start[r + 1] as usize;
-        let longest = (0..COLOUR_HEIGHT).map(|r| range(r).len()).max();
-        for per_pixel in [&mut s.sample_column, &mut s.keep_mask] {
-            per_pixel.resize(longest.unwrap_or(0), 0);
-        }
-        s.row_bgrx.resize(longest.unwrap_or(0), [0; 4]);
         let (nearest_even, nearest_odd) = s.nearest_z.split_at_mut(RING_COLUMNS);
         let nearest: [&mut [f32; RING_COLUMNS]; 2] =
             [nearest_even, nearest_odd].map(|slot| slot.try_into().expect("RING_COLUMNS columns"));
@@ -387,29 +374,92 @@ impl Registration {
             .expect("3 disjoint rows");
         let window: [&mut [f32; RING_COLUMNS]; 3] = [window_0, window_1, window_2]
             .map(|slot| slot.try_into().expect("RING_COLUMNS columns"));
-        let scatter = |nearest: &mut [f32; RING_COLUMNS], r: usize| {
-            if r < COLOUR_HEIGHT {
-                scatter_nearest(nearest, &s.colour_column[range(r)], &s.z[range(r)]);
+        // Row q's depths and colour columns into its slot, its pixels into
+        // `nearest`; whether one maps at the colour image's sides.
+        let prepare = |q: usize,
+                       spans: &mut [(u32, u32); 3],
+                       nearest: &mut [f32; RING_COLUMNS],
+                       z: &mut [f32],
+                       columns: &mut [u32]| {
+            spans[q % 3] = NO_SPAN;
+            if q >= COLOUR_HEIGHT {
+                return false;
             }
+            let pixels = range(q);
+            let slot = (q % 3) * longest..(q % 3) * longest + pixels.len();
+            let z = &mut z[slot.clone()];
+            for (z, &i) in z.iter_mut().zip(&self.by_row[pixels.clone()]) {
+                *z = undistorted_mm[i as usize];
+            }
+            let columns = &mut columns[slot];
+            let (at_side, lowest, highest) = colour_columns(
+                &self.by_row_colour_x[pixels],
+                z,
+                columns,
+                [self.shift_m, self.colour_fx, self.colour_cx + 0.5],
+                q,
+            );
+            scatter_nearest(nearest, columns, z);
+            spans[q % 3] = (lowest, highest);
+            at_side
         };
-        scatter(nearest[0], 0);
-        scatter(nearest[1], 1);
-        window_row(nearest[0], window[0], span);
+        let (z, columns) = (&mut s.z, &mut s.colour_column);
+        if prepare(0, &mut spans, nearest[0], z, columns)
+            | prepare(1, &mut spans, nearest[1], z, columns)
+        {
+            return false;
+        }
+        let union = |spans: &[(u32, u32)]| {
+            let lowest = spans.iter().map(|s| s.0).min().unwrap_or(u32::MAX);
+            (lowest, spans.iter().map(|s| s.1).max().unwrap_or(0))
+        };
+        // Row 0's minimums, for rows 0 and 1 (row −1's are all INFINITY).
+        let first = union(&spans[..2]);
+        if first.0 <= first.1 {
+            window_row(nearest[0], window[0], first);
+        }
         for r in 0..COLOUR_HEIGHT {
-            scatter(nearest[r % 2], r + 2);
-            window_row(nearest[(r + 1) % 2], window[(r + 1) % 3], span);
-            let row = colour.row(r);
-            let [above, this, below] = [r + 2, r, r + 1].map(|q| &*window[q % 3]);
+            if prepare(
+                r + 2,
+                &mut spans,
+                nearest[r % 2],
+                &mut s.z,
+                &mut s.colour_column,
+            ) {
+                // Colour of rows before r is in: libfreenect2's way
+                // writes only the colour it keeps.
+                registered_bgrx.fill([0; 4]);
+                return false;
+            }
+            // Row r + 1's minimums, for rows r to r + 2 (outside their
+            // span no pixel reads them, and `nearest` holds nothing).
+            let reach = union(&spans);
+            if reach.0 <= reach.1 {
+                window_row(nearest[(r + 1) % 2], window[(r + 1) % 3], reach);
+            }
+            let span = spans[r % 3];
+            if span.0 > span.1 {
+                // No pixel of the row has a colour column.
+                continue;
+            }
             let pixels = range(r);
             let n = pixels.len();
+            let slot = (r % 3) * longest..(r % 3) * longest + n;
+            let [above, this, below] = [r + 2, r, r + 1].map(|q| &*window[q % 3]);
             keep_pixels(
-                &s.colour_column[pixels.clone()],
-                &s.z[pixels.clone()],
+                &s.colour_column[slot.clone()],
+                &s.z[slot],
                 [above, this, below],
+                span.0,
                 &mut s.sample_column[..n],
                 &mut s.keep_mask[..n],
             );
-            row.bgrx_columns(&s.sample_column[..n], &mut s.samples, &mut s.row_bgrx[..n]);
+            colour.row(r).bgrx_columns_within(
+                &s.sample_column[..n],
+                span,
+                &mut s.samples,
+                &mut s.row_bgrx[..n],
+            );
             let colours = s.row_bgrx[..n].iter().zip(&s.keep_mask[..n]);
             for (&i, (&bgrx, &mask)) in self.by_row[pixels].iter().zip(colours) {
                 registered_bgrx[i as usize] = (u32::from_ne_bytes(bgrx) & mask).to_ne_bytes();
@@ -532,10 +582,10 @@ fn scatter_nearest(nearest: &mut [f32; RING_COLUMNS], columns: &[u32], z: &[f32]
 fn window_row(
     nearest: &mut [f32; RING_COLUMNS],
     window: &mut [f32; RING_COLUMNS],
-    span: (usize, usize),
+    span: (u32, u32),
 ) {
     let min = |a: f32, b: f32| if a < b { a } else { b };
-    let (lowest, highest) = span;
+    let (lowest, highest) = (span.0 as usize, span.1 as usize);
     let n = highest + 1 - lowest;
     let start = lowest - FILTER_HALF_WIDTH;
     let out = &mut window[lowest..lowest + n];
@@ -548,15 +598,16 @@ fn window_row(
 
 /// Which pixels of one colour row keep their colour: those with a column
 /// whose window (`window`: the 3 rows' 5-column minimums) holds no depth
-/// nearer by more than 1 %. Per pixel, the column to sample (0 for none:
-/// a pixel whose colour is dropped is still sampled, so that nothing
-/// depends on which are kept) and a mask of its colour (all ones if it
+/// nearer by more than 1 %. Per pixel, the column to sample
+/// (`dropped_column` for none: a pixel whose colour is dropped is still
+/// sampled, so that nothing depends on which are kept) and a mask of its colour (all ones if it
 /// keeps it, else 0), without a branch: the compiler vectorises it.
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 fn keep_pixels(
     columns: &[u32],
     z: &[f32],
     window: [&[f32; RING_COLUMNS]; 3],
+    dropped_column: u32,
     sample_column: &mut [u32],
     keep_mask: &mut [u32],
 ) {
@@ -567,7 +618,7 @@ fn keep_pixels(
         let c = column as usize % RING_COLUMNS;
         let min_z = min(min(above[c], this[c]), below[c]);
         let keep = (column != NO_COLUMN) & keeps_colour(z, min_z);
-        *sample = if keep { column } else { 0 };
+        *sample = if keep { column } else { dropped_column };
         *mask = if keep { u32::MAX } else { 0 };
     }
 }
