@@ -574,11 +574,7 @@ fn scatter_nearest(nearest: &mut [f32; RING_COLUMNS], columns: &[u32], z: &[f32]
 /// `window`, for the columns of `span` (inclusive, 2..1918: the windows
 /// stay inside the row); then clears `nearest` there for the row after
 /// next (outside `span` nothing but [`NO_COLUMN`] is ever written).
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512bw+avx512vl+avx2+fma+bmi2",
-    "x86_64+avx2",
-    "x86_64+sse4.1"
-))]
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 fn window_row(
     nearest: &mut [f32; RING_COLUMNS],
     window: &mut [f32; RING_COLUMNS],
@@ -919,6 +915,38 @@ mod path_tests {
             "{at_column_edge} decided 2 columns away, {at_row_edge} 1 row away, \
              {just_outside} with the nearer pixel 3 columns away"
         );
+    }
+
+    /// A pixel that maps to the colour image's side in a row far down
+    /// (after the row path has written rows above) makes the row path give
+    /// up, clearing what it wrote (the general path then writes only the
+    /// colour it keeps).
+    #[test]
+    fn a_late_row_at_the_side_takes_the_general_path() {
+        let (ir, params) = synthetic_camera_params(1);
+        let registration = Registration::new(&ir, &params);
+        let image = ColourImage::from_bgrx(synthetic_colour_bgrx(1)).unwrap();
+        let mut undistorted = vec![3000.0; PIXELS];
+        let row = 600;
+        let i = registration.by_row[registration.row_start[row] as usize] as usize;
+        let at_side = |z: f32| {
+            let column = i64::from(registration.colour_column(i, z));
+            let linear = column + (row * COLOUR_WIDTH) as i64;
+            !(2..COLOUR_WIDTH as i64 - 2).contains(&column)
+                && (0..COLOUR_PIXELS as i64).contains(&linear)
+        };
+        let z = (1..100_000)
+            .map(|step| step as f32 * 0.05)
+            .find(|&z| at_side(z))
+            .expect("a depth that maps to the side");
+        undistorted[i] = z;
+        let mut rows = vec![[0u8; 4]; PIXELS];
+        let mut scratch = Scratch::default();
+        assert!(!registration.by_rows(&image, &undistorted, &mut rows, &mut scratch));
+        assert!(rows.iter().all(|p| *p == [0; 4]));
+        let mut general = vec![[0u8; 4]; PIXELS];
+        registration.general(&image, &undistorted, &mut general, &mut scratch);
+        assert!(general.iter().filter(|p| p[3] == 255).count() > PIXELS / 2);
     }
 
     /// A colour camera that sees the depth pixels at its image's edge makes
