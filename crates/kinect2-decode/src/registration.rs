@@ -18,25 +18,36 @@
 //! on fixtures libfreenect2 made).
 //!
 //! Cost per frame: a division and a truncation per pixel (the colour
-//! column, vectorised), the occlusion test (an exact f64 product instead
-//! of libfreenect2's division, done for every pixel so that no branch
-//! depends on the data), the occlusion filter's minimum over 15 colour
-//! pixels per pixel (5 4-lane minimums: the 3 rows interleaved by
-//! column), and the BGR conversion of each pixel that gets colour (the
-//! row's chroma upsampled, its samples gathered, then converted a colour
-//! row at a time, vectorised). Where libfreenect2 keeps a filter map of
-//! the whole colour image (8 MB cleared and scattered into every frame),
-//! this goes colour row by colour row (the row of a depth pixel does not
-//! depend on its depth): the window of a row reaches only its
-//! neighbours, so 3 rows of nearest depth, in L1, suffice. Measured
+//! column, vectorised, the truncation done in f32), the occlusion test
+//! (an exact f64 product instead of libfreenect2's division, done for
+//! every pixel so that no branch depends on the data), the occlusion
+//! filter's minimum over 15 colour pixels per pixel, and the BGR
+//! conversion of each pixel (the row's Y and upsampled chroma packed one
+//! `u32` a column over the columns the rows reach, a sample gathered with
+//! one load, then converted a colour row at a time, vectorised; a pixel
+//! whose colour is dropped is converted too and masked to 0, so that no
+//! loop compacts). Where libfreenect2 keeps a filter map of the whole
+//! colour image (8 MB cleared and scattered into every frame), this goes
+//! colour row by colour row (the row of a depth pixel does not depend on
+//! its depth): the window of a row reaches only its neighbours, so a few
+//! rows, in L1, suffice. Each row's depths are scattered into a row of
+//! nearest depth two rows ahead, its 5-column minimums computed one row
+//! ahead (vectorised, over the row's span of columns; a row later than the
+//! scatter, so that its wide loads never wait on narrow stores still in
+//! flight, the previous version's stall), and a pixel's window is then the
+//! minimum of 3 values, one per row (a vectorised gather). Measured
 //! (callgrind, `examples/colour_profile`, synthetic depth, the test JPEG
-//! at half size): 28.9 M instructions a frame (42.0 M with scalar window
-//! reads and per-sample chroma upsampling), of which 5.8 M are the colour
-//! samples' upsampling, gathering and conversion and 4.2 M the window
-//! minimum; best of 100 frames (load 4.5–6 on 2 cores) 2.8–3.0 ms beside
-//! 3.6–3.9 ms for the scalar version, in the same run. In `pcs bench
-//! --kinect2-decode` (depth decoded from 3 seeds' packets, their 3
-//! cameras' maps in turn) the gain is smaller, within that bench's noise.
+//! at half size): 18.7 M instructions a frame (28.9 M for the previous
+//! version with 4-lane window minimums per pixel), of which 5.2 M are the
+//! colour samples' packing, gathering and conversion, 4.0 M the rows'
+//! depths, colour columns and scatter, 2.7 M the 5-column minimums and
+//! 2.2 M the occlusion test; best of 100 frames (load about 4 on 2 cores,
+//! back to back) 1.28–1.45 ms beside 1.67–1.83 ms for the previous
+//! version. What is left is mostly memory: the depths gathered in colour
+//! row order from the undistorted image (perf: the largest single cost),
+//! the undistortion and the scatter of the colours. Tried and not kept:
+//! AVX-512 copies of the loops (no measurable gain), undistorting just
+//! before the rows need it (slower).
 //!
 //! Camera parameters that map depth pixels to the colour image's outer 2
 //! columns (never a real Kinect v2's: its colour camera sees wider) take
@@ -172,18 +183,19 @@ pub struct Registration {
 
 #[derive(Debug, Default)]
 struct Scratch {
-    /// Per pixel of `by_row` (in its order), its colour column, or
+    /// Per pixel of 3 colour rows (row q in slot q % 3, each as long as
+    /// the longest row; in `by_row` order), its colour column, or
     /// [`NO_COLUMN`] for no colour pixel.
     colour_column: Vec<u32>,
-    /// Per pixel of `by_row`, its depth.
+    /// Per pixel of the same 3 rows, its depth.
     z: Vec<f32>,
     /// The nearest depth mapped to each colour pixel of 2 colour rows
     /// (RING_COLUMNS each; row q in slot q % 2), as the pixels of row q
     /// are scattered in; INFINITY where none maps.
     nearest_z: Vec<f32>,
     /// The minimum of `nearest_z` over each 5-column window of 3 colour
-    /// rows (RING_COLUMNS each; row q in slot q % 3), over the frame's
-    /// span of columns.
+    /// rows (RING_COLUMNS each; row q in slot q % 3), over the span of
+    /// the columns rows q − 1 to q + 1 map to.
     row_window_z: Vec<f32>,
     /// Of one colour row's pixels, the column to sample, whether the
     /// colour is kept (a mask) and the colour.
@@ -322,12 +334,13 @@ impl Registration {
 
     /// The fast path, colour row by colour row: the occlusion filter's
     /// window of a pixel in row r spans rows r − 1 to r + 1, so when the
-    /// pixels of rows up to r + 1 are in, row r is final; 3 rows of nearest
-    /// depth stay in L1 instead of 8 MB for the whole image. Gives up
-    /// (false, before writing any colour) when a pixel maps within 2
-    /// columns of the colour image's sides or past them, where
-    /// libfreenect2's window wraps into the neighbouring rows (not with a
-    /// real Kinect v2: the colour camera sees wider than the depth camera).
+    /// pixels of rows up to r + 1 are in, row r is final; a few rows of
+    /// depths, columns and nearest depth stay in L1 instead of 8 MB for
+    /// the whole image. Gives up (false, with all colour it wrote cleared
+    /// again) when a pixel maps within 2 columns of the colour image's
+    /// sides or past them, where libfreenect2's window wraps into the
+    /// neighbouring rows (not with a real Kinect v2: the colour camera sees
+    /// wider than the depth camera).
     fn by_rows(
         &self,
         colour: &ColourImage,
@@ -426,8 +439,8 @@ impl Registration {
                 &mut s.z,
                 &mut s.colour_column,
             ) {
-                // Colour of rows before r is in: libfreenect2's way
-                // writes only the colour it keeps.
+                // Rows before r have their colour written, and the
+                // general path writes only the colour it keeps: clear it.
                 registered_bgrx.fill([0; 4]);
                 return false;
             }
