@@ -42,10 +42,13 @@
 //! colour samples' packing, gathering and conversion, 4.0 M the rows'
 //! depths, colour columns and scatter, 2.7 M the 5-column minimums and
 //! 2.2 M the occlusion test; best of 100 frames (load about 4 on 2 cores,
-//! back to back) 1.28–1.45 ms beside 1.67–1.83 ms for the previous
-//! version. What is left is mostly memory: the depths gathered in colour
-//! row order from the undistorted image (perf: the largest single cost),
-//! the undistortion and the scatter of the colours. Tried and not kept:
+//! back to back, runs of two sessions) 1.28–1.45 and 1.49–1.65 ms beside
+//! 1.67–1.83 and 1.70–2.00 ms for the previous version, about a fifth
+//! less. Where the time goes now (perf): a fifth each the 5-column
+//! minimums and the undistortion with the colours' scatter, a sixth the
+//! depths gathered in colour row order from the undistorted image (cache
+//! misses), a tenth each the scatter of nearest depth, the occlusion
+//! test and the samples' packing. Tried and not kept:
 //! AVX-512 copies of the loops (no measurable gain), undistorting just
 //! before the rows need it (slower).
 //!
