@@ -42,15 +42,16 @@
 //! colour samples' packing, gathering and conversion, 4.0 M the rows'
 //! depths, colour columns and scatter, 2.7 M the 5-column minimums and
 //! 2.2 M the occlusion test; best of 100 frames (load about 4 on 2 cores,
-//! back to back, runs of two sessions) 1.28–1.45 and 1.49–1.65 ms beside
-//! 1.67–1.83 and 1.70–2.00 ms for the previous version, about a fifth
-//! less. Where the time goes now (perf): a fifth each the 5-column
-//! minimums and the undistortion with the colours' scatter, a sixth the
-//! depths gathered in colour row order from the undistorted image (cache
-//! misses), a tenth each the scatter of nearest depth, the occlusion
-//! test and the samples' packing. Tried and not kept:
-//! AVX-512 copies of the loops (no measurable gain), undistorting just
-//! before the rows need it (slower).
+//! the two binaries alternated, 5 and 8 runs each in two sessions, the
+//! first with an AVX-512 copy of the minimums since dropped) 1.38–1.52
+//! and 1.49–1.65 ms beside 1.78–1.83 and 1.70–2.00 ms for the previous
+//! version, about a fifth less. Where the time goes now (perf): a fifth
+//! each the 5-column minimums and the undistortion with the colours'
+//! scatter, a sixth the depths gathered in colour row order from the
+//! undistorted image (cache misses), a tenth each the scatter of nearest
+//! depth, the occlusion test and the samples' packing. Tried and not
+//! kept: AVX-512 copies of the loops (no measurable gain), undistorting
+//! just before the rows need it (slower).
 //!
 //! Camera parameters that map depth pixels to the colour image's outer 2
 //! columns (never a real Kinect v2's: its colour camera sees wider) take
