@@ -206,13 +206,28 @@ impl ColourRow<'_> {
 }
 
 impl ColourRow<'_> {
-    /// Pixels `columns` (each < 1920) as B, G, R, 255 into `out` (as
-    /// long), the same as [`ColourRow::bgrx`] of each: 4:2:2 chroma is
-    /// upsampled for the whole row (vectorised; a registered row reads
-    /// about 180 of its 960 or 1920 columns, but per pixel the upsampling
-    /// costs more than per column), the samples gathered, then converted
-    /// together in a loop the compiler vectorises.
+    /// [`ColourRow::bgrx_columns_within`] the span of `columns` itself.
+    #[cfg(test)]
     pub(crate) fn bgrx_columns(&self, columns: &[u32], s: &mut Samples, out: &mut [[u8; 4]]) {
+        let lowest = columns.iter().copied().min().unwrap_or(0);
+        let highest = columns.iter().copied().max().unwrap_or(0);
+        self.bgrx_columns_within(columns, (lowest, highest), s, out);
+    }
+
+    /// Pixels `columns` (each < 1920, within `span`, inclusive) as B, G,
+    /// R, 255 into `out` (as long), the same as [`ColourRow::bgrx`] of
+    /// each: the row's Y and (4:2:2: upsampled) chroma are packed, one
+    /// `u32` per column, over `span` (vectorised; a registered row reads
+    /// about 180 of its 960 or 1920 columns, but per pixel the upsampling
+    /// costs more than per column), the samples gathered with one load
+    /// each, then converted together in a loop the compiler vectorises.
+    pub(crate) fn bgrx_columns_within(
+        &self,
+        columns: &[u32],
+        span: (u32, u32),
+        s: &mut Samples,
+        out: &mut [[u8; 4]],
+    ) {
         match *self {
             ColourRow::Bgrx(row) => {
                 for (o, &x) in out.iter_mut().zip(columns) {
@@ -227,83 +242,112 @@ impl ColourRow<'_> {
                 last,
                 shift,
             } => {
-                s.grow(columns.len());
-                let (cb, cr) = if half {
-                    upsample_row(&cb[..=last], &mut s.cb_row);
-                    upsample_row(&cr[..=last], &mut s.cr_row);
-                    (&s.cb_row[..], &s.cr_row[..])
+                let (lowest, highest) = (span.0 as usize >> shift, span.1 as usize >> shift);
+                if half {
+                    let chroma = (lowest / 2, highest / 2);
+                    pack_row_upsampling(y, &cb[..=last], &cr[..=last], chroma, &mut s.row);
                 } else {
-                    (cb, cr)
-                };
-                let gathered = s.y.iter_mut().zip(&mut s.cb).zip(&mut s.cr).zip(columns);
-                for (((y_out, cb_out), cr_out), &x) in gathered {
-                    let x = x as usize >> shift;
-                    (*y_out, *cb_out, *cr_out) = (y[x], cb[x], cr[x]);
+                    pack_row(y, cb, cr, &mut s.row);
                 }
-                convert_samples(s, columns.len(), out);
+                if s.gathered.len() < columns.len() {
+                    s.gathered.resize(columns.len(), 0);
+                }
+                let row = &s.row[..];
+                for (sample, &x) in s.gathered.iter_mut().zip(columns) {
+                    *sample = row[x as usize >> shift];
+                }
+                convert_samples(&s.gathered[..columns.len()], out);
             }
         }
     }
 }
 
-/// libjpeg's "fancy" upsampling of one row of 4:2:2 chroma `p` into
-/// `out` (twice as long), as [`ColourRow::bgrx`] does it per pixel: ¾ of
-/// the nearer sample and ¼ of the farther (left for even columns, right
-/// for odd), rounding down for even and up for odd; the outer columns
-/// use their own sample as the farther one.
+/// Y, Cb and Cr of a sample in one `u32` (Y in the low byte, then Cb, Cr).
+#[inline(always)]
+fn pack(y: u8, cb: u8, cr: u8) -> u32 {
+    u32::from(y) | u32::from(cb) << 8 | u32::from(cr) << 16
+}
+
+/// One row of 4:4:4 samples, packed ([`pack`]) into `out` (as long as `y`).
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
-fn upsample_row(p: &[u8], out: &mut Vec<u8>) {
-    out.resize(2 * p.len(), 0);
-    let up =
-        |near: u8, far: u8, bias: u16| ((3 * u16::from(near) + u16::from(far) + bias) >> 2) as u8;
-    let last = p.len() - 1;
-    // The interior, c in 1..last: both neighbours exist.
-    let interior = p
-        .iter()
-        .zip(&p[1..])
-        .zip(p.get(2..).unwrap_or_default())
-        .zip(out[2..].chunks_exact_mut(2));
-    for (((&left, &c), &right), o) in interior {
-        o[0] = up(c, left, 1);
-        o[1] = up(c, right, 2);
-    }
-    out[0] = up(p[0], p[0], 1);
-    out[1] = up(p[0], p[1.min(last)], 2);
-    if last > 0 {
-        out[2 * last] = up(p[last], p[last - 1], 1);
-        out[2 * last + 1] = up(p[last], p[last], 2);
+fn pack_row(y: &[u8], cb: &[u8], cr: &[u8], out: &mut Vec<u32>) {
+    out.resize(y.len(), 0);
+    for (o, ((&y, &cb), &cr)) in out.iter_mut().zip(y.iter().zip(cb).zip(cr)) {
+        *o = pack(y, cb, cr);
     }
 }
 
-/// YCbCr → BGR conversion of gathered samples (chroma already upsampled).
+/// One row of 4:2:2 samples, packed ([`pack`]) into `out` (as long as
+/// `y`; only the columns of chroma columns `chroma_columns`, inclusive), the chroma `cb`, `cr` upsampled as [`ColourRow::bgrx`] does it
+/// per pixel (libjpeg's "fancy" upsampling): ¾ of the nearer sample and
+/// ¼ of the farther (left for even columns, right for odd), rounding down
+/// for even and up for odd; the outer columns use their own sample as
+/// the farther one.
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
-fn convert_samples(s: &Samples, n: usize, out: &mut [[u8; 4]]) {
-    let samples = s.y[..n].iter().zip(&s.cb[..n]).zip(&s.cr[..n]);
-    for (o, ((&y, &cb), &cr)) in out.iter_mut().zip(samples) {
+fn pack_row_upsampling(
+    y: &[u8],
+    cb: &[u8],
+    cr: &[u8],
+    chroma_columns: (usize, usize),
+    out: &mut Vec<u32>,
+) {
+    if out.len() < y.len() {
+        out.resize(y.len(), 0);
+    }
+    let up =
+        |near: u8, far: u8, bias: u16| ((3 * u16::from(near) + u16::from(far) + bias) >> 2) as u8;
+    let last = cb.len() - 1;
+    let (first, end) = (chroma_columns.0, chroma_columns.1.min(last) + 1);
+    // The interior, chroma c in 1..last: both neighbours exist; as
+    // equally long slices and pairs of columns, for the vectoriser.
+    let start = first.max(1);
+    let n = end.min(last).min(y.len() / 2).saturating_sub(start);
+    let (y_pairs, _) = y[2 * start..].as_chunks::<2>();
+    let (out_pairs, _) = out[2 * start..].as_chunks_mut::<2>();
+    let (y_pairs, out_pairs) = (&y_pairs[..n], &mut out_pairs[..n]);
+    let [cb_left, cb_c, cb_right] = [0, 1, 2].map(|k| &cb[start - 1 + k..start - 1 + k + n]);
+    let [cr_left, cr_c, cr_right] = [0, 1, 2].map(|k| &cr[start - 1 + k..start - 1 + k + n]);
+    for i in 0..n {
+        out_pairs[i] = [
+            pack(
+                y_pairs[i][0],
+                up(cb_c[i], cb_left[i], 1),
+                up(cr_c[i], cr_left[i], 1),
+            ),
+            pack(
+                y_pairs[i][1],
+                up(cb_c[i], cb_right[i], 2),
+                up(cr_c[i], cr_right[i], 2),
+            ),
+        ];
+    }
+    // The outer chroma columns (and an odd width's last Y column).
+    for c in [0, last].into_iter().filter(|c| (first..end).contains(c)) {
+        let (left, right) = (c.saturating_sub(1), (c + 1).min(last));
+        for (x, far, bias) in [(2 * c, left, 1), (2 * c + 1, right, 2)] {
+            if let (Some(o), Some(&y)) = (out.get_mut(x), y.get(x)) {
+                *o = pack(y, up(cb[c], cb[far], bias), up(cr[c], cr[far], bias));
+            }
+        }
+    }
+}
+
+/// YCbCr → BGR conversion of gathered, packed samples ([`pack`]).
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn convert_samples(samples: &[u32], out: &mut [[u8; 4]]) {
+    for (o, &sample) in out.iter_mut().zip(samples) {
+        let [y, cb, cr, _] = sample.to_le_bytes();
         *o = ycbcr_to_bgrx(y, cb, cr);
     }
 }
 
-/// Samples gathered for [`ColourRow::bgrx_columns`], reused between rows
-/// (never shrunk: the first of them are a row's), and the upsampled
-/// chroma of the row.
+/// The packed samples of a row for [`ColourRow::bgrx_columns`] and those
+/// gathered from it, reused between rows (never shrunk: the first of
+/// `gathered` are a row's).
 #[derive(Debug, Default)]
 pub(crate) struct Samples {
-    y: Vec<u8>,
-    cb: Vec<u8>,
-    cr: Vec<u8>,
-    cb_row: Vec<u8>,
-    cr_row: Vec<u8>,
-}
-
-impl Samples {
-    fn grow(&mut self, len: usize) {
-        if self.y.len() < len {
-            self.y.resize(len, 0);
-            self.cb.resize(len, 0);
-            self.cr.resize(len, 0);
-        }
-    }
+    row: Vec<u32>,
+    gathered: Vec<u32>,
 }
 
 /// libjpeg's YCbCr → RGB: 16-bit fixed point, FIX(x) = round(x · 2¹⁶).
@@ -434,6 +478,43 @@ mod tests {
                     single.iter().any(|p| p[..3] != single[0][..3]),
                     "a real row"
                 );
+            }
+        }
+    }
+
+    /// The same for a few columns in bands (only the band's columns are
+    /// upsampled and packed): at either side, where the chroma's outer
+    /// columns clamp, and in the middle, at even and odd ends; and after a
+    /// wider band, so that nothing of it lingers.
+    #[test]
+    fn batched_pixels_in_bands_are_the_per_pixel_ones() {
+        let jpeg = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/colour-scene.jpg"
+        ))
+        .expect("fixture");
+        let mut samples = Samples::default();
+        let bands: [&[u32]; 7] = [
+            &[0, 1, 7],
+            &[1919, 1912, 1918],
+            &[0],
+            &[1919],
+            &[701, 705, 702],
+            &[700, 6, 1900, 703],
+            &[704, 707],
+        ];
+        for scale in [ColourScale::Full, ColourScale::Half, ColourScale::Quarter] {
+            let mut decoder = ColourDecoder::with_scale(scale);
+            let image = decoder.decode(&jpeg).expect("decodes");
+            for y in [0, 539, 1079] {
+                let row = image.row(y);
+                for columns in bands {
+                    let mut batched = vec![[0u8; 4]; columns.len()];
+                    row.bgrx_columns(columns, &mut samples, &mut batched);
+                    let single: Vec<[u8; 4]> =
+                        columns.iter().map(|&x| row.bgrx(x as usize)).collect();
+                    assert!(batched == single, "{scale:?}, row {y}, columns {columns:?}");
+                }
             }
         }
     }

@@ -18,25 +18,40 @@
 //! on fixtures libfreenect2 made).
 //!
 //! Cost per frame: a division and a truncation per pixel (the colour
-//! column, vectorised), the occlusion test (an exact f64 product instead
-//! of libfreenect2's division, done for every pixel so that no branch
-//! depends on the data), the occlusion filter's minimum over 15 colour
-//! pixels per pixel (5 4-lane minimums: the 3 rows interleaved by
-//! column), and the BGR conversion of each pixel that gets colour (the
-//! row's chroma upsampled, its samples gathered, then converted a colour
-//! row at a time, vectorised). Where libfreenect2 keeps a filter map of
-//! the whole colour image (8 MB cleared and scattered into every frame),
-//! this goes colour row by colour row (the row of a depth pixel does not
-//! depend on its depth): the window of a row reaches only its
-//! neighbours, so 3 rows of nearest depth, in L1, suffice. Measured
+//! column, vectorised, the truncation done in f32), the occlusion test
+//! (an exact f64 product instead of libfreenect2's division, done for
+//! every pixel so that no branch depends on the data), the occlusion
+//! filter's minimum over 15 colour pixels per pixel, and the BGR
+//! conversion of each pixel (the row's Y and upsampled chroma packed one
+//! `u32` a column over the columns the rows reach, a sample gathered with
+//! one load, then converted a colour row at a time, vectorised; a pixel
+//! whose colour is dropped is converted too and masked to 0, so that no
+//! loop compacts). Where libfreenect2 keeps a filter map of the whole
+//! colour image (8 MB cleared and scattered into every frame), this goes
+//! colour row by colour row (the row of a depth pixel does not depend on
+//! its depth): the window of a row reaches only its neighbours, so a few
+//! rows, in L1, suffice. Each row's depths are scattered into a row of
+//! nearest depth two rows ahead, its 5-column minimums computed one row
+//! ahead (vectorised, over the row's span of columns; a row later than the
+//! scatter, so that its wide loads never wait on narrow stores still in
+//! flight, the previous version's stall), and a pixel's window is then the
+//! minimum of 3 values, one per row (a vectorised gather). Measured
 //! (callgrind, `examples/colour_profile`, synthetic depth, the test JPEG
-//! at half size): 28.9 M instructions a frame (42.0 M with scalar window
-//! reads and per-sample chroma upsampling), of which 5.8 M are the colour
-//! samples' upsampling, gathering and conversion and 4.2 M the window
-//! minimum; best of 100 frames (load 4.5–6 on 2 cores) 2.8–3.0 ms beside
-//! 3.6–3.9 ms for the scalar version, in the same run. In `pcs bench
-//! --kinect2-decode` (depth decoded from 3 seeds' packets, their 3
-//! cameras' maps in turn) the gain is smaller, within that bench's noise.
+//! at half size): 18.7 M instructions a frame (28.9 M for the previous
+//! version with 4-lane window minimums per pixel), of which 5.2 M are the
+//! colour samples' packing, gathering and conversion, 4.0 M the rows'
+//! depths, colour columns and scatter, 2.7 M the 5-column minimums and
+//! 2.2 M the occlusion test; best of 100 frames (load about 4 on 2 cores,
+//! the two binaries alternated, 5 and 8 runs each in two sessions, the
+//! first with an AVX-512 copy of the minimums since dropped) 1.38–1.52
+//! and 1.49–1.65 ms beside 1.78–1.83 and 1.70–2.00 ms for the previous
+//! version, about a fifth less. Where the time goes now (perf): a fifth
+//! each the 5-column minimums and the undistortion with the colours'
+//! scatter, a sixth the depths gathered in colour row order from the
+//! undistorted image (cache misses), a tenth each the scatter of nearest
+//! depth, the occlusion test and the samples' packing. Tried and not
+//! kept: AVX-512 copies of the loops (no measurable gain), undistorting
+//! just before the rows need it (slower).
 //!
 //! Camera parameters that map depth pixels to the colour image's outer 2
 //! columns (never a real Kinect v2's: its colour camera sees wider) take
@@ -143,6 +158,8 @@ const RING_COLUMNS: usize = 2048;
 /// The row path's colour column of a pixel without one: its depth goes
 /// to a ring column no window of a kept pixel reads.
 const NO_COLUMN: u32 = COLOUR_WIDTH as u32 + 8;
+/// The span (lowest and highest colour column) of a row without any.
+const NO_SPAN: (u32, u32) = (u32::MAX, 0);
 
 /// The maps of one camera pair, for registering its frames.
 #[derive(Debug)]
@@ -170,20 +187,25 @@ pub struct Registration {
 
 #[derive(Debug, Default)]
 struct Scratch {
-    /// Per pixel of `by_row` (in its order), its colour column, or
+    /// Per pixel of 3 colour rows (row q in slot q % 3, each as long as
+    /// the longest row; in `by_row` order), its colour column, or
     /// [`NO_COLUMN`] for no colour pixel.
     colour_column: Vec<u32>,
-    /// Per pixel of `by_row`, its depth.
+    /// Per pixel of the same 3 rows, its depth.
     z: Vec<f32>,
-    /// The nearest depth mapped to each colour pixel of 3 colour rows,
-    /// by column, row r in lane r % 3 (lane 3 stays INFINITY): a window's
-    /// 15 values are then 5 adjacent 4-lane vectors.
-    ring: Vec<[f32; 4]>,
-    /// Of one colour row, the pixels that keep their colour (the first
-    /// `n`), their colour columns and colours.
-    kept_pixel: Vec<u32>,
-    kept_column: Vec<u32>,
-    kept_bgrx: Vec<[u8; 4]>,
+    /// The nearest depth mapped to each colour pixel of 2 colour rows
+    /// (RING_COLUMNS each; row q in slot q % 2), as the pixels of row q
+    /// are scattered in; INFINITY where none maps.
+    nearest_z: Vec<f32>,
+    /// The minimum of `nearest_z` over each 5-column window of 3 colour
+    /// rows (RING_COLUMNS each; row q in slot q % 3), over the span of
+    /// the columns rows q − 1 to q + 1 map to.
+    row_window_z: Vec<f32>,
+    /// Of one colour row's pixels, the column to sample, whether the
+    /// colour is kept (a mask) and the colour.
+    sample_column: Vec<u32>,
+    keep_mask: Vec<u32>,
+    row_bgrx: Vec<[u8; 4]>,
     samples: Samples,
     /// The general path's: per depth pixel, the colour pixel's linear
     /// index, or -1.
@@ -316,12 +338,13 @@ impl Registration {
 
     /// The fast path, colour row by colour row: the occlusion filter's
     /// window of a pixel in row r spans rows r − 1 to r + 1, so when the
-    /// pixels of rows up to r + 1 are in, row r is final; 3 rows of nearest
-    /// depth stay in L1 instead of 8 MB for the whole image. Gives up
-    /// (false, before writing any colour) when a pixel maps within 2
-    /// columns of the colour image's sides or past them, where
-    /// libfreenect2's window wraps into the neighbouring rows (not with a
-    /// real Kinect v2: the colour camera sees wider than the depth camera).
+    /// pixels of rows up to r + 1 are in, row r is final; a few rows of
+    /// depths, columns and nearest depth stay in L1 instead of 8 MB for
+    /// the whole image. Gives up (false, with all colour it wrote cleared
+    /// again) when a pixel maps within 2 columns of the colour image's
+    /// sides or past them, where libfreenect2's window wraps into the
+    /// neighbouring rows (not with a real Kinect v2: the colour camera sees
+    /// wider than the depth camera).
     fn by_rows(
         &self,
         colour: &ColourImage,
@@ -329,78 +352,134 @@ impl Registration {
         registered_bgrx: &mut [[u8; 4]],
         s: &mut Scratch,
     ) -> bool {
-        // In `by_row` order from here on (streams rather than gathers).
-        s.colour_column.resize(self.by_row.len(), NO_COLUMN);
+        let range = |r: usize| self.row_start[r] as usize..self.row_start[r + 1] as usize;
+        let longest = (0..COLOUR_HEIGHT)
+            .map(|r| range(r).len())
+            .max()
+            .unwrap_or(0);
+        // Per row, in slot r % 3 (rows r to r + 2 are in), in `by_row`
+        // order: depths, colour columns, and the span of the columns.
         s.z.clear();
-        s.z.extend(self.by_row.iter().map(|&i| undistorted_mm[i as usize]));
-        for r in 0..COLOUR_HEIGHT {
-            let range = self.row_start[r] as usize..self.row_start[r + 1] as usize;
-            let at_side = colour_columns(
-                &self.by_row_colour_x[range.clone()],
-                &s.z[range.clone()],
-                &mut s.colour_column[range],
-                [self.shift_m, self.colour_fx, self.colour_cx + 0.5],
-                r,
-            );
-            if at_side {
+        s.z.resize(3 * longest, 0.0);
+        s.colour_column.clear();
+        s.colour_column.resize(3 * longest, NO_COLUMN);
+        let mut spans = [NO_SPAN; 3];
+        for per_pixel in [&mut s.sample_column, &mut s.keep_mask] {
+            per_pixel.resize(longest, 0);
+        }
+        s.row_bgrx.resize(longest, [0; 4]);
+        // Row by row, 2 rows ahead: row r + 2's colour columns are
+        // computed and its pixels scattered into `nearest_z` (the slot row
+        // r had), row r + 1's 5-column minimums computed from its slot
+        // (scattered a row earlier, so that the wide loads never meet the
+        // narrow stores still in flight), then each pixel of row r reads
+        // 3 values, one per row of its window.
+        for (buffer, rows) in [(&mut s.nearest_z, 2), (&mut s.row_window_z, 3)] {
+            buffer.clear();
+            buffer.resize(rows * RING_COLUMNS, f32::INFINITY);
+        }
+        let (nearest_even, nearest_odd) = s.nearest_z.split_at_mut(RING_COLUMNS);
+        let nearest: [&mut [f32; RING_COLUMNS]; 2] =
+            [nearest_even, nearest_odd].map(|slot| slot.try_into().expect("RING_COLUMNS columns"));
+        let [window_0, window_1, window_2] = s
+            .row_window_z
+            .get_disjoint_mut([
+                0..RING_COLUMNS,
+                RING_COLUMNS..2 * RING_COLUMNS,
+                2 * RING_COLUMNS..3 * RING_COLUMNS,
+            ])
+            .expect("3 disjoint rows");
+        let window: [&mut [f32; RING_COLUMNS]; 3] = [window_0, window_1, window_2]
+            .map(|slot| slot.try_into().expect("RING_COLUMNS columns"));
+        // Row q's depths and colour columns into its slot, its pixels into
+        // `nearest`; whether one maps at the colour image's sides.
+        let prepare = |q: usize,
+                       spans: &mut [(u32, u32); 3],
+                       nearest: &mut [f32; RING_COLUMNS],
+                       z: &mut [f32],
+                       columns: &mut [u32]| {
+            spans[q % 3] = NO_SPAN;
+            if q >= COLOUR_HEIGHT {
                 return false;
             }
-        }
-        // Per colour row, the nearest depth mapped to each colour pixel
-        // (3 rows in turn: r − 1, r, r + 1, in the lanes of `ring`); a
-        // pixel of row r then reads its window from them. A lane is
-        // cleared by resetting only the columns its previous row wrote
-        // (about 1 in 10), not the whole row.
-        s.ring.clear();
-        s.ring.resize(RING_COLUMNS, [f32::INFINITY; 4]);
-        let range = |r: usize| self.row_start[r] as usize..self.row_start[r + 1] as usize;
-        let nearest = |ring: &mut [[f32; 4]; RING_COLUMNS], r: usize| {
-            let lane = r % 3;
-            if r >= 3 {
-                for &column in &s.colour_column[range(r - 3)] {
-                    ring[column as usize % RING_COLUMNS][lane] = f32::INFINITY;
-                }
+            let pixels = range(q);
+            let slot = (q % 3) * longest..(q % 3) * longest + pixels.len();
+            let z = &mut z[slot.clone()];
+            for (z, &i) in z.iter_mut().zip(&self.by_row[pixels.clone()]) {
+                *z = undistorted_mm[i as usize];
             }
-            if r < COLOUR_HEIGHT {
-                for (&column, &z) in s.colour_column[range(r)].iter().zip(&s.z[range(r)]) {
-                    let v = &mut ring[column as usize % RING_COLUMNS][lane];
-                    *v = if z < *v { z } else { *v };
-                }
-            }
+            let columns = &mut columns[slot];
+            let (at_side, lowest, highest) = colour_columns(
+                &self.by_row_colour_x[pixels],
+                z,
+                columns,
+                [self.shift_m, self.colour_fx, self.colour_cx + 0.5],
+                q,
+            );
+            scatter_nearest(nearest, columns, z);
+            spans[q % 3] = (lowest, highest);
+            at_side
         };
-        let longest = (0..COLOUR_HEIGHT).map(|r| range(r).len()).max();
-        for kept in [&mut s.kept_pixel, &mut s.kept_column] {
-            kept.resize(longest.unwrap_or(0), 0);
+        let (z, columns) = (&mut s.z, &mut s.colour_column);
+        if prepare(0, &mut spans, nearest[0], z, columns)
+            | prepare(1, &mut spans, nearest[1], z, columns)
+        {
+            return false;
         }
-        s.kept_bgrx.resize(longest.unwrap_or(0), [0; 4]);
-        let ring: &mut [[f32; 4]; RING_COLUMNS] = s
-            .ring
-            .as_mut_slice()
-            .try_into()
-            .expect("the ring has RING_COLUMNS columns");
-        nearest(ring, 0);
+        let union = |spans: &[(u32, u32)]| {
+            let lowest = spans.iter().map(|s| s.0).min().unwrap_or(u32::MAX);
+            (lowest, spans.iter().map(|s| s.1).max().unwrap_or(0))
+        };
+        // Row 0's minimums, for rows 0 and 1 (row −1's are all INFINITY).
+        let first = union(&spans[..2]);
+        if first.0 <= first.1 {
+            window_row(nearest[0], window[0], first);
+        }
         for r in 0..COLOUR_HEIGHT {
-            // Rows r − 1 (for r = 0 lane 2, still all INFINITY) and r are
-            // in; row r + 1 takes row r − 2's lane.
-            nearest(ring, r + 1);
-            let row = colour.row(r);
-            let r = range(r);
-            // The pixels that keep colour, compacted without a branch
-            // (which of them do is data, and hard to predict).
-            let mut n = 0;
-            for ((&i, &column), &z) in self.by_row[r.clone()]
-                .iter()
-                .zip(&s.colour_column[r.clone()])
-                .zip(&s.z[r])
-            {
-                let keep = (column != NO_COLUMN) & keeps_colour(z, window_minimum(ring, column));
-                s.kept_pixel[n] = i;
-                s.kept_column[n] = column;
-                n += usize::from(keep);
+            if prepare(
+                r + 2,
+                &mut spans,
+                nearest[r % 2],
+                &mut s.z,
+                &mut s.colour_column,
+            ) {
+                // Rows before r have their colour written, and the
+                // general path writes only the colour it keeps: clear it.
+                registered_bgrx.fill([0; 4]);
+                return false;
             }
-            row.bgrx_columns(&s.kept_column[..n], &mut s.samples, &mut s.kept_bgrx[..n]);
-            for (&i, &bgrx) in s.kept_pixel[..n].iter().zip(&s.kept_bgrx[..n]) {
-                registered_bgrx[i as usize] = bgrx;
+            // Row r + 1's minimums, for rows r to r + 2 (outside their
+            // span no pixel reads them, and `nearest` holds nothing).
+            let reach = union(&spans);
+            if reach.0 <= reach.1 {
+                window_row(nearest[(r + 1) % 2], window[(r + 1) % 3], reach);
+            }
+            let span = spans[r % 3];
+            if span.0 > span.1 {
+                // No pixel of the row has a colour column.
+                continue;
+            }
+            let pixels = range(r);
+            let n = pixels.len();
+            let slot = (r % 3) * longest..(r % 3) * longest + n;
+            let [above, this, below] = [r + 2, r, r + 1].map(|q| &*window[q % 3]);
+            keep_pixels(
+                &s.colour_column[slot.clone()],
+                &s.z[slot],
+                [above, this, below],
+                span.0,
+                &mut s.sample_column[..n],
+                &mut s.keep_mask[..n],
+            );
+            colour.row(r).bgrx_columns_within(
+                &s.sample_column[..n],
+                span,
+                &mut s.samples,
+                &mut s.row_bgrx[..n],
+            );
+            let colours = s.row_bgrx[..n].iter().zip(&s.keep_mask[..n]);
+            for (&i, (&bgrx, &mask)) in self.by_row[pixels].iter().zip(colours) {
+                registered_bgrx[i as usize] = (u32::from_ne_bytes(bgrx) & mask).to_ne_bytes();
             }
         }
         true
@@ -458,7 +537,8 @@ impl Registration {
 /// depth `z` each, [`NO_COLUMN`] for none), as [`Registration::column_of`]
 /// computes them (`shift_m`, `fx`, `cx + 0.5` in `camera`); whether one
 /// maps within 2 columns of the image's sides (in the image's linear
-/// index). Without branches, so that the compiler vectorises it.
+/// index), and the lowest and highest column (lowest > highest for
+/// none). Without branches, so that the compiler vectorises it.
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 fn colour_columns(
     colour_x: &[f32],
@@ -466,48 +546,94 @@ fn colour_columns(
     out: &mut [u32],
     camera: [f32; 3],
     r: usize,
-) -> bool {
+) -> (bool, u32, u32) {
     let [shift_m, fx, cx_half] = camera;
     // The linear index column + r · 1920 is in the image for these
     // columns (i32: the image has 2 073 600 pixels).
     let in_image = -((r * COLOUR_WIDTH) as i32)..(COLOUR_PIXELS - r * COLOUR_WIDTH) as i32;
+    // In f32 (exact: these are integers below 2²⁴), so that it
+    // vectorises: the truncated column (`truncate_i32` of it is the
+    // same integer where it is in either range, and in neither where it
+    // is out of i32's range or NaN).
+    let in_image = in_image.start as f32..in_image.end as f32;
+    let inside = FILTER_HALF_WIDTH as f32..(COLOUR_WIDTH - FILTER_HALF_WIDTH) as f32;
     let mut at_side = false;
+    let (mut lowest, mut highest) = (u32::MAX, 0);
     for ((&colour_x, &z), column_out) in colour_x.iter().zip(z).zip(out) {
-        let column = truncate_i32((colour_x + shift_m / z) * fx + cx_half);
-        let inside =
-            (FILTER_HALF_WIDTH as i32..(COLOUR_WIDTH - FILTER_HALF_WIDTH) as i32).contains(&column);
+        let column = ((colour_x + shift_m / z) * fx + cx_half).trunc();
+        let inside = inside.contains(&column);
         at_side |= (z > 0.0) & !inside & in_image.contains(&column);
-        *column_out = if (z > 0.0) & inside {
-            column as u32
-        } else {
-            NO_COLUMN
-        };
+        let has_column = (z > 0.0) & inside;
+        // An integer 0..2²² plus 1.5 · 2²³ has it in its low mantissa bits.
+        let column = (column + F32_INTEGER_BIAS).to_bits() - F32_INTEGER_BIAS.to_bits();
+        *column_out = if has_column { column } else { NO_COLUMN };
+        lowest = lowest.min(if has_column { column } else { u32::MAX });
+        highest = highest.max(if has_column { column } else { 0 });
     }
-    at_side
+    (at_side, lowest, highest)
 }
 
-/// The nearest depth in the occlusion filter's window (3 rows, ±2
-/// columns) around `column` (2..1918, where the row path's pixels map):
-/// the lane-wise minimum of the 5 columns of `ring` (in L1), then of its
-/// lanes.
-#[inline(always)]
-fn window_minimum(ring: &[[f32; 4]; RING_COLUMNS], column: u32) -> f32 {
+/// 1.5 · 2²³: an integer 0..2²² added to it is exact, and the sum's bits
+/// are this one's plus the integer.
+const F32_INTEGER_BIAS: f32 = 12_582_912.0;
+
+/// Scatters the depths `z` of a colour row's pixels into `nearest` at
+/// their `columns`, keeping the nearest at each ([`NO_COLUMN`] goes past
+/// every window).
+fn scatter_nearest(nearest: &mut [f32; RING_COLUMNS], columns: &[u32], z: &[f32]) {
+    for (&column, &z) in columns.iter().zip(z) {
+        let v = &mut nearest[column as usize % RING_COLUMNS];
+        *v = if z < *v { z } else { *v };
+    }
+}
+
+/// The minimum of each 5-column window of one row's `nearest` into
+/// `window`, for the columns of `span` (inclusive, 2..1918: the windows
+/// stay inside the row); then clears `nearest` there for the row after
+/// next (outside `span` nothing but [`NO_COLUMN`] is ever written).
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn window_row(
+    nearest: &mut [f32; RING_COLUMNS],
+    window: &mut [f32; RING_COLUMNS],
+    span: (u32, u32),
+) {
     let min = |a: f32, b: f32| if a < b { a } else { b };
-    // The clamp (a no-op for the columns there are) lets the compiler
-    // drop the bounds checks.
-    let start = (column as usize).clamp(FILTER_HALF_WIDTH, RING_COLUMNS - 8) - FILTER_HALF_WIDTH;
-    let w = &ring[start..start + 2 * FILTER_HALF_WIDTH + 1];
-    let lanes = |a: [f32; 4], b: [f32; 4]| {
-        [
-            min(a[0], b[0]),
-            min(a[1], b[1]),
-            min(a[2], b[2]),
-            min(a[3], b[3]),
-        ]
-    };
-    let m = lanes(lanes(lanes(w[0], w[1]), lanes(w[2], w[3])), w[4]);
-    let m = lanes(m, [m[2], m[3], m[2], m[3]]);
-    min(m[0], m[1])
+    let (lowest, highest) = (span.0 as usize, span.1 as usize);
+    let n = highest + 1 - lowest;
+    let start = lowest - FILTER_HALF_WIDTH;
+    let out = &mut window[lowest..lowest + n];
+    let [a, b, c, d, e] = [0, 1, 2, 3, 4].map(|k| &nearest[start + k..start + k + n]);
+    for i in 0..n {
+        out[i] = min(min(min(a[i], b[i]), min(c[i], d[i])), e[i]);
+    }
+    nearest[lowest..lowest + n].fill(f32::INFINITY);
+}
+
+/// Which pixels of one colour row keep their colour: those with a column
+/// whose window (`window`: the 3 rows' 5-column minimums) holds no depth
+/// nearer by more than 1 %. Per pixel, the column to sample
+/// (`dropped_column` for none: a pixel whose colour is dropped is still
+/// sampled, so that nothing depends on which are kept) and a mask of its colour (all ones if it
+/// keeps it, else 0), without a branch: the compiler vectorises it.
+#[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
+fn keep_pixels(
+    columns: &[u32],
+    z: &[f32],
+    window: [&[f32; RING_COLUMNS]; 3],
+    dropped_column: u32,
+    sample_column: &mut [u32],
+    keep_mask: &mut [u32],
+) {
+    let min = |a: f32, b: f32| if a < b { a } else { b };
+    let [above, this, below] = window;
+    let outputs = sample_column.iter_mut().zip(keep_mask);
+    for ((&column, &z), (sample, mask)) in columns.iter().zip(z).zip(outputs) {
+        let c = column as usize % RING_COLUMNS;
+        let min_z = min(min(above[c], this[c]), below[c]);
+        let keep = (column != NO_COLUMN) & keeps_colour(z, min_z);
+        *sample = if keep { column } else { dropped_column };
+        *mask = if keep { u32::MAX } else { 0 };
+    }
 }
 
 /// The occlusion filter's test: the pixel at depth `z` keeps its colour
@@ -723,6 +849,121 @@ mod path_tests {
             assert!(rows == general, "seed {seed}");
             assert!(rows.iter().filter(|p| p[3] == 255).count() > PIXELS / 2);
         }
+    }
+
+    /// Depth in small patches of a few layers (near patches in front of
+    /// far ones, some without depth), so that occluders map at every
+    /// offset of the window's edges: the row path gives what the general
+    /// path gives, including where the nearer pixel that decides is
+    /// exactly 2 columns or 1 row away (inside the window) and where the
+    /// nearest one is 3 columns away (outside it).
+    #[test]
+    fn the_row_path_matches_the_general_path_at_the_windows_edges() {
+        let (ir, params) = synthetic_camera_params(3);
+        let registration = Registration::new(&ir, &params);
+        let image = ColourImage::from_bgrx(synthetic_colour_bgrx(3)).unwrap();
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut random = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let (mut at_column_edge, mut at_row_edge, mut just_outside) = (0, 0, 0);
+        for frame in 0..4 {
+            let patch = 2 + frame;
+            let layers: Vec<f32> = (0..(WIDTH / patch + 1) * (HEIGHT / patch + 1))
+                .map(|_| match random() % 8 {
+                    0 => 0.0,
+                    layer => 500.0 + 400.0 * layer as f32 + (random() % 64) as f32,
+                })
+                .collect();
+            let undistorted: Vec<f32> = (0..PIXELS)
+                .map(|i| {
+                    let z = layers[(i / WIDTH / patch) * (WIDTH / patch + 1) + i % WIDTH / patch];
+                    if registration.distort[i] < 0 { 0.0 } else { z }
+                })
+                .collect();
+            let mut rows = vec![[0u8; 4]; PIXELS];
+            let mut general = vec![[0u8; 4]; PIXELS];
+            let mut scratch = Scratch::default();
+            assert!(registration.by_rows(&image, &undistorted, &mut rows, &mut scratch));
+            registration.general(&image, &undistorted, &mut general, &mut scratch);
+            assert!(rows == general, "frame {frame}");
+            // Where the occluders fall: the nearest depth mapped to each
+            // colour pixel, then per pixel which offsets hold a nearer one.
+            let mut nearest = vec![f32::INFINITY; COLOUR_PIXELS];
+            for (&c, &z) in scratch.colour_index.iter().zip(&undistorted) {
+                if c >= 0 {
+                    let v = &mut nearest[c as usize];
+                    *v = v.min(z);
+                }
+            }
+            for (&c, &z) in scratch.colour_index.iter().zip(&undistorted) {
+                let (row, column) = (c / COLOUR_WIDTH as i32, c % COLOUR_WIDTH as i32);
+                if c < 0 || !(1..COLOUR_HEIGHT as i32 - 1).contains(&row) {
+                    continue;
+                }
+                if !(3..COLOUR_WIDTH as i32 - 3).contains(&column) {
+                    continue;
+                }
+                let occludes = |dr: i32, dc: i32| {
+                    let z_near = nearest[((row + dr) * COLOUR_WIDTH as i32 + column + dc) as usize];
+                    !keeps_colour(z, z_near)
+                };
+                let inner = (-1..=1).any(|dc| (-1..=1).any(|dr| occludes(dr, dc)));
+                let column_edge = [-2, 2]
+                    .iter()
+                    .any(|&dc| (-1..=1).any(|dr| occludes(dr, dc)));
+                let row_edge = [-1, 1]
+                    .iter()
+                    .any(|&dr| (-2..=2).any(|dc| occludes(dr, dc)));
+                let middle_row = (-2..=2).any(|dc| occludes(0, dc));
+                let outside = [-3, 3]
+                    .iter()
+                    .any(|&dc| (-1..=1).any(|dr| occludes(dr, dc)));
+                at_column_edge += usize::from(!inner && column_edge);
+                at_row_edge += usize::from(row_edge && !middle_row);
+                just_outside += usize::from(outside && !inner && !column_edge);
+            }
+        }
+        assert!(
+            at_column_edge > 10_000 && at_row_edge > 10_000 && just_outside > 10_000,
+            "{at_column_edge} decided 2 columns away, {at_row_edge} 1 row away, \
+             {just_outside} with the nearer pixel 3 columns away"
+        );
+    }
+
+    /// A pixel that maps to the colour image's side in a row far down
+    /// (after the row path has written rows above) makes the row path give
+    /// up, clearing what it wrote (the general path then writes only the
+    /// colour it keeps).
+    #[test]
+    fn a_late_row_at_the_side_takes_the_general_path() {
+        let (ir, params) = synthetic_camera_params(1);
+        let registration = Registration::new(&ir, &params);
+        let image = ColourImage::from_bgrx(synthetic_colour_bgrx(1)).unwrap();
+        let mut undistorted = vec![3000.0; PIXELS];
+        let row = 600;
+        let i = registration.by_row[registration.row_start[row] as usize] as usize;
+        let at_side = |z: f32| {
+            let column = i64::from(registration.colour_column(i, z));
+            let linear = column + (row * COLOUR_WIDTH) as i64;
+            !(2..COLOUR_WIDTH as i64 - 2).contains(&column)
+                && (0..COLOUR_PIXELS as i64).contains(&linear)
+        };
+        let z = (1..100_000)
+            .map(|step| step as f32 * 0.05)
+            .find(|&z| at_side(z))
+            .expect("a depth that maps to the side");
+        undistorted[i] = z;
+        let mut rows = vec![[0u8; 4]; PIXELS];
+        let mut scratch = Scratch::default();
+        assert!(!registration.by_rows(&image, &undistorted, &mut rows, &mut scratch));
+        assert!(rows.iter().all(|p| *p == [0; 4]));
+        let mut general = vec![[0u8; 4]; PIXELS];
+        registration.general(&image, &undistorted, &mut general, &mut scratch);
+        assert!(general.iter().filter(|p| p[3] == 255).count() > PIXELS / 2);
     }
 
     /// A colour camera that sees the depth pixels at its image's edge makes
