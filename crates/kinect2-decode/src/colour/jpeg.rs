@@ -31,9 +31,7 @@ const NATURAL_ORDER: [u8; 64] = [
 /// Bits of the Huffman lookup tables: 12 (16 kB per AC table, in L1)
 /// takes about 7 % fewer instructions than 10 on the test JPEG, more
 /// coefficients' code and extra bits fitting.
-const LOOKUP_BITS: u32 = 12;
-/// `FastAc` run value meaning end of block.
-const EOB_RUN: u32 = 0xff;
+const LOOKUP_BITS: u32 = 11;
 /// Zero bytes after each entropy-coded segment, so the bit reader can load
 /// 8 bytes anywhere a block may reach (a block is at most 64 · 27 bits).
 const PADDING: usize = 512;
@@ -87,11 +85,6 @@ struct Huffman {
     /// By the next [`LOOKUP_BITS`] bits: `length << 8 | symbol` of a code
     /// of at most that many bits, 0 for a longer code.
     lookup: Box<[u16; 1 << LOOKUP_BITS]>,
-    /// By the next [`LOOKUP_BITS`] bits, for AC tables: `total length |
-    /// run << 8 | value << 16` of a coefficient whose code and extra bits
-    /// fit in them (run 15 and value 0 for ZRL, run [`EOB_RUN`] for end of
-    /// block), 0 otherwise.
-    fast_ac: Box<[u32; 1 << LOOKUP_BITS]>,
     /// Largest code of each length (−1: none), for longer codes.
     max_code: [i32; 17],
     /// Symbol index minus code, per length.
@@ -133,29 +126,8 @@ impl Huffman {
             }
             code <<= 1;
         }
-        let mut fast_ac = Box::new([0u32; 1 << LOOKUP_BITS]);
-        for (bits, slot) in fast_ac.iter_mut().enumerate() {
-            let entry = u32::from(lookup[bits]);
-            if entry == 0 {
-                continue;
-            }
-            let (length, symbol) = (entry >> 8, entry & 0xff);
-            let (run, size) = (symbol >> 4, symbol & 15);
-            *slot = match (run, size) {
-                (0, 0) => length | EOB_RUN << 8,
-                (15, 0) => length | 15 << 8,
-                (_, 0) => 0,
-                _ if length + size <= LOOKUP_BITS => {
-                    let extra = (bits as u32 >> (LOOKUP_BITS - length - size)) & ((1 << size) - 1);
-                    let value = extend(extra, size);
-                    (length + size) | run << 8 | (value as u32) << 16
-                }
-                _ => 0,
-            };
-        }
         Ok(Self {
             lookup,
-            fast_ac,
             max_code,
             delta,
             symbols: symbols.to_vec(),
@@ -193,6 +165,93 @@ impl Huffman {
             }
         }
         Err("bad Huffman code".to_string())
+    }
+}
+
+/// An AC table: its codes, and a lookup giving up to two coefficients at
+/// once.
+#[derive(Debug, Clone)]
+struct AcTable {
+    codes: Huffman,
+    /// By the next [`LOOKUP_BITS`] bits: a [`Pair`] entry.
+    pairs: Box<[u64; 1 << LOOKUP_BITS]>,
+}
+
+/// Fields of an [`AcTable::pairs`] entry, which gives what the next
+/// [`LOOKUP_BITS`] bits hold when they hold one or two whole AC symbols
+/// with their extra bits: bits consumed in its low byte; from zigzag
+/// position `k`, the first coefficient goes at `p1 = k + RUN1`, the
+/// second at `p2 = p1 + STEP2`, and the next symbol is at `p2 + NEXT`;
+/// the values, as i16, in the top two quarters. A ZRL is a coefficient of
+/// run 15 and value 0. One symbol: `STEP2` 0 and value 2 0 (a zero
+/// written at `p1` first, then the coefficient). End of block: `NEXT` 64
+/// more, so that the next position is past 63 (the block's end) and
+/// `next − 64` is where the EOB stood, as alone it has `p1` = `k`.
+/// Anything else (a code and extra bits longer than the lookup, a run
+/// with size 0 other than ZRL): `STEP2` 255, which takes `p2` past 63,
+/// the test a pair crossing the block's end also fails, both then going
+/// one symbol at a time.
+struct Pair;
+
+impl Pair {
+    const RUN1: u32 = 8;
+    const STEP2: u32 = 16;
+    const NEXT: u32 = 24;
+    const VALUE1: u32 = 32;
+    const VALUE2: u32 = 48;
+    const SLOW: u64 = 0xff << Self::STEP2;
+}
+
+impl AcTable {
+    fn new(counts: &[u8; 16], symbols: &[u8]) -> JpegResult<Self> {
+        let codes = Huffman::new(counts, symbols)?;
+        let mut pairs = Box::new([Pair::SLOW; 1 << LOOKUP_BITS]);
+        // The symbol at the top of `bits` (LOOKUP_BITS wide) if its code
+        // and extra bits fit in the top `width` of them: bits consumed,
+        // run, value; `None` for end of block.
+        let coefficient = |bits: u32, width: u32| -> Option<Option<(u32, u32, i32)>> {
+            let entry = u32::from(codes.lookup[bits as usize]);
+            let (length, symbol) = (entry >> 8, entry & 0xff);
+            let (run, size) = (symbol >> 4, symbol & 15);
+            match (run, size) {
+                _ if entry == 0 || length + size > width => None,
+                (0, 0) => Some(None),
+                (15, 0) => Some(Some((length, 15, 0))),
+                (_, 0) => None,
+                _ => {
+                    let extra = (bits >> (LOOKUP_BITS - length - size)) & ((1 << size) - 1);
+                    Some(Some((length + size, run, extend(extra, size))))
+                }
+            }
+        };
+        let mask = (1u32 << LOOKUP_BITS) - 1;
+        for (bits, slot) in pairs.iter_mut().enumerate() {
+            let bits = bits as u32;
+            *slot = match coefficient(bits, LOOKUP_BITS) {
+                None => Pair::SLOW,
+                Some(None) => u64::from(codes.lookup[bits as usize] >> 8) | 64 << Pair::NEXT,
+                Some(Some((used, run, value))) => {
+                    let first =
+                        u64::from(run) << Pair::RUN1 | u64::from(value as u16) << Pair::VALUE1;
+                    let rest = (bits << used) & mask;
+                    match coefficient(rest, LOOKUP_BITS - used) {
+                        None => first | u64::from(used) | 1 << Pair::NEXT,
+                        Some(None) => {
+                            let eob = u32::from(codes.lookup[rest as usize] >> 8);
+                            first | u64::from(used + eob) | 1 << Pair::STEP2 | 64 << Pair::NEXT
+                        }
+                        Some(Some((used2, run2, value2))) => {
+                            first
+                                | u64::from(used + used2)
+                                | u64::from(run2 + 1) << Pair::STEP2
+                                | 1 << Pair::NEXT
+                                | u64::from(value2 as u16) << Pair::VALUE2
+                        }
+                    }
+                }
+            };
+        }
+        Ok(Self { codes, pairs })
     }
 }
 
@@ -323,7 +382,7 @@ pub(super) struct Planes {
 pub(super) struct JpegDecoder {
     quant: [[i32; 64]; 4],
     dc: [Option<Huffman>; 4],
-    ac: [Option<Huffman>; 4],
+    ac: [Option<AcTable>; 4],
     /// The entropy-coded data without byte stuffing, each segment (between
     /// restart markers) followed by [`PADDING`] zeros.
     unstuffed: Vec<u8>,
@@ -457,11 +516,10 @@ impl JpegDecoder {
             if class > 1 || id > 3 {
                 return Err(format!("Huffman table class {class} id {id}"));
             }
-            let table = Some(Huffman::new(&counts, symbols)?);
             if class == 0 {
-                self.dc[id] = table;
+                self.dc[id] = Some(Huffman::new(&counts, symbols)?);
             } else {
-                self.ac[id] = table;
+                self.ac[id] = Some(AcTable::new(&counts, symbols)?);
             }
             body = &body[17 + n..];
         }
@@ -471,17 +529,20 @@ impl JpegDecoder {
     /// The standard's tables for slots 0 (luma) and 1 (chroma) the scan uses
     /// but the JPEG did not define.
     fn fill_missing_tables(&mut self, components: &[Component]) -> JpegResult<()> {
+        let standard = |id: usize, tables: [([u8; 16], &'static [u8]); 2]| {
+            tables
+                .get(id)
+                .copied()
+                .ok_or_else(|| format!("Huffman table {id} used but not defined"))
+        };
         for c in components {
-            for (tables, id, std) in [
-                (&mut self.dc, c.dc_table, [STD_DC_LUMA, STD_DC_CHROMA]),
-                (&mut self.ac, c.ac_table, [STD_AC_LUMA, STD_AC_CHROMA]),
-            ] {
-                if tables[id].is_none() {
-                    let (counts, symbols) = std
-                        .get(id)
-                        .ok_or_else(|| format!("Huffman table {id} used but not defined"))?;
-                    tables[id] = Some(Huffman::new(counts, symbols)?);
-                }
+            if self.dc[c.dc_table].is_none() {
+                let (counts, symbols) = standard(c.dc_table, [STD_DC_LUMA, STD_DC_CHROMA])?;
+                self.dc[c.dc_table] = Some(Huffman::new(&counts, symbols)?);
+            }
+            if self.ac[c.ac_table].is_none() {
+                let (counts, symbols) = standard(c.ac_table, [STD_AC_LUMA, STD_AC_CHROMA])?;
+                self.ac[c.ac_table] = Some(AcTable::new(&counts, symbols)?);
             }
         }
         Ok(())
@@ -559,7 +620,7 @@ impl JpegDecoder {
         ] {
             plane.resize(columns * rows, 0);
         }
-        let tables = |c: &Component| -> JpegResult<(&Huffman, &Huffman, &[i32; 64])> {
+        let tables = |c: &Component| -> JpegResult<(&Huffman, &AcTable, &[i32; 64])> {
             match (&self.dc[c.dc_table], &self.ac[c.ac_table]) {
                 (Some(dc), Some(ac)) => Ok((dc, ac, &self.quant[c.quant])),
                 _ => Err(format!("component {}: Huffman table missing", c.id)),
@@ -674,7 +735,7 @@ impl JpegDecoder {
 #[inline]
 fn block(
     reader: &mut BitReader,
-    tables: (&Huffman, &Huffman, &[i32; 64]),
+    tables: (&Huffman, &AcTable, &[i32; 64]),
     pred: &mut i32,
     coef: &mut [i32; 64],
     out: &mut [u8],
@@ -722,7 +783,7 @@ fn pair_4x4(a: &[i32; 64], a_ac: bool, b: &[i32; 64], b_ac: bool) -> [[u8; 8]; 4
 #[inline(never)]
 fn coefficients(
     reader: &mut BitReader,
-    (dc, ac, quant): (&Huffman, &Huffman, &[i32; 64]),
+    (dc, ac, quant): (&Huffman, &AcTable, &[i32; 64]),
     pred: &mut i32,
     coef: &mut [i32; 64],
 ) -> JpegResult<bool> {
@@ -741,22 +802,12 @@ fn coefficients(
     let mut k = 1usize;
     loop {
         bits.refill();
-        let fast = ac.fast_ac[(bits.peek() >> (64 - LOOKUP_BITS)) as usize];
-        let value = if fast != 0 {
-            bits.consume(fast & 0xff);
-            // EOB's run takes k past 63 like a corrupt run: one test for
-            // both in the common path.
-            k += ((fast >> 8) & 0xff) as usize;
-            if k > 63 {
-                if (fast >> 8) & 0xff == EOB_RUN {
-                    k -= EOB_RUN as usize;
-                    break;
-                }
-                return Err("AC coefficients past the block's end".to_string());
-            }
-            (fast as i32) >> 16
-        } else {
-            let symbol = ac.symbol(bits)?;
+        let entry = ac.pairs[(bits.peek() >> (64 - LOOKUP_BITS)) as usize];
+        let p1 = k + ((entry >> Pair::RUN1) & 0xff) as usize;
+        let p2 = p1 + ((entry >> Pair::STEP2) & 0xff) as usize;
+        if p2 > 63 {
+            // One symbol at a time.
+            let symbol = ac.codes.symbol(bits)?;
             let (run, size) = ((symbol >> 4) as usize, symbol & 15);
             if size == 0 && run != 15 {
                 break;
@@ -766,17 +817,28 @@ fn coefficients(
             if k > 63 {
                 return Err("AC coefficients past the block's end".to_string());
             }
-            bits.receive(size)
-        };
-        coef[usize::from(NATURAL_ORDER[k]) & 63] = value.wrapping_mul(quant[k]);
-        k += 1;
-        if k == 64 {
+            coef[usize::from(NATURAL_ORDER[k]) & 63] = bits.receive(size).wrapping_mul(quant[k]);
+            k += 1;
+            if k == 64 {
+                break;
+            }
+            continue;
+        }
+        bits.consume((entry & 0xff) as u32);
+        // The second first: for one symbol p2 is p1, and its zero is
+        // overwritten.
+        let value2 = ((entry as i64) >> Pair::VALUE2) as i32;
+        coef[usize::from(NATURAL_ORDER[p2])] = value2.wrapping_mul(quant[p2]);
+        let value1 = i32::from((entry >> Pair::VALUE1) as i16);
+        coef[usize::from(NATURAL_ORDER[p1 & 63]) & 63] = value1.wrapping_mul(quant[p1 & 63]);
+        k = p2 + ((entry >> Pair::NEXT) & 0xff) as usize;
+        if k > 63 {
             break;
         }
     }
     *reader = local;
     coef[0] = dc_value;
-    Ok(k > 1)
+    Ok(k != 65 && k > 1)
 }
 
 /// Frame header: width, height and the components.
@@ -849,5 +911,258 @@ fn scan_header(body: &[u8], components: &mut [Component]) -> JpegResult<()> {
     match body.get(1 + 2 * n..4 + 2 * n) {
         Some(&[0, 63, 0]) => Ok(()),
         other => Err(format!("spectral selection {other:?}: not a baseline scan")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Code and length of each symbol of a table (canonical, as
+    /// [`Huffman::new`] assigns them).
+    fn codes((counts, symbols): ([u8; 16], &[u8])) -> [(u32, u32); 256] {
+        let mut out = [(0, 0); 256];
+        let (mut code, mut index) = (0u32, 0usize);
+        for length in 1..=16u32 {
+            for _ in 0..counts[length as usize - 1] {
+                out[usize::from(symbols[index])] = (code, length);
+                code += 1;
+                index += 1;
+            }
+            code <<= 1;
+        }
+        out
+    }
+
+    #[derive(Default)]
+    struct BitWriter {
+        bytes: Vec<u8>,
+        acc: u64,
+        count: u32,
+    }
+
+    impl BitWriter {
+        fn put(&mut self, value: u32, n: u32) {
+            for i in (0..n).rev() {
+                self.acc = self.acc << 1 | u64::from(value >> i & 1);
+                self.count += 1;
+                if self.count == 8 {
+                    self.bytes.push(self.acc as u8);
+                    (self.acc, self.count) = (0, 0);
+                }
+            }
+        }
+
+        /// The symbol's code, then `value`'s `size` extra bits.
+        fn symbol(&mut self, table: &[(u32, u32); 256], symbol: u32, value: i32) {
+            let (code, length) = table[symbol as usize];
+            assert!(length > 0, "symbol {symbol:#x} in the table");
+            self.put(code, length);
+            let size = symbol & 15;
+            let extra = if value < 0 { value - 1 } else { value };
+            self.put(extra as u32 & ((1 << size) - 1), size);
+        }
+    }
+
+    /// Bits for `v` (the JPEG's SSSS).
+    fn size_of(v: i32) -> u32 {
+        32 - v.unsigned_abs().leading_zeros()
+    }
+
+    /// One block as coded: the DC difference, then (zero run, value) of
+    /// each AC coefficient in zigzag order (a value 0 with run 15: a ZRL),
+    /// with an end of block unless the last reaches position 63.
+    struct Block {
+        dc: i32,
+        ac: Vec<(u32, i32)>,
+    }
+
+    impl Block {
+        fn encode(&self, writer: &mut BitWriter, dc: &[(u32, u32); 256], ac: &[(u32, u32); 256]) {
+            writer.symbol(dc, size_of(self.dc), self.dc);
+            let mut k = 0;
+            for &(run, value) in &self.ac {
+                writer.symbol(ac, run << 4 | size_of(value), value);
+                k += run + 1;
+            }
+            if k < 63 {
+                writer.symbol(ac, 0, 0);
+            }
+        }
+
+        /// The coefficients it decodes to (natural order, dequantised),
+        /// and whether it has AC coefficients.
+        fn coefficients(&self, quant: &[i32; 64]) -> ([i32; 64], bool) {
+            let mut coef = [0; 64];
+            coef[0] = self.dc * quant[0];
+            let mut k = 0;
+            for &(run, value) in &self.ac {
+                k += run as usize + 1;
+                coef[usize::from(NATURAL_ORDER[k])] = value * quant[k];
+            }
+            (coef, !self.ac.is_empty())
+        }
+    }
+
+    /// Decodes `blocks`, coded with the standard luma tables, through
+    /// [`coefficients`] (the pair lookup and its one-symbol fallback), and
+    /// checks each block's coefficients and that all bits were used.
+    fn check_round_trip(blocks: &[Block]) {
+        let (dc_codes, ac_codes) = (codes(STD_DC_LUMA), codes(STD_AC_LUMA));
+        let mut writer = BitWriter::default();
+        for block in blocks {
+            block.encode(&mut writer, &dc_codes, &ac_codes);
+        }
+        let bits_written = 8 * writer.bytes.len() + writer.count as usize;
+        writer.put(0, (8 - writer.count) % 8);
+        let mut data = writer.bytes;
+        data.resize(data.len() + PADDING, 0);
+        let dc = Huffman::new(&STD_DC_LUMA.0, STD_DC_LUMA.1).expect("table");
+        let ac = AcTable::new(&STD_AC_LUMA.0, STD_AC_LUMA.1).expect("table");
+        // Distinct steps, so that a coefficient dequantised at the wrong
+        // position shows.
+        let quant: [i32; 64] = std::array::from_fn(|k| k as i32 + 1);
+        let mut reader = BitReader::new(&data);
+        let (mut pred, mut dc_sum) = (0, 0);
+        for (n, block) in blocks.iter().enumerate() {
+            let mut coef = [0; 64];
+            let has_ac = coefficients(&mut reader, (&dc, &ac, &quant), &mut pred, &mut coef)
+                .unwrap_or_else(|e| panic!("block {n}: {e}"));
+
+            let mut want = block.coefficients(&quant);
+            // DC differences accumulate.
+            dc_sum += block.dc;
+            want.0[0] = dc_sum * quant[0];
+            assert_eq!((coef, has_ac), want, "block {n}");
+        }
+        assert_eq!(reader.position(), bits_written, "bits consumed");
+    }
+
+    /// Hand-built blocks: runs, ZRLs (alone, in pairs, before an end of
+    /// block), end of block first and after one coefficient, a block
+    /// filled to position 63 with and without a final run, codes longer
+    /// than the lookup (16 bits: size 10, or run 15 size 2) and a code
+    /// whose extra bits cross the lookup's width.
+    #[test]
+    fn pair_lookup_decodes_what_one_symbol_at_a_time_would() {
+        let all_ones: Vec<(u32, i32)> = (1..64)
+            .map(|k| (0, if k % 2 == 0 { 1 } else { -1 }))
+            .collect();
+        let blocks = [
+            Block { dc: 0, ac: vec![] },
+            Block {
+                dc: -5,
+                ac: vec![(0, 1)],
+            },
+            Block {
+                dc: 300,
+                ac: vec![(0, -1), (0, 1), (2, 3), (1, -2)],
+            },
+            Block {
+                dc: 1,
+                ac: vec![(15, 0), (3, 7)],
+            },
+            Block {
+                dc: 2,
+                ac: vec![(15, 0), (15, 0), (15, 0), (4, -1)],
+            },
+            Block {
+                dc: 2,
+                ac: vec![(0, 5), (15, 0)],
+            },
+            Block {
+                dc: -2047,
+                ac: vec![(0, 1023), (0, -1023), (15, 3), (0, -600)],
+            },
+            // Code 7 bits (0x06) + 6 extra bits: crosses 11.
+            Block {
+                dc: 7,
+                ac: vec![(0, 40), (0, -33), (1, 1), (0, 63)],
+            },
+            Block {
+                dc: 0,
+                ac: all_ones.clone(),
+            },
+            Block {
+                dc: 0,
+                ac: all_ones[..62].to_vec(),
+            },
+            Block {
+                dc: 3,
+                ac: vec![(61, 1), (0, -1)],
+            },
+            Block {
+                dc: 3,
+                ac: vec![(62, -9)],
+            },
+            Block {
+                dc: 3,
+                ac: vec![(31, 0), (14, 2)],
+            },
+            Block {
+                dc: -3,
+                ac: vec![(15, 0), (15, 0), (15, 0), (14, 5)],
+            },
+            Block {
+                dc: 4,
+                ac: vec![(60, 1), (0, 1), (0, 1)],
+            },
+        ];
+        // ZRLs written as the encoder writes runs over 15.
+        let blocks: Vec<Block> = blocks
+            .into_iter()
+            .map(|b| Block {
+                dc: b.dc,
+                ac: b
+                    .ac
+                    .into_iter()
+                    .flat_map(|(run, value)| {
+                        let zrls = if run > 15 { run / 16 } else { 0 };
+                        std::iter::repeat_n((15, 0), zrls as usize)
+                            .chain([(run - 16 * zrls, value)])
+                    })
+                    .collect(),
+            })
+            .collect();
+        check_round_trip(&blocks);
+    }
+
+    /// Random blocks (runs, sizes 1–10, values of either sign, ends of
+    /// block at any position), several thousand, back to back.
+    #[test]
+    fn random_blocks_decode_to_their_coefficients() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = |n: u32| {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((state >> 33) % u64::from(n)) as u32
+        };
+        let mut blocks = Vec::new();
+        for _ in 0..5000 {
+            let dc = next(2001) as i32 - 1000;
+            let mut ac = Vec::new();
+            let mut k = 0;
+            let coefficients = next(40);
+            for _ in 0..coefficients {
+                let run = if next(4) == 0 { next(40) } else { next(3) };
+                let size = if next(5) == 0 {
+                    1 + next(10)
+                } else {
+                    1 + next(3)
+                };
+                if k + run + 1 > 63 {
+                    break;
+                }
+                for _ in 0..run / 16 {
+                    ac.push((15, 0));
+                }
+                let magnitude = (1 << (size - 1)) + next(1 << (size - 1)) as i32;
+                ac.push((run % 16, if next(2) == 0 { magnitude } else { -magnitude }));
+                k += run + 1;
+            }
+            blocks.push(Block { dc, ac });
+        }
+        check_round_trip(&blocks);
     }
 }
