@@ -304,21 +304,13 @@ impl<'a> BitReader<'a> {
     /// from [`BitReader::position`].
     #[inline(always)]
     fn refill(&mut self) {
-        if self.count >= 32 {
-            return;
-        }
-        let word = match self
-            .data
-            .get(self.next..)
-            .and_then(|d| d.first_chunk::<8>())
-        {
-            Some(b) => u64::from_be_bytes(*b),
+        let word = match self.data.get(self.next..self.next.wrapping_add(8)) {
+            Some(b) => u64::from_be_bytes(b.try_into().unwrap_or([0; 8])),
             None => 0,
         };
         self.buffer |= word >> self.count;
-        let bytes = (63 - self.count) >> 3;
-        self.next += bytes as usize;
-        self.count += 8 * bytes;
+        self.next += ((63 - self.count) >> 3) as usize;
+        self.count |= 56;
     }
 
     /// The next bits, the first in the top bit (at least 32 valid after
@@ -800,41 +792,50 @@ fn coefficients(
     *coef = [0; 64];
     // k: zigzag position of the next coefficient.
     let mut k = 1usize;
-    loop {
-        bits.refill();
-        let entry = ac.pairs[(bits.peek() >> (64 - LOOKUP_BITS)) as usize];
-        let p1 = k + ((entry >> Pair::RUN1) & 0xff) as usize;
-        let p2 = p1 + ((entry >> Pair::STEP2) & 0xff) as usize;
-        if p2 > 63 {
-            // One symbol at a time.
-            let symbol = ac.codes.symbol(bits)?;
-            let (run, size) = ((symbol >> 4) as usize, symbol & 15);
-            if size == 0 && run != 15 {
-                break;
+    // One lookup: one or two symbols, or (`continue`) one the slow way.
+    macro_rules! symbols {
+        () => {
+            let entry = ac.pairs[(bits.peek() >> (64 - LOOKUP_BITS)) as usize];
+            let p1 = k + ((entry >> Pair::RUN1) & 0xff) as usize;
+            let p2 = p1 + ((entry >> Pair::STEP2) & 0xff) as usize;
+            if p2 > 63 {
+                let symbol = ac.codes.symbol(bits)?;
+                let (run, size) = ((symbol >> 4) as usize, symbol & 15);
+                if size == 0 && run != 15 {
+                    break;
+                }
+                // ZRL (run 15, size 0) writes a zero 15 on.
+                k += run;
+                if k > 63 {
+                    return Err("AC coefficients past the block's end".to_string());
+                }
+                coef[usize::from(NATURAL_ORDER[k]) & 63] =
+                    bits.receive(size).wrapping_mul(quant[k]);
+                k += 1;
+                if k == 64 {
+                    break;
+                }
+                continue;
             }
-            // ZRL (run 15, size 0) writes a zero 15 on.
-            k += run;
+            bits.consume((entry & 0xff) as u32);
+            // The second first: for one symbol p2 is p1, and its zero is
+            // overwritten.
+            let value2 = ((entry as i64) >> Pair::VALUE2) as i32;
+            coef[usize::from(NATURAL_ORDER[p2])] = value2.wrapping_mul(quant[p2]);
+            let value1 = i32::from((entry >> Pair::VALUE1) as i16);
+            coef[usize::from(NATURAL_ORDER[p1 & 63]) & 63] = value1.wrapping_mul(quant[p1 & 63]);
+            k = p2 + ((entry >> Pair::NEXT) & 0xff) as usize;
             if k > 63 {
-                return Err("AC coefficients past the block's end".to_string());
-            }
-            coef[usize::from(NATURAL_ORDER[k]) & 63] = bits.receive(size).wrapping_mul(quant[k]);
-            k += 1;
-            if k == 64 {
                 break;
             }
-            continue;
-        }
-        bits.consume((entry & 0xff) as u32);
-        // The second first: for one symbol p2 is p1, and its zero is
-        // overwritten.
-        let value2 = ((entry as i64) >> Pair::VALUE2) as i32;
-        coef[usize::from(NATURAL_ORDER[p2])] = value2.wrapping_mul(quant[p2]);
-        let value1 = i32::from((entry >> Pair::VALUE1) as i16);
-        coef[usize::from(NATURAL_ORDER[p1 & 63]) & 63] = value1.wrapping_mul(quant[p1 & 63]);
-        k = p2 + ((entry >> Pair::NEXT) & 0xff) as usize;
-        if k > 63 {
-            break;
-        }
+        };
+    }
+    loop {
+        // At least 56 bits: two lookups (11 bits each), the second
+        // leaving at least 45 for a slow symbol (31).
+        bits.refill();
+        symbols!();
+        symbols!();
     }
     *reader = local;
     coef[0] = dc_value;
