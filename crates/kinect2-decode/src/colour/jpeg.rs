@@ -255,16 +255,12 @@ impl AcTable {
     }
 }
 
-/// The signed value of `size` extra bits `v` (the JPEG's EXTEND).
-#[inline]
+/// The signed value of `size` (≤ 16) extra bits `v` (the JPEG's EXTEND),
+/// without a branch (the sign is as random as the data).
+#[inline(always)]
 fn extend(v: u32, size: u32) -> i32 {
-    if size == 0 {
-        0
-    } else if v < 1 << (size - 1) {
-        v as i32 - (1 << size) + 1
-    } else {
-        v as i32
-    }
+    let negative = v < (1 << size) >> 1;
+    v as i32 - (i32::from(negative) << size) + i32::from(negative)
 }
 
 /// Reads bits MSB first from unstuffed entropy-coded data with
@@ -330,10 +326,7 @@ impl<'a> BitReader<'a> {
     /// refilled).
     #[inline(always)]
     fn receive(&mut self, size: u32) -> i32 {
-        if size == 0 {
-            return 0;
-        }
-        let v = (self.buffer >> (64 - size)) as u32;
+        let v = (self.buffer >> 1 >> (63 - size)) as u32;
         self.consume(size);
         extend(v, size)
     }
@@ -548,7 +541,7 @@ impl JpegDecoder {
         self.segments.push(0);
         let mut rest = data;
         loop {
-            match rest.iter().position(|&b| b == 0xff) {
+            match memchr::memchr(0xff, rest) {
                 None => {
                     self.unstuffed.extend_from_slice(rest);
                     break;
@@ -783,11 +776,21 @@ fn coefficients(
     let mut local = *reader;
     let bits = &mut local;
     bits.refill();
-    let size = dc.symbol(bits)?;
-    if size > 11 {
-        return Err(format!("DC difference of {size} bits"));
-    }
-    *pred = pred.wrapping_add(bits.receive(size));
+    // The code and its extra bits taken off in one shift.
+    let peek = bits.peek();
+    let entry = u32::from(dc.lookup[(peek >> (64 - LOOKUP_BITS)) as usize]);
+    let (length, size) = (entry >> 8, entry & 0xff);
+    let difference = if entry != 0 && size <= 11 {
+        bits.consume(length + size);
+        extend((peek << length >> 1 >> (63 - size)) as u32, size)
+    } else {
+        let size = dc.symbol(bits)?;
+        if size > 11 {
+            return Err(format!("DC difference of {size} bits"));
+        }
+        bits.receive(size)
+    };
+    *pred = pred.wrapping_add(difference);
     let dc_value = pred.wrapping_mul(quant[0]);
     *coef = [0; 64];
     // k: zigzag position of the next coefficient.
