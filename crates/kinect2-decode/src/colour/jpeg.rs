@@ -802,6 +802,7 @@ fn coefficients(
             let p1 = k + ((entry >> Pair::RUN1) & 0xff) as usize;
             let p2 = p1 + ((entry >> Pair::STEP2) & 0xff) as usize;
             if p2 > 63 {
+                bits.refill();
                 let symbol = ac.codes.symbol(bits)?;
                 let (run, size) = ((symbol >> 4) as usize, symbol & 15);
                 if size == 0 && run != 15 {
@@ -834,9 +835,13 @@ fn coefficients(
         };
     }
     loop {
-        // At least 56 bits: two lookups (11 bits each), the second
-        // leaving at least 45 for a slow symbol (31).
+        // At least 56 bits: four lookups (11 bits each; a slow symbol,
+        // up to 31 bits, refills first). Two per refill took 2.1 M more
+        // instructions per frame, three 1.1 M more, for about the same
+        // time.
         bits.refill();
+        symbols!();
+        symbols!();
         symbols!();
         symbols!();
     }
