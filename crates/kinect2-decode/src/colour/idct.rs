@@ -262,22 +262,14 @@ fn idct_4_wide(f: &[Lanes; 4], y: &mut [Lanes; 4]) {
     }
 }
 
-/// Each 4×4 half (lanes 0–3, lanes 4–7) of `m` transposed: the 32- and
-/// 64-bit interleaves, which AVX2 does within 128-bit halves anyway.
-#[inline(always)]
-fn transpose_halves(m: &[Lanes; 4]) -> [Lanes; 4] {
-    let lo32 = |a: Lanes, b: Lanes| [a[0], b[0], a[1], b[1], a[4], b[4], a[5], b[5]];
-    let hi32 = |a: Lanes, b: Lanes| [a[2], b[2], a[3], b[3], a[6], b[6], a[7], b[7]];
-    let lo64 = |a: Lanes, b: Lanes| [a[0], a[1], b[0], b[1], a[4], a[5], b[4], b[5]];
-    let hi64 = |a: Lanes, b: Lanes| [a[2], a[3], b[2], b[3], a[6], a[7], b[6], b[7]];
-    let (t0, t1) = (lo32(m[0], m[1]), hi32(m[0], m[1]));
-    let (t2, t3) = (lo32(m[2], m[3]), hi32(m[2], m[3]));
-    [lo64(t0, t2), hi64(t0, t2), lo64(t1, t3), hi64(t1, t3)]
-}
-
 /// [`idct_4x4`] of two blocks at once (the two luma blocks of a 4:2:2
 /// MCU, or its Cb and Cr): row `r` of the result is row `r` of `a`'s
-/// samples, then of `b`'s.
+/// samples, then of `b`'s. The columns' pass is [`idct_4_wide`]; the
+/// rows' pass is each row (`a`'s four lanes, then `b`'s) times the 4-point
+/// IDCT's matrix, each frequency spread across its block's lanes: the
+/// butterflies' integers exactly (wrapping sums and products of the same
+/// terms), with no transposes (which, as shuffles, the compiler turned
+/// into about 250 instructions; this is about 100).
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 pub(super) fn idct_4x4_pair(a: &[i32; 64], b: &[i32; 64]) -> [[u8; 8]; 4] {
     let mut rows = [[0i32; 8]; 4];
@@ -287,16 +279,28 @@ pub(super) fn idct_4x4_pair(a: &[i32; 64], b: &[i32; 64]) -> [[u8; 8]; 4] {
     }
     let mut pass1 = [[0i32; 8]; 4];
     idct_4_wide(&rows, &mut pass1);
-    for row in &mut pass1 {
-        for v in row.iter_mut() {
-            *v = descale(*v, CONST_BITS - PASS1_BITS);
-        }
-    }
-    let mut pass2 = [[0i32; 8]; 4];
-    idct_4_wide(&transpose_halves(&pass1), &mut pass2);
+    // Row u of the matrix: what frequency u adds to samples 0–3 (per
+    // block: lanes 0–3, 4–7).
+    const C2: i32 = FIX_COS_2_8;
+    const C1: i32 = FIX_COS_1_8;
+    const C3: i32 = FIX_COS_3_8;
+    const MATRIX: [Lanes; 4] = [
+        [C2, C2, C2, C2, C2, C2, C2, C2],
+        [C1, C3, -C3, -C1, C1, C3, -C3, -C1],
+        [C2, -C2, -C2, C2, C2, -C2, -C2, C2],
+        [C3, -C1, C1, -C3, C3, -C1, C1, -C3],
+    ];
     let mut out = [[0u8; 8]; 4];
-    for (line, row) in out.iter_mut().zip(transpose_halves(&pass2)) {
-        for (o, v) in line.iter_mut().zip(row) {
+    for (line, row) in out.iter_mut().zip(&pass1) {
+        let row = row.map(|v| descale(v, CONST_BITS - PASS1_BITS));
+        let mut sum = [0i32; 8];
+        for (u, weights) in MATRIX.iter().enumerate() {
+            let spread: Lanes = std::array::from_fn(|l| row[l / 4 * 4 + u]);
+            for l in 0..8 {
+                sum[l] = sum[l].wrapping_add(spread[l].wrapping_mul(weights[l]));
+            }
+        }
+        for (o, v) in line.iter_mut().zip(sum) {
             *o = descale(v, CONST_BITS + PASS1_BITS + 2)
                 .wrapping_add(128)
                 .clamp(0, 255) as u8;
