@@ -647,8 +647,8 @@ impl JpegDecoder {
                 // then its Cb and Cr.
                 let at = (my * y_columns + mx * luma.h) * n;
                 if luma.h == 2 {
-                    let a_ac = coefficients(&mut bits, luma_t, &mut pred[0], &mut coef)?;
-                    let b_ac = coefficients(&mut bits, luma_t, &mut pred[0], &mut coef_b)?;
+                    let a_ac = coefficients::<true>(&mut bits, luma_t, &mut pred[0], &mut coef)?;
+                    let b_ac = coefficients::<true>(&mut bits, luma_t, &mut pred[0], &mut coef_b)?;
                     let rows = pair_4x4(&coef, a_ac, &coef_b, b_ac);
                     for (r, row) in rows.iter().enumerate() {
                         let line = at + r * y_columns;
@@ -666,8 +666,8 @@ impl JpegDecoder {
                     )?;
                 }
                 let at = (my * c_columns + mx) * n;
-                let a_ac = coefficients(&mut bits, cb_t, &mut pred[1], &mut coef)?;
-                let b_ac = coefficients(&mut bits, cr_t, &mut pred[2], &mut coef_b)?;
+                let a_ac = coefficients::<true>(&mut bits, cb_t, &mut pred[1], &mut coef)?;
+                let b_ac = coefficients::<true>(&mut bits, cr_t, &mut pred[2], &mut coef_b)?;
                 let rows = pair_4x4(&coef, a_ac, &coef_b, b_ac);
                 for (r, row) in rows.iter().enumerate() {
                     let line = at + r * c_columns;
@@ -727,7 +727,11 @@ fn block(
     stride: usize,
     shift: u32,
 ) -> JpegResult<()> {
-    let has_ac = coefficients(reader, tables, pred, coef)?;
+    let has_ac = if shift == 0 {
+        coefficients::<false>(reader, tables, pred, coef)?
+    } else {
+        coefficients::<true>(reader, tables, pred, coef)?
+    };
     match (shift, has_ac) {
         (0, true) => idct_block(coef, out, stride),
         (0, false) => idct_dc(coef[0], out, stride),
@@ -761,12 +765,14 @@ fn pair_4x4(a: &[i32; 64], a_ac: bool, b: &[i32; 64], b_ac: bool) -> [[u8; 8]; 4
 }
 
 /// Huffman-decodes one block's coefficients into `coef` (dequantised,
-/// natural order); whether it has AC coefficients. Not inlined: in a
+/// natural order; `LOWEST`: for the scaled IDCTs, which read only the
+/// lowest 4×4, the others written when coded but not zeroed); whether it
+/// has AC coefficients. Not inlined: in a
 /// function of its own the bit reader's state stays in registers (inlined
 /// into the scan loop it was spilled to the stack, each coefficient then
 /// waiting on a store and a reload).
 #[inline(never)]
-fn coefficients(
+fn coefficients<const LOWEST: bool>(
     reader: &mut BitReader,
     (dc, ac, quant): (&Huffman, &AcTable, &[i32; 64]),
     pred: &mut i32,
@@ -792,7 +798,13 @@ fn coefficients(
     };
     *pred = pred.wrapping_add(difference);
     let dc_value = pred.wrapping_mul(quant[0]);
-    *coef = [0; 64];
+    if LOWEST {
+        for row in coef.chunks_exact_mut(8).take(4) {
+            row[..4].fill(0);
+        }
+    } else {
+        *coef = [0; 64];
+    }
     // k: zigzag position of the next coefficient.
     let mut k = 1usize;
     // One lookup: one or two symbols, or (`continue`) one the slow way.
@@ -1015,7 +1027,8 @@ mod tests {
 
     /// Decodes `blocks`, coded with the standard luma tables, through
     /// [`coefficients`] (the pair lookup and its one-symbol fallback), and
-    /// checks each block's coefficients and that all bits were used.
+    /// checks each block's coefficients (all, and the lowest 4×4 as the
+    /// scaled decodes take them) and that all bits were used.
     fn check_round_trip(blocks: &[Block]) {
         let (dc_codes, ac_codes) = (codes(STD_DC_LUMA), codes(STD_AC_LUMA));
         let mut writer = BitWriter::default();
@@ -1031,20 +1044,33 @@ mod tests {
         // Distinct steps, so that a coefficient dequantised at the wrong
         // position shows.
         let quant: [i32; 64] = std::array::from_fn(|k| k as i32 + 1);
-        let mut reader = BitReader::new(&data);
-        let (mut pred, mut dc_sum) = (0, 0);
+        let (mut all, mut lowest) = (BitReader::new(&data), BitReader::new(&data));
+        let (mut pred_all, mut pred_lowest, mut dc_sum) = (0, 0, 0);
         for (n, block) in blocks.iter().enumerate() {
+            let tables = (&dc, &ac, &quant);
             let mut coef = [0; 64];
-            let has_ac = coefficients(&mut reader, (&dc, &ac, &quant), &mut pred, &mut coef)
+            let has_ac = coefficients::<false>(&mut all, tables, &mut pred_all, &mut coef)
                 .unwrap_or_else(|e| panic!("block {n}: {e}"));
-
             let mut want = block.coefficients(&quant);
             // DC differences accumulate.
             dc_sum += block.dc;
             want.0[0] = dc_sum * quant[0];
             assert_eq!((coef, has_ac), want, "block {n}");
+            // Only the lowest 4×4 zeroed: what was there before must not
+            // show in them.
+            let mut coef = [-1; 64];
+            let has_ac = coefficients::<true>(&mut lowest, tables, &mut pred_lowest, &mut coef)
+                .unwrap_or_else(|e| panic!("block {n}, lowest: {e}"));
+            let lowest_4x4 =
+                |c: &[i32; 64]| -> Vec<i32> { (0..16).map(|i| c[8 * (i / 4) + i % 4]).collect() };
+            assert_eq!(
+                (lowest_4x4(&coef), has_ac),
+                (lowest_4x4(&want.0), want.1),
+                "block {n}, lowest"
+            );
         }
-        assert_eq!(reader.position(), bits_written, "bits consumed");
+        assert_eq!(all.position(), bits_written, "bits consumed");
+        assert_eq!(lowest.position(), bits_written, "bits consumed, lowest");
     }
 
     /// Hand-built blocks: runs, ZRLs (alone, in pairs, before an end of
