@@ -268,8 +268,10 @@ fn idct_4_wide(f: &[Lanes; 4], y: &mut [Lanes; 4]) {
 /// rows' pass is each row (`a`'s four lanes, then `b`'s) times the 4-point
 /// IDCT's matrix, each frequency spread across its block's lanes: the
 /// butterflies' integers exactly (wrapping sums and products of the same
-/// terms), with no transposes (which, as shuffles, the compiler turned
-/// into about 250 instructions; this is about 100).
+/// terms), with no transposes. With the transposes (shuffles the
+/// compiler tangled up with the passes) it took 195 instructions a call
+/// (callgrind) and about 12 % of the half-size decode's time (perf); this
+/// takes 142 and about 0.1 ms a frame less.
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 pub(super) fn idct_4x4_pair(a: &[i32; 64], b: &[i32; 64]) -> [[u8; 8]; 4] {
     let mut rows = [[0i32; 8]; 4];

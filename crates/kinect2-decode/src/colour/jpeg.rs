@@ -9,12 +9,30 @@
 //! standard's tables then, as libjpeg does). Each block's samples are the
 //! ones libjpeg's accurate integer IDCT (TurboJPEG's default) gives.
 //!
-//! Cost: one pass to remove the byte stuffing, then per block a Huffman
-//! decode (a 12-bit table gives most AC coefficients with their extra bits
-//! in one lookup) and an IDCT (skipped for blocks with only a DC term).
-//! Decoding at 1/2 or 1/4 scale still Huffman-decodes every coefficient
-//! but transforms only the lowest 4×4 or 2×2 of each block, into planes of
-//! that fraction of the size.
+//! Cost: one pass to remove the byte stuffing (`memchr` finding the 0xff
+//! bytes), then per block a Huffman decode and an IDCT (skipped for
+//! blocks with only a DC term). The Huffman decoding is a chain of
+//! dependent steps, bits → table index → entry → shift by the entry's
+//! length, so the AC coefficients go two per step: an 11-bit table gives
+//! one or two whole symbols with their extra bits, runs and values in the
+//! entry ([`Pair`]; on the test JPEG about 7 lookups for a block's 11.4
+//! symbols), longer codes, extra bits crossing the 11 bits and pairs
+//! crossing the block's end going one symbol at a time. The bit buffer is
+//! refilled without a branch, once per four lookups; the DC code and its
+//! extra bits go in one shift, and no sign (EXTEND) takes a branch (the
+//! DC's mispredicted). Decoding at 1/2 or 1/4 scale still Huffman-decodes
+//! every coefficient but zeroes and transforms only the lowest 4×4 (or
+//! 2×2) of each block, into planes of that fraction of the size.
+//!
+//! On the test JPEG at half size (`examples/colour_profile`, callgrind):
+//! 37.3 M instructions per frame for the colour decode, 26.1 M of them the
+//! Huffman decoding, against 43.4 M (27.0 M) with one coefficient per
+//! lookup, a branch per refill and per sign; best of 100 frames, run back
+//! to back with that version (load 3.9, 2 cores shared): 2.85–2.96 ms
+//! against 4.44–4.70 ms (full size 4.8–5.2 ms against 6.4–6.6, quarter
+//! 3.0–3.1 against 4.6–4.7). The Huffman decoding is still about 60 % of
+//! the time (perf): the chain (about 7 cycles a lookup) and a mispredicted
+//! branch at each block's end.
 
 use super::idct::{idct_2x2, idct_4x4, idct_4x4_pair, idct_block, idct_dc, idct_dc_n};
 
@@ -28,9 +46,10 @@ const NATURAL_ORDER: [u8; 64] = [
     52, 45, 38, 31, 39, 46, 53, 60, 61, 54, 47, 55, 62, 63,
 ];
 
-/// Bits of the Huffman lookup tables: 12 (16 kB per AC table, in L1)
-/// takes about 7 % fewer instructions than 10 on the test JPEG, more
-/// coefficients' code and extra bits fitting.
+/// Bits of the Huffman lookup tables: 11 (the pair table 16 kB of u64
+/// entries per AC table, both in L1 with the code lookups). 12 took 0.5 M
+/// fewer instructions per frame (more pairs fitting) but no less time,
+/// its tables twice the size.
 const LOOKUP_BITS: u32 = 11;
 /// Zero bytes after each entropy-coded segment, so the bit reader can load
 /// 8 bytes anywhere a block may reach (a block is at most 64 · 27 bits).
@@ -177,20 +196,22 @@ struct AcTable {
     pairs: Box<[u64; 1 << LOOKUP_BITS]>,
 }
 
-/// Fields of an [`AcTable::pairs`] entry, which gives what the next
+/// Fields of an [`AcTable::pairs`] entry, which says what the next
 /// [`LOOKUP_BITS`] bits hold when they hold one or two whole AC symbols
 /// with their extra bits: bits consumed in its low byte; from zigzag
 /// position `k`, the first coefficient goes at `p1 = k + RUN1`, the
 /// second at `p2 = p1 + STEP2`, and the next symbol is at `p2 + NEXT`;
 /// the values, as i16, in the top two quarters. A ZRL is a coefficient of
-/// run 15 and value 0. One symbol: `STEP2` 0 and value 2 0 (a zero
-/// written at `p1` first, then the coefficient). End of block: `NEXT` 64
-/// more, so that the next position is past 63 (the block's end) and
-/// `next − 64` is where the EOB stood, as alone it has `p1` = `k`.
-/// Anything else (a code and extra bits longer than the lookup, a run
-/// with size 0 other than ZRL): `STEP2` 255, which takes `p2` past 63,
-/// the test a pair crossing the block's end also fails, both then going
-/// one symbol at a time.
+/// run 15 and value 0. One symbol: `STEP2` 0 and the second value 0 (that
+/// zero is written at `p1` first, then the coefficient). End of block:
+/// the next position is 64 more than the EOB's (so past 63, the block's
+/// end, one test for both); after a coefficient, `STEP2` 1 (a zero
+/// written at the EOB's position), so that a coefficient at 63, whose
+/// block needs no EOB, fails the test below rather than take the next
+/// block's bits for one. Anything else (a code and extra bits longer than
+/// the lookup, a run with size 0 other than ZRL): `STEP2` 255. Where
+/// `p2` is past 63 (those, and pairs crossing the block's end) the
+/// symbols go one at a time.
 struct Pair;
 
 impl Pair {
@@ -265,8 +286,8 @@ fn extend(v: u32, size: u32) -> i32 {
 
 /// Reads bits MSB first from unstuffed entropy-coded data with
 /// [`PADDING`] zero bytes after it, through a 64-bit buffer (the next bits
-/// at its top) topped up by 8-byte loads, so one refill covers a code and
-/// its extra bits, DC or AC.
+/// at its top) topped up by 8-byte loads, so one refill covers four pair
+/// lookups, or a code and its extra bits, DC or AC.
 #[derive(Clone, Copy)]
 struct BitReader<'a> {
     data: &'a [u8],
@@ -292,9 +313,9 @@ impl<'a> BitReader<'a> {
         8 * self.next - self.count as usize
     }
 
-    /// At least 32 valid bits: enough for a Huffman code (≤ 16 bits) and
-    /// its extra bits (≤ 15); when below, one 8-byte load tops the buffer
-    /// up to at least 56. The load also ORs in the bits of the next, partly
+    /// At least 56 valid bits, from one 8-byte load, without a branch
+    /// (whether the buffer needed it was as unpredictable as the data):
+    /// the whole bytes that fit go in, and the bits of the next, partly
     /// taken byte, which the next refill ORs in again, the same. Past the
     /// data (a truncated segment) the bits are zeros; the caller notices
     /// from [`BitReader::position`].
@@ -309,7 +330,7 @@ impl<'a> BitReader<'a> {
         self.count |= 56;
     }
 
-    /// The next bits, the first in the top bit (at least 32 valid after
+    /// The next bits, the first in the top bit (at least 56 valid after
     /// [`BitReader::refill`]).
     #[inline(always)]
     fn peek(&self) -> u64 {
@@ -848,8 +869,8 @@ fn coefficients<const LOWEST: bool>(
     }
     loop {
         // At least 56 bits: four lookups (11 bits each; a slow symbol,
-        // up to 31 bits, refills first). Two per refill took 2.1 M more
-        // instructions per frame, three 1.1 M more, for about the same
+        // up to 31 bits, refills first). Two per refill took 1.8 M more
+        // instructions per frame, three 1.1 M more, in about the same
         // time.
         bits.refill();
         symbols!();
