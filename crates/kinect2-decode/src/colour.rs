@@ -38,20 +38,22 @@
 //! Huffman decoding and its scalar BGRA conversion of all 2 073 600 pixels
 //! being most of it.
 //!
-//! Cost per frame: the Huffman decoding (a 12-bit table gives most AC
-//! coefficients with their extra bits in one lookup, the bit reader's
+//! Cost per frame: the Huffman decoding (an 11-bit table gives one or two
+//! AC coefficients with their extra bits per lookup, the bit reader's
 //! state in registers) and the IDCT (AVX2, chosen at run time; at half
 //! size two blocks per 8-lane transform; blocks with only a DC term filled
 //! directly) of 64 800 blocks; no colour conversion until registration
 //! samples. The scan's instructions per frame (callgrind,
-//! `examples/colour_profile`): 56.5 M at full size, 39.0 M at half,
-//! 36.5 M at quarter. Best of 60 frames in one run (load 2.0, 2 cores
-//! shared): 8.0–8.3 ms full, 5.6–5.9 ms half, 5.4–6.4 ms quarter; `pcs
-//! bench --kinect2-decode` (load 1.75): colour 5.9 ms p50 at half size
-//! beside libfreenect2's TurboJPEG at 9.8 ms (full size). With
-//! registration (3.6 ms p50 in that bench) that is 9.5 ms a frame, not
-//! yet the 4 ms the Kinect v2 budget asks for; Huffman decoding is now about half of the
-//! colour time (perf), latency-bound on the code → table → shift chain.
+//! `examples/colour_profile`): 56.3 M at full size, 36.3 M at half,
+//! 35.5 M at quarter. Best of 100 frames in one run (load 3.9, 2 cores
+//! shared): 4.8–5.2 ms full, 2.85–2.96 ms half, 3.0–3.1 ms quarter; `pcs
+//! bench --kinect2-decode` (load 1.75, before the two-coefficient
+//! lookups): colour 5.9 ms p50 at half size beside libfreenect2's
+//! TurboJPEG at 9.8 ms (full size). With registration (3.6 ms p50 in that
+//! bench) that was 9.5 ms a frame, not yet the 4 ms the Kinect v2 budget
+//! asks for; Huffman decoding is about 60 % of the colour time (perf),
+//! bound by the bits → table → shift chain and a mispredicted branch at
+//! each block's end.
 //!
 //! What it is not: a general JPEG reader. Baseline Huffman JPEGs only
 //! (SOF0/SOF1, 8 bits, one interleaved YCbCr scan, 4:4:4 or 4:2:2,

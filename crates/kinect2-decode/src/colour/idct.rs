@@ -270,8 +270,8 @@ fn idct_4_wide(f: &[Lanes; 4], y: &mut [Lanes; 4]) {
 /// butterflies' integers exactly (wrapping sums and products of the same
 /// terms), with no transposes. With the transposes (shuffles the
 /// compiler tangled up with the passes) it took 195 instructions a call
-/// (callgrind) and about 12 % of the half-size decode's time (perf); this
-/// takes 142 and about 0.1 ms a frame less.
+/// (callgrind); this takes 142, and about 0.1 ms less a frame at half
+/// size.
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 pub(super) fn idct_4x4_pair(a: &[i32; 64], b: &[i32; 64]) -> [[u8; 8]; 4] {
     let mut rows = [[0i32; 8]; 4];
