@@ -207,7 +207,7 @@ struct AcTable {
 /// the next position is 64 more than the EOB's (so past 63, the block's
 /// end, one test for both); after a coefficient, `STEP2` 1 (a zero
 /// written at the EOB's position), so that a coefficient at 63, whose
-/// block needs no EOB, fails the test below rather than take the next
+/// block needs no EOB, fails the `p2 ≤ 63` test rather than take the next
 /// block's bits for one. Anything else (a code and extra bits longer than
 /// the lookup, a run with size 0 other than ZRL): `STEP2` 255. Where
 /// `p2` is past 63 (those, and pairs crossing the block's end) the
@@ -228,8 +228,9 @@ impl AcTable {
         let codes = Huffman::new(counts, symbols)?;
         let mut pairs = Box::new([Pair::SLOW; 1 << LOOKUP_BITS]);
         // The symbol at the top of `bits` (LOOKUP_BITS wide) if its code
-        // and extra bits fit in the top `width` of them: bits consumed,
-        // run, value; `None` for end of block.
+        // and extra bits fit in the top `width` of them: `Some(Some(bits
+        // consumed, run, value))` for a coefficient or ZRL, `Some(None)`
+        // for end of block, `None` otherwise.
         let coefficient = |bits: u32, width: u32| -> Option<Option<(u32, u32, i32)>> {
             let entry = u32::from(codes.lookup[bits as usize]);
             let (length, symbol) = (entry >> 8, entry & 0xff);
@@ -788,10 +789,10 @@ fn pair_4x4(a: &[i32; 64], a_ac: bool, b: &[i32; 64], b_ac: bool) -> [[u8; 8]; 4
 /// Huffman-decodes one block's coefficients into `coef` (dequantised,
 /// natural order; `LOWEST`: for the scaled IDCTs, which read only the
 /// lowest 4×4, the others written when coded but not zeroed); whether it
-/// has AC coefficients. Not inlined: in a
-/// function of its own the bit reader's state stays in registers (inlined
-/// into the scan loop it was spilled to the stack, each coefficient then
-/// waiting on a store and a reload).
+/// has AC coefficients. Not inlined: in a function of its own the bit
+/// reader's state stays in registers (inlined into the scan loop it was
+/// spilled to the stack, each coefficient then waiting on a store and a
+/// reload).
 #[inline(never)]
 fn coefficients<const LOWEST: bool>(
     reader: &mut BitReader,
@@ -880,6 +881,8 @@ fn coefficients<const LOWEST: bool>(
     }
     *reader = local;
     coef[0] = dc_value;
+    // An EOB at position 1 (no AC coefficients) leaves k at 1 one symbol
+    // at a time, at 65 from the pair lookup.
     Ok(k != 65 && k > 1)
 }
 
