@@ -9,12 +9,30 @@
 //! standard's tables then, as libjpeg does). Each block's samples are the
 //! ones libjpeg's accurate integer IDCT (TurboJPEG's default) gives.
 //!
-//! Cost: one pass to remove the byte stuffing, then per block a Huffman
-//! decode (a 12-bit table gives most AC coefficients with their extra bits
-//! in one lookup) and an IDCT (skipped for blocks with only a DC term).
-//! Decoding at 1/2 or 1/4 scale still Huffman-decodes every coefficient
-//! but transforms only the lowest 4×4 or 2×2 of each block, into planes of
-//! that fraction of the size.
+//! Cost: one pass to remove the byte stuffing (`memchr` finding the 0xff
+//! bytes), then per block a Huffman decode and an IDCT (skipped for
+//! blocks with only a DC term). The Huffman decoding is a chain of
+//! dependent steps, bits → table index → entry → shift by the entry's
+//! length, so the AC coefficients go two per step: an 11-bit table gives
+//! one or two whole symbols with their extra bits, runs and values in the
+//! entry ([`Pair`]; on the test JPEG about 7 lookups for a block's 11.4
+//! symbols), longer codes, extra bits crossing the 11 bits and pairs
+//! crossing the block's end going one symbol at a time. The bit buffer is
+//! refilled without a branch, once per four lookups; the DC code and its
+//! extra bits go in one shift, and no sign (EXTEND) takes a branch (the
+//! DC's mispredicted). Decoding at 1/2 or 1/4 scale still Huffman-decodes
+//! every coefficient but zeroes and transforms only the lowest 4×4 (or
+//! 2×2) of each block, into planes of that fraction of the size.
+//!
+//! On the test JPEG at half size (`examples/colour_profile`, callgrind):
+//! 37.3 M instructions per frame for the colour decode, 26.1 M of them the
+//! Huffman decoding, against 43.4 M (27.0 M) with one coefficient per
+//! lookup, a branch per refill and per sign; best of 100 frames, run back
+//! to back with that version (load 3.9, 2 cores shared): 2.85–2.96 ms
+//! against 4.44–4.70 ms (full size 4.8–5.2 ms against 6.4–6.6, quarter
+//! 3.0–3.1 against 4.6–4.7). The Huffman decoding is still about 60 % of
+//! the time (perf): the chain (about 7 cycles a lookup) and a mispredicted
+//! branch at each block's end.
 
 use super::idct::{idct_2x2, idct_4x4, idct_4x4_pair, idct_block, idct_dc, idct_dc_n};
 
@@ -28,12 +46,11 @@ const NATURAL_ORDER: [u8; 64] = [
     52, 45, 38, 31, 39, 46, 53, 60, 61, 54, 47, 55, 62, 63,
 ];
 
-/// Bits of the Huffman lookup tables: 12 (16 kB per AC table, in L1)
-/// takes about 7 % fewer instructions than 10 on the test JPEG, more
-/// coefficients' code and extra bits fitting.
-const LOOKUP_BITS: u32 = 12;
-/// `FastAc` run value meaning end of block.
-const EOB_RUN: u32 = 0xff;
+/// Bits of the Huffman lookup tables: 11 (the pair table 16 kB of u64
+/// entries per AC table, both in L1 with the code lookups). 12 took 0.5 M
+/// fewer instructions per frame (more pairs fitting) but no less time,
+/// its tables twice the size.
+const LOOKUP_BITS: u32 = 11;
 /// Zero bytes after each entropy-coded segment, so the bit reader can load
 /// 8 bytes anywhere a block may reach (a block is at most 64 · 27 bits).
 const PADDING: usize = 512;
@@ -87,11 +104,6 @@ struct Huffman {
     /// By the next [`LOOKUP_BITS`] bits: `length << 8 | symbol` of a code
     /// of at most that many bits, 0 for a longer code.
     lookup: Box<[u16; 1 << LOOKUP_BITS]>,
-    /// By the next [`LOOKUP_BITS`] bits, for AC tables: `total length |
-    /// run << 8 | value << 16` of a coefficient whose code and extra bits
-    /// fit in them (run 15 and value 0 for ZRL, run [`EOB_RUN`] for end of
-    /// block), 0 otherwise.
-    fast_ac: Box<[u32; 1 << LOOKUP_BITS]>,
     /// Largest code of each length (−1: none), for longer codes.
     max_code: [i32; 17],
     /// Symbol index minus code, per length.
@@ -133,29 +145,8 @@ impl Huffman {
             }
             code <<= 1;
         }
-        let mut fast_ac = Box::new([0u32; 1 << LOOKUP_BITS]);
-        for (bits, slot) in fast_ac.iter_mut().enumerate() {
-            let entry = u32::from(lookup[bits]);
-            if entry == 0 {
-                continue;
-            }
-            let (length, symbol) = (entry >> 8, entry & 0xff);
-            let (run, size) = (symbol >> 4, symbol & 15);
-            *slot = match (run, size) {
-                (0, 0) => length | EOB_RUN << 8,
-                (15, 0) => length | 15 << 8,
-                (_, 0) => 0,
-                _ if length + size <= LOOKUP_BITS => {
-                    let extra = (bits as u32 >> (LOOKUP_BITS - length - size)) & ((1 << size) - 1);
-                    let value = extend(extra, size);
-                    (length + size) | run << 8 | (value as u32) << 16
-                }
-                _ => 0,
-            };
-        }
         Ok(Self {
             lookup,
-            fast_ac,
             max_code,
             delta,
             symbols: symbols.to_vec(),
@@ -196,22 +187,108 @@ impl Huffman {
     }
 }
 
-/// The signed value of `size` extra bits `v` (the JPEG's EXTEND).
-#[inline]
-fn extend(v: u32, size: u32) -> i32 {
-    if size == 0 {
-        0
-    } else if v < 1 << (size - 1) {
-        v as i32 - (1 << size) + 1
-    } else {
-        v as i32
+/// An AC table: its codes, and a lookup giving up to two coefficients at
+/// once.
+#[derive(Debug, Clone)]
+struct AcTable {
+    codes: Huffman,
+    /// By the next [`LOOKUP_BITS`] bits: a [`Pair`] entry.
+    pairs: Box<[u64; 1 << LOOKUP_BITS]>,
+}
+
+/// Fields of an [`AcTable::pairs`] entry, which says what the next
+/// [`LOOKUP_BITS`] bits hold when they hold one or two whole AC symbols
+/// with their extra bits: bits consumed in its low byte; from zigzag
+/// position `k`, the first coefficient goes at `p1 = k + RUN1`, the
+/// second at `p2 = p1 + STEP2`, and the next symbol is at `p2 + NEXT`;
+/// the values, as i16, in the top two quarters. A ZRL is a coefficient of
+/// run 15 and value 0. One symbol: `STEP2` 0 and the second value 0 (that
+/// zero is written at `p1` first, then the coefficient). End of block:
+/// the next position is 64 more than the EOB's (so past 63, the block's
+/// end, one test for both); after a coefficient, `STEP2` 1 (a zero
+/// written at the EOB's position), so that a coefficient at 63, whose
+/// block needs no EOB, fails the `p2 ≤ 63` test rather than take the next
+/// block's bits for one. Anything else (a code and extra bits longer than
+/// the lookup, a run with size 0 other than ZRL): `STEP2` 255. Where
+/// `p2` is past 63 (those, and pairs crossing the block's end) the
+/// symbols go one at a time.
+struct Pair;
+
+impl Pair {
+    const RUN1: u32 = 8;
+    const STEP2: u32 = 16;
+    const NEXT: u32 = 24;
+    const VALUE1: u32 = 32;
+    const VALUE2: u32 = 48;
+    const SLOW: u64 = 0xff << Self::STEP2;
+}
+
+impl AcTable {
+    fn new(counts: &[u8; 16], symbols: &[u8]) -> JpegResult<Self> {
+        let codes = Huffman::new(counts, symbols)?;
+        let mut pairs = Box::new([Pair::SLOW; 1 << LOOKUP_BITS]);
+        // The symbol at the top of `bits` (LOOKUP_BITS wide) if its code
+        // and extra bits fit in the top `width` of them: `Some(Some(bits
+        // consumed, run, value))` for a coefficient or ZRL, `Some(None)`
+        // for end of block, `None` otherwise.
+        let coefficient = |bits: u32, width: u32| -> Option<Option<(u32, u32, i32)>> {
+            let entry = u32::from(codes.lookup[bits as usize]);
+            let (length, symbol) = (entry >> 8, entry & 0xff);
+            let (run, size) = (symbol >> 4, symbol & 15);
+            match (run, size) {
+                _ if entry == 0 || length + size > width => None,
+                (0, 0) => Some(None),
+                (15, 0) => Some(Some((length, 15, 0))),
+                (_, 0) => None,
+                _ => {
+                    let extra = (bits >> (LOOKUP_BITS - length - size)) & ((1 << size) - 1);
+                    Some(Some((length + size, run, extend(extra, size))))
+                }
+            }
+        };
+        let mask = (1u32 << LOOKUP_BITS) - 1;
+        for (bits, slot) in pairs.iter_mut().enumerate() {
+            let bits = bits as u32;
+            *slot = match coefficient(bits, LOOKUP_BITS) {
+                None => Pair::SLOW,
+                Some(None) => u64::from(codes.lookup[bits as usize] >> 8) | 64 << Pair::NEXT,
+                Some(Some((used, run, value))) => {
+                    let first =
+                        u64::from(run) << Pair::RUN1 | u64::from(value as u16) << Pair::VALUE1;
+                    let rest = (bits << used) & mask;
+                    match coefficient(rest, LOOKUP_BITS - used) {
+                        None => first | u64::from(used) | 1 << Pair::NEXT,
+                        Some(None) => {
+                            let eob = u32::from(codes.lookup[rest as usize] >> 8);
+                            first | u64::from(used + eob) | 1 << Pair::STEP2 | 64 << Pair::NEXT
+                        }
+                        Some(Some((used2, run2, value2))) => {
+                            first
+                                | u64::from(used + used2)
+                                | u64::from(run2 + 1) << Pair::STEP2
+                                | 1 << Pair::NEXT
+                                | u64::from(value2 as u16) << Pair::VALUE2
+                        }
+                    }
+                }
+            };
+        }
+        Ok(Self { codes, pairs })
     }
+}
+
+/// The signed value of `size` (≤ 16) extra bits `v` (the JPEG's EXTEND),
+/// without a branch (the sign is as random as the data).
+#[inline(always)]
+fn extend(v: u32, size: u32) -> i32 {
+    let negative = v < (1 << size) >> 1;
+    v as i32 - (i32::from(negative) << size) + i32::from(negative)
 }
 
 /// Reads bits MSB first from unstuffed entropy-coded data with
 /// [`PADDING`] zero bytes after it, through a 64-bit buffer (the next bits
-/// at its top) topped up by 8-byte loads, so one refill covers a code and
-/// its extra bits, DC or AC.
+/// at its top) topped up by 8-byte loads, so one refill covers four pair
+/// lookups, or a code and its extra bits, DC or AC.
 #[derive(Clone, Copy)]
 struct BitReader<'a> {
     data: &'a [u8],
@@ -237,32 +314,24 @@ impl<'a> BitReader<'a> {
         8 * self.next - self.count as usize
     }
 
-    /// At least 32 valid bits: enough for a Huffman code (≤ 16 bits) and
-    /// its extra bits (≤ 15); when below, one 8-byte load tops the buffer
-    /// up to at least 56. The load also ORs in the bits of the next, partly
+    /// At least 56 valid bits, from one 8-byte load, without a branch
+    /// (whether the buffer needed it was as unpredictable as the data):
+    /// the whole bytes that fit go in, and the bits of the next, partly
     /// taken byte, which the next refill ORs in again, the same. Past the
     /// data (a truncated segment) the bits are zeros; the caller notices
     /// from [`BitReader::position`].
     #[inline(always)]
     fn refill(&mut self) {
-        if self.count >= 32 {
-            return;
-        }
-        let word = match self
-            .data
-            .get(self.next..)
-            .and_then(|d| d.first_chunk::<8>())
-        {
-            Some(b) => u64::from_be_bytes(*b),
+        let word = match self.data.get(self.next..self.next.wrapping_add(8)) {
+            Some(b) => u64::from_be_bytes(b.try_into().unwrap_or([0; 8])),
             None => 0,
         };
         self.buffer |= word >> self.count;
-        let bytes = (63 - self.count) >> 3;
-        self.next += bytes as usize;
-        self.count += 8 * bytes;
+        self.next += ((63 - self.count) >> 3) as usize;
+        self.count |= 56;
     }
 
-    /// The next bits, the first in the top bit (at least 32 valid after
+    /// The next bits, the first in the top bit (at least 56 valid after
     /// [`BitReader::refill`]).
     #[inline(always)]
     fn peek(&self) -> u64 {
@@ -279,10 +348,7 @@ impl<'a> BitReader<'a> {
     /// refilled).
     #[inline(always)]
     fn receive(&mut self, size: u32) -> i32 {
-        if size == 0 {
-            return 0;
-        }
-        let v = (self.buffer >> (64 - size)) as u32;
+        let v = (self.buffer >> 1 >> (63 - size)) as u32;
         self.consume(size);
         extend(v, size)
     }
@@ -323,7 +389,7 @@ pub(super) struct Planes {
 pub(super) struct JpegDecoder {
     quant: [[i32; 64]; 4],
     dc: [Option<Huffman>; 4],
-    ac: [Option<Huffman>; 4],
+    ac: [Option<AcTable>; 4],
     /// The entropy-coded data without byte stuffing, each segment (between
     /// restart markers) followed by [`PADDING`] zeros.
     unstuffed: Vec<u8>,
@@ -457,11 +523,10 @@ impl JpegDecoder {
             if class > 1 || id > 3 {
                 return Err(format!("Huffman table class {class} id {id}"));
             }
-            let table = Some(Huffman::new(&counts, symbols)?);
             if class == 0 {
-                self.dc[id] = table;
+                self.dc[id] = Some(Huffman::new(&counts, symbols)?);
             } else {
-                self.ac[id] = table;
+                self.ac[id] = Some(AcTable::new(&counts, symbols)?);
             }
             body = &body[17 + n..];
         }
@@ -471,17 +536,20 @@ impl JpegDecoder {
     /// The standard's tables for slots 0 (luma) and 1 (chroma) the scan uses
     /// but the JPEG did not define.
     fn fill_missing_tables(&mut self, components: &[Component]) -> JpegResult<()> {
+        let standard = |id: usize, tables: [([u8; 16], &'static [u8]); 2]| {
+            tables
+                .get(id)
+                .copied()
+                .ok_or_else(|| format!("Huffman table {id} used but not defined"))
+        };
         for c in components {
-            for (tables, id, std) in [
-                (&mut self.dc, c.dc_table, [STD_DC_LUMA, STD_DC_CHROMA]),
-                (&mut self.ac, c.ac_table, [STD_AC_LUMA, STD_AC_CHROMA]),
-            ] {
-                if tables[id].is_none() {
-                    let (counts, symbols) = std
-                        .get(id)
-                        .ok_or_else(|| format!("Huffman table {id} used but not defined"))?;
-                    tables[id] = Some(Huffman::new(counts, symbols)?);
-                }
+            if self.dc[c.dc_table].is_none() {
+                let (counts, symbols) = standard(c.dc_table, [STD_DC_LUMA, STD_DC_CHROMA])?;
+                self.dc[c.dc_table] = Some(Huffman::new(&counts, symbols)?);
+            }
+            if self.ac[c.ac_table].is_none() {
+                let (counts, symbols) = standard(c.ac_table, [STD_AC_LUMA, STD_AC_CHROMA])?;
+                self.ac[c.ac_table] = Some(AcTable::new(&counts, symbols)?);
             }
         }
         Ok(())
@@ -495,7 +563,7 @@ impl JpegDecoder {
         self.segments.push(0);
         let mut rest = data;
         loop {
-            match rest.iter().position(|&b| b == 0xff) {
+            match memchr::memchr(0xff, rest) {
                 None => {
                     self.unstuffed.extend_from_slice(rest);
                     break;
@@ -559,7 +627,7 @@ impl JpegDecoder {
         ] {
             plane.resize(columns * rows, 0);
         }
-        let tables = |c: &Component| -> JpegResult<(&Huffman, &Huffman, &[i32; 64])> {
+        let tables = |c: &Component| -> JpegResult<(&Huffman, &AcTable, &[i32; 64])> {
             match (&self.dc[c.dc_table], &self.ac[c.ac_table]) {
                 (Some(dc), Some(ac)) => Ok((dc, ac, &self.quant[c.quant])),
                 _ => Err(format!("component {}: Huffman table missing", c.id)),
@@ -601,8 +669,8 @@ impl JpegDecoder {
                 // then its Cb and Cr.
                 let at = (my * y_columns + mx * luma.h) * n;
                 if luma.h == 2 {
-                    let a_ac = coefficients(&mut bits, luma_t, &mut pred[0], &mut coef)?;
-                    let b_ac = coefficients(&mut bits, luma_t, &mut pred[0], &mut coef_b)?;
+                    let a_ac = coefficients::<true>(&mut bits, luma_t, &mut pred[0], &mut coef)?;
+                    let b_ac = coefficients::<true>(&mut bits, luma_t, &mut pred[0], &mut coef_b)?;
                     let rows = pair_4x4(&coef, a_ac, &coef_b, b_ac);
                     for (r, row) in rows.iter().enumerate() {
                         let line = at + r * y_columns;
@@ -620,8 +688,8 @@ impl JpegDecoder {
                     )?;
                 }
                 let at = (my * c_columns + mx) * n;
-                let a_ac = coefficients(&mut bits, cb_t, &mut pred[1], &mut coef)?;
-                let b_ac = coefficients(&mut bits, cr_t, &mut pred[2], &mut coef_b)?;
+                let a_ac = coefficients::<true>(&mut bits, cb_t, &mut pred[1], &mut coef)?;
+                let b_ac = coefficients::<true>(&mut bits, cr_t, &mut pred[2], &mut coef_b)?;
                 let rows = pair_4x4(&coef, a_ac, &coef_b, b_ac);
                 for (r, row) in rows.iter().enumerate() {
                     let line = at + r * c_columns;
@@ -674,14 +742,18 @@ impl JpegDecoder {
 #[inline]
 fn block(
     reader: &mut BitReader,
-    tables: (&Huffman, &Huffman, &[i32; 64]),
+    tables: (&Huffman, &AcTable, &[i32; 64]),
     pred: &mut i32,
     coef: &mut [i32; 64],
     out: &mut [u8],
     stride: usize,
     shift: u32,
 ) -> JpegResult<()> {
-    let has_ac = coefficients(reader, tables, pred, coef)?;
+    let has_ac = if shift == 0 {
+        coefficients::<false>(reader, tables, pred, coef)?
+    } else {
+        coefficients::<true>(reader, tables, pred, coef)?
+    };
     match (shift, has_ac) {
         (0, true) => idct_block(coef, out, stride),
         (0, false) => idct_dc(coef[0], out, stride),
@@ -715,14 +787,16 @@ fn pair_4x4(a: &[i32; 64], a_ac: bool, b: &[i32; 64], b_ac: bool) -> [[u8; 8]; 4
 }
 
 /// Huffman-decodes one block's coefficients into `coef` (dequantised,
-/// natural order); whether it has AC coefficients. Not inlined: in a
-/// function of its own the bit reader's state stays in registers (inlined
-/// into the scan loop it was spilled to the stack, each coefficient then
-/// waiting on a store and a reload).
+/// natural order; `LOWEST`: for the scaled IDCTs, which read only the
+/// lowest 4×4, the others written when coded but not zeroed); whether it
+/// has AC coefficients. Not inlined: in a function of its own the bit
+/// reader's state stays in registers (inlined into the scan loop it was
+/// spilled to the stack, each coefficient then waiting on a store and a
+/// reload).
 #[inline(never)]
-fn coefficients(
+fn coefficients<const LOWEST: bool>(
     reader: &mut BitReader,
-    (dc, ac, quant): (&Huffman, &Huffman, &[i32; 64]),
+    (dc, ac, quant): (&Huffman, &AcTable, &[i32; 64]),
     pred: &mut i32,
     coef: &mut [i32; 64],
 ) -> JpegResult<bool> {
@@ -730,53 +804,86 @@ fn coefficients(
     let mut local = *reader;
     let bits = &mut local;
     bits.refill();
-    let size = dc.symbol(bits)?;
-    if size > 11 {
-        return Err(format!("DC difference of {size} bits"));
-    }
-    *pred = pred.wrapping_add(bits.receive(size));
+    // The code and its extra bits taken off in one shift.
+    let peek = bits.peek();
+    let entry = u32::from(dc.lookup[(peek >> (64 - LOOKUP_BITS)) as usize]);
+    let (length, size) = (entry >> 8, entry & 0xff);
+    let difference = if entry != 0 && size <= 11 {
+        bits.consume(length + size);
+        extend((peek << length >> 1 >> (63 - size)) as u32, size)
+    } else {
+        let size = dc.symbol(bits)?;
+        if size > 11 {
+            return Err(format!("DC difference of {size} bits"));
+        }
+        bits.receive(size)
+    };
+    *pred = pred.wrapping_add(difference);
     let dc_value = pred.wrapping_mul(quant[0]);
-    *coef = [0; 64];
+    if LOWEST {
+        for row in coef.chunks_exact_mut(8).take(4) {
+            row[..4].fill(0);
+        }
+    } else {
+        *coef = [0; 64];
+    }
     // k: zigzag position of the next coefficient.
     let mut k = 1usize;
-    loop {
-        bits.refill();
-        let fast = ac.fast_ac[(bits.peek() >> (64 - LOOKUP_BITS)) as usize];
-        let value = if fast != 0 {
-            bits.consume(fast & 0xff);
-            // EOB's run takes k past 63 like a corrupt run: one test for
-            // both in the common path.
-            k += ((fast >> 8) & 0xff) as usize;
-            if k > 63 {
-                if (fast >> 8) & 0xff == EOB_RUN {
-                    k -= EOB_RUN as usize;
+    // One lookup: one or two symbols, or (`continue`) one the slow way.
+    macro_rules! symbols {
+        () => {
+            let entry = ac.pairs[(bits.peek() >> (64 - LOOKUP_BITS)) as usize];
+            let p1 = k + ((entry >> Pair::RUN1) & 0xff) as usize;
+            let p2 = p1 + ((entry >> Pair::STEP2) & 0xff) as usize;
+            if p2 > 63 {
+                bits.refill();
+                let symbol = ac.codes.symbol(bits)?;
+                let (run, size) = ((symbol >> 4) as usize, symbol & 15);
+                if size == 0 && run != 15 {
                     break;
                 }
-                return Err("AC coefficients past the block's end".to_string());
+                // ZRL (run 15, size 0) writes a zero 15 on.
+                k += run;
+                if k > 63 {
+                    return Err("AC coefficients past the block's end".to_string());
+                }
+                coef[usize::from(NATURAL_ORDER[k]) & 63] =
+                    bits.receive(size).wrapping_mul(quant[k]);
+                k += 1;
+                if k == 64 {
+                    break;
+                }
+                continue;
             }
-            (fast as i32) >> 16
-        } else {
-            let symbol = ac.symbol(bits)?;
-            let (run, size) = ((symbol >> 4) as usize, symbol & 15);
-            if size == 0 && run != 15 {
+            bits.consume((entry & 0xff) as u32);
+            // The second first: for one symbol p2 is p1, and its zero is
+            // overwritten.
+            let value2 = ((entry as i64) >> Pair::VALUE2) as i32;
+            coef[usize::from(NATURAL_ORDER[p2])] = value2.wrapping_mul(quant[p2]);
+            let value1 = i32::from((entry >> Pair::VALUE1) as i16);
+            coef[usize::from(NATURAL_ORDER[p1 & 63]) & 63] = value1.wrapping_mul(quant[p1 & 63]);
+            k = p2 + ((entry >> Pair::NEXT) & 0xff) as usize;
+            if k > 63 {
                 break;
             }
-            // ZRL (run 15, size 0) writes a zero 15 on.
-            k += run;
-            if k > 63 {
-                return Err("AC coefficients past the block's end".to_string());
-            }
-            bits.receive(size)
         };
-        coef[usize::from(NATURAL_ORDER[k]) & 63] = value.wrapping_mul(quant[k]);
-        k += 1;
-        if k == 64 {
-            break;
-        }
+    }
+    loop {
+        // At least 56 bits: four lookups (11 bits each; a slow symbol,
+        // up to 31 bits, refills first). Two per refill took 1.8 M more
+        // instructions per frame, three 1.1 M more, in about the same
+        // time.
+        bits.refill();
+        symbols!();
+        symbols!();
+        symbols!();
+        symbols!();
     }
     *reader = local;
     coef[0] = dc_value;
-    Ok(k > 1)
+    // An EOB at position 1 (no AC coefficients) leaves k at 1 one symbol
+    // at a time, at 65 from the pair lookup.
+    Ok(k != 65 && k > 1)
 }
 
 /// Frame header: width, height and the components.
@@ -849,5 +956,272 @@ fn scan_header(body: &[u8], components: &mut [Component]) -> JpegResult<()> {
     match body.get(1 + 2 * n..4 + 2 * n) {
         Some(&[0, 63, 0]) => Ok(()),
         other => Err(format!("spectral selection {other:?}: not a baseline scan")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Code and length of each symbol of a table (canonical, as
+    /// [`Huffman::new`] assigns them).
+    fn codes((counts, symbols): ([u8; 16], &[u8])) -> [(u32, u32); 256] {
+        let mut out = [(0, 0); 256];
+        let (mut code, mut index) = (0u32, 0usize);
+        for length in 1..=16u32 {
+            for _ in 0..counts[length as usize - 1] {
+                out[usize::from(symbols[index])] = (code, length);
+                code += 1;
+                index += 1;
+            }
+            code <<= 1;
+        }
+        out
+    }
+
+    #[derive(Default)]
+    struct BitWriter {
+        bytes: Vec<u8>,
+        acc: u64,
+        count: u32,
+    }
+
+    impl BitWriter {
+        fn put(&mut self, value: u32, n: u32) {
+            for i in (0..n).rev() {
+                self.acc = self.acc << 1 | u64::from(value >> i & 1);
+                self.count += 1;
+                if self.count == 8 {
+                    self.bytes.push(self.acc as u8);
+                    (self.acc, self.count) = (0, 0);
+                }
+            }
+        }
+
+        /// The symbol's code, then `value`'s `size` extra bits.
+        fn symbol(&mut self, table: &[(u32, u32); 256], symbol: u32, value: i32) {
+            let (code, length) = table[symbol as usize];
+            assert!(length > 0, "symbol {symbol:#x} in the table");
+            self.put(code, length);
+            let size = symbol & 15;
+            let extra = if value < 0 { value - 1 } else { value };
+            self.put(extra as u32 & ((1 << size) - 1), size);
+        }
+    }
+
+    /// Bits for `v` (the JPEG's SSSS).
+    fn size_of(v: i32) -> u32 {
+        32 - v.unsigned_abs().leading_zeros()
+    }
+
+    /// One block as coded: the DC difference, then (zero run, value) of
+    /// each AC coefficient in zigzag order (a value 0 with run 15: a ZRL),
+    /// with an end of block unless the last reaches position 63.
+    struct Block {
+        dc: i32,
+        ac: Vec<(u32, i32)>,
+    }
+
+    impl Block {
+        fn encode(&self, writer: &mut BitWriter, dc: &[(u32, u32); 256], ac: &[(u32, u32); 256]) {
+            writer.symbol(dc, size_of(self.dc), self.dc);
+            let mut k = 0;
+            for &(run, value) in &self.ac {
+                writer.symbol(ac, run << 4 | size_of(value), value);
+                k += run + 1;
+            }
+            if k < 63 {
+                writer.symbol(ac, 0, 0);
+            }
+        }
+
+        /// The coefficients it decodes to (natural order, dequantised),
+        /// and whether it has AC coefficients.
+        fn coefficients(&self, quant: &[i32; 64]) -> ([i32; 64], bool) {
+            let mut coef = [0; 64];
+            coef[0] = self.dc * quant[0];
+            let mut k = 0;
+            for &(run, value) in &self.ac {
+                k += run as usize + 1;
+                coef[usize::from(NATURAL_ORDER[k])] = value * quant[k];
+            }
+            (coef, !self.ac.is_empty())
+        }
+    }
+
+    /// Decodes `blocks`, coded with the standard luma tables, through
+    /// [`coefficients`] (the pair lookup and its one-symbol fallback), and
+    /// checks each block's coefficients (all, and the lowest 4×4 as the
+    /// scaled decodes take them) and that all bits were used.
+    fn check_round_trip(blocks: &[Block]) {
+        let (dc_codes, ac_codes) = (codes(STD_DC_LUMA), codes(STD_AC_LUMA));
+        let mut writer = BitWriter::default();
+        for block in blocks {
+            block.encode(&mut writer, &dc_codes, &ac_codes);
+        }
+        let bits_written = 8 * writer.bytes.len() + writer.count as usize;
+        writer.put(0, (8 - writer.count) % 8);
+        let mut data = writer.bytes;
+        data.resize(data.len() + PADDING, 0);
+        let dc = Huffman::new(&STD_DC_LUMA.0, STD_DC_LUMA.1).expect("table");
+        let ac = AcTable::new(&STD_AC_LUMA.0, STD_AC_LUMA.1).expect("table");
+        // Distinct steps, so that a coefficient dequantised at the wrong
+        // position shows.
+        let quant: [i32; 64] = std::array::from_fn(|k| k as i32 + 1);
+        let (mut all, mut lowest) = (BitReader::new(&data), BitReader::new(&data));
+        let (mut pred_all, mut pred_lowest, mut dc_sum) = (0, 0, 0);
+        for (n, block) in blocks.iter().enumerate() {
+            let tables = (&dc, &ac, &quant);
+            let mut coef = [0; 64];
+            let has_ac = coefficients::<false>(&mut all, tables, &mut pred_all, &mut coef)
+                .unwrap_or_else(|e| panic!("block {n}: {e}"));
+            let mut want = block.coefficients(&quant);
+            // DC differences accumulate.
+            dc_sum += block.dc;
+            want.0[0] = dc_sum * quant[0];
+            assert_eq!((coef, has_ac), want, "block {n}");
+            // Only the lowest 4×4 zeroed: what was there before must not
+            // show in them.
+            let mut coef = [-1; 64];
+            let has_ac = coefficients::<true>(&mut lowest, tables, &mut pred_lowest, &mut coef)
+                .unwrap_or_else(|e| panic!("block {n}, lowest: {e}"));
+            let lowest_4x4 =
+                |c: &[i32; 64]| -> Vec<i32> { (0..16).map(|i| c[8 * (i / 4) + i % 4]).collect() };
+            assert_eq!(
+                (lowest_4x4(&coef), has_ac),
+                (lowest_4x4(&want.0), want.1),
+                "block {n}, lowest"
+            );
+        }
+        assert_eq!(all.position(), bits_written, "bits consumed");
+        assert_eq!(lowest.position(), bits_written, "bits consumed, lowest");
+    }
+
+    /// Hand-built blocks: runs, ZRLs (alone, in pairs, before an end of
+    /// block), end of block first and after one coefficient, a block
+    /// filled to position 63 with and without a final run, codes longer
+    /// than the lookup (16 bits: size 10, or run 15 size 2) and a code
+    /// whose extra bits cross the lookup's width.
+    #[test]
+    fn pair_lookup_decodes_what_one_symbol_at_a_time_would() {
+        let all_ones: Vec<(u32, i32)> = (1..64)
+            .map(|k| (0, if k % 2 == 0 { 1 } else { -1 }))
+            .collect();
+        let blocks = [
+            Block { dc: 0, ac: vec![] },
+            Block {
+                dc: -5,
+                ac: vec![(0, 1)],
+            },
+            Block {
+                dc: 300,
+                ac: vec![(0, -1), (0, 1), (2, 3), (1, -2)],
+            },
+            Block {
+                dc: 1,
+                ac: vec![(15, 0), (3, 7)],
+            },
+            Block {
+                dc: 2,
+                ac: vec![(15, 0), (15, 0), (15, 0), (4, -1)],
+            },
+            Block {
+                dc: 2,
+                ac: vec![(0, 5), (15, 0)],
+            },
+            Block {
+                dc: -2047,
+                ac: vec![(0, 1023), (0, -1023), (15, 3), (0, -600)],
+            },
+            // Code 7 bits (0x06) + 6 extra bits: crosses 11.
+            Block {
+                dc: 7,
+                ac: vec![(0, 40), (0, -33), (1, 1), (0, 63)],
+            },
+            Block {
+                dc: 0,
+                ac: all_ones.clone(),
+            },
+            Block {
+                dc: 0,
+                ac: all_ones[..62].to_vec(),
+            },
+            Block {
+                dc: 3,
+                ac: vec![(61, 1), (0, -1)],
+            },
+            Block {
+                dc: 3,
+                ac: vec![(62, -9)],
+            },
+            Block {
+                dc: 3,
+                ac: vec![(31, 0), (14, 2)],
+            },
+            Block {
+                dc: -3,
+                ac: vec![(15, 0), (15, 0), (15, 0), (14, 5)],
+            },
+            Block {
+                dc: 4,
+                ac: vec![(60, 1), (0, 1), (0, 1)],
+            },
+        ];
+        // ZRLs written as the encoder writes runs over 15.
+        let blocks: Vec<Block> = blocks
+            .into_iter()
+            .map(|b| Block {
+                dc: b.dc,
+                ac: b
+                    .ac
+                    .into_iter()
+                    .flat_map(|(run, value)| {
+                        let zrls = if run > 15 { run / 16 } else { 0 };
+                        std::iter::repeat_n((15, 0), zrls as usize)
+                            .chain([(run - 16 * zrls, value)])
+                    })
+                    .collect(),
+            })
+            .collect();
+        check_round_trip(&blocks);
+    }
+
+    /// Random blocks (runs, sizes 1–10, values of either sign, ends of
+    /// block at any position), several thousand, back to back.
+    #[test]
+    fn random_blocks_decode_to_their_coefficients() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = |n: u32| {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            ((state >> 33) % u64::from(n)) as u32
+        };
+        let mut blocks = Vec::new();
+        for _ in 0..5000 {
+            let dc = next(2001) as i32 - 1000;
+            let mut ac = Vec::new();
+            let mut k = 0;
+            let coefficients = next(40);
+            for _ in 0..coefficients {
+                let run = if next(4) == 0 { next(40) } else { next(3) };
+                let size = if next(5) == 0 {
+                    1 + next(10)
+                } else {
+                    1 + next(3)
+                };
+                if k + run + 1 > 63 {
+                    break;
+                }
+                for _ in 0..run / 16 {
+                    ac.push((15, 0));
+                }
+                let magnitude = (1 << (size - 1)) + next(1 << (size - 1)) as i32;
+                ac.push((run % 16, if next(2) == 0 { magnitude } else { -magnitude }));
+                k += run + 1;
+            }
+            blocks.push(Block { dc, ac });
+        }
+        check_round_trip(&blocks);
     }
 }
