@@ -46,17 +46,11 @@ fn packet(i: u64) -> Vec<u8> {
     synthetic_packet(&synthetic_tables(CAMERA_SEED), 100 + i)
 }
 
-fn args(list: &[&str]) -> Vec<String> {
-    list.iter().map(|s| s.to_string()).collect()
-}
-
-#[test]
-fn a_raw_recording_replays_through_the_decoder_to_the_client() {
-    let dir = temp_dir("rawreplay");
-    let file = dir.join("camera1.pcsraw");
+/// A raw recording of `FRAMES` synthetic frames at `file`; its camera.
+fn write_recording(file: &Path) -> pcs_formats::kinect2_raw::RawHeader {
     let camera = synthetic_camera(1, CAMERA_SEED);
     let jpeg = fixture_jpeg();
-    let mut w = RawRecordingWriter::create(&file, &camera, false).expect("create");
+    let mut w = RawRecordingWriter::create(file, &camera, false).expect("create");
     for i in 0..FRAMES {
         let info = RawFrameInfo {
             seq: FIRST_SEQ + i,
@@ -70,6 +64,19 @@ fn a_raw_recording_replays_through_the_decoder_to_the_client() {
         w.append(&info, &packet(i), &jpeg).expect("append");
     }
     w.finish().expect("finish");
+    camera
+}
+
+fn args(list: &[&str]) -> Vec<String> {
+    list.iter().map(|s| s.to_string()).collect()
+}
+
+#[test]
+fn a_raw_recording_replays_through_the_decoder_to_the_client() {
+    let dir = temp_dir("rawreplay");
+    let file = dir.join("camera1.pcsraw");
+    let camera = write_recording(&file);
+    let jpeg = fixture_jpeg();
 
     // The pose: 3 m above the field centre looking straight down, so the
     // synthetic scene's 1–3 m readings land on the field above the floor.
@@ -191,5 +198,82 @@ fn a_raw_recording_replays_through_the_decoder_to_the_client() {
     std::thread::sleep(Duration::from_millis(200));
     assert!(stale_resources(&instance).is_empty());
     remove_instance_domain(&instance);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `pcs export` takes a frame of a raw recording as it takes one of a pcs
+/// recording: decoded as the replay decodes it, deprojected with the
+/// recorded IR camera's intrinsics; and every frame to MCAP.
+#[test]
+fn export_decodes_a_raw_recordings_frame_to_the_decoders_cloud() {
+    let dir = temp_dir("rawexport");
+    let file = dir.join("camera1.pcsraw");
+    let camera = write_recording(&file);
+    let out = dir.join("frame2.pcd");
+    let status = std::process::Command::new(pcs_tests::pcs_bin())
+        .arg("export")
+        .arg("--recording")
+        .arg(&file)
+        .args(["--frame", "2", "--organized", "--out"])
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success(), "pcs export exited with {status}");
+    let ours = pcs_formats::pcd::read(&out).unwrap();
+
+    let mut decoder = RawDecoder::new(&camera).expect("decoder");
+    let mut depth = vec![0u16; 512 * 424];
+    let mut colour = vec![pcs_geometry::Rgb8::default(); 512 * 424];
+    decoder
+        .decode(&packet(2), &fixture_jpeg(), &mut depth, &mut colour)
+        .expect("decodes");
+    let k = decoder.intrinsics();
+    let rgb: Vec<[u8; 3]> = colour.iter().map(|c| [c.r, c.g, c.b]).collect();
+    let intrinsics = pcs_formats::Intrinsics {
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx,
+        cy: k.cy,
+    };
+    let expected =
+        pcs_formats::depth_to_cloud(&depth, 512, 424, intrinsics, 1000.0, Some(&rgb), true)
+            .unwrap();
+    // Point by point (an organized cloud's missing points are NaN, which
+    // no comparison equals).
+    assert_eq!((ours.width, ours.height), (512, 424));
+    assert_eq!(ours.points.len(), expected.points.len());
+    for (i, (a, b)) in ours.points.iter().zip(&expected.points).enumerate() {
+        assert_eq!(a.is_valid(), b.is_valid(), "point {i}");
+        if a.is_valid() {
+            assert_eq!((a.x, a.y, a.z, a.rgb), (b.x, b.y, b.z, b.rgb), "point {i}");
+        }
+    }
+    let valid = ours.valid_points().count();
+    assert!(valid > 50_000, "{valid} valid points");
+
+    let mcap = dir.join("all.mcap");
+    let status = std::process::Command::new(pcs_tests::pcs_bin())
+        .arg("export")
+        .arg("--recording")
+        .arg(&file)
+        .arg("--out")
+        .arg(&mcap)
+        .status()
+        .unwrap();
+    assert!(status.success(), "pcs export to MCAP exited with {status}");
+    let mut reader = pcs_formats::mcap::McapReader::open(&mcap).unwrap();
+    let mut depth_times = Vec::new();
+    while let Some(m) = reader.next_message().unwrap() {
+        if m.channel.topic == "/pcs/camera1/depth" {
+            depth_times.push(m.log_time);
+        }
+    }
+    let recorded: Vec<u64> = (0..FRAMES)
+        .map(|i| 1_797_000_000_000_000_000 + i * 33_333_333)
+        .collect();
+    assert_eq!(
+        depth_times, recorded,
+        "one depth image a frame, at its capture time"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

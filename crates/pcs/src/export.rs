@@ -1,5 +1,6 @@
-//! `pcs export`: one depth image (or one frame of a pcs recording) as a
-//! PCD or PLY point cloud, for PCL, Open3D, CloudCompare.
+//! `pcs export`: one depth image (or one frame of a pcs recording or of a
+//! raw Kinect v2 recording) as a PCD or PLY point cloud, for PCL, Open3D,
+//! CloudCompare; or every frame of a recording as MCAP.
 //!
 //! Deprojected exactly as PCL's grabber does (`pcs_formats::depth_to_cloud`):
 //! camera frame, metres (x right, y down, z forward). With `--pose` the
@@ -10,7 +11,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use pcs_acquire::kinect2::raw::RawDecoder;
 use pcs_formats::image::{self, MILLIMETRES_PER_M};
+use pcs_formats::kinect2_raw::{RawFrame, RawRecordingReader, is_raw_recording};
 use pcs_formats::recording::RecordingReader;
 use pcs_formats::{
     Intrinsics, PcdEncoding, PcdWriteOptions, PlyEncoding, PlyWriteOptions, pcd, ply,
@@ -43,8 +46,9 @@ pub struct ExportArgs {
     /// Registered colour image (PNG, JPEG, TIFF), same size as the depth.
     #[arg(long, value_name = "FILE", alias = "colour", requires = "depth")]
     pub color: Option<PathBuf>,
-    /// A pcs recording to take the frame from (depth and colour); with an
-    /// `--out` ending .mcap, every frame of it.
+    /// A pcs recording, or a raw Kinect v2 recording (`pcs record --raw`,
+    /// decoded as its replay decodes it), to take the frame from (depth
+    /// and colour); with an `--out` ending .mcap, every frame of it.
     #[arg(long, value_name = "FILE")]
     pub recording: Option<PathBuf>,
     /// With --recording: the frame index in the file (from 0).
@@ -84,6 +88,124 @@ pub struct ExportArgs {
     pub encoding: EncodingArg,
 }
 
+/// The frames of a recording: a pcs recording's as stored, or a raw
+/// Kinect v2 recording's (`pcs record --raw`) decoded as its replay
+/// decodes them (`pcs_acquire::kinect2::raw::RawDecoder`).
+struct RecordingFrames {
+    width: u32,
+    height: u32,
+    camera_id: u16,
+    /// The intrinsics the file carries: a pcs recording's header's, if it
+    /// has them; a raw recording's IR camera's.
+    intrinsics: Option<pcs_geometry::Intrinsics>,
+    /// The calibration a pcs recording's header carries.
+    calibration_toml: Option<String>,
+    reader: FramesReader,
+}
+
+enum FramesReader {
+    Pcs(Box<RecordingReader<std::io::BufReader<std::fs::File>>>),
+    Raw(Box<RawFrames>),
+}
+
+struct RawFrames {
+    reader: RawRecordingReader<std::io::BufReader<std::fs::File>>,
+    decoder: RawDecoder,
+    frame: RawFrame,
+}
+
+/// One frame of a [`RecordingFrames`].
+struct ExportFrame {
+    frame_number: u64,
+    capture_time_ns: u64,
+    depth_mm: Vec<u16>,
+    colour: Vec<[u8; 3]>,
+}
+
+impl RecordingFrames {
+    /// Opens `path`, of either format (told apart by its first bytes).
+    fn open(path: &Path) -> anyhow::Result<RecordingFrames> {
+        // A file that cannot be read is left to the pcs recording reader,
+        // whose error names it.
+        let mut magic = Vec::with_capacity(8);
+        let read = std::fs::File::open(path)
+            .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 8), &mut magic));
+        if read.is_err() || !is_raw_recording(&magic) {
+            let reader = RecordingReader::open(path)?;
+            let header = reader.header().clone();
+            let intrinsics =
+                pcs_acquire::replay::recording_intrinsics(path, &header, None, "--intrinsics").ok();
+            return Ok(RecordingFrames {
+                width: u32::from(header.width),
+                height: u32::from(header.height),
+                camera_id: header.camera_id,
+                intrinsics,
+                calibration_toml: Some(header.calibration_toml).filter(|t| !t.is_empty()),
+                reader: FramesReader::Pcs(Box::new(reader)),
+            });
+        }
+        let reader = RawRecordingReader::open(path)?;
+        let decoder = RawDecoder::new(reader.header())
+            .map_err(|e| anyhow::anyhow!("--recording {}: {e}", path.display()))?;
+        Ok(RecordingFrames {
+            width: pcs_kinect2_decode::WIDTH as u32,
+            height: pcs_kinect2_decode::HEIGHT as u32,
+            camera_id: reader.header().camera_id,
+            intrinsics: Some(decoder.intrinsics()),
+            calibration_toml: None,
+            reader: FramesReader::Raw(Box::new(RawFrames {
+                reader,
+                decoder,
+                frame: RawFrame::default(),
+            })),
+        })
+    }
+
+    /// The next frame, `None` at the end.
+    fn next(&mut self) -> anyhow::Result<Option<ExportFrame>> {
+        match &mut self.reader {
+            FramesReader::Pcs(reader) => Ok(reader.next_frame()?.map(|f| ExportFrame {
+                frame_number: f.frame_number,
+                capture_time_ns: f.capture_time_ns,
+                depth_mm: f.depth_mm,
+                colour: f.colour,
+            })),
+            FramesReader::Raw(raw) => {
+                let RawFrames {
+                    reader,
+                    decoder,
+                    frame,
+                } = &mut **raw;
+                if !reader.read_into(frame)? {
+                    return Ok(None);
+                }
+                let pixels = pcs_kinect2_decode::PIXELS;
+                let mut depth_mm = vec![0u16; pixels];
+                let mut colour = vec![pcs_geometry::Rgb8::default(); pixels];
+                decoder
+                    .decode(&frame.depth_packet, &frame.jpeg, &mut depth_mm, &mut colour)
+                    .with_context(|| {
+                        format!("{}: frame {}", reader.file().display(), frame.frame_number)
+                    })?;
+                Ok(Some(ExportFrame {
+                    frame_number: frame.frame_number,
+                    capture_time_ns: frame.info.capture_time_ns,
+                    depth_mm,
+                    colour: colour.iter().map(|c| [c.r, c.g, c.b]).collect(),
+                }))
+            }
+        }
+    }
+
+    /// The number of the frame [`next`](Self::next) reads next.
+    fn next_frame_number(&self) -> u64 {
+        match &self.reader {
+            FramesReader::Pcs(reader) => reader.next_frame_number(),
+            FramesReader::Raw(raw) => raw.reader.next_frame_number(),
+        }
+    }
+}
+
 struct Input {
     width: u32,
     height: u32,
@@ -100,33 +222,28 @@ fn read_input(args: &ExportArgs) -> anyhow::Result<Input> {
             anyhow::bail!("--depth-scale: recordings are in millimetres; only with --depth");
         }
         let wanted = args.frame.unwrap_or(0);
-        let mut reader = RecordingReader::open(path)?;
-        let header = reader.header().clone();
+        let mut frames = RecordingFrames::open(path)?;
         loop {
-            let Some(frame) = reader.next_frame()? else {
+            let Some(frame) = frames.next()? else {
                 anyhow::bail!(
                     "--frame {wanted}: {} has only {} frames",
                     path.display(),
-                    reader.next_frame_number()
+                    frames.next_frame_number()
                 );
             };
             if frame.frame_number == wanted {
-                let own =
-                    pcs_acquire::replay::recording_intrinsics(path, &header, None, "--intrinsics")
-                        .ok()
-                        .map(|k| Intrinsics {
-                            fx: k.fx,
-                            fy: k.fy,
-                            cx: k.cx,
-                            cy: k.cy,
-                        });
                 return Ok(Input {
-                    width: u32::from(header.width),
-                    height: u32::from(header.height),
+                    width: frames.width,
+                    height: frames.height,
                     depth: frame.depth_mm,
                     units_per_m: MILLIMETRES_PER_M,
                     colour: Some(frame.colour),
-                    own_intrinsics: own,
+                    own_intrinsics: frames.intrinsics.map(|k| Intrinsics {
+                        fx: k.fx,
+                        fy: k.fy,
+                        cx: k.cx,
+                        cy: k.cy,
+                    }),
                 });
             }
         }
@@ -281,20 +398,20 @@ fn export_mcap(args: &ExportArgs) -> anyhow::Result<()> {
             args.out.display()
         );
     }
-    let mut reader = RecordingReader::open(path)?;
-    let header = reader.header().clone();
+    let mut frames = RecordingFrames::open(path)?;
     let calibration = if let Some(p) = &args.intrinsics {
         Some(load_calibration(p)?)
-    } else if !header.calibration_toml.is_empty() {
-        CalibrationFile::parse(&header.calibration_toml).ok()
     } else {
-        None
+        frames
+            .calibration_toml
+            .as_deref()
+            .and_then(|t| CalibrationFile::parse(t).ok())
     };
     let intrinsics =
         if let (Some(fx), Some(fy), Some(cx), Some(cy)) = (args.fx, args.fy, args.cx, args.cy) {
             Some([fx, fy, cx, cy])
-        } else if args.intrinsics.is_none() && header.has_intrinsics() {
-            Some([header.fx, header.fy, header.cx, header.cy])
+        } else if args.intrinsics.is_none() {
+            frames.intrinsics.map(|k| [k.fx, k.fy, k.cx, k.cy])
         } else {
             None
         };
@@ -305,13 +422,14 @@ fn export_mcap(args: &ExportArgs) -> anyhow::Result<()> {
         );
     }
     let writer = pcs_formats::mcap::McapWriter::create(&args.out, args.force)?;
-    let mut out = crate::mcap_out::CameraMcap::new(writer, header.camera_id);
+    let mut out = crate::mcap_out::CameraMcap::new(writer, frames.camera_id);
     let mut last_print = std::time::Instant::now();
-    while let Some(frame) = reader.next_frame()? {
+    let (width, height) = (frames.width as u16, frames.height as u16);
+    while let Some(frame) = frames.next()? {
         let image = crate::mcap_out::DepthImage {
             time_ns: frame.capture_time_ns,
-            width: header.width,
-            height: header.height,
+            width,
+            height,
             depth_mm: &frame.depth_mm,
             colour: &frame.colour,
         };
