@@ -10,7 +10,6 @@ use anyhow::{Context, bail};
 use clap::Args;
 use nalgebra::Point3;
 use pcs_acquire::images::ImageFolderSource;
-use pcs_acquire::replay::ReplaySource;
 use pcs_acquire::{Source, SourceError};
 use pcs_calibrate::depth::DepthAverage;
 use pcs_calibrate::{CalibrateOptions, CalibrationReport, Quadrant, RansacOptions};
@@ -28,7 +27,8 @@ pub struct ViewSource {
     /// Frames of a running pipeline (`pcs up` or `pcs acquire`) of `--camera`.
     #[arg(long)]
     pub live: bool,
-    /// A `pcs record` recording.
+    /// A `pcs record` recording, or a raw Kinect v2 one (`pcs record
+    /// --raw`, decoded as its replay decodes it).
     #[arg(long, value_name = "FILE")]
     pub recording: Option<PathBuf>,
     /// A 16-bit depth image (PNG or TIFF).
@@ -234,9 +234,9 @@ pub fn read_view(camera: u16, args: &ViewArgs) -> anyhow::Result<View> {
             .as_deref()
             .map(CalibrationFile::load)
             .transpose()?;
-        let mut replay = ReplaySource::open(path, false, given.as_ref(), "--intrinsics")?;
+        let mut replay = pcs_acquire::replay::open(path, false, given.as_ref(), "--intrinsics")?;
         return average(
-            &mut replay,
+            &mut *replay,
             frames,
             &format!("recording {}", path.display()),
         );
@@ -492,4 +492,60 @@ pub fn run_agreement(args: AgreementArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        view: ViewArgs,
+    }
+
+    /// A raw Kinect v2 recording is a view source as a pcs recording is:
+    /// its frames decoded as its replay decodes them, averaged, with the
+    /// recorded IR camera's intrinsics.
+    #[test]
+    fn a_raw_kinect2_recording_is_a_view_of_its_decoded_depth() {
+        use pcs_formats::kinect2_raw::{RawFrameInfo, RawRecordingWriter};
+        use pcs_kinect2_decode::synthetic::{synthetic_packet, synthetic_tables};
+        let dir = std::env::temp_dir().join(format!("pcs_calib_raw_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("corner.pcsraw");
+        let _ = std::fs::remove_file(&file);
+        let camera = pcs_acquire::kinect2::raw::synthetic_camera(1, 6);
+        let packet = synthetic_packet(&synthetic_tables(6), 1);
+        let mut w = RawRecordingWriter::create(&file, &camera, false).unwrap();
+        // The same packet twice (no JPEG: colour plays no part here), so
+        // the average is the one decoded frame.
+        for _ in 0..2 {
+            w.append(&RawFrameInfo::default(), &packet, &[]).unwrap();
+        }
+        w.finish().unwrap();
+        let args = Cli::parse_from([
+            "calibrate",
+            "--recording",
+            file.to_str().unwrap(),
+            "--frames",
+            "5",
+        ])
+        .view;
+        let view = read_view(1, &args).unwrap();
+
+        let mut decoder = pcs_acquire::kinect2::raw::RawDecoder::new(&camera).unwrap();
+        let pixels = pcs_kinect2_decode::PIXELS;
+        let (mut depth, mut colour) = (vec![0u16; pixels], vec![Rgb8::default(); pixels]);
+        decoder
+            .decode(&packet, &[], &mut depth, &mut colour)
+            .unwrap();
+        assert_eq!(view.frames, 2, "both frames, then the end");
+        assert_eq!(view.intrinsics, decoder.intrinsics());
+        let readings = depth.iter().filter(|&&d| d > 0).count();
+        assert!(readings > pixels / 3, "{readings} readings");
+        assert_eq!(view.points.len(), readings);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
