@@ -340,7 +340,9 @@ pub struct AcquireArgs {
     /// `--source kinect2 --pipeline pcs`: also write the raw depth
     /// packets, colour JPEGs, device tables and camera parameters to this
     /// raw recording (docs/RECORDING.md), to decode the run again later
-    /// with `--source replay`; refused if it exists.
+    /// with `--source replay`. Never overwritten: if it exists (acquire
+    /// restarted by `pcs up`, a device reconnected), the recording goes to
+    /// the first free `STEM.N.EXT` from N = 2.
     #[arg(long, value_name = "FILE")]
     pub record_raw: Option<PathBuf>,
     /// `--source kinect1`: the device's index in libfreenect's list
@@ -645,14 +647,6 @@ pub fn run(args: &AcquireArgs) -> anyhow::Result<()> {
                 _ => e,
             })
     };
-    if let Some(path) = &args.record_raw
-        && path.exists()
-    {
-        anyhow::bail!(
-            "--record-raw {}: exists; a raw recording is never overwritten",
-            path.display()
-        );
-    }
     let mut source = open()?;
     let intrinsics = source.intrinsics();
     intrinsics

@@ -64,6 +64,15 @@ pub fn open(args: &AcquireArgs) -> anyhow::Result<Box<dyn Source>> {
             None => "--source kinect2".to_owned(),
         };
         let record_path = args.record_raw.as_deref().map(raw::free_name);
+        if let (Some(asked), Some(path)) = (&args.record_raw, &record_path)
+            && asked != path
+        {
+            eprintln!(
+                "pcs acquire: --record-raw {}: exists (kept); recording to {}",
+                asked.display(),
+                path.display()
+            );
+        }
         let record = record_path.as_deref().map(|path| device::RecordRaw {
             path,
             camera_id: args.camera,

@@ -82,6 +82,8 @@ pub enum Source {
     Kinect2 {
         serial: Option<String>,
         pipeline: Option<PipelineArg>,
+        /// `record_raw`: acquire's `--record-raw` (needs `pipeline = "pcs"`).
+        record_raw: Option<PathBuf>,
     },
     /// A Kinect v1 (`index` in libfreenect's list, default 0).
     Kinect1 {
@@ -132,10 +134,15 @@ impl Camera {
                 }
             }
             // A device reports its own intrinsics.
-            Source::Kinect2 { serial, pipeline } => {
+            Source::Kinect2 {
+                serial,
+                pipeline,
+                record_raw,
+            } => {
                 acquire.source = SourceKind::Kinect2;
                 acquire.serial = serial.clone();
                 acquire.pipeline = *pipeline;
+                acquire.record_raw = record_raw.clone();
             }
             Source::Kinect1 { index } => {
                 acquire.source = SourceKind::Kinect1;
@@ -305,6 +312,7 @@ struct CameraTable {
     depth_scale: Option<f64>,
     serial: Option<String>,
     pipeline: Option<String>,
+    record_raw: Option<PathBuf>,
     index: Option<u32>,
 }
 
@@ -414,6 +422,7 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
     };
     only(t.serial.is_some(), "serial", &["kinect2"])?;
     only(t.pipeline.is_some(), "pipeline", &["kinect2"])?;
+    only(t.record_raw.is_some(), "record_raw", &["kinect2"])?;
     only(t.index.is_some(), "index", &["kinect1"])?;
     // Before the other keys: for a build without the device, how to get
     // one is the message that matters.
@@ -493,10 +502,22 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
             );
             Source::Replay { recording, looping }
         }
-        SourceKind::Kinect2 => Source::Kinect2 {
-            serial: t.serial,
-            pipeline: t.pipeline.as_deref().map(parse_pipeline).transpose()?,
-        },
+        SourceKind::Kinect2 => {
+            let pipeline = t.pipeline.as_deref().map(parse_pipeline).transpose()?;
+            if let Some(path) = &t.record_raw
+                && pipeline != Some(PipelineArg::Pcs)
+            {
+                bail!(
+                    "record_raw = {:?}: needs pipeline = \"pcs\" (only it hands out the raw packets)",
+                    path.display().to_string()
+                );
+            }
+            Source::Kinect2 {
+                serial: t.serial,
+                pipeline,
+                record_raw: t.record_raw.as_deref().map(resolve),
+            }
+        }
         SourceKind::Kinect1 => Source::Kinect1 { index: t.index },
         // Not a deployment source (yet): `pcs acquire --source mcap`.
         SourceKind::Mcap => {
@@ -818,7 +839,30 @@ mod tests {
                 args.windows(2).any(|w| w == ["--pipeline", "pcs"]),
                 "{args:?}"
             );
+            let text = "[[camera]]\nid = 1\nsource = \"kinect2\"\npipeline = \"pcs\"\n\
+                        record_raw = \"match.pcsraw\"\ncalibration = \"camera1.toml\"";
+            let d = parse(text, &sim_calibration_dir()).unwrap();
+            let mut acquire = AcquireArgs::new(1, "x");
+            d.cameras[0].apply_source(&mut acquire);
+            // Resolved against the deployment file's folder.
+            assert_eq!(
+                acquire.record_raw,
+                Some(sim_calibration_dir().join("match.pcsraw"))
+            );
+            let e = error(
+                "[[camera]]\nid = 1\nsource = \"kinect2\"\nrecord_raw = \"m.pcsraw\"\n\
+                 calibration = \"camera1.toml\"",
+            );
+            assert!(
+                e.contains("record_raw = \"m.pcsraw\": needs pipeline = \"pcs\""),
+                "{e}"
+            );
         }
+        let e = error("[[camera]]\nid = 1\nsource = \"sim\"\nrecord_raw = \"m.pcsraw\"");
+        assert!(
+            e.contains("record_raw: only with source = \"kinect2\""),
+            "{e}"
+        );
     }
 
     /// A `replay` camera plays a raw Kinect v2 recording (`pcs record
