@@ -647,8 +647,20 @@ impl JpegDecoder {
         let mut bits = BitReader::new(&[]);
         let mut pred = [0i32; 3];
         let mut segment_end = 0;
+        // MCUs left in the restart interval, and the MCU's column and row,
+        // counted rather than divided out of `mcu` (two divisions an MCU).
+        let mut interval_left = 0;
+        let (mut mx, mut my) = (0usize, 0usize);
         for mcu in 0..total {
-            if mcu % interval == 0 {
+            if mcu > 0 {
+                mx += 1;
+                if mx == mcus_x {
+                    mx = 0;
+                    my += 1;
+                }
+            }
+            if interval_left == 0 {
+                interval_left = interval;
                 let (start, end) =
                     match (self.segments.get(segment), self.segments.get(segment + 1)) {
                         (Some(&s), Some(&e)) => (s, e - PADDING),
@@ -662,7 +674,7 @@ impl JpegDecoder {
             if bits.position() > 8 * segment_end {
                 return Err(format!("entropy data ends before MCU {mcu}"));
             }
-            let (mx, my) = (mcu % mcus_x, mcu / mcus_x);
+            interval_left -= 1;
             if shift == 1 {
                 // At half size, blocks two by two through the paired IDCT:
                 // a 4:2:2 MCU's luma blocks (side by side in the plane),
