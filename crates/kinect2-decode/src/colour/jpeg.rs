@@ -32,7 +32,17 @@
 //! against 4.44–4.70 ms (full size 4.8–5.2 ms against 6.4–6.6, quarter
 //! 3.0–3.1 against 4.6–4.7). The Huffman decoding is still about 60 % of
 //! the time (perf): the chain (about 7 cycles a lookup) and a mispredicted
-//! branch at each block's end.
+//! branch at each block's end. Counting the MCU's column, row and restart
+//! interval instead of dividing them out per MCU: 37.1 M instructions
+//! (2.84–2.91 ms against 2.85–2.91, within the noise). More instructions
+//! per frame, from the block loop's register allocation, each: a 2-byte
+//! error type for the block's result (+1.7 M), the one-symbol path out of
+//! line (+1.8 M), the pair table's address hoisted (+0.3 M), a second loop
+//! without stores past the lowest 4×4's zigzag positions (+0.4 M, and
+//! slower), the block's end tested on an EOB bit of the entry rather than
+//! on the position, to resolve that branch sooner (+0.35 M, the same
+//! time); a load clamped to the data's end instead of the refill's bounds
+//! test, +0.7 M.
 
 use super::idct::{idct_2x2, idct_4x4, idct_4x4_pair, idct_block, idct_dc, idct_dc_n};
 
