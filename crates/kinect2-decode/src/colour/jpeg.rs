@@ -32,7 +32,17 @@
 //! against 4.44–4.70 ms (full size 4.8–5.2 ms against 6.4–6.6, quarter
 //! 3.0–3.1 against 4.6–4.7). The Huffman decoding is still about 60 % of
 //! the time (perf): the chain (about 7 cycles a lookup) and a mispredicted
-//! branch at each block's end.
+//! branch at each block's end. Counting the MCU's column, row and restart
+//! interval instead of dividing them out per MCU: 37.1 M instructions
+//! (2.84–2.91 ms against 2.85–2.91, within the noise). More instructions
+//! per frame, from the block loop's register allocation, each: a 2-byte
+//! error type for the block's result (+1.7 M), the one-symbol path out of
+//! line (+1.8 M), the pair table's address hoisted (+0.3 M), a second loop
+//! without stores past the lowest 4×4's zigzag positions (+0.4 M, and
+//! slower), the block's end tested on an EOB bit of the entry rather than
+//! on the position, to resolve that branch sooner (+0.35 M, the same
+//! time); a load clamped to the data's end instead of the refill's bounds
+//! test, +0.7 M.
 
 use super::idct::{idct_2x2, idct_4x4, idct_4x4_pair, idct_block, idct_dc, idct_dc_n};
 
@@ -647,8 +657,20 @@ impl JpegDecoder {
         let mut bits = BitReader::new(&[]);
         let mut pred = [0i32; 3];
         let mut segment_end = 0;
+        // MCUs left in the restart interval, and the MCU's column and row,
+        // counted rather than divided out of `mcu` (two divisions an MCU).
+        let mut interval_left = 0;
+        let (mut mx, mut my) = (0usize, 0usize);
         for mcu in 0..total {
-            if mcu % interval == 0 {
+            if mcu > 0 {
+                mx += 1;
+                if mx == mcus_x {
+                    mx = 0;
+                    my += 1;
+                }
+            }
+            if interval_left == 0 {
+                interval_left = interval;
                 let (start, end) =
                     match (self.segments.get(segment), self.segments.get(segment + 1)) {
                         (Some(&s), Some(&e)) => (s, e - PADDING),
@@ -662,7 +684,7 @@ impl JpegDecoder {
             if bits.position() > 8 * segment_end {
                 return Err(format!("entropy data ends before MCU {mcu}"));
             }
-            let (mx, my) = (mcu % mcus_x, mcu / mcus_x);
+            interval_left -= 1;
             if shift == 1 {
                 // At half size, blocks two by two through the paired IDCT:
                 // a 4:2:2 MCU's luma blocks (side by side in the plane),
