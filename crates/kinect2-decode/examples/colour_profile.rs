@@ -1,7 +1,10 @@
 //! Decodes the test colour JPEG and registers it, `FRAMES` times (default
 //! 20) at the scale `SCALE` (full, half, quarter; default half), printing
 //! the best time of each: for profiling
-//! (`valgrind --tool=callgrind`, perf) and quick A/B runs.
+//! (`valgrind --tool=callgrind`, perf) and quick A/B runs. `EVICT_MB`
+//! (default 0) writes a buffer that large between decoding and
+//! registering, so that registration starts with caches as cold as in
+//! `pcs bench`, where depth decoding and other cameras' maps run between.
 
 use std::time::Instant;
 
@@ -29,11 +32,21 @@ fn main() {
     let mut decoder = ColourDecoder::with_scale(scale);
     let mut undistorted = vec![0f32; PIXELS];
     let mut registered = vec![[0u8; 4]; PIXELS];
+    let evict_bytes = std::env::var("EVICT_MB")
+        .ok()
+        .and_then(|mb| mb.parse::<usize>().ok())
+        .unwrap_or(0)
+        << 20;
+    let mut evict = vec![0u8; evict_bytes];
     let (mut best_decode, mut best_register) = (f64::MAX, f64::MAX);
     for _ in 0..frames {
         let t = Instant::now();
         let image = decoder.decode(&jpeg).expect("the test JPEG decodes");
         let decoded = t.elapsed().as_secs_f64() * 1e3;
+        for (k, line) in evict.chunks_mut(64).enumerate() {
+            line[0] = k as u8;
+        }
+        std::hint::black_box(&mut evict);
         let t = Instant::now();
         registration
             .apply(image, &depth, &mut undistorted, &mut registered)

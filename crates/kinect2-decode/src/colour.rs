@@ -247,8 +247,9 @@ impl ColourRow<'_> {
                 let (lowest, highest) = (span.0 as usize >> shift, span.1 as usize >> shift);
                 if half {
                     let chroma = (lowest / 2, highest / 2);
-                    pack_row_upsampling(y, &cb[..=last], &cr[..=last], chroma, &mut s.row);
+                    s.pack_upsampling(y, &cb[..=last], &cr[..=last], chroma);
                 } else {
+                    s.packed = None;
                     pack_row(y, cb, cr, &mut s.row);
                 }
                 if s.gathered.len() < columns.len() {
@@ -349,7 +350,59 @@ fn convert_samples(samples: &[u32], out: &mut [[u8; 4]]) {
 #[derive(Debug, Default)]
 pub(crate) struct Samples {
     row: Vec<u32>,
+    /// Which 4:2:2 plane row `row` holds and the chroma columns packed
+    /// (inclusive): at half scale two colour rows read one plane row, and
+    /// the second packs only what the first did not.
+    packed: Option<PackedRow>,
     gathered: Vec<u32>,
+}
+
+/// A plane row, by the address and length of its Y samples (the planes of
+/// one image do not change while it is sampled), and its chroma columns
+/// packed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct PackedRow {
+    y_address: usize,
+    y_len: usize,
+    chroma_columns: (usize, usize),
+}
+
+impl Samples {
+    /// Forgets the packed row: the next image's planes may be where this
+    /// one's were.
+    pub(crate) fn new_image(&mut self) {
+        self.packed = None;
+    }
+
+    /// [`pack_row_upsampling`] of `chroma_columns`, of those not packed
+    /// already for the same plane row (the packed columns stay one range:
+    /// a gap between the old and new columns is packed too).
+    fn pack_upsampling(&mut self, y: &[u8], cb: &[u8], cr: &[u8], chroma_columns: (usize, usize)) {
+        let (y_address, y_len) = (y.as_ptr() as usize, y.len());
+        let (first, last) = chroma_columns;
+        let (first, last) = match self.packed {
+            Some(p) if p.y_address == y_address && p.y_len == y_len => {
+                let (packed_first, packed_last) = p.chroma_columns;
+                if first < packed_first {
+                    pack_row_upsampling(y, cb, cr, (first, packed_first - 1), &mut self.row);
+                }
+                if last > packed_last {
+                    let from = packed_last + 1;
+                    pack_row_upsampling(y, cb, cr, (from, last), &mut self.row);
+                }
+                (first.min(packed_first), last.max(packed_last))
+            }
+            _ => {
+                pack_row_upsampling(y, cb, cr, chroma_columns, &mut self.row);
+                chroma_columns
+            }
+        };
+        self.packed = Some(PackedRow {
+            y_address,
+            y_len,
+            chroma_columns: (first, last),
+        });
+    }
 }
 
 /// libjpeg's YCbCr → RGB: 16-bit fixed point, FIX(x) = round(x · 2¹⁶).

@@ -368,6 +368,7 @@ impl Registration {
             per_pixel.resize(longest, 0);
         }
         s.row_bgrx.resize(longest, [0; 4]);
+        s.samples.new_image();
         // Row by row, 2 rows ahead: row r + 2's colour columns are
         // computed and its pixels scattered into `nearest_z` (the slot row
         // r had), row r + 1's 5-column minimums computed from its slot
@@ -826,6 +827,7 @@ mod tolerance_tests {
 #[cfg(test)]
 mod path_tests {
     use super::*;
+    use crate::ColourScale;
     use crate::synthetic::{synthetic_camera_params, synthetic_colour_bgrx, synthetic_depth_mm};
 
     /// The row-by-row path takes a real camera's frames and gives what the
@@ -848,6 +850,42 @@ mod path_tests {
             registration.general(&image, &undistorted, &mut general, &mut scratch);
             assert!(rows == general, "seed {seed}");
             assert!(rows.iter().filter(|p| p[3] == 255).count() > PIXELS / 2);
+        }
+    }
+
+    /// The same with a decoded JPEG's planes (at half scale two colour
+    /// rows share a plane row, packed once), at every scale, and for a
+    /// second frame decoded into the same planes.
+    #[test]
+    fn the_row_path_matches_the_general_path_on_decoded_planes() {
+        let jpeg = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/colour-scene.jpg"
+        ))
+        .expect("fixture");
+        let (ir, params) = synthetic_camera_params(4);
+        let registration = Registration::new(&ir, &params);
+        let depth = synthetic_depth_mm(4);
+        let mut undistorted = vec![0.0; PIXELS];
+        for (u, &d) in undistorted.iter_mut().zip(&registration.distort) {
+            *u = if d < 0 { 0.0 } else { depth[d as usize] };
+        }
+        let mut scratch = Scratch::default();
+        for scale in [ColourScale::Full, ColourScale::Half, ColourScale::Quarter] {
+            let mut decoder = crate::ColourDecoder::with_scale(scale);
+            let mut previous = None;
+            for frame in 0..2 {
+                let image = decoder.decode(&jpeg).expect("decodes");
+                let mut rows = vec![[0u8; 4]; PIXELS];
+                let mut general = vec![[0u8; 4]; PIXELS];
+                assert!(registration.by_rows(image, &undistorted, &mut rows, &mut scratch));
+                registration.general(image, &undistorted, &mut general, &mut scratch);
+                assert!(rows == general, "{scale:?}, frame {frame}");
+                assert!(rows.iter().filter(|p| p[3] == 255).count() > PIXELS / 2);
+                if let Some(previous) = previous.replace(rows.clone()) {
+                    assert!(previous == rows, "{scale:?}: the same JPEG twice");
+                }
+            }
         }
     }
 
