@@ -252,14 +252,8 @@ impl ColourRow<'_> {
                     s.packed = None;
                     pack_row(y, cb, cr, &mut s.row);
                 }
-                if s.gathered.len() < columns.len() {
-                    s.gathered.resize(columns.len(), 0);
-                }
-                let row = &s.row[..];
-                for (sample, &x) in s.gathered.iter_mut().zip(columns) {
-                    *sample = row[x as usize >> shift];
-                }
-                convert_samples(&s.gathered[..columns.len()], out);
+                let row = s.row[..PACKED_ROW_LEN].try_into().expect("a packed row");
+                convert_columns(row, columns, shift, out);
             }
         }
     }
@@ -271,17 +265,20 @@ fn pack(y: u8, cb: u8, cr: u8) -> u32 {
     u32::from(y) | u32::from(cb) << 8 | u32::from(cr) << 16
 }
 
-/// One row of 4:4:4 samples, packed ([`pack`]) into `out` (as long as `y`).
+/// One row of 4:4:4 samples, packed ([`pack`]) into `out` (its first
+/// `y.len()`).
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 fn pack_row(y: &[u8], cb: &[u8], cr: &[u8], out: &mut Vec<u32>) {
-    out.resize(y.len(), 0);
+    if out.len() < PACKED_ROW_LEN {
+        out.resize(PACKED_ROW_LEN, 0);
+    }
     for (o, ((&y, &cb), &cr)) in out.iter_mut().zip(y.iter().zip(cb).zip(cr)) {
         *o = pack(y, cb, cr);
     }
 }
 
-/// One row of 4:2:2 samples, packed ([`pack`]) into `out` (as long as
-/// `y`; only the columns of chroma columns `chroma_columns`, inclusive), the chroma `cb`, `cr` upsampled as [`ColourRow::bgrx`] does it
+/// One row of 4:2:2 samples, packed ([`pack`]) into `out` (of its first
+/// `y.len()`, only the columns of chroma columns `chroma_columns`, inclusive), the chroma `cb`, `cr` upsampled as [`ColourRow::bgrx`] does it
 /// per pixel (libjpeg's "fancy" upsampling): ¾ of the nearer sample and
 /// ¼ of the farther (left for even columns, right for odd), rounding down
 /// for even and up for odd; the outer columns use their own sample as
@@ -294,8 +291,8 @@ fn pack_row_upsampling(
     chroma_columns: (usize, usize),
     out: &mut Vec<u32>,
 ) {
-    if out.len() < y.len() {
-        out.resize(y.len(), 0);
+    if out.len() < PACKED_ROW_LEN {
+        out.resize(PACKED_ROW_LEN, 0);
     }
     let up =
         |near: u8, far: u8, bias: u16| ((3 * u16::from(near) + u16::from(far) + bias) >> 2) as u8;
@@ -335,18 +332,24 @@ fn pack_row_upsampling(
     }
 }
 
-/// YCbCr → BGR conversion of gathered, packed samples ([`pack`]).
+/// The packed samples ([`pack`]) of `row` at `columns` (over
+/// 2^`shift`), converted from YCbCr to BGR into `out` (as long): one loop,
+/// without bounds checks (the row is a power of two long), that the
+/// compiler vectorises, the loads gathers.
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
-fn convert_samples(samples: &[u32], out: &mut [[u8; 4]]) {
-    for (o, &sample) in out.iter_mut().zip(samples) {
-        let [y, cb, cr, _] = sample.to_le_bytes();
+fn convert_columns(row: &[u32; PACKED_ROW_LEN], columns: &[u32], shift: u32, out: &mut [[u8; 4]]) {
+    for (o, &x) in out.iter_mut().zip(columns) {
+        let [y, cb, cr, _] = row[(x >> shift) as usize % PACKED_ROW_LEN].to_le_bytes();
         *o = ycbcr_to_bgrx(y, cb, cr);
     }
 }
 
-/// The packed samples of a row for [`ColourRow::bgrx_columns`] and those
-/// gathered from it, reused between rows (never shrunk: the first of
-/// `gathered` are a row's).
+/// The length of a packed row: at least the widest plane row (1920), a
+/// power of two.
+const PACKED_ROW_LEN: usize = 2048;
+
+/// The packed samples of a row for [`ColourRow::bgrx_columns`], reused
+/// between rows ([`PACKED_ROW_LEN`] long once used).
 #[derive(Debug, Default)]
 pub(crate) struct Samples {
     row: Vec<u32>,
@@ -354,7 +357,6 @@ pub(crate) struct Samples {
     /// (inclusive): at half scale two colour rows read one plane row, and
     /// the second packs only what the first did not.
     packed: Option<PackedRow>,
-    gathered: Vec<u32>,
 }
 
 /// A plane row, by the address and length of its Y samples (the planes of
