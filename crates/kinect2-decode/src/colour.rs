@@ -221,8 +221,11 @@ impl ColourRow<'_> {
     /// each: the row's Y and (4:2:2: upsampled) chroma are packed, one
     /// `u32` per column, over `span` (vectorised; a registered row reads
     /// about 180 of its 960 or 1920 columns, but per pixel the upsampling
-    /// costs more than per column), the samples gathered with one load
-    /// each, then converted together in a loop the compiler vectorises.
+    /// costs more than per column; a 4:2:2 plane row that the previous
+    /// call packed, as the two colour rows of a plane row at half scale
+    /// are, has only the columns it lacks packed), then the samples are
+    /// gathered and converted in one loop the compiler vectorises. A
+    /// caller sampling a new image first calls [`Samples::new_image`].
     pub(crate) fn bgrx_columns_within(
         &self,
         columns: &[u32],

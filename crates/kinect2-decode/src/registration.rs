@@ -23,8 +23,10 @@
 //! every pixel so that no branch depends on the data), the occlusion
 //! filter's minimum over 15 colour pixels per pixel, and the BGR
 //! conversion of each pixel (the row's Y and upsampled chroma packed one
-//! `u32` a column over the columns the rows reach, a sample gathered with
-//! one load, then converted a colour row at a time, vectorised; a pixel
+//! `u32` a column over the columns the rows reach, once for the two
+//! colour rows that share a plane row at half scale, then a loop that
+//! gathers a sample with one load and converts it, vectorised, from a
+//! packed row a power of two long, so without bounds checks; a pixel
 //! whose colour is dropped is converted too and masked to 0, so that no
 //! loop compacts). Where libfreenect2 keeps a filter map of the whole
 //! colour image (8 MB cleared and scattered into every frame), this goes
@@ -34,24 +36,31 @@
 //! nearest depth two rows ahead, its 5-column minimums computed one row
 //! ahead (vectorised, over the row's span of columns; a row later than the
 //! scatter, so that its wide loads never wait on narrow stores still in
-//! flight, the previous version's stall), and a pixel's window is then the
-//! minimum of 3 values, one per row (a vectorised gather). Measured
-//! (callgrind, `examples/colour_profile`, synthetic depth, the test JPEG
-//! at half size): 18.7 M instructions a frame (28.9 M for the previous
-//! version with 4-lane window minimums per pixel), of which 5.2 M are the
-//! colour samples' packing, gathering and conversion, 4.0 M the rows'
-//! depths, colour columns and scatter, 2.7 M the 5-column minimums and
-//! 2.2 M the occlusion test; best of 100 frames (load about 4 on 2 cores,
-//! the two binaries alternated, 5 and 8 runs each in two sessions, the
-//! first with an AVX-512 copy of the minimums since dropped) 1.38–1.52
-//! and 1.49–1.65 ms beside 1.78–1.83 and 1.70–2.00 ms for the previous
-//! version, about a fifth less. Where the time goes now (perf): a fifth
-//! each the 5-column minimums and the undistortion with the colours'
-//! scatter, a sixth the depths gathered in colour row order from the
-//! undistorted image (cache misses), a tenth each the scatter of nearest
-//! depth, the occlusion test and the samples' packing. Tried and not
-//! kept: AVX-512 copies of the loops (no measurable gain), undistorting
-//! just before the rows need it (slower).
+//! flight), and a pixel's window is then the minimum of 3 values, one per
+//! row (a vectorised gather). Measured (callgrind, `examples/colour_profile`,
+//! synthetic depth, the test JPEG at half size): 16.7 M instructions a
+//! frame (18.7 M before the packing once per plane row and the fused
+//! gather and conversion; 28.9 M for the version before that), of which
+//! 3.2 M are the colour samples' packing, gathering and conversion (5.2 M
+//! before), 4.0 M the rows' depths, colour columns and scatter, 2.7 M the
+//! 5-column minimums and 2.2 M the occlusion test; best of 100 frames
+//! (load 1–3 on 2 cores, the two binaries alternated, 8 runs each):
+//! 1.32–1.64 ms beside 1.50–2.20 ms before, and with `EVICT_MB=32` (caches
+//! as cold as in `pcs bench`) 1.48–1.67 ms beside 1.57–1.73 ms. Where the
+//! time goes now (perf, cold caches): about a fifth each the undistortion
+//! with the colours' scatter (its gather of the depth image misses), the
+//! depths gathered in colour row order from the undistorted image
+//! (misses) with the scatter of nearest depth, and the 5-column minimums;
+//! a seventh the samples' packing and conversion, a tenth the occlusion
+//! test, a thirteenth the colour columns. Tried
+//! and not kept: AVX-512 copies of the loops (no measurable gain),
+//! undistorting just before the rows need it (slower), a branch-free
+//! clamped undistortion loop (no gain), reading the depth image in
+//! colour row order through a by-row map of distorted pixels and writing
+//! the undistorted depth from there, so that no separate gather remains
+//! (slower: 1.55–1.91 ms beside 1.39–1.52, the scattered writes cost
+//! more than the sequential pass), and loads a colour row ahead of the
+//! depths' gather, as a prefetch (no measurable gain, cold or warm).
 //!
 //! Camera parameters that map depth pixels to the colour image's outer 2
 //! columns (never a real Kinect v2's: its colour camera sees wider) take
