@@ -351,7 +351,7 @@ fn convert_columns(row: &[u32; PACKED_ROW_LEN], columns: &[u32], shift: u32, out
 /// power of two.
 const PACKED_ROW_LEN: usize = 2048;
 
-/// The packed samples of a row for [`ColourRow::bgrx_columns`], reused
+/// The packed samples of a row for [`ColourRow::bgrx_columns_within`], reused
 /// between rows ([`PACKED_ROW_LEN`] long once used).
 #[derive(Debug, Default)]
 pub(crate) struct Samples {
