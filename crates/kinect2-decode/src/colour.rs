@@ -221,8 +221,11 @@ impl ColourRow<'_> {
     /// each: the row's Y and (4:2:2: upsampled) chroma are packed, one
     /// `u32` per column, over `span` (vectorised; a registered row reads
     /// about 180 of its 960 or 1920 columns, but per pixel the upsampling
-    /// costs more than per column), the samples gathered with one load
-    /// each, then converted together in a loop the compiler vectorises.
+    /// costs more than per column; a 4:2:2 plane row that the previous
+    /// call packed, as the two colour rows of a plane row at half scale
+    /// are, has only the columns it lacks packed), then the samples are
+    /// gathered and converted in one loop the compiler vectorises. A
+    /// caller sampling a new image first calls [`Samples::new_image`].
     pub(crate) fn bgrx_columns_within(
         &self,
         columns: &[u32],
@@ -247,18 +250,13 @@ impl ColourRow<'_> {
                 let (lowest, highest) = (span.0 as usize >> shift, span.1 as usize >> shift);
                 if half {
                     let chroma = (lowest / 2, highest / 2);
-                    pack_row_upsampling(y, &cb[..=last], &cr[..=last], chroma, &mut s.row);
+                    s.pack_upsampling(y, &cb[..=last], &cr[..=last], chroma);
                 } else {
+                    s.packed = None;
                     pack_row(y, cb, cr, &mut s.row);
                 }
-                if s.gathered.len() < columns.len() {
-                    s.gathered.resize(columns.len(), 0);
-                }
-                let row = &s.row[..];
-                for (sample, &x) in s.gathered.iter_mut().zip(columns) {
-                    *sample = row[x as usize >> shift];
-                }
-                convert_samples(&s.gathered[..columns.len()], out);
+                let row = s.row[..PACKED_ROW_LEN].try_into().expect("a packed row");
+                convert_columns(row, columns, shift, out);
             }
         }
     }
@@ -270,17 +268,20 @@ fn pack(y: u8, cb: u8, cr: u8) -> u32 {
     u32::from(y) | u32::from(cb) << 8 | u32::from(cr) << 16
 }
 
-/// One row of 4:4:4 samples, packed ([`pack`]) into `out` (as long as `y`).
+/// One row of 4:4:4 samples, packed ([`pack`]) into `out` (its first
+/// `y.len()`).
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
 fn pack_row(y: &[u8], cb: &[u8], cr: &[u8], out: &mut Vec<u32>) {
-    out.resize(y.len(), 0);
+    if out.len() < PACKED_ROW_LEN {
+        out.resize(PACKED_ROW_LEN, 0);
+    }
     for (o, ((&y, &cb), &cr)) in out.iter_mut().zip(y.iter().zip(cb).zip(cr)) {
         *o = pack(y, cb, cr);
     }
 }
 
-/// One row of 4:2:2 samples, packed ([`pack`]) into `out` (as long as
-/// `y`; only the columns of chroma columns `chroma_columns`, inclusive), the chroma `cb`, `cr` upsampled as [`ColourRow::bgrx`] does it
+/// One row of 4:2:2 samples, packed ([`pack`]) into `out` (of its first
+/// `y.len()`, only the columns of chroma columns `chroma_columns`, inclusive), the chroma `cb`, `cr` upsampled as [`ColourRow::bgrx`] does it
 /// per pixel (libjpeg's "fancy" upsampling): ¾ of the nearer sample and
 /// ¼ of the farther (left for even columns, right for odd), rounding down
 /// for even and up for odd; the outer columns use their own sample as
@@ -293,8 +294,8 @@ fn pack_row_upsampling(
     chroma_columns: (usize, usize),
     out: &mut Vec<u32>,
 ) {
-    if out.len() < y.len() {
-        out.resize(y.len(), 0);
+    if out.len() < PACKED_ROW_LEN {
+        out.resize(PACKED_ROW_LEN, 0);
     }
     let up =
         |near: u8, far: u8, bias: u16| ((3 * u16::from(near) + u16::from(far) + bias) >> 2) as u8;
@@ -334,22 +335,79 @@ fn pack_row_upsampling(
     }
 }
 
-/// YCbCr → BGR conversion of gathered, packed samples ([`pack`]).
+/// The packed samples ([`pack`]) of `row` at `columns` (over
+/// 2^`shift`), converted from YCbCr to BGR into `out` (as long): one loop,
+/// without bounds checks (the row is a power of two long), that the
+/// compiler vectorises, the loads gathers.
 #[multiversion::multiversion(targets("x86_64+avx2", "x86_64+sse4.1"))]
-fn convert_samples(samples: &[u32], out: &mut [[u8; 4]]) {
-    for (o, &sample) in out.iter_mut().zip(samples) {
-        let [y, cb, cr, _] = sample.to_le_bytes();
+fn convert_columns(row: &[u32; PACKED_ROW_LEN], columns: &[u32], shift: u32, out: &mut [[u8; 4]]) {
+    for (o, &x) in out.iter_mut().zip(columns) {
+        let [y, cb, cr, _] = row[(x >> shift) as usize % PACKED_ROW_LEN].to_le_bytes();
         *o = ycbcr_to_bgrx(y, cb, cr);
     }
 }
 
-/// The packed samples of a row for [`ColourRow::bgrx_columns`] and those
-/// gathered from it, reused between rows (never shrunk: the first of
-/// `gathered` are a row's).
+/// The length of a packed row: at least the widest plane row (1920), a
+/// power of two.
+const PACKED_ROW_LEN: usize = 2048;
+
+/// The packed samples of a row for [`ColourRow::bgrx_columns_within`], reused
+/// between rows ([`PACKED_ROW_LEN`] long once used).
 #[derive(Debug, Default)]
 pub(crate) struct Samples {
     row: Vec<u32>,
-    gathered: Vec<u32>,
+    /// Which 4:2:2 plane row `row` holds and the chroma columns packed
+    /// (inclusive): at half scale two colour rows read one plane row, and
+    /// the second packs only what the first did not.
+    packed: Option<PackedRow>,
+}
+
+/// A plane row, by the address and length of its Y samples (the planes of
+/// one image do not change while it is sampled), and its chroma columns
+/// packed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct PackedRow {
+    y_address: usize,
+    y_len: usize,
+    chroma_columns: (usize, usize),
+}
+
+impl Samples {
+    /// Forgets the packed row: the next image's planes may be where this
+    /// one's were.
+    pub(crate) fn new_image(&mut self) {
+        self.packed = None;
+    }
+
+    /// [`pack_row_upsampling`] of `chroma_columns`, of those not packed
+    /// already for the same plane row (the packed columns stay one range:
+    /// a gap between the old and new columns is packed too).
+    fn pack_upsampling(&mut self, y: &[u8], cb: &[u8], cr: &[u8], chroma_columns: (usize, usize)) {
+        let (y_address, y_len) = (y.as_ptr() as usize, y.len());
+        let (first, last) = chroma_columns;
+        let (first, last) = match self.packed {
+            Some(p) if p.y_address == y_address && p.y_len == y_len => {
+                let (packed_first, packed_last) = p.chroma_columns;
+                if first < packed_first {
+                    pack_row_upsampling(y, cb, cr, (first, packed_first - 1), &mut self.row);
+                }
+                if last > packed_last {
+                    let from = packed_last + 1;
+                    pack_row_upsampling(y, cb, cr, (from, last), &mut self.row);
+                }
+                (first.min(packed_first), last.max(packed_last))
+            }
+            _ => {
+                pack_row_upsampling(y, cb, cr, chroma_columns, &mut self.row);
+                chroma_columns
+            }
+        };
+        self.packed = Some(PackedRow {
+            y_address,
+            y_len,
+            chroma_columns: (first, last),
+        });
+    }
 }
 
 /// libjpeg's YCbCr → RGB: 16-bit fixed point, FIX(x) = round(x · 2¹⁶).
