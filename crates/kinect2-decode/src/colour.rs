@@ -28,9 +28,10 @@
 //! mean 1.2, 1.1, 1.2 (max 39, 29, 47) against the full decode's mean
 //! over each 2×2 group; at quarter size 4.4, 3.9, 4.4 (max 175, 142, 178)
 //! and 1.1, 0.8, 1.0 against its 4×4 means. Half rather than quarter:
-//! quarter is coarser than registration's sampling and saves only about
-//! 0.2 ms more, the Huffman decoding (which every coefficient still needs)
-//! being most of what is left.
+//! quarter is coarser than registration's sampling and saves nothing
+//! measurable (3.0–3.1 ms against 2.85–2.96 ms at half in one run), the
+//! Huffman decoding (which every coefficient still needs) being most of
+//! the time.
 //!
 //! Why not `zune-jpeg` (the workspace's JPEG decoder): on the test JPEG it
 //! takes 1.7 × this decoder's time to full-size BGRA in the same run
@@ -45,15 +46,17 @@
 //! directly) of 64 800 blocks; no colour conversion until registration
 //! samples. The scan's instructions per frame (callgrind,
 //! `examples/colour_profile`): 56.3 M at full size, 36.3 M at half,
-//! 35.5 M at quarter. Best of 100 frames in one run (load 3.9, 2 cores
-//! shared): 4.8–5.2 ms full, 2.85–2.96 ms half, 3.0–3.1 ms quarter; `pcs
-//! bench --kinect2-decode` (load 1.75, before the two-coefficient
-//! lookups): colour 5.9 ms p50 at half size beside libfreenect2's
-//! TurboJPEG at 9.8 ms (full size). With registration (3.6 ms p50 in that
-//! bench) that was 9.5 ms a frame, not yet the 4 ms the Kinect v2 budget
-//! asks for; Huffman decoding is about 60 % of the colour time (perf),
-//! bound by the bits → table → shift chain and a mispredicted branch at
-//! each block's end.
+//! 35.5 M at quarter (37.1 M for the whole half-size decode, 43.4 M
+//! before the two-coefficient lookups). Best of 100 frames (2026-12-25,
+//! AMD EPYC with AVX-512, load about 1): 2.96–3.29 ms at half size,
+//! 4.56–4.67 ms before. `pcs bench --kinect2-decode` (five runs, one
+//! core): colour 3.1–4.3 ms p50 at half size beside libfreenect2's
+//! TurboJPEG at 7.5–8.9 ms (full size) in the same runs; with
+//! registration (1.5–2.1 ms p50) that is 4.6–6.4 ms a frame, not yet the
+//! 4 ms the Kinect v2 budget asks for. Huffman decoding is about 70 % of
+//! the colour time (perf), bound by the bits → table → shift chain (about
+//! 7 lookups a block, two coefficients each) and a mispredicted branch at
+//! each block's end; luma blocks cost about 3 times chroma ones.
 //!
 //! What it is not: a general JPEG reader. Baseline Huffman JPEGs only
 //! (SOF0/SOF1, 8 bits, one interleaved YCbCr scan, 4:4:4 or 4:2:2,
