@@ -339,8 +339,8 @@ const COLOUR_BASE: [f64; 26] = [
 /// Seed of the registration inputs' stream, apart from the depth ones.
 const REGISTRATION_SEED_MIX: u64 = 0x7E61_57E5_C01D_0B1E;
 
-/// Camera parameters from `seed`: each of [`IR_BASE`] then
-/// [`COLOUR_BASE`], in order, times `1 + 0.02·(uniform() − 0.5)` (f64,
+/// Camera parameters from `seed`: each of `IR_BASE` then
+/// `COLOUR_BASE`, in order, times `1 + 0.02·(uniform() − 0.5)` (f64,
 /// then rounded to f32), from a stream seeded with `seed ^
 /// 0x7E6157E5C01D0B1E`; p1 and p2 (0 in the base) become
 /// `0.002·(uniform() − 0.5)` so the tangential terms are exercised.
