@@ -37,7 +37,12 @@
 //! ahead (vectorised, over the row's span of columns; a row later than the
 //! scatter, so that its wide loads never wait on narrow stores still in
 //! flight), and a pixel's window is then the minimum of 3 values, one per
-//! row (a vectorised gather). Measured (callgrind, `examples/colour_profile`,
+//! row (a vectorised gather). The depth image is undistorted 16 depth
+//! rows at a time, just ahead of the colour rows whose pixels lie in them,
+//! so that the rows' gathers from it find it in L2 (the whole 868 kB image
+//! first, beside the depth image and the maps it reads, was mostly out of
+//! the 1 MB L2 again when the rows read it: perf put the misses there).
+//! Measured (callgrind, `examples/colour_profile`,
 //! synthetic depth, the test JPEG at half size): 16.7 M instructions a
 //! frame (18.7 M before the packing once per plane row and the fused
 //! gather and conversion; 28.9 M for the version before that), of which
@@ -46,21 +51,31 @@
 //! 5-column minimums and 2.2 M the occlusion test; best of 100 frames
 //! (load 1–3 on 2 cores, the two binaries alternated, 8 runs each):
 //! 1.32–1.64 ms beside 1.50–2.20 ms before, and with `EVICT_MB=32` (caches
-//! as cold as in `pcs bench`) 1.48–1.67 ms beside 1.57–1.73 ms. Where the
-//! time goes now (perf, cold caches): about a fifth each the undistortion
+//! as cold as in `pcs bench`) 1.48–1.67 ms beside 1.57–1.73 ms. With the
+//! undistortion in blocks (the same 16.7 M instructions; 16 alternated
+//! runs each): with `EVICT_MB=32` 1.27–1.65 ms beside 1.33–1.58 ms, lower
+//! in 14 of 16 pairs (about 5 %), and with warm caches no change
+//! (1.21–1.41 ms beside 1.23–1.40 ms, one pair of 1.9 ms left out). Where the
+//! time went before the blocks (perf, cold caches): about a fifth each the undistortion
 //! with the colours' scatter (its gather of the depth image misses), the
 //! depths gathered in colour row order from the undistorted image
 //! (misses) with the scatter of nearest depth, and the 5-column minimums;
 //! a seventh the samples' packing and conversion, a tenth the occlusion
 //! test, a thirteenth the colour columns. Tried
 //! and not kept: AVX-512 copies of the loops (no measurable gain),
-//! undistorting just before the rows need it (slower), a branch-free
+//! undistorting just before each row needs it (slower), a branch-free
 //! clamped undistortion loop (no gain), reading the depth image in
 //! colour row order through a by-row map of distorted pixels and writing
 //! the undistorted depth from there, so that no separate gather remains
 //! (slower: 1.55–1.91 ms beside 1.39–1.52, the scattered writes cost
-//! more than the sequential pass), and loads a colour row ahead of the
-//! depths' gather, as a prefetch (no measurable gain, cold or warm).
+//! more than the sequential pass), loads a colour row ahead of the
+//! depths' gather, as a prefetch (no measurable gain, cold or warm), the
+//! distortion map as `i16` offsets from each pixel (more instructions, no
+//! gain), writing 0 only to the pixels without colour instead of
+//! clearing the output first (no gain: the scattered writes miss), and
+//! lowering each pixel's 5 columns of the window rows directly instead
+//! of the 5-column minimums (a third slower: each store waits on the
+//! one before it, the windows of neighbouring pixels overlapping).
 //!
 //! Camera parameters that map depth pixels to the colour image's outer 2
 //! columns (never a real Kinect v2's: its colour camera sees wider) take
@@ -185,6 +200,10 @@ pub struct Registration {
     /// `by_row[row_start[r]..row_start[r + 1]]`.
     by_row: Vec<u32>,
     row_start: Vec<u32>,
+    /// Per colour row, how many depth pixels (from the first) are
+    /// undistorted before its depths are gathered: one past the last
+    /// pixel of the row or of any row before it.
+    undistorted_through: Vec<u32>,
     /// `colour_x` of the pixels of `by_row`, in its order.
     by_row_colour_x: Vec<f32>,
     shift_m: f32,
@@ -273,7 +292,16 @@ impl Registration {
             next[r] += 1;
         }
         let by_row_colour_x = by_row.iter().map(|&i| colour_x[i as usize]).collect();
+        let mut through = 0;
+        let undistorted_through = (0..COLOUR_HEIGHT)
+            .map(|r| {
+                let pixels = &by_row[row_start[r] as usize..row_start[r + 1] as usize];
+                through = pixels.iter().map(|&i| i + 1).fold(through, u32::max);
+                through
+            })
+            .collect();
         Self {
+            undistorted_through,
             distort,
             colour_x,
             colour_row,
@@ -320,11 +348,15 @@ impl Registration {
             Err(_) => own.insert(Scratch::default()),
         };
         registered_bgrx.fill([0; 4]);
-        for (u, &d) in undistorted_mm.iter_mut().zip(&self.distort) {
-            // -1 (no pixel) is out of range as usize.
-            *u = depth_mm.get(d as usize).copied().unwrap_or(0.0);
-        }
-        if !self.by_rows(colour, undistorted_mm, registered_bgrx, scratch) {
+        let mut depths = Depths::Undistorting {
+            distort: &self.distort,
+            depth_mm,
+            undistorted_mm,
+            done: 0,
+        };
+        let by_rows = self.by_rows_from(colour, &mut depths, registered_bgrx, scratch);
+        let undistorted_mm = depths.through(PIXELS);
+        if !by_rows {
             self.general(colour, undistorted_mm, registered_bgrx, scratch);
         }
         Ok(())
@@ -345,6 +377,20 @@ impl Registration {
         truncate_i32(rx)
     }
 
+    /// [`Registration::by_rows_from`] an image undistorted beforehand
+    /// (the tests' way in).
+    #[cfg(test)]
+    fn by_rows(
+        &self,
+        colour: &ColourImage,
+        undistorted_mm: &[f32],
+        registered_bgrx: &mut [[u8; 4]],
+        s: &mut Scratch,
+    ) -> bool {
+        let mut depths = Depths::Undistorted(undistorted_mm);
+        self.by_rows_from(colour, &mut depths, registered_bgrx, s)
+    }
+
     /// The fast path, colour row by colour row: the occlusion filter's
     /// window of a pixel in row r spans rows r − 1 to r + 1, so when the
     /// pixels of rows up to r + 1 are in, row r is final; a few rows of
@@ -353,11 +399,12 @@ impl Registration {
     /// again) when a pixel maps within 2 columns of the colour image's
     /// sides or past them, where libfreenect2's window wraps into the
     /// neighbouring rows (not with a real Kinect v2: the colour camera sees
-    /// wider than the depth camera).
-    fn by_rows(
+    /// wider than the depth camera). The depths are undistorted as the
+    /// rows reach them.
+    fn by_rows_from(
         &self,
         colour: &ColourImage,
-        undistorted_mm: &[f32],
+        depths: &mut Depths,
         registered_bgrx: &mut [[u8; 4]],
         s: &mut Scratch,
     ) -> bool {
@@ -403,15 +450,16 @@ impl Registration {
             .map(|slot| slot.try_into().expect("RING_COLUMNS columns"));
         // Row q's depths and colour columns into its slot, its pixels into
         // `nearest`; whether one maps at the colour image's sides.
-        let prepare = |q: usize,
-                       spans: &mut [(u32, u32); 3],
-                       nearest: &mut [f32; RING_COLUMNS],
-                       z: &mut [f32],
-                       columns: &mut [u32]| {
+        let mut prepare = |q: usize,
+                           spans: &mut [(u32, u32); 3],
+                           nearest: &mut [f32; RING_COLUMNS],
+                           z: &mut [f32],
+                           columns: &mut [u32]| {
             spans[q % 3] = NO_SPAN;
             if q >= COLOUR_HEIGHT {
                 return false;
             }
+            let undistorted_mm = depths.through(self.undistorted_through[q] as usize);
             let pixels = range(q);
             let slot = (q % 3) * longest..(q % 3) * longest + pixels.len();
             let z = &mut z[slot.clone()];
@@ -538,6 +586,58 @@ impl Registration {
                 if keeps_colour(z, min_z) {
                     *out = colour.bgrx(c % COLOUR_WIDTH, c / COLOUR_WIDTH);
                 }
+            }
+        }
+    }
+}
+
+/// The undistorted depth image the row path reads: whole, or undistorted
+/// a block of depth rows at a time just ahead of the colour rows that
+/// read it, so that its depths are gathered while still in cache.
+enum Depths<'a> {
+    /// The tests' way in, with the image undistorted beforehand.
+    #[cfg(test)]
+    Undistorted(&'a [f32]),
+    Undistorting {
+        distort: &'a [i32],
+        depth_mm: &'a [f32],
+        undistorted_mm: &'a mut [f32],
+        /// The pixels before this one are undistorted.
+        done: usize,
+    },
+}
+
+/// Depth pixels undistorted at a time (16 rows: they and the depth image's
+/// rows they read stay in L2 until the colour rows have gathered them;
+/// 4 or 48 rows measured no different).
+const UNDISTORT_BLOCK: usize = 16 * WIDTH;
+
+impl Depths<'_> {
+    /// The undistorted depth image, of which at least the first `pixels`
+    /// pixels are final.
+    fn through(&mut self, pixels: usize) -> &[f32] {
+        match self {
+            #[cfg(test)]
+            Depths::Undistorted(undistorted_mm) => undistorted_mm,
+            Depths::Undistorting {
+                distort,
+                depth_mm,
+                undistorted_mm,
+                done,
+            } => {
+                if pixels > *done {
+                    let until = (*done + UNDISTORT_BLOCK).max(pixels).min(PIXELS);
+                    let block = *done..until;
+                    for (u, &d) in undistorted_mm[block.clone()]
+                        .iter_mut()
+                        .zip(&distort[block])
+                    {
+                        // -1 (no pixel) is out of range as usize.
+                        *u = depth_mm.get(d as usize).copied().unwrap_or(0.0);
+                    }
+                    *done = until;
+                }
+                undistorted_mm
             }
         }
     }
