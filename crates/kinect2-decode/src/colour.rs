@@ -50,9 +50,9 @@
 //! before the two-coefficient lookups). Best of 100 frames (2026-12-25,
 //! AMD EPYC with AVX-512, load about 1): 2.96–3.29 ms at half size,
 //! 4.56–4.67 ms before. `pcs bench --kinect2-decode` (five runs, one
-//! core): colour 3.1–4.3 ms p50 at half size beside libfreenect2's
-//! TurboJPEG at 7.5–8.9 ms (full size) in the same runs; with
-//! registration (1.5–2.1 ms p50) that is 4.6–6.4 ms a frame, not yet the
+//! core): colour 3.0–4.4 ms p50 at half size beside libfreenect2's
+//! TurboJPEG at 7.3–8.8 ms (full size) in the same runs; with
+//! registration (1.5–2.1 ms p50) that is 4.5–6.4 ms a frame, not yet the
 //! 4 ms the Kinect v2 budget asks for. Huffman decoding is about 70 % of
 //! the colour time (perf), bound by the bits → table → shift chain (about
 //! 7 lookups a block, two coefficients each) and a mispredicted branch at
