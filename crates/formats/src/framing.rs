@@ -67,11 +67,13 @@ pub(crate) enum FrameFault {
     Crc { stored: u32, computed: u32 },
     /// The frame's number is not its place in the file.
     FrameNumber { found: u64 },
+    /// The frame does not start with the format's frame magic.
+    Magic { found: [u8; 4] },
 }
 
 /// The `$problem` (a format's problem enum, whose `Io`, `Truncated`,
-/// `Crc` and `FrameNumber` variants name the frame and its offset, as both
-/// formats' do) of a [`FrameFault`] of frame `$frame` at `$offset`.
+/// `Crc`, `FrameNumber` and `FrameMagic` variants name the frame and its
+/// offset, as both formats' do) of a [`FrameFault`] of frame `$frame` at `$offset`.
 macro_rules! frame_problem {
     ($problem:ident, $fault:expr, $frame:expr, $offset:expr) => {{
         let (frame, offset) = ($frame, $offset);
@@ -98,10 +100,37 @@ macro_rules! frame_problem {
                 offset,
                 found,
             },
+            $crate::framing::FrameFault::Magic { found } => $problem::FrameMagic {
+                frame,
+                offset,
+                found,
+            },
         }
     }};
 }
 pub(crate) use frame_problem;
+
+/// Reads a frame's header of `header_len` bytes into `buffer` (resized to
+/// it): how many bytes the input held, at most `header_len` (0: the input
+/// ended before the frame, the end of the recording). The bytes it held
+/// must start with `magic`; a shorter header is left for
+/// [`read_rest_of_frame`] to report as a truncation.
+pub(crate) fn read_frame_header(
+    input: &mut impl Read,
+    buffer: &mut Vec<u8>,
+    header_len: usize,
+    magic: &[u8; 4],
+) -> Result<usize, FrameFault> {
+    buffer.clear();
+    buffer.resize(header_len, 0);
+    let got = read_full(input, buffer).map_err(FrameFault::Io)?;
+    if got >= 4 && buffer.get(..4) != Some(&magic[..]) {
+        return Err(FrameFault::Magic {
+            found: le(buffer, 0),
+        });
+    }
+    Ok(got)
+}
 
 /// Reads the rest of the frame `index` of `len` bytes (header, body and
 /// CRC) whose first `got` bytes, at most `header_len`, are in `buffer`,
@@ -165,8 +194,8 @@ mod tests {
     /// Reads frame `index` from `bytes` as a format reader does.
     fn read(bytes: &[u8], index: u64) -> Result<Vec<u8>, FrameFault> {
         let mut input = bytes;
-        let mut buffer = vec![0; HEADER_LEN];
-        let got = read_full(&mut input, &mut buffer).map_err(FrameFault::Io)?;
+        let mut buffer = Vec::new();
+        let got = read_frame_header(&mut input, &mut buffer, HEADER_LEN, b"TEST")?;
         let len = HEADER_LEN + le_u32(&buffer, 12) as usize + FRAME_CRC_LEN;
         read_rest_of_frame(&mut input, &mut buffer, got, HEADER_LEN, len, index)?;
         Ok(buffer)
@@ -209,6 +238,16 @@ mod tests {
         assert!(matches!(
             read(&bytes, 6),
             Err(FrameFault::FrameNumber { found: 7 })
+        ));
+    }
+
+    #[test]
+    fn a_frame_without_the_magic_names_what_it_starts_with() {
+        let mut bytes = frame(0, b"payload");
+        bytes[..4].copy_from_slice(b"JUNK");
+        assert!(matches!(
+            read(&bytes, 0),
+            Err(FrameFault::Magic { found }) if &found == b"JUNK"
         ));
     }
 

@@ -793,25 +793,18 @@ impl<R: Read> RawRecordingReader<R> {
 
     fn read_frame(&mut self, frame: &mut RawFrame) -> Result<bool, RawProblem> {
         let (index, offset) = (self.next_frame, self.offset);
-        let io = |source| RawProblem::Io {
-            action: "read a frame",
-            offset,
-            source,
-        };
-        self.buffer.clear();
-        self.buffer.resize(FRAME_HEADER_LEN, 0);
-        let got = read_full(&mut self.input, &mut self.buffer).map_err(io)?;
+        let fault = |fault| framing::frame_problem!(RawProblem, fault, index, offset);
+        let got = framing::read_frame_header(
+            &mut self.input,
+            &mut self.buffer,
+            FRAME_HEADER_LEN,
+            &FRAME_MAGIC,
+        )
+        .map_err(fault)?;
         if got == 0 {
             return Ok(false);
         }
         let b = &self.buffer;
-        if got >= 4 && b.get(..4) != Some(&FRAME_MAGIC[..]) {
-            return Err(RawProblem::FrameMagic {
-                frame: index,
-                offset,
-                found: le(b, 0),
-            });
-        }
         // Lengths are checked before the payload is read, so a corrupted
         // one cannot make the reader allocate or read past a frame's bound.
         let (depth_len, jpeg_len) = if got == FRAME_HEADER_LEN {
@@ -842,7 +835,7 @@ impl<R: Read> RawRecordingReader<R> {
             len,
             index,
         )
-        .map_err(|fault| framing::frame_problem!(RawProblem, fault, index, offset))?;
+        .map_err(fault)?;
         let b = &self.buffer;
         let crc_at = len - FRAME_CRC_LEN;
         frame.frame_number = index;

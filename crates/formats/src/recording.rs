@@ -693,24 +693,16 @@ impl<R: Read> RecordingReader<R> {
     fn read_frame(&mut self, frame: &mut RecordedFrame) -> Result<bool, RecordingProblem> {
         let index = self.next_frame;
         let offset = self.offset;
-        let io = |source| RecordingProblem::Io {
-            action: "read a frame",
-            offset,
-            source,
-        };
-        self.buffer.resize(FRAME_HEADER_LEN, 0);
-        let got = read_full(&mut self.input, &mut self.buffer).map_err(io)?;
+        let fault = |fault| framing::frame_problem!(RecordingProblem, fault, index, offset);
+        let got = framing::read_frame_header(
+            &mut self.input,
+            &mut self.buffer,
+            FRAME_HEADER_LEN,
+            &FRAME_MAGIC,
+        )
+        .map_err(fault)?;
         if got == 0 {
             return Ok(false);
-        }
-        if got >= 4 && self.buffer.get(..4) != Some(&FRAME_MAGIC[..]) {
-            let mut found = [0u8; 4];
-            found.copy_from_slice(self.buffer.get(..4).unwrap_or(&[0; 4]));
-            return Err(RecordingProblem::FrameMagic {
-                frame: index,
-                offset,
-                found,
-            });
         }
         let raw_len = self.header.payload_len();
         // A raw frame's length is known; read as much of it as there is so
@@ -741,7 +733,7 @@ impl<R: Read> RecordingReader<R> {
             len,
             index,
         )
-        .map_err(|fault| framing::frame_problem!(RecordingProblem, fault, index, offset))?;
+        .map_err(fault)?;
         let b = &self.buffer;
         let payload_end = len - FRAME_CRC_LEN;
         frame.frame_number = index;
