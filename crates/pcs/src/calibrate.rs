@@ -510,21 +510,11 @@ mod tests {
     /// recorded IR camera's intrinsics.
     #[test]
     fn a_raw_kinect2_recording_is_a_view_of_its_decoded_depth() {
-        use pcs_formats::kinect2_raw::{RawFrameInfo, RawRecordingWriter};
-        use pcs_kinect2_decode::synthetic::{synthetic_packet, synthetic_tables};
-        let dir = std::env::temp_dir().join(format!("pcs_calib_raw_{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::test_support::temp_dir("calib_raw");
         let file = dir.join("corner.pcsraw");
-        let _ = std::fs::remove_file(&file);
-        let camera = pcs_acquire::kinect2::raw::synthetic_camera(1, 6);
-        let packet = synthetic_packet(&synthetic_tables(6), 1);
-        let mut w = RawRecordingWriter::create(&file, &camera, false).unwrap();
         // The same packet twice (no JPEG: colour plays no part here), so
         // the average is the one decoded frame.
-        for _ in 0..2 {
-            w.append(&RawFrameInfo::default(), &packet, &[]).unwrap();
-        }
-        w.finish().unwrap();
+        let (camera, packet) = crate::test_support::write_raw_recording(&file, 6, 2, &[]);
         let args = Cli::parse_from([
             "calibrate",
             "--recording",

@@ -871,22 +871,14 @@ mod tests {
     /// naming the file and what is wrong, once.
     #[test]
     fn a_replay_camera_takes_a_raw_kinect2_recording_and_a_cut_one_is_named() {
-        use pcs_formats::kinect2_raw::{RawFrameInfo, RawRecordingWriter};
-        use pcs_kinect2_decode::synthetic::{synthetic_packet, synthetic_tables};
-        let dir = std::env::temp_dir().join(format!("pcs_deploy_raw_{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::test_support::temp_dir("deploy_raw");
         let file = dir.join("camera1.pcsraw");
-        let _ = std::fs::remove_file(&file);
-        let camera = pcs_acquire::kinect2::raw::synthetic_camera(1, 4);
         let jpeg = std::fs::read(
             Path::new(env!("CARGO_MANIFEST_DIR"))
                 .join("../../acquire/tests/fixtures/colour-1920x1080.jpg"),
         )
         .unwrap();
-        let mut w = RawRecordingWriter::create(&file, &camera, false).unwrap();
-        let packet = synthetic_packet(&synthetic_tables(4), 1);
-        w.append(&RawFrameInfo::default(), &packet, &jpeg).unwrap();
-        w.finish().unwrap();
+        crate::test_support::write_raw_recording(&file, 4, 1, &jpeg);
         let text = |path: &Path| {
             format!(
                 "[[camera]]\nid = 1\nsource = \"replay\"\nrecording = {:?}\n\

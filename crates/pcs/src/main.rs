@@ -20,6 +20,8 @@ mod record;
 mod save;
 mod snapshot;
 mod supervisor;
+#[cfg(test)]
+mod test_support;
 mod up;
 mod view;
 mod vision;
