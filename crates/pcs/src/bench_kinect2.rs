@@ -36,6 +36,9 @@ const SEEDS: [u64; 3] = [1, 2, 3];
 /// its harness/README.md says how it was made).
 const COLOUR_JPEG: &[u8] = include_bytes!("../../kinect2-decode/tests/fixtures/colour-scene.jpg");
 
+/// A Kinect v2's frame interval.
+const FRAME_INTERVAL_30_FPS_MS: f64 = 1000.0 / 30.0;
+
 #[derive(Serialize)]
 struct Kinect2DecodeReport {
     /// pcs's depth decoder, per frame.
@@ -44,6 +47,9 @@ struct Kinect2DecodeReport {
     colour_ms: Percentiles,
     /// pcs's registration of the colour to the frame's depth, per frame.
     registration_ms: Percentiles,
+    /// The three together, frame by frame: what one core spends on a
+    /// Kinect v2 frame.
+    frame_ms: Percentiles,
     frames: u64,
     /// Bytes of the colour JPEG.
     colour_jpeg_bytes: usize,
@@ -113,8 +119,8 @@ fn measure(args: &BenchArgs) -> anyhow::Result<Kinect2DecodeReport> {
     let mut out = DepthIrFrame::default();
     let mut undistorted_mm = vec![0f32; PIXELS];
     let mut registered_bgrx = vec![[0u8; 4]; PIXELS];
-    let [mut depth_h, mut colour_h, mut registration_h] =
-        [(); 3].map(|_| latency_histogram(TimeUnit::Nanoseconds));
+    let [mut depth_h, mut colour_h, mut registration_h, mut frame_h] =
+        [(); 4].map(|_| latency_histogram(TimeUnit::Nanoseconds));
     let (mut frames, mut decoded) = (0u64, 0usize);
     let warmup = Duration::from_secs_f64(args.warmup_seconds);
     let measured = Duration::from_secs_f64(args.seconds);
@@ -146,6 +152,7 @@ fn measure(args: &BenchArgs) -> anyhow::Result<Kinect2DecodeReport> {
             let _ = depth_h.record(depth_ns);
             let _ = colour_h.record(colour_ns);
             let _ = registration_h.record(registration_ns);
+            let _ = frame_h.record(depth_ns + colour_ns + registration_ns);
             frames += 1;
         }
         std::hint::black_box((&out, &registered_bgrx));
@@ -167,6 +174,7 @@ fn measure(args: &BenchArgs) -> anyhow::Result<Kinect2DecodeReport> {
         depth_ms: ms(&depth_h),
         colour_ms: ms(&colour_h),
         registration_ms: ms(&registration_h),
+        frame_ms: ms(&frame_h),
         frames,
         colour_jpeg_bytes: COLOUR_JPEG.len(),
         libfreenect2_cpu_ms,
@@ -224,6 +232,16 @@ fn print(args: &BenchArgs, report: &Kinect2DecodeReport) {
                 (lc.p50 + lr.p50) / (c.p50 + r.p50).max(1e-9)
             );
         }
+        let f = &report.frame_ms;
+        let _ = writeln!(
+            stdout,
+            "whole frame (depth, colour, registration): p50 {:.2} ms  p99 {:.2} ms, {:.0} % of \
+             the {:.1} ms between frames at 30 fps",
+            f.p50,
+            f.p99,
+            100.0 * f.p50 / FRAME_INTERVAL_30_FPS_MS,
+            FRAME_INTERVAL_30_FPS_MS
+        );
         match &report.libfreenect2_cpu_ms {
             Some(l) => {
                 let _ = writeln!(
@@ -409,12 +427,22 @@ mod tests {
             .keys()
             .map(|k| k.as_str())
             .collect();
-        for key in ["depth_ms", "colour_ms", "registration_ms"] {
+        for key in ["depth_ms", "colour_ms", "registration_ms", "frame_ms"] {
             assert!(keys.contains(&key), "{keys:?}");
             for p in ["p50", "p90", "p99", "max"] {
                 assert!(json[key][p].as_f64().is_some(), "{key}.{p}");
             }
         }
+        // Each frame's sum is at least its depth time, and at most the
+        // three slowest (within the histograms' 0.1 % rounding).
+        let (d, c, r, f) = (
+            &report.depth_ms,
+            &report.colour_ms,
+            &report.registration_ms,
+            &report.frame_ms,
+        );
+        assert!(f.p50 >= d.p50 && f.p50 >= c.p50, "{f:?} {d:?} {c:?}");
+        assert!(f.max <= (d.max + c.max + r.max) * 1.01, "{f:?}");
         if !cfg!(feature = "kinect2") {
             assert!(
                 !keys.iter().any(|k| k.starts_with("libfreenect2")),
