@@ -178,7 +178,7 @@ extern "C" int pcs_k2_list(pcs_k2_device_info *out, int capacity, char *err, siz
 }
 
 extern "C" pcs_k2_device *pcs_k2_open(const char *serial, int pipeline, float max_depth_m,
-                                      char *err, size_t err_len) {
+                                      float colour_exposure_ms, char *err, size_t err_len) {
     try {
         logger();
         const std::string wanted = serial != nullptr ? serial : "";
@@ -237,6 +237,8 @@ extern "C" pcs_k2_device *pcs_k2_open(const char *serial, int pipeline, float ma
             return nullptr;
         }
         k2->started = true;
+        // A command on the device's control channel, sent once it runs.
+        if (colour_exposure_ms > 0) k2->device->setColorSemiAutoExposure(colour_exposure_ms);
         // The factory parameters are read from the device during start.
         libfreenect2::Freenect2Device::IrCameraParams ir = k2->device->getIrCameraParams();
         libfreenect2::Freenect2Device::ColorCameraParams colour =

@@ -73,10 +73,12 @@ int pcs_k2_list(pcs_k2_device_info *out, int capacity, char *err, size_t err_len
  * `pipeline` (PCS_K2_PIPELINE_PCS: raw, read with pcs_k2_read_raw;
  * otherwise decoded and registered by libfreenect2, read with
  * pcs_k2_read), sets the depth range to [0.5 m, max_depth_m], starts colour
- * and depth. NULL on failure (no such device, pipeline not built, USB
- * error), with the reason in `err`. */
+ * and depth; with `colour_exposure_ms` > 0, fixes the colour camera's
+ * exposure at it (libfreenect2's flicker-free semi-automatic exposure),
+ * otherwise leaves the camera's automatic exposure. NULL on failure (no
+ * such device, pipeline not built, USB error), with the reason in `err`. */
 pcs_k2_device *pcs_k2_open(const char *serial, int pipeline, float max_depth_m,
-                           char *err, size_t err_len);
+                           float colour_exposure_ms, char *err, size_t err_len);
 
 /* Serial, firmware version and IR intrinsics of an open device. */
 void pcs_k2_describe(const pcs_k2_device *device, pcs_k2_device_info *info,

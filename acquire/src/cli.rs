@@ -41,6 +41,7 @@ impl AcquireArgs {
             serial: None,
             pipeline: None,
             record_raw: None,
+            colour_exposure_ms: None,
             index: None,
             instance: instance.to_owned(),
             reconnect: false,
@@ -82,6 +83,7 @@ impl AcquireArgs {
             serial,
             pipeline,
             record_raw,
+            colour_exposure_ms,
             index,
             instance,
             reconnect,
@@ -116,6 +118,7 @@ impl AcquireArgs {
             .optional("--serial", serial.as_ref())
             .optional("--pipeline", pipeline.as_ref().map(value_name))
             .optional("--record-raw", record_raw.as_ref())
+            .optional("--colour-exposure-ms", shown(colour_exposure_ms))
             .optional("--index", shown(index))
             .option("--instance", instance)
             .flag("--reconnect", *reconnect)
@@ -200,6 +203,7 @@ mod tests {
             serial: Some("-011054343347".into()),
             pipeline: Some(PipelineArg::Pcs),
             record_raw: Some(PathBuf::from("match 1.pcsraw")),
+            colour_exposure_ms: Some(16.667),
             index: Some(3),
             instance: "run-2".into(),
             reconnect: true,

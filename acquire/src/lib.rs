@@ -237,6 +237,23 @@ pub enum NoiseArg {
     Off,
 }
 
+/// The longest colour exposure a Kinect v2 takes, in ms (libfreenect2's
+/// `setColorSemiAutoExposure` range; twice the frame interval at 30 fps).
+pub const MAX_COLOUR_EXPOSURE_MS: f32 = 66.0;
+
+/// Whether `ms` is a colour exposure a Kinect v2 takes; if not, what is
+/// wrong with it, for the caller to put after its option's name.
+pub fn check_colour_exposure_ms(ms: f32) -> Result<(), String> {
+    if ms > 0.0 && ms <= MAX_COLOUR_EXPOSURE_MS {
+        Ok(())
+    } else {
+        Err(format!(
+            "{ms}: must be over 0 and at most {MAX_COLOUR_EXPOSURE_MS} (the Kinect v2's longest \
+             integration time)"
+        ))
+    }
+}
+
 /// Options of the acquire stage (their command line: `cli.rs`).
 #[derive(Debug, PartialEq, clap::Args)]
 pub struct AcquireArgs {
@@ -345,6 +362,15 @@ pub struct AcquireArgs {
     /// the first free `STEM.N.EXT` from N = 2.
     #[arg(long, value_name = "FILE")]
     pub record_raw: Option<PathBuf>,
+    /// `--source kinect2`: fix the colour camera's exposure at MS
+    /// milliseconds (libfreenect2's flicker-free semi-automatic exposure:
+    /// the integration time a whole number of mains flicker periods up to
+    /// MS, the gain making up the rest), so that colours stay the same
+    /// through a match, instead of the camera's automatic exposure, which
+    /// also halves its frame rate in the dark. 0 < MS ≤ 66; at most 33.3
+    /// for 30 fps (default: automatic).
+    #[arg(long, value_name = "MS")]
+    pub colour_exposure_ms: Option<f32>,
     /// `--source kinect1`: the device's index in libfreenect's list
     /// (`pcs devices`; default 0, the first).
     #[arg(long, value_name = "N")]
@@ -428,6 +454,15 @@ impl AcquireArgs {
         given(self.serial.is_some(), "--serial", &["kinect2"])?;
         given(self.pipeline.is_some(), "--pipeline", &["kinect2"])?;
         given(self.record_raw.is_some(), "--record-raw", &["kinect2"])?;
+        given(
+            self.colour_exposure_ms.is_some(),
+            "--colour-exposure-ms",
+            &["kinect2"],
+        )?;
+        if let Some(ms) = self.colour_exposure_ms {
+            check_colour_exposure_ms(ms)
+                .map_err(|e| anyhow::anyhow!("--colour-exposure-ms {e}"))?;
+        }
         if let Some(path) = &self.record_raw
             && self.pipeline != Some(PipelineArg::Pcs)
         {
@@ -1020,6 +1055,14 @@ mod tests {
             no_pcs.contains("--record-raw m.pcsraw: needs --pipeline pcs"),
             "{no_pcs}"
         );
+        let exposure = ["--camera", "1", "--colour-exposure-ms", "16"];
+        assert!(e(&exposure).contains("--colour-exposure-ms: only with --source kinect2"));
+        for bad in ["0", "-5", "66.5", "NaN"] {
+            let given = format!("--colour-exposure-ms={bad}");
+            let out_of_range = e(&["--camera", "1", "--source", "kinect2", &given]);
+            let said = format!("--colour-exposure-ms {bad}: must be over 0 and at most 66");
+            assert!(out_of_range.contains(&said), "{out_of_range}");
+        }
         assert!(e(&["--camera", "1", "--source", "images"]).contains("needs --depth-dir"));
         let missing = e(&[
             "--camera",

@@ -95,6 +95,7 @@ unsafe extern "C" {
         serial: *const c_char,
         pipeline: c_int,
         max_depth_m: f32,
+        colour_exposure_ms: f32,
         err: *mut c_char,
         err_len: usize,
     ) -> *mut RawDevice;
@@ -333,11 +334,13 @@ pub struct Device {
 
 impl Device {
     /// Opens `serial` (`None`: the first device) on `pipeline`, depth up
-    /// to `max_depth_m`, and starts its streams.
+    /// to `max_depth_m`, and starts its streams; the colour camera's
+    /// exposure fixed at `colour_exposure_ms` if given, else automatic.
     pub fn open(
         serial: Option<&str>,
         pipeline: Pipeline,
         max_depth_m: f32,
+        colour_exposure_ms: Option<f32>,
     ) -> Result<Device, String> {
         let serial = serial
             .map(|s| CString::new(s).map_err(|_| format!("--serial {s:?}: contains a NUL byte")))
@@ -351,6 +354,7 @@ impl Device {
                 serial.as_ref().map_or(std::ptr::null(), |s| s.as_ptr()),
                 pipeline as c_int,
                 max_depth_m,
+                colour_exposure_ms.unwrap_or(0.0),
                 err.as_mut_ptr(),
                 err.len(),
             )
@@ -577,11 +581,11 @@ mod tests {
         if let Ok(devices) = list()
             && devices.is_empty()
         {
-            let e = Device::open(Some("000000000042"), Pipeline::Cpu, 8.0)
+            let e = Device::open(Some("000000000042"), Pipeline::Cpu, 8.0, None)
                 .err()
                 .expect("no device to open");
             assert!(e.contains("no Kinect v2 connected"), "{e}");
-            let e = Device::open(None, Pipeline::Pcs, 8.0)
+            let e = Device::open(None, Pipeline::Pcs, 8.0, Some(16.0))
                 .err()
                 .expect("no device to open");
             assert!(e.contains("no Kinect v2 connected"), "{e}");

@@ -1,6 +1,7 @@
 //! The Kinect v2 source (`--source kinect2 [--serial S] [--pipeline
-//! cpu|gl|cl|cuda|pcs] [--record-raw FILE]`): a device read through
-//! libfreenect2, behind the `kinect2` feature. Each frame is 512 × 424:
+//! cpu|gl|cl|cuda|pcs] [--record-raw FILE] [--colour-exposure-ms MS]`): a
+//! device read through libfreenect2, behind the `kinect2` feature, its
+//! colour exposure the camera's own or fixed. Each frame is 512 × 424:
 //! the undistorted depth in mm with the colour registered to it
 //! (`Registration::apply`), un-mirrored. On libfreenect2's pipelines
 //! (`cpu|gl|cl|cuda`) the library decodes and registers; on `--pipeline
@@ -19,8 +20,9 @@
 //! this module, the source on top of them. A device that stalls or is
 //! unplugged (no frame for [`STALL`]) or that libfreenect2 reports failing
 //! is `SourceError::Failed`, so acquire `--reconnect` reports the camera
-//! offline and reopens it. What it is not: no IR stream, LED or exposure
-//! settings; the geometry of depth is the transform stage's.
+//! offline and reopens it. What it is not: no IR stream or LED settings,
+//! and of the colour camera's only its exposure (fixed, or the camera's
+//! own); the geometry of depth is the transform stage's.
 
 #[cfg(feature = "kinect2")]
 mod colour_timing;
@@ -77,8 +79,13 @@ pub fn open(args: &AcquireArgs) -> anyhow::Result<Box<dyn Source>> {
             path,
             camera_id: args.camera,
         });
-        let source = device::Kinect2Source::open(args.serial.as_deref(), args.pipeline, record)
-            .map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
+        let source = device::Kinect2Source::open(
+            args.serial.as_deref(),
+            args.pipeline,
+            args.colour_exposure_ms,
+            record,
+        )
+        .map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
         Ok(Box::new(source))
     }
     #[cfg(not(feature = "kinect2"))]
@@ -188,6 +195,7 @@ mod device {
         pub fn open(
             serial: Option<&str>,
             pipeline: Option<PipelineArg>,
+            colour_exposure_ms: Option<f32>,
             record: Option<RecordRaw>,
         ) -> Result<Kinect2Source, String> {
             if record.is_some() && pipeline != Some(PipelineArg::Pcs) {
@@ -197,7 +205,7 @@ mod device {
             }
             let mut failures = Vec::new();
             for p in candidates(pipeline) {
-                match Kinect2Source::open_on(serial, p, record.as_ref()) {
+                match Kinect2Source::open_on(serial, p, colour_exposure_ms, record.as_ref()) {
                     Ok(source) => {
                         if !failures.is_empty() {
                             eprintln!(
@@ -221,10 +229,11 @@ mod device {
         fn open_on(
             serial: Option<&str>,
             pipeline: Pipeline,
+            colour_exposure_ms: Option<f32>,
             record: Option<&RecordRaw>,
         ) -> Result<Kinect2Source, (String, bool)> {
-            let device =
-                ffi::Device::open(serial, pipeline, MAX_DEPTH_M).map_err(|e| (e, false))?;
+            let device = ffi::Device::open(serial, pipeline, MAX_DEPTH_M, colour_exposure_ms)
+                .map_err(|e| (e, false))?;
             let (described, ir) = device.describe();
             let intrinsics =
                 convert::intrinsics(ir.fx, ir.fy, ir.cx, ir.cy).map_err(|e| (e, false))?;

@@ -16,7 +16,7 @@ use std::net::{Ipv4Addr, SocketAddrV4};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use pcs_acquire::{AcquireArgs, PipelineArg, SourceKind};
+use pcs_acquire::{AcquireArgs, PipelineArg, SourceKind, check_colour_exposure_ms};
 use pcs_client::CameraEndpoint;
 use pcs_filter::CropArgs;
 use pcs_publish::WireArgs;
@@ -84,6 +84,8 @@ pub enum Source {
         pipeline: Option<PipelineArg>,
         /// `record_raw`: acquire's `--record-raw` (needs `pipeline = "pcs"`).
         record_raw: Option<PathBuf>,
+        /// `colour_exposure_ms`: acquire's `--colour-exposure-ms`.
+        colour_exposure_ms: Option<f32>,
     },
     /// A Kinect v1 (`index` in libfreenect's list, default 0).
     Kinect1 {
@@ -138,11 +140,13 @@ impl Camera {
                 serial,
                 pipeline,
                 record_raw,
+                colour_exposure_ms,
             } => {
                 acquire.source = SourceKind::Kinect2;
                 acquire.serial = serial.clone();
                 acquire.pipeline = *pipeline;
                 acquire.record_raw = record_raw.clone();
+                acquire.colour_exposure_ms = *colour_exposure_ms;
             }
             Source::Kinect1 { index } => {
                 acquire.source = SourceKind::Kinect1;
@@ -313,6 +317,7 @@ struct CameraTable {
     serial: Option<String>,
     pipeline: Option<String>,
     record_raw: Option<PathBuf>,
+    colour_exposure_ms: Option<f32>,
     index: Option<u32>,
 }
 
@@ -423,6 +428,14 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
     only(t.serial.is_some(), "serial", &["kinect2"])?;
     only(t.pipeline.is_some(), "pipeline", &["kinect2"])?;
     only(t.record_raw.is_some(), "record_raw", &["kinect2"])?;
+    only(
+        t.colour_exposure_ms.is_some(),
+        "colour_exposure_ms",
+        &["kinect2"],
+    )?;
+    if let Some(ms) = t.colour_exposure_ms {
+        check_colour_exposure_ms(ms).map_err(|e| anyhow::anyhow!("colour_exposure_ms = {e}"))?;
+    }
     only(t.index.is_some(), "index", &["kinect1"])?;
     // Before the other keys: for a build without the device, how to get
     // one is the message that matters.
@@ -516,6 +529,7 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
                 serial: t.serial,
                 pipeline,
                 record_raw: t.record_raw.as_deref().map(resolve),
+                colour_exposure_ms: t.colour_exposure_ms,
             }
         }
         SourceKind::Kinect1 => Source::Kinect1 { index: t.index },
@@ -840,7 +854,8 @@ mod tests {
                 "{args:?}"
             );
             let text = "[[camera]]\nid = 1\nsource = \"kinect2\"\npipeline = \"pcs\"\n\
-                        record_raw = \"match.pcsraw\"\ncalibration = \"camera1.toml\"";
+                        record_raw = \"match.pcsraw\"\ncolour_exposure_ms = 16.7\n\
+                        calibration = \"camera1.toml\"";
             let d = parse(text, &sim_calibration_dir()).unwrap();
             let mut acquire = AcquireArgs::new(1, "x");
             d.cameras[0].apply_source(&mut acquire);
@@ -849,6 +864,7 @@ mod tests {
                 acquire.record_raw,
                 Some(sim_calibration_dir().join("match.pcsraw"))
             );
+            assert_eq!(acquire.colour_exposure_ms, Some(16.7));
             let e = error(
                 "[[camera]]\nid = 1\nsource = \"kinect2\"\nrecord_raw = \"m.pcsraw\"\n\
                  calibration = \"camera1.toml\"",
@@ -863,6 +879,23 @@ mod tests {
             e.contains("record_raw: only with source = \"kinect2\""),
             "{e}"
         );
+        let e = error("[[camera]]\nid = 1\nsource = \"sim\"\ncolour_exposure_ms = 16");
+        assert!(
+            e.contains("colour_exposure_ms: only with source = \"kinect2\""),
+            "{e}"
+        );
+        // Checked before whether the build has the device source.
+        for bad in ["0", "-4.5", "70"] {
+            let e = error(&format!(
+                "[[camera]]\nid = 1\nsource = \"kinect2\"\ncolour_exposure_ms = {bad}"
+            ));
+            assert!(
+                e.contains(&format!(
+                    "colour_exposure_ms = {bad}: must be over 0 and at most 66"
+                )),
+                "{e}"
+            );
+        }
     }
 
     /// A `replay` camera plays a raw Kinect v2 recording (`pcs record

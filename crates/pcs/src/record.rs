@@ -61,6 +61,10 @@ pub struct RecordArgs {
     /// With --raw: the Kinect v2's serial number (default: the first).
     #[arg(long, value_name = "S", requires = "raw")]
     pub serial: Option<String>,
+    /// With --raw: the colour camera's exposure fixed at MS ms, as the
+    /// camera's `colour_exposure_ms` in `pcs up` (default: automatic).
+    #[arg(long, value_name = "MS", requires = "raw")]
+    pub colour_exposure_ms: Option<f32>,
     /// pcsrec (pcs's own, docs/RECORDING.md) or mcap (foxglove.RawImage
     /// depth 16UC1 and colour rgb8, with the camera's calibration and pose).
     #[arg(long, value_enum, default_value_t = RecordFormat::Pcsrec)]
@@ -304,6 +308,7 @@ fn run_raw(args: &RecordArgs) -> anyhow::Result<()> {
     acquire.source = pcs_acquire::SourceKind::Kinect2;
     acquire.pipeline = Some(pcs_acquire::PipelineArg::Pcs);
     acquire.serial = args.serial.clone();
+    acquire.colour_exposure_ms = args.colour_exposure_ms;
     acquire.record_raw = Some(args.out.clone());
     acquire.frames = frames;
     pcs_acquire::run(&acquire)

@@ -559,6 +559,18 @@ fn every_bad_input_case_fails_with_its_documented_message() {
             ]),
         ),
         (
+            "kinect2-exposure-range",
+            args(&[
+                "acquire",
+                "--camera",
+                "1",
+                "--source",
+                "kinect2",
+                "--colour-exposure-ms",
+                "70",
+            ]),
+        ),
+        (
             "raw-truncated",
             replay(&f.write("raw-truncated.pcsraw", &raw_two[..raw_two.len() - 10])),
         ),
