@@ -939,6 +939,17 @@ mod path_tests {
     use crate::ColourScale;
     use crate::synthetic::{synthetic_camera_params, synthetic_colour_bgrx, synthetic_depth_mm};
 
+    /// `depth_mm` undistorted through the distortion map directly (0 where
+    /// a pixel maps outside the image), the rows' and the general path's
+    /// common input.
+    fn undistorted_by_map(registration: &Registration, depth_mm: &[f32]) -> Vec<f32> {
+        registration
+            .distort
+            .iter()
+            .map(|&d| if d < 0 { 0.0 } else { depth_mm[d as usize] })
+            .collect()
+    }
+
     /// The row-by-row path takes a real camera's frames and gives what the
     /// general path (libfreenect2's whole-image filter map) gives.
     #[test]
@@ -947,11 +958,7 @@ mod path_tests {
             let (ir, params) = synthetic_camera_params(seed);
             let registration = Registration::new(&ir, &params);
             let image = ColourImage::from_bgrx(synthetic_colour_bgrx(seed)).unwrap();
-            let depth = synthetic_depth_mm(seed);
-            let mut undistorted = vec![0.0; PIXELS];
-            for (u, &d) in undistorted.iter_mut().zip(&registration.distort) {
-                *u = if d < 0 { 0.0 } else { depth[d as usize] };
-            }
+            let undistorted = undistorted_by_map(&registration, &synthetic_depth_mm(seed));
             let mut rows = vec![[0u8; 4]; PIXELS];
             let mut general = vec![[0u8; 4]; PIXELS];
             let mut scratch = Scratch::default();
@@ -974,11 +981,7 @@ mod path_tests {
         .expect("fixture");
         let (ir, params) = synthetic_camera_params(4);
         let registration = Registration::new(&ir, &params);
-        let depth = synthetic_depth_mm(4);
-        let mut undistorted = vec![0.0; PIXELS];
-        for (u, &d) in undistorted.iter_mut().zip(&registration.distort) {
-            *u = if d < 0 { 0.0 } else { depth[d as usize] };
-        }
+        let undistorted = undistorted_by_map(&registration, &synthetic_depth_mm(4));
         let mut scratch = Scratch::default();
         for scale in [ColourScale::Full, ColourScale::Half, ColourScale::Quarter] {
             let mut decoder = crate::ColourDecoder::with_scale(scale);
