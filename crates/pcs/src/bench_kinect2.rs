@@ -28,6 +28,7 @@ use pcs_metrics::{Percentiles, TimeUnit, latency_histogram};
 use serde::Serialize;
 
 use crate::bench::BenchArgs;
+use crate::record::KINECT2_FPS;
 
 /// Seeds of the packets (and camera parameters) decoded in turn.
 const SEEDS: [u64; 3] = [1, 2, 3];
@@ -37,7 +38,7 @@ const SEEDS: [u64; 3] = [1, 2, 3];
 const COLOUR_JPEG: &[u8] = include_bytes!("../../kinect2-decode/tests/fixtures/colour-scene.jpg");
 
 /// A Kinect v2's frame interval.
-const FRAME_INTERVAL_30_FPS_MS: f64 = 1000.0 / 30.0;
+const FRAME_INTERVAL_MS: f64 = 1000.0 / KINECT2_FPS;
 
 #[derive(Serialize)]
 struct Kinect2DecodeReport {
@@ -236,11 +237,11 @@ fn print(args: &BenchArgs, report: &Kinect2DecodeReport) {
         let _ = writeln!(
             stdout,
             "whole frame (depth, colour, registration): p50 {:.2} ms  p99 {:.2} ms, {:.0} % of \
-             the {:.1} ms between frames at 30 fps",
+             the {:.1} ms between frames at {KINECT2_FPS} fps",
             f.p50,
             f.p99,
-            100.0 * f.p50 / FRAME_INTERVAL_30_FPS_MS,
-            FRAME_INTERVAL_30_FPS_MS
+            100.0 * f.p50 / FRAME_INTERVAL_MS,
+            FRAME_INTERVAL_MS
         );
         match &report.libfreenect2_cpu_ms {
             Some(l) => {

@@ -275,8 +275,9 @@ pub fn run(args: RecordArgs) -> anyhow::Result<()> {
     result
 }
 
-/// The Kinect v2's frame rate, to turn `--seconds` into frames for `--raw`.
-const KINECT2_FPS: f64 = 30.0;
+/// The Kinect v2's frame rate, to turn `--seconds` into frames for `--raw`
+/// (and `bench --kinect2-decode`'s frame interval).
+pub(crate) const KINECT2_FPS: f64 = 30.0;
 
 /// `pcs record --raw`: the camera's acquire stage on the pcs pipeline
 /// with `--record-raw`. Raw packets exist only in the process that holds
