@@ -51,6 +51,24 @@ mod kinect2 {
             build
                 .include(std::path::Path::new(&src).join("include/internal"))
                 .define("PCS_K2_INTERNAL_HEADERS", None);
+            // The bench also calls TurboJPEG (libfreenect2's colour
+            // library) directly, for its scaled decodes.
+            match pkg_config::probe_library("libturbojpeg") {
+                Ok(turbo) => {
+                    for path in &turbo.include_paths {
+                        build.include(path);
+                    }
+                }
+                Err(e) => {
+                    eprintln!(
+                        "error: with LIBFREENECT2_SRC set, the `kinect2` feature also needs \
+                         TurboJPEG's headers and pkg-config file (`libturbojpeg0-dev` on \
+                         Debian), as libfreenect2's colour processor does, and they were not \
+                         found.\npkg-config said: {e}"
+                    );
+                    std::process::exit(1);
+                }
+            }
         }
         for path in &library.include_paths {
             build.include(path);

@@ -1,7 +1,9 @@
 // libfreenect2's colour path on a JPEG and depth pcs hands it, for `pcs
 // bench --kinect2-decode`: its TurboJPEG colour processor (the one its CPU
 // pipeline uses) and Registration::apply, timed against pcs's own colour
-// decoder and registration (pcs-kinect2-decode) in the same run. Built by
+// decoder and registration (pcs-kinect2-decode) in the same run; and
+// TurboJPEG itself decoding the same JPEG at a DCT-scaled size (the sizes
+// pcs decodes at), which libfreenect2 never asks for. Built by
 // acquire's build.rs with the `kinect2` feature; its Rust side is
 // src/kinect2/colour_timing.rs.
 //
@@ -29,6 +31,8 @@ int64_t pcs_k2_colour_timing_decode(pcs_k2_colour_timing *t, const uint8_t *jpeg
                                     char *err, size_t err_len);
 int64_t pcs_k2_colour_timing_register(pcs_k2_colour_timing *t, const float *depth_mm, char *err,
                                       size_t err_len);
+int64_t pcs_k2_colour_timing_turbojpeg(pcs_k2_colour_timing *t, const uint8_t *jpeg, size_t len,
+                                       int width, int height, char *err, size_t err_len);
 void pcs_k2_colour_timing_free(pcs_k2_colour_timing *t);
 }
 
@@ -40,11 +44,13 @@ void pcs_k2_colour_timing_free(pcs_k2_colour_timing *t);
 #include <libfreenect2/registration.h>
 // From $LIBFREENECT2_SRC/include/internal.
 #include <libfreenect2/rgb_packet_processor.h>
+#include <turbojpeg.h>
 
 #include <algorithm>
 #include <chrono>
 #include <exception>
 #include <memory>
+#include <vector>
 
 namespace {
 // Keeps a pointer to the last colour frame; the processor keeps the frame
@@ -66,6 +72,15 @@ struct pcs_k2_colour_timing {
     libfreenect2::Frame depth{512, 424, 4};
     libfreenect2::Frame undistorted{512, 424, 4};
     libfreenect2::Frame registered{512, 424, 4};
+    // TurboJPEG called directly, for the scaled decodes.
+    tjhandle turbo = nullptr;
+    std::vector<unsigned char> scaled = std::vector<unsigned char>(1920 * 1080 * 4);
+    pcs_k2_colour_timing() = default;
+    pcs_k2_colour_timing(const pcs_k2_colour_timing &) = delete;
+    pcs_k2_colour_timing &operator=(const pcs_k2_colour_timing &) = delete;
+    ~pcs_k2_colour_timing() {
+        if (turbo != nullptr) tjDestroy(turbo);
+    }
 };
 
 // `ir`: fx, fy, cx, cy, k1, k2, k3, p1, p2; `colour`: the 26 fields of
@@ -87,6 +102,12 @@ pcs_k2_colour_timing *pcs_k2_colour_timing_new(const float *ir, const float *col
         for (int n = 0; n < 26; n++) *fields[n] = colour[n];
         t->registration.reset(new libfreenect2::Registration(i, c));
         t->pipeline.getRgbPacketProcessor()->setFrameListener(&t->last);
+        t->turbo = tjInitDecompress();
+        if (t->turbo == nullptr) {
+            put_colour_error(err, err_len,
+                             std::string("TurboJPEG: tjInitDecompress: ") + tjGetErrorStr());
+            return nullptr;
+        }
         return t.release();
     } catch (const std::exception &e) {
         put_colour_error(err, err_len, std::string("libfreenect2 colour path: ") + e.what());
@@ -130,6 +151,28 @@ int64_t pcs_k2_colour_timing_register(pcs_k2_colour_timing *t, const float *dept
     return int64_t(std::chrono::duration_cast<std::chrono::nanoseconds>(took).count());
 }
 
+// Flags 0 and BGRX, as libfreenect2's colour processor calls it; TurboJPEG
+// picks the DCT scaling factor that gives `width` × `height` (1/2: 960 ×
+// 540, 1/4: 480 × 270).
+int64_t pcs_k2_colour_timing_turbojpeg(pcs_k2_colour_timing *t, const uint8_t *jpeg, size_t len,
+                                       int width, int height, char *err, size_t err_len) {
+    if (width <= 0 || height <= 0 || width > 1920 || height > 1080) {
+        put_colour_error(err, err_len,
+                         "TurboJPEG scaled decode: " + std::to_string(width) + " x " +
+                             std::to_string(height) + " is not within 1920 x 1080");
+        return -1;
+    }
+    const auto start = std::chrono::steady_clock::now();
+    const int failed = tjDecompress2(t->turbo, jpeg, static_cast<unsigned long>(len),
+                                     t->scaled.data(), width, 0, height, TJPF_BGRX, 0);
+    const auto took = std::chrono::steady_clock::now() - start;
+    if (failed != 0) {
+        put_colour_error(err, err_len, std::string("TurboJPEG: tjDecompress2: ") + tjGetErrorStr());
+        return -1;
+    }
+    return int64_t(std::chrono::duration_cast<std::chrono::nanoseconds>(took).count());
+}
+
 void pcs_k2_colour_timing_free(pcs_k2_colour_timing *t) { delete t; }
 
 #else
@@ -155,6 +198,12 @@ int64_t pcs_k2_colour_timing_decode(pcs_k2_colour_timing *, const uint8_t *, siz
 
 int64_t pcs_k2_colour_timing_register(pcs_k2_colour_timing *, const float *, char *err,
                                       size_t err_len) {
+    put_colour_error(err, err_len, COLOUR_NOT_BUILT);
+    return -1;
+}
+
+int64_t pcs_k2_colour_timing_turbojpeg(pcs_k2_colour_timing *, const uint8_t *, size_t, int, int,
+                                       char *err, size_t err_len) {
     put_colour_error(err, err_len, COLOUR_NOT_BUILT);
     return -1;
 }

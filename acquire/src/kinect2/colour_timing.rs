@@ -1,7 +1,7 @@
 //! libfreenect2's colour path (its TurboJPEG colour processor and
-//! `Registration::apply`) on a JPEG and depth pcs hands it, to time pcs's
-//! own colour decoder and registration against (`pcs bench
-//! --kinect2-decode`). The C++ side is `kinect2-shim/colour_timing.cpp`;
+//! `Registration::apply`) on a JPEG and depth pcs hands it, and TurboJPEG
+//! itself at the DCT-scaled sizes pcs decodes at, to time pcs's own colour
+//! decoder and registration against (`pcs bench --kinect2-decode`). The C++ side is `kinect2-shim/colour_timing.cpp`;
 //! the only `unsafe` here is calling it, each block with its `// SAFETY:`.
 
 #![allow(unsafe_code)]
@@ -36,6 +36,15 @@ unsafe extern "C" {
     fn pcs_k2_colour_timing_register(
         t: *mut RawColourTiming,
         depth_mm: *const f32,
+        err: *mut c_char,
+        err_len: usize,
+    ) -> i64;
+    fn pcs_k2_colour_timing_turbojpeg(
+        t: *mut RawColourTiming,
+        jpeg: *const u8,
+        len: usize,
+        width: i32,
+        height: i32,
         err: *mut c_char,
         err_len: usize,
     ) -> i64;
@@ -93,6 +102,33 @@ impl ColourTiming {
         // the shim copies (checked above); `err` is ERROR_CAPACITY bytes.
         let ns = unsafe {
             pcs_k2_colour_timing_register(self.raw, depth_mm.as_ptr(), err.as_mut_ptr(), err.len())
+        };
+        u64::try_from(ns).map_err(|_| text(&err))
+    }
+
+    /// Decodes one colour JPEG with TurboJPEG straight to `width` ×
+    /// `height` BGRX (a DCT-scaled size of the 1920 × 1080 JPEG: 960 × 540
+    /// or 480 × 270; flags as libfreenect2's); the ns it took.
+    pub fn turbojpeg_scaled_ns(
+        &mut self,
+        jpeg: &[u8],
+        width: u16,
+        height: u16,
+    ) -> Result<u64, String> {
+        let mut err = [0 as c_char; ERROR_CAPACITY];
+        // SAFETY: `self.raw` is live; `jpeg` is read only, `len` bytes; the
+        // shim checks the size against its 1920 × 1080 BGRX buffer; `err`
+        // is ERROR_CAPACITY bytes.
+        let ns = unsafe {
+            pcs_k2_colour_timing_turbojpeg(
+                self.raw,
+                jpeg.as_ptr(),
+                jpeg.len(),
+                i32::from(width),
+                i32::from(height),
+                err.as_mut_ptr(),
+                err.len(),
+            )
         };
         u64::try_from(ns).map_err(|_| text(&err))
     }

@@ -11,7 +11,9 @@
 //! scene of 488 kB, as the Kinect v2 sends) and registers it to the
 //! frame's decoded depth with seeded camera parameters; with `kinect2`,
 //! libfreenect2's TurboJPEG colour processor and `Registration::apply` do
-//! the same on the same inputs.
+//! the same on the same inputs, and TurboJPEG also decodes the JPEG at the
+//! half and quarter sizes pcs can decode at (which libfreenect2 never
+//! asks for), for a like-for-like colour figure.
 
 use std::io::Write;
 use std::time::{Duration, Instant};
@@ -67,6 +69,14 @@ struct Kinect2DecodeReport {
     /// libfreenect2's `Registration::apply` on the same colour and depth.
     #[serde(skip_serializing_if = "Option::is_none")]
     libfreenect2_registration_ms: Option<Percentiles>,
+    /// TurboJPEG decoding the same JPEG to 960 × 540 BGRX (1/2 DCT
+    /// scale, pcs's default size), per frame (only when built with
+    /// `kinect2`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    turbojpeg_half_ms: Option<Percentiles>,
+    /// TurboJPEG decoding it to 480 × 270 BGRX (1/4 DCT scale).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    turbojpeg_quarter_ms: Option<Percentiles>,
     cores: Option<usize>,
     seconds: f64,
     max_depth_mm: f32,
@@ -166,11 +176,7 @@ fn measure(args: &BenchArgs) -> anyhow::Result<Kinect2DecodeReport> {
             Some((p, n)) => (Some(p), Some(n)),
             None => (None, None),
         };
-    let (libfreenect2_colour_ms, libfreenect2_registration_ms) =
-        match libfreenect2_colour(&inputs, &out.depth_mm, warmup, measured)? {
-            Some((c, r)) => (Some(c), Some(r)),
-            None => (None, None),
-        };
+    let theirs = libfreenect2_colour(&inputs, &out.depth_mm, warmup, measured)?;
     Ok(Kinect2DecodeReport {
         depth_ms: ms(&depth_h),
         colour_ms: ms(&colour_h),
@@ -180,8 +186,10 @@ fn measure(args: &BenchArgs) -> anyhow::Result<Kinect2DecodeReport> {
         colour_jpeg_bytes: COLOUR_JPEG.len(),
         libfreenect2_cpu_ms,
         libfreenect2_frames,
-        libfreenect2_colour_ms,
-        libfreenect2_registration_ms,
+        libfreenect2_colour_ms: theirs.as_ref().map(|t| t.colour),
+        libfreenect2_registration_ms: theirs.as_ref().map(|t| t.registration),
+        turbojpeg_half_ms: theirs.as_ref().map(|t| t.turbojpeg_half),
+        turbojpeg_quarter_ms: theirs.as_ref().map(|t| t.turbojpeg_quarter),
         cores: args.cores,
         seconds: args.seconds,
         max_depth_mm: config.max_depth_mm,
@@ -231,6 +239,16 @@ fn print(args: &BenchArgs, report: &Kinect2DecodeReport) {
                 lr.p50,
                 lr.p99,
                 (lc.p50 + lr.p50) / (c.p50 + r.p50).max(1e-9)
+            );
+        }
+        if let (Some(h), Some(q)) = (&report.turbojpeg_half_ms, &report.turbojpeg_quarter_ms) {
+            let _ = writeln!(
+                stdout,
+                "TurboJPEG scaled decode, same JPEG: half size p50 {:.2} ms ({:.1}× pcs's), \
+                 quarter size p50 {:.2} ms",
+                h.p50,
+                h.p50 / c.p50.max(1e-9),
+                q.p50
             );
         }
         let f = &report.frame_ms;
@@ -328,14 +346,15 @@ fn libfreenect2_cpu(
 
 /// libfreenect2's colour processor (TurboJPEG) on the same JPEG and its
 /// `Registration::apply` of it to `depth_mm` with each input's camera
-/// parameters, per frame; None when this binary has no libfreenect2.
+/// parameters, and TurboJPEG's scaled decodes, per frame; None when this
+/// binary has no libfreenect2.
 #[cfg(feature = "kinect2")]
 fn libfreenect2_colour(
     inputs: &[Input],
     depth_mm: &[f32],
     warmup: Duration,
     measured: Duration,
-) -> anyhow::Result<Option<(Percentiles, Percentiles)>> {
+) -> anyhow::Result<Option<TheirColour>> {
     use pcs_acquire::kinect2::ColourTiming;
     let timers = inputs
         .iter()
@@ -362,8 +381,8 @@ fn libfreenect2_colour(
             return Ok(None);
         }
     };
-    let [mut colour_h, mut registration_h] =
-        [(); 2].map(|_| latency_histogram(TimeUnit::Nanoseconds));
+    let [mut colour_h, mut registration_h, mut half_h, mut quarter_h] =
+        [(); 4].map(|_| latency_histogram(TimeUnit::Nanoseconds));
     let mut processed = 0usize;
     let start = Instant::now();
     while start.elapsed() < warmup + measured {
@@ -375,15 +394,28 @@ fn libfreenect2_colour(
         let registration_ns = timers[n]
             .register_ns(depth_mm)
             .map_err(anyhow::Error::msg)?;
+        let half_ns = timers[n]
+            .turbojpeg_scaled_ns(COLOUR_JPEG, 960, 540)
+            .map_err(anyhow::Error::msg)?;
+        let quarter_ns = timers[n]
+            .turbojpeg_scaled_ns(COLOUR_JPEG, 480, 270)
+            .map_err(anyhow::Error::msg)?;
         if start.elapsed() > warmup {
             let _ = colour_h.record(colour_ns);
             let _ = registration_h.record(registration_ns);
+            let _ = half_h.record(half_ns);
+            let _ = quarter_h.record(quarter_ns);
         }
     }
     let ms = |h: &hdrhistogram::Histogram<u64>| {
         Percentiles::of(h, TimeUnit::Nanoseconds, TimeUnit::Milliseconds)
     };
-    Ok(Some((ms(&colour_h), ms(&registration_h))))
+    Ok(Some(TheirColour {
+        colour: ms(&colour_h),
+        registration: ms(&registration_h),
+        turbojpeg_half: ms(&half_h),
+        turbojpeg_quarter: ms(&quarter_h),
+    }))
 }
 
 #[cfg(not(feature = "kinect2"))]
@@ -392,8 +424,16 @@ fn libfreenect2_colour(
     _: &[f32],
     _: Duration,
     _: Duration,
-) -> anyhow::Result<Option<(Percentiles, Percentiles)>> {
+) -> anyhow::Result<Option<TheirColour>> {
     Ok(None)
+}
+
+/// libfreenect2's colour path and TurboJPEG's scaled decodes, per frame.
+struct TheirColour {
+    colour: Percentiles,
+    registration: Percentiles,
+    turbojpeg_half: Percentiles,
+    turbojpeg_quarter: Percentiles,
 }
 
 #[cfg(test)]
@@ -446,7 +486,9 @@ mod tests {
         assert!(f.max <= (d.max + c.max + r.max) * 1.01, "{f:?}");
         if !cfg!(feature = "kinect2") {
             assert!(
-                !keys.iter().any(|k| k.starts_with("libfreenect2")),
+                !keys
+                    .iter()
+                    .any(|k| k.starts_with("libfreenect2") || k.starts_with("turbojpeg")),
                 "{keys:?}"
             );
         }
