@@ -42,6 +42,7 @@ impl AcquireArgs {
             pipeline: None,
             record_raw: None,
             colour_exposure_ms: None,
+            decode_threads: 1,
             index: None,
             instance: instance.to_owned(),
             reconnect: false,
@@ -84,6 +85,7 @@ impl AcquireArgs {
             pipeline,
             record_raw,
             colour_exposure_ms,
+            decode_threads,
             index,
             instance,
             reconnect,
@@ -119,6 +121,10 @@ impl AcquireArgs {
             .optional("--pipeline", pipeline.as_ref().map(value_name))
             .optional("--record-raw", record_raw.as_ref())
             .optional("--colour-exposure-ms", shown(colour_exposure_ms))
+            .optional(
+                "--decode-threads",
+                (*decode_threads != 1).then(|| decode_threads.to_string()),
+            )
             .optional("--index", shown(index))
             .option("--instance", instance)
             .flag("--reconnect", *reconnect)
@@ -204,6 +210,7 @@ mod tests {
             pipeline: Some(PipelineArg::Pcs),
             record_raw: Some(PathBuf::from("match 1.pcsraw")),
             colour_exposure_ms: Some(16.667),
+            decode_threads: 2,
             index: Some(3),
             instance: "run-2".into(),
             reconnect: true,

@@ -371,6 +371,15 @@ pub struct AcquireArgs {
     /// for 30 fps (default: automatic).
     #[arg(long, value_name = "MS")]
     pub colour_exposure_ms: Option<f32>,
+    /// `--source kinect2 --pipeline pcs`, or `--source replay` of a raw
+    /// Kinect v2 recording: decode each frame on N threads, 1 or 2. With
+    /// 2 (a field PC with a second core free) the colour JPEG decodes
+    /// beside the depth, which is itself split over two threads; a frame
+    /// then waits for about the depth's half and the registration
+    /// (`pcs bench --kinect2-decode --decode-threads 2` measures it).
+    #[arg(long, value_name = "N", default_value_t = 1,
+          value_parser = clap::value_parser!(u32).range(1..=2))]
+    pub decode_threads: u32,
     /// `--source kinect1`: the device's index in libfreenect's list
     /// (`pcs devices`; default 0, the first).
     #[arg(long, value_name = "N")]
@@ -410,6 +419,12 @@ impl AcquireArgs {
         } else {
             config
         })
+    }
+
+    /// `--decode-threads` as the Kinect v2 decoders take it (checked to be
+    /// 1 or 2 by clap; anything else reads as 1).
+    pub fn kinect2_decode_threads(&self) -> pcs_kinect2_decode::DecodeThreads {
+        pcs_kinect2_decode::DecodeThreads::from_count(self.decode_threads).unwrap_or_default()
     }
 
     /// Checks that only the chosen source's options are given.
@@ -463,6 +478,21 @@ impl AcquireArgs {
             check_colour_exposure_ms(ms)
                 .map_err(|e| anyhow::anyhow!("--colour-exposure-ms {e}"))?;
         }
+        given(
+            self.decode_threads != 1,
+            "--decode-threads",
+            &["kinect2", "replay"],
+        )?;
+        if self.source == SourceKind::Kinect2
+            && self.decode_threads != 1
+            && self.pipeline != Some(PipelineArg::Pcs)
+        {
+            anyhow::bail!(
+                "--decode-threads {}: needs --pipeline pcs (libfreenect2's own pipelines \
+                 decode on their own threads)",
+                self.decode_threads
+            );
+        }
         if let Some(path) = &self.record_raw
             && self.pipeline != Some(PipelineArg::Pcs)
         {
@@ -494,7 +524,13 @@ impl AcquireArgs {
                 let path = self.recording.as_deref().ok_or_else(|| {
                     anyhow::anyhow!("--source replay: needs --recording FILE (made by pcs record)")
                 })?;
-                replay::open(path, self.looping, calibration.as_ref(), "--calibration")
+                replay::open(
+                    path,
+                    self.looping,
+                    calibration.as_ref(),
+                    "--calibration",
+                    self.kinect2_decode_threads(),
+                )
             }
             SourceKind::Images => {
                 if !(self.depth_scale.is_finite() && self.depth_scale > 0.0) {

@@ -18,6 +18,7 @@ use std::time::Duration;
 
 use pcs_formats::kinect2_raw::{RawFrame, RawRecordingError, RawRecordingReader};
 use pcs_geometry::{CalibrationFile, Intrinsics, Rgb8};
+use pcs_kinect2_decode::DecodeThreads;
 
 use crate::kinect2::convert::{DeviceClock, HEIGHT, WIDTH};
 use crate::kinect2::raw::RawDecoder;
@@ -51,9 +52,10 @@ impl RawReplaySource {
         looping: bool,
         calibration: Option<&CalibrationFile>,
         calibration_option: &str,
+        decode_threads: DecodeThreads,
     ) -> anyhow::Result<RawReplaySource> {
         let mut peek = RawRecordingReader::open(path)?;
-        let decoder = RawDecoder::new(peek.header())
+        let decoder = RawDecoder::new(peek.header(), decode_threads)
             .map_err(|e| anyhow::anyhow!("--recording {}: {e}", path.display()))?;
         let intrinsics = match calibration {
             Some(c) => {
@@ -202,8 +204,10 @@ pub(crate) mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("three.pcsraw");
         write_recording(&path, 3);
-        let mut source = crate::replay::open(&path, false, None, "--calibration").unwrap();
-        let decoder = RawDecoder::new(&synthetic_camera(2, 5)).unwrap();
+        // Played on two threads, checked against one: the same frames.
+        let mut source =
+            crate::replay::open(&path, false, None, "--calibration", DecodeThreads::Two).unwrap();
+        let decoder = RawDecoder::new(&synthetic_camera(2, 5), DecodeThreads::One).unwrap();
         assert_eq!(source.intrinsics(), decoder.intrinsics());
         let interval = source.frame_interval().unwrap();
         assert!(
@@ -211,7 +215,7 @@ pub(crate) mod tests {
             "{interval:?}"
         );
 
-        let mut reference = RawDecoder::new(&synthetic_camera(2, 5)).unwrap();
+        let mut reference = RawDecoder::new(&synthetic_camera(2, 5), DecodeThreads::One).unwrap();
         let tables = synthetic_tables(5);
         let (mut depth, mut colour) = (vec![0u16; PIXELS], vec![Rgb8::new(0, 0, 0); PIXELS]);
         let (mut want_depth, mut want_colour) = (depth.clone(), colour.clone());
@@ -251,7 +255,8 @@ pub(crate) mod tests {
         let bytes = std::fs::read(&path).unwrap();
         let cut = dir.join("cut.pcsraw");
         std::fs::write(&cut, &bytes[..bytes.len() - 100]).unwrap();
-        let mut source = crate::replay::open(&cut, true, None, "--calibration").unwrap();
+        let mut source =
+            crate::replay::open(&cut, true, None, "--calibration", DecodeThreads::One).unwrap();
         for i in 0..2 {
             source.read_frame(i, &mut depth, &mut colour).unwrap();
         }

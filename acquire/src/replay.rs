@@ -8,6 +8,7 @@
 //! take frames with `--fps 0`; once, or looped with `--loop`. Not for:
 //! seeking, or slowing down / speeding up beyond `--fps`.
 
+use pcs_kinect2_decode::DecodeThreads;
 use std::fs::File;
 use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
@@ -46,12 +47,14 @@ pub(crate) fn pace_of(capture_times_ns: &[u64]) -> Duration {
 
 /// The replay source of `path`: a raw Kinect v2 recording
 /// ([`crate::raw_replay`], decoded as it plays) when the file starts with
-/// that format's magic, else a pcs recording ([`ReplaySource`]).
+/// that format's magic, decoded on `decode_threads`, else a pcs recording
+/// ([`ReplaySource`], which refuses two threads: it decodes nothing).
 pub fn open(
     path: &Path,
     looping: bool,
     calibration: Option<&CalibrationFile>,
     calibration_option: &str,
+    decode_threads: DecodeThreads,
 ) -> anyhow::Result<Box<dyn Source>> {
     let mut start = Vec::new();
     // A file too short or unreadable here is left for the reader to name.
@@ -62,7 +65,16 @@ pub fn open(
             looping,
             calibration,
             calibration_option,
+            decode_threads,
         )?));
+    }
+    if decode_threads != DecodeThreads::One {
+        anyhow::bail!(
+            "--decode-threads {}: only for a raw Kinect v2 recording, and --recording {} is \
+             not one (a pcs recording's frames are already decoded)",
+            decode_threads.count(),
+            path.display()
+        );
     }
     let replay = ReplaySource::open(path, looping, calibration, calibration_option);
     if !start.starts_with(&pcs_formats::recording::FILE_MAGIC) {

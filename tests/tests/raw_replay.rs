@@ -2,9 +2,10 @@
 //! transform, filter and publish processes to a loopback client: a small
 //! recording of synthetic packets (`pcs_kinect2_decode::synthetic`) and
 //! the fixture colour JPEG, written with the raw format's writer, played
-//! by `pcs acquire --source replay`; every frame received holds exactly
-//! the points the in-process pipeline computes from what the decoder
-//! gives for that frame's packet, with the recorded sequence numbers.
+//! by `pcs acquire --source replay --decode-threads 2`; every frame
+//! received holds exactly the points the in-process pipeline computes from
+//! what the one-thread decoder gives for that frame's packet, with the
+//! recorded sequence numbers.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -15,6 +16,7 @@ use pcs_client::{Client, ClientConfig};
 use pcs_formats::kinect2_raw::{RawFrameInfo, RawRecordingWriter};
 use pcs_frame::DepthFrame;
 use pcs_geometry::{CalibrationFile, CameraPose, CropBox};
+use pcs_kinect2_decode::DecodeThreads;
 use pcs_kinect2_decode::synthetic::{synthetic_packet, synthetic_tables};
 use pcs_tests::{
     PcsProcess, StageChild, assert_points_match, default_filter, reference_points_of,
@@ -80,7 +82,7 @@ fn a_raw_recording_replays_through_the_decoder_to_the_client() {
 
     // The pose: 3 m above the field centre looking straight down, so the
     // synthetic scene's 1–3 m readings land on the field above the floor.
-    let decoder = RawDecoder::new(&camera).expect("decoder");
+    let decoder = RawDecoder::new(&camera, DecodeThreads::One).expect("decoder");
     let down = Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
     let pose = CameraPose {
         field_from_camera: Isometry3::from_parts(
@@ -97,7 +99,7 @@ fn a_raw_recording_replays_through_the_decoder_to_the_client() {
     // What the pipeline must send for each frame: the decoder's frame
     // through the in-process transform, filter and packing.
     let crop = CropBox::default();
-    let mut reference = RawDecoder::new(&camera).expect("decoder");
+    let mut reference = RawDecoder::new(&camera, DecodeThreads::One).expect("decoder");
     let expected: Vec<_> = (0..FRAMES)
         .map(|i| {
             let mut frame: Box<DepthFrame> = DepthFrame::boxed_zeroed();
@@ -144,6 +146,7 @@ fn a_raw_recording_replays_through_the_decoder_to_the_client() {
     let transform = stage(&["transform", "--calibration", &cal]);
     std::thread::sleep(Duration::from_millis(500));
     let file_s = file.to_string_lossy().into_owned();
+    // Decoded on two threads, checked against the one-thread reference.
     let mut replay = PcsProcess::spawn(&args(&[
         "acquire",
         "--camera",
@@ -156,6 +159,8 @@ fn a_raw_recording_replays_through_the_decoder_to_the_client() {
         &file_s,
         "--fps",
         "0",
+        "--decode-threads",
+        "2",
     ]));
 
     let mut received: Vec<pcs_client::CameraFrame> = Vec::new();
@@ -221,7 +226,7 @@ fn export_decodes_a_raw_recordings_frame_to_the_decoders_cloud() {
     assert!(status.success(), "pcs export exited with {status}");
     let ours = pcs_formats::pcd::read(&out).unwrap();
 
-    let mut decoder = RawDecoder::new(&camera).expect("decoder");
+    let mut decoder = RawDecoder::new(&camera, DecodeThreads::One).expect("decoder");
     let mut depth = vec![0u16; 512 * 424];
     let mut colour = vec![pcs_geometry::Rgb8::default(); 512 * 424];
     decoder

@@ -84,6 +84,7 @@ pub fn open(args: &AcquireArgs) -> anyhow::Result<Box<dyn Source>> {
             args.pipeline,
             args.colour_exposure_ms,
             record,
+            args.kinect2_decode_threads(),
         )
         .map_err(|e| anyhow::anyhow!("{what}: {e}"))?;
         Ok(Box::new(source))
@@ -118,6 +119,7 @@ mod device {
     use pcs_geometry::{Intrinsics, Rgb8};
 
     use pcs_formats::kinect2_raw::{RawFrameInfo, RawHeader};
+    use pcs_kinect2_decode::DecodeThreads;
 
     use super::convert::{self, DeviceClock, PIXELS};
     use super::ffi::{self, Pipeline};
@@ -197,15 +199,25 @@ mod device {
             pipeline: Option<PipelineArg>,
             colour_exposure_ms: Option<f32>,
             record: Option<RecordRaw>,
+            decode_threads: DecodeThreads,
         ) -> Result<Kinect2Source, String> {
             if record.is_some() && pipeline != Some(PipelineArg::Pcs) {
                 return Err(
                     "--record-raw: needs --pipeline pcs (only it hands out the raw packets)".into(),
                 );
             }
+            if decode_threads != DecodeThreads::One && pipeline != Some(PipelineArg::Pcs) {
+                return Err("--decode-threads 2: needs --pipeline pcs".into());
+            }
             let mut failures = Vec::new();
             for p in candidates(pipeline) {
-                match Kinect2Source::open_on(serial, p, colour_exposure_ms, record.as_ref()) {
+                match Kinect2Source::open_on(
+                    serial,
+                    p,
+                    colour_exposure_ms,
+                    record.as_ref(),
+                    decode_threads,
+                ) {
                     Ok(source) => {
                         if !failures.is_empty() {
                             eprintln!(
@@ -231,6 +243,7 @@ mod device {
             pipeline: Pipeline,
             colour_exposure_ms: Option<f32>,
             record: Option<&RecordRaw>,
+            decode_threads: DecodeThreads,
         ) -> Result<Kinect2Source, (String, bool)> {
             let device = ffi::Device::open(serial, pipeline, MAX_DEPTH_M, colour_exposure_ms)
                 .map_err(|e| (e, false))?;
@@ -240,7 +253,7 @@ mod device {
             let pcs = if pipeline == Pipeline::Pcs {
                 let camera = camera_of(&device, &described, record.map_or(0, |r| r.camera_id))
                     .map_err(|e| (e, false))?;
-                let decoder = RawDecoder::new(&camera).map_err(|e| (e, false))?;
+                let decoder = RawDecoder::new(&camera, decode_threads).map_err(|e| (e, false))?;
                 let recorder = record
                     .map(|r| RawRecorder::create(r.path, &camera, false))
                     .transpose()

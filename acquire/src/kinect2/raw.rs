@@ -18,11 +18,11 @@
 use pcs_formats::kinect2_raw::{RawFrameInfo, RawHeader, RawRecordingWriter};
 use pcs_geometry::{Intrinsics, Rgb8};
 use pcs_kinect2_decode::{
-    ColourCameraParams, ColourDecoder, ColourImage, Config, Decoder, DepthIrFrame, DeviceTables,
-    IrCameraParams, Registration,
+    ColourCameraParams, Config, DecodeThreads, DeviceTables, FrameDecoder, FrameError,
+    IrCameraParams,
 };
 
-use super::convert::{self, PIXELS};
+use super::convert;
 
 /// A raw frame that cannot be decoded, naming the part.
 #[derive(Debug, thiserror::Error)]
@@ -35,6 +35,16 @@ pub enum RawDecodeError {
     Registration(#[from] pcs_kinect2_decode::RegistrationError),
     #[error("{0}")]
     Frame(#[from] convert::WrongSize),
+}
+
+impl From<FrameError> for RawDecodeError {
+    fn from(e: FrameError) -> Self {
+        match e {
+            FrameError::Depth(e) => Self::Depth(e),
+            FrameError::Colour(e) => Self::Colour(e),
+            FrameError::Registration(e) => Self::Registration(e),
+        }
+    }
 }
 
 /// libfreenect2's `IrCameraParams` from its fields in the raw format's
@@ -152,22 +162,16 @@ pub fn synthetic_camera(camera_id: u16, seed: u64) -> RawHeader {
 
 /// The decoders of one camera and the buffers between them.
 pub struct RawDecoder {
-    depth: Decoder,
-    colour: ColourDecoder,
-    /// A black image for frames without a JPEG (made when first needed).
-    no_colour: Option<ColourImage>,
-    registration: Registration,
+    frame: FrameDecoder,
     intrinsics: Intrinsics,
-    decoded: DepthIrFrame,
-    undistorted_mm: Vec<f32>,
-    registered_bgrx: Vec<[u8; 4]>,
 }
 
 impl RawDecoder {
     /// The decoders for the camera a raw recording's header (or a live
-    /// device, in the same form) describes. `Err` names the table or
-    /// parameter that is unusable.
-    pub fn new(camera: &RawHeader) -> Result<RawDecoder, String> {
+    /// device, in the same form) describes, decoding each frame on
+    /// `threads` (`--decode-threads`). `Err` names the table or parameter
+    /// that is unusable.
+    pub fn new(camera: &RawHeader, threads: DecodeThreads) -> Result<RawDecoder, String> {
         let tables = DeviceTables::new(
             &camera.p0_response,
             &camera.x_table,
@@ -178,14 +182,14 @@ impl RawDecoder {
         let ir = ir_params(&camera.ir_params);
         let intrinsics = convert::intrinsics(ir.fx, ir.fy, ir.cx, ir.cy)?;
         Ok(RawDecoder {
-            depth: Decoder::new(&tables, Config::default()),
-            colour: ColourDecoder::new(),
-            no_colour: None,
-            registration: Registration::new(&ir, &colour_params(&camera.colour_params)),
+            frame: FrameDecoder::new(
+                &tables,
+                Config::default(),
+                &ir,
+                &colour_params(&camera.colour_params),
+                threads,
+            ),
             intrinsics,
-            decoded: DepthIrFrame::default(),
-            undistorted_mm: vec![0.0; PIXELS],
-            registered_bgrx: vec![[0; 4]; PIXELS],
         })
     }
 
@@ -205,27 +209,16 @@ impl RawDecoder {
         depth_mm: &mut [u16],
         colour: &mut [Rgb8],
     ) -> Result<(), RawDecodeError> {
-        self.depth.decode(packet, &mut self.decoded)?;
-        let image = if jpeg.is_empty() {
-            &*self.no_colour.get_or_insert_with(ColourImage::default)
-        } else {
-            self.colour.decode(jpeg)?
-        };
-        self.registration.apply(
-            image,
-            &self.decoded.depth_mm,
-            &mut self.undistorted_mm,
-            &mut self.registered_bgrx,
-        )?;
-        convert::depth_from_float(&self.undistorted_mm, depth_mm)?;
-        convert::colour_from_bgrx_pixels(&self.registered_bgrx, colour)?;
+        self.frame.decode(packet, jpeg)?;
+        convert::depth_from_float(self.frame.undistorted_mm(), depth_mm)?;
+        convert::colour_from_bgrx_pixels(self.frame.registered_bgrx(), colour)?;
         Ok(())
     }
 
     /// The depth decoder's output of the last frame (libfreenect2's
     /// orientation, before registration), for comparing with it.
     pub fn decoded_depth_mm(&self) -> &[f32] {
-        &self.decoded.depth_mm
+        &self.frame.decoded().depth_mm
     }
 }
 
@@ -384,6 +377,9 @@ mod tests {
         synthetic_camera_params, synthetic_packet, synthetic_tables,
     };
 
+    use pcs_kinect2_decode::{ColourDecoder, Decoder, DepthIrFrame, Registration};
+
+    use super::convert::PIXELS;
     use super::*;
 
     #[test]
@@ -400,7 +396,7 @@ mod tests {
     #[test]
     fn a_raw_frame_decodes_to_the_decoders_depth_registered_and_unmirrored() {
         let camera = synthetic_camera(1, 7);
-        let mut decoder = RawDecoder::new(&camera).unwrap();
+        let mut decoder = RawDecoder::new(&camera, DecodeThreads::One).unwrap();
         let tables = synthetic_tables(7);
         let packet = synthetic_packet(&tables, 11);
         let jpeg = std::fs::read(concat!(
@@ -462,13 +458,13 @@ mod tests {
     fn bad_parts_are_errors_naming_them() {
         let mut camera = synthetic_camera(1, 1);
         camera.lut.pop();
-        let e = RawDecoder::new(&camera).err().unwrap();
+        let e = RawDecoder::new(&camera, DecodeThreads::One).err().unwrap();
         assert_eq!(e, "device tables: lookup table: 2047 entries, need 2048");
         let mut camera = synthetic_camera(1, 1);
         camera.ir_params[0] = 0.0;
-        let e = RawDecoder::new(&camera).err().unwrap();
+        let e = RawDecoder::new(&camera, DecodeThreads::One).err().unwrap();
         assert!(e.contains("unusable IR intrinsics (fx 0"), "{e}");
-        let mut decoder = RawDecoder::new(&synthetic_camera(1, 1)).unwrap();
+        let mut decoder = RawDecoder::new(&synthetic_camera(1, 1), DecodeThreads::One).unwrap();
         let (mut depth, mut colour) = (vec![0; PIXELS], vec![Rgb8::new(0, 0, 0); PIXELS]);
         let packet = synthetic_packet(&synthetic_tables(1), 1);
         let e = decoder

@@ -509,6 +509,11 @@ impl ColourDecoder {
             pixels: Pixels::Planes(planes),
         }))
     }
+
+    /// The image of the last [`decode`](Self::decode), if it succeeded.
+    pub fn last_image(&self) -> Option<&ColourImage> {
+        self.image.as_ref()
+    }
 }
 
 #[cfg(test)]

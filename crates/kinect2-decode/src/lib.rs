@@ -15,7 +15,8 @@
 //!
 //! The colour side: [`colour`] decodes the 1920 × 1080 colour JPEG and
 //! [`registration`] maps it onto the depth pixels as libfreenect2's
-//! `Registration::apply` does.
+//! `Registration::apply` does. [`FrameDecoder`] runs the three for a
+//! frame, on one thread or, with a second core free, two.
 //!
 //! What it is not: no USB, no libfreenect2; it knows nothing
 //! of pcs's frames (the caller copies [`DepthIrFrame`] where it needs it).
@@ -27,11 +28,13 @@
 pub mod colour;
 mod decode;
 mod fastmath;
+pub mod frame;
 pub mod registration;
 pub mod synthetic;
 
 pub use colour::{ColourDecoder, ColourError, ColourImage, ColourScale};
 pub use decode::{Decoder, DepthIrFrame, Kernels};
+pub use frame::{DecodeThreads, FrameDecoder, FrameError, FrameTimings};
 pub use registration::{ColourCameraParams, IrCameraParams, Registration, RegistrationError};
 
 /// Width of the depth and IR images (pixels).

@@ -56,6 +56,12 @@ pub struct BenchArgs {
     /// depth processor on the same packets): `depth_ms` per frame.
     #[arg(long)]
     pub kinect2_decode: bool,
+    /// With `--kinect2-decode`: decode each frame on N threads, 1 or 2,
+    /// as acquire's `--decode-threads` does (2: the colour JPEG beside the
+    /// depth, the depth split over two threads; give `--cores 2`).
+    #[arg(long, value_name = "N", default_value_t = 1,
+          value_parser = clap::value_parser!(u32).range(1..=2))]
+    pub decode_threads: u32,
 }
 
 /// Bench times every hop in nanoseconds and reports microseconds.
@@ -173,6 +179,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     }
     if args.kinect2_decode {
         return crate::bench_kinect2::run(&args);
+    }
+    if args.decode_threads != 1 {
+        bail!(
+            "--decode-threads {}: only with --kinect2-decode (the pipeline's sources decode nothing)",
+            args.decode_threads
+        );
     }
     let _latency = args.cpu_latency.hold()?;
     let stop = crate::stop_on_signals()?;

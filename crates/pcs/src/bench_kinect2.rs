@@ -23,8 +23,7 @@ use pcs_kinect2_decode::synthetic::{
     RawTables, synthetic_camera_params, synthetic_packet, synthetic_tables,
 };
 use pcs_kinect2_decode::{
-    ColourCameraParams, ColourDecoder, Config, Decoder, DepthIrFrame, DeviceTables, IrCameraParams,
-    PIXELS, Registration,
+    ColourCameraParams, Config, DecodeThreads, DeviceTables, FrameDecoder, IrCameraParams,
 };
 use pcs_metrics::{Percentiles, TimeUnit, latency_histogram};
 use serde::Serialize;
@@ -50,9 +49,12 @@ struct Kinect2DecodeReport {
     colour_ms: Percentiles,
     /// pcs's registration of the colour to the frame's depth, per frame.
     registration_ms: Percentiles,
-    /// The three together, frame by frame: what one core spends on a
-    /// Kinect v2 frame.
+    /// Each whole frame as its caller waited for it: on one thread the
+    /// three together, what one core spends on a Kinect v2 frame; on two,
+    /// less than their sum.
     frame_ms: Percentiles,
+    /// Threads each frame was decoded on (`--decode-threads`).
+    decode_threads: u32,
     frames: u64,
     /// Bytes of the colour JPEG.
     colour_jpeg_bytes: usize,
@@ -113,23 +115,18 @@ fn measure(args: &BenchArgs) -> anyhow::Result<Kinect2DecodeReport> {
         })
         .collect();
     let config = Config::default();
+    let threads = DecodeThreads::from_count(args.decode_threads).unwrap_or_default();
     let mut decoders = inputs
         .iter()
         .map(|i| {
             let r = &i.raw;
             let tables = DeviceTables::new(&r.p0_response, &r.x_table, &r.z_table, &r.lut)
                 .context("synthetic tables")?;
-            Ok(Decoder::new(&tables, config))
+            Ok(FrameDecoder::new(
+                &tables, config, &i.ir, &i.colour, threads,
+            ))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let registrations: Vec<Registration> = inputs
-        .iter()
-        .map(|i| Registration::new(&i.ir, &i.colour))
-        .collect();
-    let mut colour_decoder = ColourDecoder::new();
-    let mut out = DepthIrFrame::default();
-    let mut undistorted_mm = vec![0f32; PIXELS];
-    let mut registered_bgrx = vec![[0u8; 4]; PIXELS];
     let [mut depth_h, mut colour_h, mut registration_h, mut frame_h] =
         [(); 4].map(|_| latency_histogram(TimeUnit::Nanoseconds));
     let (mut frames, mut decoded) = (0u64, 0usize);
@@ -139,35 +136,22 @@ fn measure(args: &BenchArgs) -> anyhow::Result<Kinect2DecodeReport> {
     while start.elapsed() < warmup + measured {
         let n = decoded % inputs.len();
         decoded += 1;
-        let t = Instant::now();
         decoders[n]
-            .decode(&inputs[n].packet, &mut out)
-            .context("decoding a synthetic packet")?;
-        let depth_ns = t.elapsed().as_nanos() as u64;
-        let t = Instant::now();
-        let colour = colour_decoder
-            .decode(COLOUR_JPEG)
-            .context("decoding the colour JPEG")?;
-        let colour_ns = t.elapsed().as_nanos() as u64;
-        let t = Instant::now();
-        registrations[n]
-            .apply(
-                colour,
-                &out.depth_mm,
-                &mut undistorted_mm,
-                &mut registered_bgrx,
-            )
-            .context("registering colour")?;
-        let registration_ns = t.elapsed().as_nanos() as u64;
+            .decode(&inputs[n].packet, COLOUR_JPEG)
+            .context("decoding a synthetic packet and the colour JPEG")?;
+        let t = decoders[n].timings();
         if start.elapsed() > warmup {
-            let _ = depth_h.record(depth_ns);
-            let _ = colour_h.record(colour_ns);
-            let _ = registration_h.record(registration_ns);
-            let _ = frame_h.record(depth_ns + colour_ns + registration_ns);
+            let _ = depth_h.record(t.depth_ns);
+            let _ = colour_h.record(t.colour_ns);
+            let _ = registration_h.record(t.registration_ns);
+            let _ = frame_h.record(t.frame_ns);
             frames += 1;
         }
-        std::hint::black_box((&out, &registered_bgrx));
     }
+    // The depth libfreenect2's registration is timed on: the last frame's.
+    let last_depth_mm = &decoders[(decoded + inputs.len() - 1) % inputs.len()]
+        .decoded()
+        .depth_mm;
     let ms = |h: &hdrhistogram::Histogram<u64>| {
         Percentiles::of(h, TimeUnit::Nanoseconds, TimeUnit::Milliseconds)
     };
@@ -176,12 +160,13 @@ fn measure(args: &BenchArgs) -> anyhow::Result<Kinect2DecodeReport> {
             Some((p, n)) => (Some(p), Some(n)),
             None => (None, None),
         };
-    let theirs = libfreenect2_colour(&inputs, &out.depth_mm, warmup, measured)?;
+    let theirs = libfreenect2_colour(&inputs, last_depth_mm, warmup, measured)?;
     Ok(Kinect2DecodeReport {
         depth_ms: ms(&depth_h),
         colour_ms: ms(&colour_h),
         registration_ms: ms(&registration_h),
         frame_ms: ms(&frame_h),
+        decode_threads: threads.count(),
         frames,
         colour_jpeg_bytes: COLOUR_JPEG.len(),
         libfreenect2_cpu_ms,
@@ -205,11 +190,16 @@ fn print(args: &BenchArgs, report: &Kinect2DecodeReport) {
         let d = &report.depth_ms;
         let _ = writeln!(
             stdout,
-            "kinect2 depth decode (pcs), {} frames{}: p50 {:.2} ms  p99 {:.2} ms  max {:.2} ms",
+            "kinect2 depth decode (pcs), {} frames{}{}: p50 {:.2} ms  p99 {:.2} ms  max {:.2} ms",
             report.frames,
             args.cores
                 .map(|c| format!(" on {c} core(s)"))
                 .unwrap_or_default(),
+            if report.decode_threads == 2 {
+                ", 2 decoding threads (colour beside depth)"
+            } else {
+                ""
+            },
             d.p50,
             d.p99,
             d.max
@@ -450,6 +440,12 @@ mod tests {
 
     #[test]
     fn the_report_has_the_decoders_frames_and_only_measured_keys() {
+        for threads in ["1", "2"] {
+            report_on(threads);
+        }
+    }
+
+    fn report_on(threads: &str) {
         let cli = Cli::parse_from([
             "bench",
             "--kinect2-decode",
@@ -457,8 +453,11 @@ mod tests {
             "0.3",
             "--warmup-seconds",
             "0",
+            "--decode-threads",
+            threads,
         ]);
         let report = measure(&cli.bench).expect("the synthetic packets decode");
+        assert_eq!(report.decode_threads.to_string(), threads);
         assert!(report.frames > 0 && report.depth_ms.p50 > 0.0);
         assert!(report.colour_ms.p50 > 0.0 && report.registration_ms.p50 > 0.0);
         let json: serde_json::Value = serde_json::to_value(&report).unwrap();
@@ -468,14 +467,16 @@ mod tests {
             .keys()
             .map(|k| k.as_str())
             .collect();
+        assert_eq!(json["decode_threads"].to_string(), threads);
         for key in ["depth_ms", "colour_ms", "registration_ms", "frame_ms"] {
             assert!(keys.contains(&key), "{keys:?}");
             for p in ["p50", "p90", "p99", "max"] {
                 assert!(json[key][p].as_f64().is_some(), "{key}.{p}");
             }
         }
-        // Each frame's sum is at least its depth time, and at most the
-        // three slowest (within the histograms' 0.1 % rounding).
+        // Each frame takes at least its depth time (on two threads the
+        // colour runs beside it), and at most the three slowest (within
+        // the histograms' 0.1 % rounding).
         let (d, c, r, f) = (
             &report.depth_ms,
             &report.colour_ms,

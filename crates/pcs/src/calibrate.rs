@@ -234,7 +234,13 @@ pub fn read_view(camera: u16, args: &ViewArgs) -> anyhow::Result<View> {
             .as_deref()
             .map(CalibrationFile::load)
             .transpose()?;
-        let mut replay = pcs_acquire::replay::open(path, false, given.as_ref(), "--intrinsics")?;
+        let mut replay = pcs_acquire::replay::open(
+            path,
+            false,
+            given.as_ref(),
+            "--intrinsics",
+            pcs_kinect2_decode::DecodeThreads::One,
+        )?;
         return average(
             &mut *replay,
             frames,
@@ -525,7 +531,11 @@ mod tests {
         .view;
         let view = read_view(1, &args).unwrap();
 
-        let mut decoder = pcs_acquire::kinect2::raw::RawDecoder::new(&camera).unwrap();
+        let mut decoder = pcs_acquire::kinect2::raw::RawDecoder::new(
+            &camera,
+            pcs_kinect2_decode::DecodeThreads::One,
+        )
+        .unwrap();
         let pixels = pcs_kinect2_decode::PIXELS;
         let (mut depth, mut colour) = (vec![0u16; pixels], vec![Rgb8::default(); pixels]);
         decoder

@@ -19,6 +19,7 @@ use anyhow::{Context, bail};
 use pcs_acquire::{AcquireArgs, PipelineArg, SourceKind, check_colour_exposure_ms};
 use pcs_client::CameraEndpoint;
 use pcs_filter::CropArgs;
+use pcs_kinect2_decode::DecodeThreads;
 use pcs_publish::WireArgs;
 use serde::Deserialize;
 
@@ -70,6 +71,9 @@ pub enum Source {
     Replay {
         recording: PathBuf,
         looping: bool,
+        /// `decode_threads`: acquire's `--decode-threads` (1 or 2; a raw
+        /// Kinect v2 recording only).
+        decode_threads: u32,
     },
     Images {
         depth_dir: PathBuf,
@@ -86,11 +90,12 @@ pub enum Source {
         record_raw: Option<PathBuf>,
         /// `colour_exposure_ms`: acquire's `--colour-exposure-ms`.
         colour_exposure_ms: Option<f32>,
+        /// `decode_threads`: acquire's `--decode-threads` (1 or 2; needs
+        /// `pipeline = "pcs"` for 2).
+        decode_threads: u32,
     },
     /// A Kinect v1 (`index` in libfreenect's list, default 0).
-    Kinect1 {
-        index: Option<u32>,
-    },
+    Kinect1 { index: Option<u32> },
 }
 
 impl Camera {
@@ -107,10 +112,15 @@ impl Camera {
                     acquire.seed = *seed;
                 }
             }
-            Source::Replay { recording, looping } => {
+            Source::Replay {
+                recording,
+                looping,
+                decode_threads,
+            } => {
                 acquire.source = SourceKind::Replay;
                 acquire.recording = Some(recording.clone());
                 acquire.looping = *looping;
+                acquire.decode_threads = *decode_threads;
                 // The camera's intrinsics, those its transform deprojects
                 // with (a recording may carry none).
                 if let Calibration::File(path) = &self.calibration {
@@ -141,12 +151,14 @@ impl Camera {
                 pipeline,
                 record_raw,
                 colour_exposure_ms,
+                decode_threads,
             } => {
                 acquire.source = SourceKind::Kinect2;
                 acquire.serial = serial.clone();
                 acquire.pipeline = *pipeline;
                 acquire.record_raw = record_raw.clone();
                 acquire.colour_exposure_ms = *colour_exposure_ms;
+                acquire.decode_threads = *decode_threads;
             }
             Source::Kinect1 { index } => {
                 acquire.source = SourceKind::Kinect1;
@@ -318,6 +330,7 @@ struct CameraTable {
     pipeline: Option<String>,
     record_raw: Option<PathBuf>,
     colour_exposure_ms: Option<f32>,
+    decode_threads: Option<u32>,
     index: Option<u32>,
 }
 
@@ -436,6 +449,15 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
     if let Some(ms) = t.colour_exposure_ms {
         check_colour_exposure_ms(ms).map_err(|e| anyhow::anyhow!("colour_exposure_ms = {e}"))?;
     }
+    only(
+        t.decode_threads.is_some(),
+        "decode_threads",
+        &["kinect2", "replay"],
+    )?;
+    let decode_threads = t.decode_threads.unwrap_or(1);
+    if DecodeThreads::from_count(decode_threads).is_none() {
+        bail!("decode_threads = {decode_threads}: 1 or 2");
+    }
     only(t.index.is_some(), "index", &["kinect1"])?;
     // Before the other keys: for a build without the device, how to get
     // one is the message that matters.
@@ -513,7 +535,18 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
                     .as_deref()
                     .context("recording: missing (the file to replay, made by pcs record)")?,
             );
-            Source::Replay { recording, looping }
+            if decode_threads != 1 && !is_raw_kinect2_recording(&recording) {
+                bail!(
+                    "decode_threads = {decode_threads}: only for a raw Kinect v2 recording, and \
+                     recording = {:?} is not one (a pcs recording's frames are already decoded)",
+                    recording.display().to_string()
+                );
+            }
+            Source::Replay {
+                recording,
+                looping,
+                decode_threads,
+            }
         }
         SourceKind::Kinect2 => {
             let pipeline = t.pipeline.as_deref().map(parse_pipeline).transpose()?;
@@ -525,11 +558,18 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
                     path.display().to_string()
                 );
             }
+            if decode_threads != 1 && pipeline != Some(PipelineArg::Pcs) {
+                bail!(
+                    "decode_threads = {decode_threads}: needs pipeline = \"pcs\" (libfreenect2's \
+                     own pipelines decode on their own threads)"
+                );
+            }
             Source::Kinect2 {
                 serial: t.serial,
                 pipeline,
                 record_raw: t.record_raw.as_deref().map(resolve),
                 colour_exposure_ms: t.colour_exposure_ms,
+                decode_threads,
             }
         }
         SourceKind::Kinect1 => Source::Kinect1 { index: t.index },
@@ -585,6 +625,15 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
         acquire.open_source(camera.id)?;
     }
     Ok(camera)
+}
+
+/// Whether `path` starts as a raw Kinect v2 recording does (unreadable:
+/// no; acquire names the problem when it opens it).
+fn is_raw_kinect2_recording(path: &Path) -> bool {
+    let mut start = Vec::new();
+    let _ = std::fs::File::open(path)
+        .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 8), &mut start));
+    pcs_formats::kinect2_raw::is_raw_recording(&start)
 }
 
 /// A `pipeline` value: acquire's `--pipeline` names.
@@ -896,6 +945,66 @@ mod tests {
                 "{e}"
             );
         }
+    }
+
+    /// `decode_threads` reaches acquire for a raw recording's replay (and
+    /// a Kinect v2 on pcs's pipeline); elsewhere, or out of range, it is
+    /// named.
+    #[test]
+    fn decode_threads_reach_acquire_and_where_they_cannot_apply_are_named() {
+        let dir = crate::test_support::temp_dir("deploy_threads");
+        let raw = dir.join("camera1.pcsraw");
+        let jpeg = std::fs::read(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../acquire/tests/fixtures/colour-1920x1080.jpg"),
+        )
+        .unwrap();
+        crate::test_support::write_raw_recording(&raw, 2, 1, &jpeg);
+        let not_raw = dir.join("camera1.pcsrec");
+        std::fs::write(&not_raw, b"PCSREC01 and more").unwrap();
+        let text = |path: &Path, threads: u32| {
+            format!(
+                "[[camera]]\nid = 1\nsource = \"replay\"\nrecording = {:?}\n\
+                 decode_threads = {threads}\ncalibration = \"camera1.toml\"",
+                path.display().to_string()
+            )
+        };
+        let d = parse(&text(&raw, 2), &sim_calibration_dir()).unwrap();
+        let mut acquire = AcquireArgs::new(1, "x");
+        d.cameras[0].apply_source(&mut acquire);
+        let args: Vec<String> = acquire
+            .to_args()
+            .into_iter()
+            .map(|a| a.into_string().unwrap())
+            .collect();
+        assert!(
+            args.windows(2).any(|w| w == ["--decode-threads", "2"]),
+            "{args:?}"
+        );
+        let e = error(&text(&not_raw, 2));
+        assert!(
+            e.contains("decode_threads = 2: only for a raw Kinect v2 recording")
+                && e.contains("camera1.pcsrec"),
+            "{e}"
+        );
+        let e = error(&text(&raw, 3));
+        assert!(e.contains("decode_threads = 3: 1 or 2"), "{e}");
+        let e = error("[[camera]]\nid = 1\nsource = \"sim\"\ndecode_threads = 2");
+        assert!(
+            e.contains("decode_threads: only with source = \"kinect2\" or \"replay\""),
+            "{e}"
+        );
+        if SourceKind::Kinect2.is_built() {
+            let e = error(
+                "[[camera]]\nid = 1\nsource = \"kinect2\"\ndecode_threads = 2\n\
+                 calibration = \"camera1.toml\"",
+            );
+            assert!(
+                e.contains("decode_threads = 2: needs pipeline = \"pcs\""),
+                "{e}"
+            );
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// A `replay` camera plays a raw Kinect v2 recording (`pcs record

@@ -145,7 +145,7 @@ impl RecordingFrames {
             });
         }
         let reader = RawRecordingReader::open(path)?;
-        let decoder = RawDecoder::new(reader.header())
+        let decoder = RawDecoder::new(reader.header(), pcs_kinect2_decode::DecodeThreads::One)
             .map_err(|e| anyhow::anyhow!("--recording {}: {e}", path.display()))?;
         Ok(RecordingFrames {
             width: pcs_kinect2_decode::WIDTH as u32,
