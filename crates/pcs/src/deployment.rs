@@ -954,12 +954,8 @@ mod tests {
     fn decode_threads_reach_acquire_and_where_they_cannot_apply_are_named() {
         let dir = crate::test_support::temp_dir("deploy_threads");
         let raw = dir.join("camera1.pcsraw");
-        let jpeg = std::fs::read(
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../../acquire/tests/fixtures/colour-1920x1080.jpg"),
-        )
-        .unwrap();
-        crate::test_support::write_raw_recording(&raw, 2, 1, &jpeg);
+        // Loading the deployment reads the header only: no JPEG needed.
+        crate::test_support::write_raw_recording(&raw, 2, 1, &[]);
         let not_raw = dir.join("camera1.pcsrec");
         std::fs::write(&not_raw, b"PCSREC01 and more").unwrap();
         let text = |path: &Path, threads: u32| {
