@@ -206,9 +206,6 @@ mod device {
                     "--record-raw: needs --pipeline pcs (only it hands out the raw packets)".into(),
                 );
             }
-            if decode_threads != DecodeThreads::One && pipeline != Some(PipelineArg::Pcs) {
-                return Err("--decode-threads 2: needs --pipeline pcs".into());
-            }
             let mut failures = Vec::new();
             for p in candidates(pipeline) {
                 match Kinect2Source::open_on(

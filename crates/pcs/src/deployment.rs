@@ -535,13 +535,6 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
                     .as_deref()
                     .context("recording: missing (the file to replay, made by pcs record)")?,
             );
-            if decode_threads != 1 && !is_raw_kinect2_recording(&recording) {
-                bail!(
-                    "decode_threads = {decode_threads}: only for a raw Kinect v2 recording, and \
-                     recording = {:?} is not one (a pcs recording's frames are already decoded)",
-                    recording.display().to_string()
-                );
-            }
             Source::Replay {
                 recording,
                 looping,
@@ -625,15 +618,6 @@ fn camera(t: CameraTable, global_crop: &CropArgs, folder: &Path) -> anyhow::Resu
         acquire.open_source(camera.id)?;
     }
     Ok(camera)
-}
-
-/// Whether `path` starts as a raw Kinect v2 recording does (unreadable:
-/// no; acquire names the problem when it opens it).
-fn is_raw_kinect2_recording(path: &Path) -> bool {
-    let mut start = Vec::new();
-    let _ = std::fs::File::open(path)
-        .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 8), &mut start));
-    pcs_formats::kinect2_raw::is_raw_recording(&start)
 }
 
 /// A `pipeline` value: acquire's `--pipeline` names.
@@ -977,9 +961,10 @@ mod tests {
             args.windows(2).any(|w| w == ["--decode-threads", "2"]),
             "{args:?}"
         );
+        // Refused by acquire's replay source, which the load opens.
         let e = error(&text(&not_raw, 2));
         assert!(
-            e.contains("decode_threads = 2: only for a raw Kinect v2 recording")
+            e.contains("--decode-threads 2: only for a raw Kinect v2 recording")
                 && e.contains("camera1.pcsrec"),
             "{e}"
         );
