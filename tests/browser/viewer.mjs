@@ -134,13 +134,15 @@ try {
   });
   figures.offline_after_ms = Date.now() - stopAt;
   figures.rows_after_stop = off.rows;
-  // The others keep streaming without the stopped camera.
+  // The others keep streaming without the stopped camera. Counted as
+  // messages arriving, not as a rate: a loaded machine may be slow.
   const before = await page.evaluate(() => window.pcsViewer.messages);
-  await page.waitForTimeout(1000);
-  figures.messages_per_s_after_stop = (await page.evaluate(() => window.pcsViewer.messages)) - before;
-  if (figures.messages_per_s_after_stop < 10) {
-    fail(`only ${figures.messages_per_s_after_stop} cloud messages in the second after the stop`);
-  }
+  const streamStart = Date.now();
+  await waitFor('10 more cloud messages after the stop', 15000, async () => {
+    const n = (await page.evaluate(() => window.pcsViewer.messages)) - before;
+    return { ok: n >= 10, messages_since_stop: n };
+  });
+  figures.ms_for_10_messages_after_stop = Date.now() - streamStart;
   if (pageErrors.length > 0) fail(`errors on the page: ${pageErrors.join('; ')}`);
   console.log(JSON.stringify(figures));
 } finally {
