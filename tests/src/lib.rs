@@ -61,6 +61,28 @@ pub fn shared_data_dir() -> Option<PathBuf> {
     }
 }
 
+/// `pcs` arguments from string slices.
+pub fn args(list: &[&str]) -> Vec<String> {
+    list.iter().map(|s| s.to_string()).collect()
+}
+
+/// A fresh, empty directory under the system's temporary directory, named
+/// for this test process and `tag`.
+pub fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("pcs_{}_{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+/// The path of the simulator's calibration file of `camera`.
+pub fn sim_calibration(camera: u16) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(format!("../crates/sim/calibration/camera{camera}.toml"))
+        .to_string_lossy()
+        .into_owned()
+}
+
 /// A shared-memory instance name no other test or run uses.
 pub fn unique_instance(tag: &str) -> String {
     format!("t{}_{tag}", std::process::id())
@@ -471,6 +493,68 @@ impl StageChild {
             std::thread::sleep(Duration::from_millis(50));
         }
         None
+    }
+}
+
+/// The stages after acquire of one camera (transform, filter, publish),
+/// each started directly as its own process: a test then starts the acquire
+/// it is about and receives what publish sends.
+pub struct StagesAfterAcquire {
+    pub transform: StageChild,
+    pub filter: StageChild,
+    pub publish: StageChild,
+}
+
+impl StagesAfterAcquire {
+    /// Starts them for `camera` of `instance`: transform with `calibration`
+    /// (a file's path), publish to `endpoint` through loopback. Returns once
+    /// they have had time to open their services, so acquire's first frames
+    /// are taken.
+    pub fn spawn(
+        instance: &str,
+        camera: u16,
+        endpoint: &CameraEndpoint,
+        calibration: &str,
+    ) -> StagesAfterAcquire {
+        let camera = camera.to_string();
+        let stage = |list: &[&str]| {
+            let mut a = args(list);
+            a.extend(args(&["--camera", &camera, "--instance", instance]));
+            StageChild::spawn(&a)
+        };
+        let (group, port) = (endpoint.group.to_string(), endpoint.port.to_string());
+        let publish = stage(&[
+            "publish",
+            "--group",
+            &group,
+            "--port",
+            &port,
+            "--interface",
+            "127.0.0.1",
+        ]);
+        let filter = stage(&["filter"]);
+        let transform = stage(&["transform", "--calibration", calibration]);
+        std::thread::sleep(Duration::from_millis(800));
+        StagesAfterAcquire {
+            transform,
+            filter,
+            publish,
+        }
+    }
+
+    /// Stops the three with SIGTERM and asserts that each exits cleanly.
+    pub fn stop(self) {
+        for (name, mut s) in [
+            ("transform", self.transform),
+            ("filter", self.filter),
+            ("publish", self.publish),
+        ] {
+            let status = s
+                .process
+                .terminate(Duration::from_secs(10))
+                .unwrap_or_else(|| panic!("{name} did not stop in 10 s"));
+            assert!(status.success(), "{name} exited with {status}");
+        }
     }
 }
 

@@ -7,22 +7,15 @@
 //! command alone, so it goes away with the command on every path; its files
 //! are copied out for the checks. Needs root; says SKIPPED otherwise.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::Duration;
 
 use pcs_formats::recording;
 use pcs_tests::{
-    PcsProcess, endpoint_args, pcs_bin, remove_instance_domain, stale_resources, test_endpoints,
-    unique_instance, up_args,
+    PcsProcess, endpoint_args, pcs_bin, remove_instance_domain, stale_resources, temp_dir,
+    test_endpoints, unique_instance, up_args,
 };
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pcs_{}_{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
-}
 
 /// Whether this process may mount (root); says SKIPPED if not.
 fn can_mount() -> bool {

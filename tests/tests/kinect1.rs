@@ -26,7 +26,7 @@ use pcs_geometry::{CalibrationFile, CropBox, Rgb8};
 use pcs_tests::fakenect::{DumpFrame, write_dump};
 use pcs_tests::{
     Watched, default_filter, pcs_bin, reference_points_of, remove_instance_domain, stop_cleanly,
-    test_endpoints, unique_instance,
+    temp_dir, test_endpoints, unique_instance,
 };
 
 const FRAMES: u32 = 24;
@@ -120,13 +120,6 @@ fn render_and_write(dump_dir: &Path) -> Dump {
     )
     .unwrap();
     dump
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pcs-kinect1-{}-{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 fn with_fakenect(cmd: &mut Command, library: &Path, dump: &Path) {

@@ -11,13 +11,16 @@
 //! run.mcap` beside it; Python's reader finds the schema, the channel, log
 //! times and a point cloud equal to what was sent.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
 use pcs_client::{Client, ClientConfig};
 use pcs_geometry::CropBox;
-use pcs_tests::{PcsProcess, StageChild, reference_points, test_endpoints, unique_instance};
+use pcs_tests::{
+    PcsProcess, StagesAfterAcquire, args, reference_points, sim_calibration, temp_dir,
+    test_endpoints, unique_instance,
+};
 
 const FRAMES: u64 = 12;
 
@@ -99,24 +102,6 @@ fn mcap_python() -> Option<std::ffi::OsString> {
         );
     }
     python
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pcs_{}_{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
-}
-
-fn args(list: &[&str]) -> Vec<String> {
-    list.iter().map(|s| s.to_string()).collect()
-}
-
-fn sim_calibration(camera: u16) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join(format!("../crates/sim/calibration/camera{camera}.toml"))
-        .to_string_lossy()
-        .into_owned()
 }
 
 #[test]
@@ -209,24 +194,7 @@ fn a_ros2_bag_plays_through_the_pipeline_and_the_saved_mcap_reads_in_python() {
         "--save",
         &saved_s,
     ]));
-    let calibration = sim_calibration(1);
-    let stage = |list: &[&str]| {
-        let mut a = args(list);
-        a.extend(args(&["--camera", "1", "--instance", &instance]));
-        StageChild::spawn(&a)
-    };
-    let publish = stage(&[
-        "publish",
-        "--group",
-        &group,
-        "--port",
-        &port,
-        "--interface",
-        "127.0.0.1",
-    ]);
-    let filter = stage(&["filter"]);
-    let transform = stage(&["transform", "--calibration", &calibration]);
-    std::thread::sleep(Duration::from_millis(800));
+    let stages = StagesAfterAcquire::spawn(&instance, 1, e, &sim_calibration(1));
     let mut acquire = PcsProcess::spawn(&args(&[
         "acquire",
         "--camera",
@@ -283,9 +251,7 @@ fn a_ros2_bag_plays_through_the_pipeline_and_the_saved_mcap_reads_in_python() {
     );
     client.stop();
     let _ = saver.terminate(Duration::from_secs(10));
-    for mut s in [transform, filter, publish] {
-        let _ = s.process.terminate(Duration::from_secs(10));
-    }
+    stages.stop();
     let _ = acquire.terminate(Duration::from_secs(5));
 
     // The MCAP pcs client saved, read by Python's reader.

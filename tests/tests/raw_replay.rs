@@ -7,8 +7,8 @@
 //! what the one-thread decoder gives for that frame's packet, with the
 //! recorded sequence numbers.
 
-use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::path::Path;
+use std::time::Duration;
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 use pcs_acquire::kinect2::raw::{RawDecoder, synthetic_camera};
@@ -19,21 +19,15 @@ use pcs_geometry::{CalibrationFile, CameraPose, CropBox};
 use pcs_kinect2_decode::DecodeThreads;
 use pcs_kinect2_decode::synthetic::{synthetic_packet, synthetic_tables};
 use pcs_tests::{
-    PcsProcess, StageChild, assert_points_match, default_filter, reference_points_of,
-    remove_instance_domain, stale_resources, test_endpoints, unique_instance, wait_exit,
+    PcsProcess, StagesAfterAcquire, args, assert_points_match, collect_frames, default_filter,
+    reference_points_of, remove_instance_domain, stale_resources, temp_dir, test_endpoints,
+    unique_instance, wait_exit,
 };
 
 const FRAMES: u64 = 6;
 const CAMERA_SEED: u64 = 9;
 /// The recorded sequence numbers start here (a camera's later frames).
 const FIRST_SEQ: u64 = 500;
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pcs_{}_{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
-}
 
 fn fixture_jpeg() -> Vec<u8> {
     std::fs::read(
@@ -67,10 +61,6 @@ fn write_recording(file: &Path) -> pcs_formats::kinect2_raw::RawHeader {
     }
     w.finish().expect("finish");
     camera
-}
-
-fn args(list: &[&str]) -> Vec<String> {
-    list.iter().map(|s| s.to_string()).collect()
 }
 
 #[test]
@@ -125,26 +115,12 @@ fn a_raw_recording_replays_through_the_decoder_to_the_client() {
         ..ClientConfig::new(endpoints.clone())
     })
     .expect("client");
-    let e = &endpoints[0];
-    let (group, port) = (e.group.to_string(), e.port.to_string());
-    let stage = |list: &[&str]| {
-        let mut a = args(list);
-        a.extend(args(&["--camera", "1", "--instance", &instance]));
-        StageChild::spawn(&a)
-    };
-    let publish = stage(&[
-        "publish",
-        "--group",
-        &group,
-        "--port",
-        &port,
-        "--interface",
-        "127.0.0.1",
-    ]);
-    let filter = stage(&["filter"]);
-    let cal = calibration_file.to_string_lossy().into_owned();
-    let transform = stage(&["transform", "--calibration", &cal]);
-    std::thread::sleep(Duration::from_millis(500));
+    let stages = StagesAfterAcquire::spawn(
+        &instance,
+        1,
+        &endpoints[0],
+        &calibration_file.to_string_lossy(),
+    );
     let file_s = file.to_string_lossy().into_owned();
     // Decoded on two threads, checked against the one-thread reference.
     let mut replay = PcsProcess::spawn(&args(&[
@@ -163,17 +139,9 @@ fn a_raw_recording_replays_through_the_decoder_to_the_client() {
         "2",
     ]));
 
-    let mut received: Vec<pcs_client::CameraFrame> = Vec::new();
-    let deadline = Instant::now() + Duration::from_secs(90);
-    while Instant::now() < deadline && received.len() < FRAMES as usize {
-        if let Some(merged) = client.recv_timeout(Duration::from_millis(100)) {
-            for f in merged.frames {
-                if received.last().is_none_or(|l| l.frame_seq != f.frame_seq) {
-                    received.push(f);
-                }
-            }
-        }
-    }
+    let received = collect_frames(&client, &[1], FRAMES as usize, Duration::from_secs(90))
+        .remove(&1)
+        .unwrap_or_default();
     let status = wait_exit(&mut replay, Duration::from_secs(60), "raw replay");
     assert!(status.success(), "replaying acquire exited with {status}");
     assert!(
@@ -196,10 +164,7 @@ fn a_raw_recording_replays_through_the_decoder_to_the_client() {
         expected.iter().map(Vec::len).max().unwrap_or(0)
     );
     client.stop();
-    for mut s in [transform, filter, publish] {
-        let status = s.process.terminate(Duration::from_secs(10)).expect("stops");
-        assert!(status.success(), "stage exited with {status}");
-    }
+    stages.stop();
     std::thread::sleep(Duration::from_millis(200));
     assert!(stale_resources(&instance).is_empty());
     remove_instance_domain(&instance);

@@ -4,35 +4,17 @@
 //! live pipeline computes for the same sequence numbers. Also the image
 //! folder source and `pcs export` on real captures in `../shared/data`.
 
-use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use pcs_client::{Client, ClientConfig};
 use pcs_formats::recording::{self, RecordingHeader};
 use pcs_geometry::CropBox;
 use pcs_tests::{
-    PcsProcess, StageChild, pcs_bin, record, reference_points, remove_instance_domain,
-    stale_resources, test_endpoints, unique_instance, wait_exit,
+    PcsProcess, StagesAfterAcquire, args, collect_frames, pcs_bin, record, reference_points,
+    remove_instance_domain, sim_calibration, stale_resources, temp_dir, test_endpoints,
+    unique_instance, wait_exit,
 };
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pcs_{}_{tag}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
-}
-
-fn sim_calibration(camera: u16) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join(format!("../crates/sim/calibration/camera{camera}.toml"))
-        .to_string_lossy()
-        .into_owned()
-}
-
-fn args(list: &[&str]) -> Vec<String> {
-    list.iter().map(|s| s.to_string()).collect()
-}
 
 #[test]
 fn a_recorded_simulation_replays_to_the_same_points() {
@@ -108,25 +90,7 @@ fn a_recorded_simulation_replays_to_the_same_points() {
         ..ClientConfig::new(endpoints.clone())
     })
     .expect("client");
-    let e = &endpoints[0];
-    let (group, port) = (e.group.to_string(), e.port.to_string());
-    let stage = |list: &[&str]| {
-        let mut a = args(list);
-        a.extend(args(&["--camera", "1", "--instance", &instance]));
-        StageChild::spawn(&a)
-    };
-    let publish = stage(&[
-        "publish",
-        "--group",
-        &group,
-        "--port",
-        &port,
-        "--interface",
-        "127.0.0.1",
-    ]);
-    let filter = stage(&["filter"]);
-    let transform = stage(&["transform", "--calibration", &calibration]);
-    std::thread::sleep(Duration::from_millis(500));
+    let stages = StagesAfterAcquire::spawn(&instance, 1, &endpoints[0], &calibration);
     let file_s = file.to_string_lossy().into_owned();
     // --fps 0: as fast as publish takes them, so no hop drops a frame.
     let mut replay = PcsProcess::spawn(&args(&[
@@ -143,20 +107,9 @@ fn a_recorded_simulation_replays_to_the_same_points() {
         "0",
     ]));
 
-    let mut received = Vec::new();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while Instant::now() < deadline && received.len() < seqs.len() {
-        if let Some(merged) = client.recv_timeout(Duration::from_millis(100)) {
-            for f in merged.frames {
-                if received
-                    .last()
-                    .is_none_or(|l: &pcs_client::CameraFrame| l.frame_seq != f.frame_seq)
-                {
-                    received.push(f);
-                }
-            }
-        }
-    }
+    let received = collect_frames(&client, &[1], seqs.len(), Duration::from_secs(60))
+        .remove(&1)
+        .unwrap_or_default();
     // The end of the recording ends acquire cleanly.
     let status = wait_exit(&mut replay, Duration::from_secs(30), "replay");
     assert!(status.success(), "replaying acquire exited with {status}");
@@ -182,10 +135,7 @@ fn a_recorded_simulation_replays_to_the_same_points() {
         seqs.len()
     );
     client.stop();
-    for mut s in [transform, filter, publish] {
-        let status = s.process.terminate(Duration::from_secs(10)).expect("stops");
-        assert!(status.success(), "stage exited with {status}");
-    }
+    stages.stop();
 
     // A corrupted frame ends playback with an error naming frame and offset.
     let mut bad = before.clone();
