@@ -8,7 +8,6 @@
 //! take frames with `--fps 0`; once, or looped with `--loop`. Not for:
 //! seeking, or slowing down / speeding up beyond `--fps`.
 
-use pcs_kinect2_decode::DecodeThreads;
 use std::fs::File;
 use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
@@ -16,6 +15,7 @@ use std::time::Duration;
 
 use pcs_formats::recording::{RecordedFrame, RecordingHeader, RecordingReader};
 use pcs_geometry::{CalibrationFile, Intrinsics, Rgb8};
+use pcs_kinect2_decode::DecodeThreads;
 
 use crate::{Source, SourceError};
 

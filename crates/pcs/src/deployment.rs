@@ -668,6 +668,18 @@ mod tests {
         format!("{:#}", parse(text, &sim_calibration_dir()).unwrap_err())
     }
 
+    /// The arguments camera 1 of deployment `text` gives its acquire stage.
+    fn acquire_args(text: &str) -> Vec<String> {
+        let d = parse(text, &sim_calibration_dir()).unwrap();
+        let mut acquire = AcquireArgs::new(1, "x");
+        d.cameras[0].apply_source(&mut acquire);
+        acquire
+            .to_args()
+            .into_iter()
+            .map(|a| a.into_string().unwrap())
+            .collect()
+    }
+
     #[test]
     fn global_settings_apply_to_every_camera_and_a_camera_overrides_them() {
         let d = parse(
@@ -827,14 +839,7 @@ mod tests {
                 "[[camera]]\nid = 1\nsource = \"{name}\"\n{key}\ncalibration = \"camera1.toml\""
             );
             if kind.is_built() {
-                let d = parse(&text, &sim_calibration_dir()).unwrap();
-                let mut acquire = AcquireArgs::new(1, "x");
-                d.cameras[0].apply_source(&mut acquire);
-                let args: Vec<String> = acquire
-                    .to_args()
-                    .into_iter()
-                    .map(|a| a.into_string().unwrap())
-                    .collect();
+                let args = acquire_args(&text);
                 let source = ["--source".to_string(), name.to_string()];
                 assert!(args.windows(2).any(|w| w == source), "{args:?}");
                 assert!(args.windows(2).any(|w| w == option), "{args:?}");
@@ -874,14 +879,7 @@ mod tests {
         if SourceKind::Kinect2.is_built() {
             let text = "[[camera]]\nid = 1\nsource = \"kinect2\"\npipeline = \"pcs\"\n\
                         calibration = \"camera1.toml\"";
-            let d = parse(text, &sim_calibration_dir()).unwrap();
-            let mut acquire = AcquireArgs::new(1, "x");
-            d.cameras[0].apply_source(&mut acquire);
-            let args: Vec<String> = acquire
-                .to_args()
-                .into_iter()
-                .map(|a| a.into_string().unwrap())
-                .collect();
+            let args = acquire_args(text);
             assert!(
                 args.windows(2).any(|w| w == ["--pipeline", "pcs"]),
                 "{args:?}"
@@ -949,14 +947,7 @@ mod tests {
                 path.display().to_string()
             )
         };
-        let d = parse(&text(&raw, 2), &sim_calibration_dir()).unwrap();
-        let mut acquire = AcquireArgs::new(1, "x");
-        d.cameras[0].apply_source(&mut acquire);
-        let args: Vec<String> = acquire
-            .to_args()
-            .into_iter()
-            .map(|a| a.into_string().unwrap())
-            .collect();
+        let args = acquire_args(&text(&raw, 2));
         assert!(
             args.windows(2).any(|w| w == ["--decode-threads", "2"]),
             "{args:?}"
